@@ -1,0 +1,112 @@
+"""Modified Q-learning (Algorithm 1) on the grid world, many runs in parallel."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from riskrl._numba import jit_parallel
+from riskrl.algorithms.common import (
+    FAIL,
+    GOAL,
+    TIMEOUT,
+    EpisodeLog,
+    empty_log,
+    epsilon_greedy,
+)
+from riskrl.envs.grid import SAFE, UNSAFE, GOAL as GOAL_CELL, GridModel, grid_step
+from riskrl.rng import uniform
+
+
+@jit_parallel
+def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log):
+    """Algorithm 1 for every run r (one eta, one seed) in parallel.
+
+    model: GridModel. reward: float64[3] = (lambda, R^G, gamma). eta: (R,) per run.
+    schedule: (2, episodes) epsilon and alpha per episode. rng: (R, 4) uint64 SFC64 states,
+    advanced in place. q: (R, S, A) initial Q (zero at terminal states), updated in place.
+    log: EpisodeLog written in place.
+    """
+    step_cost = reward[0]
+    goal_reward = reward[1]
+    gamma = reward[2]
+    episodes = schedule.shape[1]
+    # Bind outputs to locals: Numba (0.68) loses writes made through a NamedTuple attribute
+    # inside a prange body (tests/test_kernels.py guards this).
+    counts, steps_log, ret_log, q_start = log.counts, log.steps, log.ret, log.q_start
+    start = model.start
+    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
+    for r in prange(q.shape[0]):
+        qr = q[r]
+        state = rng[r]
+        for ep in range(episodes):
+            epsilon = schedule[0, ep]
+            alpha = schedule[1, ep]
+            s = start
+            t = 0
+            ret = 0.0
+            outcome = TIMEOUT
+            while t < max_steps:
+                a = epsilon_greedy(qr[s], epsilon, state)
+                s2 = grid_step(next_state, cdf, s, a, uniform(state))
+                t += 1
+                kind = kinds[s2]
+                if kind == GOAL_CELL:  # line 8
+                    step_reward = -step_cost + goal_reward
+                    target = step_reward
+                    outcome = GOAL
+                elif kind == UNSAFE:  # line 12
+                    step_reward = -step_cost - eta[r]
+                    target = step_reward
+                    outcome = FAIL
+                else:  # line 16
+                    step_reward = -step_cost
+                    best = qr[s2, 0]
+                    for b in range(1, qr.shape[1]):
+                        best = max(best, qr[s2, b])
+                    target = step_reward + gamma * best
+                qr[s, a] += alpha * (target - qr[s, a])
+                ret += step_reward
+                if kind != SAFE:
+                    break
+                s = s2
+            block = ep // log_every
+            counts[r, block, outcome] += 1
+            steps_log[r, block] += t
+            ret_log[r, block] += ret
+            if ep == episodes - 1 or (ep + 1) % log_every == 0:
+                for b in range(qr.shape[1]):
+                    q_start[r, block, b] = qr[start, b]
+
+
+def q_learning(
+    model: GridModel,
+    reward: np.ndarray,
+    eta: np.ndarray,
+    epsilon: np.ndarray,
+    alpha: np.ndarray,
+    max_steps: int,
+    log_every: int,
+    rng: np.ndarray,
+) -> tuple[np.ndarray, EpisodeLog]:
+    """Train ``len(eta)`` runs; returns Q of shape (R, S, A) and the EpisodeLog.
+
+    ``rng`` (R, 4) is copied, not advanced.
+    """
+    n_runs = len(eta)
+    if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
+        raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
+    n_states, n_actions = model.next_state.shape[:2]
+    q = np.zeros((n_runs, n_states, n_actions))
+    log = empty_log(n_runs, len(epsilon), log_every, n_actions)
+    schedule = np.ascontiguousarray(np.stack([epsilon, alpha]))
+    _q_learning(
+        model, np.asarray(reward, float), np.asarray(eta, float), schedule,
+        int(max_steps), int(log_every), rng.copy(), q, log,
+    )
+    return q, log
+
+
+def greedy_policy(q: np.ndarray) -> np.ndarray:
+    """Greedy actions (ties to the lowest index), shape q.shape[:-1]."""
+    return np.argmax(q, axis=-1)

@@ -1,0 +1,340 @@
+"""Experiment files: YAML -> validated, fully resolved config objects.
+
+Validation is one pass with pydantic (extra keys forbidden); every problem is reported with its
+dotted path, e.g. ``experiments/x.yaml: train.episodes: must be > 0``. The CLI prints the
+message on one line and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+GRID_CHARS = {"#", ".", "S", "G"}
+
+
+class ConfigError(ValueError):
+    """Invalid experiment file or override; ``str(err)`` is a one-line message."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+Probability = Annotated[float, Field(ge=0.0, le=1.0)]
+PositiveInt = Annotated[int, Field(gt=0)]
+
+
+class GridEnv(_Model):
+    """ASCII grid: ``#`` unsafe, ``.`` free, ``S`` start, ``G`` goal (eq. 3 slip model)."""
+
+    type: Literal["grid"]
+    layout: str
+    success_prob: Probability = 0.9
+    start: tuple[int, int] | None = Field(
+        default=None, description="(row, col) of the start; alternative to an S in the layout"
+    )
+
+    @field_validator("layout")
+    @classmethod
+    def _check_layout(cls, layout: str) -> str:
+        rows = [r.strip() for r in layout.strip("\n").splitlines() if r.strip()]
+        if not rows:
+            raise ValueError("layout is empty")
+        width = len(rows[0])
+        for i, row in enumerate(rows):
+            if len(row) != width:
+                raise ValueError(f"ragged layout: row {i} has {len(row)} columns, row 0 has {width}")
+            bad = set(row) - GRID_CHARS
+            if bad:
+                raise ValueError(f"row {i} has unknown character(s) {sorted(bad)}; use # . S G")
+        text = "".join(rows)
+        if text.count("S") > 1:
+            raise ValueError(f"layout has {text.count('S')} starts S; exactly one is allowed")
+        if "G" not in text:
+            raise ValueError("layout has no goal G")
+        return "\n".join(rows)
+
+    @model_validator(mode="after")
+    def _check_start(self) -> GridEnv:
+        rows = self.rows
+        n_s = "".join(rows).count("S")
+        if self.start is None and n_s == 0:
+            raise ValueError("layout has no start S (or give env.start: [row, col])")
+        if self.start is not None:
+            if n_s:
+                raise ValueError("give the start either as S in the layout or as env.start, not both")
+            r, c = self.start
+            if not (0 <= r < len(rows) and 0 <= c < len(rows[0])):
+                raise ValueError(f"start {list(self.start)} is outside the {len(rows)}x{len(rows[0])} map")
+            if rows[r][c] == "#":
+                raise ValueError(f"start {list(self.start)} is an unsafe cell")
+            if rows[r][c] == "G":
+                raise ValueError(f"start {list(self.start)} is a goal cell")
+        return self
+
+    @property
+    def rows(self) -> list[str]:
+        return self.layout.split("\n")
+
+
+Rect = tuple[float, float, float, float]
+
+
+def _check_rect(rect: Rect, what: str) -> None:
+    x0, y0, x1, y1 = rect
+    if not (x0 < x1 and y0 < y1):
+        raise ValueError(f"{what} {list(rect)} must have x_min < x_max and y_min < y_max")
+
+
+class ContinuousEnv(_Model):
+    """Open safe box, closed rectangular obstacles and goals, Gaussian step noise (eqs. 17, 18)."""
+
+    type: Literal["continuous"]
+    box: Rect
+    obstacles: list[Rect] = []
+    goals: list[Rect]
+    start: tuple[float, float]
+    step: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (0.1, 0.1)
+    noise_std: Annotated[float, Field(ge=0.0)] = 0.0223606797749979
+    collision: Literal["endpoint", "segment"] = "endpoint"
+
+    @model_validator(mode="after")
+    def _check_geometry(self) -> ContinuousEnv:
+        _check_rect(self.box, "box")
+        bx0, by0, bx1, by1 = self.box
+        for i, ob in enumerate(self.obstacles):
+            _check_rect(ob, f"obstacles[{i}]")
+            if ob[2] < bx0 or ob[0] > bx1 or ob[3] < by0 or ob[1] > by1:
+                raise ValueError(f"obstacles[{i}] {list(ob)} lies outside the box {list(self.box)}")
+        if not self.goals:
+            raise ValueError("goals: at least one goal rectangle is required")
+        for i, g in enumerate(self.goals):
+            _check_rect(g, f"goals[{i}]")
+            # The box is open: a goal is reachable only if it meets the box interior.
+            if not (g[0] < bx1 and g[2] > bx0 and g[1] < by1 and g[3] > by0):
+                raise ValueError(f"goals[{i}] {list(g)} lies outside the box {list(self.box)}: unreachable")
+        x, y = self.start
+        if not (bx0 < x < bx1 and by0 < y < by1):
+            raise ValueError(f"start {list(self.start)} is not inside the open box {list(self.box)}")
+        for i, ob in enumerate(self.obstacles):
+            if ob[0] <= x <= ob[2] and ob[1] <= y <= ob[3]:
+                raise ValueError(f"start {list(self.start)} is inside obstacles[{i}] {list(ob)}")
+        for i, g in enumerate(self.goals):
+            if g[0] <= x <= g[2] and g[1] <= y <= g[3]:
+                raise ValueError(f"start {list(self.start)} is inside goals[{i}]")
+        return self
+
+
+class Features(_Model):
+    """Linear features for the continuous world: tile coding or polynomial [1, x1, x2, x1*x2]."""
+
+    type: Literal["tile", "poly"] = "tile"
+    low: tuple[float, float] = (0.0, 0.0)
+    high: tuple[float, float] = (0.7, 0.7)
+    width: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (0.1, 0.1)
+    tilings: PositiveInt = 1
+
+    @model_validator(mode="after")
+    def _check_range(self) -> Features:
+        if not (self.low[0] < self.high[0] and self.low[1] < self.high[1]):
+            raise ValueError(f"low {list(self.low)} must be below high {list(self.high)}")
+        return self
+
+
+class Rewards(_Model):
+    """-lambda every step, +R^G on reaching a goal, -eta on entering an unsafe state (eq. 10)."""
+
+    step_cost: Annotated[float, Field(ge=0.0)] = 1.0
+    goal_reward: float = 5.0
+    eta: list[Annotated[float, Field(ge=0.0)]]
+
+    @field_validator("eta", mode="before")
+    @classmethod
+    def _scalar_to_list(cls, v: Any) -> Any:
+        return [v] if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+
+    @field_validator("eta")
+    @classmethod
+    def _non_empty(cls, v: list[float]) -> list[float]:
+        if not v:
+            raise ValueError("give at least one eta")
+        if len(set(v)) != len(v):
+            raise ValueError("eta values must be distinct")
+        return v
+
+
+class Schedule(_Model):
+    """Step size / exploration schedule over episodes.
+
+    ``harmonic``: value 1 / (k + offset) in the k-th block (k = 1, 2, ...) of ``every`` episodes
+    (the paper: offset 0 for the grid, 1 for the continuous world). ``constant``: ``value``.
+    """
+
+    type: Literal["harmonic", "constant"] = "harmonic"
+    every: PositiveInt = 1000
+    offset: Annotated[float, Field(ge=0.0)] = 0.0
+    value: Annotated[float, Field(gt=0.0, le=1.0)] = 0.1
+
+
+class Train(_Model):
+    algorithm: Literal["q_learning", "sarsa"]
+    episodes: PositiveInt = 100_000
+    seeds: PositiveInt = 10
+    seed: Annotated[int, Field(ge=0)] = 0
+    gamma: Probability = 1.0
+    schedule: Schedule = Schedule()
+    max_steps: PositiveInt = 1000
+    log_every: PositiveInt = 100
+    max_weight: Annotated[float, Field(gt=0)] = 1e6
+
+
+class Risk(_Model):
+    """Risk estimation of each learned greedy policy (Algorithms 2 and 4, plus Monte Carlo).
+
+    ``timeout: fail`` counts an episode capped at ``max_steps`` as a failure (the paper's code);
+    ``timeout: exclude`` treats it as a truncation (bootstrap, no failure).
+    """
+
+    episodes: Annotated[int, Field(ge=0)] = 100_000
+    max_steps: PositiveInt = 100
+    timeout: Literal["fail", "exclude"] = "fail"
+    mc_episodes: Annotated[int, Field(ge=0)] = 100_000
+    log_every: PositiveInt = 100
+    schedule: Schedule | None = None  # default: the training schedule
+
+
+class Experiment(_Model):
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
+    env: Annotated[GridEnv | ContinuousEnv, Field(discriminator="type")]
+    features: Features | None = None
+    rewards: Rewards
+    train: Train
+    risk: Risk = Risk()
+
+    @model_validator(mode="after")
+    def _check_combination(self) -> Experiment:
+        if self.env.type == "grid":
+            if self.train.algorithm != "q_learning":
+                raise ValueError("train.algorithm: the grid world learns with q_learning")
+            if self.features is not None:
+                raise ValueError("features: only continuous worlds take features")
+        else:
+            if self.train.algorithm != "sarsa":
+                raise ValueError("train.algorithm: the continuous world learns with sarsa")
+        if self.train.log_every > self.train.episodes:
+            raise ValueError("train.log_every: must be <= train.episodes")
+        if self.risk.episodes and self.risk.log_every > self.risk.episodes:
+            raise ValueError("risk.log_every: must be <= risk.episodes")
+        return self
+
+    def resolved(self) -> Experiment:
+        """Defaults made explicit: the config that ``config.yaml`` records."""
+        update: dict[str, Any] = {}
+        if self.risk.schedule is None:
+            update["risk"] = self.risk.model_copy(update={"schedule": self.train.schedule})
+        if self.env.type == "continuous" and self.features is None:
+            update["features"] = Features()
+        return self.model_copy(update=update) if update else self
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json")
+
+
+# --------------------------------------------------------------------------------------------
+# Loading
+
+
+def _format_loc(loc: tuple[Any, ...]) -> str:
+    parts: list[str] = []
+    for i, p in enumerate(loc):
+        # Drop the discriminator tag pydantic inserts ("env.grid.layout" -> "env.layout").
+        if i == 1 and loc[0] == "env" and p in ("grid", "continuous"):
+            continue
+        if isinstance(p, int):
+            parts[-1:] = [f"{parts[-1]}[{p}]"] if parts else [f"[{p}]"]
+        else:
+            parts.append(str(p))
+    return ".".join(parts)
+
+
+def _format_errors(source: str, err: ValidationError) -> str:
+    msgs = []
+    for e in err.errors():
+        loc = _format_loc(tuple(e["loc"]))
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif e["type"] == "missing":
+            msg = "required key is missing"
+        msgs.append(f"{loc}: {msg}" if loc else msg)
+    return f"{source}: " + "; ".join(msgs)
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """``"risk.episodes=2000"`` -> (["risk", "episodes"], 2000); the value is YAML."""
+    key, sep, value = item.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"--set {item}: expected KEY=VALUE, e.g. risk.episodes=2000")
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"--set {item}: value is not valid YAML ({e.__class__.__name__})") from None
+    return key.strip().split("."), parsed
+
+
+def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    out = copy.deepcopy(raw)
+    for item in overrides:
+        path, value = parse_override(item)
+        node = out
+        for key in path[:-1]:
+            child = node.get(key)
+            if child is None:
+                child = node[key] = {}
+            elif not isinstance(child, dict):
+                raise ConfigError(f"--set {item}: {key} is not a mapping")
+            node = child
+        node[path[-1]] = value
+    return out
+
+
+def load_raw(path: Path) -> dict[str, Any]:
+    if not path.exists():
+        raise ConfigError(f"{path}: no such experiment file")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory, expected an experiment YAML file")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        where = getattr(e, "problem_mark", None)
+        pos = f" at line {where.line + 1}, column {where.column + 1}" if where else ""
+        problem = getattr(e, "problem", None) or e.__class__.__name__
+        raise ConfigError(f"{path}: malformed YAML{pos}: {problem}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: cannot read ({e})") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping of keys (name, env, rewards, train, risk)")
+    return raw
+
+
+def validate(raw: dict[str, Any], source: str) -> Experiment:
+    try:
+        return Experiment.model_validate(raw).resolved()
+    except ValidationError as err:
+        raise ConfigError(_format_errors(source, err)) from None
+
+
+def load_experiment(path: Path | str, overrides: list[str] | None = None) -> Experiment:
+    """Read, override (``--set``) and validate an experiment file."""
+    path = Path(path)
+    raw = apply_overrides(load_raw(path), overrides or [])
+    return validate(raw, str(path))
+
+
+def dump_yaml(exp: Experiment) -> str:
+    return yaml.safe_dump(exp.to_dict(), sort_keys=False, default_flow_style=None, width=100)

@@ -1,0 +1,1 @@
+"""Environments as model data (arrays) plus the Numba step functions that use them."""

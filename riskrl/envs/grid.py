@@ -1,0 +1,111 @@
+"""Grid world of Section II: the model as arrays, shared by the kernels and the exact solver.
+
+States are cells indexed ``row * n_cols + col``. Actions are N, W, S, E (indices 0..3). The
+intended move succeeds with probability ``success_prob``; otherwise the agent slips to one of the
+two diagonal neighbours beside the intended direction, each with ``(1 - success_prob) / 2``
+(eq. 3: N -> NW or NE). A move off the map edge is clamped to the map. Unsafe (``#``) and goal
+(``G``) cells are terminal.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from riskrl._numba import jit
+from riskrl.config import GridEnv
+
+ACTIONS = ("N", "W", "S", "E")
+N_ACTIONS = 4
+# Cell kinds.
+SAFE = 0
+UNSAFE = 1
+GOAL = 2
+
+_MOVES = {"N": (-1, 0), "W": (0, -1), "S": (1, 0), "E": (0, 1)}
+# The two diagonal neighbours beside each intended direction.
+_SLIPS = {
+    "N": ((-1, -1), (-1, 1)),
+    "W": ((-1, -1), (1, -1)),
+    "S": ((1, -1), (1, 1)),
+    "E": ((-1, 1), (1, 1)),
+}
+
+
+class GridModel(NamedTuple):
+    """Model data of a grid world.
+
+    next_state: (S, A, K) int64, the K possible successors of (s, a).
+    cdf:        (S, A, K) float64, cumulative probabilities of those successors (last = 1).
+    prob:       (S, A, K) float64, their probabilities.
+    kind:       (S,) int64, SAFE / UNSAFE / GOAL.
+    start:      int, the start state I.
+    """
+
+    next_state: np.ndarray
+    cdf: np.ndarray
+    prob: np.ndarray
+    kind: np.ndarray
+    start: int
+
+
+class GridShape(NamedTuple):
+    n_rows: int
+    n_cols: int
+
+
+def build_grid(env: GridEnv) -> tuple[GridModel, GridShape]:
+    """Model arrays of a validated grid config."""
+    rows = env.rows
+    n_rows, n_cols = len(rows), len(rows[0])
+    n_states = n_rows * n_cols
+    kind = np.zeros(n_states, dtype=np.int64)
+    start = -1
+    for r, row in enumerate(rows):
+        for c, ch in enumerate(row):
+            s = r * n_cols + c
+            kind[s] = {"#": UNSAFE, "G": GOAL}.get(ch, SAFE)
+            if ch == "S":
+                start = s
+    if env.start is not None:
+        start = env.start[0] * n_cols + env.start[1]
+
+    p = env.success_prob
+    probs = np.array([p, (1.0 - p) / 2.0, (1.0 - p) / 2.0])
+    next_state = np.empty((n_states, N_ACTIONS, 3), dtype=np.int64)
+    for r in range(n_rows):
+        for c in range(n_cols):
+            s = r * n_cols + c
+            for a, name in enumerate(ACTIONS):
+                for k, (dr, dc) in enumerate((_MOVES[name], *_SLIPS[name])):
+                    r2 = min(max(r + dr, 0), n_rows - 1)
+                    c2 = min(max(c + dc, 0), n_cols - 1)
+                    next_state[s, a, k] = r2 * n_cols + c2
+    prob = np.broadcast_to(probs, next_state.shape).copy()
+    cdf = np.cumsum(prob, axis=2)
+    cdf[:, :, -1] = 1.0  # guard against rounding: the last outcome catches every u < 1
+    return GridModel(next_state, cdf, prob, kind, int(start)), GridShape(n_rows, n_cols)
+
+
+def transition_matrix(model: GridModel) -> np.ndarray:
+    """Dense P[s, a, s'] (terminal rows included as given by the layout's moves)."""
+    n_states, n_actions, n_out = model.next_state.shape
+    P = np.zeros((n_states, n_actions, n_states))
+    for k in range(n_out):
+        np.add.at(
+            P,
+            (np.arange(n_states)[:, None], np.arange(n_actions)[None, :], model.next_state[:, :, k]),
+            model.prob[:, :, k],
+        )
+    return P
+
+
+@jit
+def grid_step(next_state, cdf, s, a, u):
+    """Successor of (s, a) for a uniform draw ``u`` in [0, 1)."""
+    k = 0
+    last = next_state.shape[2] - 1
+    while k < last and u >= cdf[s, a, k]:
+        k += 1
+    return next_state[s, a, k]

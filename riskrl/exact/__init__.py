@@ -1,0 +1,1 @@
+"""Exact answers where the model is known: value iteration, exact P_fail, constrained optimum."""

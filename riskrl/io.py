@@ -1,0 +1,310 @@
+"""Run directories: staged creation, CSV logs, config, manifest, and reading them back.
+
+A run directory is built in a hidden sibling ``.NAME.partial-PID`` and renamed into place only
+when complete, so an interrupted or failed run never leaves a directory that looks finished,
+and an existing run is replaced only with ``force``. Files added to an existing run
+(``estimate-risk``) are written to temporary names and swapped in together.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import platform
+import shutil
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+import pandas as pd
+import yaml
+
+import riskrl
+from riskrl.config import ConfigError, Experiment, dump_yaml, validate
+from riskrl.envs.grid import ACTIONS, SAFE, build_grid
+from riskrl.rng import seed_fingerprint
+from riskrl.runner import RiskResult, Runs, TrainResult, outcome_fractions
+
+
+class RunDirError(ValueError):
+    """Missing or incomplete run directory; ``str(err)`` is a one-line message."""
+
+
+CONFIG = "config.yaml"
+MANIFEST = "manifest.json"
+TRAIN_CSV = "train.csv"
+POLICY_CSV = "policy.csv"
+Q_NPZ = "q.npz"
+WEIGHTS_NPZ = "weights.npz"
+RISK_CSV = "risk.csv"
+RISK_SUMMARY_CSV = "risk_summary.csv"
+
+
+@contextlib.contextmanager
+def staged_dir(out: Path, force: bool) -> Iterator[Path]:
+    """Yield a temporary directory that becomes ``out`` when the block succeeds."""
+    out = Path(out)
+    if out.exists() and not force:
+        raise RunDirError(f"{out}: already exists; pass --force to replace it or --out DIR")
+    if out.exists() and not out.is_dir():
+        raise RunDirError(f"{out}: exists and is not a directory")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if out.exists():
+        trash = out.parent / f".{out.name}.old-{os.getpid()}"
+        out.rename(trash)
+        tmp.rename(out)
+        shutil.rmtree(trash, ignore_errors=True)
+    else:
+        tmp.rename(out)
+
+
+def _git_commit() -> str | None:
+    try:
+        res = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=Path(riskrl.__file__).parent, capture_output=True,
+            text=True, timeout=5,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return res.stdout.strip() or None if res.returncode == 0 else None
+
+
+def new_manifest(exp: Experiment) -> dict[str, Any]:
+    master = exp.train.seed
+    return {
+        "riskrl_version": riskrl.__version__,
+        "git_commit": _git_commit(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "threads": numba.get_num_threads(),
+        "master_seed": master,
+        "seeds": [
+            {"index": i, "spawn_key": [i], "fingerprint": seed_fingerprint(master, i)}
+            for i in range(exp.train.seeds)
+        ],
+        "phases": {},
+    }
+
+
+def phase_record(env_steps: int, kernel_seconds: float, wall_seconds: float) -> dict[str, Any]:
+    return {
+        "env_steps": int(env_steps),
+        "kernel_seconds": round(kernel_seconds, 4),
+        "wall_seconds": round(wall_seconds, 4),
+        "threads": numba.get_num_threads(),
+    }
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    path.write_text(json.dumps(obj, indent=2) + "\n")
+
+
+def train_frame(result: TrainResult, log_every: int, episodes: int) -> pd.DataFrame:
+    runs, log = result.runs, result.log
+    n_blocks = log.counts.shape[1]
+    episode = np.minimum((np.arange(n_blocks) + 1) * log_every, episodes)
+    n_ep = log.counts.sum(axis=2)
+    cols: dict[str, Any] = {
+        "eta": np.repeat(runs.eta, n_blocks),
+        "seed": np.repeat(runs.seed, n_blocks),
+        "episode": np.tile(episode, runs.n),
+    }
+    for name, frac in outcome_fractions(log).items():
+        cols[name] = frac.ravel()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cols["mean_steps"] = (log.steps / n_ep).ravel()
+        cols["mean_return"] = (log.ret / n_ep).ravel()
+    for a, name in enumerate(ACTIONS):
+        cols[f"q_start_{name}"] = log.q_start[:, :, a].ravel()
+    df = pd.DataFrame(cols)
+    # A diverged run stops early: its later blocks hold no episodes (NaN, never zeros).
+    empty = (n_ep == 0).ravel()
+    if empty.any():
+        df.loc[empty, [f"q_start_{name}" for name in ACTIONS]] = np.nan
+    df["diverged"] = np.repeat(result.diverged, n_blocks)
+    return df
+
+
+def policy_frame(exp: Experiment, result: TrainResult) -> pd.DataFrame:
+    model, shape = build_grid(exp.env)
+    safe = np.flatnonzero(model.kind == SAFE)
+    runs = result.runs
+    acts = np.asarray(ACTIONS)[result.policy[:, safe]]
+    return pd.DataFrame(
+        {
+            "eta": np.repeat(runs.eta, safe.size),
+            "seed": np.repeat(runs.seed, safe.size),
+            "row": np.tile(safe // shape.n_cols, runs.n),
+            "col": np.tile(safe % shape.n_cols, runs.n),
+            "action": acts.ravel(),
+        }
+    )
+
+
+def write_train(run: Path, exp: Experiment, result: TrainResult, wall_seconds: float) -> None:
+    """config.yaml, manifest.json, train.csv and the learned policies."""
+    (run / CONFIG).write_text(dump_yaml(exp))
+    manifest = new_manifest(exp)
+    manifest["phases"]["train"] = phase_record(result.env_steps, result.kernel_seconds, wall_seconds)
+    _write_json(run / MANIFEST, manifest)
+    train_frame(result, exp.train.log_every, exp.train.episodes).to_csv(run / TRAIN_CSV, index=False)
+    arrays = {"eta": result.runs.eta, "seed": result.runs.seed, "diverged": result.diverged}
+    if exp.env.type == "grid":
+        policy_frame(exp, result).to_csv(run / POLICY_CSV, index=False)
+        np.savez_compressed(run / Q_NPZ, q=result.params, **arrays)
+    else:
+        np.savez_compressed(run / WEIGHTS_NPZ, weights=result.params, **arrays)
+
+
+def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, pd.DataFrame]:
+    runs = res.runs
+    trace = None
+    if res.td_trace is not None:
+        n_blocks = res.td_trace.shape[1]
+        episode = np.minimum((np.arange(n_blocks) + 1) * exp.risk.log_every, exp.risk.episodes)
+        trace = pd.DataFrame(
+            {
+                "eta": np.repeat(runs.eta, n_blocks),
+                "seed": np.repeat(runs.seed, n_blocks),
+                "episode": np.tile(episode, runs.n),
+                "p_fail_td": res.td_trace.ravel(),
+            }
+        )
+    blank = np.full(runs.n, np.nan)
+    summary: dict[str, Any] = {
+        "eta": runs.eta,
+        "seed": runs.seed,
+        "start_action": np.asarray(ACTIONS)[res.start_action],
+        "p_fail_td": res.p_fail_td if res.p_fail_td is not None else blank,
+    }
+    mc_cols = ("p_fail_mc", "p_fail_mc_low", "p_fail_mc_high", "p_timeout_mc", "mc_episodes",
+               "travel_return_mc", "steps_mc")
+    mc = res.mc_table() if res.mc is not None else {}
+    for c in mc_cols:
+        summary[c] = mc.get(c, blank)
+    exact = res.exact or {}
+    for c in ("p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped"):
+        summary[c] = exact.get(c, blank)
+    df = pd.DataFrame(summary)
+    if "mc_episodes" in mc:
+        df["mc_episodes"] = df["mc_episodes"].astype("Int64")
+    return trace, df
+
+
+def write_risk(run: Path, exp: Experiment, res: RiskResult, wall_seconds: float) -> None:
+    """risk.csv, risk_summary.csv, and the risk phase of config.yaml / manifest.json, together."""
+    trace, summary = risk_frames(exp, res)
+    manifest = read_manifest(run)
+    manifest["phases"]["risk"] = phase_record(res.env_steps, res.kernel_seconds, wall_seconds)
+    manifest["phases"]["risk"]["methods"] = res.methods
+    staged: dict[str, Any] = {
+        RISK_SUMMARY_CSV: lambda p: summary.to_csv(p, index=False),
+        MANIFEST: lambda p: _write_json(p, manifest),
+        CONFIG: lambda p: p.write_text(dump_yaml(exp)),
+    }
+    if trace is not None:
+        staged[RISK_CSV] = lambda p: trace.to_csv(p, index=False)
+    tmp_paths = {}
+    try:
+        for name, write in staged.items():
+            tmp = run / f".{name}.tmp-{os.getpid()}"
+            write(tmp)
+            tmp_paths[name] = tmp
+    except BaseException:
+        for tmp in tmp_paths.values():
+            tmp.unlink(missing_ok=True)
+        raise
+    for name, tmp in tmp_paths.items():
+        os.replace(tmp, run / name)
+    if trace is None:
+        (run / RISK_CSV).unlink(missing_ok=True)
+
+
+# --------------------------------------------------------------------------------------------
+# Reading
+
+
+def check_run_dir(run: Path) -> Path:
+    run = Path(run)
+    if not run.exists():
+        raise RunDirError(f"{run}: no such run directory")
+    if not run.is_dir():
+        raise RunDirError(f"{run}: not a directory")
+    if not (run / CONFIG).exists():
+        raise RunDirError(f"{run}: not a run directory (no {CONFIG}); make one with `riskrl train`")
+    return run
+
+
+def read_config(run: Path, overrides: list[str] | None = None) -> Experiment:
+    from riskrl.config import apply_overrides
+
+    path = check_run_dir(run) / CONFIG
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError:
+        raise ConfigError(f"{path}: malformed YAML") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping")
+    return validate(apply_overrides(raw, overrides or []), str(path))
+
+
+def read_manifest(run: Path) -> dict[str, Any]:
+    path = Path(run) / MANIFEST
+    if not path.exists():
+        raise RunDirError(f"{run}: no {MANIFEST}; the run is incomplete, rerun `riskrl train`")
+    return json.loads(path.read_text())
+
+
+def read_runs(run: Path, exp: Experiment) -> Runs:
+    """The (eta, seed) pairs recorded in the run's policy file."""
+    etas = np.asarray(exp.rewards.eta, dtype=float)
+    with np.load(_policy_file(run, exp)) as z:
+        seeds = np.unique(z["seed"])
+    return Runs(etas, seeds)
+
+
+def _policy_file(run: Path, exp: Experiment) -> Path:
+    name = Q_NPZ if exp.env.type == "grid" else WEIGHTS_NPZ
+    path = Path(run) / name
+    if not path.exists():
+        raise RunDirError(f"{run}: no {name}; the run has no trained policies, run `riskrl train`")
+    return path
+
+
+def read_params(run: Path, exp: Experiment) -> np.ndarray:
+    """Q tables (R, S, A) or weights (R, A, F) in run order."""
+    with np.load(_policy_file(run, exp)) as z:
+        return z["q" if exp.env.type == "grid" else "weights"]
+
+
+def read_grid_policy(run: Path, exp: Experiment, runs: Runs) -> np.ndarray:
+    """Greedy actions (R, S) from ``policy.csv`` (terminal cells get action 0, never used)."""
+    path = Path(run) / POLICY_CSV
+    if not path.exists():
+        raise RunDirError(f"{run}: no {POLICY_CSV}; run `riskrl train` first")
+    model, shape = build_grid(exp.env)
+    df = pd.read_csv(path)
+    policy = np.zeros((runs.n, model.kind.size), dtype=np.int64)
+    index = {(e, s): r for r, (e, s) in enumerate(zip(runs.eta, runs.seed, strict=True))}
+    code = {a: i for i, a in enumerate(ACTIONS)}
+    rows = [index[(e, s)] for e, s in zip(df["eta"].astype(float), df["seed"], strict=True)]
+    policy[rows, df["row"] * shape.n_cols + df["col"]] = df["action"].map(code).to_numpy()
+    return policy
+
+
+def read_csv(run: Path, name: str) -> pd.DataFrame | None:
+    path = Path(run) / name
+    return pd.read_csv(path) if path.exists() else None

@@ -1,0 +1,36 @@
+"""Binomial confidence bounds for failure probabilities."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats as _st
+
+
+def wilson_interval(failures, n, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Two-sided Wilson score interval for a binomial proportion (arrays broadcast).
+
+    n = 0 gives (0, 1).
+    """
+    failures = np.asarray(failures, dtype=float)
+    n = np.asarray(n, dtype=float)
+    z = _st.norm.ppf(0.5 + confidence / 2.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = failures / n
+        denom = 1.0 + z * z / n
+        centre = (p + z * z / (2.0 * n)) / denom
+        half = z * np.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n)) / denom
+    low = np.where(n > 0, np.clip(centre - half, 0.0, 1.0), 0.0)
+    high = np.where(n > 0, np.clip(centre + half, 0.0, 1.0), 1.0)
+    return low, high
+
+
+def clopper_pearson_upper(failures, n, confidence: float = 0.95) -> np.ndarray:
+    """One-sided exact upper confidence bound on a binomial proportion.
+
+    P(true p > bound) <= 1 - confidence for every p. failures = n gives 1.
+    """
+    failures = np.asarray(failures, dtype=float)
+    n = np.asarray(n, dtype=float)
+    with np.errstate(invalid="ignore"):
+        ub = _st.beta.ppf(confidence, failures + 1.0, n - failures)
+    return np.where(failures >= n, 1.0, ub)

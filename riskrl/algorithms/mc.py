@@ -7,7 +7,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from riskrl._numba import jit_parallel
+from riskrl._numba import jit, jit_parallel
 from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
 from riskrl.envs.grid import GOAL as GOAL_CELL
 from riskrl.envs.grid import SAFE, GridModel, grid_step
@@ -83,3 +83,45 @@ def mc_grid(
     out = empty_counts(policy.shape[0])
     _mc_grid(model, policy, np.asarray(reward, float), int(episodes), int(max_steps), rng.copy(), out)
     return out
+
+
+@jit
+def _trajectories_grid(model, policy, max_steps, state, states, outcomes):
+    """Noisy episodes of one policy from I; one uniform per step, in the order of ``_mc_grid``.
+
+    policy: (S,) int64. state: (4,) uint64 SFC64, advanced in place.
+    states: (n, max_steps + 1) int64 filled with -1, written in place. outcomes: (n,) int64.
+    """
+    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
+    for i in range(states.shape[0]):
+        s = model.start
+        states[i, 0] = s
+        outcome = TIMEOUT
+        for t in range(max_steps):
+            s2 = grid_step(next_state, cdf, s, policy[s], uniform(state))
+            states[i, t + 1] = s2
+            kind = kinds[s2]
+            if kind != SAFE:
+                outcome = GOAL if kind == GOAL_CELL else FAIL
+                break
+            s = s2
+        outcomes[i] = outcome
+
+
+def trajectories_grid(
+    model: GridModel, policy: np.ndarray, n: int, max_steps: int, rng: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` noisy episodes of one greedy policy from I (for plotting).
+
+    policy: (S,) actions. rng: (4,) uint64 SFC64 state of the run's stream (not modified).
+    Returns states (n, max_steps + 1) int64, the visited cells padded with -1 after the episode
+    ends, and outcomes (n,) int64 GOAL / FAIL / TIMEOUT. With the PHASE_MC stream the episodes
+    are the first ``n`` episodes of ``mc_grid`` for that run.
+    """
+    policy = np.ascontiguousarray(policy, dtype=np.int64)
+    if policy.ndim != 1 or np.asarray(rng).shape != (4,):
+        raise ValueError("trajectories_grid takes one policy (S,) and one (4,) rng state")
+    states = np.full((int(n), int(max_steps) + 1), -1, dtype=np.int64)
+    outcomes = np.empty(int(n), dtype=np.int64)
+    _trajectories_grid(model, policy, int(max_steps), np.array(rng, dtype=np.uint64), states, outcomes)
+    return states, outcomes

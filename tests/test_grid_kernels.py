@@ -1,0 +1,118 @@
+"""Grid kernels against tests/naive.py on the same random draws, and their determinism."""
+
+import numba
+import numpy as np
+import pytest
+
+from riskrl import rng, runner
+from riskrl.algorithms.mc import mc_grid
+from riskrl.algorithms.q_learning import q_learning
+from riskrl.algorithms.schedules import schedule_values
+from riskrl.algorithms.td import td_grid
+from riskrl.config import Schedule
+from riskrl.envs.grid import build_grid
+from tests import naive
+
+MASTER = 11
+
+
+@pytest.fixture
+def model(paper_grid):
+    return build_grid(paper_grid.env)[0]
+
+
+def test_q_learning_matches_reference(model):
+    episodes, every, max_steps = 300, 50, 200
+    values = schedule_values(Schedule(type="harmonic", every=every), episodes)
+    etas = np.array([15.0, 50.0])
+    streams = runner.Runs(etas, np.array([0, 1])).streams(MASTER, rng.PHASE_TRAIN)
+    q, log = q_learning(model, np.array([1.0, 5.0, 1.0]), np.repeat(etas, 2), values, values,
+                        max_steps, every, streams)
+    for r, (eta, seed) in enumerate([(15.0, 0), (15.0, 1), (50.0, 0), (50.0, 1)]):
+        gen = naive.generator(MASTER, seed, rng.PHASE_TRAIN)
+        q_ref, episodes_ref = naive.q_learning(model, 1.0, 5.0, 1.0, eta, values, values, max_steps, gen)
+        np.testing.assert_array_equal(q[r], q_ref)
+        outcomes = np.array([e[0] for e in episodes_ref]).reshape(-1, every)
+        for o in range(3):
+            np.testing.assert_array_equal(log.counts[r, :, o], (outcomes == o).sum(axis=1))
+        np.testing.assert_array_equal(log.steps[r], np.array([e[1] for e in episodes_ref]).reshape(-1, every).sum(1))
+        np.testing.assert_allclose(log.ret[r], np.array([e[2] for e in episodes_ref]).reshape(-1, every).sum(1))
+    assert np.any(q[0] != q[2])  # eta matters
+
+
+@pytest.mark.parametrize("timeout_fail", [True, False])
+def test_td_matches_reference(model, timeout_fail):
+    # Random policies loop often, so the short cap is hit and both timeout modes are exercised.
+    policy = np.random.default_rng(0).integers(0, 4, size=(2, model.kind.size))
+    alpha = schedule_values(Schedule(type="harmonic", every=100), 500)
+    max_steps = 7
+    streams = rng.stream_states(MASTER, [0, 1], rng.PHASE_TD)
+    v, trace, steps = td_grid(model, policy, alpha, max_steps, timeout_fail, 100, streams)
+    for r in range(2):
+        gen = naive.generator(MASTER, r, rng.PHASE_TD)
+        v_ref, trace_ref = naive.td0(model, policy[r], alpha, max_steps, timeout_fail, gen)
+        np.testing.assert_array_equal(v[r], v_ref)
+        np.testing.assert_array_equal(trace[r], np.array(trace_ref)[99::100])
+    assert steps >= 1000  # at least one step per episode
+
+
+def test_mc_matches_reference(model):
+    policy = np.random.default_rng(1).integers(0, 4, size=(2, model.kind.size))
+    streams = rng.stream_states(MASTER, [0, 1], rng.PHASE_MC)
+    out = mc_grid(model, policy, np.array([1.0, 5.0]), 400, 9, streams)
+    for r in range(2):
+        counts, steps = naive.monte_carlo(model, policy[r], 400, 9, naive.generator(MASTER, r, rng.PHASE_MC))
+        np.testing.assert_array_equal(out.counts[r], counts)
+        assert out.steps[r] == steps
+    travel = -1.0 * out.steps + 5.0 * out.counts[:, 0]
+    np.testing.assert_allclose(out.travel[:, 0], travel)
+
+
+def _train_and_risk(exp, seeds=None):
+    res = runner.train(exp, seeds=seeds)
+    risk = runner.estimate_risk(exp, res.runs, res.policy, ["td", "mc"])
+    return res, risk
+
+
+def test_same_results_on_1_and_2_threads(paper_grid):
+    exp = paper_grid.model_copy(
+        update={"train": paper_grid.train.model_copy(update={"episodes": 3000, "seeds": 4}),
+                "risk": paper_grid.risk.model_copy(update={"episodes": 2000, "mc_episodes": 2000})}
+    )
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        a, ra = _train_and_risk(exp)
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        b, rb = _train_and_risk(exp)
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(a.params, b.params)
+    np.testing.assert_array_equal(a.log.counts, b.log.counts)
+    np.testing.assert_array_equal(ra.td_trace, rb.td_trace)
+    np.testing.assert_array_equal(ra.mc.counts, rb.mc.counts)
+
+
+def test_seed_alone_equals_seed_inside_a_larger_run(paper_grid):
+    exp = paper_grid.model_copy(
+        update={"train": paper_grid.train.model_copy(update={"episodes": 2000, "seeds": 10}),
+                "risk": paper_grid.risk.model_copy(update={"episodes": 1000, "mc_episodes": 1000})}
+    )
+    full, rfull = _train_and_risk(exp)
+    part, rpart = _train_and_risk(exp, seeds=np.arange(3))
+    n = len(exp.rewards.eta)
+    idx = np.concatenate([np.arange(3) + 10 * e for e in range(n)])
+    np.testing.assert_array_equal(full.params[idx], part.params)
+    np.testing.assert_array_equal(full.log.q_start[idx], part.log.q_start)
+    np.testing.assert_array_equal(rfull.td_trace[idx], rpart.td_trace)
+    np.testing.assert_array_equal(rfull.mc.counts[idx], rpart.mc.counts)
+
+
+def test_logs_are_written_inside_parallel_kernels(model):
+    """Guards the Numba NamedTuple-in-prange pitfall (docs/DEVELOPING.md): logs must not be 0."""
+    values = schedule_values(Schedule(type="constant", value=0.5), 100)
+    streams = rng.stream_states(0, range(4), 0)
+    q, log = q_learning(model, np.array([1.0, 5.0, 1.0]), np.full(4, 15.0), values, values, 100, 10, streams)
+    assert log.counts.sum() == 400
+    assert np.all(log.q_start[:, -1] == q[:, model.start])
+    assert np.any(log.q_start != 0)

@@ -103,7 +103,9 @@ def _parse_methods(method: str | None, applicable: tuple[str, ...]) -> list[str]
         if m not in ("td", "mc", "exact"):
             raise BadInput(f"--method {m}: unknown method; choose from td, mc, exact")
         if m not in applicable:
-            raise BadInput(f"--method {m}: does not apply to this world (applicable: {', '.join(applicable)})")
+            raise BadInput(
+                f"--method {m}: does not apply to this world (applicable: {', '.join(applicable)})"
+            )
     if not methods:
         raise BadInput("--method: give at least one of td, mc, exact")
     return methods

@@ -8,6 +8,7 @@ message on one line and exits with code 2.
 from __future__ import annotations
 
 import copy
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -64,17 +65,17 @@ class GridEnv(_Model):
         rows = self.rows
         n_s = "".join(rows).count("S")
         if self.start is None and n_s == 0:
-            raise ValueError("layout has no start S (or give env.start: [row, col])")
+            raise ValueError("layout: has no start S (or give env.start: [row, col])")
         if self.start is not None:
             if n_s:
-                raise ValueError("give the start either as S in the layout or as env.start, not both")
+                raise ValueError("start: give the start either as S in the layout or as env.start, not both")
             r, c = self.start
             if not (0 <= r < len(rows) and 0 <= c < len(rows[0])):
-                raise ValueError(f"start {list(self.start)} is outside the {len(rows)}x{len(rows[0])} map")
+                raise ValueError(f"start: {list(self.start)} is outside the {len(rows)}x{len(rows[0])} map")
             if rows[r][c] == "#":
-                raise ValueError(f"start {list(self.start)} is an unsafe cell")
+                raise ValueError(f"start: {list(self.start)} is an unsafe cell")
             if rows[r][c] == "G":
-                raise ValueError(f"start {list(self.start)} is a goal cell")
+                raise ValueError(f"start: {list(self.start)} is a goal cell")
         return self
 
     @property
@@ -88,7 +89,7 @@ Rect = tuple[float, float, float, float]
 def _check_rect(rect: Rect, what: str) -> None:
     x0, y0, x1, y1 = rect
     if not (x0 < x1 and y0 < y1):
-        raise ValueError(f"{what} {list(rect)} must have x_min < x_max and y_min < y_max")
+        raise ValueError(f"{what}: {list(rect)} must have x_min < x_max and y_min < y_max")
 
 
 class ContinuousEnv(_Model):
@@ -110,23 +111,23 @@ class ContinuousEnv(_Model):
         for i, ob in enumerate(self.obstacles):
             _check_rect(ob, f"obstacles[{i}]")
             if ob[2] < bx0 or ob[0] > bx1 or ob[3] < by0 or ob[1] > by1:
-                raise ValueError(f"obstacles[{i}] {list(ob)} lies outside the box {list(self.box)}")
+                raise ValueError(f"obstacles[{i}]: {list(ob)} lies outside the box {list(self.box)}")
         if not self.goals:
             raise ValueError("goals: at least one goal rectangle is required")
         for i, g in enumerate(self.goals):
             _check_rect(g, f"goals[{i}]")
             # The box is open: a goal is reachable only if it meets the box interior.
             if not (g[0] < bx1 and g[2] > bx0 and g[1] < by1 and g[3] > by0):
-                raise ValueError(f"goals[{i}] {list(g)} lies outside the box {list(self.box)}: unreachable")
+                raise ValueError(f"goals[{i}]: {list(g)} lies outside the box {list(self.box)}: unreachable")
         x, y = self.start
         if not (bx0 < x < bx1 and by0 < y < by1):
-            raise ValueError(f"start {list(self.start)} is not inside the open box {list(self.box)}")
+            raise ValueError(f"start: {list(self.start)} is not inside the open box {list(self.box)}")
         for i, ob in enumerate(self.obstacles):
             if ob[0] <= x <= ob[2] and ob[1] <= y <= ob[3]:
-                raise ValueError(f"start {list(self.start)} is inside obstacles[{i}] {list(ob)}")
+                raise ValueError(f"start: {list(self.start)} is inside obstacles[{i}] {list(ob)}")
         for i, g in enumerate(self.goals):
             if g[0] <= x <= g[2] and g[1] <= y <= g[3]:
-                raise ValueError(f"start {list(self.start)} is inside goals[{i}]")
+                raise ValueError(f"start: {list(self.start)} is inside goals[{i}]")
         return self
 
 
@@ -142,7 +143,7 @@ class Features(_Model):
     @model_validator(mode="after")
     def _check_range(self) -> Features:
         if not (self.low[0] < self.high[0] and self.low[1] < self.high[1]):
-            raise ValueError(f"low {list(self.low)} must be below high {list(self.high)}")
+            raise ValueError(f"low: {list(self.low)} must be below high {list(self.high)}")
         return self
 
 
@@ -267,6 +268,11 @@ def _format_errors(source: str, err: ValidationError) -> str:
     for e in err.errors():
         loc = _format_loc(tuple(e["loc"]))
         msg = e["msg"].removeprefix("Value error, ")
+        # Cross-field checks name their key as "key: message"; fold it into the path.
+        key, sep, rest = msg.partition(": ")
+        if sep and re.fullmatch(r"[A-Za-z_][\w.\[\]]*", key):
+            loc = f"{loc}.{key}" if loc and not key.startswith(loc + ".") else key
+            msg = rest
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
         elif e["type"] == "missing":

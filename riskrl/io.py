@@ -73,8 +73,11 @@ def staged_dir(out: Path, force: bool) -> Iterator[Path]:
 def _git_commit() -> str | None:
     try:
         res = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=Path(riskrl.__file__).parent, capture_output=True,
-            text=True, timeout=5,
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(riskrl.__file__).parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
         )
     except (OSError, subprocess.SubprocessError):
         return None
@@ -190,8 +193,15 @@ def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, 
         "start_action": np.asarray(ACTIONS)[res.start_action],
         "p_fail_td": res.p_fail_td if res.p_fail_td is not None else blank,
     }
-    mc_cols = ("p_fail_mc", "p_fail_mc_low", "p_fail_mc_high", "p_timeout_mc", "mc_episodes",
-               "travel_return_mc", "steps_mc")
+    mc_cols = (
+        "p_fail_mc",
+        "p_fail_mc_low",
+        "p_fail_mc_high",
+        "p_timeout_mc",
+        "mc_episodes",
+        "travel_return_mc",
+        "steps_mc",
+    )
     mc = res.mc_table() if res.mc is not None else {}
     for c in mc_cols:
         summary[c] = mc.get(c, blank)

@@ -118,12 +118,16 @@ def train(exp: Experiment, seeds: np.ndarray | None = None, progress: Progress =
     tr = exp.train
     values = schedule_values(tr.schedule, tr.episodes)
     reward = np.array([exp.rewards.step_cost, exp.rewards.goal_reward, tr.gamma])
-    progress(
-        f"train: q_learning, {len(runs.etas)} eta x {len(runs.seeds)} seeds x {tr.episodes:,} episodes"
-    )
+    progress(f"train: q_learning, {len(runs.etas)} eta x {len(runs.seeds)} seeds x {tr.episodes:,} episodes")
     t0 = time.perf_counter()
     q, log = q_learning(
-        model, reward, runs.eta, values, values, tr.max_steps, tr.log_every,
+        model,
+        reward,
+        runs.eta,
+        values,
+        values,
+        tr.max_steps,
+        tr.log_every,
         runs.streams(tr.seed, rngmod.PHASE_TRAIN),
     )
     seconds = time.perf_counter() - t0
@@ -151,7 +155,9 @@ def estimate_risk(
     policy: (R, S) actions for grids; (R, A, F) weights for continuous worlds.
     """
     if exp.env.type == "continuous":
-        return _estimate_risk_continuous(exp, runs, policy, methods or list(applicable_methods(exp)), progress)
+        return _estimate_risk_continuous(
+            exp, runs, policy, methods or list(applicable_methods(exp)), progress
+        )
     methods = methods or list(applicable_methods(exp))
     model, _ = grid_world(exp)
     rk = exp.risk
@@ -162,7 +168,12 @@ def estimate_risk(
         progress(f"risk: TD(0), {runs.n} policies x {rk.episodes:,} episodes")
         t0 = time.perf_counter()
         v, trace, steps = td_grid(
-            model, policy, alpha, rk.max_steps, rk.timeout == "fail", rk.log_every,
+            model,
+            policy,
+            alpha,
+            rk.max_steps,
+            rk.timeout == "fail",
+            rk.log_every,
             runs.streams(master, rngmod.PHASE_TD),
         )
         res.kernel_seconds += time.perf_counter() - t0
@@ -172,8 +183,12 @@ def estimate_risk(
         progress(f"risk: Monte Carlo, {runs.n} policies x {rk.mc_episodes:,} episodes")
         t0 = time.perf_counter()
         res.mc = mc_grid(
-            model, policy, np.array([exp.rewards.step_cost, exp.rewards.goal_reward]),
-            rk.mc_episodes, rk.max_steps, runs.streams(master, rngmod.PHASE_MC),
+            model,
+            policy,
+            np.array([exp.rewards.step_cost, exp.rewards.goal_reward]),
+            rk.mc_episodes,
+            rk.max_steps,
+            runs.streams(master, rngmod.PHASE_MC),
         )
         res.kernel_seconds += time.perf_counter() - t0
         res.env_steps += int(res.mc.steps.sum())

@@ -69,11 +69,11 @@ def test_a_policy_that_never_terminates():
 def test_paper_grid_digits(paper_grid):
     """../shared/reference/README.md: P_fail 0.46083 (eta 15) and 0.33660 (eta 50), and Q*(I, .)."""
     model, _ = build_grid(paper_grid.env)
-    I = model.start
+    start = model.start
     expected = {15.0: (0.46083, -9.6384, -10.7262, W), 50.0: (0.33660, -25.7675, -22.9556, E)}
     for eta, (p_fail, q_w, q_e, action) in expected.items():
         q, _ = value_iteration(model, 1.0, 5.0, eta)
         policy = q.argmax(axis=1)
-        assert policy[I] == action
-        assert round(q[I, W], 4) == q_w and round(q[I, E], 4) == q_e
-        assert round(evaluate_policy(model, policy).p_fail[I], 5) == p_fail
+        assert policy[start] == action
+        assert round(q[start, W], 4) == q_w and round(q[start, E], 4) == q_e
+        assert round(evaluate_policy(model, policy).p_fail[start], 5) == p_fail

@@ -26,8 +26,9 @@ def test_q_learning_matches_reference(model):
     values = schedule_values(Schedule(type="harmonic", every=every), episodes)
     etas = np.array([15.0, 50.0])
     streams = runner.Runs(etas, np.array([0, 1])).streams(MASTER, rng.PHASE_TRAIN)
-    q, log = q_learning(model, np.array([1.0, 5.0, 1.0]), np.repeat(etas, 2), values, values,
-                        max_steps, every, streams)
+    q, log = q_learning(
+        model, np.array([1.0, 5.0, 1.0]), np.repeat(etas, 2), values, values, max_steps, every, streams
+    )
     for r, (eta, seed) in enumerate([(15.0, 0), (15.0, 1), (50.0, 0), (50.0, 1)]):
         gen = naive.generator(MASTER, seed, rng.PHASE_TRAIN)
         q_ref, episodes_ref = naive.q_learning(model, 1.0, 5.0, 1.0, eta, values, values, max_steps, gen)
@@ -35,8 +36,12 @@ def test_q_learning_matches_reference(model):
         outcomes = np.array([e[0] for e in episodes_ref]).reshape(-1, every)
         for o in range(3):
             np.testing.assert_array_equal(log.counts[r, :, o], (outcomes == o).sum(axis=1))
-        np.testing.assert_array_equal(log.steps[r], np.array([e[1] for e in episodes_ref]).reshape(-1, every).sum(1))
-        np.testing.assert_allclose(log.ret[r], np.array([e[2] for e in episodes_ref]).reshape(-1, every).sum(1))
+        np.testing.assert_array_equal(
+            log.steps[r], np.array([e[1] for e in episodes_ref]).reshape(-1, every).sum(1)
+        )
+        np.testing.assert_allclose(
+            log.ret[r], np.array([e[2] for e in episodes_ref]).reshape(-1, every).sum(1)
+        )
     assert np.any(q[0] != q[2])  # eta matters
 
 
@@ -76,8 +81,10 @@ def _train_and_risk(exp, seeds=None):
 
 def test_same_results_on_1_and_2_threads(paper_grid):
     exp = paper_grid.model_copy(
-        update={"train": paper_grid.train.model_copy(update={"episodes": 3000, "seeds": 4}),
-                "risk": paper_grid.risk.model_copy(update={"episodes": 2000, "mc_episodes": 2000})}
+        update={
+            "train": paper_grid.train.model_copy(update={"episodes": 3000, "seeds": 4}),
+            "risk": paper_grid.risk.model_copy(update={"episodes": 2000, "mc_episodes": 2000}),
+        }
     )
     before = numba.get_num_threads()
     try:
@@ -95,8 +102,10 @@ def test_same_results_on_1_and_2_threads(paper_grid):
 
 def test_seed_alone_equals_seed_inside_a_larger_run(paper_grid):
     exp = paper_grid.model_copy(
-        update={"train": paper_grid.train.model_copy(update={"episodes": 2000, "seeds": 10}),
-                "risk": paper_grid.risk.model_copy(update={"episodes": 1000, "mc_episodes": 1000})}
+        update={
+            "train": paper_grid.train.model_copy(update={"episodes": 2000, "seeds": 10}),
+            "risk": paper_grid.risk.model_copy(update={"episodes": 1000, "mc_episodes": 1000}),
+        }
     )
     full, rfull = _train_and_risk(exp)
     part, rpart = _train_and_risk(exp, seeds=np.arange(3))

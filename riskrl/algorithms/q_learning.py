@@ -14,7 +14,8 @@ from riskrl.algorithms.common import (
     empty_log,
     epsilon_greedy,
 )
-from riskrl.envs.grid import SAFE, UNSAFE, GOAL as GOAL_CELL, GridModel, grid_step
+from riskrl.envs.grid import GOAL as GOAL_CELL
+from riskrl.envs.grid import SAFE, UNSAFE, GridModel, grid_step
 from riskrl.rng import uniform
 
 
@@ -101,8 +102,15 @@ def q_learning(
     log = empty_log(n_runs, len(epsilon), log_every, n_actions)
     schedule = np.ascontiguousarray(np.stack([epsilon, alpha]))
     _q_learning(
-        model, np.asarray(reward, float), np.asarray(eta, float), schedule,
-        int(max_steps), int(log_every), rng.copy(), q, log,
+        model,
+        np.asarray(reward, float),
+        np.asarray(eta, float),
+        schedule,
+        int(max_steps),
+        int(log_every),
+        rng.copy(),
+        q,
+        log,
     )
     return q, log
 

@@ -1,0 +1,194 @@
+"""The CLI on tiny configs: real commands, run-directory contents, and every bad-input case."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from riskrl import runner as runner_mod
+from riskrl.cli import app
+from tests.conftest import grid_raw
+
+cli = CliRunner()
+
+
+def invoke(*args):
+    return cli.invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture
+def exp_file(write_yaml):
+    return write_yaml(grid_raw())
+
+
+def test_help_and_version():
+    res = invoke("--help")
+    assert res.exit_code == 0
+    for cmd in ("train", "estimate-risk", "run"):
+        assert cmd in res.output
+    assert "Override a config key" in invoke("train", "--help").output
+    assert invoke("--version").output.strip().startswith("riskrl ")
+
+
+def test_train_then_estimate_risk(exp_file, tmp_path):
+    out = tmp_path / "run"
+    res = invoke("train", exp_file, "--out", out, "--set", "train.seeds=3")
+    assert res.exit_code == 0, res.output
+    for name in ("config.yaml", "manifest.json", "train.csv", "policy.csv", "q.npz"):
+        assert (out / name).exists(), name
+    config = yaml.safe_load((out / "config.yaml").read_text())
+    assert config["train"]["seeds"] == 3 and config["risk"]["schedule"]["type"] == "harmonic"
+    train = pd.read_csv(out / "train.csv")
+    assert list(train.columns[:12]) == [
+        "eta",
+        "seed",
+        "episode",
+        "goal_frac",
+        "fail_frac",
+        "timeout_frac",
+        "mean_steps",
+        "mean_return",
+        "q_start_N",
+        "q_start_W",
+        "q_start_S",
+        "q_start_E",
+    ]
+    assert len(train) == 3 * 200 // 20
+    np.testing.assert_allclose(train[["goal_frac", "fail_frac", "timeout_frac"]].sum(axis=1), 1.0)
+    policy = pd.read_csv(out / "policy.csv")
+    assert set(policy.columns) == {"eta", "seed", "row", "col", "action"}
+    assert len(policy) == 3 * 2  # two non-terminal cells in the corridor, three seeds
+
+    res = invoke("estimate-risk", out, "--set", "risk.mc_episodes=300")
+    assert res.exit_code == 0, res.output
+    summary = pd.read_csv(out / "risk_summary.csv")
+    assert (summary["mc_episodes"] == 300).all()
+    for col in (
+        "start_action",
+        "p_fail_td",
+        "p_fail_mc",
+        "p_fail_mc_low",
+        "p_fail_mc_high",
+        "p_timeout_mc",
+        "p_fail_exact",
+    ):
+        assert summary[col].notna().all(), col
+    assert (summary["p_fail_mc_low"] <= summary["p_fail_mc"]).all()
+    assert (summary["p_fail_mc"] <= summary["p_fail_mc_high"]).all()
+    risk = pd.read_csv(out / "risk.csv")
+    assert list(risk.columns) == ["eta", "seed", "episode", "p_fail_td"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert set(manifest["phases"]) == {"train", "risk"}
+    assert manifest["phases"]["train"]["env_steps"] == int((train["mean_steps"] * 20).round().sum())
+    assert len(manifest["seeds"]) == 3
+    assert yaml.safe_load((out / "config.yaml").read_text())["risk"]["mc_episodes"] == 300
+
+    # Only the methods asked for: td alone leaves the MC and exact columns blank.
+    assert invoke("estimate-risk", out, "--method", "td").exit_code == 0
+    summary = pd.read_csv(out / "risk_summary.csv")
+    assert summary["p_fail_td"].notna().all() and summary["p_fail_mc"].isna().all()
+
+
+def test_run_directory_is_never_overwritten_without_force(exp_file, tmp_path):
+    out = tmp_path / "run"
+    assert invoke("train", exp_file, "--out", out).exit_code == 0
+    stamp = (out / "train.csv").stat().st_mtime_ns
+    res = invoke("train", exp_file, "--out", out)
+    assert res.exit_code == 2 and "already exists" in res.output
+    assert (out / "train.csv").stat().st_mtime_ns == stamp
+    assert invoke("train", exp_file, "--out", out, "--force", "--set", "train.seeds=1").exit_code == 0
+    assert pd.read_csv(out / "train.csv")["seed"].nunique() == 1
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
+
+
+def test_interrupted_run_leaves_nothing(exp_file, tmp_path, monkeypatch):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner_mod, "train", interrupted)
+    res = invoke("train", exp_file, "--out", tmp_path / "run")
+    assert res.exit_code == 130
+    assert list(tmp_path.iterdir()) == [exp_file]
+
+
+BAD_CASES = {
+    "unknown key": ({"train.foo": 1}, "train.foo: unknown key"),
+    "wrong type": ({"train.episodes": "many"}, "train.episodes"),
+    "probability above 1": ({"env.success_prob": 1.5}, "env.success_prob"),
+    "probability below 0": ({"env.success_prob": -0.1}, "env.success_prob"),
+    "no start": ({"env.layout": "#..G#"}, "env.layout: has no start"),
+    "two starts": ({"env.layout": "#SSG#"}, "2 starts"),
+    "ragged layout": ({"env.layout": "#S.G#\n##"}, "ragged"),
+    "start on unsafe cell": (
+        {"env.layout": "#..G#", "env.start": [0, 0]},
+        "env.start: [0, 0] is an unsafe cell",
+    ),
+    "negative episodes": ({"train.episodes": -1}, "train.episodes"),
+    "negative eta": ({"rewards.eta": [-1.0]}, "rewards.eta[0]"),
+    "negative TD episodes": ({"risk.episodes": -3}, "risk.episodes"),
+    "unknown timeout": ({"risk.timeout": "maybe"}, "risk.timeout"),
+    "missing env": ({"env": None}, "env"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_CASES))
+def test_bad_config_is_one_line_exit_2_no_directory(case, write_yaml, tmp_path):
+    changes, expected = BAD_CASES[case]
+    raw = grid_raw()
+    for key, value in changes.items():
+        node = raw
+        *parents, last = key.split(".")
+        for p in parents:
+            node = node[p]
+        node[last] = value
+    path = write_yaml(raw)
+    res = invoke("train", path, "--out", tmp_path / "run")
+    assert res.exit_code == 2
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1, res.output
+    assert str(path) in lines[0] and expected in lines[0], lines[0]
+    assert not (tmp_path / "run").exists()
+
+
+def test_malformed_yaml_and_bad_paths(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nenv: [1,\n")
+    res = invoke("train", bad, "--out", tmp_path / "run")
+    assert res.exit_code == 2 and "malformed YAML" in res.output and str(bad) in res.output
+    res = invoke("train", tmp_path / "missing.yaml")
+    assert res.exit_code == 2 and "no such experiment file" in res.output
+    res = invoke("estimate-risk", tmp_path / "norun")
+    assert res.exit_code == 2 and "no such run directory" in res.output
+    (tmp_path / "empty").mkdir()
+    res = invoke("estimate-risk", tmp_path / "empty")
+    assert res.exit_code == 2 and "not a run directory" in res.output
+    assert not (tmp_path / "run").exists()
+
+
+def test_bad_overrides_and_methods(exp_file, tmp_path):
+    res = invoke("train", exp_file, "--set", "train.episodes")
+    assert res.exit_code == 2 and "KEY=VALUE" in res.output
+    out = tmp_path / "run"
+    assert invoke("train", exp_file, "--out", out).exit_code == 0
+    res = invoke("estimate-risk", out, "--method", "magic")
+    assert res.exit_code == 2 and "--method magic" in res.output
+    res = invoke("estimate-risk", out, "--set", "train.episodes=5")
+    assert res.exit_code == 2 and "risk.*" in res.output
+    res = invoke("estimate-risk", out, "--set", "risk.timeout=never")
+    assert res.exit_code == 2 and "risk.timeout" in res.output and "config.yaml" in res.output
+    assert not (out / "risk_summary.csv").exists()
+
+
+def test_console_script_prints_no_traceback(tmp_path):
+    res = subprocess.run(
+        [sys.executable, "-m", "riskrl.cli", "train", str(tmp_path / "nope.yaml")],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 2
+    assert "Traceback" not in res.stderr and res.stderr.count("\n") == 1

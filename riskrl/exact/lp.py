@@ -1,0 +1,217 @@
+"""The chance-constrained problem (Problem 1, eq. 7) solved exactly as a linear program.
+
+Over randomised stationary policies, Problem 1 of a finite absorbing MDP is the occupancy-measure
+linear program of constrained MDPs (Altman, *Constrained Markov Decision Processes*, ch. 3/8).
+The variables are the expected visit counts ``x(s, a) >= 0`` of every safe (non-terminal) state
+``s`` and action ``a`` from the start I; with ``P`` the transition kernel restricted to safe
+successors they satisfy the flow equations
+
+    sum_a x(s', a) - sum_{s, a} P(s' | s, a) x(s, a) = 1{s' = I}      for every safe s'.
+
+Then ``steps = sum x``, ``P_fail = sum x(s, a) P(unsafe | s, a)``, ``P_goal = sum x(s, a)
+P(goal | s, a)``, and the travel return (Problem 1's objective without eta) is
+``J = -lambda * steps + R^G * P_goal``. We solve
+
+    maximise J(x)  subject to  flow(x) = e_I,  P_fail(x) <= Delta,  x >= 0
+
+with SciPy's HiGHS (``linprog(method="highs")``). The paper writes the constraint strictly,
+``P_fail < Delta`` (eq. 5); its supremum equals the optimum with ``<=``, which is attained, so we
+solve and report the ``<=`` problem. The policy is ``pi(a | s) = x(s, a) / sum_a x(s, a)``; a basic
+optimum randomises in at most one state (one constraint besides the flow equations).
+``eta_dual`` is the constraint's Lagrange multiplier ``dJ*/dDelta >= 0``: by strong duality the
+optimum is also optimal for Problem 2 (eq. 8) at ``eta = eta_dual``, and when it randomises,
+``eta_dual`` is the breakpoint eta at which the two mixed deterministic policies tie.
+
+Policies that never terminate. A finite occupancy measure describes a policy that ends (at a
+goal or an unsafe state) with probability 1 from I; a policy that keeps probability mass in the
+safe set forever has infinite expected steps. With ``lambda > 0`` such a policy has travel return
+``-inf`` and is never optimal, so nothing is lost. With ``lambda = 0`` steps are free and the LP
+is restricted to policies that terminate surely: a policy that parks mass forever (``P_fail +
+P_goal < 1``) is not represented, and where parking would help meet the constraint the true
+supremum over all policies can be higher than the LP value. Also with ``lambda = 0`` the optimal
+occupancy measure is not unique (circulations cost nothing), so a second LP picks, among the
+optimal measures, the one with the fewest expected steps; its policy terminates surely.
+
+Infeasible Delta (below the smallest P_fail of any surely terminating policy): reported as
+``feasible = False`` with that smallest P_fail (a second LP minimising P_fail, then, among the
+safest measures, maximising J); ``policy`` is then the safest policy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel
+
+# x(s, a) below this fraction of the state's total visits is solver noise, not randomisation.
+_MIX_TOL = 1e-7
+
+
+class LPError(RuntimeError):
+    """The LP could not be solved (e.g. no policy terminates surely from the start)."""
+
+
+@dataclass
+class OccupancyLP:
+    """The pieces of the occupancy-measure LP of a finite model.
+
+    safe:   (T,) indices of the safe states (the LP's states), in order.
+    a_eq:   (T, T*A) sparse flow matrix; column ``t * A + a`` is (safe[t], a).
+    b_eq:   (T,) the start indicator.
+    p_fail: (T*A,) P(next state unsafe | s, a).
+    p_goal: (T*A,) P(next state goal | s, a).
+    """
+
+    n_states: int
+    n_actions: int
+    safe: np.ndarray
+    a_eq: sp.csr_matrix
+    b_eq: np.ndarray
+    p_fail: np.ndarray
+    p_goal: np.ndarray
+
+
+def occupancy_lp(model: GridModel) -> OccupancyLP:
+    """Flow equations and per-(s, a) failure / goal probabilities of a grid model."""
+    n_states, n_actions, n_out = model.next_state.shape
+    if model.kind[model.start] != SAFE:
+        raise LPError("the start state is terminal")
+    safe = np.flatnonzero(model.kind == SAFE)
+    index = np.full(n_states, -1)
+    index[safe] = np.arange(safe.size)
+    nxt = model.next_state[safe]  # (T, A, K)
+    prob = model.prob[safe]
+    kind_next = model.kind[nxt]
+    p_fail = np.sum(prob * (kind_next == UNSAFE), axis=2).ravel()
+    p_goal = np.sum(prob * (kind_next == GOAL), axis=2).ravel()
+    col = np.broadcast_to(np.arange(safe.size * n_actions).reshape(safe.size, n_actions, 1), nxt.shape)
+    keep = kind_next == SAFE
+    rows = np.concatenate([np.repeat(np.arange(safe.size), n_actions), index[nxt[keep]]])
+    cols = np.concatenate([np.arange(safe.size * n_actions), col[keep]])
+    vals = np.concatenate([np.ones(safe.size * n_actions), -prob[keep]])
+    a_eq = sp.csr_matrix((vals, (rows, cols)), shape=(safe.size, safe.size * n_actions))
+    b_eq = np.zeros(safe.size)
+    b_eq[index[model.start]] = 1.0
+    return OccupancyLP(n_states, n_actions, safe, a_eq, b_eq, p_fail, p_goal)
+
+
+@dataclass
+class ConstrainedSolution:
+    """Exact optimum of Problem 1 for one Delta.
+
+    policy: (S, A) action probabilities (rows of terminal and never-visited states: see
+    ``solve_constrained``). randomized_states: state indices where the policy mixes actions.
+    When infeasible, the values describe the safest surely-terminating policy and
+    ``min_p_fail`` is the smallest achievable P_fail (always filled in when computed).
+    """
+
+    delta: float
+    feasible: bool
+    travel_return: float
+    p_fail: float
+    p_goal: float
+    steps: float
+    eta_dual: float
+    policy: np.ndarray
+    randomized_states: np.ndarray
+    min_p_fail: float
+
+
+def _linprog(c, lp: OccupancyLP, a_ub=None, b_ub=None):
+    return linprog(c, A_ub=a_ub, b_ub=b_ub, A_eq=lp.a_eq, b_eq=lp.b_eq, bounds=(0, None), method="highs")
+
+
+def _check(res, what: str) -> None:
+    if res.status == 2:
+        raise LPError(f"{what}: infeasible (no policy reaches a goal or unsafe state surely from I)")
+    if res.status != 0:
+        raise LPError(f"{what}: HiGHS stopped with status {res.status}: {res.message}")
+
+
+def _policy(x: np.ndarray, lp: OccupancyLP, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(S, A) policy from visit counts and the states where it randomises."""
+    xs = np.clip(x, 0.0, None).reshape(lp.safe.size, lp.n_actions)
+    total = xs.sum(axis=1)
+    pi = np.zeros((lp.n_states, lp.n_actions))
+    pi[np.arange(lp.n_states), fallback] = 1.0
+    visited = total > 1e-12
+    frac = xs[visited] / total[visited, None]
+    frac[frac < _MIX_TOL] = 0.0
+    frac /= frac.sum(axis=1, keepdims=True)
+    pi[lp.safe[visited]] = frac
+    mixed = lp.safe[visited][np.sum(frac > 0.0, axis=1) > 1]
+    return pi, mixed
+
+
+def min_p_fail(lp: OccupancyLP, step_cost: float, goal_reward: float) -> tuple[float, np.ndarray]:
+    """Smallest P_fail of a surely terminating policy, and among those the best-return measure x."""
+    res = _linprog(lp.p_fail, lp)
+    _check(res, "minimising P_fail")
+    best = float(res.fun)
+    c = step_cost - goal_reward * lp.p_goal
+    tol = 1e-12 * max(1.0, abs(best))
+    res2 = _linprog(c, lp, lp.p_fail[None, :], np.array([best + tol]))
+    _check(res2, "best return at the smallest P_fail")
+    return best, res2.x
+
+
+def solve_constrained(
+    model: GridModel,
+    step_cost: float,
+    goal_reward: float,
+    delta: float,
+    fallback: np.ndarray | None = None,
+    lp: OccupancyLP | None = None,
+) -> ConstrainedSolution:
+    """Exact optimum of Problem 1 (max travel return s.t. P_fail <= delta) over randomised policies.
+
+    step_cost: lambda >= 0; goal_reward: R^G. fallback: (S,) actions given to states the optimal
+    policy never visits (they do not change any value from I); default: the greedy action of
+    value iteration at ``eta = eta_dual``. Terminal rows get their fallback action (never used).
+    Values are those of the LP optimum; ``exact.grid.evaluate_policy(model, sol.policy)``
+    reproduces them (tests check it).
+    """
+    from riskrl.exact.grid import value_iteration
+
+    lp = lp or occupancy_lp(model)
+    c = step_cost - goal_reward * lp.p_goal  # minimise -J
+    res = _linprog(c, lp, lp.p_fail[None, :], np.array([float(delta)]))
+    feasible = res.status == 0
+    if res.status not in (0, 2):
+        _check(res, f"Delta = {delta}")
+    if feasible:
+        x = res.x
+        eta_dual = max(0.0, -float(res.ineqlin.marginals[0]))
+        if step_cost == 0.0:
+            # Circulations are free at lambda = 0: among optimal measures take the fewest steps.
+            tol = 1e-12 * max(1.0, abs(res.fun))
+            a_ub = sp.vstack([sp.csr_matrix(lp.p_fail[None, :]), sp.csr_matrix(c[None, :])])
+            res2 = _linprog(np.ones_like(c), lp, a_ub, np.array([float(delta), res.fun + tol]))
+            _check(res2, f"fewest steps at Delta = {delta}")
+            x = res2.x
+        best_p = np.nan
+    else:
+        best_p, x = min_p_fail(lp, step_cost, goal_reward)
+        eta_dual = np.nan
+    if fallback is None:
+        q, _ = value_iteration(model, step_cost, goal_reward, 0.0 if np.isnan(eta_dual) else eta_dual)
+        fallback = np.argmax(q, axis=1)
+    pi, mixed = _policy(x, lp, np.asarray(fallback))
+    steps = float(np.sum(x))
+    p_goal = float(lp.p_goal @ x)
+    return ConstrainedSolution(
+        delta=float(delta),
+        feasible=bool(feasible),
+        travel_return=-step_cost * steps + goal_reward * p_goal,
+        p_fail=float(lp.p_fail @ x),
+        p_goal=p_goal,
+        steps=steps,
+        eta_dual=eta_dual,
+        policy=pi,
+        randomized_states=mixed,
+        min_p_fail=float(best_p),
+    )

@@ -66,3 +66,23 @@ def epsilon_greedy(values, epsilon, state):
     if uniform(state) < epsilon:
         return int(uniform(state) * values.shape[0])
     return argmax_first(values)
+
+
+@jit
+def argmax_row(table, row):
+    """``argmax_first(table[row])`` without making a view (hot loop of the grid kernels)."""
+    best = 0
+    best_value = table[row, 0]
+    for a in range(1, table.shape[1]):
+        if table[row, a] > best_value:
+            best = a
+            best_value = table[row, a]
+    return best
+
+
+@jit
+def epsilon_greedy_at(table, row, epsilon, state):
+    """``epsilon_greedy(table[row], ...)`` with the same draws, without making a view."""
+    if uniform(state) < epsilon:
+        return int(uniform(state) * table.shape[1])
+    return argmax_row(table, row)

@@ -12,10 +12,10 @@ from riskrl.algorithms.common import (
     TIMEOUT,
     EpisodeLog,
     empty_log,
-    epsilon_greedy,
+    epsilon_greedy_at,
 )
 from riskrl.envs.grid import GOAL as GOAL_CELL
-from riskrl.envs.grid import SAFE, UNSAFE, GridModel, grid_step
+from riskrl.envs.grid import SAFE, GridModel, grid_step
 from riskrl.rng import uniform
 
 
@@ -37,9 +37,11 @@ def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log)
     counts, steps_log, ret_log, q_start = log.counts, log.steps, log.ret, log.q_start
     start = model.start
     next_state, cdf, kinds = model.next_state, model.cdf, model.kind
+    n_actions = q.shape[2]
     for r in prange(q.shape[0]):
         qr = q[r]
         state = rng[r]
+        eta_r = eta[r]
         for ep in range(episodes):
             epsilon = schedule[0, ep]
             alpha = schedule[1, ep]
@@ -48,24 +50,24 @@ def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log)
             ret = 0.0
             outcome = TIMEOUT
             while t < max_steps:
-                a = epsilon_greedy(qr[s], epsilon, state)
-                s2 = grid_step(next_state, cdf, s, a, uniform(state))
+                a = epsilon_greedy_at(qr, s, epsilon, state)  # line 5
+                s2 = grid_step(next_state, cdf, s, a, uniform(state))  # line 6
                 t += 1
                 kind = kinds[s2]
-                if kind == GOAL_CELL:  # line 8
+                if kind == SAFE:  # line 16
+                    step_reward = -step_cost
+                    best = qr[s2, 0]
+                    for b in range(1, n_actions):
+                        best = max(best, qr[s2, b])
+                    target = step_reward + gamma * best
+                elif kind == GOAL_CELL:  # line 8
                     step_reward = -step_cost + goal_reward
                     target = step_reward
                     outcome = GOAL
-                elif kind == UNSAFE:  # line 12
-                    step_reward = -step_cost - eta[r]
+                else:  # line 12: entered an unsafe state
+                    step_reward = -step_cost - eta_r
                     target = step_reward
                     outcome = FAIL
-                else:  # line 16
-                    step_reward = -step_cost
-                    best = qr[s2, 0]
-                    for b in range(1, qr.shape[1]):
-                        best = max(best, qr[s2, b])
-                    target = step_reward + gamma * best
                 qr[s, a] += alpha * (target - qr[s, a])
                 ret += step_reward
                 if kind != SAFE:
@@ -76,7 +78,7 @@ def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log)
             steps_log[r, block] += t
             ret_log[r, block] += ret
             if ep == episodes - 1 or (ep + 1) % log_every == 0:
-                for b in range(qr.shape[1]):
+                for b in range(n_actions):
                     q_start[r, block, b] = qr[start, b]
 
 

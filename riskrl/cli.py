@@ -201,6 +201,130 @@ def run(
     do_estimate_risk(path, None, [])
 
 
+def do_solve(
+    experiment: Path,
+    deltas: list[float],
+    eta_max: float | None,
+    out: Path | None,
+    resolution: int | None,
+    overrides: list[str],
+    force: bool,
+) -> Path:
+    from riskrl import io
+    from riskrl.config import load_experiment
+    from riskrl.exact.solve import solve
+    from riskrl.report.exact_plots import write_solve_figures
+
+    exp = load_experiment(experiment, overrides)
+    for d in deltas:
+        if not 0.0 <= d <= 1.0:
+            raise BadInput(f"--delta {d}: must be a probability in [0, 1]")
+    if eta_max is not None and not eta_max > 0:
+        raise BadInput(f"--eta-max {eta_max}: must be > 0")
+    if resolution is not None and exp.env.type == "grid":
+        raise BadInput("--resolution: applies to continuous experiments only (grids are solved exactly)")
+    out = out or default_out(f"{exp.name}-solve")
+    with io.staged_dir(out, force) as tmp:
+        res = solve(exp, deltas, eta_max, resolution, progress=_say)
+        io.write_tables(tmp, exp, res.tables)
+        write_solve_figures(tmp, res.tables, exp.rewards.eta)
+    for line in res.summary():
+        _say(line)
+    _say(f"wrote {out}")
+    return out
+
+
+def _extra_deltas(ctx: typer.Context, delta: list[float] | None) -> list[float]:
+    """``--delta 0.34 0.4 0.46``: values after the first ``--delta`` arrive as extra arguments."""
+    extra = list(ctx.args)
+    if extra and not delta:
+        raise BadInput(f"unexpected argument {extra[0]!r}")
+    values = list(delta or [])
+    for item in extra:
+        try:
+            values.append(float(item))
+        except ValueError:
+            raise BadInput(f"--delta {item}: not a number") from None
+    return values
+
+
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+@handle_errors
+def solve(
+    ctx: typer.Context,
+    experiment: Annotated[Path, typer.Argument(help="Experiment YAML file.")],
+    delta: Annotated[
+        list[float] | None,
+        typer.Option(help="Risk threshold(s) of Problem 1: --delta 0.34 0.4 0.46 (exact LP optimum)."),
+    ] = None,
+    eta_max: Annotated[
+        float | None,
+        typer.Option(help="Trace eta -> optimal policy on [0, X] [default: max(100, 2 max eta)]."),
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Output directory [default: results/<name>-solve].")
+    ] = None,
+    resolution: Annotated[
+        int | None, typer.Option(help="Continuous worlds: DP cells per axis of the box.", min=4)
+    ] = None,
+    set_: SetOpt = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
+) -> None:
+    """Exact references: optimal policies, the eta -> P_fail step function, Problem 1's optimum.
+
+    Grids (exact): optimal.csv, optimal_policy.csv, breakpoints.csv and, with --delta,
+    constrained.csv / constrained_policy.csv (occupancy-measure LP), eta_step.png,
+    exact_frontier.png. Continuous worlds: value iteration on a fine grid with the Gaussian
+    kernel, its policy checked by Monte Carlo in the true dynamics.
+    """
+    do_solve(experiment, _extra_deltas(ctx, delta), eta_max, out, resolution, set_ or [], force)
+
+
+def do_frontier(experiment: Path, eta: str, out: Path | None, overrides: list[str], force: bool) -> Path:
+    from riskrl import io
+    from riskrl.config import load_experiment
+    from riskrl.frontier import FRONTIER_CSV, parse_etas, run_frontier
+    from riskrl.report.exact_plots import write_frontier_figure
+
+    try:
+        etas = parse_etas(eta)
+    except ValueError as e:
+        raise BadInput(str(e)) from None
+    exp = load_experiment(experiment, [*overrides, f"rewards.eta=[{', '.join(repr(e) for e in etas)}]"])
+    out = out or default_out(f"{exp.name}-frontier")
+    with io.staged_dir(out, force) as tmp:
+        res = run_frontier(exp, progress=_say)
+        tables = {FRONTIER_CSV: res.frame}
+        if res.reference is not None:
+            tables["breakpoints.csv"] = res.reference
+        io.write_tables(tmp, exp, tables)
+        write_frontier_figure(tmp, res.frame, res.reference)
+    _say(f"wrote {out}")
+    return out
+
+
+@app.command()
+@handle_errors
+def frontier(
+    experiment: Annotated[Path, typer.Argument(help="Experiment YAML file.")],
+    eta: Annotated[str, typer.Option(help="eta values: START:STOP:COUNT (0:200:41) or a list (5,10,20,50).")],
+    out: Annotated[
+        Path | None, typer.Option(help="Output directory [default: results/<name>-frontier].")
+    ] = None,
+    set_: SetOpt = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
+    threads: ThreadsOpt = None,
+) -> None:
+    """Train every eta (all seeds), Monte Carlo each greedy policy, plot travel return vs P_fail.
+
+    Writes frontier.csv (eta, seed, p_fail_mc, p_fail_mc_low, p_fail_mc_high, travel_return_mc,
+    steps_mc, ...), the exact (grid) or DP (continuous) reference as breakpoints.csv, and
+    frontier.png: the picture for choosing eta.
+    """
+    _set_threads(threads)
+    do_frontier(experiment, eta, out, set_ or [], force)
+
+
 def entry() -> None:  # console script
     app(prog_name="riskrl")
 

@@ -243,6 +243,13 @@ def write_risk(run: Path, exp: Experiment, res: RiskResult, wall_seconds: float)
         (run / RISK_CSV).unlink(missing_ok=True)
 
 
+def write_tables(run: Path, exp: Experiment, tables: dict[str, pd.DataFrame]) -> None:
+    """config.yaml and the given CSV tables (file name -> frame) into a (staged) directory."""
+    (Path(run) / CONFIG).write_text(dump_yaml(exp))
+    for name, frame in tables.items():
+        frame.to_csv(Path(run) / name, index=False)
+
+
 # --------------------------------------------------------------------------------------------
 # Reading
 

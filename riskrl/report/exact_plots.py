@@ -1,0 +1,170 @@
+"""Figures of the exact references (`riskrl solve`, `riskrl frontier`), from their tables.
+
+Every ``plot_*`` function takes the table(s) it draws and an optional matplotlib Axes, and
+returns the Axes. No LaTeX, no global rcParams; the Agg backend is used for files.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
+
+ETA_STEP_PNG = "eta_step.png"
+EXACT_FRONTIER_PNG = "exact_frontier.png"
+FRONTIER_PNG = "frontier.png"
+
+
+def _ax(ax: Axes | None) -> Axes:
+    return ax if ax is not None else plt.figure(figsize=(6, 4)).add_subplot()
+
+
+def _step(bp: pd.DataFrame, column: str, ax: Axes, etas, ylabel: str) -> Axes:
+    for lo, hi, y in zip(bp["eta_low"], bp["eta_high"], bp[column], strict=True):
+        ax.plot([lo, hi], [y, y], color="C0", lw=2)
+    for b in bp["eta_low"].iloc[1:]:
+        ax.axvline(b, color="0.6", ls=":", lw=1)
+    if etas is not None:
+        etas = np.asarray(etas, float)
+        etas = etas[etas <= bp["eta_high"].iloc[-1]]
+        k = np.searchsorted(bp["eta_low"].to_numpy(), etas, side="right") - 1
+        ax.plot(etas, bp[column].to_numpy()[k], "o", color="C3", label="config eta")
+        ax.legend(loc="best", fontsize=8)
+    ax.set_xlabel("eta (Lagrange multiplier)")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def plot_eta_pfail(bp: pd.DataFrame, ax: Axes | None = None, etas=None) -> Axes:
+    """Exact eta -> P_fail of the optimal policy (breakpoints.csv rows; dotted: breakpoints)."""
+    ax = _step(bp, "p_fail", _ax(ax), etas, "P_fail of the optimal policy (exact)")
+    ax.set_title("eta -> P_fail (exact step function)")
+    return ax
+
+
+def plot_eta_return(bp: pd.DataFrame, ax: Axes | None = None, etas=None) -> Axes:
+    """Exact eta -> travel return E[-lambda steps + R^G 1{goal}] of the optimal policy."""
+    ax = _step(bp, "travel_return", _ax(ax), etas, "travel return (exact)")
+    ax.set_title("eta -> travel return (exact step function)")
+    return ax
+
+
+def _hull(bp: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    order = np.argsort(bp["p_fail"].to_numpy())
+    return bp["p_fail"].to_numpy()[order], bp["travel_return"].to_numpy()[order]
+
+
+def plot_exact_frontier(
+    bp: pd.DataFrame, constrained: pd.DataFrame | None = None, ax: Axes | None = None, label: str = "exact"
+) -> Axes:
+    """Travel return vs P_fail: deterministic optimal policies (vertices) and their concave hull.
+
+    The hull is the exact optimum of Problem 1 over randomised policies (the LP traces it); the
+    LP optima of ``constrained`` (feasible rows) are drawn on it as stars.
+    """
+    ax = _ax(ax)
+    p, j = _hull(bp)
+    ax.plot(p, j, "-", color="k", lw=1.2, label=f"{label}: concave hull (randomised optimum)")
+    ax.plot(p, j, "s", color="k", ms=5, label=f"{label}: deterministic optimal policies")
+    for _, r in bp.iterrows():
+        ax.annotate(
+            f"eta {r.eta_low:.3g}-{r.eta_high:.3g}",
+            (r.p_fail, r.travel_return),
+            textcoords="offset points",
+            xytext=(4, -10),
+            fontsize=7,
+            color="0.3",
+        )
+    if constrained is not None and constrained["feasible"].any():
+        ok = constrained[constrained["feasible"].astype(bool)]
+        ax.plot(ok["p_fail"], ok["travel_return"], "*", color="C1", ms=11, label="LP optimum at Delta")
+    ax.set_xlabel("P_fail")
+    ax.set_ylabel("travel return E[-lambda steps + R^G 1{goal}]")
+    ax.set_title("Exact frontier of Problem 1")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=7)
+    return ax
+
+
+def plot_frontier(frontier: pd.DataFrame, bp: pd.DataFrame | None = None, ax: Axes | None = None) -> Axes:
+    """Learned policies: one dot per (eta, seed), per-eta mean +/- 1 sd crosses, exact hull.
+
+    frontier: frontier.csv rows (eta, seed, p_fail_mc, travel_return_mc, ...).
+    bp: breakpoints.csv of the exact (grid) or DP (continuous) reference, drawn as the hull.
+    """
+    ax = _ax(ax)
+    etas = np.sort(frontier["eta"].unique())
+    n_seeds = frontier.groupby("eta")["seed"].nunique().max()
+    cmap = plt.get_cmap("viridis")
+    colours = {e: cmap(i / max(1, len(etas) - 1)) for i, e in enumerate(etas)}
+    ax.scatter(
+        frontier["p_fail_mc"],
+        frontier["travel_return_mc"],
+        c=[colours[e] for e in frontier["eta"]],
+        s=22,
+        alpha=0.6,
+        lw=0,
+        zorder=3,
+    )
+    g = frontier.groupby("eta")
+    mean, sd = g[["p_fail_mc", "travel_return_mc"]].mean(), g[["p_fail_mc", "travel_return_mc"]].std(ddof=1)
+    sd = sd.fillna(0.0)
+    for e in etas:
+        ax.errorbar(
+            mean.loc[e, "p_fail_mc"],
+            mean.loc[e, "travel_return_mc"],
+            xerr=sd.loc[e, "p_fail_mc"],
+            yerr=sd.loc[e, "travel_return_mc"],
+            color=colours[e],
+            lw=1.2,
+            capsize=2,
+            zorder=4,
+        )
+    if bp is not None:
+        p, j = _hull(bp)
+        label = "exact optimum (hull of optimal policies)"
+        ax.plot(p, j, "-s", color="0.55", lw=1, ms=4, zorder=1, label=label)
+        ax.legend(loc="lower right", fontsize=7)
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(etas.min(), etas.max()))
+    ax.figure.colorbar(sm, ax=ax, label="eta")
+    ax.set_xlabel("P_fail (Monte Carlo)")
+    ax.set_ylabel("travel return (Monte Carlo)")
+    ax.set_title(f"Learned greedy policies: {n_seeds} seeds per eta, crosses = mean +/- 1 sd", fontsize=9)
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def _save(fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_solve_figures(out: Path, tables: dict[str, pd.DataFrame], etas=None) -> list[Path]:
+    """eta_step.png and exact_frontier.png from the tables of ``riskrl solve``."""
+    bp = tables["breakpoints.csv"]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    plot_eta_pfail(bp, a1, etas)
+    plot_eta_return(bp, a2, etas)
+    paths = [Path(out) / ETA_STEP_PNG, Path(out) / EXACT_FRONTIER_PNG]
+    _save(fig, paths[0])
+    fig, ax = plt.subplots(figsize=(7, 5))
+    plot_exact_frontier(bp, tables.get("constrained.csv"), ax)
+    _save(fig, paths[1])
+    return paths
+
+
+def write_frontier_figure(out: Path, frontier: pd.DataFrame, bp: pd.DataFrame | None) -> Path:
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    plot_frontier(frontier, bp, ax)
+    path = Path(out) / FRONTIER_PNG
+    _save(fig, path)
+    return path

@@ -31,6 +31,22 @@ class EpisodeLog(NamedTuple):
     q_start: np.ndarray
 
 
+def interleaved(group: np.ndarray) -> np.ndarray:
+    """A run order that deals each group (e.g. each eta) out evenly over the threads.
+
+    ``prange`` hands each thread a contiguous chunk of runs, and runs of different etas differ in
+    cost (the eta = 50 route is longer), so the natural eta-major order leaves one thread idle.
+    Returns ``order`` such that ``group[order]`` cycles through the groups; results never depend
+    on the order, only the speed does.
+    """
+    group = np.asarray(group)
+    _, codes = np.unique(group, return_inverse=True)
+    rank = np.zeros(len(group), dtype=np.int64)
+    for c in np.unique(codes):
+        rank[codes == c] = np.arange((codes == c).sum())
+    return np.lexsort((codes, rank))
+
+
 def n_blocks(episodes: int, log_every: int) -> int:
     return -(-episodes // log_every)
 

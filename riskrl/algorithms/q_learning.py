@@ -13,6 +13,7 @@ from riskrl.algorithms.common import (
     EpisodeLog,
     empty_log,
     epsilon_greedy_at,
+    interleaved,
 )
 from riskrl.envs.grid import GOAL as GOAL_CELL
 from riskrl.envs.grid import SAFE, GridModel, grid_step
@@ -94,7 +95,8 @@ def q_learning(
 ) -> tuple[np.ndarray, EpisodeLog]:
     """Train ``len(eta)`` runs; returns Q of shape (R, S, A) and the EpisodeLog.
 
-    ``rng`` (R, 4) is copied, not advanced.
+    ``rng`` (R, 4) is copied, not advanced. Runs are dealt out over threads by
+    ``interleaved(eta)``; the results do not depend on it.
     """
     n_runs = len(eta)
     if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
@@ -103,17 +105,14 @@ def q_learning(
     q = np.zeros((n_runs, n_states, n_actions))
     log = empty_log(n_runs, len(epsilon), log_every, n_actions)
     schedule = np.ascontiguousarray(np.stack([epsilon, alpha]))
+    eta = np.asarray(eta, float)
+    order = interleaved(eta)
     _q_learning(
-        model,
-        np.asarray(reward, float),
-        np.asarray(eta, float),
-        schedule,
-        int(max_steps),
-        int(log_every),
-        rng.copy(),
-        q,
-        log,
-    )
+        model, np.asarray(reward, float), eta[order], schedule, int(max_steps), int(log_every),
+        rng[order], q, log,
+    )  # fmt: skip
+    inverse = np.argsort(order)
+    q, log = q[inverse], EpisodeLog(*(a[inverse] for a in log))
     return q, log
 
 

@@ -1,0 +1,1 @@
+"""`make bench`: throughput of the kernels against the plain-Python references, in one run."""

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from statistics import NormalDist
+
 import numpy as np
-from scipy import stats as _st
 
 
 def wilson_interval(failures, n, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
@@ -13,7 +14,7 @@ def wilson_interval(failures, n, confidence: float = 0.95) -> tuple[np.ndarray, 
     """
     failures = np.asarray(failures, dtype=float)
     n = np.asarray(n, dtype=float)
-    z = _st.norm.ppf(0.5 + confidence / 2.0)
+    z = NormalDist().inv_cdf(0.5 + confidence / 2.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         p = failures / n
         denom = 1.0 + z * z / n
@@ -29,8 +30,10 @@ def clopper_pearson_upper(failures, n, confidence: float = 0.95) -> np.ndarray:
 
     P(true p > bound) <= 1 - confidence for every p. failures = n gives 1.
     """
+    from scipy.special import betaincinv  # imported here: scipy costs ~0.3 s at CLI start
+
     failures = np.asarray(failures, dtype=float)
     n = np.asarray(n, dtype=float)
     with np.errstate(invalid="ignore"):
-        ub = _st.beta.ppf(confidence, failures + 1.0, n - failures)
+        ub = betaincinv(failures + 1.0, np.maximum(n - failures, 1e-300), confidence)
     return np.where(failures >= n, 1.0, ub)

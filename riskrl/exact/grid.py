@@ -15,8 +15,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel
 
@@ -70,8 +68,10 @@ def policy_matrix(policy: np.ndarray, n_actions: int) -> np.ndarray:
     return pi
 
 
-def chain(model: GridModel, policy: np.ndarray) -> sp.csr_matrix:
+def chain(model: GridModel, policy: np.ndarray):
     """Sparse transition matrix P_pi[s, s'] of the policy (terminal rows zero: absorbing)."""
+    import scipy.sparse as sp  # imported here to keep CLI start-up fast
+
     n_states, n_actions, n_out = model.next_state.shape
     pi = policy_matrix(policy, n_actions)
     w = pi[:, :, None] * model.prob
@@ -96,6 +96,9 @@ class PolicyEval(NamedTuple):
 
 def evaluate_policy(model: GridModel, policy: np.ndarray) -> PolicyEval:
     """Exact P_fail, P_goal and expected steps from every state (untruncated episodes)."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
     P = chain(model, policy)
     safe = model.kind == SAFE
     # States from which some terminal state is reachable.

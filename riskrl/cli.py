@@ -325,6 +325,48 @@ def frontier(
     do_frontier(experiment, eta, out, set_ or [], force)
 
 
+def do_report(run_dirs: list[Path], out: Path | None, formats: str) -> list[Path]:
+    """Figures and summary tables of each run directory; one line per missing phase."""
+    from riskrl import io
+    from riskrl.report.build import build_report, parse_formats
+
+    try:
+        fmts = parse_formats(formats)
+    except ValueError as e:
+        raise BadInput(str(e)) from None
+    for run in run_dirs:
+        io.check_run_dir(run)
+    outs = []
+    for run in run_dirs:
+        dest = None if out is None else (out if len(run_dirs) == 1 else out / Path(run).resolve().name)
+        rep = build_report(run, dest, fmts)
+        for line in rep.missing_lines():
+            _say(line)
+        _say(f"wrote {len(rep.written)} files to {rep.out}")
+        outs.append(rep.out)
+    return outs
+
+
+@app.command()
+@handle_errors
+def report(
+    run_dirs: Annotated[list[Path], typer.Argument(help="Run directories written by `riskrl run`.")],
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Output directory [default: each RUN_DIR; several runs go to DIR/<run name>]."),
+    ] = None,
+    format_: Annotated[str, typer.Option("--format", help="Comma-separated: png, svg, pdf.")] = "png",
+) -> None:
+    """Draw every figure of the paper and the summary tables of each RUN_DIR.
+
+    Writes figures/*.png (world, q_convergence, policy, paths_noise_free, p_fail_td,
+    trajectories_noisy, training_outcomes, p_fail_methods), summary.md and summary.csv. A run
+    lacking a phase still gets every figure it can, and one line naming the command that makes
+    the rest.
+    """
+    do_report(run_dirs, out, format_)
+
+
 def entry() -> None:  # console script
     app(prog_name="riskrl")
 

@@ -1,0 +1,324 @@
+"""Report data: a run directory read once, and the quantities the figures and tables show.
+
+Everything here is computation (no plotting): seed bands of the logged curves, greedy-policy
+agreement across seeds, noise-free and noisy rollouts of the saved policies, exact references.
+Runs are flattened eta-major as everywhere in riskrl: run ``r = e * N + i``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from riskrl import io
+from riskrl import rng as rngmod
+from riskrl.algorithms.common import FAIL, GOAL, OUTCOMES, TIMEOUT
+from riskrl.config import Experiment
+from riskrl.envs.grid import ACTIONS, SAFE, build_grid
+from riskrl.runner import Runs
+
+ESTIMATE_RISK = "riskrl estimate-risk {run}"
+N_TRAJECTORIES = 100
+
+
+@dataclass(frozen=True)
+class Missing:
+    """A file (or module) a figure needs and the command that makes it."""
+
+    what: str
+    command: str
+
+
+class MissingInput(Exception):
+    def __init__(self, missing: Missing):
+        super().__init__(missing.what)
+        self.missing = missing
+
+
+@dataclass
+class RunData:
+    """The files of one run directory (None where absent)."""
+
+    path: Path
+    exp: Experiment
+    runs: Runs | None = None
+    train: pd.DataFrame | None = None  # train.csv
+    risk: pd.DataFrame | None = None  # risk.csv (TD traces)
+    risk_summary: pd.DataFrame | None = None  # risk_summary.csv
+    policy: np.ndarray | None = None  # (R, S) greedy actions (grid)
+    params: np.ndarray | None = None  # (R, S, A) Q tables or (R, A, F) weights
+    diverged: np.ndarray | None = None  # (R,) bool
+    missing: list[Missing] = field(default_factory=list)
+
+    @property
+    def is_grid(self) -> bool:
+        return self.exp.env.type == "grid"
+
+    @property
+    def etas(self) -> np.ndarray:
+        return np.asarray(self.exp.rewards.eta, dtype=float)
+
+    @property
+    def n_seeds(self) -> int:
+        return len(self.runs.seeds) if self.runs is not None else self.exp.train.seeds
+
+    def need(self, name: str):
+        """The attribute ``name``, or raise MissingInput naming the file and command."""
+        value = getattr(self, name)
+        if value is None:
+            raise MissingInput(_MISSING[name](self))
+        return value
+
+    def rows(self, eta_index: int) -> slice:
+        """Runs of one eta (eta-major flattening)."""
+        n = self.n_seeds
+        return slice(eta_index * n, (eta_index + 1) * n)
+
+
+_MISSING = {
+    "train": lambda d: Missing(io.TRAIN_CSV, f"riskrl train EXPERIMENT --out {d.path} --force"),
+    "runs": lambda d: Missing(
+        io.Q_NPZ if d.is_grid else io.WEIGHTS_NPZ, f"riskrl train EXPERIMENT --out {d.path} --force"
+    ),
+    "params": lambda d: Missing(
+        io.Q_NPZ if d.is_grid else io.WEIGHTS_NPZ, f"riskrl train EXPERIMENT --out {d.path} --force"
+    ),
+    "policy": lambda d: Missing(io.POLICY_CSV, f"riskrl train EXPERIMENT --out {d.path} --force"),
+    "risk": lambda d: Missing(io.RISK_CSV, ESTIMATE_RISK.format(run=d.path)),
+    "risk_summary": lambda d: Missing(io.RISK_SUMMARY_CSV, ESTIMATE_RISK.format(run=d.path)),
+}
+
+
+def load_run(path: Path | str) -> RunData:
+    """Read a run directory; absent phases are recorded in ``missing``, never an error.
+
+    Raises io.RunDirError / ConfigError when ``path`` is not a run directory at all.
+    """
+    path = io.check_run_dir(Path(path))
+    exp = io.read_config(path)
+    data = RunData(path, exp)
+    data.train = io.read_csv(path, io.TRAIN_CSV)
+    try:
+        data.runs = io.read_runs(path, exp)
+        data.params = io.read_params(path, exp)
+        name = io.Q_NPZ if data.is_grid else io.WEIGHTS_NPZ
+        with np.load(path / name) as z:
+            data.diverged = np.asarray(z["diverged"], dtype=bool)
+    except io.RunDirError:
+        data.runs = data.params = None
+    if data.is_grid and data.runs is not None:
+        try:
+            data.policy = io.read_grid_policy(path, exp, data.runs)
+        except io.RunDirError:
+            data.policy = None
+    data.risk = io.read_csv(path, io.RISK_CSV)
+    data.risk_summary = io.read_csv(path, io.RISK_SUMMARY_CSV)
+    for name in ("train", "runs", "policy", "risk", "risk_summary"):
+        if name == "policy" and not data.is_grid:
+            continue
+        if getattr(data, name) is None:
+            m = _MISSING[name](data)
+            if m not in data.missing:
+                data.missing.append(m)
+    return data
+
+
+# --------------------------------------------------------------------------------------------
+# Curves over episodes
+
+
+def seed_band(df: pd.DataFrame, column: str) -> pd.DataFrame:
+    """Mean and sd over seeds of ``column`` at each (eta, episode).
+
+    df: long table with columns eta, seed, episode, ``column``. Returns columns eta, episode,
+    mean, sd (ddof=1; 0 for a single seed), n (seeds with a finite value).
+    """
+    g = df.groupby(["eta", "episode"])[column]
+    out = pd.DataFrame({"mean": g.mean(), "sd": g.std(ddof=1), "n": g.count()}).reset_index()
+    out["sd"] = out["sd"].fillna(0.0)
+    return out
+
+
+def final_values(train: pd.DataFrame, column: str) -> pd.DataFrame:
+    """Each (eta, seed)'s last finite value of ``column`` (diverged runs stop early)."""
+    finite = train[np.isfinite(train[column])]
+    return (
+        finite.sort_values("episode").groupby(["eta", "seed"], as_index=False).last()[["eta", "seed", column]]
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Grid geometry and policies
+
+
+@dataclass(frozen=True)
+class GridMap:
+    kind: np.ndarray  # (n_rows, n_cols) SAFE / UNSAFE / GOAL
+    start: tuple[int, int]  # (row, col)
+
+
+def grid_map(exp: Experiment) -> GridMap:
+    model, shape = build_grid(exp.env)
+    return GridMap(model.kind.reshape(shape), divmod(model.start, shape.n_cols))
+
+
+def policy_agreement(policy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Majority action per state over seeds and how many seeds choose it.
+
+    policy: (N, S) actions of one eta's seeds. Returns (S,) majority action (ties to the lowest
+    index) and (S,) count.
+    """
+    counts = np.stack([(policy == a).sum(axis=0) for a in range(len(ACTIONS))], axis=1)
+    majority = counts.argmax(axis=1)
+    return majority, counts[np.arange(counts.shape[0]), majority]
+
+
+def noise_free_path_grid(exp: Experiment, policy: np.ndarray) -> tuple[np.ndarray, int]:
+    """Cells visited from I when every move goes where intended (no slips).
+
+    policy: (S,) actions. Returns (T, 2) (row, col) and the outcome GOAL / FAIL, or TIMEOUT if
+    the path loops or reaches ``risk.max_steps``.
+    """
+    model, shape = build_grid(exp.env)
+    s = model.start
+    path = [s]
+    seen = {s}
+    outcome = TIMEOUT
+    for _ in range(exp.risk.max_steps):
+        s = int(model.next_state[s, policy[s], 0])  # successor 0 is the intended move
+        path.append(s)
+        if model.kind[s] != SAFE:
+            outcome = FAIL if model.kind[s] == 1 else GOAL
+            break
+        if s in seen:
+            break
+        seen.add(s)
+    cells = np.array(path)
+    return np.stack([cells // shape.n_cols, cells % shape.n_cols], axis=1), outcome
+
+
+@dataclass
+class NoiseFreePath:
+    cells: np.ndarray  # (T, 2) row, col (grid) or (T, 2) x, y (continuous)
+    outcome: int
+    seeds: list[int]  # seed indices following it
+
+
+def distinct_paths(paths: list[tuple[np.ndarray, int]], seeds: np.ndarray) -> list[NoiseFreePath]:
+    """Group equal noise-free paths; most common first."""
+    groups: dict[bytes, NoiseFreePath] = {}
+    for (cells, outcome), seed in zip(paths, seeds, strict=True):
+        key = np.round(cells, 9).tobytes()
+        if key not in groups:
+            groups[key] = NoiseFreePath(cells, outcome, [])
+        groups[key].seeds.append(int(seed))
+    return sorted(groups.values(), key=lambda p: -len(p.seeds))
+
+
+def trajectory_split(n_total: int, n_seeds: int) -> np.ndarray:
+    """How many of ``n_total`` sampled trajectories each seed contributes (as equal as possible)."""
+    return np.array([n_total // n_seeds + (i < n_total % n_seeds) for i in range(n_seeds)])
+
+
+@dataclass
+class Trajectories:
+    """Noisy episodes of one eta's greedy policies, from every seed."""
+
+    points: list[np.ndarray]  # each (T_j, 2): (row, col) for grids, (x, y) for continuous
+    outcomes: np.ndarray  # (n,) GOAL / FAIL / TIMEOUT
+    seeds: np.ndarray  # (n,) seed index of each
+
+    def counts(self) -> dict[str, int]:
+        return {name: int((self.outcomes == k).sum()) for k, name in enumerate(OUTCOMES)}
+
+
+def sample_trajectories_grid(data: RunData, eta_index: int, n_total: int = N_TRAJECTORIES) -> Trajectories:
+    """``n_total`` noisy episodes of eta's greedy policies, split evenly over seeds.
+
+    Seed i draws from its PHASE_VALIDATE stream (independent of training, TD and MC).
+    """
+    from riskrl.algorithms.mc import trajectories_grid
+
+    exp, runs = data.exp, data.need("runs")
+    policy = data.need("policy")
+    model, shape = build_grid(exp.env)
+    streams = rngmod.stream_states(exp.train.seed, runs.seeds, rngmod.PHASE_VALIDATE)
+    pts, outs, seeds = [], [], []
+    rows = range(*data.rows(eta_index).indices(runs.n))
+    for i, (r, k) in enumerate(zip(rows, trajectory_split(n_total, len(runs.seeds)), strict=True)):
+        if k == 0:
+            continue
+        states, outcomes = trajectories_grid(model, policy[r], int(k), exp.risk.max_steps, streams[i])
+        for row in states:
+            cells = row[row >= 0]
+            pts.append(np.stack([cells // shape.n_cols, cells % shape.n_cols], axis=1))
+        outs.append(outcomes)
+        seeds.extend([int(runs.seeds[i])] * int(k))
+    return Trajectories(pts, np.concatenate(outs), np.array(seeds))
+
+
+# --------------------------------------------------------------------------------------------
+# Exact references (grids)
+
+
+@dataclass(frozen=True)
+class ExactGrid:
+    q_start: dict[str, float]  # Q*(I, a) per action name
+    p_fail_optimal: float  # exact P_fail of the optimal policy (untruncated)
+
+
+def exact_grid(exp: Experiment) -> dict[float, ExactGrid]:
+    """Q*(I, .) and the optimal policy's exact P_fail for each eta of a grid experiment."""
+    from riskrl.exact.grid import evaluate_policy, value_iteration
+
+    model, _ = build_grid(exp.env)
+    out = {}
+    for eta in exp.rewards.eta:
+        q, _ = value_iteration(model, exp.rewards.step_cost, exp.rewards.goal_reward, eta, exp.train.gamma)
+        pol = np.argmax(q, axis=1)
+        p_fail = float(evaluate_policy(model, pol).p_fail[model.start])
+        out[float(eta)] = ExactGrid({a: float(q[model.start, i]) for i, a in enumerate(ACTIONS)}, p_fail)
+    return out
+
+
+def start_actions(data: RunData) -> np.ndarray | None:
+    """(R,) greedy action name at I of each run (risk_summary, else the saved policy)."""
+    if data.risk_summary is not None and "start_action" in data.risk_summary:
+        rs = data.risk_summary
+        if data.runs is None:
+            return rs["start_action"].to_numpy(dtype=str)
+        key = {
+            (float(e), int(s)): a for e, s, a in zip(rs["eta"], rs["seed"], rs["start_action"], strict=True)
+        }
+        return np.array([key[(float(e), int(s))] for e, s in zip(data.runs.eta, data.runs.seed, strict=True)])
+    if data.is_grid and data.policy is not None:
+        model, _ = build_grid(data.exp.env)
+        return np.asarray(ACTIONS)[data.policy[:, model.start]]
+    return None
+
+
+__all__ = [
+    "FAIL",
+    "GOAL",
+    "TIMEOUT",
+    "ExactGrid",
+    "GridMap",
+    "Missing",
+    "MissingInput",
+    "RunData",
+    "Trajectories",
+    "distinct_paths",
+    "exact_grid",
+    "final_values",
+    "grid_map",
+    "load_run",
+    "noise_free_path_grid",
+    "policy_agreement",
+    "sample_trajectories_grid",
+    "seed_band",
+    "start_actions",
+    "trajectory_split",
+]

@@ -1,0 +1,182 @@
+"""Summary tables of a run directory: one row per eta (``summary.csv`` / ``summary.md``).
+
+Columns of ``summary_table`` (NaN where the run lacks the phase or the method does not apply):
+
+* ``eta``, ``seeds`` (seeds in the run), ``diverged`` (seeds whose training diverged; they are
+  left out of every mean and sd below), ``start_N`` .. ``start_E`` (seeds whose greedy action
+  at I is that action) and ``start_actions`` (the same as text, e.g. ``W 9, E 1``).
+* ``q_I_W_mean``, ``q_I_W_sd``, ``q_I_E_mean``, ``q_I_E_sd``: Q(I, W), Q(I, E) at the end of
+  training (last logged block), mean and sd (ddof=1) over seeds; ``q_I_W_exact``,
+  ``q_I_E_exact``: Q* by value iteration (grids).
+* ``p_fail_td_mean``, ``p_fail_td_sd``: final TD(0) estimate V(I).
+* ``p_fail_mc_mean``: mean over seeds of the Monte Carlo P_fail; ``p_fail_mc_pooled_low`` /
+  ``_high``: 95% Wilson interval of all seeds' rollouts pooled; ``p_timeout_mc_mean``.
+* ``p_fail_exact_mean``: mean over seeds of the exact P_fail (within the step cap) of each seed's
+  learned policy; ``p_fail_exact_optimal``: exact P_fail of the optimal policy (grids).
+* ``return_mc_mean``, ``steps_mc_mean``: travel return (-lambda * steps + R^G on reaching the
+  goal) and episode length of the greedy policy, Monte Carlo means over seeds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from riskrl.envs.grid import ACTIONS
+from riskrl.report.data import RunData, exact_grid, final_values, start_actions
+from riskrl.stats import wilson_interval
+
+CONFIDENCE = 0.95
+
+
+def _diverged_by_run(data: RunData) -> pd.DataFrame | None:
+    """(eta, seed, diverged) per run, from the policy file or train.csv."""
+    if data.runs is not None and data.diverged is not None:
+        return pd.DataFrame({"eta": data.runs.eta, "seed": data.runs.seed, "diverged": data.diverged})
+    if data.train is not None and "diverged" in data.train:
+        return data.train.groupby(["eta", "seed"], as_index=False)["diverged"].first()
+    return None
+
+
+def summary_table(data: RunData) -> pd.DataFrame:
+    """One row per eta; see the module docstring for the columns."""
+    div = _diverged_by_run(data)
+    ok = None if div is None else div[~div["diverged"].astype(bool)][["eta", "seed"]]
+    exact = exact_grid(data.exp) if data.is_grid else {}
+    starts = start_actions(data)
+    rows = []
+    for e, eta in enumerate(data.etas):
+        row: dict[str, object] = {"eta": eta, "seeds": data.n_seeds}
+        row["diverged"] = (
+            int(div.loc[div["eta"] == eta, "diverged"].astype(bool).sum()) if div is not None else 0
+        )
+        if starts is not None:
+            mine = starts[data.rows(e)] if data.runs is not None else starts
+            counts = {a: int((mine == a).sum()) for a in ACTIONS}
+            row.update({f"start_{a}": counts[a] for a in ACTIONS})
+            row["start_actions"] = ", ".join(
+                f"{a} {n}" for a, n in sorted(counts.items(), key=lambda kv: -kv[1]) if n
+            )
+        if data.train is not None:
+            for a in ("W", "E"):
+                col = f"q_start_{a}"
+                vals = _keep(final_values(data.train, col), ok)
+                vals = vals.loc[vals["eta"] == eta, col]
+                row[f"q_I_{a}_mean"] = vals.mean()
+                row[f"q_I_{a}_sd"] = vals.std(ddof=1)
+                row[f"q_I_{a}_exact"] = exact[eta].q_start[a] if eta in exact else math.nan
+        rs = data.risk_summary
+        if rs is not None:
+            mine = _keep(rs, ok)
+            mine = mine[mine["eta"] == eta]
+            row["p_fail_td_mean"] = mine["p_fail_td"].mean()
+            row["p_fail_td_sd"] = mine["p_fail_td"].std(ddof=1)
+            row["p_fail_mc_mean"] = mine["p_fail_mc"].mean()
+            mc = mine.dropna(subset=["p_fail_mc", "mc_episodes"])
+            if len(mc):
+                n = mc["mc_episodes"].astype(float)
+                fails = np.round(mc["p_fail_mc"] * n).sum()
+                low, high = wilson_interval(fails, n.sum(), CONFIDENCE)
+                row["p_fail_mc_pooled_low"], row["p_fail_mc_pooled_high"] = float(low), float(high)
+            else:
+                row["p_fail_mc_pooled_low"] = row["p_fail_mc_pooled_high"] = math.nan
+            row["p_timeout_mc_mean"] = mine["p_timeout_mc"].mean()
+            row["p_fail_exact_mean"] = mine["p_fail_exact"].mean() if "p_fail_exact" in mine else math.nan
+            row["return_mc_mean"] = mine["travel_return_mc"].mean()
+            row["steps_mc_mean"] = mine["steps_mc"].mean()
+        row["p_fail_exact_optimal"] = exact[eta].p_fail_optimal if eta in exact else math.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _keep(df: pd.DataFrame, ok: pd.DataFrame | None) -> pd.DataFrame:
+    """Rows of runs that did not diverge."""
+    if ok is None:
+        return df
+    return df.merge(ok, on=["eta", "seed"], how="inner")
+
+
+# --------------------------------------------------------------------------------------------
+# Markdown
+
+
+def _num(x: object, digits: int = 4) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "--"
+    return f"{x:.{digits}f}"
+
+
+def _pm(mean: object, sd: object, digits: int = 4) -> str:
+    if mean is None or not math.isfinite(float(mean)):
+        return "--"
+    if sd is None or not math.isfinite(float(sd)):
+        return _num(mean, digits)
+    return f"{float(mean):.{digits}f} ± {float(sd):.{digits}f}"
+
+
+def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
+    """``summary.md``: the table for a reader, with what each number is."""
+    exp = data.exp
+    lines = [
+        f"# {exp.name}: summary",
+        "",
+        f"Run directory `{data.path}`; {data.n_seeds} seeds x {exp.train.episodes:,} training episodes "
+        f"({exp.train.algorithm}); risk: {exp.risk.episodes:,} TD(0) episodes and "
+        f"{exp.risk.mc_episodes:,} Monte Carlo rollouts per policy, step cap {exp.risk.max_steps} "
+        f"(timeout: {exp.risk.timeout}).",
+        "",
+        "| eta | greedy action at I (seeds) | Q(I,W) end | Q(I,E) end | P_fail TD(0) | P_fail MC "
+        "[95% Wilson, pooled] | P_fail exact (learned / optimal) | return (MC) | steps (MC) | diverged |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for _, r in table.iterrows():
+
+        def col(name: str, r=r) -> object:
+            return r[name] if name in r.index else math.nan
+
+        q = []
+        for a in ("W", "E"):
+            text = _pm(col(f"q_I_{a}_mean"), col(f"q_I_{a}_sd"), 3)
+            if math.isfinite(float(col(f"q_I_{a}_exact"))):
+                text += f" (exact {col(f'q_I_{a}_exact'):.3f})"
+            q.append(text)
+        mc = _num(col("p_fail_mc_mean"))
+        if math.isfinite(float(col("p_fail_mc_pooled_low"))):
+            mc += f" [{col('p_fail_mc_pooled_low'):.4f}, {col('p_fail_mc_pooled_high'):.4f}]"
+        exact = f"{_num(col('p_fail_exact_mean'))} / {_num(col('p_fail_exact_optimal'))}"
+        lines.append(
+            f"| {r['eta']:g} | {col('start_actions') if isinstance(col('start_actions'), str) else '--'} "
+            f"| {q[0]} | {q[1]} | {_pm(col('p_fail_td_mean'), col('p_fail_td_sd'))} | {mc} | {exact} "
+            f"| {_num(col('return_mc_mean'), 3)} | {_num(col('steps_mc_mean'), 2)} "
+            f"| {int(r['diverged'])} of {int(r['seeds'])} |"
+        )
+    lines += [
+        "",
+        "Mean ± sd are over seeds (sample sd), diverged seeds left out. Q at the end is the last "
+        "logged value of Q(I, a). P_fail TD(0) is the final V(I). MC: mean over seeds, and the "
+        "Wilson interval of all seeds' rollouts pooled. Exact (grids): 'learned' is the mean over "
+        "seeds of each learned policy's exact P_fail within the step cap; 'optimal' is the optimal "
+        "policy of the Lagrangian reward (value iteration), untruncated. Return is the travel return "
+        "-lambda * steps + R^G on reaching the goal.",
+    ]
+    if data.missing:
+        lines += [
+            "",
+            "Missing from this run: " + "; ".join(f"{m.what} (`{m.command}`)" for m in data.missing),
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def write_tables(data: RunData, out_dir) -> tuple[pd.DataFrame, list]:
+    """Write summary.csv and summary.md into ``out_dir``; returns the table and the paths."""
+    from pathlib import Path
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table = summary_table(data)
+    csv, md = out_dir / "summary.csv", out_dir / "summary.md"
+    table.to_csv(csv, index=False)
+    md.write_text(summary_markdown(data, table))
+    return table, [csv, md]

@@ -1,27 +1,97 @@
 """`make reproduce-figures`: run the paper experiments end to end and draw their figures.
 
 Runs each experiment (train, TD(0), Monte Carlo, exact where it applies) into
-``results/<name>/`` and then the report. Existing run directories are replaced.
+``results/<name>/`` and then the report (``results/<name>/figures/``, ``summary.md``).
+Existing run directories are replaced. Progress: one line per stage with its time, and on a
+terminal a live elapsed-time line while a stage runs.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from riskrl.cli import do_estimate_risk, do_train
 
-EXPERIMENTS = [Path("experiments/paper-grid.yaml")]
+EXPERIMENTS = [Path("experiments/paper-grid.yaml"), Path("experiments/paper-continuous.yaml")]
+STAGES = ("train", "estimate risk", "report")
+
+
+def _print(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def stage(label: str, t_start: float) -> Iterator[None]:
+    """Time a stage; on a terminal show a live elapsed counter while it runs."""
+    t0 = time.perf_counter()
+    stop = threading.Event()
+    ticker = None
+    if sys.stderr.isatty():
+
+        def tick() -> None:
+            while not stop.wait(0.5):
+                sys.stderr.write(f"\r\033[K  .. {label}: {time.perf_counter() - t0:.0f} s")
+                sys.stderr.flush()
+
+        ticker = threading.Thread(target=tick, daemon=True)
+        ticker.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        if ticker is not None:
+            ticker.join()
+            sys.stderr.write("\r\033[K")
+    _print(
+        f"  done: {label} in {time.perf_counter() - t0:.1f} s (total {time.perf_counter() - t_start:.1f} s)"
+    )
+
+
+def reproduce(experiments: list[Path], results: Path = Path("results")) -> list[str]:
+    """Run every experiment and its report; returns the experiments that could not run."""
+    from riskrl.report.build import build_report
+
+    t_start = time.perf_counter()
+    failed = []
+    n = len(experiments) * len(STAGES)
+    for i, exp in enumerate(experiments):
+        out = results / exp.stem
+
+        def label(j: int, what: str, exp=exp, i=i) -> str:
+            return f"[{i * len(STAGES) + j + 1}/{n}] {exp.stem}: {what}"
+
+        if not exp.exists():
+            _print(f"riskrl: skipped {exp.stem}: {exp} not found")
+            failed.append(exp.stem)
+            continue
+        try:
+            with stage(label(0, "train"), t_start):
+                do_train(exp, out, [], force=True)
+            with stage(label(1, "estimate risk (TD, MC, exact where it applies)"), t_start):
+                do_estimate_risk(out, None, [])
+        except NotImplementedError as e:
+            _print(f"riskrl: skipped {exp.stem}: {e}")
+            failed.append(exp.stem)
+            continue
+        with stage(label(2, "report"), t_start):
+            rep = build_report(out)
+        for line in rep.missing_lines():
+            _print(f"riskrl: {line}")
+        _print(f"riskrl: {exp.stem}: figures in {out / 'figures'}, table in {out / 'summary.md'}")
+    _print(f"riskrl: reproduce-figures finished in {time.perf_counter() - t_start:.1f} s")
+    return failed
 
 
 def main() -> int:
-    t0 = time.perf_counter()
-    for exp in EXPERIMENTS:
-        out = Path("results") / exp.stem
-        do_train(exp, out, [], force=True)
-        do_estimate_risk(out, None, [])
-    print(f"riskrl: reproduce-figures finished in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    failed = reproduce(EXPERIMENTS)
+    if failed:
+        _print(f"riskrl: error: not reproduced: {', '.join(failed)}")
+        return 1
     return 0
 
 

@@ -52,18 +52,41 @@ def seed_fingerprint(master: int, seed: int) -> int:
 
 
 @jit
-def next_u64(state):
-    """Advance an SFC64 state (uint64[4]) in place and return the next 64-bit output."""
-    a = state[0]
-    b = state[1]
-    c = state[2]
-    w = state[3]
+def advance(rs):
+    """One SFC64 step on a state held in registers: ``(a, b, c, w) -> (new state, output)``.
+
+    Hot kernels keep their run's state as a local tuple (``load``/``store``), which lets LLVM
+    keep it in registers instead of re-reading memory after every table write.
+    """
+    a, b, c, w = rs
     tmp = a + b + w
-    state[3] = w + _U1
-    state[0] = b ^ (b >> _U11)
-    state[1] = c + (c << _U3)
-    state[2] = ((c << _U24) | (c >> _U40)) + tmp
-    return tmp
+    return (b ^ (b >> _U11), c + (c << _U3), ((c << _U24) | (c >> _U40)) + tmp, w + _U1), tmp
+
+
+@jit
+def load(rng, r):
+    """Row r of a (R, 4) state array as a register tuple."""
+    return (rng[r, 0], rng[r, 1], rng[r, 2], rng[r, 3])
+
+
+@jit
+def store(rng, r, rs):
+    rng[r, 0], rng[r, 1], rng[r, 2], rng[r, 3] = rs
+
+
+@jit
+def draw(rs):
+    """``(new state, u)`` with u in [0, 1): the tuple form of ``uniform``, same numbers."""
+    rs, x = advance(rs)
+    return rs, np.float64(x >> _U11) * _TO_UNIT
+
+
+@jit
+def next_u64(state):
+    """Advance an SFC64 state (uint64[4] array) in place and return the next 64-bit output."""
+    rs, out = advance((state[0], state[1], state[2], state[3]))
+    state[0], state[1], state[2], state[3] = rs
+    return out
 
 
 @jit

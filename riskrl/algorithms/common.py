@@ -7,7 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from riskrl._numba import jit
-from riskrl.rng import uniform
+from riskrl.rng import draw, uniform
 
 # Episode outcomes; the column order of ``EpisodeLog.counts`` and ``mc`` count arrays.
 GOAL = 0
@@ -97,8 +97,13 @@ def argmax_row(table, row):
 
 
 @jit
-def epsilon_greedy_at(table, row, epsilon, state):
-    """``epsilon_greedy(table[row], ...)`` with the same draws, without making a view."""
-    if uniform(state) < epsilon:
-        return int(uniform(state) * table.shape[1])
-    return argmax_row(table, row)
+def epsilon_greedy_at(table, row, epsilon, rs):
+    """``epsilon_greedy(table[row], ...)`` on a register state ``rs`` (see ``rng.draw``).
+
+    Same draws as ``epsilon_greedy``; returns ``(new state, action)``.
+    """
+    rs, u = draw(rs)
+    if u < epsilon:
+        rs, u = draw(rs)
+        return rs, int(u * table.shape[1])
+    return rs, argmax_row(table, row)

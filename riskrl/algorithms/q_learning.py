@@ -17,7 +17,7 @@ from riskrl.algorithms.common import (
 )
 from riskrl.envs.grid import GOAL as GOAL_CELL
 from riskrl.envs.grid import SAFE, GridModel, grid_step
-from riskrl.rng import uniform
+from riskrl.rng import draw, load, store
 
 
 @jit_parallel
@@ -41,7 +41,7 @@ def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log)
     n_actions = q.shape[2]
     for r in prange(q.shape[0]):
         qr = q[r]
-        state = rng[r]
+        rs = load(rng, r)
         eta_r = eta[r]
         for ep in range(episodes):
             epsilon = schedule[0, ep]
@@ -51,8 +51,9 @@ def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log)
             ret = 0.0
             outcome = TIMEOUT
             while t < max_steps:
-                a = epsilon_greedy_at(qr, s, epsilon, state)  # line 5
-                s2 = grid_step(next_state, cdf, s, a, uniform(state))  # line 6
+                rs, a = epsilon_greedy_at(qr, s, epsilon, rs)  # line 5
+                rs, u = draw(rs)
+                s2 = grid_step(next_state, cdf, s, a, u)  # line 6
                 t += 1
                 kind = kinds[s2]
                 if kind == SAFE:  # line 16
@@ -81,6 +82,7 @@ def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log)
             if ep == episodes - 1 or (ep + 1) % log_every == 0:
                 for b in range(n_actions):
                     q_start[r, block, b] = qr[start, b]
+        store(rng, r, rs)
 
 
 def q_learning(

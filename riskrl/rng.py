@@ -23,6 +23,7 @@ PHASE_TRAIN = 0
 PHASE_TD = 1
 PHASE_MC = 2
 PHASE_VALIDATE = 3
+PHASE_SEARCH = 4  # tune-eta: search-time rollouts (never used to certify)
 
 _U11 = np.uint64(11)
 _U3 = np.uint64(3)

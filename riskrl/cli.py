@@ -336,14 +336,19 @@ def do_report(run_dirs: list[Path], out: Path | None, formats: str) -> list[Path
         raise BadInput(str(e)) from None
     for run in run_dirs:
         io.check_run_dir(run)
-    outs = []
+    outs, failed = [], False
     for run in run_dirs:
         dest = None if out is None else (out if len(run_dirs) == 1 else out / Path(run).resolve().name)
         rep = build_report(run, dest, fmts)
         for line in rep.missing_lines():
             _say(line)
+        for name, err in rep.errors.items():
+            _err(f"{run}: figure {name} failed: {err}")
         _say(f"wrote {len(rep.written)} files to {rep.out}")
         outs.append(rep.out)
+        failed = failed or bool(rep.errors)
+    if failed:
+        raise typer.Exit(1)
     return outs
 
 

@@ -82,6 +82,9 @@ def reproduce(experiments: list[Path], results: Path = Path("results")) -> list[
             rep = build_report(out)
         for line in rep.missing_lines():
             _print(f"riskrl: {line}")
+        for name, err in rep.errors.items():
+            _print(f"riskrl: error: {exp.stem}: figure {name} failed: {err}")
+            failed.append(f"{exp.stem}/{name}")
         _print(f"riskrl: {exp.stem}: figures in {out / 'figures'}, table in {out / 'summary.md'}")
     _print(f"riskrl: reproduce-figures finished in {time.perf_counter() - t_start:.1f} s")
     return failed

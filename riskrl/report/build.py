@@ -50,6 +50,7 @@ class Report:
     out: Path
     written: list[Path] = field(default_factory=list)
     skipped: dict[str, Missing] = field(default_factory=dict)  # figure -> what it lacks
+    errors: dict[str, str] = field(default_factory=dict)  # figure -> error (a bug: report it)
     notes: list[str] = field(default_factory=list)
 
     def missing_lines(self) -> list[str]:
@@ -61,7 +62,8 @@ class Report:
                 what.append(m.what)
             figs.append(fig)
         return [
-            f"{self.run}: no {', '.join(what)}; skipped {', '.join(figs)}; make it with `{cmd}`"
+            f"{self.run}: no {', '.join(what)}; skipped {', '.join(figs)}; "
+            + (f"make it with `{cmd}`" if cmd.startswith("riskrl ") else f"needs {cmd}")
             for cmd, (what, figs) in by_cmd.items()
         ]
 
@@ -282,11 +284,11 @@ def _world_kwargs(data: RunData) -> dict:
 
 def fig_continuous_world(data: RunData) -> Figure:
     env = data.exp.env
-    fig, (ax,) = _panels(1, (7.2, 5.0))
+    fig, (ax,) = _panels(1, (7.2, 5.4))
     F.plot_continuous_world(**_world_kwargs(data), ax=ax, legend=True)
     ax.set_title(
-        f"{data.exp.name}: continuous domain; steps ({env.step[0]:g}, {env.step[1]:g}) "
-        f"+ N(0, {env.noise_std**2:.2g}) noise per coordinate",
+        f"{data.exp.name}: continuous domain\na step moves ({env.step[0]:g}, {env.step[1]:g}) plus "
+        f"N(0, {env.noise_std**2:.2g}) noise per coordinate",
         fontsize=10,
     )
     return fig
@@ -294,7 +296,12 @@ def fig_continuous_world(data: RunData) -> Figure:
 
 CONTINUOUS_MODULES = Missing(
     "continuous pipeline (riskrl.envs.continuous, riskrl.algorithms.features, trajectories_continuous)",
-    "install riskrl with the continuous pipeline (issue 3)",
+    "the continuous pipeline of issue 3",
+)
+
+
+TRAJECTORIES_CONTINUOUS = Missing(
+    "riskrl.algorithms.mc.trajectories_continuous", "the continuous pipeline of issue 3"
 )
 
 
@@ -320,8 +327,16 @@ def fig_continuous_policy(data: RunData) -> Figure:
     return fig
 
 
+def _need_trajectories_continuous() -> None:
+    try:
+        from riskrl.algorithms.mc import trajectories_continuous  # noqa: F401
+    except ImportError as err:
+        raise MissingInput(TRAJECTORIES_CONTINUOUS) from err
+
+
 def fig_continuous_paths(data: RunData) -> Figure:
     C = _continuous_api()  # noqa: N806
+    _need_trajectories_continuous()
     params = data.need("params")
     runs = data.need("runs")
     paths = []
@@ -351,6 +366,7 @@ def fig_continuous_paths(data: RunData) -> Figure:
 
 def fig_continuous_trajectories(data: RunData) -> Figure:
     C = _continuous_api()  # noqa: N806
+    _need_trajectories_continuous()
     data.need("params")
     fig, axes = _panels(len(data.etas), PANEL)
     split = trajectory_split(N_TRAJECTORIES, data.n_seeds)
@@ -421,6 +437,9 @@ def build_report(
             fig = make(data)
         except MissingInput as m:
             report.skipped[name] = m.missing
+            continue
+        except Exception as e:  # noqa: BLE001 -- draw the other figures, then report the bug
+            report.errors[name] = f"{type(e).__name__}: {e}"
             continue
         for fmt in formats:
             path = fig_dir / f"{name}.{fmt}"

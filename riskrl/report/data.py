@@ -297,6 +297,19 @@ def start_actions(data: RunData) -> np.ndarray | None:
     if data.is_grid and data.policy is not None:
         model, _ = build_grid(data.exp.env)
         return np.asarray(ACTIONS)[data.policy[:, model.start]]
+    if not data.is_grid and data.params is not None:
+        try:
+            from riskrl.algorithms.features import build_features, greedy_lattice
+        except ImportError:
+            return None
+        spec = build_features(data.exp.features)
+        x, y = data.exp.env.start
+        return np.array(
+            [
+                ACTIONS[int(greedy_lattice(spec, w, np.array([x]), np.array([y]))[0][0, 0])]
+                for w in data.params
+            ]
+        )
     return None
 
 

@@ -529,7 +529,7 @@ def plot_continuous_world(
     if legend:
         ax.legend(
             handles=[
-                Patch(facecolor=UNSAFE_COLOR, label="unsafe: outside the box, obstacle"),
+                Patch(facecolor=UNSAFE_COLOR, label="unsafe (outside the\nbox, obstacles)"),
                 Patch(facecolor="white", edgecolor="0.6", label="safe box (open)"),
                 Patch(facecolor=GOAL_COLOR, label="goal G"),
                 Line2D([], [], linestyle="none", marker="o", color="k", label="start I"),

@@ -209,6 +209,10 @@ def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, 
     for c in ("p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped"):
         summary[c] = exact.get(c, blank)
     df = pd.DataFrame(summary)
+    if res.diverged is not None:  # continuous worlds: the training run diverged
+        df["diverged"] = np.asarray(res.diverged, dtype=bool)
+        if trace is not None:
+            trace["diverged"] = np.repeat(np.asarray(res.diverged, dtype=bool), n_blocks)
     if "mc_episodes" in mc:
         df["mc_episodes"] = df["mc_episodes"].astype("Int64")
     return trace, df
@@ -216,6 +220,8 @@ def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, 
 
 def write_risk(run: Path, exp: Experiment, res: RiskResult, wall_seconds: float) -> None:
     """risk.csv, risk_summary.csv, and the risk phase of config.yaml / manifest.json, together."""
+    if exp.env.type == "continuous" and res.diverged is None:
+        res.diverged = read_diverged(run, exp)
     trace, summary = risk_frames(exp, res)
     manifest = read_manifest(run)
     manifest["phases"]["risk"] = phase_record(res.env_steps, res.kernel_seconds, wall_seconds)
@@ -305,6 +311,12 @@ def read_params(run: Path, exp: Experiment) -> np.ndarray:
     """Q tables (R, S, A) or weights (R, A, F) in run order."""
     with np.load(_policy_file(run, exp)) as z:
         return z["q" if exp.env.type == "grid" else "weights"]
+
+
+def read_diverged(run: Path, exp: Experiment) -> np.ndarray:
+    """(R,) bool: which training runs diverged, in run order."""
+    with np.load(_policy_file(run, exp)) as z:
+        return z["diverged"].astype(bool) if "diverged" in z else np.zeros(len(z["seed"]), dtype=bool)
 
 
 def read_grid_policy(run: Path, exp: Experiment, runs: Runs) -> np.ndarray:

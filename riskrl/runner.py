@@ -15,11 +15,14 @@ import numpy as np
 
 from riskrl import rng as rngmod
 from riskrl.algorithms.common import OUTCOMES, EpisodeLog
-from riskrl.algorithms.mc import MCCounts, mc_grid
+from riskrl.algorithms.features import FeatureSpec, build_features
+from riskrl.algorithms.mc import MCCounts, mc_continuous, mc_grid
 from riskrl.algorithms.q_learning import greedy_policy, q_learning
+from riskrl.algorithms.sarsa import sarsa, start_actions
 from riskrl.algorithms.schedules import schedule_values
-from riskrl.algorithms.td import td_grid
-from riskrl.config import Experiment
+from riskrl.algorithms.td import td_continuous, td_grid
+from riskrl.config import Experiment, Features
+from riskrl.envs.continuous import ContinuousModel, build_continuous
 from riskrl.envs.grid import GridModel, GridShape, build_grid
 from riskrl.exact.grid import evaluate_policy, evaluate_policy_horizon
 from riskrl.stats import wilson_interval
@@ -83,6 +86,7 @@ class RiskResult:
     env_steps: int = 0
     kernel_seconds: float = 0.0
     methods: list[str] = field(default_factory=list)
+    diverged: np.ndarray | None = None  # (R,) bool, training diverged (continuous worlds)
 
     def mc_table(self, confidence: float = 0.95) -> dict[str, np.ndarray]:
         n = self.mc.episodes
@@ -220,11 +224,102 @@ def outcome_fractions(log: EpisodeLog) -> dict[str, np.ndarray]:
 # Continuous world (Section III)
 
 
+def continuous_world(exp: Experiment) -> tuple[ContinuousModel, FeatureSpec]:
+    """Model arrays and feature map of a continuous experiment."""
+    return build_continuous(exp.env), build_features(exp.features or Features())
+
+
+def _describe_runs(runs: Runs, mask: np.ndarray) -> str:
+    parts = []
+    for eta in runs.etas:
+        seeds = runs.seed[mask & (runs.eta == eta)]
+        if seeds.size:
+            parts.append(f"eta={eta:g} seeds {seeds.tolist()}")
+    return "; ".join(parts)
+
+
 def _train_continuous(exp: Experiment, runs: Runs, progress: Progress) -> TrainResult:
-    raise NotImplementedError("continuous worlds are not implemented yet")
+    model, spec = continuous_world(exp)
+    tr = exp.train
+    values = schedule_values(tr.schedule, tr.episodes)
+    reward = np.array([exp.rewards.step_cost, exp.rewards.goal_reward, tr.gamma])
+    progress(
+        f"train: sarsa ({exp.features.type} features, {spec.n_features} per action), "
+        f"{len(runs.etas)} eta x {len(runs.seeds)} seeds x {tr.episodes:,} episodes"
+    )
+    t0 = time.perf_counter()
+    w, log, diverged = sarsa(
+        model,
+        spec,
+        reward,
+        runs.eta,
+        values,
+        values,
+        tr.max_steps,
+        tr.log_every,
+        tr.max_weight,
+        runs.streams(tr.seed, rngmod.PHASE_TRAIN),
+    )
+    seconds = time.perf_counter() - t0
+    steps = int(log.steps.sum())
+    progress(f"train: {steps:,} env steps in {seconds:.2f} s ({steps / seconds / 1e6:.1f} M steps/s)")
+    if diverged.any():
+        progress(
+            f"WARNING: {int(diverged.sum())} of {runs.n} runs diverged (a weight non-finite or "
+            f"|w| > train.max_weight = {tr.max_weight:g}) and stopped early: "
+            f"{_describe_runs(runs, diverged)}; they are flagged diverged in train.csv and "
+            "risk_summary.csv"
+        )
+    return TrainResult(runs, w, None, start_actions(spec, w, model.start), log, diverged, steps, seconds)
 
 
 def _estimate_risk_continuous(
     exp: Experiment, runs: Runs, weights: np.ndarray, methods: list[str], progress: Progress
 ) -> RiskResult:
-    raise NotImplementedError("continuous worlds are not implemented yet")
+    model, spec = continuous_world(exp)
+    rk = exp.risk
+    master = exp.train.seed
+    weights = np.asarray(weights, dtype=np.float64)
+    if weights.shape != (runs.n, 4, spec.n_features):
+        raise ValueError(f"weights must be ({runs.n}, 4, {spec.n_features}), got {weights.shape}")
+    res = RiskResult(runs, start_actions(spec, weights, model.start), methods=methods)
+    if "td" in methods and rk.episodes > 0:
+        alpha = schedule_values(rk.schedule, rk.episodes)
+        progress(f"risk: semi-gradient TD(0), {runs.n} policies x {rk.episodes:,} episodes")
+        t0 = time.perf_counter()
+        v, trace, steps, td_diverged = td_continuous(
+            model,
+            spec,
+            weights,
+            alpha,
+            rk.max_steps,
+            rk.timeout == "fail",
+            rk.log_every,
+            runs.streams(master, rngmod.PHASE_TD),
+            exp.train.max_weight,
+        )
+        res.kernel_seconds += time.perf_counter() - t0
+        res.env_steps += steps
+        p_fail = trace[:, -1].copy()
+        p_fail[td_diverged] = np.nan
+        res.td_trace, res.p_fail_td = trace, p_fail
+        if td_diverged.any():
+            progress(
+                f"WARNING: TD(0) diverged for {int(td_diverged.sum())} of {runs.n} policies "
+                f"({_describe_runs(runs, td_diverged)}); their p_fail_td is left blank"
+            )
+    if "mc" in methods and rk.mc_episodes > 0:
+        progress(f"risk: Monte Carlo, {runs.n} policies x {rk.mc_episodes:,} episodes")
+        t0 = time.perf_counter()
+        res.mc = mc_continuous(
+            model,
+            spec,
+            weights,
+            np.array([exp.rewards.step_cost, exp.rewards.goal_reward]),
+            rk.mc_episodes,
+            rk.max_steps,
+            runs.streams(master, rngmod.PHASE_MC),
+        )
+        res.kernel_seconds += time.perf_counter() - t0
+        res.env_steps += int(res.mc.steps.sum())
+    return res

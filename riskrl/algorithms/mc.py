@@ -7,11 +7,13 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from riskrl._numba import jit, jit_parallel
-from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
+from riskrl._numba import jit, jit_parallel, one_run_per_chunk
+from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT, argmax_first
+from riskrl.algorithms.features import FeatureSpec, active_index, active_value
+from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.grid import GOAL as GOAL_CELL
 from riskrl.envs.grid import SAFE, GridModel, grid_step
-from riskrl.rng import uniform
+from riskrl.rng import normal_pair, uniform
 
 
 class MCCounts(NamedTuple):
@@ -125,3 +127,138 @@ def trajectories_grid(
     outcomes = np.empty(int(n), dtype=np.int64)
     _trajectories_grid(model, policy, int(max_steps), np.array(rng, dtype=np.uint64), states, outcomes)
     return states, outcomes
+
+
+# --------------------------------------------------------------------------------------------
+# Continuous world
+
+
+@jit
+def _greedy_at(spec, w, x, y, q):
+    """Greedy action of weights w (A, F) at (x, y); q (A,) is scratch. Ties: lowest index."""
+    q[:] = 0.0
+    for k in range(spec.n_active):
+        i = active_index(spec, k, x, y)
+        value = active_value(spec, k, x, y)
+        for b in range(w.shape[0]):
+            q[b] += w[b, i] * value
+    return argmax_first(q)
+
+
+@jit_parallel
+def _mc_continuous(model, spec, weights, reward, episodes, max_steps, rng, out):
+    """Roll out the greedy policy of weights[r] ``episodes`` times from I for every run r.
+
+    weights: (R, A, F). reward: float64[2] = (lambda, R^G). One normal_pair call per step.
+    out: MCCounts, accumulated in place.
+    """
+    counts, steps, travel_sums = out.counts, out.steps, out.travel
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    noise_std, segment = model.noise_std, model.segment
+    x0 = model.start[0]
+    y0 = model.start[1]
+    for r in prange(weights.shape[0]):
+        wr = weights[r]
+        state = rng[r]
+        q = np.empty(wr.shape[0])
+        for _ in range(episodes):
+            x = x0
+            y = y0
+            t = 0
+            outcome = TIMEOUT
+            while t < max_steps:
+                a = _greedy_at(spec, wr, x, y, q)
+                n1, n2 = normal_pair(state)
+                x2, y2 = move(beta, noise_std, x, y, a, n1, n2)
+                kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
+                t += 1
+                if kind != SAFE:
+                    outcome = GOAL if kind == GOAL_CELL else FAIL
+                    break
+                x = x2
+                y = y2
+            travel = -reward[0] * t + (reward[1] if outcome == GOAL else 0.0)
+            counts[r, outcome] += 1
+            steps[r] += t
+            travel_sums[r, 0] += travel
+            travel_sums[r, 1] += travel * travel
+
+
+def mc_continuous(
+    model: ContinuousModel,
+    spec: FeatureSpec,
+    weights: np.ndarray,
+    reward: np.ndarray,
+    episodes: int,
+    max_steps: int,
+    rng: np.ndarray,
+) -> MCCounts:
+    """Monte Carlo rollouts of each run's greedy policy; weights (R, A, F), rng (R, 4)."""
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    out = empty_counts(weights.shape[0])
+    with one_run_per_chunk():
+        _mc_continuous(
+            model, spec, weights, np.asarray(reward, float), int(episodes), int(max_steps), rng.copy(), out
+        )
+    return out
+
+
+@jit
+def _trajectories_continuous(model, spec, w, max_steps, noise, state, paths, outcomes):
+    """Episodes of one greedy policy from I; paths (n, max_steps + 1, 2) NaN-filled in place."""
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    q = np.empty(w.shape[0])
+    for i in range(paths.shape[0]):
+        x = model.start[0]
+        y = model.start[1]
+        paths[i, 0, 0] = x
+        paths[i, 0, 1] = y
+        outcome = TIMEOUT
+        for t in range(max_steps):
+            a = _greedy_at(spec, w, x, y, q)
+            n1, n2 = normal_pair(state) if noise else (0.0, 0.0)
+            x2, y2 = move(beta, model.noise_std, x, y, a, n1, n2)
+            kind = classify(box, obstacles, goals, model.segment, x, y, x2, y2)
+            paths[i, t + 1, 0] = x2
+            paths[i, t + 1, 1] = y2
+            if kind != SAFE:
+                outcome = GOAL if kind == GOAL_CELL else FAIL
+                break
+            x = x2
+            y = y2
+        outcomes[i] = outcome
+
+
+def trajectories_continuous(
+    model: ContinuousModel,
+    spec: FeatureSpec,
+    weights: np.ndarray,
+    n: int,
+    max_steps: int,
+    rng: np.ndarray | None = None,
+    noise: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` episodes of one greedy policy from I (for plotting, Figs. 7 and 8a).
+
+    weights: (A, F) one run's SARSA weights. rng: (4,) uint64 SFC64 state (not modified), e.g.
+    ``Runs.streams(master, PHASE_MC)[r]`` -- then the noisy episodes are the first ``n`` of
+    ``mc_continuous`` for that run; not needed when ``noise=False`` (noise-free dynamics: every
+    episode is the same). Returns paths (n, max_steps + 1, 2) float64, the visited points from
+    I to the terminal end point, NaN after the episode ends, and outcomes (n,) int64
+    GOAL / FAIL / TIMEOUT.
+    """
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    if weights.ndim != 2 or weights.shape[1] != spec.n_features:
+        raise ValueError(f"trajectories_continuous takes one run's weights (A, {spec.n_features})")
+    if rng is None:
+        if noise:
+            raise ValueError("trajectories_continuous: noisy episodes need an rng state (4,)")
+        rng = np.zeros(4, dtype=np.uint64)
+    if np.asarray(rng).shape != (4,):
+        raise ValueError("rng must be one (4,) uint64 SFC64 state")
+    paths = np.full((int(n), int(max_steps) + 1, 2), np.nan)
+    outcomes = np.empty(int(n), dtype=np.int64)
+    _trajectories_continuous(
+        model, spec, weights, int(max_steps), bool(noise), np.array(rng, dtype=np.uint64), paths, outcomes
+    )
+    return paths, outcomes

@@ -1,4 +1,4 @@
-"""Modified TD(0) risk estimation (Algorithm 2, grid), many runs in parallel.
+"""Modified TD(0) risk estimation (Algorithm 2, grid; Algorithm 4, continuous), many runs in parallel.
 
 Reward 1 on entering an unsafe state, 0 otherwise, gamma = 1, so V(I) estimates P_fail (eq. 15).
 An episode that reaches ``max_steps`` without terminating is handled by ``timeout_fail``:
@@ -15,10 +15,12 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from riskrl._numba import jit_parallel
-from riskrl.algorithms.common import n_blocks
+from riskrl._numba import jit_parallel, one_run_per_chunk
+from riskrl.algorithms.common import argmax_first, n_blocks
+from riskrl.algorithms.features import FeatureSpec, active_index, active_value
+from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, grid_step
-from riskrl.rng import uniform
+from riskrl.rng import normal_pair, uniform
 
 
 @jit_parallel
@@ -80,7 +82,148 @@ def td_grid(
     log_v = np.zeros((n_runs, n_blocks(len(alpha), log_every)))
     steps = np.zeros(n_runs, dtype=np.int64)
     _td_grid(
-        model, policy, np.asarray(alpha, float), int(max_steps), bool(timeout_fail),
-        int(log_every), rng.copy(), v, log_v, steps,
+        model,
+        policy,
+        np.asarray(alpha, float),
+        int(max_steps),
+        bool(timeout_fail),
+        int(log_every),
+        rng.copy(),
+        v,
+        log_v,
+        steps,
     )
     return v, log_v, int(steps.sum())
+
+
+# --------------------------------------------------------------------------------------------
+# Continuous world (Algorithm 4)
+
+
+@jit_parallel
+def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_v, steps, diverged):
+    """Algorithm 4 (semi-gradient TD(0)) for every run r in parallel.
+
+    The policy is greedy in each run's SARSA weights (R, A, F); v: (R, F) state-value weights
+    over the same features, updated in place (alpha is multiplied by spec.alpha_scale).
+    limits: int64[3] = (max_steps, timeout_fail, log_every). rng: (R, 4) uint64.
+    log_v: (R, L) v(I) after each block. steps: (R,) int64 env steps. diverged: (R,) bool, set
+    when a weight becomes non-finite or exceeds max_weight (the run then stops).
+    One normal_pair call per step, as in ``_sarsa``.
+    """
+    max_steps = limits[0]
+    timeout_fail = limits[1] != 0
+    log_every = limits[2]
+    episodes = alpha.shape[0]
+    n_active = spec.n_active
+    n_actions = weights.shape[1]
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    noise_std, segment = model.noise_std, model.segment
+    x0 = model.start[0]
+    y0 = model.start[1]
+    for r in prange(v.shape[0]):
+        wr = weights[r]
+        vr = v[r]
+        state = rng[r]
+        idx = np.empty((3, n_active), dtype=np.int64)
+        val = np.empty((3, n_active))
+        q = np.empty(n_actions)
+        for k in range(n_active):
+            idx[2, k] = active_index(spec, k, x0, y0)
+            val[2, k] = active_value(spec, k, x0, y0)
+        stop = False
+        for ep in range(episodes):
+            a_ep = alpha[ep] * spec.alpha_scale
+            x = x0
+            y = y0
+            cur = 2
+            t = 0
+            while True:
+                for b in range(n_actions):  # line 5: the greedy action
+                    total = 0.0
+                    for k in range(n_active):
+                        total += wr[b, idx[cur, k]] * val[cur, k]
+                    q[b] = total
+                a = argmax_first(q)
+                n1, n2 = normal_pair(state)
+                x2, y2 = move(beta, noise_std, x, y, a, n1, n2)  # line 6
+                kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
+                t += 1
+                nxt = 1 if cur == 0 else 0
+                v_s = 0.0
+                for k in range(n_active):
+                    v_s += vr[idx[cur, k]] * val[cur, k]
+                if kind == GOAL:  # line 8
+                    target = 0.0
+                elif kind == UNSAFE:  # line 12
+                    target = 1.0
+                elif t >= max_steps and timeout_fail:
+                    target = 1.0
+                else:  # line 15
+                    target = 0.0
+                    for k in range(n_active):
+                        idx[nxt, k] = active_index(spec, k, x2, y2)
+                        val[nxt, k] = active_value(spec, k, x2, y2)
+                        target += vr[idx[nxt, k]] * val[nxt, k]
+                delta = a_ep * (target - v_s)
+                for k in range(n_active):
+                    i = idx[cur, k]
+                    vr[i] += delta * val[cur, k]
+                    if not abs(vr[i]) <= max_weight:  # also catches NaN
+                        stop = True
+                if stop or kind != SAFE or t >= max_steps:
+                    break
+                x = x2
+                y = y2
+                cur = nxt
+            steps[r] += t
+            if stop:
+                diverged[r] = True
+                break
+            if ep == episodes - 1 or (ep + 1) % log_every == 0:
+                v_start = 0.0
+                for k in range(n_active):
+                    v_start += vr[idx[2, k]] * val[2, k]
+                log_v[r, ep // log_every] = v_start
+
+
+def td_continuous(
+    model: ContinuousModel,
+    spec: FeatureSpec,
+    weights: np.ndarray,
+    alpha: np.ndarray,
+    max_steps: int,
+    timeout_fail: bool,
+    log_every: int,
+    rng: np.ndarray,
+    max_weight: float = 1e6,
+) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """Semi-gradient TD(0) estimate of each run's P_fail.
+
+    weights: (R, A, F) SARSA weights defining the greedy policies. Returns the value weights
+    (R, F), the v(I) trace (R, L) (NaN after a diverged run stopped), env steps, diverged (R,).
+    """
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    n_runs = weights.shape[0]
+    if rng.shape != (n_runs, 4) or weights.shape[2] != spec.n_features:
+        raise ValueError("rng must be (R, 4) and weights (R, A, spec.n_features)")
+    v = np.zeros((n_runs, spec.n_features))
+    log_v = np.full((n_runs, n_blocks(len(alpha), log_every)), np.nan)
+    steps = np.zeros(n_runs, dtype=np.int64)
+    diverged = np.zeros(n_runs, dtype=np.bool_)
+    limits = np.array([max_steps, int(bool(timeout_fail)), log_every], dtype=np.int64)
+    with one_run_per_chunk():
+        _td_continuous(
+            model,
+            spec,
+            weights,
+            np.asarray(alpha, float),
+            limits,
+            float(max_weight),
+            rng.copy(),
+            v,
+            log_v,
+            steps,
+            diverged,
+        )
+    return v, log_v, int(steps.sum()), diverged

@@ -1,0 +1,18 @@
+# Section III of the paper: the continuous world, 10 seeds x 100,000 episodes, eta = 15 and 70.
+# One tiling of 0.1-wide tiles over [0, 0.7]^2 (8 x 8 tiles: the paper's code adds one per
+# dimension), semi-gradient SARSA with epsilon = alpha = 1/(k+1) in block k of 1,000 episodes.
+name: paper-continuous
+env:
+  type: continuous
+  box: [0.1, 0.1, 0.7, 0.7]            # x_min, y_min, x_max, y_max (open)
+  obstacles: [[0.2, 0.2, 0.4, 0.6]]    # closed rectangles
+  goals: [[0.2, 0.1, 0.3, 0.2]]
+  start: [0.25, 0.65]
+  step: [0.1, 0.1]                     # beta1, beta2
+  noise_std: 0.0223606797749979        # sqrt(0.0005)
+  collision: endpoint
+features: {type: tile, low: [0.0, 0.0], high: [0.7, 0.7], width: [0.1, 0.1], tilings: 1}
+rewards: {step_cost: 1.0, goal_reward: 5.0, eta: [15, 70]}
+train: {algorithm: sarsa, episodes: 100000, seeds: 10, seed: 0, gamma: 1.0,
+        schedule: {type: harmonic, every: 1000, offset: 1}, max_steps: 1000, log_every: 100}
+risk: {episodes: 100000, max_steps: 100, timeout: fail, mc_episodes: 100000, log_every: 100}

@@ -1,0 +1,191 @@
+"""Modified semi-gradient SARSA (Algorithm 3) in the continuous world, many runs in parallel.
+
+Linear action values ``q(s, a) = w[a] . x(s)`` through :mod:`riskrl.algorithms.features`, so the
+gradient is the feature vector and one update touches only the active features. Per step the
+run's generator gives one epsilon-greedy draw (a second when exploring) for A_{t+1} and one
+:func:`riskrl.rng.normal_pair` call (two uniforms) for the noise (n1, n2) -- in the order: noise
+for the step, then the choice of A_{t+1} from S_{t+1}. An episode capped at ``max_steps``
+bootstraps its last update (line 17) and counts as truncated, never as a failure.
+
+Divergence: after every update the touched weights are checked; a non-finite weight or one with
+``|w| > max_weight`` stops that run (its later log blocks stay empty) and sets ``diverged[r]``.
+The weights are kept as they were after that update (finite, just beyond the bound).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from riskrl._numba import jit_parallel, one_run_per_chunk
+from riskrl.algorithms.common import (
+    FAIL,
+    GOAL,
+    TIMEOUT,
+    EpisodeLog,
+    argmax_first,
+    empty_log,
+)
+from riskrl.algorithms.features import (
+    FeatureSpec,
+    action_value,
+    active_features,
+    active_index,
+    active_value,
+    greedy_action,
+)
+from riskrl.envs.continuous import GOAL as GOAL_KIND
+from riskrl.envs.continuous import SAFE, UNSAFE, ContinuousModel, classify, move
+from riskrl.rng import normal_pair, uniform
+
+
+@jit_parallel
+def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
+    """Algorithm 3 for every run r (one eta, one seed) in parallel.
+
+    model: ContinuousModel. spec: FeatureSpec. reward: float64[4] = (lambda, R^G, gamma,
+    max_weight). eta: (R,). schedule: (2, episodes) epsilon and alpha per episode (alpha is
+    multiplied by spec.alpha_scale). limits: int64[2] = (max_steps, log_every). rng: (R, 4)
+    uint64 SFC64 states, advanced in place. w: (R, A, F) initial weights, updated in place.
+    log: EpisodeLog written in place. diverged: (R,) bool written in place.
+    """
+    step_cost = reward[0]
+    goal_reward = reward[1]
+    gamma = reward[2]
+    max_weight = reward[3]
+    max_steps = limits[0]
+    log_every = limits[1]
+    episodes = schedule.shape[1]
+    n_active = spec.n_active
+    n_actions = w.shape[1]
+    # Hoist the model's arrays: helpers take arrays, not the NamedTuple (see envs.continuous).
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    noise_std, segment = model.noise_std, model.segment
+    x0 = model.start[0]
+    y0 = model.start[1]
+    # Bind outputs to locals: Numba (0.68) loses writes made through a NamedTuple attribute
+    # inside a prange body.
+    counts, steps_log, ret_log, q_start = log.counts, log.steps, log.ret, log.q_start
+    for r in prange(w.shape[0]):
+        wr = w[r]
+        state = rng[r]
+        # Rows 0 and 1 alternate as S_t and S_{t+1}; row 2 holds the start point I.
+        idx = np.empty((3, n_active), dtype=np.int64)
+        val = np.empty((3, n_active))
+        q = np.empty(n_actions)
+        active_features(spec, x0, y0, idx, val, 2)
+        for ep in range(episodes):
+            epsilon = schedule[0, ep]
+            alpha = schedule[1, ep] * spec.alpha_scale
+            x = x0
+            y = y0
+            cur = 2
+            for b in range(n_actions):
+                total = 0.0
+                for k in range(n_active):
+                    total += wr[b, idx[cur, k]] * val[cur, k]
+                q[b] = total
+            if uniform(state) < epsilon:  # line 4, epsilon_greedy written out (see below)
+                a = int(uniform(state) * n_actions)
+            else:
+                a = argmax_first(q)
+            t = 0
+            ret = 0.0
+            outcome = TIMEOUT
+            stop = False
+            while t < max_steps:
+                n1, n2 = normal_pair(state)
+                x2, y2 = move(beta, noise_std, x, y, a, n1, n2)  # line 6
+                kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
+                t += 1
+                q_sa = 0.0
+                for k in range(n_active):
+                    q_sa += wr[a, idx[cur, k]] * val[cur, k]
+                nxt = 1 if cur == 0 else 0
+                a2 = a
+                if kind == GOAL_KIND:  # line 8
+                    step_reward = -step_cost + goal_reward
+                    target = step_reward
+                    outcome = GOAL
+                elif kind == UNSAFE:  # line 12
+                    step_reward = -step_cost - eta[r]
+                    target = step_reward
+                    outcome = FAIL
+                else:  # lines 16-17
+                    step_reward = -step_cost
+                    for k in range(n_active):
+                        idx[nxt, k] = active_index(spec, k, x2, y2)
+                        val[nxt, k] = active_value(spec, k, x2, y2)
+                    for b in range(n_actions):
+                        total = 0.0
+                        for k in range(n_active):
+                            total += wr[b, idx[nxt, k]] * val[nxt, k]
+                        q[b] = total
+                    # epsilon_greedy, written out: the call costs ~25 ns per step (Numba
+                    # reference counting of its array arguments), as much as the rest.
+                    if uniform(state) < epsilon:
+                        a2 = int(uniform(state) * n_actions)
+                    else:
+                        a2 = argmax_first(q)
+                    target = step_reward + gamma * q[a2]
+                delta = alpha * (target - q_sa)
+                for k in range(n_active):
+                    i = idx[cur, k]
+                    wr[a, i] += delta * val[cur, k]
+                    if not abs(wr[a, i]) <= max_weight:  # also catches NaN
+                        stop = True
+                ret += step_reward
+                if stop or kind != SAFE:
+                    break
+                x = x2
+                y = y2
+                cur = nxt
+                a = a2  # lines 18-19
+            block = ep // log_every
+            if stop:
+                diverged[r] = True
+                for b in range(n_actions):
+                    q_start[r, block, b] = action_value(wr, b, idx, val, 2, n_active)
+                break
+            counts[r, block, outcome] += 1
+            steps_log[r, block] += t
+            ret_log[r, block] += ret
+            if ep == episodes - 1 or (ep + 1) % log_every == 0:
+                for b in range(n_actions):
+                    q_start[r, block, b] = action_value(wr, b, idx, val, 2, n_active)
+
+
+def sarsa(
+    model: ContinuousModel,
+    spec: FeatureSpec,
+    reward: np.ndarray,
+    eta: np.ndarray,
+    epsilon: np.ndarray,
+    alpha: np.ndarray,
+    max_steps: int,
+    log_every: int,
+    max_weight: float,
+    rng: np.ndarray,
+) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
+    """Train ``len(eta)`` runs from w = 0: weights (R, A, F), EpisodeLog, diverged (R,) bool.
+
+    reward: (lambda, R^G, gamma). ``rng`` (R, 4) is copied, not advanced.
+    """
+    n_runs = len(eta)
+    if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
+        raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
+    n_actions = 4
+    w = np.zeros((n_runs, n_actions, spec.n_features))
+    log = empty_log(n_runs, len(epsilon), log_every, n_actions)
+    diverged = np.zeros(n_runs, dtype=np.bool_)
+    reward4 = np.array([reward[0], reward[1], reward[2], max_weight], dtype=np.float64)
+    schedule = np.ascontiguousarray(np.stack([epsilon, alpha]), dtype=np.float64)
+    limits = np.array([max_steps, log_every], dtype=np.int64)
+    with one_run_per_chunk():
+        _sarsa(model, spec, reward4, np.asarray(eta, float), schedule, limits, rng.copy(), w, log, diverged)
+    return w, log, diverged
+
+
+def start_actions(spec: FeatureSpec, weights: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Greedy action at the start point of each run's weights (R, A, F) -> (R,) int64."""
+    return np.array([greedy_action(spec, wr, start[0], start[1]) for wr in weights], dtype=np.int64)

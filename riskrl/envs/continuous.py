@@ -1,0 +1,154 @@
+"""Continuous world of Section III: the model as arrays and the noisy step (eqs. 17, 18).
+
+The safe region is an open box; leaving it is a failure. Obstacles are closed rectangles
+(unsafe), goals closed rectangles. Actions are N, W, S, E (indices 0..3, as in the grid): N adds
+``beta2`` to x2, W subtracts ``beta1`` from x1, S subtracts ``beta2`` from x2, E adds ``beta1``
+to x1, and every step adds independent Gaussian noise ``N(0, noise_std^2)`` to both coordinates.
+
+A step's end point is classified in this order: outside the open box -> UNSAFE, inside a closed
+obstacle -> UNSAFE, inside a closed goal -> GOAL, else SAFE. With ``collision: segment`` the
+straight segment of the step is tested against the obstacles as well (Liang-Barsky clipping), so
+a step cannot jump across an obstacle's corner. The box needs no segment test: it is convex and
+the step starts inside it, so the segment stays inside exactly when the end point does.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from riskrl._numba import jit
+from riskrl.config import ContinuousEnv
+from riskrl.envs.grid import ACTIONS, GOAL, N_ACTIONS, SAFE, UNSAFE
+
+__all__ = [
+    "ACTIONS",
+    "N_ACTIONS",
+    "SAFE",
+    "UNSAFE",
+    "GOAL",
+    "ContinuousModel",
+    "build_continuous",
+    "classify",
+    "continuous_step",
+    "move",
+    "segment_hits_rect",
+]
+
+
+class ContinuousModel(NamedTuple):
+    """Model data of a continuous world.
+
+    box:       (4,) float64 x_min, y_min, x_max, y_max of the open safe box.
+    obstacles: (K, 4) float64 closed unsafe rectangles (K may be 0).
+    goals:     (G, 4) float64 closed goal rectangles.
+    start:     (2,) float64 the start point I.
+    step:      (2,) float64 beta1, beta2.
+    noise_std: float, sigma of n1 and n2.
+    segment:   bool, test the step's segment against the obstacles (``collision: segment``).
+    """
+
+    box: np.ndarray
+    obstacles: np.ndarray
+    goals: np.ndarray
+    start: np.ndarray
+    step: np.ndarray
+    noise_std: float
+    segment: bool
+
+
+def build_continuous(env: ContinuousEnv) -> ContinuousModel:
+    """Model arrays of a validated continuous-world config."""
+    return ContinuousModel(
+        np.asarray(env.box, dtype=np.float64),
+        np.asarray(env.obstacles, dtype=np.float64).reshape(-1, 4),
+        np.asarray(env.goals, dtype=np.float64).reshape(-1, 4),
+        np.asarray(env.start, dtype=np.float64),
+        np.asarray(env.step, dtype=np.float64),
+        float(env.noise_std),
+        env.collision == "segment",
+    )
+
+
+@jit
+def _in_rect(rects, k, x, y):
+    """Whether (x, y) lies in the closed rectangle rects[k] (indexed, no row view: speed)."""
+    # No chained comparisons (a <= x <= b) on array elements: Numba compiles them ~30x slower.
+    return (rects[k, 0] <= x) & (x <= rects[k, 2]) & (rects[k, 1] <= y) & (y <= rects[k, 3])
+
+
+@jit
+def segment_hits_rect(x0, y0, x1, y1, rects, k):
+    """Whether the segment (x0, y0)-(x1, y1) meets the closed rectangle rects[k] (Liang-Barsky)."""
+    t_lo = 0.0
+    t_hi = 1.0
+    for d in range(2):
+        p = x0 if d == 0 else y0
+        dp = (x1 - x0) if d == 0 else (y1 - y0)
+        lo = rects[k, d]
+        hi = rects[k, d + 2]
+        if dp == 0.0:
+            if p < lo or p > hi:
+                return False
+        else:
+            ta = (lo - p) / dp
+            tb = (hi - p) / dp
+            if ta > tb:
+                ta, tb = tb, ta
+            t_lo = max(t_lo, ta)
+            t_hi = min(t_hi, tb)
+            if t_lo > t_hi:
+                return False
+    return True
+
+
+@jit
+def classify(box, obstacles, goals, segment, x, y, x2, y2):
+    """Kind of the step (x, y) -> (x2, y2): UNSAFE, GOAL or SAFE (see the module docstring).
+
+    Takes the model's arrays, not the NamedTuple: reading an array attribute of a NamedTuple
+    inside a called function costs a reference-count round trip (~20 ns) per call in Numba.
+    """
+    if not ((box[0] < x2) & (x2 < box[2]) & (box[1] < y2) & (y2 < box[3])):
+        return UNSAFE
+    for k in range(obstacles.shape[0]):
+        # The end point test also guards the segment test against rounding at t = 1.
+        if _in_rect(obstacles, k, x2, y2):
+            return UNSAFE
+        if segment and segment_hits_rect(x, y, x2, y2, obstacles, k):
+            return UNSAFE
+    for k in range(goals.shape[0]):
+        if _in_rect(goals, k, x2, y2):
+            return GOAL
+    return SAFE
+
+
+@jit
+def move(beta, noise_std, x, y, action, n1, n2):
+    """End point of action from (x, y) with standard-normal draws n1, n2 (eqs. 17, 18).
+
+    beta: (2,) step sizes. The noise added is ``noise_std * n1`` and ``noise_std * n2``.
+    """
+    dx = 0.0
+    dy = 0.0
+    if action == 0:  # N
+        dy = beta[1]
+    elif action == 1:  # W
+        dx = -beta[0]
+    elif action == 2:  # S
+        dy = -beta[1]
+    else:  # E
+        dx = beta[0]
+    return x + dx + noise_std * n1, y + dy + noise_std * n2
+
+
+@jit
+def continuous_step(model, x, y, action, n1, n2):
+    """One step with standard-normal draws n1, n2: returns (x2, y2, kind).
+
+    Convenience form for tests and callers outside hot loops; kernels hoist the model's arrays
+    and call :func:`move` and :func:`classify` directly.
+    """
+    x2, y2 = move(model.step, model.noise_std, x, y, action, n1, n2)
+    return x2, y2, classify(model.box, model.obstacles, model.goals, model.segment, x, y, x2, y2)

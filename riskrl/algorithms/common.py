@@ -7,7 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from riskrl._numba import jit
-from riskrl.rng import draw, uniform
+from riskrl.rng import uniform
 
 # Episode outcomes; the column order of ``EpisodeLog.counts`` and ``mc`` count arrays.
 GOAL = 0
@@ -77,33 +77,10 @@ def argmax_first(values):
 def epsilon_greedy(values, epsilon, state):
     """With probability epsilon a uniformly random action (greedy one included), else greedy.
 
-    Draws one uniform, and a second only when exploring.
+    Draws one uniform, and a second only when exploring. This is the contract every kernel
+    follows; the hot kernels write it out inline (a call costs ~20% of a grid step) and are
+    tested draw for draw against tests/naive.py.
     """
     if uniform(state) < epsilon:
         return int(uniform(state) * values.shape[0])
     return argmax_first(values)
-
-
-@jit
-def argmax_row(table, row):
-    """``argmax_first(table[row])`` without making a view (hot loop of the grid kernels)."""
-    best = 0
-    best_value = table[row, 0]
-    for a in range(1, table.shape[1]):
-        if table[row, a] > best_value:
-            best = a
-            best_value = table[row, a]
-    return best
-
-
-@jit
-def epsilon_greedy_at(table, row, epsilon, rs):
-    """``epsilon_greedy(table[row], ...)`` on a register state ``rs`` (see ``rng.draw``).
-
-    Same draws as ``epsilon_greedy``; returns ``(new state, action)``.
-    """
-    rs, u = draw(rs)
-    if u < epsilon:
-        rs, u = draw(rs)
-        return rs, int(u * table.shape[1])
-    return rs, argmax_row(table, row)

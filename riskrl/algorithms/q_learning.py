@@ -12,7 +12,6 @@ from riskrl.algorithms.common import (
     TIMEOUT,
     EpisodeLog,
     empty_log,
-    epsilon_greedy_at,
     interleaved,
 )
 from riskrl.envs.grid import GOAL as GOAL_CELL
@@ -51,7 +50,19 @@ def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log)
             ret = 0.0
             outcome = TIMEOUT
             while t < max_steps:
-                rs, a = epsilon_greedy_at(qr, s, epsilon, rs)  # line 5
+                # Line 5, epsilon-greedy with the draws of common.epsilon_greedy. The argmax is
+                # written out here: as a call it costs ~20% of the step (measured, make bench).
+                rs, u = draw(rs)
+                if u < epsilon:
+                    rs, u = draw(rs)
+                    a = int(u * n_actions)
+                else:
+                    a = 0
+                    best = qr[s, 0]
+                    for b in range(1, n_actions):
+                        if qr[s, b] > best:
+                            a = b
+                            best = qr[s, b]
                 rs, u = draw(rs)
                 s2 = grid_step(next_state, cdf, s, a, u)  # line 6
                 t += 1

@@ -223,11 +223,14 @@ def do_solve(
         raise BadInput(f"--eta-max {eta_max}: must be > 0")
     if resolution is not None and exp.env.type == "grid":
         raise BadInput("--resolution: applies to continuous experiments only (grids are solved exactly)")
+    if deltas and exp.env.type != "grid":
+        raise BadInput("--delta: the exact constrained LP is for grid worlds; read breakpoints.csv instead")
     out = out or default_out(f"{exp.name}-solve")
     with io.staged_dir(out, force) as tmp:
         res = solve(exp, deltas, eta_max, resolution, progress=_say)
         io.write_tables(tmp, exp, res.tables)
-        write_solve_figures(tmp, res.tables, exp.rewards.eta)
+        kind = "exact" if exp.env.type == "grid" else "DP reference"
+        write_solve_figures(tmp, res.tables, exp.rewards.eta, kind)
     for line in res.summary():
         _say(line)
     _say(f"wrote {out}")
@@ -298,7 +301,8 @@ def do_frontier(experiment: Path, eta: str, out: Path | None, overrides: list[st
         if res.reference is not None:
             tables["breakpoints.csv"] = res.reference
         io.write_tables(tmp, exp, tables)
-        write_frontier_figure(tmp, res.frame, res.reference)
+        kind = "exact" if exp.env.type == "grid" else "DP reference"
+        write_frontier_figure(tmp, res.frame, res.reference, kind)
     _say(f"wrote {out}")
     return out
 

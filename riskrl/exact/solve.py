@@ -47,8 +47,14 @@ class SolveResult:
         """A few lines for the terminal: breakpoints and the constrained optima."""
         lines = []
         bp = self.tables.get(BREAKPOINTS_CSV)
-        if bp is not None and len(bp) > 1:
+        if bp is not None and 1 < len(bp) <= 12:
             lines.append("breakpoints: " + ", ".join(f"{b:.6f}" for b in bp["eta_low"].iloc[1:]))
+        elif bp is not None and len(bp) > 12:
+            changes = bp["eta_low"][bp["start_action"] != bp["start_action"].shift()].iloc[1:]
+            lines.append(
+                f"{len(bp)} intervals in breakpoints.csv; route (start action) changes at "
+                + ", ".join(f"{b:.3f}" for b in changes)
+            )
         con = self.tables.get(CONSTRAINED_CSV)
         if con is not None:
             for _, r in con.iterrows():

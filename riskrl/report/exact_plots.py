@@ -29,8 +29,9 @@ def _ax(ax: Axes | None) -> Axes:
 def _step(bp: pd.DataFrame, column: str, ax: Axes, etas, ylabel: str) -> Axes:
     for lo, hi, y in zip(bp["eta_low"], bp["eta_high"], bp[column], strict=True):
         ax.plot([lo, hi], [y, y], color="C0", lw=2)
-    for b in bp["eta_low"].iloc[1:]:
-        ax.axvline(b, color="0.6", ls=":", lw=1)
+    if len(bp) <= 12:  # more would only clutter (an approximate DP sweep)
+        for b in bp["eta_low"].iloc[1:]:
+            ax.axvline(b, color="0.6", ls=":", lw=1)
     if etas is not None:
         etas = np.asarray(etas, float)
         etas = etas[etas <= bp["eta_high"].iloc[-1]]
@@ -43,17 +44,20 @@ def _step(bp: pd.DataFrame, column: str, ax: Axes, etas, ylabel: str) -> Axes:
     return ax
 
 
-def plot_eta_pfail(bp: pd.DataFrame, ax: Axes | None = None, etas=None) -> Axes:
-    """Exact eta -> P_fail of the optimal policy (breakpoints.csv rows; dotted: breakpoints)."""
-    ax = _step(bp, "p_fail", _ax(ax), etas, "P_fail of the optimal policy (exact)")
-    ax.set_title("eta -> P_fail (exact step function)")
+def plot_eta_pfail(bp: pd.DataFrame, ax: Axes | None = None, etas=None, kind: str = "exact") -> Axes:
+    """eta -> P_fail of the optimal policy (breakpoints.csv rows; dotted: breakpoints).
+
+    kind: "exact" (grids) or e.g. "DP reference" (continuous), used in the labels.
+    """
+    ax = _step(bp, "p_fail", _ax(ax), etas, f"P_fail of the optimal policy ({kind})")
+    ax.set_title(f"eta -> P_fail ({kind} step function)")
     return ax
 
 
-def plot_eta_return(bp: pd.DataFrame, ax: Axes | None = None, etas=None) -> Axes:
-    """Exact eta -> travel return E[-lambda steps + R^G 1{goal}] of the optimal policy."""
-    ax = _step(bp, "travel_return", _ax(ax), etas, "travel return (exact)")
-    ax.set_title("eta -> travel return (exact step function)")
+def plot_eta_return(bp: pd.DataFrame, ax: Axes | None = None, etas=None, kind: str = "exact") -> Axes:
+    """eta -> travel return E[-lambda steps + R^G 1{goal}] of the optimal policy."""
+    ax = _step(bp, "travel_return", _ax(ax), etas, f"travel return ({kind})")
+    ax.set_title(f"eta -> travel return ({kind} step function)")
     return ax
 
 
@@ -74,7 +78,7 @@ def plot_exact_frontier(
     p, j = _hull(bp)
     ax.plot(p, j, "-", color="k", lw=1.2, label=f"{label}: concave hull (randomised optimum)")
     ax.plot(p, j, "s", color="k", ms=5, label=f"{label}: deterministic optimal policies")
-    for _, r in bp.iterrows():
+    for _, r in bp.iterrows() if len(bp) <= 12 else ():
         ax.annotate(
             f"eta {r.eta_low:.3g}-{r.eta_high:.3g}",
             (r.p_fail, r.travel_return),
@@ -88,13 +92,15 @@ def plot_exact_frontier(
         ax.plot(ok["p_fail"], ok["travel_return"], "*", color="C1", ms=11, label="LP optimum at Delta")
     ax.set_xlabel("P_fail")
     ax.set_ylabel("travel return E[-lambda steps + R^G 1{goal}]")
-    ax.set_title("Exact frontier of Problem 1")
+    ax.set_title(f"Frontier of Problem 1 ({label})")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=7)
     return ax
 
 
-def plot_frontier(frontier: pd.DataFrame, bp: pd.DataFrame | None = None, ax: Axes | None = None) -> Axes:
+def plot_frontier(
+    frontier: pd.DataFrame, bp: pd.DataFrame | None = None, ax: Axes | None = None, kind: str = "exact"
+) -> Axes:
     """Learned policies: one dot per (eta, seed), per-eta mean +/- 1 sd crosses, exact hull.
 
     frontier: frontier.csv rows (eta, seed, p_fail_mc, travel_return_mc, ...).
@@ -130,7 +136,7 @@ def plot_frontier(frontier: pd.DataFrame, bp: pd.DataFrame | None = None, ax: Ax
         )
     if bp is not None:
         p, j = _hull(bp)
-        label = "exact optimum (hull of optimal policies)"
+        label = f"{kind} optimum (hull of optimal policies)"
         ax.plot(p, j, "-s", color="0.55", lw=1, ms=4, zorder=1, label=label)
         ax.legend(loc="lower right", fontsize=7)
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(etas.min(), etas.max()))
@@ -148,23 +154,27 @@ def _save(fig, path: Path) -> None:
     plt.close(fig)
 
 
-def write_solve_figures(out: Path, tables: dict[str, pd.DataFrame], etas=None) -> list[Path]:
+def write_solve_figures(
+    out: Path, tables: dict[str, pd.DataFrame], etas=None, kind: str = "exact"
+) -> list[Path]:
     """eta_step.png and exact_frontier.png from the tables of ``riskrl solve``."""
     bp = tables["breakpoints.csv"]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    plot_eta_pfail(bp, a1, etas)
-    plot_eta_return(bp, a2, etas)
+    plot_eta_pfail(bp, a1, etas, kind)
+    plot_eta_return(bp, a2, etas, kind)
     paths = [Path(out) / ETA_STEP_PNG, Path(out) / EXACT_FRONTIER_PNG]
     _save(fig, paths[0])
     fig, ax = plt.subplots(figsize=(7, 5))
-    plot_exact_frontier(bp, tables.get("constrained.csv"), ax)
+    plot_exact_frontier(bp, tables.get("constrained.csv"), ax, label=kind)
     _save(fig, paths[1])
     return paths
 
 
-def write_frontier_figure(out: Path, frontier: pd.DataFrame, bp: pd.DataFrame | None) -> Path:
+def write_frontier_figure(
+    out: Path, frontier: pd.DataFrame, bp: pd.DataFrame | None, kind: str = "exact"
+) -> Path:
     fig, ax = plt.subplots(figsize=(7.5, 5))
-    plot_frontier(frontier, bp, ax)
+    plot_frontier(frontier, bp, ax, kind)
     path = Path(out) / FRONTIER_PNG
     _save(fig, path)
     return path

@@ -1,0 +1,498 @@
+"""Near-optimal reference for the continuous world (Section III) by dynamic programming.
+
+Discretisation. The open safe box is cut into ``resolution x resolution`` cells; cell (i, j)
+stands for its centre. A cell's kind is the kind of its centre point (``envs.continuous.classify``
+of a zero-length step: outside the box / in an obstacle -> unsafe, in a goal -> goal). From a
+centre ``c`` action ``a`` moves to ``c + beta_a + n`` with ``n ~ N(0, sigma^2 I)`` (eqs. 17, 18);
+the noise is independent per axis, so the probability of landing in cell (i', j') is the product
+of two 1-D Gaussian interval masses, and the mass outside the box is a failure. This Gaussian
+step kernel makes a finite absorbing MDP whose Bellman backup is two small matrix products per
+action, ``Q_a = -lambda + Mx_a W My_a^T - eta * P(out of box)``, with ``W`` = V on safe cells,
+R^G on goal cells and -eta on obstacle cells.
+
+Solution. Value iteration (gamma = 1, Lagrangian reward of eq. 10, ties to the lowest action
+index) gives the greedy cell policy. The start I is not a cell centre: its Q(I, .) is a one-step
+backup from the exact point I, and I's action is the argmax of that. The policy is then rolled
+out by Monte Carlo in the true continuous dynamics (``envs.continuous.move`` / ``classify``: the
+real Gaussian steps, the real geometry, ``collision: segment`` if configured), each state acting
+as its cell does; P_fail gets a 95% Wilson interval. The DP model's own values from I
+(``*_dp`` columns) measure the discretisation; ``resolution`` defaults to a value at which
+halving the cell size changes the paper domain's P_fail by < 0.01 (docs/exact-results.md).
+
+Scope: the DP models endpoint collisions (a step's end point decides its outcome); with
+``collision: segment`` the DP policy is still evaluated exactly as the world behaves, it is just
+not optimised for corner-cutting steps. Non-terminating policies: with lambda > 0 their value is
+-inf and value iteration never picks them; with lambda = 0 value iteration may return a policy
+that parks in the safe set (P_fail + P_goal < 1 in the DP model, timeouts in the MC).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numba import prange
+from scipy.special import ndtr
+
+from riskrl import rng as rngmod
+from riskrl._numba import jit_parallel
+from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
+from riskrl.config import Experiment
+from riskrl.envs.continuous import (
+    ACTIONS,
+    N_ACTIONS,
+    SAFE,
+    UNSAFE,
+    ContinuousModel,
+    build_continuous,
+    classify,
+    move,
+)
+from riskrl.envs.continuous import GOAL as GOAL_KIND
+from riskrl.stats import wilson_interval
+
+# Default cells per axis of the box: halving the cell size (120 -> 240) changes the DP P_fail of
+# the paper domain's reference by ~0.001 at eta = 15 and 70 (60 -> 120: ~0.006); see
+# docs/exact-results.md. Multiples of 6 put the paper domain's 0.1-grid edges on cell edges.
+DEFAULT_RESOLUTION = 120
+# Etas of the approximate breakpoint sweep.
+DEFAULT_SWEEP = 41
+
+
+@dataclass
+class DPGrid:
+    """The discretised world. kind: (N, N) [ix, iy] SAFE / UNSAFE / GOAL of the cell centres."""
+
+    model: ContinuousModel
+    edges_x: np.ndarray  # (N + 1,)
+    edges_y: np.ndarray  # (N + 1,)
+    kind: np.ndarray  # (N, N) int64
+
+    @property
+    def n(self) -> int:
+        return self.kind.shape[0]
+
+    def centres(self) -> tuple[np.ndarray, np.ndarray]:
+        return 0.5 * (self.edges_x[:-1] + self.edges_x[1:]), 0.5 * (self.edges_y[:-1] + self.edges_y[1:])
+
+
+def build_dp_grid(model: ContinuousModel, resolution: int) -> DPGrid:
+    if resolution < 4:
+        raise ValueError(f"resolution must be >= 4, got {resolution}")
+    x0, y0, x1, y1 = model.box
+    ex, ey = np.linspace(x0, x1, resolution + 1), np.linspace(y0, y1, resolution + 1)
+    cx, cy = 0.5 * (ex[:-1] + ex[1:]), 0.5 * (ey[:-1] + ey[1:])
+    kind = np.empty((resolution, resolution), dtype=np.int64)
+    for i, x in enumerate(cx):
+        for j, y in enumerate(cy):
+            kind[i, j] = classify(model.box, model.obstacles, model.goals, False, x, y, x, y)
+    return DPGrid(model, ex, ey, kind)
+
+
+def _step_vector(model: ContinuousModel, a: int) -> tuple[float, float]:
+    return move(model.step, 0.0, 0.0, 0.0, a, 0.0, 0.0)
+
+
+def interval_masses(means: np.ndarray, edges: np.ndarray, sigma: float) -> np.ndarray:
+    """(M, N) probability that mean + N(0, sigma^2) lands in each of the N cells of ``edges``."""
+    if sigma > 0:
+        cdf = ndtr((edges[None, :] - means[:, None]) / sigma)
+        return np.diff(cdf, axis=1)
+    return ((edges[None, :-1] <= means[:, None]) & (means[:, None] < edges[None, 1:])).astype(float)
+
+
+@dataclass
+class Kernel:
+    """Per-action 1-D masses: mx[a] (N, N) from cell centres, sx[a] (N,) from the start."""
+
+    mx: np.ndarray  # (A, N, N)
+    my: np.ndarray  # (A, N, N)
+    out: np.ndarray  # (A, N, N) P(end point outside the box) from each cell centre
+    sx: np.ndarray  # (A, N)
+    sy: np.ndarray  # (A, N)
+    s_out: np.ndarray  # (A,)
+
+
+def gaussian_kernel(grid: DPGrid) -> Kernel:
+    m = grid.model
+    cx, cy = grid.centres()
+    sigma = m.noise_std
+    mx, my, out, sx, sy, s_out = [], [], [], [], [], []
+    for a in range(N_ACTIONS):
+        dx, dy = _step_vector(m, a)
+        mx.append(interval_masses(cx + dx, grid.edges_x, sigma))
+        my.append(interval_masses(cy + dy, grid.edges_y, sigma))
+        out.append(1.0 - np.outer(mx[-1].sum(axis=1), my[-1].sum(axis=1)))
+        sx.append(interval_masses(np.array([m.start[0] + dx]), grid.edges_x, sigma)[0])
+        sy.append(interval_masses(np.array([m.start[1] + dy]), grid.edges_y, sigma)[0])
+        s_out.append(1.0 - sx[-1].sum() * sy[-1].sum())
+    return Kernel(*(np.array(v) for v in (mx, my, out, sx, sy, s_out)))
+
+
+def _backup(k: Kernel, w: np.ndarray, out_value: float, const: float) -> np.ndarray:
+    """(A, N, N): const + E[w(next cell)] + out_value * P(out of box), from every centre."""
+    return np.stack([const + k.mx[a] @ w @ k.my[a].T + out_value * k.out[a] for a in range(N_ACTIONS)])
+
+
+def _start_backup(k: Kernel, w: np.ndarray, out_value: float, const: float) -> np.ndarray:
+    return np.array([const + k.sx[a] @ w @ k.sy[a] + out_value * k.s_out[a] for a in range(N_ACTIONS)])
+
+
+@dataclass
+class DPSolution:
+    """Greedy DP policy: ``policy`` (N, N) cell actions, ``start_action``, Q(I, .) and V on cells."""
+
+    eta: float
+    policy: np.ndarray
+    start_action: int
+    q_start: np.ndarray  # (A,)
+    v: np.ndarray  # (N, N)
+    sweeps: int
+
+
+def value_iteration_dp(
+    grid: DPGrid,
+    kernel: Kernel,
+    step_cost: float,
+    goal_reward: float,
+    eta: float,
+    v0: np.ndarray | None = None,
+    tol: float = 1e-9,
+    max_sweeps: int = 100_000,
+) -> DPSolution:
+    """Value iteration of the discretised Lagrangian problem (eq. 9); v0 warm-starts it."""
+    safe, goal = grid.kind == SAFE, grid.kind == GOAL_KIND
+    terminal_w = np.where(goal, goal_reward, -eta)
+    v = np.zeros(grid.kind.shape) if v0 is None else v0.copy()
+    sweep = 0
+    for sweep in range(1, max_sweeps + 1):  # noqa: B007 (reported below)
+        w = np.where(safe, v, terminal_w)
+        q = _backup(kernel, w, -eta, -step_cost)
+        v_new = np.where(safe, q.max(axis=0), 0.0)
+        delta = np.max(np.abs(v_new - v))
+        v = v_new
+        if delta < tol:
+            break
+    else:
+        raise RuntimeError(f"DP value iteration did not converge in {max_sweeps} sweeps (eta = {eta})")
+    w = np.where(safe, v, terminal_w)
+    q = _backup(kernel, w, -eta, -step_cost)
+    best = q.max(axis=0, keepdims=True)
+    policy = np.argmax(q >= best - 1e-9 * np.maximum(1.0, np.abs(best)), axis=0)
+    q_start = _start_backup(kernel, w, -eta, -step_cost)
+    start_action = int(np.argmax(q_start >= q_start.max() - 1e-9 * max(1.0, abs(q_start.max()))))
+    return DPSolution(float(eta), policy, start_action, q_start, v, sweep)
+
+
+def evaluate_dp(
+    grid: DPGrid, kernel: Kernel, sol: DPSolution, tol: float = 1e-12, max_steps: int = 1_000_000
+) -> dict[str, float]:
+    """P_fail, P_goal and expected steps of the DP policy from I in the discretised model.
+
+    Propagates the distribution over cells forward from I (one array, 2 matrix products per
+    action and step) until the probability still running is below ``tol``; mass left then is
+    reported as ``p_running_dp`` (a policy that parks in the safe set keeps it forever).
+    """
+    safe, goal, unsafe = grid.kind == SAFE, grid.kind == GOAL_KIND, grid.kind == UNSAFE
+    pick = [(sol.policy == a) & safe for a in range(N_ACTIONS)]
+    a0 = sol.start_action
+    d = np.outer(kernel.sx[a0], kernel.sy[a0])  # distribution after the first step
+    p_fail, p_goal, steps = float(kernel.s_out[a0]), 0.0, 1.0
+    running = 1.0
+    for _ in range(max_steps):
+        p_fail += float(d[unsafe].sum())
+        p_goal += float(d[goal].sum())
+        d = np.where(safe, d, 0.0)
+        running = float(d.sum())
+        if running < tol:
+            break
+        steps += running
+        nxt = np.zeros_like(d)
+        for a in range(N_ACTIONS):
+            da = np.where(pick[a], d, 0.0)
+            if not da.any():
+                continue
+            p_fail += float(np.sum(da * kernel.out[a]))
+            nxt += kernel.mx[a].T @ da @ kernel.my[a]
+        d = nxt
+    return {"p_fail_dp": p_fail, "p_goal_dp": p_goal, "steps_dp": steps, "p_running_dp": running}
+
+
+# --------------------------------------------------------------------------------------------
+# Monte Carlo of a cell policy in the true continuous dynamics
+
+
+@jit_parallel
+def _mc_cell_policy(model, policy, start_action, reward, episodes, max_steps, rng, counts, totals):
+    """Roll out the cell policy: run r of R does ``episodes`` episodes with stream rng[r].
+
+    policy: (N, N) int64 actions of the box's cells; start_action: I's action.
+    reward: (lambda, R^G). counts: (R, 3) GOAL / FAIL / TIMEOUT. totals: (R, 3) steps, sum and
+    sum of squares of the travel return.
+    """
+    box, obstacles, goals, segment = model.box, model.obstacles, model.goals, model.segment
+    beta, sigma = model.step, model.noise_std
+    n = policy.shape[0]
+    hx = (box[2] - box[0]) / n
+    hy = (box[3] - box[1]) / n
+    for r in prange(rng.shape[0]):
+        state = rng[r]
+        for _ in range(episodes):
+            x = model.start[0]
+            y = model.start[1]
+            a = start_action
+            t = 0
+            outcome = TIMEOUT
+            while t < max_steps:
+                n1, n2 = rngmod.normal_pair(state)
+                x2, y2 = move(beta, sigma, x, y, a, n1, n2)
+                kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
+                t += 1
+                if kind != SAFE:
+                    outcome = FAIL if kind == UNSAFE else GOAL
+                    break
+                x, y = x2, y2
+                i = min(max(int(math.floor((x - box[0]) / hx)), 0), n - 1)
+                j = min(max(int(math.floor((y - box[1]) / hy)), 0), n - 1)
+                a = policy[i, j]
+            travel = -reward[0] * t + (reward[1] if outcome == GOAL else 0.0)
+            counts[r, outcome] += 1
+            totals[r, 0] += t
+            totals[r, 1] += travel
+            totals[r, 2] += travel * travel
+
+
+def mc_cell_policy(
+    model: ContinuousModel,
+    sol: DPSolution,
+    step_cost: float,
+    goal_reward: float,
+    episodes: int,
+    max_steps: int,
+    master_seed: int,
+    chunks: int = 8,
+    confidence: float = 0.95,
+) -> dict[str, float]:
+    """Monte Carlo P_fail (Wilson interval), P_goal, steps and travel return of a DP policy.
+
+    ``episodes`` are split over ``chunks`` streams (seed indices 0..chunks-1 of the validation
+    phase of ``master_seed``), so the result does not depend on the thread count.
+    """
+    per = -(-int(episodes) // chunks)
+    rng = rngmod.stream_states(master_seed, np.arange(chunks), rngmod.PHASE_VALIDATE).copy()
+    counts = np.zeros((chunks, 3), dtype=np.int64)
+    totals = np.zeros((chunks, 3))
+    _mc_cell_policy(
+        model,
+        np.ascontiguousarray(sol.policy, dtype=np.int64),
+        np.int64(sol.start_action),
+        np.array([step_cost, goal_reward], dtype=float),
+        per,
+        int(max_steps),
+        rng,
+        counts,
+        totals,
+    )
+    c, tot = counts.sum(axis=0), totals.sum(axis=0)
+    n = int(c.sum())
+    low, high = wilson_interval(c[FAIL], n, confidence)
+    return {
+        "p_fail": c[FAIL] / n,
+        "p_fail_low": float(low),
+        "p_fail_high": float(high),
+        "p_goal": c[GOAL] / n,
+        "p_timeout": c[TIMEOUT] / n,
+        "steps": tot[0] / n,
+        "travel_return": tot[1] / n,
+        "travel_return_se": math.sqrt(max(tot[2] / n - (tot[1] / n) ** 2, 0.0) / n),
+        "mc_episodes": n,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Orchestration of `riskrl solve` for continuous worlds
+
+
+@dataclass
+class ContinuousReference:
+    grid: DPGrid
+    kernel: Kernel
+
+    @classmethod
+    def build(cls, exp: Experiment, resolution: int | None = None) -> ContinuousReference:
+        grid = build_dp_grid(build_continuous(exp.env), resolution or DEFAULT_RESOLUTION)
+        return cls(grid, gaussian_kernel(grid))
+
+    def solve(self, exp: Experiment, eta: float, v0: np.ndarray | None = None) -> DPSolution:
+        r = exp.rewards
+        return value_iteration_dp(self.grid, self.kernel, r.step_cost, r.goal_reward, eta, v0)
+
+    def row(self, exp: Experiment, sol: DPSolution, mc: bool = True) -> dict[str, float | str]:
+        """One optimal.csv row: Q(I, .) from the DP, values by MC (true dynamics) and the DP model."""
+        r = exp.rewards
+        row: dict[str, float | str] = {
+            "eta": sol.eta,
+            "start_action": ACTIONS[sol.start_action],
+            "v_start": float(sol.q_start.max()),
+        }
+        row.update({f"q_start_{a}": float(sol.q_start[i]) for i, a in enumerate(ACTIONS)})
+        dp = evaluate_dp(self.grid, self.kernel, sol)
+        if mc:
+            row.update(
+                mc_cell_policy(
+                    self.grid.model,
+                    sol,
+                    r.step_cost,
+                    r.goal_reward,
+                    exp.risk.mc_episodes,
+                    exp.risk.max_steps,
+                    exp.train.seed,
+                )
+            )
+        row.update(dp)
+        row["travel_return_dp"] = -r.step_cost * dp["steps_dp"] + r.goal_reward * dp["p_goal_dp"]
+        row["resolution"] = self.grid.n
+        return row
+
+
+def sweep_etas(eta_max: float, n: int = DEFAULT_SWEEP) -> np.ndarray:
+    return np.linspace(0.0, float(eta_max), n)
+
+
+def reference_breakpoints(
+    exp: Experiment,
+    eta_max: float,
+    resolution: int | None = None,
+    n_eta: int = DEFAULT_SWEEP,
+    progress: Callable[[str], None] = lambda _: None,
+    ref: ContinuousReference | None = None,
+    route_tol: float = 1e-3,
+) -> pd.DataFrame:
+    """Approximate breakpoints.csv of the DP reference from an eta sweep.
+
+    Value iteration (warm-started along the sweep) at ``n_eta`` equally spaced etas on
+    [0, eta_max]; each sweep eta gives one row, its interval reaching halfway to its neighbours,
+    and neighbours whose DP values from I agree to 1e-9 are merged. Where the start action (the
+    route) changes between neighbours, the change is located by bisection to ``route_tol``.
+    In a fine discretisation P_fail also drifts in many small steps between sweep etas; those
+    are resolved only to the sweep spacing. Values are the DP model's (no Monte Carlo).
+    """
+    ref = ref or ContinuousReference.build(exp, resolution)
+    r = exp.rewards
+
+    def point(eta: float, v0):
+        sol = ref.solve(exp, float(eta), v0)
+        return sol, evaluate_dp(ref.grid, ref.kernel, sol)
+
+    pts = []
+    v = None
+    for eta in sweep_etas(eta_max, n_eta):
+        sol, dp = point(float(eta), v)
+        v = sol.v
+        pts.append((float(eta), sol, dp))
+    # Boundaries between neighbouring sweep points.
+    bounds = []
+    for (e1, s1, _), (e2, s2, _) in zip(pts[:-1], pts[1:], strict=True):
+        if s1.start_action == s2.start_action:
+            bounds.append(0.5 * (e1 + e2))
+            continue
+        lo, hi, v_lo = e1, e2, s1.v
+        while hi - lo > route_tol:
+            mid = 0.5 * (lo + hi)
+            sm = ref.solve(exp, mid, v_lo)
+            if sm.start_action == s1.start_action:
+                lo, v_lo = mid, sm.v
+            else:
+                hi = mid
+        bounds.append(0.5 * (lo + hi))
+    progress(f"solve: DP eta sweep, {n_eta} etas on [0, {eta_max:g}] at resolution {ref.grid.n}")
+    rows = []
+    for k, (_, sol, dp) in enumerate(pts):
+        row = {
+            "eta_low": 0.0 if k == 0 else bounds[k - 1],
+            "eta_high": float(eta_max) if k == len(pts) - 1 else bounds[k],
+            "p_fail": dp["p_fail_dp"],
+            "p_goal": dp["p_goal_dp"],
+            "steps": dp["steps_dp"],
+            "travel_return": -r.step_cost * dp["steps_dp"] + r.goal_reward * dp["p_goal_dp"],
+            "start_action": ACTIONS[sol.start_action],
+        }
+        prev = rows[-1] if rows else None
+        if (
+            prev is not None
+            and prev["start_action"] == row["start_action"]
+            and abs(prev["p_fail"] - row["p_fail"]) < 1e-9
+            and abs(prev["travel_return"] - row["travel_return"]) < 1e-9
+        ):
+            prev["eta_high"] = row["eta_high"]
+        else:
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def solve_continuous(
+    exp: Experiment,
+    deltas: list[float] | None = None,
+    eta_max: float | None = None,
+    resolution: int | None = None,
+    progress: Callable[[str], None] = lambda _: None,
+):
+    """optimal.csv, optimal_policy.csv (cell actions) and an approximate breakpoints.csv."""
+    from riskrl.exact.solve import (
+        BREAKPOINTS_CSV,
+        OPTIMAL_CSV,
+        OPTIMAL_POLICY_CSV,
+        SolveResult,
+        default_eta_max,
+    )
+
+    if deltas:
+        raise ValueError(
+            "--delta: the exact constrained LP is for grid worlds; for a continuous world read the "
+            "eta sweep in breakpoints.csv"
+        )
+    secs: dict[str, float] = {}
+    t0 = time.perf_counter()
+    ref = ContinuousReference.build(exp, resolution)
+    rows, pol = [], []
+    cx, cy = ref.grid.centres()
+    v = None
+    for eta in sorted(exp.rewards.eta):
+        sol = ref.solve(exp, float(eta), v)
+        v = sol.v
+        rows.append(ref.row(exp, sol))
+        safe = ref.grid.kind == SAFE
+        ii, jj = np.nonzero(safe)
+        pol.append(
+            pd.DataFrame(
+                {
+                    "eta": float(eta),
+                    "seed": 0,
+                    "x": cx[ii],
+                    "y": cy[jj],
+                    "action": np.asarray(ACTIONS)[sol.policy[ii, jj]],
+                }
+            )
+        )
+        last = rows[-1]
+        progress(
+            f"solve: eta {eta:g}: DP {sol.sweeps} sweeps, start {ACTIONS[sol.start_action]}, P_fail MC "
+            f"{last['p_fail']:.4f} [{last['p_fail_low']:.4f}, {last['p_fail_high']:.4f}], "
+            f"DP model {last['p_fail_dp']:.4f}"
+        )
+    secs["reference"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    em = default_eta_max(exp) if eta_max is None else float(eta_max)
+    bp = reference_breakpoints(exp, em, progress=progress, ref=ref)
+    secs["sweep"] = time.perf_counter() - t0
+    tables = {
+        OPTIMAL_CSV: pd.DataFrame(rows),
+        OPTIMAL_POLICY_CSV: pd.concat(pol, ignore_index=True),
+        BREAKPOINTS_CSV: bp,
+    }
+    progress("solve: " + ", ".join(f"{k} {v:.2f} s" for k, v in secs.items()))
+    return SolveResult(tables, None, [], secs)

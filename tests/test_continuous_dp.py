@@ -1,0 +1,129 @@
+"""DP reference for continuous worlds (riskrl.exact.continuous_dp)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.stats import norm
+from typer.testing import CliRunner
+
+from riskrl.cli import app
+from riskrl.config import validate
+from riskrl.envs.continuous import SAFE
+from riskrl.exact.continuous_dp import (
+    ContinuousReference,
+    evaluate_dp,
+    interval_masses,
+    mc_cell_policy,
+)
+
+
+def continuous_raw(**env) -> dict:
+    """The paper's Section III domain (reference README), eta 15 and 70."""
+    return {
+        "name": "paper-continuous-test",
+        "env": {
+            "type": "continuous",
+            "box": [0.1, 0.1, 0.7, 0.7],
+            "obstacles": [[0.2, 0.2, 0.4, 0.6]],
+            "goals": [[0.2, 0.1, 0.3, 0.2]],
+            "start": [0.25, 0.65],
+            "step": [0.1, 0.1],
+            "noise_std": float(np.sqrt(0.0005)),
+            **env,
+        },
+        "rewards": {"step_cost": 1.0, "goal_reward": 5.0, "eta": [15.0, 70.0]},
+        "train": {"algorithm": "sarsa", "episodes": 1000, "seeds": 1, "log_every": 100},
+        "risk": {"episodes": 0, "max_steps": 100, "mc_episodes": 20000},
+    }
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return validate(continuous_raw(), "paper-continuous")
+
+
+def test_interval_masses():
+    edges = np.linspace(0.0, 1.0, 11)
+    m = interval_masses(np.array([0.5, 0.02]), edges, 0.05)
+    assert m[0, 4] == pytest.approx(norm.cdf(0.0) - norm.cdf(-2.0), abs=1e-12)
+    assert m[1].sum() == pytest.approx(norm.cdf(0.98 / 0.05) - norm.cdf(-0.02 / 0.05), abs=1e-12)
+    np.testing.assert_array_equal(interval_masses(np.array([0.55]), edges, 0.0)[0], np.eye(10)[5])
+
+
+def test_noise_free_corridor_is_exact():
+    """Zero noise, no obstacle: from (0.15, 0.45) the goal [0.6, 0.7] x [0.1, 0.7] is 5 E-steps
+    away; the DP must take them (P_fail 0, 5 steps), and Monte Carlo must agree exactly.
+    """
+    raw = continuous_raw(
+        box=[0.1, 0.1, 0.7, 0.7],
+        obstacles=[],
+        goals=[[0.6, 0.1, 0.7, 0.7]],
+        start=[0.15, 0.45],
+        noise_std=0.0,
+    )
+    exp = validate(raw, "corridor")
+    ref = ContinuousReference.build(exp, 12)
+    sol = ref.solve(exp, 10.0)
+    assert sol.start_action == 3  # E
+    dp = evaluate_dp(ref.grid, ref.kernel, sol)
+    assert dp["p_fail_dp"] == pytest.approx(0.0, abs=1e-12)
+    assert dp["steps_dp"] == pytest.approx(5.0, abs=1e-12)
+    assert sol.q_start.max() == pytest.approx(-5.0 + 5.0, abs=1e-9)
+    mc = mc_cell_policy(ref.grid.model, sol, 1.0, 5.0, 1000, 100, 0)
+    assert mc["p_fail"] == 0.0 and mc["steps"] == 5.0 and mc["travel_return"] == 0.0
+
+
+def test_cell_kinds_follow_geometry(paper):
+    ref = ContinuousReference.build(paper, 60)
+    cx, cy = ref.grid.centres()
+    i, j = np.searchsorted(cx, 0.3), np.searchsorted(cy, 0.4)  # inside the obstacle
+    assert ref.grid.kind[i, j] != SAFE
+    assert ref.grid.kind[np.searchsorted(cx, 0.55), np.searchsorted(cy, 0.4)] == SAFE
+
+
+def test_resolution_convergence(paper):
+    """Halving the cell size from 60 to 120 cells per axis changes the DP model's P_fail from I
+    by < 0.01 at eta = 15 and 70 (deterministic; measured ~0.006). Default resolution is 120.
+    """
+    for eta in (15.0, 70.0):
+        p = []
+        for n in (60, 120):
+            ref = ContinuousReference.build(paper, n)
+            sol = ref.solve(paper, eta)
+            p.append(evaluate_dp(ref.grid, ref.kernel, sol)["p_fail_dp"])
+        assert abs(p[0] - p[1]) < 0.01, (eta, p)
+
+
+def test_east_reference_safer_than_paper(paper):
+    """eta = 70 at resolution 60: the DP policy goes East and, in the true dynamics (20,000 MC
+    episodes, master seed 0, 95% Wilson interval), has P_fail ~0.29, far below the paper's
+    learned ~0.48; Monte Carlo and the DP model agree within 0.015 (discretisation + noise).
+    """
+    ref = ContinuousReference.build(paper, 60)
+    sol = ref.solve(paper, 70.0)
+    row = ref.row(paper, sol)
+    assert row["start_action"] == "E"
+    assert row["p_fail_high"] < 0.33
+    assert row["p_fail_low"] > 0.25
+    assert abs(row["p_fail"] - row["p_fail_dp"]) < 0.015
+    assert row["mc_episodes"] == 20000
+
+
+def test_solve_cli_continuous(write_yaml, tmp_path):
+    exp_file = write_yaml(continuous_raw())
+    out = tmp_path / "c"
+    args = ["solve", str(exp_file), "--resolution", "24", "--eta-max", "30", "--out", str(out)]
+    res = CliRunner().invoke(app, [*args, "--set", "risk.mc_episodes=2000"])
+    assert res.exit_code == 0, res.output
+    opt = pd.read_csv(out / "optimal.csv")
+    assert list(opt["eta"]) == [15.0, 70.0] and (opt["resolution"] == 24).all()
+    assert (opt["p_fail_low"] <= opt["p_fail"]).all() and (opt["p_fail"] <= opt["p_fail_high"]).all()
+    bp = pd.read_csv(out / "breakpoints.csv")
+    assert bp["eta_low"].iloc[0] == 0.0 and bp["eta_high"].iloc[-1] == 30.0
+    assert (bp["eta_low"].iloc[1:].to_numpy() == bp["eta_high"].iloc[:-1].to_numpy()).all()
+    assert (out / "eta_step.png").exists()
+    bad = CliRunner().invoke(app, ["solve", str(exp_file), "--delta", "0.3", "--out", str(tmp_path / "d")])
+    assert bad.exit_code == 2 and "--delta" in bad.output
+    assert not (tmp_path / "d").exists()

@@ -329,6 +329,76 @@ def frontier(
     do_frontier(experiment, eta, out, set_ or [], force)
 
 
+EXIT_INFEASIBLE = 3
+
+
+def do_tune(
+    experiment: Path,
+    settings_kw: dict,
+    out: Path | None,
+    overrides: list[str],
+    force: bool,
+) -> Path:
+    """Search eta, certify, write the tune directory; exit 3 (trace kept) if infeasible."""
+    from riskrl import io
+    from riskrl.config import load_experiment
+    from riskrl.tune import TuneError, TuneSettings, infeasible_line, summary_lines, tune, write_tune
+
+    settings = TuneSettings(**settings_kw)
+    try:
+        settings.check()
+    except TuneError as e:
+        raise BadInput(str(e)) from None
+    exp = load_experiment(experiment, overrides)
+    out = out or default_out(f"{exp.name}-tune-{settings.delta:g}")
+    with io.staged_dir(out, force) as tmp:
+        try:
+            res = tune(exp, settings, progress=_say)
+        except TuneError as e:
+            raise BadInput(str(e)) from None
+        write_tune(tmp, exp, res)
+    for line in summary_lines(exp, res):
+        _say(line)
+    _say(f"wrote {out}")
+    if not res.feasible:
+        typer.echo(f"riskrl: {infeasible_line(res)}; trace in {out / 'tune.csv'}", err=True)
+        raise typer.Exit(EXIT_INFEASIBLE)
+    return out
+
+
+@app.command("tune-eta")
+@handle_errors
+def tune_eta(
+    experiment: Annotated[Path, typer.Argument(help="Experiment YAML file.")],
+    delta: Annotated[float, typer.Option(help="Failure threshold Delta of Problem 1, in (0, 1).")],
+    confidence: Annotated[float, typer.Option(help="Confidence of the certificate, in (0, 1).")] = 0.95,
+    eta_max: Annotated[float, typer.Option(help="Largest eta the search tries.")] = 1000.0,
+    budget: Annotated[
+        int | None, typer.Option(help="Total episodes (training + rollouts) [default: unlimited].")
+    ] = None,
+    mixture: Annotated[
+        bool, typer.Option("--mixture", help="Also certify the best per-episode mix of two policies.")
+    ] = False,
+    out: Annotated[
+        Path | None, typer.Option(help="Output directory [default: results/<name>-tune-<delta>].")
+    ] = None,
+    set_: SetOpt = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
+    threads: ThreadsOpt = None,
+) -> None:
+    """Find the best learned policy with P_fail <= DELTA, with a statistical certificate.
+
+    Brackets then bisects eta with the experiment's learner (all seeds), certifies every seed's
+    policy at the bracketing etas on fresh validation rollouts (risk.mc_episodes each; one-sided
+    Clopper-Pearson, Bonferroni over the candidates; timeouts count as failures) and keeps the
+    certified one with the best travel return. Writes tune.csv, certificate.json, tune.png and
+    policy/ (an ordinary run directory). Infeasible: one line, exit code 3, tune.csv kept.
+    """
+    _set_threads(threads)
+    kw = {"delta": delta, "confidence": confidence, "eta_max": eta_max, "budget": budget, "mixture": mixture}
+    do_tune(experiment, kw, out, set_ or [], force)
+
+
 def do_report(run_dirs: list[Path], out: Path | None, formats: str) -> list[Path]:
     """Figures and summary tables of each run directory; one line per missing phase."""
     from riskrl import io

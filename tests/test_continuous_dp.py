@@ -127,3 +127,47 @@ def test_solve_cli_continuous(write_yaml, tmp_path):
     bad = CliRunner().invoke(app, ["solve", str(exp_file), "--delta", "0.3", "--out", str(tmp_path / "d")])
     assert bad.exit_code == 2 and "--delta" in bad.output
     assert not (tmp_path / "d").exists()
+
+
+def test_cell_policy_mc_matches_tile_policy_mc(paper):
+    """The DP policy written as one-hot tile weights (tiles = DP cells) and rolled out by the
+    learners' own Monte Carlo kernel (algorithms.mc.mc_continuous, its own stream) agrees with
+    mc_cell_policy: 20,000 episodes each, |difference in P_fail| < 4 combined standard errors.
+    """
+    import dataclasses
+    import math
+
+    from riskrl import rng as rngmod
+    from riskrl.algorithms.features import TILE, FeatureSpec
+    from riskrl.algorithms.mc import mc_continuous
+
+    n = 60
+    ref = ContinuousReference.build(paper, n)
+    sol = ref.solve(paper, 70.0)
+    box = ref.grid.model.box
+    hx, hy = (box[2] - box[0]) / n, (box[3] - box[1]) / n
+    i0 = int(math.floor((paper.env.start[0] - box[0]) / hx))
+    j0 = int(math.floor((paper.env.start[1] - box[1]) / hy))
+    # The tile policy acts at I as I's cell does; make the cell policy do the same.
+    sol = dataclasses.replace(sol, start_action=int(sol.policy[i0, j0]))
+    spec = FeatureSpec(TILE, box[0], box[1], hx, hy, n + 1, n + 1, 1, 1, (n + 1) ** 2, 1.0)
+    w = np.zeros((1, 4, (n + 1) ** 2))
+    full = np.zeros((n + 1, n + 1), dtype=np.int64)
+    full[:n, :n] = sol.policy
+    w[0, full.ravel(), np.arange((n + 1) ** 2)] = 1.0
+    episodes = 20000
+    theirs = mc_continuous(
+        ref.grid.model,
+        spec,
+        w,
+        np.array([1.0, 5.0]),
+        episodes,
+        100,
+        rngmod.stream_states(7, np.arange(1), rngmod.PHASE_MC),
+    )
+    p_theirs = theirs.counts[0, 1] / episodes
+    ours = mc_cell_policy(ref.grid.model, sol, 1.0, 5.0, episodes, 100, 0)
+    p = 0.5 * (p_theirs + ours["p_fail"])
+    se = math.sqrt(2 * p * (1 - p) / episodes)
+    assert abs(p_theirs - ours["p_fail"]) < 4 * se, (p_theirs, ours["p_fail"])
+    assert 0.2 < p < 0.4  # the East route, not a degenerate policy

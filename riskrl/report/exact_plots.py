@@ -110,7 +110,8 @@ def plot_frontier(
     etas = np.sort(frontier["eta"].unique())
     n_seeds = frontier.groupby("eta")["seed"].nunique().max()
     cmap = plt.get_cmap("viridis")
-    colours = {e: cmap(i / max(1, len(etas) - 1)) for i, e in enumerate(etas)}
+    norm = plt.Normalize(etas.min(), etas.max() if etas.max() > etas.min() else etas.min() + 1.0)
+    colours = {e: cmap(norm(e)) for e in etas}
     ax.scatter(
         frontier["p_fail_mc"],
         frontier["travel_return_mc"],
@@ -136,10 +137,10 @@ def plot_frontier(
         )
     if bp is not None:
         p, j = _hull(bp)
-        label = f"{kind} optimum (hull of optimal policies)"
+        label = f"{kind} optimum " + ("(hull of optimal policies)" if kind == "exact" else "(eta sweep)")
         ax.plot(p, j, "-s", color="0.55", lw=1, ms=4, zorder=1, label=label)
         ax.legend(loc="lower right", fontsize=7)
-    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(etas.min(), etas.max()))
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=norm)
     ax.figure.colorbar(sm, ax=ax, label="eta")
     ax.set_xlabel("P_fail (Monte Carlo)")
     ax.set_ylabel("travel return (Monte Carlo)")

@@ -322,3 +322,69 @@ def test_trajectories_grid_repeats_mc_grid_draws():
     assert (model.kind[ends[outcomes == GOAL]] == 2).all() and (model.kind[ends[outcomes == FAIL]] == 1).all()
     assert not (outcomes == TIMEOUT).any()
     assert stream[0].tolist() == rngmod.stream_states(0, [0], rngmod.PHASE_MC)[0].tolist()  # not advanced
+
+
+# --------------------------------------------------------------------------------------------
+# Continuous runs
+
+QUICK_CONTINUOUS = PAPER_GRID.parent / "quick-continuous.yaml"
+CONTINUOUS_TINY = [
+    f"train.seeds={SEEDS}",
+    "train.episodes=1000",
+    "train.schedule.every=100",
+    "risk.episodes=500",
+    "risk.mc_episodes=1000",
+]
+
+
+@pytest.fixture(scope="module")
+def continuous_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report") / "continuous"
+    sets = [a for s in CONTINUOUS_TINY for a in ("--set", s)]
+    res = invoke("run", QUICK_CONTINUOUS, "--out", out, *sets)
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def test_continuous_report_every_figure_and_summary(continuous_run):
+    res = invoke("report", continuous_run)
+    assert res.exit_code == 0, res.output
+    for name in GRID_FIGURES:
+        assert (continuous_run / "figures" / f"{name}.png").exists(), name
+    summary = pd.read_csv(continuous_run / "summary.csv").set_index("eta")
+    risk = pd.read_csv(continuous_run / "risk_summary.csv")
+    for eta, row in summary.iterrows():
+        r = risk[(risk["eta"] == eta) & ~risk["diverged"].astype(bool)]
+        assert row["diverged"] == (risk[risk["eta"] == eta]["diverged"].astype(bool)).sum()
+        assert row["p_fail_mc_mean"] == pytest.approx(r["p_fail_mc"].mean(), rel=1e-12)
+        assert sum(row[f"start_{a}"] for a in "NWSE") == SEEDS
+        assert np.isnan(row["p_fail_exact_optimal"])  # no exact solver for continuous worlds here
+
+
+def test_continuous_figures_panels(continuous_run):
+    d = load_run(continuous_run)
+    fig = B.fig_continuous_policy(d)
+    assert len(fig.axes) == 2
+    assert any("seeds agree" in t for t in _legend_texts(fig.axes[0]))
+    fig = B.fig_continuous_trajectories(d)
+    assert sum(int(t.split()[-1]) for t in _legend_texts(fig.axes[1])) == 100
+    fig = B.fig_continuous_paths(d)
+    texts = _legend_texts(fig.axes[0])
+    assert sum(int(t.split(": ")[1].split("/")[0]) for t in texts) == 2 * SEEDS
+    fig = B.fig_q_convergence(d)
+    assert not any(t.startswith("Q*") for t in _legend_texts(fig.axes[0]))  # no exact Q* line
+
+
+def test_continuous_report_degrades_without_continuous_helpers(continuous_run, tmp_path, monkeypatch):
+    import sys
+
+    import riskrl.report
+
+    # As in a tree without issue 3: importing the continuous helpers raises ImportError.
+    monkeypatch.setitem(sys.modules, "riskrl.report.continuous", None)
+    monkeypatch.delattr(riskrl.report, "continuous", raising=False)
+    rep = B.build_report(continuous_run, tmp_path / "rep")
+    assert set(rep.skipped) == {"policy", "paths_noise_free", "trajectories_noisy"}
+    assert (tmp_path / "rep" / "figures" / "q_convergence.png").exists()
+    (line,) = rep.missing_lines()
+    assert "needs the continuous pipeline of issue 3" in line

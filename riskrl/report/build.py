@@ -220,7 +220,8 @@ def fig_grid_policy(data: RunData) -> Figure:
 
 
 def _path_label(eta: float, n: int, n_seeds: int, outcome: int, steps: int) -> str:
-    end = {GOAL: f"goal in {steps} steps", FAIL: f"unsafe after {steps} steps", TIMEOUT: "loops / no end"}
+    n_steps = f"{steps} step{'s' if steps != 1 else ''}"
+    end = {GOAL: f"goal in {n_steps}", FAIL: f"unsafe after {n_steps}", TIMEOUT: "no end within the cap"}
     return f"{F.eta_label(eta)}: {n}/{n_seeds} seeds ({end[outcome]})"
 
 
@@ -284,7 +285,7 @@ def _world_kwargs(data: RunData) -> dict:
 
 def fig_continuous_world(data: RunData) -> Figure:
     env = data.exp.env
-    fig, (ax,) = _panels(1, (7.2, 5.4))
+    fig, (ax,) = _panels(1, (7.9, 5.4))
     F.plot_continuous_world(**_world_kwargs(data), ax=ax, legend=True)
     ax.set_title(
         f"{data.exp.name}: continuous domain\na step moves ({env.step[0]:g}, {env.step[1]:g}) plus "

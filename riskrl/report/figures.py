@@ -346,6 +346,7 @@ def plot_p_fail_td(
                 color=color,
                 linestyle=":",
                 linewidth=1.6,
+                zorder=3,
                 label=f"{eta_label(eta)}: Monte Carlo = {mc[eta]:.3f}",
             )
         if exact and np.isfinite(exact.get(eta, np.nan)):
@@ -354,6 +355,7 @@ def plot_p_fail_td(
                 color=color,
                 linestyle="--",
                 linewidth=1.2,
+                zorder=3,
                 label=f"{eta_label(eta)}: exact = {exact[eta]:.3f}",
             )
     ax.set_ylim(0, 1)
@@ -614,7 +616,10 @@ def plot_continuous_paths(
     paths: (label, points (T, 2) x/y, outcome, colour, linestyle) each.
     """
     ax = plot_continuous_world(**world, ax=ax)
-    for label, pts, outcome, color, style in paths:
+    # Small offsets keep coinciding routes of different etas apart (at most 0.008, a twelfth of a step).
+    offsets = np.linspace(-0.008, 0.008, len(paths)) if len(paths) > 1 else [0.0]
+    for (label, pts, outcome, color, style), off in zip(paths, offsets, strict=True):
+        pts = pts + off
         ax.plot(
             pts[:, 0],
             pts[:, 1],

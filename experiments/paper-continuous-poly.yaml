@@ -2,6 +2,9 @@
 # (eq. 19, 16 weights), which the paper reports to diverge. riskrl stops a run whose weights
 # become non-finite or exceed train.max_weight, flags it `diverged` in train.csv and
 # risk_summary.csv, and warns in one line.
+# Measured (docs/continuous-results.md): with the paper's decreasing step size the weights stay
+# bounded (max |w| ~ 150) but the values never fit and the greedy policies fail; with a constant
+# step size of 1 (experiments/continuous-poly-step1.yaml) the weights blow up and runs stop.
 name: paper-continuous-poly
 env:
   type: continuous

@@ -217,7 +217,8 @@ def exact_risk(model: GridModel, policy: np.ndarray, max_steps: int) -> dict[str
 def outcome_fractions(log: EpisodeLog) -> dict[str, np.ndarray]:
     """(R, L) fractions of each outcome per logged block."""
     n = log.counts.sum(axis=2)
-    return {f"{name}_frac": log.counts[:, :, i] / n for i, name in enumerate(OUTCOMES)}
+    with np.errstate(invalid="ignore", divide="ignore"):  # empty blocks after a divergence: NaN
+        return {f"{name}_frac": log.counts[:, :, i] / n for i, name in enumerate(OUTCOMES)}
 
 
 # --------------------------------------------------------------------------------------------

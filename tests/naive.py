@@ -8,6 +8,8 @@ to ``Generator(SFC64).random()``, kernel and reference must agree exactly.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 SAFE, UNSAFE, GOAL = 0, 1, 2
@@ -110,6 +112,196 @@ def monte_carlo(model, policy, episodes, max_steps, gen):
             t += 1
             if model.kind[s] != SAFE:
                 outcome = 0 if model.kind[s] == GOAL else 1
+                break
+        counts[outcome] += 1
+        steps += t
+    return counts, steps
+
+
+# --------------------------------------------------------------------------------------------
+# Continuous world (Section III), plain Python. Per step of a learner the draws are: two
+# uniforms for the noise (Box-Muller, as riskrl.rng.normal_pair), then -- if the episode goes
+# on -- one uniform for epsilon-greedy (a second only when exploring).
+
+
+def normal_pair(gen):
+    """Box-Muller from two uniforms of ``gen``: u1 -> radius (1 - u1 in (0, 1]), u2 -> angle."""
+    u1 = 1.0 - gen.random()
+    u2 = gen.random()
+    radius = math.sqrt(-2.0 * math.log(u1))
+    return radius * math.cos(2.0 * math.pi * u2), radius * math.sin(2.0 * math.pi * u2)
+
+
+def inside(rect, x, y):
+    return rect[0] <= x <= rect[2] and rect[1] <= y <= rect[3]
+
+
+def segment_meets(rect, x0, y0, x1, y1):
+    """Closed rectangle vs segment by clipping the parameter range, one axis at a time."""
+    lo, hi = 0.0, 1.0
+    for p, d, a, b in ((x0, x1 - x0, rect[0], rect[2]), (y0, y1 - y0, rect[1], rect[3])):
+        if d == 0.0:
+            if not a <= p <= b:
+                return False
+            continue
+        t1, t2 = sorted(((a - p) / d, (b - p) / d))
+        lo, hi = max(lo, t1), min(hi, t2)
+    return lo <= hi
+
+
+def continuous_step(env, x, y, a, n1, n2):
+    """Eqs. 17-18 and the checks in order: outside the open box, in an obstacle, in a goal.
+
+    env: dict with box, obstacles, goals, step, noise_std, collision.
+    """
+    dx, dy = {
+        0: (0.0, env["step"][1]),
+        1: (-env["step"][0], 0.0),
+        2: (0.0, -env["step"][1]),
+        3: (env["step"][0], 0.0),
+    }[a]
+    x2 = x + dx + env["noise_std"] * n1
+    y2 = y + dy + env["noise_std"] * n2
+    bx0, by0, bx1, by1 = env["box"]
+    if not (bx0 < x2 < bx1 and by0 < y2 < by1):
+        return x2, y2, UNSAFE
+    for ob in env["obstacles"]:
+        if inside(ob, x2, y2):
+            return x2, y2, UNSAFE
+        if env["collision"] == "segment" and segment_meets(ob, x, y, x2, y2):
+            return x2, y2, UNSAFE
+    for g in env["goals"]:
+        if inside(g, x2, y2):
+            return x2, y2, GOAL
+    return x2, y2, SAFE
+
+
+def tile_features(feat, x, y):
+    """Dense x(s) of Sutton & Barto's offset tilings: list of F floats.
+
+    feat: dict with low, high, width, tilings. Tiling t is shifted by (t*1 mod T, t*3 mod T) / T
+    tile widths; ceil((high - low) / width) + 1 tiles per dimension; outside -> edge tile.
+    """
+    T = feat["tilings"]
+    n = [math.ceil((feat["high"][d] - feat["low"][d]) / feat["width"][d]) + 1 for d in range(2)]
+    vec = [0.0] * (T * n[0] * n[1])
+    for t in range(T):
+        cell = []
+        for d, (coord, disp) in enumerate(((x, 1), (y, 3))):
+            offset = ((t * disp) % T) / T * feat["width"][d]
+            i = math.floor((coord - feat["low"][d] + offset) / feat["width"][d])
+            cell.append(min(max(i, 0), n[d] - 1))
+        vec[t * n[0] * n[1] + cell[0] * n[1] + cell[1]] = 1.0
+    return vec
+
+
+def poly_features(x, y):
+    return [1.0, x, y, x * y]
+
+
+def features(feat, x, y):
+    return poly_features(x, y) if feat["type"] == "poly" else tile_features(feat, x, y)
+
+
+def dot(w, xs):
+    total = 0.0
+    for wi, xi in zip(w, xs, strict=True):
+        if xi != 0.0:
+            total += wi * xi
+    return total
+
+
+def semi_gradient_sarsa(env, feat, step_cost, goal_reward, gamma, eta, epsilon, alpha, max_steps, gen):
+    """Algorithm 3. w: 4 lists of F weights. Returns w and per-episode (outcome, steps, return,
+    q(I, .) after the episode). Step sizes are alpha / tilings for tiles."""
+    x0, y0 = env["start"]
+    F = len(features(feat, x0, y0))
+    scale = 1.0 / feat["tilings"] if feat["type"] == "tile" else 1.0
+    w = [[0.0] * F for _ in range(4)]  # line 1
+    episodes = []
+    for ep in range(len(epsilon)):  # line 2
+        x, y = x0, y0  # line 3
+        phi = features(feat, x, y)
+        a = epsilon_greedy([dot(w[b], phi) for b in range(4)], epsilon[ep], gen)  # line 4
+        t, ret, outcome = 0, 0.0, 2
+        while t < max_steps:  # line 5
+            n1, n2 = normal_pair(gen)
+            x2, y2, kind = continuous_step(env, x, y, a, n1, n2)  # line 6
+            t += 1
+            q_sa = dot(w[a], phi)
+            if kind == GOAL:  # lines 7-9
+                reward = -step_cost + goal_reward
+                target, outcome = reward, 0
+            elif kind == UNSAFE:  # lines 11-13
+                reward = -step_cost - eta
+                target, outcome = reward, 1
+            else:  # lines 15-17
+                reward = -step_cost
+                phi2 = features(feat, x2, y2)
+                a2 = epsilon_greedy([dot(w[b], phi2) for b in range(4)], epsilon[ep], gen)
+                target = reward + gamma * dot(w[a2], phi2)
+            step = alpha[ep] * scale * (target - q_sa)
+            w[a] = [wi + step * xi if xi != 0.0 else wi for wi, xi in zip(w[a], phi, strict=True)]
+            ret += reward
+            if kind != SAFE:
+                break
+            x, y, phi, a = x2, y2, phi2, a2  # lines 18-19
+        phi0 = features(feat, x0, y0)
+        episodes.append((outcome, t, ret, [dot(w[b], phi0) for b in range(4)]))
+    return w, episodes
+
+
+def greedy(w, phi):
+    return argmax_first([dot(w[b], phi) for b in range(4)])
+
+
+def semi_gradient_td0(env, feat, w, alpha, max_steps, timeout_fail, gen):
+    """Algorithm 4 for the greedy policy of SARSA weights w (4 x F). Returns v and v(I) per episode."""
+    x0, y0 = env["start"]
+    F = len(features(feat, x0, y0))
+    scale = 1.0 / feat["tilings"] if feat["type"] == "tile" else 1.0
+    v = [0.0] * F  # line 1
+    trace = []
+    for ep in range(len(alpha)):  # line 2
+        x, y = x0, y0  # line 3
+        t = 0
+        while True:
+            phi = features(feat, x, y)
+            a = greedy(w, phi)  # line 5
+            n1, n2 = normal_pair(gen)
+            x2, y2, kind = continuous_step(env, x, y, a, n1, n2)  # line 6
+            t += 1
+            if kind == GOAL:  # line 8
+                target = 0.0
+            elif kind == UNSAFE:  # line 12
+                target = 1.0
+            elif t >= max_steps and timeout_fail:
+                target = 1.0
+            else:  # line 15
+                target = dot(v, features(feat, x2, y2))
+            step = alpha[ep] * scale * (target - dot(v, phi))
+            v = [vi + step * xi if xi != 0.0 else vi for vi, xi in zip(v, phi, strict=True)]
+            if kind != SAFE or t >= max_steps:
+                break
+            x, y = x2, y2
+        trace.append(dot(v, features(feat, x0, y0)))
+    return v, trace
+
+
+def monte_carlo_continuous(env, feat, w, episodes, max_steps, gen):
+    """Outcome counts (goal, fail, timeout) and total steps of greedy rollouts from I."""
+    counts = [0, 0, 0]
+    steps = 0
+    for _ in range(episodes):
+        x, y = env["start"]
+        t, outcome = 0, 2
+        while t < max_steps:
+            a = greedy(w, features(feat, x, y))
+            n1, n2 = normal_pair(gen)
+            x, y, kind = continuous_step(env, x, y, a, n1, n2)
+            t += 1
+            if kind != SAFE:
+                outcome = 0 if kind == GOAL else 1
                 break
         counts[outcome] += 1
         steps += t

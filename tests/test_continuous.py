@@ -1,0 +1,412 @@
+"""Continuous world (issue 3): features, step, SARSA / TD(0) / MC kernels against the plain-Python
+references in ``tests/naive.py`` (same random draws), determinism, divergence, CLI errors."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from riskrl import rng, runner
+from riskrl.algorithms.features import (
+    POLY,
+    build_features,
+    features_dense,
+    greedy_action,
+    greedy_lattice,
+    tile_offsets,
+)
+from riskrl.algorithms.mc import mc_continuous, trajectories_continuous
+from riskrl.algorithms.sarsa import sarsa
+from riskrl.algorithms.schedules import schedule_values
+from riskrl.cli import app
+from riskrl.config import ConfigError, Features, Schedule, load_experiment, validate
+from riskrl.envs.continuous import GOAL, SAFE, UNSAFE, build_continuous, classify, continuous_step
+from tests import naive
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "experiments" / "paper-continuous.yaml"
+POLY_EXP = ROOT / "experiments" / "continuous-poly-step1.yaml"
+
+
+def paper_raw(**overrides) -> dict:
+    raw = yaml.safe_load(PAPER.read_text())
+    raw["name"] = "tiny-continuous"
+    raw["train"].update(episodes=300, seeds=2, seed=5, max_steps=30, log_every=50)
+    raw["train"]["schedule"] = {"type": "harmonic", "every": 50, "offset": 1}
+    raw["risk"].update(episodes=200, max_steps=25, mc_episodes=300, log_every=50)
+    for key, value in overrides.items():
+        section, _, name = key.partition("__")
+        raw[section][name] = value
+    return raw
+
+
+def naive_env(exp) -> dict:
+    e = exp.env
+    return {
+        "box": e.box,
+        "obstacles": e.obstacles,
+        "goals": e.goals,
+        "start": e.start,
+        "step": e.step,
+        "noise_std": e.noise_std,
+        "collision": e.collision,
+    }
+
+
+def naive_feat(exp) -> dict:
+    f = exp.features
+    return {"type": f.type, "low": f.low, "high": f.high, "width": f.width, "tilings": f.tilings}
+
+
+# --------------------------------------------------------------------------------------------
+# Features
+
+
+def test_paper_tiling_has_8x8_tiles_and_one_active_tile():
+    spec = build_features(Features())
+    assert (spec.n_x, spec.n_y, spec.tilings, spec.n_features, spec.alpha_scale) == (8, 8, 1, 64, 1.0)
+    x = features_dense(spec, 0.25, 0.65)
+    assert x.sum() == 1.0 and np.flatnonzero(x).tolist() == [2 * 8 + 6]
+    assert features_dense(spec, 0.75, 0.75)[7 * 8 + 7] == 1.0  # the extra tile, [0.7, 0.8)
+    assert features_dense(spec, 3.0, -1.0)[7 * 8 + 0] == 1.0  # outside: the edge tiles
+
+
+FEATURE_CONFIGS = [
+    {"type": "tile", "low": (0.0, 0.0), "high": (0.7, 0.7), "width": (0.1, 0.1), "tilings": 1},
+    {"type": "tile", "low": (0.0, 0.0), "high": (0.7, 0.7), "width": (0.1, 0.1), "tilings": 8},
+    {"type": "tile", "low": (0.1, -0.2), "high": (0.65, 0.9), "width": (0.07, 0.13), "tilings": 3},
+    {"type": "tile", "low": (0.0, 0.0), "high": (1.0, 1.0), "width": (0.25, 0.5), "tilings": 4},
+]
+
+
+@pytest.mark.parametrize("cfg", FEATURE_CONFIGS, ids=lambda c: f"T{c['tilings']}-w{c['width'][0]}")
+def test_tiles_match_plain_python_coder(cfg):
+    """Random points, every tile edge of tiling 0, and points outside [low, high] (edge tiles)."""
+    spec = build_features(Features(**cfg))
+    gen = np.random.default_rng(0)
+    pts = list(gen.uniform(-0.3, 1.2, size=(300, 2)))
+    for k in range(12):  # tile edges of tiling 0 in both coordinates
+        pts.append((cfg["low"][0] + k * cfg["width"][0], cfg["low"][1] + k * cfg["width"][1]))
+    pts += [(cfg["low"][0], cfg["low"][1]), (cfg["high"][0], cfg["high"][1]), (-5.0, 9.0), (9.0, -5.0)]
+    for x, y in pts:
+        ref = naive.tile_features(cfg, float(x), float(y))
+        got = features_dense(spec, x, y)
+        np.testing.assert_array_equal(got, ref, err_msg=f"point {(x, y)}")
+        assert got.sum() == cfg["tilings"]
+
+
+def test_offsets_are_asymmetric_and_tiling_zero_is_unshifted():
+    spec = build_features(Features(tilings=8))
+    off = tile_offsets(spec) / 0.1
+    np.testing.assert_allclose(off[0], [0, 0])
+    np.testing.assert_allclose(off[1], [1 / 8, 3 / 8])
+    assert len({tuple(o) for o in np.round(off, 9)}) == 8
+
+
+def test_poly_features():
+    spec = build_features(Features(type="poly"))
+    assert spec.kind == POLY and spec.n_features == 4 and spec.alpha_scale == 1.0
+    np.testing.assert_array_equal(features_dense(spec, 0.3, 0.5), [1.0, 0.3, 0.5, 0.15])
+
+
+def test_greedy_lattice_matches_greedy_action():
+    spec = build_features(Features(tilings=2))
+    w = np.random.default_rng(1).normal(size=(4, spec.n_features))
+    w[:, :5] = 0.0  # some exact ties: go to the lowest action index
+    xs, ys = np.linspace(0.1, 0.7, 7), np.linspace(0.1, 0.7, 5)
+    acts, q = greedy_lattice(spec, w, xs, ys)
+    for j, y in enumerate(ys):
+        for i, x in enumerate(xs):
+            phi = naive.tile_features(
+                {"low": (0, 0), "high": (0.7, 0.7), "width": (0.1, 0.1), "tilings": 2}, x, y
+            )
+            ref_q = [naive.dot(w[b], phi) for b in range(4)]
+            np.testing.assert_allclose(q[j, i], ref_q, rtol=0, atol=1e-12)
+            assert acts[j, i] == naive.argmax_first(ref_q) == greedy_action(spec, w, x, y)
+
+
+# --------------------------------------------------------------------------------------------
+# Environment
+
+
+@pytest.fixture
+def paper_model():
+    return build_continuous(load_experiment(PAPER).env)
+
+
+def test_step_follows_eqs_17_18(paper_model):
+    env = naive_env(load_experiment(PAPER))
+    for a in range(4):
+        for n1, n2 in ((0.0, 0.0), (0.3, -1.2), (-2.0, 0.5)):
+            got = continuous_step(paper_model, 0.55, 0.45, a, n1, n2)
+            assert got == naive.continuous_step(env, 0.55, 0.45, a, n1, n2)
+    x2, y2, kind = continuous_step(paper_model, 0.25, 0.65, 3, 1.0, -1.0)  # E
+    assert math.isclose(x2, 0.25 + 0.1 + math.sqrt(0.0005)) and math.isclose(y2, 0.65 - math.sqrt(0.0005))
+    assert kind == SAFE
+
+
+def test_checks_in_order_box_obstacle_goal(paper_model):
+    m = paper_model
+
+    def kind(x, y):
+        return classify(m.box, m.obstacles, m.goals, False, 0.5, 0.5, x, y)
+
+    assert kind(0.1, 0.5) == UNSAFE  # the box is open
+    assert kind(0.25, 0.1) == UNSAFE  # on the goal but on the box edge: the box comes first
+    assert kind(0.25, 0.15) == GOAL
+    assert kind(0.2, 0.2) == UNSAFE  # the obstacle is closed; also the goal's corner
+    assert kind(0.3, 0.2) == UNSAFE  # goal edge y = 0.2 is also obstacle edge: obstacle first
+    assert kind(0.3, 0.19) == GOAL
+    assert kind(0.45, 0.5) == SAFE
+
+
+@pytest.mark.parametrize(
+    "p0, p1, endpoint_kind, segment_kind",
+    [
+        ((0.16, 0.55), (0.26, 0.65), SAFE, UNSAFE),  # clips the obstacle's corner (0.2, 0.6)
+        ((0.14, 0.55), (0.24, 0.65), SAFE, SAFE),  # passes the corner outside
+        ((0.44, 0.26), (0.36, 0.16), SAFE, UNSAFE),  # clips the bottom-right corner (0.4, 0.2)
+        ((0.15, 0.4), (0.45, 0.4), SAFE, UNSAFE),  # jumps across the whole obstacle
+        ((0.15, 0.65), (0.45, 0.65), SAFE, SAFE),  # runs above it
+        ((0.2, 0.65), (0.2, 0.61), SAFE, SAFE),  # vertical, stops short of the top edge
+        ((0.2, 0.65), (0.2, 0.55), UNSAFE, UNSAFE),  # vertical, ends on the closed edge
+        ((0.15, 0.3), (0.15, 0.15), SAFE, SAFE),  # vertical, beside the obstacle
+    ],
+)
+def test_segment_collision_hand_cases(paper_model, p0, p1, endpoint_kind, segment_kind):
+    m = paper_model
+    assert classify(m.box, m.obstacles, m.goals, False, *p0, *p1) == endpoint_kind
+    assert classify(m.box, m.obstacles, m.goals, True, *p0, *p1) == segment_kind
+    for ob in m.obstacles:
+        hit = naive.inside(ob, *p1) or naive.segment_meets(ob, *p0, *p1)
+        assert hit == (segment_kind == UNSAFE)
+
+
+# --------------------------------------------------------------------------------------------
+# Kernels against the plain-Python references (same draws: naive uses NumPy's own SFC64)
+
+
+def _schedule(exp, episodes):
+    return schedule_values(exp.train.schedule, episodes)
+
+
+@pytest.mark.parametrize(
+    "features, collision",
+    [
+        ({"type": "tile", "low": [0, 0], "high": [0.7, 0.7], "width": [0.1, 0.1], "tilings": 1}, "endpoint"),
+        ({"type": "tile", "low": [0, 0], "high": [0.7, 0.7], "width": [0.1, 0.1], "tilings": 4}, "segment"),
+        ({"type": "poly"}, "endpoint"),
+    ],
+    ids=["paper-tiles", "4-tilings-segment", "poly"],
+)
+def test_sarsa_matches_reference(features, collision):
+    """2 seeds x 2 etas x 300 episodes, max_steps 12 (some truncations): weights and log exact."""
+    raw = paper_raw(train__max_steps=12)
+    raw["features"] = features
+    raw["env"]["collision"] = collision
+    exp = validate(raw, "tiny")
+    res = runner.train(exp)
+    assert not res.diverged.any()
+    env, feat = naive_env(exp), naive_feat(exp)
+    values = _schedule(exp, exp.train.episodes)
+    tr = exp.train
+    for r in range(res.runs.n):
+        gen = naive.generator(tr.seed, int(res.runs.seed[r]), rng.PHASE_TRAIN)
+        w, episodes = naive.semi_gradient_sarsa(
+            env, feat, 1.0, 5.0, 1.0, res.runs.eta[r], values, values, tr.max_steps, gen
+        )
+        np.testing.assert_array_equal(res.params[r], np.array(w))
+        outcomes = np.array([e[0] for e in episodes])
+        for block in range(res.log.counts.shape[1]):
+            sl = slice(block * tr.log_every, (block + 1) * tr.log_every)
+            assert res.log.counts[r, block].tolist() == np.bincount(outcomes[sl], minlength=3).tolist()
+            assert res.log.steps[r, block] == sum(e[1] for e in episodes[sl])
+            assert res.log.ret[r, block] == pytest.approx(sum(e[2] for e in episodes[sl]), abs=1e-9)
+            np.testing.assert_array_equal(res.log.q_start[r, block], episodes[sl][-1][3])
+    assert res.log.counts[:, :, 2].sum() > 0, "the test should exercise truncation"
+
+
+@pytest.mark.parametrize("timeout", ["fail", "exclude"])
+def test_td_and_mc_match_reference(timeout):
+    exp = validate(paper_raw(risk__timeout=timeout), "tiny")
+    trained = runner.train(exp)
+    res = runner.estimate_risk(exp, trained.runs, trained.params)
+    env, feat = naive_env(exp), naive_feat(exp)
+    alpha = schedule_values(exp.risk.schedule, exp.risk.episodes)
+    for r in range(res.runs.n):
+        seed = int(res.runs.seed[r])
+        gen = naive.generator(exp.train.seed, seed, rng.PHASE_TD)
+        w = trained.params[r]
+        _, trace = naive.semi_gradient_td0(env, feat, w, alpha, exp.risk.max_steps, timeout == "fail", gen)
+        blocks = res.td_trace.shape[1]
+        ends = [min((b + 1) * exp.risk.log_every, exp.risk.episodes) - 1 for b in range(blocks)]
+        np.testing.assert_array_equal(res.td_trace[r], [trace[e] for e in ends])
+        gen = naive.generator(exp.train.seed, seed, rng.PHASE_MC)
+        counts, steps = naive.monte_carlo_continuous(
+            env, feat, w, exp.risk.mc_episodes, exp.risk.max_steps, gen
+        )
+        assert res.mc.counts[r].tolist() == counts and res.mc.steps[r] == steps
+
+
+def test_trajectories_are_the_first_mc_episodes_and_noise_free_is_deterministic(paper_model):
+    exp = validate(paper_raw(), "tiny")
+    trained = runner.train(exp)
+    spec = build_features(exp.features)
+    w = trained.params[:1]
+    state = rng.stream_states(exp.train.seed, [0], rng.PHASE_MC)
+    mc = mc_continuous(paper_model, spec, w, np.array([1.0, 5.0]), 40, 25, state)
+    paths, outcomes = trajectories_continuous(paper_model, spec, w[0], 40, 25, state[0])
+    assert np.bincount(outcomes, minlength=3).tolist() == mc.counts[0].tolist()
+    assert paths.shape == (40, 26, 2) and np.isfinite(paths[:, 0]).all()
+    lengths = np.isfinite(paths[:, :, 0]).sum(axis=1) - 1
+    assert lengths.sum() == mc.steps[0]
+    quiet, quiet_out = trajectories_continuous(paper_model, spec, w[0], 3, 25, noise=False)
+    np.testing.assert_array_equal(quiet[0], quiet[1])
+    assert (quiet_out == quiet_out[0]).all()
+
+
+# --------------------------------------------------------------------------------------------
+# Determinism
+
+
+def test_same_results_on_1_and_2_threads_and_for_a_seed_subset():
+    exp = validate(paper_raw(train__seeds=3), "tiny")
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = runner.train(exp)
+        risk_one = runner.estimate_risk(exp, one.runs, one.params)
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        two = runner.train(exp)
+        risk_two = runner.estimate_risk(exp, two.runs, two.params)
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(one.params, two.params)
+    np.testing.assert_array_equal(one.log.q_start, two.log.q_start)
+    np.testing.assert_array_equal(risk_one.td_trace, risk_two.td_trace)
+    np.testing.assert_array_equal(risk_one.mc.counts, risk_two.mc.counts)
+    sub = runner.train(exp, seeds=np.array([2]))
+    full_rows = two.runs.seed == 2
+    np.testing.assert_array_equal(sub.params, two.params[full_rows])
+    np.testing.assert_array_equal(sub.log.counts, two.log.counts[full_rows])
+
+
+# --------------------------------------------------------------------------------------------
+# Divergence (polynomial features)
+
+
+def test_poly_divergence_is_detected_flagged_and_warned(tmp_path):
+    """Polynomial features, constant step size 1, 3 seeds x 3,000 episodes (master seed 0): at
+    least one run diverges (measured: 4 of 6 at 2,000 episodes). Weights stay finite, the log is
+    finite wherever a block has episodes, the runner warns in exactly one line, and the CSVs carry
+    the flag."""
+    overrides = ["train.seeds=3", "train.episodes=3000", "risk.episodes=500", "risk.mc_episodes=500"]
+    exp = load_experiment(POLY_EXP, overrides)
+    lines: list[str] = []
+    res = runner.train(exp, progress=lines.append)
+    assert res.diverged.any()
+    assert np.isfinite(res.params).all()
+    warnings = [line for line in lines if "WARNING" in line]
+    assert len(warnings) == 1 and "diverged" in warnings[0] and "\n" not in warnings[0]
+    out = tmp_path / "poly"
+    result = CliRunner().invoke(
+        app, ["run", str(POLY_EXP), "--out", str(out), *sum((["--set", o] for o in overrides), [])]
+    )
+    assert result.exit_code == 0, result.output
+    import pandas as pd
+
+    train = pd.read_csv(out / "train.csv")
+    summary = pd.read_csv(out / "risk_summary.csv")
+    assert train["diverged"].any() and summary["diverged"].any()
+    assert summary["diverged"].tolist() == res.diverged.tolist()
+    live = train[train["goal_frac"].notna()]
+    assert np.isfinite(live[["q_start_N", "q_start_W", "q_start_S", "q_start_E"]].to_numpy()).all()
+
+
+def test_sarsa_stops_on_non_finite_weights(paper_model):
+    """An eta of 1e308 makes the first failure's target -inf: stopped, flagged, no NaN written."""
+    spec = build_features(Features())
+    values = schedule_values(Schedule(every=10, offset=1), 50)
+    state = rng.stream_states(0, [0], rng.PHASE_TRAIN)
+    w, log, diverged = sarsa(
+        paper_model,
+        spec,
+        np.array([1.0, 5.0, 1.0]),
+        np.array([1e308 * 10]),
+        values,
+        values,
+        100,
+        10,
+        1e300,
+        state,
+    )
+    assert diverged[0]
+    assert not np.isnan(w).any()
+
+
+# --------------------------------------------------------------------------------------------
+# CLI
+
+
+def test_cli_train_and_estimate_risk_write_continuous_files(tmp_path, write_yaml):
+    path = write_yaml(paper_raw())
+    out = tmp_path / "run"
+    cli = CliRunner()
+    assert cli.invoke(app, ["train", str(path), "--out", str(out)]).exit_code == 0
+    assert (out / "weights.npz").exists() and not (out / "policy.csv").exists()
+    with np.load(out / "weights.npz") as z:
+        assert z["weights"].shape == (4, 4, 64)
+    result = cli.invoke(app, ["estimate-risk", str(out)])
+    assert result.exit_code == 0, result.output
+    import pandas as pd
+
+    summary = pd.read_csv(out / "risk_summary.csv")
+    grid_columns = [
+        "eta",
+        "seed",
+        "start_action",
+        "p_fail_td",
+        "p_fail_mc",
+        "p_fail_mc_low",
+        "p_fail_mc_high",
+        "p_timeout_mc",
+        "mc_episodes",
+        "travel_return_mc",
+        "steps_mc",
+        "p_fail_exact",
+        "p_timeout_exact",
+        "p_fail_exact_uncapped",
+    ]
+    assert list(summary.columns) == grid_columns + ["diverged"]
+    assert summary["p_fail_exact"].isna().all() and summary["p_fail_td"].notna().all()
+    assert "diverged" in pd.read_csv(out / "risk.csv").columns
+    assert cli.invoke(app, ["estimate-risk", str(out), "--method", "exact"]).exit_code == 2
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("env.obstacles=[[0.8, 0.8, 0.9, 0.9]]", "env.obstacles[0]"),
+        ("env.start=[0.3, 0.3]", "env.start"),
+        ("env.goals=[[0.8, 0.1, 0.9, 0.2]]", "env.goals[0]"),
+        ("env.noise_std=-0.1", "env.noise_std"),
+        ("features.width=[0.0, 0.1]", "features.width"),
+    ],
+)
+def test_bad_continuous_input_exits_2_in_one_line(tmp_path, write_yaml, override, key):
+    path = write_yaml(paper_raw())
+    out = tmp_path / "never"
+    result = CliRunner().invoke(app, ["train", str(path), "--out", str(out), "--set", override])
+    assert result.exit_code == 2
+    message = result.output.strip()
+    assert len(message.splitlines()) == 1
+    assert message.startswith("riskrl: error: ") and str(path) in message and key in message
+    assert not out.exists() and not list(tmp_path.glob(".never*"))
+    with pytest.raises(ConfigError):
+        load_experiment(path, [override])

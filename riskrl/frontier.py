@@ -131,9 +131,9 @@ def grid_reference(exp: Experiment, eta_max: float) -> pd.DataFrame:
 
 
 def continuous_reference(exp: Experiment, progress: Callable[[str], None]) -> pd.DataFrame | None:
-    """Approximate breakpoints of the DP reference (None until continuous DP is available)."""
-    try:
-        from riskrl.exact import continuous_dp
-    except ImportError:
-        return None
-    return continuous_dp.reference_breakpoints(exp, max(1.0, max(exp.rewards.eta)), progress=progress)
+    """Approximate breakpoints of the DP reference (eta sweep at the sweep resolution)."""
+    from riskrl.exact import continuous_dp
+
+    return continuous_dp.reference_breakpoints(
+        exp, max(1.0, max(exp.rewards.eta)), continuous_dp.SWEEP_RESOLUTION, progress=progress
+    )

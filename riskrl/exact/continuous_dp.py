@@ -59,8 +59,10 @@ from riskrl.stats import wilson_interval
 # the paper domain's reference by ~0.001 at eta = 15 and 70 (60 -> 120: ~0.006); see
 # docs/exact-results.md. Multiples of 6 put the paper domain's 0.1-grid edges on cell edges.
 DEFAULT_RESOLUTION = 120
-# Etas of the approximate breakpoint sweep.
+# Etas of the approximate breakpoint sweep, and its resolution (at most the reference's): at 60
+# cells per axis one value iteration costs ~1/8 of one at 120, and P_fail differs by ~0.006.
 DEFAULT_SWEEP = 41
+SWEEP_RESOLUTION = 60
 
 
 @dataclass
@@ -379,7 +381,9 @@ def reference_breakpoints(
     and neighbours whose DP values from I agree to 1e-9 are merged. Where the start action (the
     route) changes between neighbours, the change is located by bisection to ``route_tol``.
     In a fine discretisation P_fail also drifts in many small steps between sweep etas; those
-    are resolved only to the sweep spacing. Values are the DP model's (no Monte Carlo).
+    are resolved only to the sweep spacing. Values are the DP model's (no Monte Carlo), at the
+    resolution of ``ref`` (``riskrl solve`` uses at most ``SWEEP_RESOLUTION`` cells per axis for
+    the sweep, to stay within a minute; the ``resolution`` column says which).
     """
     ref = ref or ContinuousReference.build(exp, resolution)
     r = exp.rewards
@@ -420,6 +424,7 @@ def reference_breakpoints(
             "steps": dp["steps_dp"],
             "travel_return": -r.step_cost * dp["steps_dp"] + r.goal_reward * dp["p_goal_dp"],
             "start_action": ACTIONS[sol.start_action],
+            "resolution": ref.grid.n,
         }
         prev = rows[-1] if rows else None
         if (
@@ -487,7 +492,9 @@ def solve_continuous(
     secs["reference"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     em = default_eta_max(exp) if eta_max is None else float(eta_max)
-    bp = reference_breakpoints(exp, em, progress=progress, ref=ref)
+    n_sweep = min(ref.grid.n, SWEEP_RESOLUTION)
+    sweep_ref = ref if n_sweep == ref.grid.n else ContinuousReference.build(exp, n_sweep)
+    bp = reference_breakpoints(exp, em, progress=progress, ref=sweep_ref)
     secs["sweep"] = time.perf_counter() - t0
     tables = {
         OPTIMAL_CSV: pd.DataFrame(rows),

@@ -377,10 +377,18 @@ def plot_outcome_rates(
         plot_band(ax, band, OUTCOME_COLORS[k], OUTCOME_LABELS[k])
     ax.set_ylim(-0.02, 1.02)
     _episode_axis(ax)
-    ax.set_ylabel(f"fraction of episodes (mean ± 1 sd, {n_seeds} seeds)")
+    ax.set_ylabel("fraction of episodes")
     if title:
         ax.set_title(title)
-    ax.legend(fontsize=8, loc="center right")
+    ax.legend(
+        fontsize=8,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.16),
+        ncol=3,
+        frameon=False,
+        title=f"mean ± 1 sd over {n_seeds} seeds",
+        title_fontsize=8,
+    )
     return ax
 
 

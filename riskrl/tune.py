@@ -104,6 +104,7 @@ class TuneSettings:
     growth: float = 2.0
     rel_tol: float = 0.01
     max_trials: int = 60
+    exact: bool = True  # grids: exact values of every policy tried and of the optimum (reported only)
 
     def check(self) -> None:
         if not (0.0 < self.delta < 1.0):
@@ -339,7 +340,14 @@ def best_mixture(upper: np.ndarray, travel: np.ndarray, delta: float) -> tuple[i
 
 
 def _try_eta(
-    exp: Experiment, eta: float, step: int, stage: str, episodes: int, level: float, delta: float
+    exp: Experiment,
+    eta: float,
+    step: int,
+    stage: str,
+    episodes: int,
+    level: float,
+    delta: float,
+    with_exact: bool,
 ) -> Trial:
     e = eta_experiment(exp, eta)
     trained = runner.train(e)
@@ -347,7 +355,7 @@ def _try_eta(
     search = rollouts(e, seeds, _policy_arrays(e, trained), episodes, rngmod.PHASE_SEARCH)
     upper = clopper_pearson_upper(_failures(search), search.episodes, level)
     meets = (upper <= delta) & ~trained.diverged
-    exact = _grid_exact(e, trained.policy) if exp.env.type == "grid" else None
+    exact = _grid_exact(e, trained.policy) if exp.env.type == "grid" and with_exact else None
     return Trial(step, stage, float(eta), trained, search, upper, meets, exact=exact)
 
 
@@ -379,7 +387,7 @@ def search_eta(
     def attempt(eta: float, stage: str) -> Trial | None:
         if len(trials) >= s.max_trials or not usage.fits(cost, reserve):
             return None
-        t = _try_eta(exp, eta, len(trials), stage, episodes, level, s.delta)
+        t = _try_eta(exp, eta, len(trials), stage, episodes, level, s.delta, s.exact)
         usage.trainings += 1
         usage.training_episodes += n_seeds * exp.train.episodes
         usage.search_rollouts += n_seeds * episodes
@@ -591,7 +599,7 @@ def tune(exp: Experiment, settings: TuneSettings, progress: Progress = lambda _:
         seconds=0.0,
     )
     sf = None
-    if exp.env.type == "grid":
+    if exp.env.type == "grid" and settings.exact:
         from riskrl.exact.breakpoints import grid_breakpoints
         from riskrl.exact.solve import breakpoints_table
 

@@ -1,0 +1,213 @@
+"""`riskrl tune-eta`: mixture algebra, the certificate's error rate, the paper grid, the CLI."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numba
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from riskrl import rng as rngmod
+from riskrl import runner, tune
+from riskrl.cli import app
+from riskrl.config import load_experiment, validate
+from tests.conftest import PAPER_GRID, grid_raw
+
+cli = CliRunner()
+
+
+def invoke(*args):
+    return cli.invoke(app, [str(a) for a in args])
+
+
+def _tiny_paper_grid(master: int = 0):
+    """The paper grid at a size that tunes in ~0.1 s: 3 seeds x 2,000 episodes, 500 rollouts."""
+    return load_experiment(
+        PAPER_GRID,
+        [
+            "train.episodes=2000",
+            "train.seeds=3",
+            "train.schedule.every=200",
+            "risk.mc_episodes=500",
+            f"train.seed={master}",
+        ],
+    )
+
+
+def test_best_mixture_by_hand():
+    # U = (0.3, 0.5), J = (-6, -3), Delta = 0.4: q = (0.5 - 0.4) / 0.2 = 0.5, J = -4.5.
+    a, b, q, value = tune.best_mixture(np.array([0.3, 0.5]), np.array([-6.0, -3.0]), 0.4)
+    assert (a, b) == (0, 1)
+    assert q == pytest.approx(0.5) and q >= 0.5
+    assert value == pytest.approx(-4.5)
+    assert q * 0.3 + (1 - q) * 0.5 <= 0.4
+    # The best pair, not the first: a safer policy lets more weight go to the risky one.
+    a, b, q, value = tune.best_mixture(np.array([0.35, 0.2, 0.5]), np.array([-6.0, -6.1, -3.0]), 0.4)
+    assert (a, b) == (1, 2) and value > -6.0
+    # No riskier policy with a better return: no mixture.
+    assert tune.best_mixture(np.array([0.3, 0.5]), np.array([-3.0, -6.0]), 0.4) is None
+    assert tune.best_mixture(np.array([0.5, 0.6]), np.array([-6.0, -3.0]), 0.4) is None
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [{"delta": 0.0}, {"delta": 1.0}, {"delta": 0.4, "confidence": 1.0}, {"delta": 0.4, "eta_max": 0.0}],
+)
+def test_settings_check(kw):
+    with pytest.raises(tune.TuneError):
+        tune.TuneSettings(**kw).check()
+
+
+def test_search_and_validation_use_separate_streams(monkeypatch):
+    """Search rollouts draw from PHASE_SEARCH only; the certificate from PHASE_VALIDATE only."""
+    phases = []
+    real = tune.rollouts
+
+    def spy(exp, seeds, policy, episodes, phase):
+        phases.append(phase)
+        return real(exp, seeds, policy, episodes, phase)
+
+    monkeypatch.setattr(tune, "rollouts", spy)
+    res = tune.tune(_tiny_paper_grid(), tune.TuneSettings(delta=0.4, eta_max=64, rel_tol=0.05, exact=False))
+    n_search = len(res.trials)
+    assert phases[:n_search] == [rngmod.PHASE_SEARCH] * n_search
+    assert set(phases[n_search:]) == {rngmod.PHASE_VALIDATE}
+    # Bonferroni: every candidate at 1 - (1 - confidence) / K.
+    assert res.per_policy_confidence == pytest.approx(1 - 0.05 / len(res.candidates))
+
+
+def test_certificate_error_rate():
+    """The certified policy's exact P_fail exceeds Delta in at most ~(1 - confidence) of tunings.
+
+    Setup: the paper grid, 3 seeds x 2,000 training episodes, 500 search and 500 validation
+    rollouts per policy, eta <= 64, rel_tol 0.05, confidence 0.95, Delta = 0.33. The smallest
+    P_fail of any policy is 0.33640 (LP), so every certified policy is an error: the known answer
+    is "infeasible". Repetitions: master seeds 1000..1099 (100 tunings). Tolerance: at most 12
+    errors; if the true error rate were 0.05 the chance of 13 or more is < 0.002 (binomial).
+    Sensitivity: the naive rule "some candidate's validation point estimate <= Delta" passes in
+    ~half of the repetitions (asserted >= 25), so a certificate that ignored sampling error would
+    fail this test. Measured: 0 errors (0 certified), naive rule 50/100. One Numba thread:
+    the results do not depend on it, and tiny kernels run faster without thread hand-offs.
+    """
+    delta, errors, naive, certified = 0.33, 0, 0, 0
+    model = None
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        for rep in range(100):
+            exp = _tiny_paper_grid(1000 + rep)
+            model = model or runner.grid_world(exp)[0]
+            res = tune.tune(exp, tune.TuneSettings(delta=delta, eta_max=64, rel_tol=0.05, exact=False))
+            naive += any(c.p_fail <= delta for c in res.candidates)
+            if res.chosen is not None:
+                certified += 1
+                c = res.candidates[res.chosen]
+                policy = res.trials[c.trial].trained.policy[c.row : c.row + 1]
+                ex = runner.exact_risk(model, policy, exp.risk.max_steps)
+                errors += ex["p_fail_exact"][0] + ex["p_timeout_exact"][0] > delta
+    finally:
+        numba.set_num_threads(threads)
+    assert certified == errors  # Delta is below every policy's P_fail
+    assert naive >= 25, f"the setup lost its sensitivity (naive passes {naive}/100)"
+    assert errors <= 12, f"{errors}/100 certified policies have exact P_fail > {delta}"
+
+
+def test_paper_grid_delta_040(tmp_path):
+    """Issue 6 acceptance: certified East policy with exact P_fail <= 0.40, mixture near -4.339."""
+    out = tmp_path / "tune"
+    t0 = time.perf_counter()
+    res = invoke("tune-eta", PAPER_GRID, "--delta", 0.40, "--mixture", "--out", out)
+    seconds = time.perf_counter() - t0
+    assert res.exit_code == 0, res.output
+    assert seconds < 120  # issue: < 60 s; measured ~6 s on 2 shared cores
+    assert "trainings" in res.output and "rollouts" in res.output
+    cert = json.loads((out / "certificate.json").read_text())
+    assert cert["feasible"] and cert["chosen"]["upper_bound"] <= 0.40
+    assert cert["chosen"]["start_action"] == "E"
+    ex = cert["exact"]
+    assert ex["chosen"]["p_fail_exact_uncapped"] <= 0.40
+    assert ex["chosen"]["p_no_goal_exact"] <= 0.40
+    assert ex["chosen"]["travel_return_exact"] == pytest.approx(-5.9, abs=0.2)
+    assert ex["optimum_travel_return"] == pytest.approx(-4.3388, abs=1e-4)
+    assert ex["mixture"]["p_no_goal_exact"] <= 0.40
+    assert abs(ex["mixture"]["travel_return_exact"] - ex["optimum_travel_return"]) <= 0.3
+    assert cert["mixture"]["upper_bound"] <= 0.40 + 1e-9
+    trace = pd.read_csv(out / "tune.csv")
+    assert trace["eta"].iloc[0] == 0.0 and trace["chosen"].sum() == 1
+    assert {"p_fail_search", "p_fail_search_upper", "travel_return_search", "decision"} <= set(trace)
+    assert (out / "tune.png").exists()
+    # The chosen policy is an ordinary run directory: estimate-risk and report accept it.
+    res = invoke("estimate-risk", out / "policy", "--method", "mc,exact")
+    assert res.exit_code == 0, res.output
+    summary = pd.read_csv(out / "policy" / "risk_summary.csv")
+    assert len(summary) == 1 and summary["eta"].iloc[0] == pytest.approx(cert["chosen"]["eta"])
+    assert summary["seed"].iloc[0] == cert["chosen"]["seed"]
+    assert summary["p_fail_exact"].iloc[0] == pytest.approx(ex["chosen"]["p_fail_exact"])
+    assert invoke("report", out / "policy").exit_code == 0
+
+
+def test_cli_infeasible_exits_3_and_keeps_trace(tmp_path, write_yaml):
+    # The corridor #S.G#: every slip is unsafe, P_fail = 0.19 for the only sensible policy.
+    path = write_yaml(grid_raw())
+    out = tmp_path / "tune"
+    res = invoke("tune-eta", path, "--delta", 0.05, "--eta-max", 8, "--out", out)
+    assert res.exit_code == 3, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.startswith("riskrl: infeasible:")]
+    assert len(lines) == 1 and "smallest certified P_fail" in lines[0]
+    trace = pd.read_csv(out / "tune.csv")
+    assert trace["eta"].max() == 8 and not trace["certified"].any()
+    cert = json.loads((out / "certificate.json").read_text())
+    assert cert["feasible"] is False and cert["smallest_certified_p_fail"]["upper_bound"] > 0.05
+    assert not (out / "policy").exists()
+
+
+def test_cli_feasible_at_eta_zero(tmp_path, write_yaml):
+    path = write_yaml(grid_raw())
+    out = tmp_path / "tune"
+    res = invoke("tune-eta", path, "--delta", 0.4, "--out", out)
+    assert res.exit_code == 0, res.output
+    cert = json.loads((out / "certificate.json").read_text())
+    assert cert["chosen"]["eta"] == 0.0 and cert["usage"]["trainings"] == 1
+    assert cert["exact"]["chosen"]["p_no_goal_exact"] == pytest.approx(0.19)
+    assert invoke("estimate-risk", out / "policy").exit_code == 0
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--delta", 0.0],
+        ["--delta", 1.0],
+        ["--delta", -0.2],
+        ["--delta", 0.3, "--confidence", 1.5],
+        ["--delta", 0.3, "--eta-max", -1],
+        ["--delta", 0.3, "--budget", 0],
+        ["--delta", 0.3, "--budget", 10],
+    ],
+)
+def test_cli_bad_input_exits_2(tmp_path, write_yaml, args):
+    path = write_yaml(grid_raw())
+    res = invoke("tune-eta", path, *args, "--out", tmp_path / "tune")
+    assert res.exit_code == 2, res.output
+    assert res.output.strip().startswith("riskrl: error:") and len(res.output.strip().splitlines()) == 1
+    assert not (tmp_path / "tune").exists()
+
+
+def test_budget_stops_the_search():
+    exp = _tiny_paper_grid()
+    per_eta = exp.train.seeds * (exp.train.episodes + exp.risk.mc_episodes)
+    reserve = 2 * exp.train.seeds * exp.risk.mc_episodes
+    budget = 4 * per_eta + reserve
+    res = tune.tune(exp, tune.TuneSettings(delta=0.4, budget=budget, exact=False))
+    assert res.usage.trainings == 4 and res.stop_reason == "budget exhausted"
+    assert res.usage.total <= budget
+
+
+def test_deterministic():
+    exp = validate(grid_raw(), "corridor")
+    a = tune.trace_frame(exp, tune.tune(exp, tune.TuneSettings(delta=0.3)))
+    b = tune.trace_frame(exp, tune.tune(exp, tune.TuneSettings(delta=0.3)))
+    pd.testing.assert_frame_equal(a, b)

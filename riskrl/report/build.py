@@ -8,6 +8,7 @@ makes it.
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,6 +75,12 @@ def _panels(n: int, size: tuple[float, float]) -> tuple[Figure, list]:
     return fig, list(fig.subplots(1, n, squeeze=False)[0])
 
 
+def _suptitle(fig: Figure, text: str, fontsize: float = 10) -> None:
+    """Figure title, wrapped to the figure's width (about 12 characters per inch at 10 pt)."""
+    width = int(fig.get_figwidth() * 12 * 10 / fontsize)
+    fig.suptitle(textwrap.fill(text, width), fontsize=fontsize)
+
+
 def _seeds_text(data: RunData) -> str:
     return f"{data.n_seeds} seed{'s' if data.n_seeds != 1 else ''}"
 
@@ -96,7 +103,8 @@ def fig_q_convergence(data: RunData) -> Figure:
         ref = {a: exact[eta].q_start[a] for a in ("W", "E")} if eta in exact else None
         F.plot_q_convergence(bands, data.n_seeds, ref, ax=ax, title=F.eta_label(eta))
     ref_text = "; exact Q* dashed (value iteration)" if exact else ""
-    fig.suptitle(
+    _suptitle(
+        fig,
         f"{data.exp.name}: Q(I, W) and Q(I, E) while learning, mean ± 1 sd over "
         f"{_seeds_text(data)} (band){ref_text}",
         fontsize=10,
@@ -139,7 +147,8 @@ def fig_training_outcomes(data: RunData) -> Figure:
         mine = _eta_frame(train, eta)
         bands = {OUTCOME_NAMES[o]: seed_band(mine, f"{o}_frac") for o in OUTCOMES}
         F.plot_outcome_rates(bands, data.n_seeds, ax=ax, title=F.eta_label(eta))
-    fig.suptitle(
+    _suptitle(
+        fig,
         f"{data.exp.name}: outcomes of training episodes (blocks of {data.exp.train.log_every}), "
         f"mean ± 1 sd over {_seeds_text(data)}; truncated = hit the {data.exp.train.max_steps}-step cap",
         fontsize=10,
@@ -152,7 +161,7 @@ def fig_p_fail_methods(data: RunData) -> Figure:
 
     rs = data.need("risk_summary")
     table = summary_table(data).set_index("eta")
-    fig, axes = _panels(len(data.etas), (max(4.5, 0.45 * data.n_seeds + 2.5), 4.6))
+    fig, axes = _panels(len(data.etas), (max(5.5, 0.45 * data.n_seeds + 2.5), 4.6))
     for ax, eta in zip(axes, data.etas, strict=True):
         mine = _eta_frame(rs, eta).sort_values("seed")
         t = table.loc[eta]
@@ -170,7 +179,8 @@ def fig_p_fail_methods(data: RunData) -> Figure:
             "exact_optimal": get("p_fail_exact_optimal"),
         }
         F.plot_p_fail_methods(mine, pooled, ax=ax, title=F.eta_label(eta))
-    fig.suptitle(
+    _suptitle(
+        fig,
         f"{data.exp.name}: P_fail of each seed's greedy policy by method ({_seeds_text(data)}; "
         f"MC {data.exp.risk.mc_episodes:,} rollouts per seed)",
         fontsize=10,
@@ -215,7 +225,7 @@ def fig_grid_policy(data: RunData) -> Figure:
         mine = starts[data.rows(e)]
         at_i = ", ".join(f"{a} {int((mine == a).sum())}" for a in ACTIONS if (mine == a).any())
         ax.set_title(f"{F.eta_label(eta)}: action at I: {at_i} (of {data.n_seeds})", fontsize=10)
-    fig.suptitle(f"{data.exp.name}: greedy policy, majority action over {_seeds_text(data)}", fontsize=11)
+    _suptitle(fig, f"{data.exp.name}: greedy policy, majority action over {_seeds_text(data)}", fontsize=11)
     return fig
 
 
@@ -266,7 +276,8 @@ def fig_grid_trajectories(data: RunData) -> Figure:
             gm.kind, gm.start, tr.points, tr.outcomes, ax=ax, max_steps=data.exp.risk.max_steps
         )
         ax.set_title(F.eta_label(eta), fontsize=11)
-    fig.suptitle(
+    _suptitle(
+        fig,
         f"{data.exp.name}: {N_TRAJECTORIES} noisy episodes per η of the greedy policies of "
         f"{_seeds_text(data)} ({each}); paths jittered within cells",
         fontsize=10,
@@ -323,8 +334,12 @@ def fig_continuous_policy(data: RunData) -> Figure:
         xs, ys, actions, agreement = C.action_field(data, params[data.rows(e)], data.diverged[data.rows(e)])
         n_ok = int((~data.diverged[data.rows(e)]).sum())
         F.plot_action_field(_world_kwargs(data), xs, ys, actions, agreement, n_ok, ax=ax)
-        ax.set_title(f"{F.eta_label(eta)}: majority greedy action ({n_ok} non-diverged seeds)", fontsize=10)
-    fig.suptitle(f"{data.exp.name}: greedy action on a {len(xs)} x {len(ys)} lattice", fontsize=11)
+        ax.set_title(
+            f"{F.eta_label(eta)}: majority greedy action "
+            f"({n_ok} non-diverged seed{'s' if n_ok != 1 else ''})",
+            fontsize=10,
+        )
+    _suptitle(fig, f"{data.exp.name}: greedy action on a {len(xs)} x {len(ys)} lattice", fontsize=11)
     return fig
 
 
@@ -378,7 +393,8 @@ def fig_continuous_trajectories(data: RunData) -> Figure:
             _world_kwargs(data), tr.points, tr.outcomes, ax=ax, max_steps=data.exp.risk.max_steps
         )
         ax.set_title(F.eta_label(eta), fontsize=11)
-    fig.suptitle(
+    _suptitle(
+        fig,
         f"{data.exp.name}: {N_TRAJECTORIES} noisy episodes per η of the greedy policies of "
         f"{_seeds_text(data)} ({each})",
         fontsize=10,

@@ -80,9 +80,16 @@ def _robust_ylim(ax: Axes, bands: Sequence[pd.DataFrame], refs: Sequence[float],
 
 
 def plot_grid_map(
-    kind: np.ndarray, start: tuple[int, int], ax: Axes | None = None, legend: bool = False
+    kind: np.ndarray,
+    start: tuple[int, int],
+    ax: Axes | None = None,
+    legend: bool = False,
+    corner_label: bool = False,
 ) -> Axes:
-    """The grid world: unsafe cells, free cells, goal, start I. kind: (n_rows, n_cols)."""
+    """The grid world: unsafe cells, free cells, goal, start I. kind: (n_rows, n_cols).
+
+    corner_label: write I small in the top-left corner of its cell (when arrows fill cells).
+    """
     ax = ax or new_axes((5.0, 5.0))
     n_rows, n_cols = kind.shape
     cmap = ListedColormap([FREE, UNSAFE_COLOR, GOAL_COLOR])
@@ -98,7 +105,10 @@ def plot_grid_map(
     ax.set_ylim(n_rows, 0)
     ax.set_aspect("equal")
     r, c = start
-    ax.text(c + 0.5, r + 0.5, "I", ha="center", va="center", fontsize=14, fontweight="bold", zorder=6)
+    if corner_label:  # leave the cell centre to an arrow
+        ax.text(c + 0.1, r + 0.08, "I", ha="left", va="top", fontsize=10, fontweight="bold", zorder=6)
+    else:
+        ax.text(c + 0.5, r + 0.5, "I", ha="center", va="center", fontsize=14, fontweight="bold", zorder=6)
     for gr, gc in zip(*np.nonzero(kind == 2), strict=True):
         ax.text(
             gc + 0.5,
@@ -139,7 +149,7 @@ def plot_grid_policy(
     majority, count: (n_rows, n_cols) majority action index and the seeds choosing it (only
     free cells are drawn). Cells where seeds disagree are drawn in orange with the count.
     """
-    ax = plot_grid_map(kind, start, ax)
+    ax = plot_grid_map(kind, start, ax, corner_label=True)
     free = kind == 0
     rows, cols = np.nonzero(free)
     agree = count[rows, cols] == n_seeds

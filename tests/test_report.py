@@ -388,3 +388,27 @@ def test_continuous_report_degrades_without_continuous_helpers(continuous_run, t
     assert (tmp_path / "rep" / "figures" / "q_convergence.png").exists()
     (line,) = rep.missing_lines()
     assert "needs the continuous pipeline of issue 3" in line
+
+
+# --------------------------------------------------------------------------------------------
+# make reproduce-figures
+
+
+def test_reproduce_runs_every_stage_and_reports_a_missing_experiment(tmp_path, capsys):
+    import yaml
+
+    from riskrl.reproduce import reproduce
+
+    raw = yaml.safe_load(PAPER_GRID.read_text())
+    raw["train"].update(seeds=2, episodes=1000, schedule={"type": "harmonic", "every": 100})
+    raw["risk"].update(episodes=500, mc_episodes=500)
+    exp = tmp_path / "tiny-grid.yaml"
+    exp.write_text(yaml.safe_dump(raw))
+    failed = reproduce([exp, tmp_path / "absent.yaml"], tmp_path / "results")
+    assert failed == ["absent"]
+    out = tmp_path / "results" / "tiny-grid"
+    assert (out / "summary.md").exists() and (out / "figures" / "p_fail_methods.png").exists()
+    err = capsys.readouterr().err
+    for k in (1, 2, 3):
+        assert f"done: [{k}/6] tiny-grid" in err
+    assert "skipped absent" in err and "reproduce-figures finished" in err

@@ -278,14 +278,10 @@ def rollouts(exp: Experiment, seeds: np.ndarray, policy: np.ndarray, episodes: i
 
         model, _ = runner.grid_world(exp)
         return mc_grid(model, policy, reward, episodes, exp.risk.max_steps, streams)
-    from riskrl.algorithms.features import build_features
     from riskrl.algorithms.mc import mc_continuous
-    from riskrl.envs.continuous import build_continuous
 
-    spec = build_features(exp.resolved().features)
-    return mc_continuous(
-        build_continuous(exp.env), spec, policy, reward, episodes, exp.risk.max_steps, streams
-    )
+    model, spec = runner.continuous_world(exp)
+    return mc_continuous(model, spec, policy, reward, episodes, exp.risk.max_steps, streams)
 
 
 def _grid_exact(exp: Experiment, policy: np.ndarray) -> dict[str, np.ndarray]:
@@ -306,6 +302,7 @@ def _grid_exact(exp: Experiment, policy: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def start_action_names(exp: Experiment, trained: runner.TrainResult) -> np.ndarray:
+    """(N,) names of each seed's greedy action at I (both worlds use N, W, S, E)."""
     from riskrl.envs.grid import ACTIONS
 
     return np.asarray(ACTIONS)[trained.start_action]
@@ -360,7 +357,7 @@ def _try_eta(
 
 
 def _summary(t: Trial, exp: Experiment) -> str:
-    acts = start_action_names(exp, t.trained) if exp.env.type == "grid" else t.trained.start_action
+    acts = start_action_names(exp, t.trained)
     values, n = np.unique(acts, return_counts=True)
     starts = ", ".join(f"{v} {c}" for v, c in zip(values, n, strict=True))
     return (
@@ -499,7 +496,11 @@ def certify(
 
 def _bracket_text(exp: Experiment, trials: list[Trial], lo: int | None, hi: int | None, sf) -> str:
     if hi is None:
-        return "no feasible eta found"
+        safest = trials[candidate_trials(trials, lo, hi, False)[0]]
+        return (
+            "no eta tried met Delta on the search set; its seeds were certified at the safest one: "
+            + _summary(safest, exp)
+        )
     if lo is None:
         return f"eta = 0 is feasible: {_summary(trials[hi], exp)}"
     a, b = trials[lo], trials[hi]
@@ -624,7 +625,7 @@ def trace_frame(exp: Experiment, res: TuneResult) -> pd.DataFrame:
     cand = {(c.trial, c.row): (i, c) for i, c in enumerate(res.candidates)}
     rows = []
     for t in res.trials:
-        starts = start_action_names(exp, t.trained) if exp.env.type == "grid" else t.trained.start_action
+        starts = start_action_names(exp, t.trained)
         for r, seed in enumerate(t.seeds):
             row: dict[str, Any] = {
                 "step": t.step,
@@ -635,6 +636,7 @@ def trace_frame(exp: Experiment, res: TuneResult) -> pd.DataFrame:
                 "diverged": bool(t.trained.diverged[r]),
                 "search_episodes": int(t.search.episodes[r]),
                 "search_failures": int(_failures(t.search)[r]),
+                "search_timeouts": int(t.search.counts[r, TIMEOUT]),
                 "p_fail_search": t.p_fail[r],
                 "p_fail_search_upper": t.upper[r],
                 "travel_return_search": t.travel[r],
@@ -757,11 +759,8 @@ def certificate_dict(exp: Experiment, res: TuneResult) -> dict[str, Any]:
     return cert
 
 
-def _start(exp: Experiment, res: TuneResult, c: Candidate):
-    t = res.trials[c.trial]
-    if exp.env.type == "grid":
-        return start_action_names(exp, t.trained)[c.row]
-    return int(t.trained.start_action[c.row])
+def _start(exp: Experiment, res: TuneResult, c: Candidate) -> str:
+    return str(start_action_names(exp, res.trials[c.trial].trained)[c.row])
 
 
 def summary_lines(exp: Experiment, res: TuneResult) -> list[str]:

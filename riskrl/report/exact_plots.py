@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 
@@ -66,35 +67,63 @@ def _hull(bp: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     return bp["p_fail"].to_numpy()[order], bp["travel_return"].to_numpy()[order]
 
 
+def _draw_frontier(ax: Axes, bp: pd.DataFrame, constrained: pd.DataFrame | None, label: str, legend: bool):
+    p, j = _hull(bp)
+    ax.plot(p, j, "-", color="k", lw=1.2, label=f"{label}: concave hull (randomised optimum)")
+    ax.plot(p, j, "s", color="k", ms=5, label=f"{label}: deterministic optimal policies")
+    if constrained is not None and constrained["feasible"].any():
+        ok = constrained[constrained["feasible"].astype(bool)]
+        ax.plot(ok["p_fail"], ok["travel_return"], "*", color="C1", ms=11, label="LP optimum at Delta")
+    ax.grid(alpha=0.3)
+
+
+def _annotate(ax: Axes, rows: pd.DataFrame) -> None:
+    """Label vertices with their eta interval; right-hand points are labelled to their left."""
+    right = rows["p_fail"].min() + 0.7 * (rows["p_fail"].max() - rows["p_fail"].min())
+    for n, (_, r) in enumerate(rows.sort_values("p_fail").iterrows()):
+        left = len(rows) > 2 and r.p_fail > right
+        ax.annotate(
+            f"eta {r.eta_low:.4g}-{r.eta_high:.4g}",
+            (r.p_fail, r.travel_return),
+            textcoords="offset points",
+            xytext=(-6, -4 - 9 * (n % 2)) if left else (5, -3),
+            ha="right" if left else "left",
+            fontsize=7,
+            color="0.25",
+        )
+
+
 def plot_exact_frontier(
     bp: pd.DataFrame, constrained: pd.DataFrame | None = None, ax: Axes | None = None, label: str = "exact"
 ) -> Axes:
     """Travel return vs P_fail: deterministic optimal policies (vertices) and their concave hull.
 
     The hull is the exact optimum of Problem 1 over randomised policies (the LP traces it); the
-    LP optima of ``constrained`` (feasible rows) are drawn on it as stars.
+    LP optima of ``constrained`` (feasible rows) are drawn on it as stars. Vertices that crowd
+    the safest end (within 3% of the P_fail range) are labelled in a zoomed inset.
     """
     ax = _ax(ax)
-    p, j = _hull(bp)
-    ax.plot(p, j, "-", color="k", lw=1.2, label=f"{label}: concave hull (randomised optimum)")
-    ax.plot(p, j, "s", color="k", ms=5, label=f"{label}: deterministic optimal policies")
-    for _, r in bp.iterrows() if len(bp) <= 12 else ():
-        ax.annotate(
-            f"eta {r.eta_low:.3g}-{r.eta_high:.3g}",
-            (r.p_fail, r.travel_return),
-            textcoords="offset points",
-            xytext=(4, -10),
-            fontsize=7,
-            color="0.3",
-        )
-    if constrained is not None and constrained["feasible"].any():
-        ok = constrained[constrained["feasible"].astype(bool)]
-        ax.plot(ok["p_fail"], ok["travel_return"], "*", color="C1", ms=11, label="LP optimum at Delta")
+    _draw_frontier(ax, bp, constrained, label, True)
+    span = max(float(bp["p_fail"].max() - bp["p_fail"].min()), 1e-12)
+    crowd = bp[bp["p_fail"] <= bp["p_fail"].min() + 0.03 * span]
+    if len(bp) <= 12:
+        _annotate(ax, bp.drop(crowd.index) if len(crowd) > 1 else bp)
+    if 1 < len(crowd) <= 12:
+        ins = ax.inset_axes([0.5, 0.1, 0.46, 0.42])
+        _draw_frontier(ins, bp, constrained, label, False)
+        _annotate(ins, crowd)
+        pad_x = 0.15 * max(float(crowd["p_fail"].max() - crowd["p_fail"].min()), 1e-6)
+        pad_y = 0.15 * max(float(crowd["travel_return"].max() - crowd["travel_return"].min()), 1e-6)
+        ins.set_xlim(crowd["p_fail"].min() - pad_x, crowd["p_fail"].max() + 4 * pad_x)
+        ins.set_ylim(crowd["travel_return"].min() - pad_y, crowd["travel_return"].max() + pad_y)
+        ins.tick_params(labelsize=7)
+        ins.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
+        ins.set_title("safest end, zoomed", fontsize=7)
+        ax.indicate_inset_zoom(ins, edgecolor="0.5")
     ax.set_xlabel("P_fail")
     ax.set_ylabel("travel return E[-lambda steps + R^G 1{goal}]")
     ax.set_title(f"Frontier of Problem 1 ({label})")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=7)
+    ax.legend(loc="upper left", fontsize=7)
     return ax
 
 

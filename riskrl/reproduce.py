@@ -2,15 +2,14 @@
 
 Runs each experiment (train, TD(0), Monte Carlo, exact where it applies) into
 ``results/<name>/`` and then the report (``results/<name>/figures/``, ``summary.md``).
-Existing run directories are replaced. Progress: one line per stage with its time, and on a
-terminal a live elapsed-time line while a stage runs.
+Existing run directories are replaced. Progress: a line when each stage starts ("[k/n] name: stage ...")
+and one with its time and the running total when it ends.
 """
 
 from __future__ import annotations
 
 import contextlib
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -27,29 +26,16 @@ def _print(msg: str) -> None:
 
 @contextlib.contextmanager
 def stage(label: str, t_start: float) -> Iterator[None]:
-    """Time a stage; on a terminal show a live elapsed counter while it runs."""
+    """Announce a stage, then say how long it took and the running total.
+
+    Plain lines, no live counter: the kernels' own progress lines come in between, and a log
+    file (CI) reads the same as a terminal.
+    """
+    _print(f"{label} ...")
     t0 = time.perf_counter()
-    stop = threading.Event()
-    ticker = None
-    if sys.stderr.isatty():
-
-        def tick() -> None:
-            while not stop.wait(0.5):
-                sys.stderr.write(f"\r\033[K  .. {label}: {time.perf_counter() - t0:.0f} s")
-                sys.stderr.flush()
-
-        ticker = threading.Thread(target=tick, daemon=True)
-        ticker.start()
-    try:
-        yield
-    finally:
-        stop.set()
-        if ticker is not None:
-            ticker.join()
-            sys.stderr.write("\r\033[K")
-    _print(
-        f"  done: {label} in {time.perf_counter() - t0:.1f} s (total {time.perf_counter() - t_start:.1f} s)"
-    )
+    yield
+    now = time.perf_counter()
+    _print(f"  done: {label} in {now - t0:.1f} s (total {now - t_start:.1f} s)")
 
 
 def reproduce(experiments: list[Path], results: Path = Path("results")) -> list[str]:

@@ -119,3 +119,24 @@ def test_lp_value_is_concave_hull_of_vertices(paper):
         sol = solve_constrained(model, 1.0, 5.0, float(delta))
         hull = np.interp(delta, p, j)  # flat (= J at eta 0) beyond the riskiest vertex
         assert sol.travel_return == pytest.approx(hull, abs=1e-6), delta
+
+
+def test_zero_step_cost_with_a_parking_action():
+    """lambda = 0 and a free self-loop in the corridor: the LP's policy still terminates surely
+    (fewest-steps second stage), and a Delta below every terminating policy's P_fail is reported
+    infeasible although parking forever (P_fail 0, travel return 0) would meet it: the LP covers
+    surely terminating policies only (documented in riskrl.exact.lp).
+    """
+    base = two_route()
+    nxt, prob = base.next_state.copy(), base.prob.copy()
+    nxt[3, 1] = [3, 3]  # action 1 in the corridor: stay put
+    prob[3, 1] = [1.0, 0.0]
+    model = GridModel(nxt, np.cumsum(prob, axis=2), prob, base.kind, 0)
+    sol = solve_constrained(model, 0.0, 1.0, 0.3)
+    assert sol.travel_return == pytest.approx(0.9, abs=1e-9)
+    assert sol.steps == pytest.approx(2.0, abs=1e-9)
+    assert sol.policy[3, 0] == 1.0
+    ev = evaluate_policy(model, sol.policy)
+    assert np.isfinite(ev.steps[0])
+    tight = solve_constrained(model, 0.0, 1.0, 0.05)
+    assert not tight.feasible and tight.min_p_fail == pytest.approx(0.1, abs=1e-9)

@@ -429,7 +429,9 @@ def do_report(run_dirs: list[Path], out: Path | None, formats: str) -> list[Path
 @app.command()
 @handle_errors
 def report(
-    run_dirs: Annotated[list[Path], typer.Argument(help="Run directories written by `riskrl run`.")],
+    run_dirs: Annotated[
+        list[Path], typer.Argument(metavar="RUN_DIR", help="Run directories written by `riskrl run`.")
+    ],
     out: Annotated[
         Path | None,
         typer.Option(help="Output directory [default: each RUN_DIR; several runs go to DIR/<run name>]."),

@@ -17,7 +17,7 @@ from riskrl import io
 from riskrl import rng as rngmod
 from riskrl.algorithms.common import FAIL, GOAL, OUTCOMES, TIMEOUT
 from riskrl.config import Experiment
-from riskrl.envs.grid import ACTIONS, SAFE, build_grid
+from riskrl.envs.grid import ACTIONS, SAFE, UNSAFE, build_grid
 from riskrl.runner import Runs
 
 ESTIMATE_RISK = "riskrl estimate-risk {run}"
@@ -191,7 +191,7 @@ def noise_free_path_grid(exp: Experiment, policy: np.ndarray) -> tuple[np.ndarra
         s = int(model.next_state[s, policy[s], 0])  # successor 0 is the intended move
         path.append(s)
         if model.kind[s] != SAFE:
-            outcome = FAIL if model.kind[s] == 1 else GOAL
+            outcome = FAIL if model.kind[s] == UNSAFE else GOAL
             break
         if s in seen:
             break

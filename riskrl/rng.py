@@ -30,6 +30,7 @@ _U3 = np.uint64(3)
 _U24 = np.uint64(24)
 _U40 = np.uint64(40)
 _U1 = np.uint64(1)
+_U255 = np.uint64(255)
 _TO_UNIT = 1.0 / 9007199254740992.0  # 2**-53
 
 
@@ -107,3 +108,77 @@ def normal_pair(state):
     r = math.sqrt(-2.0 * math.log(u1))
     theta = 2.0 * math.pi * u2
     return r * math.cos(theta), r * math.sin(theta)
+
+
+# --------------------------------------------------------------------------------------------
+# Fast standard normals: a 256-layer ziggurat (Marsaglia & Tsang 2000, in the double-precision
+# form of Doornik 2005) on the register-tuple state. One 64-bit draw per normal ~99% of the time:
+# bits 0-7 pick the layer, bits 11-63 give u in [-1, 1). About 4x cheaper than Box-Muller,
+# whose log, sqrt, sin and cos dominated the continuous world's step cost.
+
+ZIG_LAYERS = 256
+ZIG_R = 3.6541528853610088  # start of the tail for 256 layers
+
+
+def _ziggurat_tables() -> tuple[np.ndarray, np.ndarray]:
+    """Layer edges x (257,) (x[0] = V / f(R) for the base layer with the tail, x[256] = 0)
+    and the ratios x[i + 1] / x[i] (256,) under which a point is inside layer i's rectangle."""
+    f = lambda x: math.exp(-0.5 * x * x)  # noqa: E731
+    area = ZIG_R * f(ZIG_R) + math.sqrt(math.pi / 2.0) * math.erfc(ZIG_R / math.sqrt(2.0))
+    x = np.zeros(ZIG_LAYERS + 1)
+    x[0] = area / f(ZIG_R)
+    x[1] = ZIG_R
+    for i in range(2, ZIG_LAYERS):
+        x[i] = math.sqrt(-2.0 * math.log(area / x[i - 1] + f(x[i - 1])))
+    return x, x[1:] / x[:-1]
+
+
+ZIG_X, ZIG_RATIO = _ziggurat_tables()
+# Both tables in one array for the kernels: ZIG[0] = x (257,), ZIG[1, :256] = ratios.
+ZIG = np.stack([ZIG_X, np.append(ZIG_RATIO, 0.0)])
+
+
+@jit
+def normal_slow(rs, u, i, zig):
+    """The rare cases of ``normal`` after the rectangle test failed for (u, layer i)."""
+    while True:
+        if i == 0:  # the tail beyond R (Marsaglia's method)
+            while True:
+                rs, u1 = draw(rs)
+                rs, u2 = draw(rs)
+                xt = math.log(1.0 - u1) / ZIG_R
+                yt = math.log(1.0 - u2)
+                if -2.0 * yt >= xt * xt:
+                    return rs, (xt - ZIG_R) if u < 0.0 else (ZIG_R - xt)
+        x = u * zig[0, i]  # the wedge of layer i: accept under the density
+        f0 = math.exp(-0.5 * (zig[0, i] * zig[0, i] - x * x))
+        f1 = math.exp(-0.5 * (zig[0, i + 1] * zig[0, i + 1] - x * x))
+        rs, u3 = draw(rs)
+        if f1 + u3 * (f0 - f1) < 1.0:
+            return rs, x
+        rs, bits = advance(rs)  # rejected: start over with a fresh draw
+        i, u = zig_split(bits)
+        if abs(u) < zig[1, i]:
+            return rs, u * zig[0, i]
+
+
+@jit
+def zig_split(bits):
+    """Layer index (bits 0-7) and u in [-1, 1) (bits 11-63) of one 64-bit draw, for ``normal``."""
+    return np.int64(bits & _U255), 2.0 * (np.float64(bits >> _U11) * _TO_UNIT) - 1.0
+
+
+@jit
+def normal(rs, zig):
+    """``(new state, z)`` with z ~ N(0, 1), on a register state; ``zig`` is ``ZIG``.
+
+    The table is an argument (kernels bind ``zig = ZIG`` once, outside their loops): reading a
+    global array inside a hot helper is slow in Numba. Hot kernels write this body out (draw,
+    ``zig_split``, rectangle test, ``normal_slow`` otherwise): a call that passes an array costs
+    reference counting, ~15 ns here, three times the fast path itself.
+    """
+    rs, bits = advance(rs)
+    i, u = zig_split(bits)
+    if abs(u) < zig[1, i]:
+        return rs, u * zig[0, i]
+    return normal_slow(rs, u, i, zig)

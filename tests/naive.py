@@ -120,16 +120,38 @@ def monte_carlo(model, policy, episodes, max_steps, gen):
 
 # --------------------------------------------------------------------------------------------
 # Continuous world (Section III), plain Python. Per step of a learner the draws are: two
-# uniforms for the noise (Box-Muller, as riskrl.rng.normal_pair), then -- if the episode goes
-# on -- one uniform for epsilon-greedy (a second only when exploring).
+# ziggurat normals for the noise (as riskrl.rng.normal), then -- if the episode goes on -- one
+# uniform for epsilon-greedy (a second only when exploring).
+
+
+def normal(gen):
+    """One standard normal by the 256-layer ziggurat (as riskrl.rng.normal), from raw 64-bit
+    draws of ``gen``'s bit generator; only the tables (ZIG_X, ZIG_RATIO) come from riskrl."""
+    from riskrl.rng import ZIG_R, ZIG_RATIO, ZIG_X
+
+    def split(bits):
+        return bits & 255, 2.0 * ((bits >> 11) * 2.0**-53) - 1.0
+
+    i, u = split(int(gen.bit_generator.random_raw()))
+    while True:
+        if abs(u) < ZIG_RATIO[i]:  # inside layer i's rectangle
+            return u * ZIG_X[i]
+        if i == 0:  # the tail beyond R
+            while True:
+                xt = math.log(1.0 - gen.random()) / ZIG_R
+                yt = math.log(1.0 - gen.random())
+                if -2.0 * yt >= xt * xt:
+                    return xt - ZIG_R if u < 0.0 else ZIG_R - xt
+        x = u * ZIG_X[i]  # the wedge: accept under the density
+        f0 = math.exp(-0.5 * (ZIG_X[i] ** 2 - x * x))
+        f1 = math.exp(-0.5 * (ZIG_X[i + 1] ** 2 - x * x))
+        if f1 + gen.random() * (f0 - f1) < 1.0:
+            return x
+        i, u = split(int(gen.bit_generator.random_raw()))
 
 
 def normal_pair(gen):
-    """Box-Muller from two uniforms of ``gen``: u1 -> radius (1 - u1 in (0, 1]), u2 -> angle."""
-    u1 = 1.0 - gen.random()
-    u2 = gen.random()
-    radius = math.sqrt(-2.0 * math.log(u1))
-    return radius * math.cos(2.0 * math.pi * u2), radius * math.sin(2.0 * math.pi * u2)
+    return normal(gen), normal(gen)
 
 
 def inside(rect, x, y):

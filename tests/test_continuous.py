@@ -410,3 +410,46 @@ def test_bad_continuous_input_exits_2_in_one_line(tmp_path, write_yaml, override
     assert not out.exists() and not list(tmp_path.glob(".never*"))
     with pytest.raises(ConfigError):
         load_experiment(path, [override])
+
+
+# --------------------------------------------------------------------------------------------
+# The ziggurat normal sampler (riskrl.rng.normal; its tables are computed by riskrl)
+
+
+def test_ziggurat_normal_is_standard_normal():
+    """Seed 0, n = 2,000,000 draws: KS p > 1e-3, |mean| < 0.003, |var - 1| < 0.005, |skew| < 0.01,
+    |excess kurtosis| < 0.02, tail P(|z| > R = 3.654) within 15% of 2 * Phi(-R) (~517 expected),
+    and successive draws uncorrelated (|corr| < 0.003)."""
+    from scipy import stats
+
+    z = _normals(2_000_000)
+    assert abs(z.mean()) < 0.003 and abs(z.var() - 1.0) < 0.005
+    assert abs(stats.skew(z)) < 0.01 and abs(stats.kurtosis(z)) < 0.02
+    assert stats.kstest(z, "norm").pvalue > 1e-3
+    tail = (np.abs(z) > rng.ZIG_R).mean()
+    assert tail == pytest.approx(2 * stats.norm.sf(rng.ZIG_R), rel=0.15)
+    assert abs(np.corrcoef(z[:-1], z[1:])[0, 1]) < 0.003
+    # The layers have equal areas: the recursion closes at the top (x[255] > 0, decreasing).
+    assert np.all(np.diff(rng.ZIG_X[1:]) < 0) and rng.ZIG_X[-2] > 0
+
+
+def test_ziggurat_normal_matches_plain_python_reference():
+    z = _normals(20_000)
+    gen = naive.generator(0, 0, 0)
+    np.testing.assert_array_equal(z, [naive.normal(gen) for _ in range(z.size)])
+
+
+def _normals(n: int) -> np.ndarray:
+    from riskrl._numba import jit
+
+    @jit
+    def fill(state, out):
+        rs = rng.load(state, 0)
+        zig = rng.ZIG
+        for k in range(out.size):
+            rs, out[k] = rng.normal(rs, zig)
+        rng.store(state, 0, rs)
+
+    out = np.empty(n)
+    fill(rng.stream_states(0, [0], 0), out)
+    return out

@@ -90,9 +90,17 @@ def build_features(cfg: Features) -> FeatureSpec:
 
 def tile_offsets(spec: FeatureSpec) -> np.ndarray:
     """(T, 2) displacement of each tiling (added to the point before binning), absolute units."""
-    t = np.arange(spec.tilings)[:, None]
-    frac = (t * np.asarray(TILE_DISPLACEMENT)[None, :] % spec.tilings) / spec.tilings
-    return frac * np.array([spec.width_x, spec.width_y])[None, :]
+    m = np.arange(spec.tilings)[:, None] * np.asarray(TILE_DISPLACEMENT)[None, :]
+    return (m % spec.tilings) / spec.tilings * np.array([spec.width_x, spec.width_y])[None, :]
+
+
+@jit
+def tile_fraction(m, n_tilings):
+    """``(m mod T) / T`` for m >= 0, the modulo by subtraction (here m < 3T): a 64-bit integer
+    ``%`` costs ~40 cycles, more than the rest of a feature lookup."""
+    while m >= n_tilings:
+        m -= n_tilings
+    return m / n_tilings
 
 
 @jit
@@ -104,10 +112,9 @@ def active_index(spec, k, x, y):
     """
     if spec.kind == POLY:
         return k
-    n_t = spec.tilings
     # Tiling k is displaced by ((k * (1, 3)) mod T) / T tile widths (S&B 9.5.4).
-    off_x = ((k * TILE_DISPLACEMENT[0]) % n_t) / n_t * spec.width_x
-    off_y = ((k * TILE_DISPLACEMENT[1]) % n_t) / n_t * spec.width_y
+    off_x = tile_fraction(k * TILE_DISPLACEMENT[0], spec.tilings) * spec.width_x
+    off_y = tile_fraction(k * TILE_DISPLACEMENT[1], spec.tilings) * spec.width_y
     i = int(math.floor((x - spec.low_x + off_x) / spec.width_x))
     j = int(math.floor((y - spec.low_y + off_y) / spec.width_y))
     i = min(max(i, 0), spec.n_x - 1)

@@ -13,7 +13,7 @@ from riskrl.algorithms.features import FeatureSpec, active_index, active_value
 from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.grid import GOAL as GOAL_CELL
 from riskrl.envs.grid import SAFE, GridModel, grid_step
-from riskrl.rng import normal_pair, uniform
+from riskrl.rng import ZIG, advance, load, normal, normal_slow, store, uniform, zig_split
 
 
 class MCCounts(NamedTuple):
@@ -149,7 +149,7 @@ def _greedy_at(spec, w, x, y, q):
 def _mc_continuous(model, spec, weights, reward, episodes, max_steps, rng, out):
     """Roll out the greedy policy of weights[r] ``episodes`` times from I for every run r.
 
-    weights: (R, A, F). reward: float64[2] = (lambda, R^G). One normal_pair call per step.
+    weights: (R, A, F). reward: float64[2] = (lambda, R^G). Two rng.normal draws per step.
     out: MCCounts, accumulated in place.
     """
     counts, steps, travel_sums = out.counts, out.steps, out.travel
@@ -157,9 +157,10 @@ def _mc_continuous(model, spec, weights, reward, episodes, max_steps, rng, out):
     noise_std, segment = model.noise_std, model.segment
     x0 = model.start[0]
     y0 = model.start[1]
+    zig = ZIG
     for r in prange(weights.shape[0]):
         wr = weights[r]
-        state = rng[r]
+        rs = load(rng, r)
         q = np.empty(wr.shape[0])
         for _ in range(episodes):
             x = x0
@@ -168,7 +169,19 @@ def _mc_continuous(model, spec, weights, reward, episodes, max_steps, rng, out):
             outcome = TIMEOUT
             while t < max_steps:
                 a = _greedy_at(spec, wr, x, y, q)
-                n1, n2 = normal_pair(state)
+                # n1, n2: two rng.normal draws, written out (see rng.normal: the call is slow)
+                rs, bits = advance(rs)
+                i, u = zig_split(bits)
+                if abs(u) < zig[1, i]:
+                    n1 = u * zig[0, i]
+                else:
+                    rs, n1 = normal_slow(rs, u, i, zig)
+                rs, bits = advance(rs)
+                i, u = zig_split(bits)
+                if abs(u) < zig[1, i]:
+                    n2 = u * zig[0, i]
+                else:
+                    rs, n2 = normal_slow(rs, u, i, zig)
                 x2, y2 = move(beta, noise_std, x, y, a, n1, n2)
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1
@@ -182,6 +195,7 @@ def _mc_continuous(model, spec, weights, reward, episodes, max_steps, rng, out):
             steps[r] += t
             travel_sums[r, 0] += travel
             travel_sums[r, 1] += travel * travel
+        store(rng, r, rs)
 
 
 def mc_continuous(
@@ -208,6 +222,8 @@ def _trajectories_continuous(model, spec, w, max_steps, noise, state, paths, out
     """Episodes of one greedy policy from I; paths (n, max_steps + 1, 2) NaN-filled in place."""
     box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
     q = np.empty(w.shape[0])
+    zig = ZIG
+    rs = (state[0], state[1], state[2], state[3])
     for i in range(paths.shape[0]):
         x = model.start[0]
         y = model.start[1]
@@ -216,7 +232,11 @@ def _trajectories_continuous(model, spec, w, max_steps, noise, state, paths, out
         outcome = TIMEOUT
         for t in range(max_steps):
             a = _greedy_at(spec, w, x, y, q)
-            n1, n2 = normal_pair(state) if noise else (0.0, 0.0)
+            n1 = 0.0
+            n2 = 0.0
+            if noise:
+                rs, n1 = normal(rs, zig)
+                rs, n2 = normal(rs, zig)
             x2, y2 = move(beta, model.noise_std, x, y, a, n1, n2)
             kind = classify(box, obstacles, goals, model.segment, x, y, x2, y2)
             paths[i, t + 1, 0] = x2

@@ -2,9 +2,11 @@
 
 Linear action values ``q(s, a) = w[a] . x(s)`` through :mod:`riskrl.algorithms.features`, so the
 gradient is the feature vector and one update touches only the active features. Per step the
-run's generator gives one epsilon-greedy draw (a second when exploring) for A_{t+1} and one
-:func:`riskrl.rng.normal_pair` call (two uniforms) for the noise (n1, n2) -- in the order: noise
-for the step, then the choice of A_{t+1} from S_{t+1}. An episode capped at ``max_steps``
+run's generator gives the noise (n1, n2) -- two :func:`riskrl.rng.normal` (ziggurat) draws --
+and then, if the episode goes on, one epsilon-greedy draw (a second when exploring) for A_{t+1}
+from S_{t+1}. The state stays in registers (``rng.load`` / ``store``). Hot code is written out
+in the kernel rather than called: in Numba a call that passes arrays costs reference counting
+(~15 ns here), as much as the arithmetic of a step. An episode capped at ``max_steps``
 bootstraps its last update (line 17) and counts as truncated, never as a failure.
 
 Divergence: after every update the touched weights are checked; a non-finite weight or one with
@@ -36,7 +38,7 @@ from riskrl.algorithms.features import (
 )
 from riskrl.envs.continuous import GOAL as GOAL_KIND
 from riskrl.envs.continuous import SAFE, UNSAFE, ContinuousModel, classify, move
-from riskrl.rng import normal_pair, uniform
+from riskrl.rng import ZIG, advance, draw, load, normal_slow, store, zig_split
 
 
 @jit_parallel
@@ -66,9 +68,10 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
     # Bind outputs to locals: Numba (0.68) loses writes made through a NamedTuple attribute
     # inside a prange body.
     counts, steps_log, ret_log, q_start = log.counts, log.steps, log.ret, log.q_start
+    zig = ZIG
     for r in prange(w.shape[0]):
         wr = w[r]
-        state = rng[r]
+        rs = load(rng, r)  # the run's SFC64 state, kept in registers
         # Rows 0 and 1 alternate as S_t and S_{t+1}; row 2 holds the start point I.
         idx = np.empty((3, n_active), dtype=np.int64)
         val = np.empty((3, n_active))
@@ -85,8 +88,10 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
                 for k in range(n_active):
                     total += wr[b, idx[cur, k]] * val[cur, k]
                 q[b] = total
-            if uniform(state) < epsilon:  # line 4, epsilon_greedy written out (see below)
-                a = int(uniform(state) * n_actions)
+            rs, u = draw(rs)  # line 4, epsilon_greedy written out (see below)
+            if u < epsilon:
+                rs, u = draw(rs)
+                a = int(u * n_actions)
             else:
                 a = argmax_first(q)
             t = 0
@@ -94,7 +99,19 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
             outcome = TIMEOUT
             stop = False
             while t < max_steps:
-                n1, n2 = normal_pair(state)
+                # n1, n2: two rng.normal draws, written out (see rng.normal: the call is slow)
+                rs, bits = advance(rs)
+                i, u = zig_split(bits)
+                if abs(u) < zig[1, i]:
+                    n1 = u * zig[0, i]
+                else:
+                    rs, n1 = normal_slow(rs, u, i, zig)
+                rs, bits = advance(rs)
+                i, u = zig_split(bits)
+                if abs(u) < zig[1, i]:
+                    n2 = u * zig[0, i]
+                else:
+                    rs, n2 = normal_slow(rs, u, i, zig)
                 x2, y2 = move(beta, noise_std, x, y, a, n1, n2)  # line 6
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1
@@ -123,16 +140,18 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
                         q[b] = total
                     # epsilon_greedy, written out: the call costs ~25 ns per step (Numba
                     # reference counting of its array arguments), as much as the rest.
-                    if uniform(state) < epsilon:
-                        a2 = int(uniform(state) * n_actions)
+                    rs, u = draw(rs)
+                    if u < epsilon:
+                        rs, u = draw(rs)
+                        a2 = int(u * n_actions)
                     else:
                         a2 = argmax_first(q)
                     target = step_reward + gamma * q[a2]
                 delta = alpha * (target - q_sa)
                 for k in range(n_active):
-                    i = idx[cur, k]
-                    wr[a, i] += delta * val[cur, k]
-                    if not abs(wr[a, i]) <= max_weight:  # also catches NaN
+                    j = idx[cur, k]
+                    wr[a, j] += delta * val[cur, k]
+                    if not abs(wr[a, j]) <= max_weight:  # also catches NaN
                         stop = True
                 ret += step_reward
                 if stop or kind != SAFE:
@@ -153,6 +172,7 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
             if ep == episodes - 1 or (ep + 1) % log_every == 0:
                 for b in range(n_actions):
                     q_start[r, block, b] = action_value(wr, b, idx, val, 2, n_active)
+        store(rng, r, rs)
 
 
 def sarsa(

@@ -20,7 +20,7 @@ from riskrl.algorithms.common import argmax_first, n_blocks
 from riskrl.algorithms.features import FeatureSpec, active_index, active_value
 from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, grid_step
-from riskrl.rng import normal_pair, uniform
+from riskrl.rng import ZIG, advance, load, normal_slow, store, uniform, zig_split
 
 
 @jit_parallel
@@ -109,7 +109,7 @@ def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_
     limits: int64[3] = (max_steps, timeout_fail, log_every). rng: (R, 4) uint64.
     log_v: (R, L) v(I) after each block. steps: (R,) int64 env steps. diverged: (R,) bool, set
     when a weight becomes non-finite or exceeds max_weight (the run then stops).
-    One normal_pair call per step, as in ``_sarsa``.
+    Per step two rng.normal draws (n1, n2), as in ``_sarsa``.
     """
     max_steps = limits[0]
     timeout_fail = limits[1] != 0
@@ -121,10 +121,11 @@ def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_
     noise_std, segment = model.noise_std, model.segment
     x0 = model.start[0]
     y0 = model.start[1]
+    zig = ZIG
     for r in prange(v.shape[0]):
         wr = weights[r]
         vr = v[r]
-        state = rng[r]
+        rs = load(rng, r)
         idx = np.empty((3, n_active), dtype=np.int64)
         val = np.empty((3, n_active))
         q = np.empty(n_actions)
@@ -145,7 +146,19 @@ def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_
                         total += wr[b, idx[cur, k]] * val[cur, k]
                     q[b] = total
                 a = argmax_first(q)
-                n1, n2 = normal_pair(state)
+                # n1, n2: two rng.normal draws, written out (see rng.normal: the call is slow)
+                rs, bits = advance(rs)
+                i, u = zig_split(bits)
+                if abs(u) < zig[1, i]:
+                    n1 = u * zig[0, i]
+                else:
+                    rs, n1 = normal_slow(rs, u, i, zig)
+                rs, bits = advance(rs)
+                i, u = zig_split(bits)
+                if abs(u) < zig[1, i]:
+                    n2 = u * zig[0, i]
+                else:
+                    rs, n2 = normal_slow(rs, u, i, zig)
                 x2, y2 = move(beta, noise_std, x, y, a, n1, n2)  # line 6
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1
@@ -167,9 +180,9 @@ def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_
                         target += vr[idx[nxt, k]] * val[nxt, k]
                 delta = a_ep * (target - v_s)
                 for k in range(n_active):
-                    i = idx[cur, k]
-                    vr[i] += delta * val[cur, k]
-                    if not abs(vr[i]) <= max_weight:  # also catches NaN
+                    j = idx[cur, k]
+                    vr[j] += delta * val[cur, k]
+                    if not abs(vr[j]) <= max_weight:  # also catches NaN
                         stop = True
                 if stop or kind != SAFE or t >= max_steps:
                     break
@@ -185,6 +198,7 @@ def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_
                 for k in range(n_active):
                     v_start += vr[idx[2, k]] * val[2, k]
                 log_v[r, ep // log_every] = v_start
+        store(rng, r, rs)
 
 
 def td_continuous(

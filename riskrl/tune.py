@@ -104,7 +104,7 @@ class TuneSettings:
     growth: float = 2.0
     rel_tol: float = 0.01
     max_trials: int = 60
-    exact: bool = True  # grids: exact values of every policy tried and of the optimum (reported only)
+    exact: bool = True  # exact (grid) / DP (continuous) reference values, reported only
 
     def check(self) -> None:
         if not (0.0 < self.delta < 1.0):
@@ -497,9 +497,8 @@ def certify(
 def _bracket_text(exp: Experiment, trials: list[Trial], lo: int | None, hi: int | None, sf) -> str:
     if hi is None:
         safest = trials[candidate_trials(trials, lo, hi, False)[0]]
-        return (
-            "no eta tried met Delta on the search set; its seeds were certified at the safest one: "
-            + _summary(safest, exp)
+        return "no eta tried met Delta on the search set; certified the seeds of the safest, " + _summary(
+            safest, exp
         )
     if lo is None:
         return f"eta = 0 is feasible: {_summary(trials[hi], exp)}"
@@ -552,6 +551,37 @@ def _grid_summary(exp: Experiment, res: TuneResult, sf) -> dict[str, Any]:
             mix["gap_to_optimum"] = sol.travel_return - mix["travel_return_exact"]
         out["mixture"] = mix
     return out
+
+
+def _continuous_reference(
+    exp: Experiment, settings: TuneSettings, trials: list[Trial], progress: Progress
+) -> tuple[pd.DataFrame | None, dict[str, Any] | None]:
+    """The DP reference's eta sweep (``exact.continuous_dp``, sweep resolution) and its best row
+    meeting Delta: what an optimal policy could reach (model values, not a certificate)."""
+    try:
+        from riskrl.exact import continuous_dp
+    except ImportError:
+        return None, None
+    eta_top = max(settings.eta_max, max(t.eta for t in trials), 1.0)
+    progress(f"tune: DP reference sweep on [0, {eta_top:g}] (resolution {continuous_dp.SWEEP_RESOLUTION})")
+    bp = continuous_dp.reference_breakpoints(exp, eta_top, resolution=continuous_dp.SWEEP_RESOLUTION)
+    ok = bp[bp["p_fail"] <= settings.delta]
+    best = ok.loc[ok["travel_return"].idxmax()] if len(ok) else None
+    summary = {
+        "kind": "continuous DP reference (value iteration on a cell grid, DP model values, uncapped)",
+        "resolution": int(continuous_dp.SWEEP_RESOLUTION),
+        "min_p_fail": float(bp["p_fail"].min()),
+        "best_meeting_delta": None
+        if best is None
+        else {
+            "eta_low": float(best["eta_low"]),
+            "eta_high": float(best["eta_high"]),
+            "p_fail": float(best["p_fail"]),
+            "travel_return": float(best["travel_return"]),
+            "start_action": str(best["start_action"]),
+        },
+    }
+    return bp, summary
 
 
 def tune(exp: Experiment, settings: TuneSettings, progress: Progress = lambda _: None) -> TuneResult:
@@ -609,6 +639,8 @@ def tune(exp: Experiment, settings: TuneSettings, progress: Progress = lambda _:
         sf = grid_breakpoints(model, exp.rewards.step_cost, exp.rewards.goal_reward, eta_top)
         res.reference = breakpoints_table(sf, model.start)
         res.exact = _grid_summary(exp, res, sf)
+    elif settings.exact:
+        res.reference, res.exact = _continuous_reference(exp, settings, trials, progress)
     res.bracket_text = _bracket_text(exp, trials, lo, hi, sf)
     if settings.mixture and chosen is not None and mixture is None:
         res.notes.append("mixture: no certified mixture beats the best deterministic policy (q = 1)")
@@ -755,7 +787,7 @@ def certificate_dict(exp: Experiment, res: TuneResult) -> dict[str, Any]:
         else:
             cert["mixture"] = None
     if res.exact is not None:
-        cert["exact"] = res.exact
+        cert["exact" if exp.env.type == "grid" else "reference"] = res.exact
     return cert
 
 

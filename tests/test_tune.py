@@ -211,3 +211,18 @@ def test_deterministic():
     a = tune.trace_frame(exp, tune.tune(exp, tune.TuneSettings(delta=0.3)))
     b = tune.trace_frame(exp, tune.tune(exp, tune.TuneSettings(delta=0.3)))
     pd.testing.assert_frame_equal(a, b)
+
+
+def test_cli_continuous_policy_dir(tmp_path):
+    """A continuous tuning writes a weights run directory that estimate-risk accepts."""
+    path = PAPER_GRID.parent / "quick-continuous.yaml"
+    out = tmp_path / "tune"
+    sets = ["train.episodes=2000", "train.seeds=2", "train.schedule.every=200", "risk.mc_episodes=2000"]
+    args = [a for s in sets for a in ("--set", s)]
+    res = invoke("tune-eta", path, "--delta", 0.9, "--eta-max", 64, "--out", out, *args)
+    assert res.exit_code == 0, res.output
+    cert = json.loads((out / "certificate.json").read_text())
+    assert cert["chosen"]["upper_bound"] <= 0.9 and "reference" in cert
+    assert (out / "policy" / "weights.npz").exists()
+    res = invoke("estimate-risk", out / "policy", "--method", "mc", "--set", "risk.mc_episodes=500")
+    assert res.exit_code == 0, res.output

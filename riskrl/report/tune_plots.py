@@ -49,7 +49,8 @@ def plot_tune_search(
         order = np.argsort(reference["p_fail"].to_numpy())
         p = reference["p_fail"].to_numpy()[order]
         j = reference["travel_return"].to_numpy()[order]
-        ax.plot(p, j, "-s", color="0.55", lw=1, ms=4, zorder=1, label="exact optimum (hull)")
+        label = "DP reference (hull)" if "resolution" in reference else "exact optimum (hull)"
+        ax.plot(p, j, "-s", color="0.55", lw=1, ms=4, zorder=1, label=label)
     ax.scatter(
         trace["p_fail_search"],
         trace["travel_return_search"],
@@ -142,7 +143,8 @@ def plot_tune_eta(
     if reference is not None and len(reference):
         for lo, hi, y in zip(reference["eta_low"], reference["eta_high"], reference["p_fail"], strict=True):
             ax.plot([lo, hi], [y, y], color="0.55", lw=2, zorder=1)
-        ax.plot([], [], color="0.55", lw=2, label="exact optimal P_fail")
+        what = "DP reference" if "resolution" in reference else "exact optimal"
+        ax.plot([], [], color="0.55", lw=2, label=f"{what} P_fail")
     ax.scatter(
         trace["eta"],
         trace["p_fail_search"],

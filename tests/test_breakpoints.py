@@ -8,7 +8,7 @@ import pytest
 from riskrl import runner
 from riskrl.config import validate
 from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, build_grid
-from riskrl.exact.breakpoints import greedy, grid_breakpoints, grid_vertex
+from riskrl.exact.breakpoints import greedy, grid_breakpoints, grid_vertex, optimal_policy
 from riskrl.exact.grid import evaluate_policy, value_iteration
 from riskrl.exact.lp import solve_constrained
 from riskrl.stats import wilson_interval
@@ -117,3 +117,18 @@ def test_learned_policy_exact_matches_monte_carlo(paper_grid):
         if res.exact["p_timeout_exact"][r] < 1e-6:
             j = evaluate_policy(model, pol).travel_return(1.0, 5.0)[model.start]
             assert abs(mean[r] - j) < 4 * sd[r] / np.sqrt(n[r]), r
+
+
+def test_zero_step_cost_policies_terminate(paper_grid):
+    """lambda = 0 on the paper grid: value iteration's greedy policy parks (never reaches the
+    goal); the solvers' convention (surely terminating policies) must give finite steps, and at
+    eta = 0 the largest P_goal, 1 - smallest P_fail = 1 - 0.336397.
+    """
+    model, _ = build_grid(paper_grid.env)
+    policy, q = optimal_policy(model, 0.0, 5.0, 0.0)
+    v = grid_vertex(model, policy, 0.0, 5.0)
+    assert np.isfinite(v.steps)
+    assert v.p_goal == pytest.approx(1 - 0.336397, abs=1e-6)
+    assert q[model.start].max() == pytest.approx(5 * v.p_goal, abs=1e-6)
+    sf = grid_breakpoints(model, 0.0, 5.0, 50.0)
+    assert all(np.isfinite(x.steps) for x in sf.vertices)

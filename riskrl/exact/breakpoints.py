@@ -144,14 +144,36 @@ def grid_vertex(model: GridModel, policy: np.ndarray, step_cost: float, goal_rew
     )
 
 
+def optimal_policy(
+    model: GridModel, step_cost: float, goal_reward: float, eta: float, tie_tol: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal deterministic policy (S,) of Problem 2 at eta and Q (S, A) of value iteration.
+
+    lambda > 0: value iteration's greedy policy (``greedy`` tie rule). lambda = 0: value
+    iteration's greedy policy can be improper (free cycles tie with progress), so the policy
+    comes from the occupancy LP over surely terminating policies (``lp.solve_lagrangian``); the
+    returned Q is then value iteration's, which may include parking values.
+    """
+    from riskrl.exact.grid import value_iteration
+
+    q, _ = value_iteration(model, step_cost, goal_reward, eta)
+    policy = greedy(q, tie_tol)
+    if step_cost == 0.0:
+        from riskrl.exact.lp import solve_lagrangian
+
+        policy = solve_lagrangian(model, step_cost, goal_reward, eta, policy)
+    return policy, q
+
+
 def grid_breakpoints(
     model: GridModel, step_cost: float, goal_reward: float, eta_max: float, tie_tol: float = 1e-9
 ) -> StepFunction:
-    """Exact eta -> optimal policy step function of a grid model on [0, eta_max]."""
-    from riskrl.exact.grid import value_iteration
+    """Exact eta -> optimal policy step function of a grid model on [0, eta_max].
+
+    lambda = 0: optimal among surely terminating policies (``optimal_policy``).
+    """
 
     def solve(eta: float) -> np.ndarray:
-        q, _ = value_iteration(model, step_cost, goal_reward, eta)
-        return greedy(q, tie_tol)
+        return optimal_policy(model, step_cost, goal_reward, eta, tie_tol)[0]
 
     return trace_breakpoints(solve, lambda pol: grid_vertex(model, pol, step_cost, goal_reward), eta_max)

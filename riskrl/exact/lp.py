@@ -30,7 +30,12 @@ is restricted to policies that terminate surely: a policy that parks mass foreve
 P_goal < 1``) is not represented, and where parking would help meet the constraint the true
 supremum over all policies can be higher than the LP value. Also with ``lambda = 0`` the optimal
 occupancy measure is not unique (circulations cost nothing), so a second LP picks, among the
-optimal measures, the one with the fewest expected steps; its policy terminates surely.
+optimal measures, the one with the fewest expected steps; its policy terminates surely. The
+same convention holds for Problem 2 at lambda = 0 (``solve_lagrangian``, used by the breakpoint
+search and ``riskrl solve``): value iteration's greedy policy can be improper there (a cycle
+among equally valued states ties with progress), so the optimum is taken by LP over surely
+terminating policies. Parking forever can then be better for Problem 2 at large eta (value 0);
+it is excluded by this convention.
 
 Infeasible Delta (below the smallest P_fail of any surely terminating policy): reported as
 ``feasible = False`` with that smallest P_fail (a second LP minimising P_fail, then, among the
@@ -215,3 +220,33 @@ def solve_constrained(
         randomized_states=mixed,
         min_p_fail=float(best_p),
     )
+
+
+def solve_lagrangian(
+    model: GridModel,
+    step_cost: float,
+    goal_reward: float,
+    eta: float,
+    fallback: np.ndarray,
+    lp: OccupancyLP | None = None,
+) -> np.ndarray:
+    """(S,) optimal deterministic policy of Problem 2 (eq. 8) among surely terminating policies.
+
+    The unconstrained occupancy LP ``max J - eta * P_fail`` (a basic optimum is deterministic),
+    then, among optimal measures, the fewest expected steps. Used at lambda = 0, where value
+    iteration's greedy policy can be improper: with free steps, an action that cycles among
+    states of equal value ties with progress. States the policy never visits from I take
+    ``fallback`` actions.
+    """
+    lp = lp or occupancy_lp(model)
+    c = step_cost - goal_reward * lp.p_goal + eta * lp.p_fail
+    res = _linprog(c, lp)
+    _check(res, f"Problem 2 at eta = {eta}")
+    tol = 1e-12 * max(1.0, abs(res.fun))
+    res2 = _linprog(np.ones_like(c), lp, sp.csr_matrix(c[None, :]), np.array([res.fun + tol]))
+    _check(res2, f"fewest steps at eta = {eta}")
+    xs = np.clip(res2.x, 0.0, None).reshape(lp.safe.size, lp.n_actions)
+    policy = np.asarray(fallback).copy()
+    visited = xs.sum(axis=1) > 1e-12
+    policy[lp.safe[visited]] = np.argmax(xs[visited], axis=1)
+    return policy

@@ -9,8 +9,9 @@
 
 "Travel return" is E[-lambda * steps + R^G * 1{goal}] (Problem 1's objective, without eta).
 Exact values here are for untruncated episodes (no step cap). Policies that never terminate:
-with lambda > 0 their travel return is -inf, so they are never optimal; with lambda = 0 see
-``exact.lp`` (the LP covers surely terminating policies only).
+with lambda > 0 their travel return is -inf, so they are never optimal; with lambda = 0 every
+solver here optimises over surely terminating policies (see ``exact.lp``), and ``v_start`` /
+``q_start_*`` are value iteration's, which can include the value of parking forever.
 """
 
 from __future__ import annotations
@@ -23,8 +24,7 @@ import pandas as pd
 
 from riskrl.config import Experiment
 from riskrl.envs.grid import ACTIONS, SAFE, GridModel, GridShape, build_grid
-from riskrl.exact.breakpoints import StepFunction, Vertex, greedy, grid_breakpoints, grid_vertex
-from riskrl.exact.grid import value_iteration
+from riskrl.exact.breakpoints import StepFunction, Vertex, grid_breakpoints, grid_vertex, optimal_policy
 from riskrl.exact.lp import ConstrainedSolution, min_p_fail, occupancy_lp, solve_constrained
 
 OPTIMAL_CSV = "optimal.csv"
@@ -85,8 +85,8 @@ def optimal_table(
     rows, pol_rows = [], []
     safe = np.flatnonzero(model.kind == SAFE)
     for eta in exp.rewards.eta:
-        q, v = value_iteration(model, lam, rg, float(eta))
-        policy = greedy(q)
+        policy, q = optimal_policy(model, lam, rg, float(eta))
+        v = q.max(axis=1)
         vert = grid_vertex(model, policy, lam, rg)
         s = model.start
         row = {"eta": float(eta), "start_action": ACTIONS[policy[s]], "v_start": v[s]}

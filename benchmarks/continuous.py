@@ -1,0 +1,114 @@
+"""Continuous kernels: semi-gradient SARSA and TD(0) env steps/s, 1 thread and all threads, vs the
+plain-Python references of tests/naive.py in the same run.
+
+Standalone: ``.venv/bin/python -m benchmarks.continuous``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from benchmarks.common import Report, best_of, thread_counts
+from riskrl import rng, runner
+from riskrl.algorithms.features import build_features
+from riskrl.algorithms.sarsa import sarsa
+from riskrl.algorithms.schedules import schedule_values
+from riskrl.algorithms.td import td_continuous
+from riskrl.config import load_experiment
+from riskrl.envs.continuous import build_continuous
+from tests import naive
+
+ROOT = Path(__file__).resolve().parents[1]
+TARGETS = {"sarsa": 40e6, "td": 60e6}
+SPEEDUP_TARGET = 50.0
+
+
+def run(report: Report) -> None:
+    exp = load_experiment(ROOT / "experiments" / "paper-continuous.yaml")
+    model = build_continuous(exp.env)
+    spec = build_features(exp.features)
+    reward = np.array([exp.rewards.step_cost, exp.rewards.goal_reward, 1.0])
+    etas = np.array(exp.rewards.eta, dtype=float)
+    best: dict[str, float] = {}
+    kernel_1t: dict[str, float] = {}
+    for seeds, episodes in ((10, 100_000), (200, 10_000)):
+        size = f"{len(etas)} eta x {seeds} seeds x {episodes:,} ep"
+        runs = runner.Runs(etas, np.arange(seeds))
+        values = schedule_values(exp.train.schedule, episodes)
+        streams = runs.streams(0, rng.PHASE_TRAIN)
+        weights = sarsa(model, spec, reward, runs.eta, values, values, 1000, 100, 1e6, streams)[0]
+        td_streams = runs.streams(0, rng.PHASE_TD)
+        for threads in thread_counts():
+            numba.set_num_threads(threads)
+
+            def train(runs=runs, values=values, streams=streams) -> int:
+                log = sarsa(model, spec, reward, runs.eta, values, values, 1000, 100, 1e6, streams)[1]
+                return int(log.steps.sum())
+
+            def td(weights=weights, values=values, td_streams=td_streams) -> int:
+                return td_continuous(model, spec, weights, values, 100, True, 100, td_streams)[2]
+
+            for name, fn in (("sarsa", train), ("td", td)):
+                seconds, steps = best_of(fn)
+                rate = report.add(f"continuous {name}", size, threads, steps, seconds)
+                best[name] = max(best.get(name, 0.0), rate)
+                if threads == 1:
+                    kernel_1t[name] = max(kernel_1t.get(name, 0.0), rate)
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+    # The plain-Python references of tests/naive.py on the same world and features.
+    env = {
+        "box": exp.env.box,
+        "obstacles": exp.env.obstacles,
+        "goals": exp.env.goals,
+        "start": exp.env.start,
+        "step": exp.env.step,
+        "noise_std": exp.env.noise_std,
+        "collision": exp.env.collision,
+    }
+    f = exp.features
+    feat = {"type": f.type, "low": f.low, "high": f.high, "width": f.width, "tilings": f.tilings}
+    values = schedule_values(exp.train.schedule, 2_000)
+    t0 = time.perf_counter()
+    gen = naive.generator(0, 0, rng.PHASE_TRAIN)
+    w_ref, episodes_ref = naive.semi_gradient_sarsa(env, feat, 1.0, 5.0, 1.0, 70.0, values, values, 1000, gen)
+    steps = sum(e[1] for e in episodes_ref)
+    ref_sarsa = report.add(
+        "continuous sarsa (reference)", "1 seed x 2,000 ep", "py", steps, time.perf_counter() - t0
+    )
+    alpha = values[:500]
+    t0 = time.perf_counter()
+    gen = naive.generator(0, 0, rng.PHASE_TD)
+    naive.semi_gradient_td0(env, feat, w_ref, alpha, 100, True, gen)
+    seconds = time.perf_counter() - t0
+    steps_td = td_continuous(
+        model, spec, np.array(w_ref)[None], alpha, 100, True, 100, rng.stream_states(0, [0], rng.PHASE_TD)
+    )[2]
+    ref_td = report.add("continuous td (reference)", "1 seed x 500 ep", "py", steps_td, seconds)
+
+    for name, ref in (("sarsa", ref_sarsa), ("td", ref_td)):
+        verdict = "meets" if best[name] >= TARGETS[name] else "MISSES"
+        speedup = best[name] / ref
+        report.note(
+            f"continuous {name}: best {best[name] / 1e6:.1f} M steps/s all threads ({verdict} target "
+            f"{TARGETS[name] / 1e6:.0f} M); {speedup:,.0f}x the plain-Python reference "
+            f"({'meets' if speedup >= SPEEDUP_TARGET else 'MISSES'} {SPEEDUP_TARGET:.0f}x; "
+            f"{kernel_1t[name] / ref:,.0f}x on 1 thread)"
+        )
+
+
+def main() -> int:
+    report = Report()
+    print(f"riskrl bench (continuous): numba threads={numba.config.NUMBA_NUM_THREADS}")
+    run(report)
+    print(report.markdown())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -69,8 +69,11 @@ def _hull(bp: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
 
 def _draw_frontier(ax: Axes, bp: pd.DataFrame, constrained: pd.DataFrame | None, label: str, legend: bool):
     p, j = _hull(bp)
-    ax.plot(p, j, "-", color="k", lw=1.2, label=f"{label}: concave hull (randomised optimum)")
-    ax.plot(p, j, "s", color="k", ms=5, label=f"{label}: deterministic optimal policies")
+    exact = label == "exact"
+    line = "concave hull (randomised optimum)" if exact else "eta sweep, joined"
+    dots = "deterministic optimal policies" if exact else "optimal policies of the discretised model"
+    ax.plot(p, j, "-", color="k", lw=1.2, label=f"{label}: {line}")
+    ax.plot(p, j, "s", color="k", ms=5 if exact else 3, label=f"{label}: {dots}")
     if constrained is not None and constrained["feasible"].any():
         ok = constrained[constrained["feasible"].astype(bool)]
         ax.plot(ok["p_fail"], ok["travel_return"], "*", color="C1", ms=11, label="LP optimum at Delta")

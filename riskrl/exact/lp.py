@@ -34,8 +34,8 @@ optimal measures, the one with the fewest expected steps; its policy terminates 
 same convention holds for Problem 2 at lambda = 0 (``solve_lagrangian``, used by the breakpoint
 search and ``riskrl solve``): value iteration's greedy policy can be improper there (a cycle
 among equally valued states ties with progress), so the optimum is taken by LP over surely
-terminating policies. Parking forever can then be better for Problem 2 at large eta (value 0);
-it is excluded by this convention.
+terminating policies. Parking forever can then be better for Problem 2 at large eta (its value
+counts only the failures on the way to the parking cycle); it is excluded by this convention.
 
 Infeasible Delta (below the smallest P_fail of any surely terminating policy): reported as
 ``feasible = False`` with that smallest P_fail (a second LP minimising P_fail, then, among the

@@ -447,7 +447,8 @@ def search_eta(
 def candidate_trials(trials: list[Trial], lo: int | None, hi: int | None, mixture: bool) -> list[int]:
     """Trials whose seeds are certified, fixed by the search alone (module docstring)."""
     if hi is None:
-        return [int(np.argmin([t.upper.min() for t in trials]))]
+        best = [np.min(np.where(t.trained.diverged, np.inf, t.upper)) for t in trials]
+        return [int(np.argmin(best))]
     chosen = [hi]
     above = [t for t in trials if t.feasible and t.eta > trials[hi].eta]
     if above:

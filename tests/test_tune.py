@@ -105,15 +105,57 @@ def test_certificate_error_rate():
             naive += any(c.p_fail <= delta for c in res.candidates)
             if res.chosen is not None:
                 certified += 1
-                c = res.candidates[res.chosen]
-                policy = res.trials[c.trial].trained.policy[c.row : c.row + 1]
-                ex = runner.exact_risk(model, policy, exp.risk.max_steps)
-                errors += ex["p_fail_exact"][0] + ex["p_timeout_exact"][0] > delta
+                errors += _exact_no_goal(model, exp, res, res.candidates[res.chosen]) > delta
     finally:
         numba.set_num_threads(threads)
     assert certified == errors  # Delta is below every policy's P_fail
     assert naive >= 25, f"the setup lost its sensitivity (naive passes {naive}/100)"
     assert errors <= 12, f"{errors}/100 certified policies have exact P_fail > {delta}"
+
+
+def _exact_no_goal(model, exp, res, c) -> float:
+    """Exact P(no goal within risk.max_steps) of candidate c: the event the certificate bounds."""
+    policy = res.trials[c.trial].trained.policy[c.row : c.row + 1]
+    ex = runner.exact_risk(model, policy, exp.risk.max_steps)
+    return float(ex["p_fail_exact"][0] + ex["p_timeout_exact"][0])
+
+
+def test_mixture_certificate_error_rate():
+    """The certified mixture's exact P_fail exceeds Delta in at most ~(1 - confidence) of tunings.
+
+    Setup as in ``test_certificate_error_rate`` but Delta = 0.40 and ``mixture=True``; master
+    seeds 2000..2099 (100 tunings, ~3.5 s). The mixture's bound is tight at Delta by construction,
+    so this is where an optimistic bound shows. Tolerance: at least 50 mixtures formed and at
+    most 12 of them with exact P_fail > Delta (as above: P(>= 13) < 0.002 at a true rate of 0.05,
+    even over 100). Sensitivity: q computed from the validation point estimates instead of the
+    bounds would give exact P_fail > Delta in most of them (asserted >= 25). Measured: 77
+    mixtures, 0 errors; the naive q errs in 71.
+    """
+    delta, errors, naive, mixtures = 0.40, 0, 0, 0
+    model = None
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        for rep in range(100):
+            exp = _tiny_paper_grid(2000 + rep)
+            model = model or runner.grid_world(exp)[0]
+            settings = tune.TuneSettings(delta=delta, eta_max=64, rel_tol=0.05, mixture=True, exact=False)
+            res = tune.tune(exp, settings)
+            m = res.mixture
+            if m is None:
+                continue
+            mixtures += 1
+            a, b = res.candidates[m.safe], res.candidates[m.risky]
+            pa, pb = _exact_no_goal(model, exp, res, a), _exact_no_goal(model, exp, res, b)
+            errors += m.q * pa + (1 - m.q) * pb > delta
+            if b.p_fail > a.p_fail:
+                q = min(1.0, max(0.0, (b.p_fail - delta) / (b.p_fail - a.p_fail)))
+                naive += q * pa + (1 - q) * pb > delta
+    finally:
+        numba.set_num_threads(threads)
+    assert mixtures >= 50
+    assert naive >= 25, f"the setup lost its sensitivity (naive mixture errs in {naive}/{mixtures})"
+    assert errors <= 12, f"{errors}/{mixtures} certified mixtures have exact P_fail > {delta}"
 
 
 def test_paper_grid_delta_040(tmp_path):

@@ -77,6 +77,8 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
         val = np.empty((3, n_active))
         q = np.empty(n_actions)
         active_features(spec, x0, y0, idx, val, 2)
+        block = 0
+        in_block = 0
         for ep in range(episodes):
             epsilon = schedule[0, ep]
             alpha = schedule[1, ep] * spec.alpha_scale
@@ -160,7 +162,6 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
                 y = y2
                 cur = nxt
                 a = a2  # lines 18-19
-            block = ep // log_every
             if stop:
                 diverged[r] = True
                 for b in range(n_actions):
@@ -169,9 +170,12 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
             counts[r, block, outcome] += 1
             steps_log[r, block] += t
             ret_log[r, block] += ret
-            if ep == episodes - 1 or (ep + 1) % log_every == 0:
+            in_block += 1  # counters, not ep // log_every: integer division is slow
+            if ep == episodes - 1 or in_block == log_every:
                 for b in range(n_actions):
                     q_start[r, block, b] = action_value(wr, b, idx, val, 2, n_active)
+                block += 1
+                in_block = 0
         store(rng, r, rs)
 
 

@@ -133,6 +133,8 @@ def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_
             idx[2, k] = active_index(spec, k, x0, y0)
             val[2, k] = active_value(spec, k, x0, y0)
         stop = False
+        block = 0
+        in_block = 0
         for ep in range(episodes):
             a_ep = alpha[ep] * spec.alpha_scale
             x = x0
@@ -193,11 +195,14 @@ def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_
             if stop:
                 diverged[r] = True
                 break
-            if ep == episodes - 1 or (ep + 1) % log_every == 0:
+            in_block += 1  # counters, not ep // log_every: integer division is slow
+            if ep == episodes - 1 or in_block == log_every:
                 v_start = 0.0
                 for k in range(n_active):
                     v_start += vr[idx[2, k]] * val[2, k]
-                log_v[r, ep // log_every] = v_start
+                log_v[r, block] = v_start
+                block += 1
+                in_block = 0
         store(rng, r, rs)
 
 

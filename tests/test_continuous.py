@@ -453,3 +453,20 @@ def _normals(n: int) -> np.ndarray:
     out = np.empty(n)
     fill(rng.stream_states(0, [0], 0), out)
     return out
+
+
+def test_td_divergence_stops_the_run_and_blanks_its_p_fail():
+    """TD(0) with a bound of 0.5 on |v| (train.max_weight): policies whose v(I) passes it (the
+    300-episode policies mostly fail, P_fail ~ 1) stop, their trace is NaN after the stop, their
+    p_fail_td is blank and the runner warns once; the others are untouched."""
+    exp = validate(paper_raw(), "tiny")
+    trained = runner.train(exp)
+    full = runner.estimate_risk(exp, trained.runs, trained.params)
+    low = exp.model_copy(update={"train": exp.train.model_copy(update={"max_weight": 0.5})})
+    lines: list[str] = []
+    res = runner.estimate_risk(low, trained.runs, trained.params, progress=lines.append)
+    stopped = np.isnan(res.p_fail_td)
+    assert stopped.any() and len([line for line in lines if "WARNING" in line]) == 1
+    np.testing.assert_array_equal(res.p_fail_td[~stopped], full.p_fail_td[~stopped])
+    assert np.isnan(res.td_trace[stopped, -1]).all()
+    assert (full.p_fail_td[stopped] > 0.5).all()

@@ -127,10 +127,19 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
         f"{exp.risk.mc_episodes:,} Monte Carlo rollouts per policy, step cap {exp.risk.max_steps} "
         f"(timeout: {exp.risk.timeout}).",
         "",
-        "| eta | greedy action at I (seeds) | Q(I,W) end | Q(I,E) end | P_fail TD(0) | P_fail MC "
-        "[95% Wilson, pooled] | P_fail exact (learned / optimal) | return (MC) | steps (MC) | diverged |",
-        "|---|---|---|---|---|---|---|---|---|---|",
     ]
+    header = [
+        "eta",
+        "greedy action at I (seeds)",
+        "Q(I,W) end",
+        "Q(I,E) end",
+        "P_fail TD(0)",
+        "P_fail MC [95% Wilson, pooled]",
+    ]
+    if data.is_grid:
+        header.append("P_fail exact (learned / optimal)")
+    header += ["return (MC)", "steps (MC)", "diverged"]
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for _, r in table.iterrows():
 
         def col(name: str, r=r) -> object:
@@ -145,13 +154,22 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
         mc = _num(col("p_fail_mc_mean"))
         if math.isfinite(float(col("p_fail_mc_pooled_low"))):
             mc += f" [{col('p_fail_mc_pooled_low'):.4f}, {col('p_fail_mc_pooled_high'):.4f}]"
-        exact = f"{_num(col('p_fail_exact_mean'))} / {_num(col('p_fail_exact_optimal'))}"
-        lines.append(
-            f"| {r['eta']:g} | {col('start_actions') if isinstance(col('start_actions'), str) else '--'} "
-            f"| {q[0]} | {q[1]} | {_pm(col('p_fail_td_mean'), col('p_fail_td_sd'))} | {mc} | {exact} "
-            f"| {_num(col('return_mc_mean'), 3)} | {_num(col('steps_mc_mean'), 2)} "
-            f"| {int(r['diverged'])} of {int(r['seeds'])} |"
-        )
+        starts = col("start_actions")
+        cells = [
+            f"{r['eta']:g}",
+            starts if isinstance(starts, str) else "--",
+            *q,
+            _pm(col("p_fail_td_mean"), col("p_fail_td_sd")),
+            mc,
+        ]
+        if data.is_grid:
+            cells.append(f"{_num(col('p_fail_exact_mean'))} / {_num(col('p_fail_exact_optimal'))}")
+        cells += [
+            _num(col("return_mc_mean"), 3),
+            _num(col("steps_mc_mean"), 2),
+            f"{int(r['diverged'])} of {int(r['seeds'])}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
         "Mean ± sd are over seeds (sample sd), diverged seeds left out. Q at the end is the last "

@@ -50,8 +50,10 @@ def run(report: Report) -> None:
                 log = sarsa(model, spec, reward, runs.eta, values, values, 1000, 100, 1e6, streams)[1]
                 return int(log.steps.sum())
 
-            def td(weights=weights, values=values, td_streams=td_streams) -> int:
-                return td_continuous(model, spec, weights, values, 100, True, 100, td_streams)[2]
+            def td(weights=weights, values=values, td_streams=td_streams, runs=runs) -> int:
+                return td_continuous(
+                    model, spec, weights, values, 100, True, 100, td_streams, group=runs.eta
+                )[2]
 
             for name, fn in (("sarsa", train), ("td", td)):
                 seconds, steps = best_of(fn)

@@ -7,8 +7,6 @@ semantics. Parallel kernels use ``prange`` over independent (eta, seed) runs onl
 
 from __future__ import annotations
 
-import contextlib
-
 import numba
 
 _OPTIONS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"}
@@ -22,18 +20,3 @@ def jit(fn):
 def jit_parallel(fn):
     """Kernel parallel over runs with ``numba.prange``."""
     return numba.njit(parallel=True, **_OPTIONS)(fn)
-
-
-@contextlib.contextmanager
-def one_run_per_chunk():
-    """Schedule the next parallel kernel's ``prange`` iterations one at a time.
-
-    Runs differ in length (eta changes the route), so the default static split of the runs
-    into one block per thread can leave a thread idle for most of the call. Results do not
-    depend on the schedule: each run owns its outputs and its random stream.
-    """
-    previous = numba.set_parallel_chunksize(1)
-    try:
-        yield
-    finally:
-        numba.set_parallel_chunksize(previous)

@@ -298,6 +298,7 @@ def _estimate_risk_continuous(
             rk.log_every,
             runs.streams(master, rngmod.PHASE_TD),
             exp.train.max_weight,
+            group=runs.eta,
         )
         res.kernel_seconds += time.perf_counter() - t0
         res.env_steps += steps
@@ -320,6 +321,7 @@ def _estimate_risk_continuous(
             rk.mc_episodes,
             rk.max_steps,
             runs.streams(master, rngmod.PHASE_MC),
+            group=runs.eta,
         )
         res.kernel_seconds += time.perf_counter() - t0
         res.env_steps += int(res.mc.steps.sum())

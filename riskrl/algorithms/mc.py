@@ -7,8 +7,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from riskrl._numba import jit, jit_parallel, one_run_per_chunk
-from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT, argmax_first
+from riskrl._numba import jit, jit_parallel
+from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT, argmax_first, interleaved
 from riskrl.algorithms.features import FeatureSpec, active_index, active_value
 from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.grid import GOAL as GOAL_CELL
@@ -206,15 +206,22 @@ def mc_continuous(
     episodes: int,
     max_steps: int,
     rng: np.ndarray,
+    group: np.ndarray | None = None,
 ) -> MCCounts:
-    """Monte Carlo rollouts of each run's greedy policy; weights (R, A, F), rng (R, 4)."""
+    """Monte Carlo rollouts of each run's greedy policy; weights (R, A, F), rng (R, 4) (copied).
+
+    group: e.g. each run's eta; runs are dealt out over threads by ``interleaved(group)`` (speed
+    only: results do not depend on it).
+    """
     weights = np.ascontiguousarray(weights, dtype=np.float64)
-    out = empty_counts(weights.shape[0])
-    with one_run_per_chunk():
-        _mc_continuous(
-            model, spec, weights, np.asarray(reward, float), int(episodes), int(max_steps), rng.copy(), out
-        )
-    return out
+    n_runs = weights.shape[0]
+    order = np.arange(n_runs) if group is None else interleaved(group)
+    out = empty_counts(n_runs)
+    _mc_continuous(
+        model, spec, weights[order], np.asarray(reward, float), int(episodes), int(max_steps), rng[order], out
+    )
+    inverse = np.argsort(order)
+    return MCCounts(*(a[inverse] for a in out))
 
 
 @jit

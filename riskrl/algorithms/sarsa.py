@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from riskrl._numba import jit_parallel, one_run_per_chunk
+from riskrl._numba import jit_parallel
 from riskrl.algorithms.common import (
     FAIL,
     GOAL,
@@ -27,6 +27,7 @@ from riskrl.algorithms.common import (
     EpisodeLog,
     argmax_first,
     empty_log,
+    interleaved,
 )
 from riskrl.algorithms.features import (
     FeatureSpec,
@@ -193,7 +194,8 @@ def sarsa(
 ) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
     """Train ``len(eta)`` runs from w = 0: weights (R, A, F), EpisodeLog, diverged (R,) bool.
 
-    reward: (lambda, R^G, gamma). ``rng`` (R, 4) is copied, not advanced.
+    reward: (lambda, R^G, gamma). ``rng`` (R, 4) is copied, not advanced. Runs are dealt out
+    over threads by ``interleaved(eta)``; the results do not depend on it.
     """
     n_runs = len(eta)
     if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
@@ -205,9 +207,11 @@ def sarsa(
     reward4 = np.array([reward[0], reward[1], reward[2], max_weight], dtype=np.float64)
     schedule = np.ascontiguousarray(np.stack([epsilon, alpha]), dtype=np.float64)
     limits = np.array([max_steps, log_every], dtype=np.int64)
-    with one_run_per_chunk():
-        _sarsa(model, spec, reward4, np.asarray(eta, float), schedule, limits, rng.copy(), w, log, diverged)
-    return w, log, diverged
+    eta = np.asarray(eta, float)
+    order = interleaved(eta)  # deal each eta's runs evenly over the threads (speed only)
+    _sarsa(model, spec, reward4, eta[order], schedule, limits, rng[order], w, log, diverged)
+    inverse = np.argsort(order)
+    return w[inverse], EpisodeLog(*(a[inverse] for a in log)), diverged[inverse]
 
 
 def start_actions(spec: FeatureSpec, weights: np.ndarray, start: np.ndarray) -> np.ndarray:

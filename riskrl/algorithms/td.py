@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from riskrl._numba import jit_parallel, one_run_per_chunk
-from riskrl.algorithms.common import argmax_first, n_blocks
+from riskrl._numba import jit_parallel
+from riskrl.algorithms.common import argmax_first, interleaved, n_blocks
 from riskrl.algorithms.features import FeatureSpec, active_index, active_value
 from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, grid_step
@@ -216,11 +216,14 @@ def td_continuous(
     log_every: int,
     rng: np.ndarray,
     max_weight: float = 1e6,
+    group: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """Semi-gradient TD(0) estimate of each run's P_fail.
 
     weights: (R, A, F) SARSA weights defining the greedy policies. Returns the value weights
     (R, F), the v(I) trace (R, L) (NaN after a diverged run stopped), env steps, diverged (R,).
+    group: e.g. each run's eta; runs are dealt out over threads by ``interleaved(group)`` (speed
+    only: results do not depend on it). ``rng`` is copied, not advanced.
     """
     weights = np.ascontiguousarray(weights, dtype=np.float64)
     n_runs = weights.shape[0]
@@ -231,18 +234,20 @@ def td_continuous(
     steps = np.zeros(n_runs, dtype=np.int64)
     diverged = np.zeros(n_runs, dtype=np.bool_)
     limits = np.array([max_steps, int(bool(timeout_fail)), log_every], dtype=np.int64)
-    with one_run_per_chunk():
-        _td_continuous(
-            model,
-            spec,
-            weights,
-            np.asarray(alpha, float),
-            limits,
-            float(max_weight),
-            rng.copy(),
-            v,
-            log_v,
-            steps,
-            diverged,
-        )
+    order = np.arange(n_runs) if group is None else interleaved(group)  # speed only
+    _td_continuous(
+        model,
+        spec,
+        weights[order],
+        np.asarray(alpha, float),
+        limits,
+        float(max_weight),
+        rng[order],
+        v,
+        log_v,
+        steps,
+        diverged,
+    )
+    inverse = np.argsort(order)
+    v, log_v, steps, diverged = v[inverse], log_v[inverse], steps[inverse], diverged[inverse]
     return v, log_v, int(steps.sum()), diverged

@@ -232,9 +232,21 @@ def test_sarsa_matches_reference(features, collision):
     assert res.log.counts[:, :, 2].sum() > 0, "the test should exercise truncation"
 
 
-@pytest.mark.parametrize("timeout", ["fail", "exclude"])
-def test_td_and_mc_match_reference(timeout):
-    exp = validate(paper_raw(risk__timeout=timeout), "tiny")
+@pytest.mark.parametrize(
+    "features, timeout",
+    [
+        ({"type": "tile", "low": [0, 0], "high": [0.7, 0.7], "width": [0.1, 0.1], "tilings": 1}, "fail"),
+        ({"type": "tile", "low": [0, 0], "high": [0.7, 0.7], "width": [0.1, 0.1], "tilings": 1}, "exclude"),
+        ({"type": "tile", "low": [0, 0], "high": [0.7, 0.7], "width": [0.1, 0.1], "tilings": 4}, "fail"),
+        ({"type": "poly"}, "exclude"),
+    ],
+    ids=["tiles1-fail", "tiles1-exclude", "tiles4-fail", "poly-exclude"],
+)
+def test_td_and_mc_match_reference(features, timeout):
+    """One tiling takes the kernels' tabular-policy path, the others the general one."""
+    raw = paper_raw(risk__timeout=timeout)
+    raw["features"] = features
+    exp = validate(raw, "tiny")
     trained = runner.train(exp)
     res = runner.estimate_risk(exp, trained.runs, trained.params)
     env, feat = naive_env(exp), naive_feat(exp)

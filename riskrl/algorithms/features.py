@@ -163,15 +163,6 @@ def action_values(w, idx, val, row, n_active, out):
 
 
 @jit
-def state_value(v, idx, val, row, n_active):
-    """v(s) = sum_k v[idx[row, k]] * val[row, k] for weights v (F,)."""
-    total = 0.0
-    for k in range(n_active):
-        total += v[idx[row, k]] * val[row, k]
-    return total
-
-
-@jit
 def _greedy_lattice(spec, w, xs, ys, actions, q):
     idx = np.empty((1, spec.n_active), dtype=np.int64)
     val = np.empty((1, spec.n_active))

@@ -482,3 +482,31 @@ def test_td_divergence_stops_the_run_and_blanks_its_p_fail():
     np.testing.assert_array_equal(res.p_fail_td[~stopped], full.p_fail_td[~stopped])
     assert np.isnan(res.td_trace[stopped, -1]).all()
     assert (full.p_fail_td[stopped] > 0.5).all()
+
+
+# --------------------------------------------------------------------------------------------
+# Acceptance (issue 3), full size: 10 seeds x 100,000 episodes, 100,000 MC episodes per policy
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "path, east_at_least, median_range",
+    [
+        (PAPER, 6, (0.46, 0.52)),  # measured (master seed 0): E 7 of 10, median 0.490
+        (ROOT / "experiments" / "continuous-tiles8.yaml", 9, (0.27, 0.31)),  # E 10, 0.292
+    ],
+    ids=["paper", "tiles8"],
+)
+def test_continuous_acceptance_at_eta_70(path, east_at_least, median_range):
+    """Monte Carlo P_fail has a 95% half-width ~0.003 per seed; the ranges allow for seed-to-seed
+    variation of the median well beyond that (measured over master seeds 0-2: 0.488-0.490 and
+    0.286-0.292)."""
+    exp = load_experiment(path)
+    trained = runner.train(exp)
+    res = runner.estimate_risk(exp, trained.runs, trained.params, methods=["mc"])
+    at70 = trained.runs.eta == 70.0
+    assert (trained.start_action[at70] == 3).sum() >= east_at_least
+    p_fail = res.mc_table()["p_fail_mc"][at70]
+    assert median_range[0] <= np.median(p_fail) <= median_range[1]
+    west15 = (trained.runs.eta == 15.0) & (trained.start_action == 1)
+    assert west15.any() and np.all(np.abs(res.mc_table()["p_fail_mc"][west15] - 0.6) < 0.02)

@@ -354,7 +354,7 @@ def test_continuous_report_every_figure_and_summary(continuous_run):
     summary = pd.read_csv(continuous_run / "summary.csv").set_index("eta")
     risk = pd.read_csv(continuous_run / "risk_summary.csv")
     for eta, row in summary.iterrows():
-        r = risk[(risk["eta"] == eta) & ~risk["diverged"].astype(bool)]
+        r = risk[risk["eta"] == eta]  # diverged seeds' policies count in P_fail
         assert row["diverged"] == (risk[risk["eta"] == eta]["diverged"].astype(bool)).sum()
         assert row["p_fail_mc_mean"] == pytest.approx(r["p_fail_mc"].mean(), rel=1e-12)
         assert sum(row[f"start_{a}"] for a in "NWSE") == SEEDS

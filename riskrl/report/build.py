@@ -52,7 +52,6 @@ class Report:
     written: list[Path] = field(default_factory=list)
     skipped: dict[str, Missing] = field(default_factory=dict)  # figure -> what it lacks
     errors: dict[str, str] = field(default_factory=dict)  # figure -> error (a bug: report it)
-    notes: list[str] = field(default_factory=list)
 
     def missing_lines(self) -> list[str]:
         """One line per command that would make the missing inputs."""
@@ -93,15 +92,49 @@ def _eta_frame(df, eta):
 # Figures shared by both worlds
 
 
+def _diverged_runs(df) -> set[tuple[float, int]]:
+    """(eta, seed) of runs flagged diverged in a train.csv / risk_summary.csv frame."""
+    if "diverged" not in df:
+        return set()
+    bad = df[df["diverged"].astype(bool)]
+    return set(zip(bad["eta"].astype(float), bad["seed"].astype(int), strict=True))
+
+
+def _drop_runs(df, runs: set[tuple[float, int]]):
+    if not runs:
+        return df
+    keys = list(zip(df["eta"].astype(float), df["seed"].astype(int), strict=True))
+    return df[[k not in runs for k in keys]]
+
+
 def fig_q_convergence(data: RunData) -> Figure:
     train = data.need("train")
     exact = exact_grid(data.exp) if data.is_grid else {}
+    diverged = _diverged_runs(train)  # their weights ran away: left out of the bands
     fig, axes = _panels(len(data.etas), CURVE_PANEL)
     for ax, eta in zip(axes, data.etas, strict=True):
-        mine = _eta_frame(train, eta)
+        mine = _drop_runs(_eta_frame(train, eta), diverged)
+        n_bad = sum(1 for e, _ in diverged if e == eta)
         bands = {a: seed_band(mine, f"q_start_{a}") for a in ("W", "E")}
         ref = {a: exact[eta].q_start[a] for a in ("W", "E")} if eta in exact else None
-        F.plot_q_convergence(bands, data.n_seeds, ref, ax=ax, title=F.eta_label(eta))
+        title = F.eta_label(eta) + (
+            f" ({n_bad} diverged seed{'s' if n_bad != 1 else ''} left out)" if n_bad else ""
+        )
+        if mine.empty:
+            ax.text(
+                0.5,
+                0.5,
+                f"all {n_bad} seeds diverged:\nno Q curve to show",
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+                fontsize=11,
+            )
+            ax.set_title(F.eta_label(eta))
+            ax.set_xticks([])
+            ax.set_yticks([])
+            continue
+        F.plot_q_convergence(bands, data.n_seeds - n_bad, ref, ax=ax, title=title)
     ref_text = "; exact Q* dashed (value iteration)" if exact else ""
     _suptitle(
         fig,
@@ -115,7 +148,12 @@ def fig_q_convergence(data: RunData) -> Figure:
 def fig_p_fail_td(data: RunData) -> Figure:
     risk = data.need("risk")
     rs = data.risk_summary
-    bands = {eta: seed_band(_eta_frame(risk, eta), "p_fail_td") for eta in data.etas}
+    # Runs whose TD(0) estimate diverged have a blank p_fail_td in the summary: leave them out.
+    blank = set()
+    if rs is not None and "p_fail_td" in rs:
+        bad = rs[rs["p_fail_td"].isna()]
+        blank = set(zip(bad["eta"].astype(float), bad["seed"].astype(int), strict=True))
+    bands = {eta: seed_band(_drop_runs(_eta_frame(risk, eta), blank), "p_fail_td") for eta in data.etas}
     mc, exact = {}, {}
     if rs is not None:
         for eta in data.etas:
@@ -331,15 +369,18 @@ def fig_continuous_policy(data: RunData) -> Figure:
     params = data.need("params")
     fig, axes = _panels(len(data.etas), PANEL)
     for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
-        xs, ys, actions, agreement = C.action_field(data, params[data.rows(e)], data.diverged[data.rows(e)])
-        n_ok = int((~data.diverged[data.rows(e)]).sum())
-        F.plot_action_field(_world_kwargs(data), xs, ys, actions, agreement, n_ok, ax=ax)
-        ax.set_title(
-            f"{F.eta_label(eta)}: majority greedy action "
-            f"({n_ok} non-diverged seed{'s' if n_ok != 1 else ''})",
-            fontsize=10,
-        )
-    _suptitle(fig, f"{data.exp.name}: greedy action on a {len(xs)} x {len(ys)} lattice", fontsize=11)
+        # Every seed's final policy, as in the P_fail columns (diverged ones included).
+        xs, ys, actions, agreement = C.action_field(data, params[data.rows(e)])
+        n_bad = int(data.diverged[data.rows(e)].sum()) if data.diverged is not None else 0
+        F.plot_action_field(_world_kwargs(data), xs, ys, actions, agreement, data.n_seeds, ax=ax)
+        bad = f" ({n_bad} diverged in training)" if n_bad else ""
+        ax.set_title(f"{F.eta_label(eta)}: majority of {_seeds_text(data)}{bad}", fontsize=10)
+    _suptitle(
+        fig,
+        f"{data.exp.name}: greedy action of each seed's final weights on a {len(xs)} x {len(ys)} lattice, "
+        "majority over seeds",
+        fontsize=11,
+    )
     return fig
 
 

@@ -28,7 +28,7 @@ GOAL_COLOR = "#2e8b57"
 OUTCOME_COLORS = {GOAL: "#1f5fbf", FAIL: "#d0209b", TIMEOUT: "#6e6e6e"}
 OUTCOME_LABELS = {GOAL: "goal", FAIL: "failure", TIMEOUT: "truncated"}
 ETA_COLORS = ("C0", "C1", "C2", "C3", "C4", "C5")
-ACTION_COLORS = {"N": "C2", "W": "C0", "S": "C3", "E": "C1"}
+ACTION_COLORS = {"N": "C4", "W": "C0", "S": "C3", "E": "C1"}  # N not green: the goal is
 # Unit moves (dx, dy) on a map whose y axis points down.
 ARROWS = {0: (0.0, -1.0), 1: (-1.0, 0.0), 2: (0.0, 1.0), 3: (1.0, 0.0)}
 
@@ -52,6 +52,11 @@ def plot_band(
     ax.fill_between(xs, m - sd, m + sd, color=color, alpha=alpha, linewidth=0)
     ax.plot(xs, m, color=color, linewidth=1.3, label=label)
     return ax
+
+
+def _n(band: pd.DataFrame, default: int) -> int:
+    """Seeds behind a band (its ``n`` column, at the end of training), else ``default``."""
+    return int(band["n"].iloc[-1]) if "n" in band and len(band) else default
 
 
 def _episode_axis(ax: Axes) -> None:
@@ -317,7 +322,7 @@ def plot_q_convergence(
     """
     ax = ax or new_axes()
     for a, band in bands.items():
-        plot_band(ax, band, ACTION_COLORS[a], f"Q(I, {a}), mean ± 1 sd of {n_seeds} seeds")
+        plot_band(ax, band, ACTION_COLORS[a], f"Q(I, {a}), mean ± 1 sd of {_n(band, n_seeds)} seeds")
     refs = []
     for a, q in (exact or {}).items():
         if a in bands and np.isfinite(q):
@@ -349,7 +354,7 @@ def plot_p_fail_td(
     ax = ax or new_axes()
     for i, (eta, band) in enumerate(bands.items()):
         color = ETA_COLORS[i % len(ETA_COLORS)]
-        plot_band(ax, band, color, f"{eta_label(eta)}: TD(0), mean ± 1 sd of {n_seeds} seeds")
+        plot_band(ax, band, color, f"{eta_label(eta)}: TD(0), mean ± 1 sd of {_n(band, n_seeds)} seeds")
         if mc and np.isfinite(mc.get(eta, np.nan)):
             ax.axhline(
                 mc[eta],
@@ -612,14 +617,15 @@ def plot_action_field(
         for a in ACTIONS
         if (actions == ACTIONS.index(a)).any()
     ]
-    handles.append(Patch(facecolor="0.85", label=f"paler = fewer of {n_seeds} seeds agree"))
     ax.legend(
         handles=handles,
         loc="upper center",
         bbox_to_anchor=(0.5, -0.12),
-        ncol=len(handles),
+        ncol=max(len(handles), 1),
         frameon=False,
         fontsize=8,
+        title=f"majority action; paler = fewer of the {n_seeds} seeds agree",
+        title_fontsize=8,
     )
     return ax
 

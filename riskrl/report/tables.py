@@ -3,12 +3,14 @@
 Columns of ``summary_table`` (NaN where the run lacks the phase or the method does not apply):
 
 * ``eta``, ``seeds`` (seeds in the run), ``diverged`` (seeds whose training diverged; they are
-  left out of every mean and sd below), ``start_N`` .. ``start_E`` (seeds whose greedy action
+  left out of the Q means and sds, not of the P_fail / return columns: their greedy policy is
+  still the policy the run ended with), ``start_N`` .. ``start_E`` (seeds whose greedy action
   at I is that action) and ``start_actions`` (the same as text, e.g. ``W 9, E 1``).
 * ``q_I_W_mean``, ``q_I_W_sd``, ``q_I_E_mean``, ``q_I_E_sd``: Q(I, W), Q(I, E) at the end of
   training (last logged block), mean and sd (ddof=1) over seeds; ``q_I_W_exact``,
   ``q_I_E_exact``: Q* by value iteration (grids).
-* ``p_fail_td_mean``, ``p_fail_td_sd``: final TD(0) estimate V(I).
+* ``p_fail_td_mean``, ``p_fail_td_sd``: final TD(0) estimate V(I) (runs whose TD(0) diverged
+  have a blank estimate and are skipped).
 * ``p_fail_mc_mean``: mean over seeds of the Monte Carlo P_fail; ``p_fail_mc_pooled_low`` /
   ``_high``: 95% Wilson interval of all seeds' rollouts pooled; ``p_timeout_mc_mean``.
 * ``p_fail_exact_mean``: mean over seeds of the exact P_fail (within the step cap) of each seed's
@@ -69,8 +71,9 @@ def summary_table(data: RunData) -> pd.DataFrame:
                 row[f"q_I_{a}_exact"] = exact[eta].q_start[a] if eta in exact else math.nan
         rs = data.risk_summary
         if rs is not None:
-            mine = _keep(rs, ok)
-            mine = mine[mine["eta"] == eta]
+            # Every seed's greedy policy counts here, diverged or not: it is the policy the run
+            # ended with (its Q values, above, are not meaningful).
+            mine = rs[rs["eta"] == eta]
             row["p_fail_td_mean"] = mine["p_fail_td"].mean()
             row["p_fail_td_sd"] = mine["p_fail_td"].std(ddof=1)
             row["p_fail_mc_mean"] = mine["p_fail_mc"].mean()
@@ -172,7 +175,8 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
-        "Mean ± sd are over seeds (sample sd), diverged seeds left out. Q at the end is the last "
+        "Mean ± sd are over seeds (sample sd); seeds whose training diverged are left out of the Q "
+        "columns only (their greedy policy is still evaluated). Q at the end is the last "
         "logged value of Q(I, a). P_fail TD(0) is the final V(I). MC: mean over seeds, and the "
         "Wilson interval of all seeds' rollouts pooled. Exact (grids): 'learned' is the mean over "
         "seeds of each learned policy's exact P_fail within the step cap; 'optimal' is the optimal "

@@ -365,7 +365,9 @@ def test_continuous_figures_panels(continuous_run):
     d = load_run(continuous_run)
     fig = B.fig_continuous_policy(d)
     assert len(fig.axes) == 2
-    assert any("seeds agree" in t for t in _legend_texts(fig.axes[0]))
+    leg = fig.axes[0].get_legend()
+    assert f"fewer of the {SEEDS} seeds agree" in leg.get_title().get_text()
+    assert set(_legend_texts(fig.axes[0])) <= set("NWSE")
     fig = B.fig_continuous_trajectories(d)
     assert sum(int(t.split()[-1]) for t in _legend_texts(fig.axes[1])) == 100
     fig = B.fig_continuous_paths(d)

@@ -77,7 +77,11 @@ def main(
 
 SetOpt = Annotated[
     list[str] | None,
-    typer.Option("--set", help="Override a config key: --set risk.episodes=2000 (dotted key, YAML value)."),
+    typer.Option(
+        "--set",
+        metavar="KEY=VALUE",
+        help="Override a config key: --set risk.episodes=2000 (dotted key, YAML value).",
+    ),
 ]
 ThreadsOpt = Annotated[
     int | None, typer.Option("--threads", help="Numba threads (default: all cores).", min=1)

@@ -186,11 +186,6 @@ def features_dense(spec: FeatureSpec, x: float, y: float) -> np.ndarray:
     return out
 
 
-def q_values(spec: FeatureSpec, weights: np.ndarray, x: float, y: float) -> np.ndarray:
-    """q(s, a) for every action at one point, shape (A,), for weights (A, F)."""
-    return greedy_lattice(spec, weights, np.array([x]), np.array([y]))[1][0, 0]
-
-
 def greedy_action(spec: FeatureSpec, weights: np.ndarray, x: float, y: float) -> int:
     """argmax_a q(s, a) at one point (ties to the lowest index, N W S E order)."""
     return int(greedy_lattice(spec, weights, np.array([x]), np.array([y]))[0][0, 0])
@@ -212,8 +207,3 @@ def greedy_lattice(
     q = np.empty((ys.size, xs.size, weights.shape[0]))
     _greedy_lattice(spec, weights, xs, ys, actions, q)
     return actions, q
-
-
-def greedy_actions(spec: FeatureSpec, weights: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """Greedy action field (ny, nx) on the lattice xs x ys (see :func:`greedy_lattice`)."""
-    return greedy_lattice(spec, weights, xs, ys)[0]

@@ -100,23 +100,11 @@ def run_frontier(
 def _grid_exact(exp: Experiment, policy: np.ndarray) -> dict[str, np.ndarray]:
     """Exact values of each learned policy: P_fail within the MC cap, and uncapped travel return."""
     from riskrl.envs.grid import build_grid
-    from riskrl.exact.grid import evaluate_policy
 
     model, _ = build_grid(exp.env)
-    capped = runner.exact_risk(model, policy, exp.risk.max_steps)
-    travel = np.array(
-        [
-            evaluate_policy(model, p).travel_return(exp.rewards.step_cost, exp.rewards.goal_reward)[
-                model.start
-            ]
-            for p in policy
-        ]
-    )
-    return {
-        "p_fail_exact": capped["p_fail_exact"],
-        "p_fail_exact_uncapped": capped["p_fail_exact_uncapped"],
-        "travel_return_exact": travel,
-    }
+    travel = (exp.rewards.step_cost, exp.rewards.goal_reward)
+    exact = runner.exact_risk(model, policy, exp.risk.max_steps, travel=travel)
+    return {k: exact[k] for k in ("p_fail_exact", "p_fail_exact_uncapped", "travel_return_exact")}
 
 
 def grid_reference(exp: Experiment, eta_max: float) -> pd.DataFrame:

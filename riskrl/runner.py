@@ -201,16 +201,30 @@ def estimate_risk(
     return res
 
 
-def exact_risk(model: GridModel, policy: np.ndarray, max_steps: int) -> dict[str, np.ndarray]:
-    """Exact P_fail of each policy from I: within the cap (the MC event), P_timeout, uncapped."""
-    out = {k: np.empty(len(policy)) for k in ("p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped")}
-    cache: dict[bytes, tuple[float, float, float]] = {}
+def exact_risk(
+    model: GridModel, policy: np.ndarray, max_steps: int, travel: tuple[float, float] | None = None
+) -> dict[str, np.ndarray]:
+    """Exact P_fail of each policy from I: within the cap (the MC event), P_timeout, uncapped.
+
+    With ``travel = (lambda, R^G)`` also ``travel_return_exact``, the uncapped travel return from
+    I (from the same policy evaluation). Each distinct policy is evaluated once.
+    """
+    names = ["p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped"]
+    if travel is not None:
+        names.append("travel_return_exact")
+    out = {k: np.empty(len(policy)) for k in names}
+    cache: dict[bytes, tuple[float, ...]] = {}
     for r, pol in enumerate(policy):
         key = pol.tobytes()
         if key not in cache:
             p_fail, _, p_run = evaluate_policy_horizon(model, pol, max_steps)
-            cache[key] = (p_fail, p_run, float(evaluate_policy(model, pol).p_fail[model.start]))
-        out["p_fail_exact"][r], out["p_timeout_exact"][r], out["p_fail_exact_uncapped"][r] = cache[key]
+            ev = evaluate_policy(model, pol)
+            values: tuple[float, ...] = (p_fail, p_run, float(ev.p_fail[model.start]))
+            if travel is not None:
+                values += (float(ev.travel_return(*travel)[model.start]),)
+            cache[key] = values
+        for name, value in zip(names, cache[key], strict=True):
+            out[name][r] = value
     return out
 
 

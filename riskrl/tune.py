@@ -286,18 +286,15 @@ def rollouts(exp: Experiment, seeds: np.ndarray, policy: np.ndarray, episodes: i
 
 def _grid_exact(exp: Experiment, policy: np.ndarray) -> dict[str, np.ndarray]:
     """Exact values of each policy (R, S): within the cap (the certified event) and uncapped."""
-    from riskrl.exact.grid import evaluate_policy
-
     model, _ = runner.grid_world(exp)
-    capped = runner.exact_risk(model, policy, exp.risk.max_steps)
-    lam, rg = exp.rewards.step_cost, exp.rewards.goal_reward
-    travel = np.array([evaluate_policy(model, p).travel_return(lam, rg)[model.start] for p in policy])
+    travel = (exp.rewards.step_cost, exp.rewards.goal_reward)
+    exact = runner.exact_risk(model, policy, exp.risk.max_steps, travel=travel)
     return {
-        "p_fail_exact": capped["p_fail_exact"],
-        "p_timeout_exact": capped["p_timeout_exact"],
-        "p_no_goal_exact": capped["p_fail_exact"] + capped["p_timeout_exact"],
-        "p_fail_exact_uncapped": capped["p_fail_exact_uncapped"],
-        "travel_return_exact": travel,
+        "p_fail_exact": exact["p_fail_exact"],
+        "p_timeout_exact": exact["p_timeout_exact"],
+        "p_no_goal_exact": exact["p_fail_exact"] + exact["p_timeout_exact"],
+        "p_fail_exact_uncapped": exact["p_fail_exact_uncapped"],
+        "travel_return_exact": exact["travel_return_exact"],
     }
 
 

@@ -84,7 +84,8 @@ def _git_commit() -> str | None:
     return res.stdout.strip() or None if res.returncode == 0 else None
 
 
-def new_manifest(exp: Experiment) -> dict[str, Any]:
+def new_manifest(exp: Experiment, seeds: np.ndarray) -> dict[str, Any]:
+    """Versions, threads and the master seed; ``seeds``: the seed indices the run holds."""
     master = exp.train.seed
     return {
         "riskrl_version": riskrl.__version__,
@@ -95,8 +96,8 @@ def new_manifest(exp: Experiment) -> dict[str, Any]:
         "threads": numba.get_num_threads(),
         "master_seed": master,
         "seeds": [
-            {"index": i, "spawn_key": [i], "fingerprint": seed_fingerprint(master, i)}
-            for i in range(exp.train.seeds)
+            {"index": int(i), "spawn_key": [int(i)], "fingerprint": seed_fingerprint(master, int(i))}
+            for i in seeds
         ],
         "phases": {},
     }
@@ -160,7 +161,7 @@ def policy_frame(exp: Experiment, result: TrainResult) -> pd.DataFrame:
 def write_train(run: Path, exp: Experiment, result: TrainResult, wall_seconds: float) -> None:
     """config.yaml, manifest.json, train.csv and the learned policies."""
     (run / CONFIG).write_text(dump_yaml(exp))
-    manifest = new_manifest(exp)
+    manifest = new_manifest(exp, result.runs.seeds)
     manifest["phases"]["train"] = phase_record(result.env_steps, result.kernel_seconds, wall_seconds)
     _write_json(run / MANIFEST, manifest)
     train_frame(result, exp.train.log_every, exp.train.episodes).to_csv(run / TRAIN_CSV, index=False)

@@ -874,11 +874,7 @@ def write_policy(run: Path, exp: Experiment, res: TuneResult, c: Candidate) -> N
     run.mkdir(parents=True, exist_ok=False)
     e = eta_experiment(exp, c.eta, seeds=1)
     io.write_train(run, e, _single_run(res.trials[c.trial].trained, c.row), 0.0)
-    # write_train lists seeds 0..train.seeds-1; this run holds seed index c.seed of the master seed.
-    manifest = io.read_manifest(run)
-    manifest["seeds"] = [
-        {"index": c.seed, "spawn_key": [c.seed], "fingerprint": rngmod.seed_fingerprint(e.train.seed, c.seed)}
-    ]
+    manifest = io.read_manifest(run)  # lists the run's one seed, index c.seed of the master seed
     manifest["tune_eta"] = {
         "note": f"seed index {c.seed} of master seed {e.train.seed}; `riskrl train` of this config with "
         f"train.seeds >= {c.seed + 1} retrains it",

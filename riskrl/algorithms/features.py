@@ -163,6 +163,24 @@ def action_values(w, idx, val, row, n_active, out):
 
 
 @jit
+def tile_policy_table(spec, w):
+    """Greedy action of weights w (A, F) per tile, (F,) int64, when there is one tiling; else (0,).
+
+    With one tiling q(s, b) = w[b, tile(s)] exactly, so a fixed greedy policy is this table (the
+    same argmax, ties to the lowest index): TD(0) and MC compute it once per run, not every step.
+    """
+    n = w.shape[1] if spec.kind == TILE and spec.n_active == 1 else 0
+    table = np.zeros(n, dtype=np.int64)
+    for f in range(n):
+        best = 0
+        for b in range(1, w.shape[0]):
+            if w[b, f] > w[best, f]:
+                best = b
+        table[f] = best
+    return table
+
+
+@jit
 def _greedy_lattice(spec, w, xs, ys, actions, q):
     idx = np.empty((1, spec.n_active), dtype=np.int64)
     val = np.empty((1, spec.n_active))

@@ -9,7 +9,7 @@ from numba import prange
 
 from riskrl._numba import jit, jit_parallel
 from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT, argmax_first, interleaved
-from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value
+from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.grid import GOAL as GOAL_CELL
 from riskrl.envs.grid import SAFE, GridModel, grid_step
@@ -162,15 +162,9 @@ def _mc_continuous(model, spec, weights, reward, episodes, max_steps, rng, out):
         wr = weights[r]
         rs = load(rng, r)
         q = np.empty(wr.shape[0])
-        # One tiling: the greedy policy is a table over tiles (as in td._td_continuous).
+        # One tiling: the greedy policy is a table over tiles (features.tile_policy_table).
         tabular = spec.kind == TILE and spec.n_active == 1
-        table = np.zeros(wr.shape[1] if tabular else 0, dtype=np.int64)
-        for f in range(table.shape[0]):
-            best = 0
-            for b in range(1, wr.shape[0]):
-                if wr[b, f] > wr[best, f]:
-                    best = b
-            table[f] = best
+        table = tile_policy_table(spec, wr)
         for _ in range(episodes):
             x = x0
             y = y0

@@ -17,7 +17,7 @@ from numba import prange
 
 from riskrl._numba import jit_parallel
 from riskrl.algorithms.common import argmax_first, interleaved, n_blocks
-from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value
+from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, grid_step
 from riskrl.rng import ZIG, advance, load, normal_slow, store, uniform, zig_split
@@ -132,16 +132,9 @@ def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_
         for k in range(n_active):
             idx[2, k] = active_index(spec, k, x0, y0)
             val[2, k] = active_value(spec, k, x0, y0)
-        # The policy is fixed during TD(0); with one tiling it is a table over tiles: the same
-        # argmax (q(s, b) = w[b, tile] exactly), computed once instead of every step.
+        # The policy is fixed during TD(0); with one tiling it is a table over tiles.
         tabular = spec.kind == TILE and n_active == 1
-        table = np.zeros(wr.shape[1] if tabular else 0, dtype=np.int64)
-        for f in range(table.shape[0]):
-            best = 0
-            for b in range(1, n_actions):
-                if wr[b, f] > wr[best, f]:
-                    best = b
-            table[f] = best
+        table = tile_policy_table(spec, wr)
         stop = False
         block = 0
         in_block = 0

@@ -24,6 +24,7 @@ from riskrl.report.data import (
     N_TRAJECTORIES,
     Missing,
     MissingInput,
+    NoiseFreePath,
     RunData,
     distinct_paths,
     exact_grid,
@@ -273,6 +274,20 @@ def _path_label(eta: float, n: int, n_seeds: int, outcome: int, steps: int) -> s
     return f"{F.eta_label(eta)}: {n}/{n_seeds} seeds ({end[outcome]})"
 
 
+def _path_entries(data: RunData, e: int, eta: float, found: list[NoiseFreePath]) -> list[tuple]:
+    """(label, cells, outcome, colour, style) of each distinct path of eta number ``e``."""
+    return [
+        (
+            _path_label(eta, len(p.seeds), data.n_seeds, p.outcome, len(p.cells) - 1),
+            p.cells,
+            p.outcome,
+            F.ETA_COLORS[e % len(F.ETA_COLORS)],
+            PATH_STYLES[k % len(PATH_STYLES)],
+        )
+        for k, p in enumerate(found)
+    ]
+
+
 def fig_grid_paths(data: RunData) -> Figure:
     policy = data.need("policy")
     runs = data.need("runs")
@@ -281,17 +296,7 @@ def fig_grid_paths(data: RunData) -> Figure:
     for e, eta in enumerate(data.etas):
         rows = range(*data.rows(e).indices(runs.n))
         found = distinct_paths([noise_free_path_grid(data.exp, policy[r]) for r in rows], runs.seeds)
-        for k, p in enumerate(found):
-            label = _path_label(eta, len(p.seeds), data.n_seeds, p.outcome, len(p.cells) - 1)
-            paths.append(
-                (
-                    label,
-                    p.cells,
-                    p.outcome,
-                    F.ETA_COLORS[e % len(F.ETA_COLORS)],
-                    PATH_STYLES[k % len(PATH_STYLES)],
-                )
-            )
+        paths += _path_entries(data, e, eta, found)
     fig, (ax,) = _panels(1, (6.0, 6.2))
     F.plot_grid_paths(gm.kind, gm.start, paths, ax=ax)
     ax.set_title(
@@ -400,17 +405,7 @@ def fig_continuous_paths(data: RunData) -> Figure:
     for e, eta in enumerate(data.etas):
         rows = range(*data.rows(e).indices(runs.n))
         found = distinct_paths([C.noise_free_path(data, params[r]) for r in rows], runs.seeds)
-        for k, p in enumerate(found):
-            label = _path_label(eta, len(p.seeds), data.n_seeds, p.outcome, len(p.cells) - 1)
-            paths.append(
-                (
-                    label,
-                    p.cells,
-                    p.outcome,
-                    F.ETA_COLORS[e % len(F.ETA_COLORS)],
-                    PATH_STYLES[k % len(PATH_STYLES)],
-                )
-            )
+        paths += _path_entries(data, e, eta, found)
     fig, (ax,) = _panels(1, (6.0, 6.2))
     F.plot_continuous_paths(_world_kwargs(data), paths, ax=ax)
     ax.set_title(

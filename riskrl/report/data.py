@@ -104,9 +104,7 @@ def load_run(path: Path | str) -> RunData:
     try:
         data.runs = io.read_runs(path, exp)
         data.params = io.read_params(path, exp)
-        name = io.Q_NPZ if data.is_grid else io.WEIGHTS_NPZ
-        with np.load(path / name) as z:
-            data.diverged = np.asarray(z["diverged"], dtype=bool)
+        data.diverged = io.read_diverged(path, exp)
     except io.RunDirError:
         data.runs = data.params = None
     if data.is_grid and data.runs is not None:

@@ -47,7 +47,7 @@ def _mc_grid(model, policy, reward, episodes, max_steps, rng, out):
     reward: float64[2] = (lambda, R^G). out: MCCounts, accumulated in place.
     """
     # Bind the output arrays to locals: Numba (0.68) loses writes made through a NamedTuple
-    # attribute inside a prange body (tests/test_kernels.py guards this).
+    # attribute inside a prange body (tests/test_grid_kernels.py guards this).
     counts, steps, travel_sums = out.counts, out.steps, out.travel
     next_state, cdf, kinds = model.next_state, model.cdf, model.kind
     start = model.start

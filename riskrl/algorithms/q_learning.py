@@ -33,7 +33,7 @@ def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log)
     gamma = reward[2]
     episodes = schedule.shape[1]
     # Bind outputs to locals: Numba (0.68) loses writes made through a NamedTuple attribute
-    # inside a prange body (tests/test_kernels.py guards this).
+    # inside a prange body (tests/test_grid_kernels.py guards this).
     counts, steps_log, ret_log, q_start = log.counts, log.steps, log.ret, log.q_start
     start = model.start
     next_state, cdf, kinds = model.next_state, model.cdf, model.kind

@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from riskrl import rng as rngmod
 from riskrl.algorithms.common import OUTCOMES
 from riskrl.algorithms.features import build_features, greedy_lattice
 from riskrl.envs.continuous import SAFE, build_continuous, classify
-from riskrl.report.data import N_TRAJECTORIES, RunData, Trajectories, trajectory_split
+from riskrl.report.data import N_TRAJECTORIES, RunData, Trajectories, split_trajectories
 
 LATTICE = 0.005  # spacing of the action-field lattice (the tiles are 0.1 wide)
 
@@ -86,21 +85,12 @@ def sample_trajectories(data: RunData, eta_index: int, n_total: int = N_TRAJECTO
     weights = data.need("params")
     spec = build_features(exp.features)
     m = build_continuous(exp.env)
-    streams = rngmod.stream_states(exp.train.seed, runs.seeds, rngmod.PHASE_VALIDATE)
-    pts, outs, seeds = [], [], []
-    rows = range(*data.rows(eta_index).indices(runs.n))
-    for i, (r, k) in enumerate(zip(rows, trajectory_split(n_total, len(runs.seeds)), strict=True)):
-        if k == 0:
-            continue
-        states, outcomes = trajectories_continuous(
-            m, spec, weights[r], int(k), exp.risk.max_steps, streams[i]
-        )
-        for traj in states:
-            ok = np.isfinite(traj[:, 0])
-            pts.append(traj[ok])
-        outs.append(np.asarray(outcomes))
-        seeds.extend([int(runs.seeds[i])] * int(k))
-    return Trajectories(pts, np.concatenate(outs), np.array(seeds))
+
+    def sample(r: int, k: int, stream: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        paths, outcomes = trajectories_continuous(m, spec, weights[r], k, exp.risk.max_steps, stream)
+        return [p[np.isfinite(p[:, 0])] for p in paths], outcomes
+
+    return split_trajectories(data, runs, eta_index, n_total, sample)
 
 
 __all__ = ["OUTCOMES", "action_field", "lattice", "noise_free_path", "safe_mask", "sample_trajectories"]

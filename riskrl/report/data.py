@@ -7,6 +7,7 @@ Runs are flattened eta-major as everywhere in riskrl: run ``r = e * N + i``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -233,6 +234,31 @@ class Trajectories:
         return {name: int((self.outcomes == k).sum()) for k, name in enumerate(OUTCOMES)}
 
 
+def split_trajectories(
+    data: RunData,
+    runs: Runs,
+    eta_index: int,
+    n_total: int,
+    sample: Callable[[int, int, np.ndarray], tuple[list[np.ndarray], np.ndarray]],
+) -> Trajectories:
+    """``n_total`` episodes of eta's runs, ``trajectory_split`` over seeds.
+
+    ``sample(r, k, stream)`` gives run r's k episodes (points, outcomes) from seed i's
+    PHASE_VALIDATE stream (independent of training, TD and MC).
+    """
+    streams = rngmod.stream_states(data.exp.train.seed, runs.seeds, rngmod.PHASE_VALIDATE)
+    pts, outs, seeds = [], [], []
+    rows = range(*data.rows(eta_index).indices(runs.n))
+    for i, (r, k) in enumerate(zip(rows, trajectory_split(n_total, len(runs.seeds)), strict=True)):
+        if k == 0:
+            continue
+        points, outcomes = sample(r, int(k), streams[i])
+        pts += points
+        outs.append(np.asarray(outcomes))
+        seeds.extend([int(runs.seeds[i])] * int(k))
+    return Trajectories(pts, np.concatenate(outs), np.array(seeds))
+
+
 def sample_trajectories_grid(data: RunData, eta_index: int, n_total: int = N_TRAJECTORIES) -> Trajectories:
     """``n_total`` noisy episodes of eta's greedy policies, split evenly over seeds.
 
@@ -243,19 +269,13 @@ def sample_trajectories_grid(data: RunData, eta_index: int, n_total: int = N_TRA
     exp, runs = data.exp, data.need("runs")
     policy = data.need("policy")
     model, shape = build_grid(exp.env)
-    streams = rngmod.stream_states(exp.train.seed, runs.seeds, rngmod.PHASE_VALIDATE)
-    pts, outs, seeds = [], [], []
-    rows = range(*data.rows(eta_index).indices(runs.n))
-    for i, (r, k) in enumerate(zip(rows, trajectory_split(n_total, len(runs.seeds)), strict=True)):
-        if k == 0:
-            continue
-        states, outcomes = trajectories_grid(model, policy[r], int(k), exp.risk.max_steps, streams[i])
-        for row in states:
-            cells = row[row >= 0]
-            pts.append(np.stack([cells // shape.n_cols, cells % shape.n_cols], axis=1))
-        outs.append(outcomes)
-        seeds.extend([int(runs.seeds[i])] * int(k))
-    return Trajectories(pts, np.concatenate(outs), np.array(seeds))
+
+    def sample(r: int, k: int, stream: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        states, outcomes = trajectories_grid(model, policy[r], k, exp.risk.max_steps, stream)
+        cells = [row[row >= 0] for row in states]
+        return [np.stack([c // shape.n_cols, c % shape.n_cols], axis=1) for c in cells], outcomes
+
+    return split_trajectories(data, runs, eta_index, n_total, sample)
 
 
 # --------------------------------------------------------------------------------------------

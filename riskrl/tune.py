@@ -553,13 +553,11 @@ def _grid_summary(exp: Experiment, res: TuneResult, sf) -> dict[str, Any]:
 
 def _continuous_reference(
     exp: Experiment, settings: TuneSettings, trials: list[Trial], progress: Progress
-) -> tuple[pd.DataFrame | None, dict[str, Any] | None]:
+) -> tuple[pd.DataFrame, dict[str, Any]]:
     """The DP reference's eta sweep (``exact.continuous_dp``, sweep resolution) and its best row
     meeting Delta: what an optimal policy could reach (model values, not a certificate)."""
-    try:
-        from riskrl.exact import continuous_dp
-    except ImportError:
-        return None, None
+    from riskrl.exact import continuous_dp
+
     eta_top = max(settings.eta_max, max(t.eta for t in trials), 1.0)
     progress(f"tune: DP reference sweep on [0, {eta_top:g}] (resolution {continuous_dp.SWEEP_RESOLUTION})")
     bp = continuous_dp.reference_breakpoints(exp, eta_top, resolution=continuous_dp.SWEEP_RESOLUTION)

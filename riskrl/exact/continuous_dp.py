@@ -465,13 +465,12 @@ def solve_continuous(
     ref = ContinuousReference.build(exp, resolution)
     rows, pol = [], []
     cx, cy = ref.grid.centres()
+    ii, jj = np.nonzero(ref.grid.kind == SAFE)  # the safe cells, rows of optimal_policy.csv
     v = None
     for eta in sorted(exp.rewards.eta):
         sol = ref.solve(exp, float(eta), v)
         v = sol.v
         rows.append(ref.row(exp, sol))
-        safe = ref.grid.kind == SAFE
-        ii, jj = np.nonzero(safe)
         pol.append(
             pd.DataFrame(
                 {

@@ -21,10 +21,9 @@ from typing import Any
 import numba
 import numpy as np
 import pandas as pd
-import yaml
 
 import riskrl
-from riskrl.config import ConfigError, Experiment, dump_yaml, validate
+from riskrl.config import Experiment, dump_yaml, load_experiment
 from riskrl.envs.grid import ACTIONS, SAFE, build_grid
 from riskrl.rng import seed_fingerprint
 from riskrl.runner import RiskResult, Runs, TrainResult, outcome_fractions
@@ -273,16 +272,8 @@ def check_run_dir(run: Path) -> Path:
 
 
 def read_config(run: Path, overrides: list[str] | None = None) -> Experiment:
-    from riskrl.config import apply_overrides
-
-    path = check_run_dir(run) / CONFIG
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError:
-        raise ConfigError(f"{path}: malformed YAML") from None
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{path}: expected a mapping")
-    return validate(apply_overrides(raw, overrides or []), str(path))
+    """The run's config.yaml, overridden (``--set``) and validated like an experiment file."""
+    return load_experiment(check_run_dir(run) / CONFIG, overrides)
 
 
 def read_manifest(run: Path) -> dict[str, Any]:

@@ -316,10 +316,8 @@ def start_actions(data: RunData) -> np.ndarray | None:
         model, _ = build_grid(data.exp.env)
         return np.asarray(ACTIONS)[data.policy[:, model.start]]
     if not data.is_grid and data.params is not None:
-        try:
-            from riskrl.algorithms.features import build_features, greedy_lattice
-        except ImportError:
-            return None
+        from riskrl.algorithms.features import build_features, greedy_lattice
+
         spec = build_features(data.exp.features)
         x, y = data.exp.env.start
         return np.array(

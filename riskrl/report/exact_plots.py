@@ -9,14 +9,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import matplotlib.cm
+import matplotlib.colors
 import matplotlib.ticker
-
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 ETA_STEP_PNG = "eta_step.png"
 EXACT_FRONTIER_PNG = "exact_frontier.png"
@@ -24,7 +24,14 @@ FRONTIER_PNG = "frontier.png"
 
 
 def _ax(ax: Axes | None) -> Axes:
-    return ax if ax is not None else plt.figure(figsize=(6, 4)).add_subplot()
+    return ax if ax is not None else _figure((6, 4)).add_subplot()
+
+
+def _figure(figsize: tuple[float, float]) -> Figure:
+    """A Figure on its own Agg canvas (no pyplot: no global figure or backend state)."""
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def _step(bp: pd.DataFrame, column: str, ax: Axes, etas, ylabel: str) -> Axes:
@@ -141,8 +148,9 @@ def plot_frontier(
     ax = _ax(ax)
     etas = np.sort(frontier["eta"].unique())
     n_seeds = frontier.groupby("eta")["seed"].nunique().max()
-    cmap = plt.get_cmap("viridis")
-    norm = plt.Normalize(etas.min(), etas.max() if etas.max() > etas.min() else etas.min() + 1.0)
+    cmap = matplotlib.colormaps["viridis"]
+    top = etas.max() if etas.max() > etas.min() else etas.min() + 1.0
+    norm = matplotlib.colors.Normalize(etas.min(), top)
     colours = {e: cmap(norm(e)) for e in etas}
     ax.scatter(
         frontier["p_fail_mc"],
@@ -172,7 +180,7 @@ def plot_frontier(
         label = f"{kind} optimum " + ("(hull of optimal policies)" if kind == "exact" else "(eta sweep)")
         ax.plot(p, j, "-s", color="0.55", lw=1, ms=4, zorder=1, label=label)
         ax.legend(loc="lower right", fontsize=7)
-    sm = plt.cm.ScalarMappable(cmap=cmap, norm=norm)
+    sm = matplotlib.cm.ScalarMappable(cmap=cmap, norm=norm)
     ax.figure.colorbar(sm, ax=ax, label="eta")
     ax.set_xlabel("P_fail (Monte Carlo)")
     ax.set_ylabel("travel return (Monte Carlo)")
@@ -184,7 +192,6 @@ def plot_frontier(
 def _save(fig, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def write_solve_figures(
@@ -192,12 +199,14 @@ def write_solve_figures(
 ) -> list[Path]:
     """eta_step.png and exact_frontier.png from the tables of ``riskrl solve``."""
     bp = tables["breakpoints.csv"]
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    fig = _figure((11, 4))
+    a1, a2 = fig.subplots(1, 2)
     plot_eta_pfail(bp, a1, etas, kind)
     plot_eta_return(bp, a2, etas, kind)
     paths = [Path(out) / ETA_STEP_PNG, Path(out) / EXACT_FRONTIER_PNG]
     _save(fig, paths[0])
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig = _figure((7, 5))
+    ax = fig.subplots()
     plot_exact_frontier(bp, tables.get("constrained.csv"), ax, label=kind)
     _save(fig, paths[1])
     return paths
@@ -206,7 +215,8 @@ def write_solve_figures(
 def write_frontier_figure(
     out: Path, frontier: pd.DataFrame, bp: pd.DataFrame | None, kind: str = "exact"
 ) -> Path:
-    fig, ax = plt.subplots(figsize=(7.5, 5))
+    fig = _figure((7.5, 5))
+    ax = fig.subplots()
     plot_frontier(frontier, bp, ax, kind)
     path = Path(out) / FRONTIER_PNG
     _save(fig, path)

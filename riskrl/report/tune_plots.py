@@ -11,22 +11,29 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
-
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
+import matplotlib.cm
+import matplotlib.colors
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 
 def _ax(ax: Axes | None) -> Axes:
-    return ax if ax is not None else plt.figure(figsize=(7, 5)).add_subplot()
+    return ax if ax is not None else _figure((7, 5)).add_subplot()
+
+
+def _figure(figsize: tuple[float, float]) -> Figure:
+    """A Figure on its own Agg canvas (no pyplot: no global figure or backend state)."""
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def _order_colours(trace: pd.DataFrame):
     steps = np.sort(trace["step"].unique())
-    cmap = plt.get_cmap("viridis")
+    cmap = matplotlib.colormaps["viridis"]
     return {s: cmap(i / max(1, len(steps) - 1)) for i, s in enumerate(steps)}, cmap, steps
 
 
@@ -112,7 +119,7 @@ def plot_tune_search(
                 zorder=6,
                 label=f"mixture q = {mix['q_safe']:.3f} (bound {mix['upper_bound']:.3f})",
             )
-    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, max(1, len(steps) - 1)))
+    sm = matplotlib.cm.ScalarMappable(cmap=cmap, norm=matplotlib.colors.Normalize(0, max(1, len(steps) - 1)))
     ax.figure.colorbar(sm, ax=ax, label="order tried (eta step)")
     n_seeds = trace.groupby("step")["seed"].nunique().max()
     conf = f" at confidence {cert['confidence']:g}" if cert else ""
@@ -173,10 +180,10 @@ def write_tune_figure(
     path: Path, trace: pd.DataFrame, reference: pd.DataFrame | None, cert: dict[str, Any]
 ) -> Path:
     """tune.png: the search on the frontier (left) and eta -> P_fail (right)."""
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, 5))
+    fig = _figure((13, 5))
+    a1, a2 = fig.subplots(1, 2)
     plot_tune_search(trace, reference, cert, a1)
     plot_tune_eta(trace, reference, cert["delta"], a2)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return Path(path)

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from riskrl.algorithms.common import FAIL, GOAL, OUTCOMES, TIMEOUT
@@ -70,8 +69,7 @@ class Report:
 
 
 def _panels(n: int, size: tuple[float, float]) -> tuple[Figure, list]:
-    fig = Figure(figsize=(size[0] * n, size[1]), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = F.agg_figure((size[0] * n, size[1]), "constrained")
     return fig, list(fig.subplots(1, n, squeeze=False)[0])
 
 

@@ -15,8 +15,8 @@ import matplotlib.ticker
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
+
+from riskrl.report.figures import agg_figure
 
 ETA_STEP_PNG = "eta_step.png"
 EXACT_FRONTIER_PNG = "exact_frontier.png"
@@ -24,14 +24,7 @@ FRONTIER_PNG = "frontier.png"
 
 
 def _ax(ax: Axes | None) -> Axes:
-    return ax if ax is not None else _figure((6, 4)).add_subplot()
-
-
-def _figure(figsize: tuple[float, float]) -> Figure:
-    """A Figure on its own Agg canvas (no pyplot: no global figure or backend state)."""
-    fig = Figure(figsize=figsize)
-    FigureCanvasAgg(fig)
-    return fig
+    return ax if ax is not None else agg_figure((6, 4)).add_subplot()
 
 
 def _step(bp: pd.DataFrame, column: str, ax: Axes, etas, ylabel: str) -> Axes:
@@ -199,13 +192,13 @@ def write_solve_figures(
 ) -> list[Path]:
     """eta_step.png and exact_frontier.png from the tables of ``riskrl solve``."""
     bp = tables["breakpoints.csv"]
-    fig = _figure((11, 4))
+    fig = agg_figure((11, 4))
     a1, a2 = fig.subplots(1, 2)
     plot_eta_pfail(bp, a1, etas, kind)
     plot_eta_return(bp, a2, etas, kind)
     paths = [Path(out) / ETA_STEP_PNG, Path(out) / EXACT_FRONTIER_PNG]
     _save(fig, paths[0])
-    fig = _figure((7, 5))
+    fig = agg_figure((7, 5))
     ax = fig.subplots()
     plot_exact_frontier(bp, tables.get("constrained.csv"), ax, label=kind)
     _save(fig, paths[1])
@@ -215,7 +208,7 @@ def write_solve_figures(
 def write_frontier_figure(
     out: Path, frontier: pd.DataFrame, bp: pd.DataFrame | None, kind: str = "exact"
 ) -> Path:
-    fig = _figure((7.5, 5))
+    fig = agg_figure((7.5, 5))
     ax = fig.subplots()
     plot_frontier(frontier, bp, ax, kind)
     path = Path(out) / FRONTIER_PNG

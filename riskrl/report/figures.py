@@ -33,10 +33,15 @@ ACTION_COLORS = {"N": "C4", "W": "C0", "S": "C3", "E": "C1"}  # N not green: the
 ARROWS = {0: (0.0, -1.0), 1: (-1.0, 0.0), 2: (0.0, 1.0), 3: (1.0, 0.0)}
 
 
-def new_axes(figsize: tuple[float, float] = (6.0, 4.5)) -> Axes:
-    fig = Figure(figsize=figsize, layout="constrained")
+def agg_figure(figsize: tuple[float, float], layout: str | None = None) -> Figure:
+    """A Figure on its own Agg canvas: no pyplot, so no global figure or backend state."""
+    fig = Figure(figsize=figsize, layout=layout)
     FigureCanvasAgg(fig)
-    return fig.add_subplot()
+    return fig
+
+
+def new_axes(figsize: tuple[float, float] = (6.0, 4.5)) -> Axes:
+    return agg_figure(figsize, "constrained").add_subplot()
 
 
 def eta_label(eta: float) -> str:

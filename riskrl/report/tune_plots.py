@@ -16,19 +16,12 @@ import matplotlib.colors
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
+
+from riskrl.report.figures import agg_figure
 
 
 def _ax(ax: Axes | None) -> Axes:
-    return ax if ax is not None else _figure((7, 5)).add_subplot()
-
-
-def _figure(figsize: tuple[float, float]) -> Figure:
-    """A Figure on its own Agg canvas (no pyplot: no global figure or backend state)."""
-    fig = Figure(figsize=figsize)
-    FigureCanvasAgg(fig)
-    return fig
+    return ax if ax is not None else agg_figure((7, 5)).add_subplot()
 
 
 def _order_colours(trace: pd.DataFrame):
@@ -180,7 +173,7 @@ def write_tune_figure(
     path: Path, trace: pd.DataFrame, reference: pd.DataFrame | None, cert: dict[str, Any]
 ) -> Path:
     """tune.png: the search on the frontier (left) and eta -> P_fail (right)."""
-    fig = _figure((13, 5))
+    fig = agg_figure((13, 5))
     a1, a2 = fig.subplots(1, 2)
     plot_tune_search(trace, reference, cert, a1)
     plot_tune_eta(trace, reference, cert["delta"], a2)

@@ -290,13 +290,17 @@ class ExactGrid:
 
 def exact_grid(exp: Experiment) -> dict[float, ExactGrid]:
     """Q*(I, .) and the optimal policy's exact P_fail for each eta of a grid experiment."""
+    from riskrl.exact.breakpoints import optimal_policy
     from riskrl.exact.grid import evaluate_policy, value_iteration
 
     model, _ = build_grid(exp.env)
     out = {}
-    for eta in exp.rewards.eta:
-        q, _ = value_iteration(model, exp.rewards.step_cost, exp.rewards.goal_reward, eta, exp.train.gamma)
-        pol = np.argmax(q, axis=1)
+    rw = exp.rewards
+    for eta in rw.eta:
+        q, _ = value_iteration(model, rw.step_cost, rw.goal_reward, eta, exp.train.gamma)
+        # The optimal policy as `riskrl solve` defines it (its tie rule; at lambda = 0 the LP's
+        # surely terminating policy, not a greedy one that may cycle forever).
+        pol, _ = optimal_policy(model, rw.step_cost, rw.goal_reward, eta)
         p_fail = float(evaluate_policy(model, pol).p_fail[model.start])
         out[float(eta)] = ExactGrid({a: float(q[model.start, i]) for i, a in enumerate(ACTIONS)}, p_fail)
     return out

@@ -154,7 +154,9 @@ def do_estimate_risk(run: Path, methods: str | None, overrides: list[str]) -> No
 @app.command()
 @handle_errors
 def train(
-    experiment: Annotated[Path, typer.Argument(help="Experiment YAML file (see experiments/).")],
+    experiment: Annotated[
+        Path, typer.Argument(metavar="EXPERIMENT", help="Experiment YAML file (see experiments/).")
+    ],
     out: Annotated[Path | None, typer.Option(help="Run directory [default: results/<name>].")] = None,
     set_: SetOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing run directory.")] = False,
@@ -172,7 +174,9 @@ def train(
 @app.command("estimate-risk")
 @handle_errors
 def estimate_risk(
-    run_dir: Annotated[Path, typer.Argument(help="Run directory written by `riskrl train`.")],
+    run_dir: Annotated[
+        Path, typer.Argument(metavar="RUN_DIR", help="Run directory written by `riskrl train`.")
+    ],
     method: Annotated[
         str | None,
         typer.Option(help="Comma-separated: td, mc, exact (exact: grids only) [default: all that apply]."),
@@ -193,7 +197,7 @@ def estimate_risk(
 @app.command()
 @handle_errors
 def run(
-    experiment: Annotated[Path, typer.Argument(help="Experiment YAML file.")],
+    experiment: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="Experiment YAML file.")],
     out: Annotated[Path | None, typer.Option(help="Run directory [default: results/<name>].")] = None,
     set_: SetOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing run directory.")] = False,
@@ -259,7 +263,7 @@ def _extra_deltas(ctx: typer.Context, delta: list[float] | None) -> list[float]:
 @handle_errors
 def solve(
     ctx: typer.Context,
-    experiment: Annotated[Path, typer.Argument(help="Experiment YAML file.")],
+    experiment: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="Experiment YAML file.")],
     delta: Annotated[
         list[float] | None,
         typer.Option(help="Risk threshold(s) of Problem 1: --delta 0.34 0.4 0.46 (exact LP optimum)."),
@@ -314,7 +318,7 @@ def do_frontier(experiment: Path, eta: str, out: Path | None, overrides: list[st
 @app.command()
 @handle_errors
 def frontier(
-    experiment: Annotated[Path, typer.Argument(help="Experiment YAML file.")],
+    experiment: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="Experiment YAML file.")],
     eta: Annotated[str, typer.Option(help="eta values: START:STOP:COUNT (0:200:41) or a list (5,10,20,50).")],
     out: Annotated[
         Path | None, typer.Option(help="Output directory [default: results/<name>-frontier].")
@@ -373,7 +377,7 @@ def do_tune(
 @app.command("tune-eta")
 @handle_errors
 def tune_eta(
-    experiment: Annotated[Path, typer.Argument(help="Experiment YAML file.")],
+    experiment: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="Experiment YAML file.")],
     delta: Annotated[float, typer.Option(help="Failure threshold Delta of Problem 1, in (0, 1).")],
     confidence: Annotated[float, typer.Option(help="Confidence of the certificate, in (0, 1).")] = 0.95,
     eta_max: Annotated[float, typer.Option(help="Largest eta the search tries.")] = 1000.0,
@@ -452,8 +456,35 @@ def report(
     do_report(run_dirs, out, format_)
 
 
-def entry() -> None:  # console script
-    app(prog_name="riskrl")
+def _click_exceptions():
+    """The click exception classes Typer raises (vendored as typer._click since Typer 0.22)."""
+    try:
+        from typer._click import exceptions
+    except ImportError:  # older Typer depends on click itself
+        from click import exceptions
+    return exceptions
+
+
+def entry() -> int:
+    """Console script: like ``app()``, but a usage error is one line and exit code 2."""
+    exceptions = _click_exceptions()
+    try:
+        rc = app(prog_name="riskrl", standalone_mode=False)
+    except exceptions.NoArgsIsHelpError as e:
+        typer.echo(e.ctx.get_help())
+        return 0
+    except exceptions.UsageError as e:
+        where = e.ctx.command_path if e.ctx is not None else "riskrl"
+        first = " ".join(e.format_message().split())
+        _err(f"{where}: {first} (see {where} --help)")
+        return EXIT_BAD_INPUT
+    except exceptions.ClickException as e:
+        _err(" ".join(e.format_message().split()))
+        return e.exit_code
+    except (exceptions.Abort, KeyboardInterrupt):
+        _err("interrupted")
+        return 130
+    return rc if isinstance(rc, int) else 0
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ class ConfigError(ValueError):
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 Probability = Annotated[float, Field(ge=0.0, le=1.0)]
@@ -263,7 +263,8 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
     return ".".join(parts)
 
 
-def _format_errors(source: str, err: ValidationError) -> str:
+def _format_errors(source: str, err: ValidationError, overrides: list[str] | None = None) -> str:
+    set_keys = [item.partition("=")[0].strip() for item in overrides or []]
     msgs = []
     for e in err.errors():
         loc = _format_loc(tuple(e["loc"]))
@@ -277,6 +278,9 @@ def _format_errors(source: str, err: ValidationError) -> str:
             msg = "unknown key"
         elif e["type"] == "missing":
             msg = "required key is missing"
+        # A key that came from --set is named as such, not blamed on the file.
+        if any(loc == k or loc.startswith(k + ".") or loc.startswith(k + "[") for k in set_keys):
+            loc = f"--set {loc}"
         msgs.append(f"{loc}: {msg}" if loc else msg)
     return f"{source}: " + "; ".join(msgs)
 
@@ -328,18 +332,19 @@ def load_raw(path: Path) -> dict[str, Any]:
     return raw
 
 
-def validate(raw: dict[str, Any], source: str) -> Experiment:
+def validate(raw: dict[str, Any], source: str, overrides: list[str] | None = None) -> Experiment:
+    """Validate a raw mapping; ``overrides`` (the --set items applied to it) only name errors."""
     try:
         return Experiment.model_validate(raw).resolved()
     except ValidationError as err:
-        raise ConfigError(_format_errors(source, err)) from None
+        raise ConfigError(_format_errors(source, err, overrides)) from None
 
 
 def load_experiment(path: Path | str, overrides: list[str] | None = None) -> Experiment:
     """Read, override (``--set``) and validate an experiment file."""
     path = Path(path)
     raw = apply_overrides(load_raw(path), overrides or [])
-    return validate(raw, str(path))
+    return validate(raw, str(path), overrides)
 
 
 def dump_yaml(exp: Experiment) -> str:

@@ -43,18 +43,37 @@ RISK_CSV = "risk.csv"
 RISK_SUMMARY_CSV = "risk_summary.csv"
 
 
+MARKER = ".riskrl"  # in every directory riskrl writes: only such a directory may be replaced
+
+
+def _replaceable(out: Path) -> bool:
+    """An empty directory, or one riskrl wrote (marker; or manifest.json from older versions)."""
+    return (out / MARKER).exists() or (out / MANIFEST).exists() or not any(out.iterdir())
+
+
 @contextlib.contextmanager
 def staged_dir(out: Path, force: bool) -> Iterator[Path]:
-    """Yield a temporary directory that becomes ``out`` when the block succeeds."""
+    """Yield a temporary directory that becomes ``out`` when the block succeeds.
+
+    ``force`` replaces an existing ``out`` only if riskrl wrote it (or it is empty): a
+    directory holding anything else is never deleted.
+    """
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise RunDirError(f"{out}: exists and is not a directory; choose another --out")
     if out.exists() and not force:
         raise RunDirError(f"{out}: already exists; pass --force to replace it or --out DIR")
-    if out.exists() and not out.is_dir():
-        raise RunDirError(f"{out}: exists and is not a directory")
+    if out.exists() and not _replaceable(out):
+        raise RunDirError(
+            f"{out}: exists and was not written by riskrl; refusing to replace it, choose another --out"
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
+    (tmp / MARKER).write_text(
+        f"written by riskrl {riskrl.__version__}; `--force` may replace this directory\n"
+    )
     try:
         yield tmp
     except BaseException:
@@ -261,13 +280,15 @@ def write_tables(run: Path, exp: Experiment, tables: dict[str, pd.DataFrame]) ->
 
 
 def check_run_dir(run: Path) -> Path:
+    """A directory written by ``riskrl train`` (config.yaml and manifest.json), else RunDirError."""
     run = Path(run)
     if not run.exists():
         raise RunDirError(f"{run}: no such run directory")
     if not run.is_dir():
         raise RunDirError(f"{run}: not a directory")
-    if not (run / CONFIG).exists():
-        raise RunDirError(f"{run}: not a run directory (no {CONFIG}); make one with `riskrl train`")
+    for name in (CONFIG, MANIFEST):
+        if not (run / name).exists():
+            raise RunDirError(f"{run}: not a run directory (no {name}); make one with `riskrl train`")
     return run
 
 

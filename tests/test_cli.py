@@ -192,3 +192,43 @@ def test_console_script_prints_no_traceback(tmp_path):
     )
     assert res.returncode == 2
     assert "Traceback" not in res.stderr and res.stderr.count("\n") == 1
+
+
+def test_force_never_deletes_a_directory_riskrl_did_not_write(exp_file, tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("precious")
+    res = invoke("train", exp_file, "--out", out, "--force")
+    assert res.exit_code == 2 and "not written by riskrl" in res.output
+    assert (out / "notes.txt").read_text() == "precious" and len(list(out.iterdir())) == 1
+    res = invoke("train", exp_file, "--out", exp_file)
+    assert res.exit_code == 2 and "not a directory" in res.output and "--force" not in res.output
+
+
+def test_commands_refuse_directories_that_are_not_runs(exp_file, tmp_path):
+    solve_like = tmp_path / "solve"
+    solve_like.mkdir()
+    (solve_like / "config.yaml").write_text((exp_file).read_text())
+    for args in (("estimate-risk", solve_like), ("report", solve_like)):
+        res = invoke(*args)
+        assert res.exit_code == 2 and "no manifest.json" in res.output, args
+    assert sorted(p.name for p in solve_like.iterdir()) == ["config.yaml"]
+
+
+def test_non_finite_numbers_and_set_keys_are_named(exp_file, tmp_path):
+    res = invoke("train", exp_file, "--set", "rewards.eta=.inf", "--out", tmp_path / "r")
+    assert res.exit_code == 2 and "--set rewards.eta[0]" in res.output and "finite" in res.output
+    res = invoke("train", exp_file, "--set", "env.success_prob=.nan", "--out", tmp_path / "r")
+    assert res.exit_code == 2 and "--set env.success_prob" in res.output
+    res = invoke("train", exp_file, "--set", "train.bogus=3", "--out", tmp_path / "r")
+    assert res.exit_code == 2 and "--set train.bogus: unknown key" in res.output
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize(
+    "args", [["train", "x.yaml", "--threads", "0"], ["solve", "x.yaml", "--delta", "abc"], ["bogus"]]
+)
+def test_usage_errors_are_one_line_from_the_console_script(args):
+    res = subprocess.run([sys.executable, "-m", "riskrl.cli", *args], capture_output=True, text=True)
+    assert res.returncode == 2
+    assert res.stderr.startswith("riskrl: error: ") and res.stderr.count("\n") == 1, res.stderr

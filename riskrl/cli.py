@@ -147,7 +147,8 @@ def do_estimate_risk(run: Path, methods: str | None, overrides: list[str]) -> No
     policy = io.read_grid_policy(run, exp, runs) if exp.env.type == "grid" else io.read_params(run, exp)
     t0 = time.perf_counter()
     res = runner.estimate_risk(exp, runs, policy, chosen, progress=_say)
-    io.write_risk(run, exp, res, time.perf_counter() - t0)
+    for note in io.write_risk(run, exp, res, time.perf_counter() - t0):
+        _say(note)
     _say(f"wrote {run / io.RISK_SUMMARY_CSV}")
 
 
@@ -189,6 +190,7 @@ def estimate_risk(
     td: modified TD(0) (Algorithms 2/4); mc: Monte Carlo with 95% Wilson intervals;
     exact: absorbing-Markov-chain solve (grids). Writes risk.csv and risk_summary.csv.
     With risk.timeout=fail an episode capped at risk.max_steps counts as a failure in TD.
+    Methods not rerun keep their earlier results unless a setting they depend on changed.
     """
     _set_threads(threads)
     do_estimate_risk(run_dir, method, set_ or [])

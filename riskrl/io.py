@@ -237,14 +237,64 @@ def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, 
     return trace, df
 
 
-def write_risk(run: Path, exp: Experiment, res: RiskResult, wall_seconds: float) -> None:
-    """risk.csv, risk_summary.csv, and the risk phase of config.yaml / manifest.json, together."""
+# The risk_summary.csv columns of each method, and the risk.* settings its results depend on.
+METHOD_COLUMNS = {
+    "td": ("p_fail_td",),
+    "mc": ("p_fail_mc", "p_fail_mc_low", "p_fail_mc_high", "p_timeout_mc", "mc_episodes",
+           "travel_return_mc", "steps_mc"),
+    "exact": ("p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped"),
+}  # fmt: skip
+METHOD_SETTINGS = {
+    "td": ("episodes", "max_steps", "timeout", "log_every", "schedule"),
+    "mc": ("mc_episodes", "max_steps"),
+    "exact": ("max_steps",),
+}
+
+
+def _keep_previous(
+    run: Path, exp: Experiment, methods: list[str], summary: pd.DataFrame
+) -> tuple[list[str], list[str]]:
+    """Carry over earlier results of the methods not rerun, if their settings are unchanged.
+
+    Fills ``summary`` in place; returns (methods kept, one-line notes on methods dropped).
+    """
+    old = read_csv(run, RISK_SUMMARY_CSV)
+    if old is None:
+        return [], []
+    previous = read_config(run).risk
+    old = old.set_index(["eta", "seed"])
+    key = pd.MultiIndex.from_arrays([summary["eta"], summary["seed"]])
+    kept, notes = [], []
+    for method, cols in METHOD_COLUMNS.items():
+        if method in methods or cols[0] not in old or old[cols[0]].isna().all():
+            continue
+        changed = [k for k in METHOD_SETTINGS[method] if getattr(previous, k) != getattr(exp.risk, k)]
+        if changed:
+            notes.append(
+                f"earlier {method} results dropped: risk.{changed[0]} changed; rerun --method {method}"
+            )
+            continue
+        for c in cols:
+            summary[c] = old[c].reindex(key).to_numpy()
+        kept.append(method)
+    return kept, notes
+
+
+def write_risk(run: Path, exp: Experiment, res: RiskResult, wall_seconds: float) -> list[str]:
+    """risk.csv, risk_summary.csv, and the risk phase of config.yaml / manifest.json, together.
+
+    Results of methods not rerun now are kept from the previous estimate when the settings they
+    depend on did not change (else dropped, with a note). Returns those notes.
+    """
     if exp.env.type == "continuous" and res.diverged is None:
         res.diverged = read_diverged(run, exp)
     trace, summary = risk_frames(exp, res)
+    kept, notes = _keep_previous(run, exp, res.methods, summary)
     manifest = read_manifest(run)
     manifest["phases"]["risk"] = phase_record(res.env_steps, res.kernel_seconds, wall_seconds)
     manifest["phases"]["risk"]["methods"] = res.methods
+    if kept:
+        manifest["phases"]["risk"]["kept_from_previous"] = kept
     staged: dict[str, Any] = {
         RISK_SUMMARY_CSV: lambda p: summary.to_csv(p, index=False),
         MANIFEST: lambda p: _write_json(p, manifest),
@@ -264,8 +314,9 @@ def write_risk(run: Path, exp: Experiment, res: RiskResult, wall_seconds: float)
         raise
     for name, tmp in tmp_paths.items():
         os.replace(tmp, run / name)
-    if trace is None:
+    if trace is None and "td" not in kept:
         (run / RISK_CSV).unlink(missing_ok=True)
+    return notes
 
 
 def write_tables(run: Path, exp: Experiment, tables: dict[str, pd.DataFrame]) -> None:

@@ -88,10 +88,23 @@ def test_train_then_estimate_risk(exp_file, tmp_path):
     assert len(manifest["seeds"]) == 3
     assert yaml.safe_load((out / "config.yaml").read_text())["risk"]["mc_episodes"] == 300
 
-    # Only the methods asked for: td alone leaves the MC and exact columns blank.
-    assert invoke("estimate-risk", out, "--method", "td").exit_code == 0
+    # Rerunning one method keeps the others' earlier results while their settings are unchanged...
+    before = pd.read_csv(out / "risk_summary.csv")
+    res = invoke("estimate-risk", out, "--method", "td", "--set", "risk.episodes=100")
+    assert res.exit_code == 0, res.output
+    summary = pd.read_csv(out / "risk_summary.csv")
+    pd.testing.assert_series_equal(summary["p_fail_mc"], before["p_fail_mc"])
+    pd.testing.assert_series_equal(summary["p_fail_exact"], before["p_fail_exact"])
+    assert not np.allclose(summary["p_fail_td"], before["p_fail_td"])  # TD rerun on 100 episodes
+    # ... and drops them, saying so, when a setting they depend on changed.
+    res = invoke("estimate-risk", out, "--method", "td", "--set", "risk.max_steps=5")
+    assert res.exit_code == 0 and "earlier mc results dropped: risk.max_steps changed" in res.output
     summary = pd.read_csv(out / "risk_summary.csv")
     assert summary["p_fail_td"].notna().all() and summary["p_fail_mc"].isna().all()
+    assert summary["p_fail_exact"].isna().all()
+    res = invoke("estimate-risk", out, "--method", "mc")
+    assert res.exit_code == 0 and (out / "risk.csv").exists()  # TD's trace is kept
+    assert pd.read_csv(out / "risk_summary.csv")["p_fail_td"].notna().all()
 
 
 def test_run_directory_is_never_overwritten_without_force(exp_file, tmp_path):

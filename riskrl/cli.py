@@ -208,7 +208,12 @@ def run(
     """Train, then estimate risk by every method that applies (train + estimate-risk)."""
     _set_threads(threads)
     path = do_train(experiment, out, set_ or [], force)
-    do_estimate_risk(path, None, [])
+    try:
+        do_estimate_risk(path, None, [])
+    except KeyboardInterrupt:
+        _err(f"interrupted during risk estimation; training is complete in {path}: "
+             f"finish with `riskrl estimate-risk {path}`")  # fmt: skip
+        raise typer.Exit(130) from None
 
 
 def do_solve(

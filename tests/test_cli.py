@@ -245,3 +245,17 @@ def test_usage_errors_are_one_line_from_the_console_script(args):
     res = subprocess.run([sys.executable, "-m", "riskrl.cli", *args], capture_output=True, text=True)
     assert res.returncode == 2
     assert res.stderr.startswith("riskrl: error: ") and res.stderr.count("\n") == 1, res.stderr
+
+
+def test_run_interrupted_in_the_risk_phase_says_what_is_kept(exp_file, tmp_path, monkeypatch):
+    import riskrl.cli as cli_mod
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli_mod, "do_estimate_risk", interrupted)
+    res = invoke("run", exp_file, "--out", tmp_path / "run")
+    assert res.exit_code == 130
+    assert "training is complete" in res.output and "riskrl estimate-risk" in res.output
+    assert (tmp_path / "run" / "manifest.json").exists()
+    assert not (tmp_path / "run" / "risk_summary.csv").exists()

@@ -347,5 +347,18 @@ def load_experiment(path: Path | str, overrides: list[str] | None = None) -> Exp
     return validate(raw, str(path), overrides)
 
 
+class _Dumper(yaml.SafeDumper):
+    """Block style, with multi-line strings (grid layouts) as literal ``|`` blocks."""
+
+
+def _str_representer(dumper: yaml.SafeDumper, value: str) -> yaml.Node:
+    style = "|" if "\n" in value else None
+    return dumper.represent_scalar("tag:yaml.org,2002:str", value, style=style)
+
+
+_Dumper.add_representer(str, _str_representer)
+
+
 def dump_yaml(exp: Experiment) -> str:
-    return yaml.safe_dump(exp.to_dict(), sort_keys=False, default_flow_style=None, width=100)
+    """The resolved config as YAML that reads like the experiment files (and loads back equal)."""
+    return yaml.dump(exp.to_dict(), Dumper=_Dumper, sort_keys=False, default_flow_style=False, width=100)

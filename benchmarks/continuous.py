@@ -58,7 +58,8 @@ def run(report: Report) -> None:
             for name, fn in (("sarsa", train), ("td", td)):
                 seconds, steps = best_of(fn)
                 rate = report.add(f"continuous {name}", size, threads, steps, seconds)
-                best[name] = max(best.get(name, 0.0), rate)
+                if threads == thread_counts()[-1]:  # the verdict: all threads, worst size
+                    best[name] = min(best.get(name, float("inf")), rate)
                 if threads == 1:
                     kernel_1t[name] = max(kernel_1t.get(name, 0.0), rate)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
@@ -97,7 +98,7 @@ def run(report: Report) -> None:
         verdict = "meets" if best[name] >= TARGETS[name] else "MISSES"
         speedup = best[name] / ref
         report.note(
-            f"continuous {name}: best {best[name] / 1e6:.1f} M steps/s all threads ({verdict} target "
+            f"continuous {name}: {best[name] / 1e6:.1f} M steps/s with all threads at every size ({verdict} target "
             f"{TARGETS[name] / 1e6:.0f} M); {speedup:,.0f}x the plain-Python reference "
             f"({'meets' if speedup >= SPEEDUP_TARGET else 'MISSES'} {SPEEDUP_TARGET:.0f}x; "
             f"{kernel_1t[name] / ref:,.0f}x on 1 thread)"

@@ -51,7 +51,8 @@ def run(report: Report) -> None:
             for name, fn in (("q_learning", train), ("td", td)):
                 seconds, steps = best_of(fn)
                 rate = report.add(f"grid {name}", size, threads, steps, seconds)
-                best[name] = max(best.get(name, 0.0), rate)
+                if threads == thread_counts()[-1]:  # the verdict: all threads, worst size
+                    best[name] = min(best.get(name, float("inf")), rate)
                 if threads == 1:
                     kernel_1t[name] = max(kernel_1t.get(name, 0.0), rate)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
@@ -77,7 +78,7 @@ def run(report: Report) -> None:
     for name, ref in (("q_learning", ref_q), ("td", ref_td)):
         verdict = "meets" if best[name] >= TARGETS[name] else "MISSES"
         report.note(
-            f"grid {name}: best {best[name] / 1e6:.1f} M steps/s all threads ({verdict} target "
+            f"grid {name}: {best[name] / 1e6:.1f} M steps/s with all threads at every size ({verdict} target "
             f"{TARGETS[name] / 1e6:.0f} M); {best[name] / ref:,.0f}x the plain-Python reference "
             f"({kernel_1t[name] / ref:,.0f}x on 1 thread)"
         )

@@ -98,7 +98,8 @@ def run(report: Report) -> None:
         verdict = "meets" if best[name] >= TARGETS[name] else "MISSES"
         speedup = best[name] / ref
         report.note(
-            f"continuous {name}: {best[name] / 1e6:.1f} M steps/s with all threads at every size ({verdict} target "
+            f"continuous {name}: {best[name] / 1e6:.1f} M steps/s, all threads, every size "
+            f"({verdict} target "
             f"{TARGETS[name] / 1e6:.0f} M); {speedup:,.0f}x the plain-Python reference "
             f"({'meets' if speedup >= SPEEDUP_TARGET else 'MISSES'} {SPEEDUP_TARGET:.0f}x; "
             f"{kernel_1t[name] / ref:,.0f}x on 1 thread)"

@@ -102,6 +102,7 @@ def load_run(path: Path | str) -> RunData:
     exp = io.read_config(path)
     data = RunData(path, exp)
     data.train = io.read_csv(path, io.TRAIN_CSV)
+    _check_etas(path, exp, data.train, io.TRAIN_CSV)
     try:
         data.runs = io.read_runs(path, exp)
         data.params = io.read_params(path, exp)
@@ -115,6 +116,8 @@ def load_run(path: Path | str) -> RunData:
             data.policy = None
     data.risk = io.read_csv(path, io.RISK_CSV)
     data.risk_summary = io.read_csv(path, io.RISK_SUMMARY_CSV)
+    _check_etas(path, exp, data.risk, io.RISK_CSV)
+    _check_etas(path, exp, data.risk_summary, io.RISK_SUMMARY_CSV)
     for name in ("train", "runs", "policy", "risk", "risk_summary"):
         if name == "policy" and not data.is_grid:
             continue
@@ -123,6 +126,22 @@ def load_run(path: Path | str) -> RunData:
             if m not in data.missing:
                 data.missing.append(m)
     return data
+
+
+def _check_etas(path: Path, exp: Experiment, df: pd.DataFrame | None, name: str) -> None:
+    """Raise io.RunDirError naming ``name`` when it lacks an eta of config.yaml (a stale file)."""
+    if df is None:
+        return
+    if "eta" not in df:
+        raise io.RunDirError(f"{path / name}: no eta column; remake it with `riskrl train` / `estimate-risk`")
+    have = np.unique(df["eta"].to_numpy(float))
+    absent = [float(e) for e in exp.rewards.eta if not np.isclose(have, float(e)).any()]
+    if absent:
+        etas = ", ".join(f"{e:g}" for e in absent)
+        raise io.RunDirError(
+            f"{path / name}: no rows for eta = {etas} of {io.CONFIG}; the file is from another "
+            "configuration: remake it (`riskrl train` / `riskrl estimate-risk`)"
+        )
 
 
 # --------------------------------------------------------------------------------------------

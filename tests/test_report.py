@@ -414,3 +414,132 @@ def test_reproduce_runs_every_stage_and_reports_a_missing_experiment(tmp_path, c
     for k in (1, 2, 3):
         assert f"done: [{k}/6] tiny-grid" in err
     assert "skipped absent" in err and "reproduce-figures finished" in err
+
+
+# --------------------------------------------------------------------------------------------
+# Seeds that split between routes; bounds of plotted probabilities; wording; stale files
+
+
+def _split_data(grid_data):
+    """grid_data with risk_summary rewritten so that at eta = 15 seeds 0, 1 go N (P_fail 1) and
+    seed 2 goes W (P_fail 0.46): a mean of 0.82 +/- 0.31 where no policy is; at eta = 50 all
+    three go E."""
+    import dataclasses
+
+    rs = grid_data.risk_summary.copy()
+    at15 = rs["eta"] == 15
+    rs.loc[at15, "start_action"] = ["N", "N", "W"]
+    rs.loc[at15, "p_fail_mc"] = [1.0, 1.0, 0.46]
+    rs.loc[rs["eta"] == 50, "start_action"] = "E"  # these agree
+    return dataclasses.replace(grid_data, risk_summary=rs)
+
+
+def test_summary_shows_median_and_per_start_action_split(grid_data):
+    from riskrl.report.tables import summary_markdown, summary_table
+
+    d = _split_data(grid_data)
+    table = summary_table(d).set_index("eta")
+    row = table.loc[15.0]
+    assert row["p_fail_mc_mean"] == pytest.approx(0.82)
+    assert row["p_fail_mc_median"] == pytest.approx(1.0)
+    assert row["p_fail_mc_sd"] == pytest.approx(np.std([1.0, 1.0, 0.46], ddof=1))
+    assert row["p_fail_mc_start_N"] == pytest.approx(1.0) and row["p_fail_mc_start_W"] == pytest.approx(0.46)
+    assert np.isnan(row["p_fail_mc_start_E"])
+    assert row["p_fail_mc_by_start"] == "N 2: 1.000; W 1: 0.460"
+    r = d.risk_summary[d.risk_summary["eta"] == 50]
+    assert table.loc[50.0, "p_fail_td_median"] == pytest.approx(r["p_fail_td"].median(), rel=1e-12)
+    md = summary_markdown(d, table.reset_index())
+    assert "| 15 | N 2: 1.000; W 1: 0.460 |" in md and "P_fail MC median" in md
+
+
+def _errorbar_x_extent(ax: Axes) -> tuple[float, float]:
+    xs = [
+        seg[:, 0]
+        for c in ax.containers
+        for lc in c.lines[2]
+        for seg in lc.get_segments()
+        if np.ptp(seg[:, 0]) > 0  # horizontal (P_fail) bars
+    ]
+    xs = np.concatenate(xs)
+    return float(xs.min()), float(xs.max())
+
+
+def test_frontier_crosses_per_start_action_and_clipped():
+    from riskrl.report.exact_plots import plot_frontier
+
+    rows = [(6.0, 0, "N", 1.0, -1.0), (6.0, 1, "N", 1.0, -1.0), (6.0, 2, "W", 0.458, -2.7)]
+    rows += [(40.0, s, "E", 0.30 + 0.5 * s, -6.0 + s) for s in range(3)]  # sd 0.5: bar past 1
+    frontier = pd.DataFrame(rows, columns=["eta", "seed", "start_action", "p_fail_mc", "travel_return_mc"])
+    ax = plot_frontier(frontier)
+    centres = sorted((round(float(c.lines[0].get_xdata()[0]), 3)) for c in ax.containers)
+    assert centres == [0.458, 0.8, 1.0]  # eta 6: a cross at each route, none at 0.82
+    lo, hi = _errorbar_x_extent(ax)
+    assert lo >= 0.0 and hi <= 1.0
+    assert any("split on the action at I" in t for t in _legend_texts(ax))
+    one = plot_frontier(frontier[frontier["seed"] == 0])
+    assert "1 seed per eta" in one.get_title()
+
+
+def test_probability_bands_stay_within_0_1(grid_data):
+    """A fraction band past 1 and a TD(0) estimate of 1 + 4e-16 are drawn within [0, 1]."""
+    band = pd.DataFrame(
+        {"episode": [100, 200, 300], "mean": [0.9, 1.0000000000000004, 0.1], "sd": [0.3, 0.0, 0.3], "n": 3}
+    )
+    for ax in (F.plot_outcome_rates({FAIL: band}, 3), F.plot_p_fail_td({15.0: band}, 3)):
+        ys = np.concatenate([p.vertices[:, 1] for c in ax.collections for p in c.get_paths()])
+        ys = np.concatenate([ys, *[ln.get_ydata() for ln in ax.get_lines() if len(ln.get_ydata()) == 3]])
+        assert ys.min() >= 0.0 and ys.max() <= 1.0
+
+
+def test_p_fail_td_shows_routes_when_seeds_split(grid_data):
+    d = _split_data(grid_data)
+    (ax,) = B.fig_p_fail_td(d).axes
+    texts = _legend_texts(ax)
+    assert "η = 15: mean of the seeds of each action at I (right)" in texts
+    assert not any(t.startswith("η = 50: mean of the seeds") for t in texts)  # seeds agree there
+    labels = {t.get_text() for t in ax.texts}
+    assert {"η = 15: N 2", "η = 15: W 1"} <= labels
+
+
+def test_p_fail_td_mc_and_exact_lines_differ(grid_data):
+    (ax,) = B.fig_p_fail_td(grid_data).axes
+    (mc,) = [ln for ln in ax.get_lines() if ln.get_label().startswith("η = 15: Monte Carlo = ")]
+    (ex,) = [ln for ln in ax.get_lines() if ln.get_label().startswith("η = 15: exact = ")]
+    assert (mc.get_linestyle(), mc.get_linewidth(), mc.get_alpha()) != (
+        ex.get_linestyle(),
+        ex.get_linewidth(),
+        ex.get_alpha(),
+    )
+    assert ex.get_linewidth() >= 2 * mc.get_linewidth() and ex.get_alpha() < 1  # wide, pale
+
+
+def test_one_seed_wording():
+    band = pd.DataFrame({"episode": [1, 2], "mean": [0.0, 1.0], "sd": [0.0, 0.0], "n": 1})
+    ax = F.plot_q_convergence({"W": band}, 1)
+    assert "Q(I, W), mean ± 1 sd of 1 seed" in _legend_texts(ax)
+    ax = F.plot_p_fail_td({15.0: band}, 1)
+    assert "η = 15: TD(0), mean ± 1 sd of 1 seed" in _legend_texts(ax)
+    ax = F.plot_outcome_rates({GOAL: band}, 1)
+    assert ax.get_legend().get_title().get_text() == "mean ± 1 sd over 1 seed"
+
+
+def test_continuous_summary_has_no_exact_footnote(continuous_run):
+    from riskrl.report.tables import summary_markdown, summary_table
+
+    d = load_run(continuous_run)
+    md = summary_markdown(d, summary_table(d))
+    assert "Exact" not in md and "exact" not in md
+
+
+def test_train_csv_without_an_eta_exits_2_naming_it(grid_run, tmp_path):
+    import shutil
+
+    run = tmp_path / "stale"
+    shutil.copytree(grid_run, run, ignore=shutil.ignore_patterns("figures", "summary.*"))
+    train = pd.read_csv(run / "train.csv")
+    train[train["eta"] != 50].to_csv(run / "train.csv", index=False)
+    res = invoke("report", run)
+    assert res.exit_code == 2, res.output
+    assert res.output.count("\n") == 1
+    assert "train.csv" in res.output and "eta = 50" in res.output
+    assert "KeyError" not in res.output

@@ -80,7 +80,7 @@ def _suptitle(fig: Figure, text: str, fontsize: float = 10) -> None:
 
 
 def _seeds_text(data: RunData) -> str:
-    return f"{data.n_seeds} seed{'s' if data.n_seeds != 1 else ''}"
+    return F.seeds_text(data.n_seeds)
 
 
 def _eta_frame(df, eta):
@@ -123,7 +123,7 @@ def fig_q_convergence(data: RunData) -> Figure:
             ax.text(
                 0.5,
                 0.5,
-                f"all {n_bad} seeds diverged:\nno Q curve to show",
+                ("the only seed" if n_bad == 1 else f"all {n_bad} seeds") + " diverged:\nno Q curve to show",
                 ha="center",
                 va="center",
                 transform=ax.transAxes,
@@ -153,27 +153,34 @@ def fig_p_fail_td(data: RunData) -> Figure:
         bad = rs[rs["p_fail_td"].isna()]
         blank = set(zip(bad["eta"].astype(float), bad["seed"].astype(int), strict=True))
     bands = {eta: seed_band(_drop_runs(_eta_frame(risk, eta), blank), "p_fail_td") for eta in data.etas}
-    mc, exact = {}, {}
+    mc, exact, traces = {}, {}, {}
     if rs is not None:
         for eta in data.etas:
             mine = _eta_frame(rs, eta)
             mc[eta] = float(mine["p_fail_mc"].mean())
+            if "start_action" in mine and mine["start_action"].nunique() > 1:
+                # Seeds split between routes: the band lies between them, so draw each seed too.
+                keep = mine[["seed", "start_action"]]
+                traces[eta] = _drop_runs(_eta_frame(risk, eta), blank).merge(keep, on="seed")
             if "p_fail_exact" in mine and mine["p_fail_exact"].notna().any():
                 # TD with timeout=fail estimates P(unsafe or still running at the cap).
                 ex = mine["p_fail_exact"]
                 if data.exp.risk.timeout == "fail" and "p_timeout_exact" in mine:
                     ex = ex + mine["p_timeout_exact"].fillna(0.0)
                 exact[eta] = float(ex.mean())
-    fig, (ax,) = _panels(1, (7.5, 4.8))
-    F.plot_p_fail_td(bands, data.n_seeds, mc, exact, ax=ax)
+    fig, (ax,) = _panels(1, (7.5, 5.8))
+    F.plot_p_fail_td(bands, data.n_seeds, mc, exact, ax=ax, seed_traces=traces)
     refs = (
-        "\ndotted: Monte Carlo" + (", dashed: exact" if exact else "") + " (means over the seeds' policies)"
+        "\ndotted: Monte Carlo"
+        + (", wide pale: exact" if exact else "")
+        + " (means over the seeds' policies)"
+        + ("; thin: seeds grouped by action at I" if traces else "")
     )
-    ax.set_title(
+    title = (
         f"{data.exp.name}: P_fail of the greedy policy by TD(0), mean ± 1 sd over "
-        f"{_seeds_text(data)} (band){refs if mc else ''}",
-        fontsize=10,
+        f"{_seeds_text(data)} (band){refs if mc else ''}"
     )
+    ax.set_title("\n".join(textwrap.fill(t, 95) for t in title.split("\n")), fontsize=10)
     return fig
 
 
@@ -269,7 +276,7 @@ def fig_grid_policy(data: RunData) -> Figure:
 def _path_label(eta: float, n: int, n_seeds: int, outcome: int, steps: int) -> str:
     n_steps = f"{steps} step{'s' if steps != 1 else ''}"
     end = {GOAL: f"goal in {n_steps}", FAIL: f"unsafe after {n_steps}", TIMEOUT: "no end within the cap"}
-    return f"{F.eta_label(eta)}: {n}/{n_seeds} seeds ({end[outcome]})"
+    return f"{F.eta_label(eta)}: {n}/{F.seeds_text(n_seeds)} ({end[outcome]})"
 
 
 def _path_entries(data: RunData, e: int, eta: float, found: list[NoiseFreePath]) -> list[tuple]:

@@ -133,10 +133,13 @@ def plot_exact_frontier(
 def plot_frontier(
     frontier: pd.DataFrame, bp: pd.DataFrame | None = None, ax: Axes | None = None, kind: str = "exact"
 ) -> Axes:
-    """Learned policies: one dot per (eta, seed), per-eta mean +/- 1 sd crosses, exact hull.
+    """Learned policies: one dot per (eta, seed), mean +/- 1 sd crosses, exact hull.
 
-    frontier: frontier.csv rows (eta, seed, p_fail_mc, travel_return_mc, ...).
-    bp: breakpoints.csv of the exact (grid) or DP (continuous) reference, drawn as the hull.
+    frontier: frontier.csv rows (eta, seed, p_fail_mc, travel_return_mc, optionally
+    start_action, ...). A cross summarises the seeds of one eta with the same greedy action at
+    I (one route), so an eta whose seeds split between routes gets a cross per route, not one
+    between them where no policy is; those etas' dots are ringed. The P_fail bars are clipped
+    to [0, 1]. bp: breakpoints.csv of the exact (grid) or DP (continuous) reference (the hull).
     """
     ax = _ax(ax)
     etas = np.sort(frontier["eta"].unique())
@@ -145,6 +148,10 @@ def plot_frontier(
     top = etas.max() if etas.max() > etas.min() else etas.min() + 1.0
     norm = matplotlib.colors.Normalize(etas.min(), top)
     colours = {e: cmap(norm(e)) for e in etas}
+    routes = "start_action" in frontier
+    split = frontier.groupby("eta")["start_action"].nunique() > 1 if routes else pd.Series(dtype=bool)
+    split_etas = set(split.index[split])
+    ringed = frontier["eta"].isin(split_etas)
     ax.scatter(
         frontier["p_fail_mc"],
         frontier["travel_return_mc"],
@@ -154,15 +161,29 @@ def plot_frontier(
         lw=0,
         zorder=3,
     )
-    g = frontier.groupby("eta")
-    mean, sd = g[["p_fail_mc", "travel_return_mc"]].mean(), g[["p_fail_mc", "travel_return_mc"]].std(ddof=1)
-    sd = sd.fillna(0.0)
-    for e in etas:
+    if ringed.any():
+        ax.scatter(
+            frontier.loc[ringed, "p_fail_mc"],
+            frontier.loc[ringed, "travel_return_mc"],
+            s=70,
+            facecolors="none",
+            edgecolors="C3",
+            lw=0.9,
+            zorder=3,
+            label="seeds of this eta split on the action at I (a cross per action)",
+        )
+    cols = ["p_fail_mc", "travel_return_mc"]
+    g = frontier.groupby(["eta", "start_action"] if routes else ["eta"])
+    mean, sd = g[cols].mean(), g[cols].std(ddof=1).fillna(0.0)
+    for key in mean.index:
+        e = key[0] if routes else key
+        p, j = mean.loc[key, "p_fail_mc"], mean.loc[key, "travel_return_mc"]
+        s_p = sd.loc[key, "p_fail_mc"]
         ax.errorbar(
-            mean.loc[e, "p_fail_mc"],
-            mean.loc[e, "travel_return_mc"],
-            xerr=sd.loc[e, "p_fail_mc"],
-            yerr=sd.loc[e, "travel_return_mc"],
+            p,
+            j,
+            xerr=[[p - max(p - s_p, 0.0)], [min(p + s_p, 1.0) - p]],
+            yerr=sd.loc[key, "travel_return_mc"],
             color=colours[e],
             lw=1.2,
             capsize=2,
@@ -172,12 +193,19 @@ def plot_frontier(
         p, j = _hull(bp)
         label = f"{kind} optimum " + ("(hull of optimal policies)" if kind == "exact" else "(eta sweep)")
         ax.plot(p, j, "-s", color="0.55", lw=1, ms=4, zorder=1, label=label)
+    if bp is not None or ringed.any():
         ax.legend(loc="lower right", fontsize=7)
     sm = matplotlib.cm.ScalarMappable(cmap=cmap, norm=norm)
     ax.figure.colorbar(sm, ax=ax, label="eta")
     ax.set_xlabel("P_fail (Monte Carlo)")
     ax.set_ylabel("travel return (Monte Carlo)")
-    ax.set_title(f"Learned greedy policies: {n_seeds} seeds per eta, crosses = mean +/- 1 sd", fontsize=9)
+    per = "per eta and action at I" if routes else "per eta"
+    seeds = f"{n_seeds} seed{'s' if n_seeds != 1 else ''}"
+    ax.set_title(
+        f"Learned greedy policies: {seeds} per eta, crosses = mean +/- 1 sd {per}\n"
+        "(P_fail bars clipped to [0, 1])",
+        fontsize=9,
+    )
     ax.grid(alpha=0.3)
     return ax
 

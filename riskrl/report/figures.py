@@ -48,13 +48,31 @@ def eta_label(eta: float) -> str:
     return f"η = {eta:g}"
 
 
+def seeds_text(n: int) -> str:
+    """``1 seed``, ``3 seeds``."""
+    return f"{n} seed{'s' if n != 1 else ''}"
+
+
 def plot_band(
-    ax: Axes, band: pd.DataFrame, color: str, label: str, x: str = "episode", alpha: float = 0.25
+    ax: Axes,
+    band: pd.DataFrame,
+    color: str,
+    label: str,
+    x: str = "episode",
+    alpha: float = 0.25,
+    clip: tuple[float, float] | None = None,
 ) -> Axes:
-    """Mean line and mean +/- 1 sd band. band: columns ``x``, mean, sd."""
+    """Mean line and mean +/- 1 sd band. band: columns ``x``, mean, sd.
+
+    clip: (low, high) bounds of the quantity (a probability: (0, 1)); line and band are drawn
+    within them (a fraction's sd band may reach past 1, a TD(0) estimate may be 1 + 1e-16).
+    """
     xs = band[x].to_numpy()
     m, sd = band["mean"].to_numpy(), band["sd"].to_numpy()
-    ax.fill_between(xs, m - sd, m + sd, color=color, alpha=alpha, linewidth=0)
+    lo, hi = m - sd, m + sd
+    if clip is not None:
+        m, lo, hi = (np.clip(v, *clip) for v in (m, lo, hi))
+    ax.fill_between(xs, lo, hi, color=color, alpha=alpha, linewidth=0)
     ax.plot(xs, m, color=color, linewidth=1.3, label=label)
     return ax
 
@@ -327,7 +345,7 @@ def plot_q_convergence(
     """
     ax = ax or new_axes()
     for a, band in bands.items():
-        plot_band(ax, band, ACTION_COLORS[a], f"Q(I, {a}), mean ± 1 sd of {_n(band, n_seeds)} seeds")
+        plot_band(ax, band, ACTION_COLORS[a], f"Q(I, {a}), mean ± 1 sd of {seeds_text(_n(band, n_seeds))}")
     refs = []
     for a, q in (exact or {}).items():
         if a in bands and np.isfinite(q):
@@ -350,16 +368,40 @@ def plot_p_fail_td(
     mc: Mapping[float, float] | None = None,
     exact: Mapping[float, float] | None = None,
     ax: Axes | None = None,
+    seed_traces: Mapping[float, pd.DataFrame] | None = None,
 ) -> Axes:
     """TD(0) P_fail over episodes per eta, mean +/- 1 sd over seeds, with reference lines.
 
     bands: eta -> DataFrame (episode, mean, sd). mc / exact: eta -> mean over seeds of the MC
-    estimate / the exact P_fail of each seed's learned policy.
+    estimate / the exact P_fail of each seed's learned policy (MC dotted on top of a wide pale
+    exact line, so the two stay apart where they coincide). seed_traces: eta -> long DataFrame
+    (seed, episode, p_fail_td, start_action) of etas whose seeds split between routes: the mean
+    of each route's seeds is drawn thinly and labelled (action, seeds) right of the axes (the
+    band alone would sit between the routes, where no seed is). Everything is clipped to [0, 1].
     """
     ax = ax or new_axes()
+    seed_traces = seed_traces or {}
+    route_labels = []
     for i, (eta, band) in enumerate(bands.items()):
         color = ETA_COLORS[i % len(ETA_COLORS)]
-        plot_band(ax, band, color, f"{eta_label(eta)}: TD(0), mean ± 1 sd of {_n(band, n_seeds)} seeds")
+        if eta in seed_traces:
+            route_labels += _route_lines(ax, seed_traces[eta], color, eta)
+        plot_band(
+            ax,
+            band,
+            color,
+            f"{eta_label(eta)}: TD(0), mean ± 1 sd of {seeds_text(_n(band, n_seeds))}",
+            clip=(0.0, 1.0),
+        )
+        if exact and np.isfinite(exact.get(eta, np.nan)):
+            ax.axhline(
+                exact[eta],
+                color=color,
+                alpha=0.35,
+                linewidth=4.5,
+                zorder=2,
+                label=f"{eta_label(eta)}: exact = {exact[eta]:.3f}",
+            )
         if mc and np.isfinite(mc.get(eta, np.nan)):
             ax.axhline(
                 mc[eta],
@@ -369,20 +411,52 @@ def plot_p_fail_td(
                 zorder=3,
                 label=f"{eta_label(eta)}: Monte Carlo = {mc[eta]:.3f}",
             )
-        if exact and np.isfinite(exact.get(eta, np.nan)):
-            ax.axhline(
-                exact[eta],
-                color=color,
-                linestyle="--",
-                linewidth=1.2,
-                zorder=3,
-                label=f"{eta_label(eta)}: exact = {exact[eta]:.3f}",
-            )
-    ax.set_ylim(0, 1)
+    _label_right(ax, route_labels)
+    ax.set_ylim(0, 1.02)
     _episode_axis(ax)
     ax.set_ylabel("P_fail of the greedy policy")
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     return ax
+
+
+def _route_lines(ax: Axes, traces: pd.DataFrame, color: str, eta: float) -> list[tuple[float, str, str]]:
+    """Mean over the seeds of each start action (route), thin; returns (y, label, colour) each."""
+    ends = []
+    for k, (a, mine) in enumerate(traces.groupby("start_action")):
+        g = mine.groupby("episode")["p_fail_td"].mean()
+        y = np.clip(g.to_numpy(float), 0.0, 1.0)
+        ax.plot(
+            g.index,
+            y,
+            color=color,
+            linewidth=0.6,
+            alpha=0.65,
+            zorder=1,
+            label=f"{eta_label(eta)}: mean of the seeds of each action at I (right)" if k == 0 else None,
+        )
+        y_end = float(np.median(y[-max(1, len(y) // 10) :]))
+        ends.append((y_end, f"{eta_label(eta)}: {a} {mine['seed'].nunique()}", color))
+    return ends
+
+
+def _label_right(ax: Axes, labels: list[tuple[float, str, str]], gap: float = 0.035) -> None:
+    """Texts right of the axes at their y (data units), pushed apart by at least ``gap``."""
+    placed: list[float] = []
+    for y, text, color in sorted(labels, reverse=True):
+        y = min(y, placed[-1] - gap) if placed else y
+        placed.append(y)
+        ax.annotate(
+            text,
+            (1.0, y),
+            xycoords=("axes fraction", "data"),
+            xytext=(4, 0),
+            textcoords="offset points",
+            ha="left",
+            va="center",
+            fontsize=7.5,
+            color=color,
+            annotation_clip=False,
+        )
 
 
 def plot_outcome_rates(
@@ -394,7 +468,7 @@ def plot_outcome_rates(
     """
     ax = ax or new_axes()
     for k, band in bands.items():
-        plot_band(ax, band, OUTCOME_COLORS[k], OUTCOME_LABELS[k])
+        plot_band(ax, band, OUTCOME_COLORS[k], OUTCOME_LABELS[k], clip=(0.0, 1.0))
     ax.set_ylim(-0.02, 1.02)
     _episode_axis(ax)
     ax.set_ylabel("fraction of episodes")
@@ -406,7 +480,7 @@ def plot_outcome_rates(
         bbox_to_anchor=(0.5, -0.16),
         ncol=3,
         frameon=False,
-        title=f"mean ± 1 sd over {n_seeds} seeds",
+        title=f"mean ± 1 sd over {seeds_text(n_seeds)}",
         title_fontsize=8,
     )
     return ax
@@ -451,10 +525,11 @@ def plot_p_fail_methods(
         )
     g = {k: v for k, v in pooled.items() if v is not None and np.isfinite(v)}
     if "td_mean" in g:
+        m, sd = g["td_mean"], g.get("td_sd", 0.0)
         ax.errorbar(
             xa - 0.18,
-            g["td_mean"],
-            yerr=g.get("td_sd", 0.0),
+            m,
+            yerr=[[m - max(m - sd, 0.0)], [min(m + sd, 1.0) - m]],  # a probability: within [0, 1]
             fmt="o",
             color="C0",
             markersize=7,

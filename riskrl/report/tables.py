@@ -9,10 +9,15 @@ Columns of ``summary_table`` (NaN where the run lacks the phase or the method do
 * ``q_I_W_mean``, ``q_I_W_sd``, ``q_I_E_mean``, ``q_I_E_sd``: Q(I, W), Q(I, E) at the end of
   training (last logged block), mean and sd (ddof=1) over seeds; ``q_I_W_exact``,
   ``q_I_E_exact``: Q* by value iteration (grids).
-* ``p_fail_td_mean``, ``p_fail_td_sd``: final TD(0) estimate V(I) (runs whose TD(0) diverged
-  have a blank estimate and are skipped).
-* ``p_fail_mc_mean``: mean over seeds of the Monte Carlo P_fail; ``p_fail_mc_pooled_low`` /
-  ``_high``: 95% Wilson interval of all seeds' rollouts pooled; ``p_timeout_mc_mean``.
+* ``p_fail_td_mean``, ``p_fail_td_sd``, ``p_fail_td_median``: final TD(0) estimate V(I) over
+  seeds (runs whose TD(0) diverged have a blank estimate and are skipped).
+* ``p_fail_mc_mean``, ``p_fail_mc_sd``, ``p_fail_mc_median``: the Monte Carlo P_fail over seeds;
+  ``p_fail_mc_pooled_low`` / ``_high``: 95% Wilson interval of all seeds' rollouts pooled (rollout
+  noise only, not the spread between seeds); ``p_timeout_mc_mean``.
+* ``p_fail_mc_start_N`` .. ``_E``: mean MC P_fail of the seeds with that greedy action at I, and
+  ``p_fail_mc_by_start`` the same as text (``W 7: 0.607; S 2: 0.996; N 1: 1.000``). When seeds
+  split between routes the mean +/- sd lies between them, where no policy is; these and the
+  median show the split.
 * ``p_fail_exact_mean``: mean over seeds of the exact P_fail (within the step cap) of each seed's
   learned policy; ``p_fail_exact_optimal``: exact P_fail of the optimal policy (grids).
 * ``return_mc_mean``, ``steps_mc_mean``: travel return (-lambda * steps + R^G on reaching the
@@ -76,7 +81,17 @@ def summary_table(data: RunData) -> pd.DataFrame:
             mine = rs[rs["eta"] == eta]
             row["p_fail_td_mean"] = mine["p_fail_td"].mean()
             row["p_fail_td_sd"] = mine["p_fail_td"].std(ddof=1)
+            row["p_fail_td_median"] = mine["p_fail_td"].median()
             row["p_fail_mc_mean"] = mine["p_fail_mc"].mean()
+            row["p_fail_mc_sd"] = mine["p_fail_mc"].std(ddof=1)
+            row["p_fail_mc_median"] = mine["p_fail_mc"].median()
+            if "start_action" in mine:
+                # Seeds that split between routes: the mean lies between them, so say per route.
+                by = mine.groupby("start_action")["p_fail_mc"]
+                means, sizes = by.mean(), by.size()
+                row.update({f"p_fail_mc_start_{a}": means.get(a, math.nan) for a in ACTIONS})
+                order = sorted(sizes.index, key=lambda a: (-sizes[a], ACTIONS.index(a)))
+                row["p_fail_mc_by_start"] = "; ".join(f"{a} {sizes[a]}: {means[a]:.3f}" for a in order)
             mc = mine.dropna(subset=["p_fail_mc", "mc_episodes"])
             if len(mc):
                 n = mc["mc_episodes"].astype(float)
@@ -131,13 +146,15 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
         f"(timeout: {exp.risk.timeout}).",
         "",
     ]
+    by_action = "p_fail_mc_by_start" in table
     header = [
         "eta",
-        "greedy action at I (seeds)",
+        "greedy action at I (seeds): mean P_fail MC" if by_action else "greedy action at I (seeds)",
         "Q(I,W) end",
         "Q(I,E) end",
         "P_fail TD(0)",
-        "P_fail MC [95% Wilson, pooled]",
+        "P_fail MC mean [95% Wilson, pooled]",
+        "P_fail MC median",
     ]
     if data.is_grid:
         header.append("P_fail exact (learned / optimal)")
@@ -157,13 +174,14 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
         mc = _num(col("p_fail_mc_mean"))
         if math.isfinite(float(col("p_fail_mc_pooled_low"))):
             mc += f" [{col('p_fail_mc_pooled_low'):.4f}, {col('p_fail_mc_pooled_high'):.4f}]"
-        starts = col("start_actions")
+        starts = col("p_fail_mc_by_start") if by_action else col("start_actions")
         cells = [
             f"{r['eta']:g}",
             starts if isinstance(starts, str) else "--",
             *q,
             _pm(col("p_fail_td_mean"), col("p_fail_td_sd")),
             mc,
+            _num(col("p_fail_mc_median")),
         ]
         if data.is_grid:
             cells.append(f"{_num(col('p_fail_exact_mean'))} / {_num(col('p_fail_exact_optimal'))}")
@@ -173,15 +191,23 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
             f"{int(r['diverged'])} of {int(r['seeds'])}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
+    exact_note = (
+        " Exact: 'learned' is the mean over seeds of each learned policy's exact P_fail within the "
+        "step cap; 'optimal' is the optimal policy of the Lagrangian reward (value iteration), "
+        "untruncated."
+        if data.is_grid
+        else ""
+    )
     lines += [
         "",
         "Mean ± sd are over seeds (sample sd); seeds whose training diverged are left out of the Q "
         "columns only (their greedy policy is still evaluated). Q at the end is the last "
         "logged value of Q(I, a). P_fail TD(0) is the final V(I). MC: mean over seeds, and the "
-        "Wilson interval of all seeds' rollouts pooled. Exact (grids): 'learned' is the mean over "
-        "seeds of each learned policy's exact P_fail within the step cap; 'optimal' is the optimal "
-        "policy of the Lagrangian reward (value iteration), untruncated. Return is the travel return "
-        "-lambda * steps + R^G on reaching the goal.",
+        "Wilson interval of all seeds' rollouts pooled, which covers rollout noise only, not the "
+        "spread between seeds. When seeds split between routes (the action column: the seeds with "
+        "each greedy action at I and their mean MC P_fail) the mean lies between the routes, "
+        f"where no learned policy is; the median is a typical seed.{exact_note} Return is the "
+        "travel return -lambda * steps + R^G on reaching the goal.",
     ]
     if data.missing:
         lines += [

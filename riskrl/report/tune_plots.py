@@ -117,7 +117,8 @@ def plot_tune_search(
     n_seeds = trace.groupby("step")["seed"].nunique().max()
     conf = f" at confidence {cert['confidence']:g}" if cert else ""
     ax.set_title(
-        f"tune-eta search: {len(steps)} etas x {n_seeds} seeds\n"
+        f"tune-eta search: {len(steps)} eta{'s' if len(steps) != 1 else ''} x "
+        f"{n_seeds} seed{'s' if n_seeds != 1 else ''}\n"
         f"bars: validation P_fail to its certified bound{conf}",
         fontsize=9,
     )

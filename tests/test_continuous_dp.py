@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from riskrl.cli import app
 from riskrl.config import validate
-from riskrl.envs.continuous import SAFE
+from riskrl.envs.continuous import ACTIONS, SAFE
 from riskrl.exact.continuous_dp import (
     ContinuousReference,
     evaluate_dp,
@@ -171,3 +171,28 @@ def test_cell_policy_mc_matches_tile_policy_mc(paper):
     se = math.sqrt(2 * p * (1 - p) / episodes)
     assert abs(p_theirs - ours["p_fail"]) < 4 * se, (p_theirs, ours["p_fail"])
     assert 0.2 < p < 0.4  # the East route, not a degenerate policy
+
+
+def test_reference_breakpoints_finds_routes_between_sweep_points(paper):
+    """Paper domain, resolution 60, a sweep of only the two etas 0 and 25 (N at 0, E at 25): the
+    start action is S on ~[4.26, 5.90] and W on ~[5.90, 14.48] in between (direct DP solves at
+    eta 5 and 10), so the sweep must report N, S, W, E in that order, with the W route's P_fail
+    ~0.6 (not E's), and every row must carry the policy a direct DP solve finds inside it.
+    """
+    from riskrl.exact.continuous_dp import reference_breakpoints
+
+    ref = ContinuousReference.build(paper, 60)
+    bp = reference_breakpoints(paper, 25.0, n_eta=2, ref=ref)
+    routes = bp["start_action"][bp["start_action"] != bp["start_action"].shift()]
+    assert list(routes) == ["N", "S", "W", "E"]
+    assert (bp["eta_low"].iloc[1:].to_numpy() == bp["eta_high"].iloc[:-1].to_numpy()).all()
+    assert (np.diff(bp["p_fail"]) <= 1e-9).all()  # P_fail of the optimum is non-increasing in eta
+    for eta, action in [(5.0, "S"), (10.0, "W"), (20.0, "E")]:
+        sol = ref.solve(paper, eta)
+        row = bp[(bp["eta_low"] <= eta) & (eta < bp["eta_high"])].iloc[0]
+        assert row["start_action"] == action == ACTIONS[sol.start_action], (eta, row)
+        assert row["p_fail"] == pytest.approx(evaluate_dp(ref.grid, ref.kernel, sol)["p_fail_dp"], abs=1e-6)
+    w = bp[bp["start_action"] == "W"]
+    assert 0.58 < w["p_fail"].min() and w["p_fail"].max() < 0.61
+    assert w["eta_low"].min() == pytest.approx(5.9, abs=0.05)
+    assert w["eta_high"].max() == pytest.approx(14.485, abs=0.01)

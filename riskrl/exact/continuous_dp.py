@@ -373,69 +373,103 @@ def reference_breakpoints(
     progress: Callable[[str], None] = lambda _: None,
     ref: ContinuousReference | None = None,
     route_tol: float = 1e-3,
+    p_tol: float = 1e-9,
+    value_tol: float = 1e-7,
 ) -> pd.DataFrame:
-    """Approximate breakpoints.csv of the DP reference from an eta sweep.
+    """Approximate breakpoints.csv of the DP reference: an eta sweep refined by bisection.
 
-    Value iteration (warm-started along the sweep) at ``n_eta`` equally spaced etas on
-    [0, eta_max]; each sweep eta gives one row, its interval reaching halfway to its neighbours,
-    and neighbours whose DP values from I agree to 1e-9 are merged. Where the start action (the
-    route) changes between neighbours, the change is located by bisection to ``route_tol``.
-    In a fine discretisation P_fail also drifts in many small steps between sweep etas; those
-    are resolved only to the sweep spacing. Values are the DP model's (no Monte Carlo), at the
-    resolution of ``ref`` (``riskrl solve`` uses at most ``SWEEP_RESOLUTION`` cells per axis for
-    the sweep, to stay within a minute; the ``resolution`` column says which).
+    Value iteration (warm-started) at ``n_eta`` equally spaced etas on [0, eta_max]. Two solved
+    etas "agree" when their start actions (routes) are equal and their DP P_fail differ by at
+    most ``p_tol``. Every sweep interval whose ends disagree is split recursively (each part
+    whose ends disagree again) until the brackets are at most ``route_tol`` wide; a boundary is
+    placed at the middle of each final bracket. The split point is the eta where the two ends'
+    values travel - eta * P_fail cross if that lies inside the bracket (then, if the DP optimum
+    there beats neither by more than ``value_tol``, that crossing is the boundary, exactly), else
+    the middle. The midpoint of every sweep interval whose ends agree is solved too, and split
+    the same way if it disagrees. Each row is one interval between boundaries with the values
+    of a policy solved inside it (the DP model's values from I, no Monte Carlo; at the
+    resolution of ``ref``; ``riskrl solve`` uses at most ``SWEEP_RESOLUTION`` cells per axis for
+    the sweep, to stay within a minute).
+
+    Why this finds the routes: V(eta) = max over policies of travel - eta * P_fail is convex, so
+    the optimal policy's P_fail is non-increasing in eta; where it is equal at two etas it is
+    constant in between, and every optimal policy in between has the same (P_fail, travel).
+    Limitations: that holds for the exact optimum of the DP model, and value iteration stops at
+    a tolerance; a policy optimal only on an eta interval narrower than ``route_tol`` (two changes
+    inside one final bracket are reported as one), or one that beats its neighbours by at most
+    ``value_tol`` at their crossing, is not reported. The values are those of the discretised
+    model, not of the continuous world.
     """
     ref = ref or ContinuousReference.build(exp, resolution)
     r = exp.rewards
 
-    def point(eta: float, v0):
+    def point(eta: float, v0) -> tuple[float, DPSolution, dict[str, float]]:
         sol = ref.solve(exp, float(eta), v0)
-        return sol, evaluate_dp(ref.grid, ref.kernel, sol)
+        return float(eta), sol, evaluate_dp(ref.grid, ref.kernel, sol)
+
+    def agree(a, b) -> bool:
+        return a[1].start_action == b[1].start_action and abs(a[2]["p_fail_dp"] - b[2]["p_fail_dp"]) <= p_tol
+
+    def travel(p) -> float:
+        return -r.step_cost * p[2]["steps_dp"] + r.goal_reward * p[2]["p_goal_dp"]
+
+    def refine(lo, hi, out: list) -> None:
+        """Append (boundary, point right of it) for each change between lo and hi, in order."""
+        if agree(lo, hi):
+            return
+        if hi[0] - lo[0] <= route_tol:
+            out.append((0.5 * (lo[0] + hi[0]), hi))
+            return
+        # Split where the two policies' values travel - eta * P_fail cross (the breakpoint if
+        # no third policy is better there), else (no crossing well inside) in the middle.
+        split = 0.5 * (lo[0] + hi[0])
+        dp_ = lo[2]["p_fail_dp"] - hi[2]["p_fail_dp"]
+        cross = (travel(lo) - travel(hi)) / dp_ if dp_ > p_tol else math.nan
+        margin = 0.25 * route_tol
+        crossing = lo[0] + margin < cross < hi[0] - margin
+        if crossing:
+            split = cross
+        mid = point(split, lo[1].v)
+        if crossing and mid[1].q_start.max() <= travel(lo) - split * lo[2]["p_fail_dp"] + value_tol:
+            out.append((split, hi))  # nothing beats lo and hi at their crossing
+            return
+        refine(lo, mid, out)
+        refine(mid, hi, out)
 
     pts = []
     v = None
     for eta in sweep_etas(eta_max, n_eta):
-        sol, dp = point(float(eta), v)
-        v = sol.v
-        pts.append((float(eta), sol, dp))
-    # Boundaries between neighbouring sweep points.
-    bounds = []
-    for (e1, s1, _), (e2, s2, _) in zip(pts[:-1], pts[1:], strict=True):
-        if s1.start_action == s2.start_action:
-            bounds.append(0.5 * (e1 + e2))
-            continue
-        lo, hi, v_lo = e1, e2, s1.v
-        while hi - lo > route_tol:
-            mid = 0.5 * (lo + hi)
-            sm = ref.solve(exp, mid, v_lo)
-            if sm.start_action == s1.start_action:
-                lo, v_lo = mid, sm.v
-            else:
-                hi = mid
-        bounds.append(0.5 * (lo + hi))
-    progress(f"solve: DP eta sweep, {n_eta} etas on [0, {eta_max:g}] at resolution {ref.grid.n}")
-    rows = []
-    for k, (_, sol, dp) in enumerate(pts):
-        row = {
-            "eta_low": 0.0 if k == 0 else bounds[k - 1],
-            "eta_high": float(eta_max) if k == len(pts) - 1 else bounds[k],
-            "p_fail": dp["p_fail_dp"],
-            "p_goal": dp["p_goal_dp"],
-            "steps": dp["steps_dp"],
-            "travel_return": -r.step_cost * dp["steps_dp"] + r.goal_reward * dp["p_goal_dp"],
-            "start_action": ACTIONS[sol.start_action],
-            "resolution": ref.grid.n,
-        }
-        prev = rows[-1] if rows else None
-        if (
-            prev is not None
-            and prev["start_action"] == row["start_action"]
-            and abs(prev["p_fail"] - row["p_fail"]) < 1e-9
-            and abs(prev["travel_return"] - row["travel_return"]) < 1e-9
-        ):
-            prev["eta_high"] = row["eta_high"]
+        pts.append(point(float(eta), v))
+        v = pts[-1][1].v
+    changes: list = []
+    for lo, hi in zip(pts[:-1], pts[1:], strict=True):
+        if agree(lo, hi):
+            mid = point(0.5 * (lo[0] + hi[0]), lo[1].v)
+            if agree(lo, mid) and agree(mid, hi):
+                continue
+            refine(lo, mid, changes)
+            refine(mid, hi, changes)
         else:
-            rows.append(row)
+            refine(lo, hi, changes)
+    progress(
+        f"solve: DP eta sweep, {n_eta} etas on [0, {eta_max:g}] at resolution {ref.grid.n}, "
+        f"{len(changes)} changes located to {route_tol:g}"
+    )
+    rows = []
+    segments = [(0.0, pts[0])] + changes
+    for k, (low, (_, sol, dp)) in enumerate(segments):
+        rows.append(
+            {
+                "eta_low": low,
+                "eta_high": float(eta_max) if k == len(segments) - 1 else segments[k + 1][0],
+                "p_fail": dp["p_fail_dp"],
+                "p_goal": dp["p_goal_dp"],
+                "steps": dp["steps_dp"],
+                "travel_return": -r.step_cost * dp["steps_dp"] + r.goal_reward * dp["p_goal_dp"],
+                "start_action": ACTIONS[sol.start_action],
+                "resolution": ref.grid.n,
+            }
+        )
     return pd.DataFrame(rows)
 
 

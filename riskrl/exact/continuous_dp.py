@@ -415,26 +415,29 @@ def reference_breakpoints(
 
     def refine(lo, hi, out: list) -> None:
         """Append (boundary, point right of it) for each change between lo and hi, in order."""
-        if agree(lo, hi):
-            return
-        if hi[0] - lo[0] <= route_tol:
-            out.append((0.5 * (lo[0] + hi[0]), hi))
-            return
-        # Split where the two policies' values travel - eta * P_fail cross (the breakpoint if
-        # no third policy is better there), else (no crossing well inside) in the middle.
-        split = 0.5 * (lo[0] + hi[0])
-        dp_ = lo[2]["p_fail_dp"] - hi[2]["p_fail_dp"]
-        cross = (travel(lo) - travel(hi)) / dp_ if dp_ > p_tol else math.nan
-        margin = 0.25 * route_tol
-        crossing = lo[0] + margin < cross < hi[0] - margin
-        if crossing:
-            split = cross
-        mid = point(split, lo[1].v)
-        if crossing and mid[1].q_start.max() <= travel(lo) - split * lo[2]["p_fail_dp"] + value_tol:
-            out.append((split, hi))  # nothing beats lo and hi at their crossing
-            return
-        refine(lo, mid, out)
-        refine(mid, hi, out)
+        todo = [(lo, hi)]  # a stack, left part on top: no recursion depth limit
+        while todo:
+            lo, hi = todo.pop()
+            if agree(lo, hi):
+                continue
+            if hi[0] - lo[0] <= route_tol:
+                out.append((0.5 * (lo[0] + hi[0]), hi))
+                continue
+            # Split where the two policies' values travel - eta * P_fail cross (the breakpoint
+            # if no third policy is better there), else (no crossing well inside) in the middle.
+            split = 0.5 * (lo[0] + hi[0])
+            dp_ = lo[2]["p_fail_dp"] - hi[2]["p_fail_dp"]
+            cross = (travel(lo) - travel(hi)) / dp_ if dp_ > p_tol else math.nan
+            margin = 0.25 * route_tol
+            crossing = lo[0] + margin < cross < hi[0] - margin
+            if crossing:
+                split = cross
+            mid = point(split, lo[1].v)
+            if crossing and mid[1].q_start.max() <= travel(lo) - split * lo[2]["p_fail_dp"] + value_tol:
+                out.append((split, hi))  # nothing beats lo and hi at their crossing
+                continue
+            todo.append((mid, hi))
+            todo.append((lo, mid))
 
     pts = []
     v = None

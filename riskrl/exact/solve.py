@@ -212,7 +212,8 @@ def solve(
         res = solve_grid(exp, deltas, eta_max)
         sf = res.step_function
         timing = ", ".join(f"{k} {v:.2f} s" for k, v in res.seconds.items())
-        progress(f"solve: {len(sf.vertices)} optimal policies on [0, {sf.eta_high[-1]:g}]; {timing}")
+        n = len(sf.vertices)
+        progress(f"solve: {n} optimal polic{'y' if n == 1 else 'ies'} on [0, {sf.eta_high[-1]:g}]; {timing}")
         return res
     from riskrl.exact import continuous_dp
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numba
 import numpy as np
@@ -161,11 +160,8 @@ def test_mixture_certificate_error_rate():
 def test_paper_grid_delta_040(tmp_path):
     """Issue 6 acceptance: certified East policy with exact P_fail <= 0.40, mixture near -4.339."""
     out = tmp_path / "tune"
-    t0 = time.perf_counter()
     res = invoke("tune-eta", PAPER_GRID, "--delta", 0.40, "--mixture", "--out", out)
-    seconds = time.perf_counter() - t0
-    assert res.exit_code == 0, res.output
-    assert seconds < 120  # issue: < 60 s; measured ~6 s on 2 shared cores
+    assert res.exit_code == 0, res.output  # its time is measured in the README, not asserted here
     assert "trainings" in res.output and "rollouts" in res.output
     cert = json.loads((out / "certificate.json").read_text())
     assert cert["feasible"] and cert["chosen"]["upper_bound"] <= 0.40

@@ -84,7 +84,7 @@ SetOpt = Annotated[
     ),
 ]
 ThreadsOpt = Annotated[
-    int | None, typer.Option("--threads", help="Numba threads (default: all cores).", min=1)
+    int | None, typer.Option("--threads", metavar="N", help="Numba threads (default: all cores).", min=1)
 ]
 
 
@@ -273,7 +273,10 @@ def solve(
     experiment: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="Experiment YAML file.")],
     delta: Annotated[
         list[float] | None,
-        typer.Option(help="Risk threshold(s) of Problem 1: --delta 0.34 0.4 0.46 (exact LP optimum)."),
+        typer.Option(
+            metavar="D [D ...]",
+            help="Risk threshold(s) of Problem 1: --delta 0.34 0.4 0.46 (exact LP optimum).",
+        ),
     ] = None,
     eta_max: Annotated[
         float | None,
@@ -283,7 +286,7 @@ def solve(
         Path | None, typer.Option(help="Output directory [default: results/<name>-solve].")
     ] = None,
     resolution: Annotated[
-        int | None, typer.Option(help="Continuous worlds: DP cells per axis of the box.", min=4)
+        int | None, typer.Option(metavar="N", help="Continuous worlds: DP cells per axis of the box.", min=4)
     ] = None,
     set_: SetOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
@@ -326,7 +329,10 @@ def do_frontier(experiment: Path, eta: str, out: Path | None, overrides: list[st
 @handle_errors
 def frontier(
     experiment: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="Experiment YAML file.")],
-    eta: Annotated[str, typer.Option(help="eta values: START:STOP:COUNT (0:200:41) or a list (5,10,20,50).")],
+    eta: Annotated[
+        str,
+        typer.Option(metavar="SPEC", help="eta values: START:STOP:COUNT (0:200:41) or a list (5,10,20,50)."),
+    ],
     out: Annotated[
         Path | None, typer.Option(help="Output directory [default: results/<name>-frontier].")
     ] = None,
@@ -451,7 +457,9 @@ def report(
         Path | None,
         typer.Option(help="Output directory [default: each RUN_DIR; several runs go to DIR/<run name>]."),
     ] = None,
-    format_: Annotated[str, typer.Option("--format", help="Comma-separated: png, svg, pdf.")] = "png",
+    format_: Annotated[
+        str, typer.Option("--format", metavar="FORMATS", help="Comma-separated: png, svg, pdf.")
+    ] = "png",
 ) -> None:
     """Draw every figure of the paper and the summary tables of each RUN_DIR.
 

@@ -88,6 +88,13 @@ class RiskResult:
     methods: list[str] = field(default_factory=list)
     diverged: np.ndarray | None = None  # (R,) bool, training diverged (continuous worlds)
 
+    def timed(self, kernel: Callable, *args, **kwargs):
+        """Call a kernel wrapper, adding its wall time to ``kernel_seconds``; returns its result."""
+        t0 = time.perf_counter()
+        out = kernel(*args, **kwargs)
+        self.kernel_seconds += time.perf_counter() - t0
+        return out
+
     def mc_table(self, confidence: float = 0.95) -> dict[str, np.ndarray]:
         n = self.mc.episodes
         fail = self.mc.counts[:, 1]
@@ -113,6 +120,22 @@ def _runs(exp: Experiment, seeds: np.ndarray | None) -> Runs:
     return Runs(np.asarray(exp.rewards.eta, dtype=float), seeds)
 
 
+def _train_inputs(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
+    """Per-episode schedule values (epsilon = alpha) and (lambda, R^G, gamma) for a learner."""
+    tr = exp.train
+    reward = np.array([exp.rewards.step_cost, exp.rewards.goal_reward, tr.gamma])
+    return schedule_values(tr.schedule, tr.episodes), reward
+
+
+def _say_throughput(progress: Progress, steps: int, seconds: float) -> None:
+    progress(f"train: {steps:,} env steps in {seconds:.2f} s ({steps / seconds / 1e6:.1f} M steps/s)")
+
+
+def _travel_reward(exp: Experiment) -> np.ndarray:
+    """(lambda, R^G): what the Monte Carlo kernels need for the travel return."""
+    return np.array([exp.rewards.step_cost, exp.rewards.goal_reward])
+
+
 def train(exp: Experiment, seeds: np.ndarray | None = None, progress: Progress = _quiet) -> TrainResult:
     """Train every (eta, seed) run of the experiment with its learner."""
     if exp.env.type == "continuous":
@@ -120,8 +143,7 @@ def train(exp: Experiment, seeds: np.ndarray | None = None, progress: Progress =
     runs = _runs(exp, seeds)
     model, _ = grid_world(exp)
     tr = exp.train
-    values = schedule_values(tr.schedule, tr.episodes)
-    reward = np.array([exp.rewards.step_cost, exp.rewards.goal_reward, tr.gamma])
+    values, reward = _train_inputs(exp)
     progress(f"train: q_learning, {len(runs.etas)} eta x {len(runs.seeds)} seeds x {tr.episodes:,} episodes")
     t0 = time.perf_counter()
     q, log = q_learning(
@@ -137,7 +159,7 @@ def train(exp: Experiment, seeds: np.ndarray | None = None, progress: Progress =
     seconds = time.perf_counter() - t0
     policy = greedy_policy(q)
     steps = int(log.steps.sum())
-    progress(f"train: {steps:,} env steps in {seconds:.2f} s ({steps / seconds / 1e6:.1f} M steps/s)")
+    _say_throughput(progress, steps, seconds)
     return TrainResult(
         runs, q, policy, policy[:, model.start], log, np.zeros(runs.n, dtype=bool), steps, seconds
     )
@@ -170,8 +192,8 @@ def estimate_risk(
     if "td" in methods and rk.episodes > 0:
         alpha = schedule_values(rk.schedule, rk.episodes)
         progress(f"risk: TD(0), {runs.n} policies x {rk.episodes:,} episodes")
-        t0 = time.perf_counter()
-        v, trace, steps = td_grid(
+        v, trace, steps = res.timed(
+            td_grid,
             model,
             policy,
             alpha,
@@ -180,21 +202,19 @@ def estimate_risk(
             rk.log_every,
             runs.streams(master, rngmod.PHASE_TD),
         )
-        res.kernel_seconds += time.perf_counter() - t0
         res.env_steps += steps
         res.td_trace, res.p_fail_td = trace, v[:, model.start]
     if "mc" in methods and rk.mc_episodes > 0:
         progress(f"risk: Monte Carlo, {runs.n} policies x {rk.mc_episodes:,} episodes")
-        t0 = time.perf_counter()
-        res.mc = mc_grid(
+        res.mc = res.timed(
+            mc_grid,
             model,
             policy,
-            np.array([exp.rewards.step_cost, exp.rewards.goal_reward]),
+            _travel_reward(exp),
             rk.mc_episodes,
             rk.max_steps,
             runs.streams(master, rngmod.PHASE_MC),
         )
-        res.kernel_seconds += time.perf_counter() - t0
         res.env_steps += int(res.mc.steps.sum())
     if "exact" in methods:
         res.exact = exact_risk(model, policy, rk.max_steps)
@@ -256,8 +276,7 @@ def _describe_runs(runs: Runs, mask: np.ndarray) -> str:
 def _train_continuous(exp: Experiment, runs: Runs, progress: Progress) -> TrainResult:
     model, spec = continuous_world(exp)
     tr = exp.train
-    values = schedule_values(tr.schedule, tr.episodes)
-    reward = np.array([exp.rewards.step_cost, exp.rewards.goal_reward, tr.gamma])
+    values, reward = _train_inputs(exp)
     progress(
         f"train: sarsa ({exp.features.type} features, {spec.n_features} per action), "
         f"{len(runs.etas)} eta x {len(runs.seeds)} seeds x {tr.episodes:,} episodes"
@@ -277,7 +296,7 @@ def _train_continuous(exp: Experiment, runs: Runs, progress: Progress) -> TrainR
     )
     seconds = time.perf_counter() - t0
     steps = int(log.steps.sum())
-    progress(f"train: {steps:,} env steps in {seconds:.2f} s ({steps / seconds / 1e6:.1f} M steps/s)")
+    _say_throughput(progress, steps, seconds)
     if diverged.any():
         progress(
             f"WARNING: {int(diverged.sum())} of {runs.n} runs diverged (a weight non-finite or "
@@ -301,8 +320,8 @@ def _estimate_risk_continuous(
     if "td" in methods and rk.episodes > 0:
         alpha = schedule_values(rk.schedule, rk.episodes)
         progress(f"risk: semi-gradient TD(0), {runs.n} policies x {rk.episodes:,} episodes")
-        t0 = time.perf_counter()
-        v, trace, steps, td_diverged = td_continuous(
+        v, trace, steps, td_diverged = res.timed(
+            td_continuous,
             model,
             spec,
             weights,
@@ -314,7 +333,6 @@ def _estimate_risk_continuous(
             exp.train.max_weight,
             group=runs.eta,
         )
-        res.kernel_seconds += time.perf_counter() - t0
         res.env_steps += steps
         p_fail = trace[:, -1].copy()
         p_fail[td_diverged] = np.nan
@@ -326,17 +344,16 @@ def _estimate_risk_continuous(
             )
     if "mc" in methods and rk.mc_episodes > 0:
         progress(f"risk: Monte Carlo, {runs.n} policies x {rk.mc_episodes:,} episodes")
-        t0 = time.perf_counter()
-        res.mc = mc_continuous(
+        res.mc = res.timed(
+            mc_continuous,
             model,
             spec,
             weights,
-            np.array([exp.rewards.step_cost, exp.rewards.goal_reward]),
+            _travel_reward(exp),
             rk.mc_episodes,
             rk.max_steps,
             runs.streams(master, rngmod.PHASE_MC),
             group=runs.eta,
         )
-        res.kernel_seconds += time.perf_counter() - t0
         res.env_steps += int(res.mc.steps.sum())
     return res

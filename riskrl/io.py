@@ -191,6 +191,20 @@ def write_train(run: Path, exp: Experiment, result: TrainResult, wall_seconds: f
         np.savez_compressed(run / WEIGHTS_NPZ, weights=result.params, **arrays)
 
 
+# The risk_summary.csv columns of each method, and the risk.* settings its results depend on.
+METHOD_COLUMNS = {
+    "td": ("p_fail_td",),
+    "mc": ("p_fail_mc", "p_fail_mc_low", "p_fail_mc_high", "p_timeout_mc", "mc_episodes",
+           "travel_return_mc", "steps_mc"),
+    "exact": ("p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped"),
+}  # fmt: skip
+METHOD_SETTINGS = {
+    "td": ("episodes", "max_steps", "timeout", "log_every", "schedule"),
+    "mc": ("mc_episodes", "max_steps"),
+    "exact": ("max_steps",),
+}
+
+
 def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, pd.DataFrame]:
     runs = res.runs
     trace = None
@@ -212,20 +226,11 @@ def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, 
         "start_action": np.asarray(ACTIONS)[res.start_action],
         "p_fail_td": res.p_fail_td if res.p_fail_td is not None else blank,
     }
-    mc_cols = (
-        "p_fail_mc",
-        "p_fail_mc_low",
-        "p_fail_mc_high",
-        "p_timeout_mc",
-        "mc_episodes",
-        "travel_return_mc",
-        "steps_mc",
-    )
     mc = res.mc_table() if res.mc is not None else {}
-    for c in mc_cols:
+    for c in METHOD_COLUMNS["mc"]:
         summary[c] = mc.get(c, blank)
     exact = res.exact or {}
-    for c in ("p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped"):
+    for c in METHOD_COLUMNS["exact"]:
         summary[c] = exact.get(c, blank)
     df = pd.DataFrame(summary)
     if res.diverged is not None:  # continuous worlds: the training run diverged
@@ -235,20 +240,6 @@ def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, 
     if "mc_episodes" in mc:
         df["mc_episodes"] = df["mc_episodes"].astype("Int64")
     return trace, df
-
-
-# The risk_summary.csv columns of each method, and the risk.* settings its results depend on.
-METHOD_COLUMNS = {
-    "td": ("p_fail_td",),
-    "mc": ("p_fail_mc", "p_fail_mc_low", "p_fail_mc_high", "p_timeout_mc", "mc_episodes",
-           "travel_return_mc", "steps_mc"),
-    "exact": ("p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped"),
-}  # fmt: skip
-METHOD_SETTINGS = {
-    "td": ("episodes", "max_steps", "timeout", "log_every", "schedule"),
-    "mc": ("mc_episodes", "max_steps"),
-    "exact": ("max_steps",),
-}
 
 
 def _keep_previous(

@@ -4,7 +4,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: install test test-fast lint format bench reproduce-figures clean
+.PHONY: install test test-fast lint format bench golden golden-update reproduce-figures clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "need $(PY) (set PY=python3)"; exit 1; }
@@ -31,6 +31,12 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run
+
+golden: $(STAMP)
+	$(BIN)/python -m benchmarks.golden
+
+golden-update: $(STAMP)
+	$(BIN)/python -m benchmarks.golden --update
 
 reproduce-figures: $(STAMP)
 	$(BIN)/python -m riskrl.reproduce

@@ -14,12 +14,13 @@ import numba
 import numpy as np
 
 from benchmarks.common import Report, best_of, thread_counts
-from riskrl import rng, runner
+from riskrl import runner
 from riskrl.algorithms.features import build_features
 from riskrl.algorithms.sarsa import sarsa
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_continuous
-from riskrl.config import load_experiment
+from riskrl.base import rng
+from riskrl.base.config import load_experiment
 from riskrl.envs.continuous import build_continuous
 from tests import naive
 

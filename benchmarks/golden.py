@@ -55,7 +55,11 @@ SMALL_CONTINUOUS = [
 
 def commands(out: Path) -> list[list[str]]:
     """The fixed command set (output directories under ``out``)."""
-    qg, pg, qc = "experiments/quick-grid.yaml", "experiments/paper-grid.yaml", "experiments/quick-continuous.yaml"
+    qg, pg, qc = (
+        "experiments/quick-grid.yaml",
+        "experiments/paper-grid.yaml",
+        "experiments/quick-continuous.yaml",
+    )
     sc = [a for kv in SMALL_CONTINUOUS for a in ("--set", kv)]
     return [
         ["run", qg, "--out", f"{out}/quick-grid"],
@@ -135,7 +139,9 @@ def main() -> int:
     for threads in (1, None):
         hashes, secs = run_all(threads, args.riskrl)
         runs[threads] = hashes
-        print(f"golden: threads {threads or 'all'}: {len(hashes)} files, set {combined(hashes)} ({secs:.0f} s)")
+        print(
+            f"golden: threads {threads or 'all'}: {len(hashes)} files, set {combined(hashes)} ({secs:.0f} s)"
+        )
     if runs[1] != runs[None]:
         diff = sorted(k for k in runs[1].keys() | runs[None].keys() if runs[1].get(k) != runs[None].get(k))
         print("golden: 1 thread and all threads differ in: " + ", ".join(diff))

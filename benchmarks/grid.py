@@ -11,11 +11,12 @@ import numba
 import numpy as np
 
 from benchmarks.common import Report, best_of, thread_counts
-from riskrl import rng, runner
+from riskrl import runner
 from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_grid
-from riskrl.config import load_experiment
+from riskrl.base import rng
+from riskrl.base.config import load_experiment
 from riskrl.envs.grid import build_grid
 from tests import naive
 

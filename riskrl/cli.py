@@ -14,7 +14,7 @@ from typing import Annotated
 import typer
 
 import riskrl
-from riskrl.config import ConfigError
+from riskrl.base.config import ConfigError
 
 app = typer.Typer(
     name="riskrl",
@@ -122,7 +122,7 @@ def default_out(name: str) -> Path:
 def do_train(experiment: Path, out: Path | None, overrides: list[str], force: bool) -> Path:
     """Load, train, write a run directory; returns its path."""
     from riskrl import io, runner
-    from riskrl.config import load_experiment
+    from riskrl.base.config import load_experiment
 
     exp = load_experiment(experiment, overrides)
     out = out or default_out(exp.name)
@@ -226,7 +226,7 @@ def do_solve(
     force: bool,
 ) -> Path:
     from riskrl import io
-    from riskrl.config import load_experiment
+    from riskrl.base.config import load_experiment
     from riskrl.exact.solve import solve
     from riskrl.report.exact_plots import write_solve_figures
 
@@ -303,7 +303,7 @@ def solve(
 
 def do_frontier(experiment: Path, eta: str, out: Path | None, overrides: list[str], force: bool) -> Path:
     from riskrl import io
-    from riskrl.config import load_experiment
+    from riskrl.base.config import load_experiment
     from riskrl.frontier import FRONTIER_CSV, parse_etas, run_frontier
     from riskrl.report.exact_plots import write_frontier_figure
 
@@ -362,7 +362,7 @@ def do_tune(
 ) -> Path:
     """Search eta, certify, write the tune directory; exit 3 (trace kept) if infeasible."""
     from riskrl import io
-    from riskrl.config import load_experiment
+    from riskrl.base.config import load_experiment
     from riskrl.tune import TuneError, TuneSettings, infeasible_line, summary_lines, tune, write_tune
 
     settings = TuneSettings(**settings_kw)

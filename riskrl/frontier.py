@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from riskrl import runner
-from riskrl.config import Experiment
+from riskrl.base.config import Experiment
 
 FRONTIER_CSV = "frontier.csv"
 

@@ -23,13 +23,14 @@ import numpy as np
 import pandas as pd
 
 import riskrl
-from riskrl.config import Experiment, dump_yaml, load_experiment
+from riskrl.base.config import Experiment, dump_yaml, load_experiment
+from riskrl.base.errors import RiskrlError
+from riskrl.base.rng import seed_fingerprint
 from riskrl.envs.grid import ACTIONS, SAFE, build_grid
-from riskrl.rng import seed_fingerprint
 from riskrl.runner import RiskResult, Runs, TrainResult, outcome_fractions
 
 
-class RunDirError(ValueError):
+class RunDirError(RiskrlError, ValueError):
     """Missing or incomplete run directory; ``str(err)`` is a one-line message."""
 
 

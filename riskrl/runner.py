@@ -2,7 +2,7 @@
 
 Runs are the (eta, seed) pairs of an experiment, flattened eta-major: run ``r = e * N + i`` is
 eta ``etas[e]`` and seed index ``seeds[i]``. Seed index ``i`` uses the random streams of
-``riskrl.rng`` for that index whatever else runs beside it.
+``riskrl.base.rng`` for that index whatever else runs beside it.
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from riskrl import rng as rngmod
 from riskrl.algorithms.common import OUTCOMES, EpisodeLog
 from riskrl.algorithms.features import FeatureSpec, build_features
 from riskrl.algorithms.mc import MCCounts, mc_continuous, mc_grid
@@ -21,11 +20,12 @@ from riskrl.algorithms.q_learning import greedy_policy, q_learning
 from riskrl.algorithms.sarsa import sarsa, start_actions
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_continuous, td_grid
-from riskrl.config import Experiment, Features
+from riskrl.base import rng as rngmod
+from riskrl.base.config import Experiment, Features
+from riskrl.base.stats import wilson_interval
 from riskrl.envs.continuous import ContinuousModel, build_continuous
 from riskrl.envs.grid import GridModel, GridShape, build_grid
 from riskrl.exact.grid import evaluate_policy, evaluate_policy_horizon
-from riskrl.stats import wilson_interval
 
 Progress = Callable[[str], None]
 

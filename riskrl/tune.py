@@ -60,12 +60,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from riskrl import rng as rngmod
 from riskrl import runner
 from riskrl.algorithms.common import FAIL, TIMEOUT, EpisodeLog
 from riskrl.algorithms.mc import MCCounts
-from riskrl.config import Experiment
-from riskrl.stats import clopper_pearson_upper
+from riskrl.base import rng as rngmod
+from riskrl.base.config import Experiment
+from riskrl.base.errors import RiskrlError
+from riskrl.base.stats import clopper_pearson_upper
 
 TUNE_CSV = "tune.csv"
 CERTIFICATE_JSON = "certificate.json"
@@ -82,7 +83,7 @@ EVENT = (
 )
 
 
-class TuneError(ValueError):
+class TuneError(RiskrlError, ValueError):
     """Bad tuning settings; ``str(err)`` is a one-line message."""
 
 

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from riskrl.config import Experiment, load_experiment, validate
+from riskrl.base.config import Experiment, load_experiment, validate
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_GRID = ROOT / "experiments" / "paper-grid.yaml"

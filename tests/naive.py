@@ -2,7 +2,7 @@
 
 They draw from ``numpy.random.Generator(SFC64)`` -- NumPy's own generator, not riskrl's -- in the
 same order as the kernels: per step of a learner, one uniform for epsilon-greedy (a second one
-only when exploring) and one for the transition. Because ``riskrl.rng.uniform`` is bit-identical
+only when exploring) and one for the transition. Because ``riskrl.base.rng.uniform`` is bit-identical
 to ``Generator(SFC64).random()``, kernel and reference must agree exactly.
 """
 
@@ -120,14 +120,14 @@ def monte_carlo(model, policy, episodes, max_steps, gen):
 
 # --------------------------------------------------------------------------------------------
 # Continuous world (Section III), plain Python. Per step of a learner the draws are: two
-# ziggurat normals for the noise (as riskrl.rng.normal), then -- if the episode goes on -- one
+# ziggurat normals for the noise (as riskrl.base.rng.normal), then -- if the episode goes on -- one
 # uniform for epsilon-greedy (a second only when exploring).
 
 
 def normal(gen):
-    """One standard normal by the 256-layer ziggurat (as riskrl.rng.normal), from raw 64-bit
+    """One standard normal by the 256-layer ziggurat (as riskrl.base.rng.normal), from raw 64-bit
     draws of ``gen``'s bit generator; only the tables (ZIG_X, ZIG_RATIO) come from riskrl."""
-    from riskrl.rng import ZIG_R, ZIG_RATIO, ZIG_X
+    from riskrl.base.rng import ZIG_R, ZIG_RATIO, ZIG_X
 
     def split(bits):
         return bits & 255, 2.0 * ((bits >> 11) * 2.0**-53) - 1.0

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from riskrl import runner
-from riskrl.config import validate
+from riskrl.base.config import validate
+from riskrl.base.stats import wilson_interval
 from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, build_grid
 from riskrl.exact.breakpoints import greedy, grid_breakpoints, grid_vertex, optimal_policy
 from riskrl.exact.grid import evaluate_policy, value_iteration
 from riskrl.exact.lp import solve_constrained
-from riskrl.stats import wilson_interval
 
 GOAL_S, UNSAFE_S = 1, 2
 

@@ -3,7 +3,7 @@
 import pytest
 import yaml
 
-from riskrl.config import dump_yaml, load_experiment, validate
+from riskrl.base.config import dump_yaml, load_experiment, validate
 from tests.conftest import ROOT
 
 

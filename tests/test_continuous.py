@@ -12,7 +12,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from riskrl import rng, runner
+from riskrl import runner
 from riskrl.algorithms.features import (
     POLY,
     build_features,
@@ -24,8 +24,9 @@ from riskrl.algorithms.features import (
 from riskrl.algorithms.mc import mc_continuous, trajectories_continuous
 from riskrl.algorithms.sarsa import sarsa
 from riskrl.algorithms.schedules import schedule_values
+from riskrl.base import rng
+from riskrl.base.config import ConfigError, Features, Schedule, load_experiment, validate
 from riskrl.cli import app
-from riskrl.config import ConfigError, Features, Schedule, load_experiment, validate
 from riskrl.envs.continuous import GOAL, SAFE, UNSAFE, build_continuous, classify, continuous_step
 from tests import naive
 
@@ -425,7 +426,7 @@ def test_bad_continuous_input_exits_2_in_one_line(tmp_path, write_yaml, override
 
 
 # --------------------------------------------------------------------------------------------
-# The ziggurat normal sampler (riskrl.rng.normal; its tables are computed by riskrl)
+# The ziggurat normal sampler (riskrl.base.rng.normal; its tables are computed by riskrl)
 
 
 def test_ziggurat_normal_is_standard_normal():
@@ -452,7 +453,7 @@ def test_ziggurat_normal_matches_plain_python_reference():
 
 
 def _normals(n: int) -> np.ndarray:
-    from riskrl._numba import jit
+    from riskrl.base.jit import jit
 
     @jit
     def fill(state, out):

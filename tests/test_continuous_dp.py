@@ -8,8 +8,8 @@ import pytest
 from scipy.stats import norm
 from typer.testing import CliRunner
 
+from riskrl.base.config import validate
 from riskrl.cli import app
-from riskrl.config import validate
 from riskrl.envs.continuous import ACTIONS, SAFE
 from riskrl.exact.continuous_dp import (
     ContinuousReference,
@@ -137,9 +137,9 @@ def test_cell_policy_mc_matches_tile_policy_mc(paper):
     import dataclasses
     import math
 
-    from riskrl import rng as rngmod
     from riskrl.algorithms.features import TILE, FeatureSpec
     from riskrl.algorithms.mc import mc_continuous
+    from riskrl.base import rng as rngmod
 
     n = 60
     ref = ContinuousReference.build(paper, n)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from riskrl.config import validate
+from riskrl.base.config import validate
 from riskrl.envs.grid import build_grid
 from riskrl.exact.grid import evaluate_policy, evaluate_policy_horizon, value_iteration
 from tests.conftest import grid_raw

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from riskrl.config import validate
+from riskrl.base.config import validate
 from riskrl.envs.grid import ACTIONS, GOAL, SAFE, UNSAFE, build_grid, grid_step, transition_matrix
 from tests.conftest import grid_raw
 

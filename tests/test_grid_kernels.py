@@ -4,12 +4,13 @@ import numba
 import numpy as np
 import pytest
 
-from riskrl import rng, runner
+from riskrl import runner
 from riskrl.algorithms.mc import mc_grid
 from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_grid
-from riskrl.config import Schedule
+from riskrl.base import rng
+from riskrl.base.config import Schedule
 from riskrl.envs.grid import build_grid
 from tests import naive
 

@@ -14,7 +14,7 @@ from riskrl.exact.grid import evaluate_policy_horizon
 
 @pytest.fixture(scope="module")
 def learned(request):
-    from riskrl.config import load_experiment
+    from riskrl.base.config import load_experiment
     from tests.conftest import PAPER_GRID
 
     exp = load_experiment(PAPER_GRID)

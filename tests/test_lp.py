@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from riskrl.config import load_experiment
+from riskrl.base.config import load_experiment
 from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, build_grid
 from riskrl.exact.breakpoints import grid_breakpoints
 from riskrl.exact.grid import evaluate_policy

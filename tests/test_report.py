@@ -10,11 +10,11 @@ import pytest
 from matplotlib.axes import Axes
 from typer.testing import CliRunner
 
-from riskrl import rng as rngmod
 from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
 from riskrl.algorithms.mc import mc_grid, trajectories_grid
+from riskrl.base import rng as rngmod
+from riskrl.base.config import load_experiment
 from riskrl.cli import app
-from riskrl.config import load_experiment
 from riskrl.envs.grid import build_grid
 from riskrl.exact.grid import value_iteration
 from riskrl.report import build as B

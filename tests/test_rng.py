@@ -1,10 +1,10 @@
-"""riskrl.rng against NumPy's SFC64 (bit for bit) and the normal sampler statistically."""
+"""riskrl.base.rng against NumPy's SFC64 (bit for bit) and the normal sampler statistically."""
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from riskrl import rng
+from riskrl.base import rng
 
 
 def _numpy_gen(master, seed, phase):

@@ -3,7 +3,7 @@
 import numpy as np
 from scipy import stats
 
-from riskrl.stats import clopper_pearson_upper, wilson_interval
+from riskrl.base.stats import clopper_pearson_upper, wilson_interval
 
 
 def test_wilson_matches_the_closed_form_and_scipy():

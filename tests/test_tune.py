@@ -10,10 +10,10 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from riskrl import rng as rngmod
 from riskrl import runner, tune
+from riskrl.base import rng as rngmod
+from riskrl.base.config import load_experiment, validate
 from riskrl.cli import app
-from riskrl.config import load_experiment, validate
 from tests.conftest import PAPER_GRID, grid_raw
 
 cli = CliRunner()

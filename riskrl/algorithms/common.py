@@ -6,8 +6,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from riskrl._numba import jit
-from riskrl.rng import uniform
+from riskrl.base.jit import jit
+from riskrl.base.rng import uniform
 
 # Episode outcomes; the column order of ``EpisodeLog.counts`` and ``mc`` count arrays.
 GOAL = 0

@@ -26,9 +26,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from riskrl._numba import jit
 from riskrl.algorithms.common import argmax_first
-from riskrl.config import Features
+from riskrl.base.config import Features
+from riskrl.base.jit import jit
 
 TILE = 0
 POLY = 1

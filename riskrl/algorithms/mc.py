@@ -7,13 +7,13 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from riskrl._numba import jit, jit_parallel
 from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT, argmax_first, interleaved
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
+from riskrl.base.jit import jit, jit_parallel
+from riskrl.base.rng import ZIG, advance, load, normal, normal_slow, store, uniform, zig_split
 from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.grid import GOAL as GOAL_CELL
 from riskrl.envs.grid import SAFE, GridModel, grid_step
-from riskrl.rng import ZIG, advance, load, normal, normal_slow, store, uniform, zig_split
 
 
 class MCCounts(NamedTuple):

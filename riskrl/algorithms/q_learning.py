@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from riskrl._numba import jit_parallel
 from riskrl.algorithms.common import (
     FAIL,
     GOAL,
@@ -14,9 +13,10 @@ from riskrl.algorithms.common import (
     empty_log,
     interleaved,
 )
+from riskrl.base.jit import jit_parallel
+from riskrl.base.rng import draw, load, store
 from riskrl.envs.grid import GOAL as GOAL_CELL
 from riskrl.envs.grid import SAFE, GridModel, grid_step
-from riskrl.rng import draw, load, store
 
 
 @jit_parallel

@@ -2,7 +2,7 @@
 
 Linear action values ``q(s, a) = w[a] . x(s)`` through :mod:`riskrl.algorithms.features`, so the
 gradient is the feature vector and one update touches only the active features. Per step the
-run's generator gives the noise (n1, n2) -- two :func:`riskrl.rng.normal` (ziggurat) draws --
+run's generator gives the noise (n1, n2) -- two :func:`riskrl.base.rng.normal` (ziggurat) draws --
 and then, if the episode goes on, one epsilon-greedy draw (a second when exploring) for A_{t+1}
 from S_{t+1}. The state stays in registers (``rng.load`` / ``store``). Hot code is written out
 in the kernel rather than called: in Numba a call that passes arrays costs reference counting
@@ -19,7 +19,6 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from riskrl._numba import jit_parallel
 from riskrl.algorithms.common import (
     FAIL,
     GOAL,
@@ -37,9 +36,10 @@ from riskrl.algorithms.features import (
     active_value,
     greedy_action,
 )
+from riskrl.base.jit import jit_parallel
+from riskrl.base.rng import ZIG, advance, draw, load, normal_slow, store, zig_split
 from riskrl.envs.continuous import GOAL as GOAL_KIND
 from riskrl.envs.continuous import SAFE, UNSAFE, ContinuousModel, classify, move
-from riskrl.rng import ZIG, advance, draw, load, normal_slow, store, zig_split
 
 
 @jit_parallel

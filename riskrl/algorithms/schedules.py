@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from riskrl.config import Schedule
+from riskrl.base.config import Schedule
 
 
 def schedule_values(schedule: Schedule, episodes: int) -> np.ndarray:

@@ -15,12 +15,12 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from riskrl._numba import jit_parallel
 from riskrl.algorithms.common import argmax_first, interleaved, n_blocks
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
+from riskrl.base.jit import jit_parallel
+from riskrl.base.rng import ZIG, advance, load, normal_slow, store, uniform, zig_split
 from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, grid_step
-from riskrl.rng import ZIG, advance, load, normal_slow, store, uniform, zig_split
 
 
 @jit_parallel

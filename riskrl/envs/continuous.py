@@ -18,8 +18,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from riskrl._numba import jit
-from riskrl.config import ContinuousEnv
+from riskrl.base.config import ContinuousEnv
+from riskrl.base.jit import jit
 from riskrl.envs.grid import ACTIONS, GOAL, N_ACTIONS, SAFE, UNSAFE
 
 __all__ = [

@@ -13,8 +13,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from riskrl._numba import jit
-from riskrl.config import GridEnv
+from riskrl.base.config import GridEnv
+from riskrl.base.jit import jit
 
 ACTIONS = ("N", "W", "S", "E")
 N_ACTIONS = 4

@@ -38,10 +38,11 @@ import pandas as pd
 from numba import prange
 from scipy.special import ndtr
 
-from riskrl import rng as rngmod
-from riskrl._numba import jit_parallel
 from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
-from riskrl.config import Experiment
+from riskrl.base import rng as rngmod
+from riskrl.base.config import Experiment
+from riskrl.base.jit import jit_parallel
+from riskrl.base.stats import wilson_interval
 from riskrl.envs.continuous import (
     ACTIONS,
     N_ACTIONS,
@@ -53,7 +54,6 @@ from riskrl.envs.continuous import (
     move,
 )
 from riskrl.envs.continuous import GOAL as GOAL_KIND
-from riskrl.stats import wilson_interval
 
 # Default cells per axis of the box: halving the cell size (120 -> 240) changes the DP P_fail of
 # the paper domain's reference by ~0.001 at eta = 15 and 70 (60 -> 120: ~0.006); see

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from riskrl.config import Experiment
+from riskrl.base.config import Experiment
 from riskrl.envs.grid import ACTIONS, SAFE, GridModel, GridShape, build_grid
 from riskrl.exact.breakpoints import StepFunction, Vertex, grid_breakpoints, grid_vertex, optimal_policy
 from riskrl.exact.lp import ConstrainedSolution, min_p_fail, occupancy_lp, solve_constrained

@@ -15,9 +15,9 @@ import numpy as np
 import pandas as pd
 
 from riskrl import io
-from riskrl import rng as rngmod
 from riskrl.algorithms.common import FAIL, GOAL, OUTCOMES, TIMEOUT
-from riskrl.config import Experiment
+from riskrl.base import rng as rngmod
+from riskrl.base.config import Experiment
 from riskrl.envs.grid import ACTIONS, SAFE, UNSAFE, build_grid
 from riskrl.runner import Runs
 

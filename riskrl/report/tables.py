@@ -31,9 +31,9 @@ import math
 import numpy as np
 import pandas as pd
 
+from riskrl.base.stats import wilson_interval
 from riskrl.envs.grid import ACTIONS
 from riskrl.report.data import RunData, exact_grid, final_values, start_actions
-from riskrl.stats import wilson_interval
 
 CONFIDENCE = 0.95
 

@@ -15,10 +15,12 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from riskrl.base.errors import RiskrlError
+
 GRID_CHARS = {"#", ".", "S", "G"}
 
 
-class ConfigError(ValueError):
+class ConfigError(RiskrlError, ValueError):
     """Invalid experiment file or override; ``str(err)`` is a one-line message."""
 
 

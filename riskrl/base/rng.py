@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from riskrl._numba import jit
+from riskrl.base.jit import jit
 
 # Phases of a run, each with its own independent stream per seed.
 PHASE_TRAIN = 0

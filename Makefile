@@ -39,7 +39,7 @@ golden-update: $(STAMP)
 	$(BIN)/python -m benchmarks.golden --update
 
 reproduce-figures: $(STAMP)
-	$(BIN)/python -m riskrl.reproduce
+	$(BIN)/python -m riskrl.pipelines.reproduce
 
 clean:
 	rm -rf $(VENV) results/*/ .pytest_cache

@@ -1,20 +1,30 @@
-"""The ``riskrl`` command line. Commands are thin: parse, then call runner / io / report.
+"""The ``riskrl`` command line (Typer only): parse options, call one pipeline, map errors.
 
-Bad input (config, override, path) prints one line ``riskrl: error: ...`` and exits with 2.
+Each command calls one function of ``riskrl.pipelines``. A ``RiskrlError`` (bad input: config,
+override, path, option) prints one line ``riskrl: error: ...`` and exits with its code (2);
+Ctrl-C exits with 130; any other exception is a bug: one line ``riskrl: internal error: ...``
+and exit code 1 (``--debug`` or ``RISKRL_DEBUG=1`` shows the traceback).
 """
 
 from __future__ import annotations
 
 import functools
+import os
 import sys
-import time
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 import riskrl
-from riskrl.base.config import ConfigError
+from riskrl.base.errors import BadInput, RiskrlError
+from riskrl.pipelines import frontier as frontier_pipeline
+from riskrl.pipelines import report as report_pipeline
+from riskrl.pipelines import solve as solve_pipeline
+from riskrl.pipelines import train as train_pipeline
+from riskrl.pipelines.train import RiskInterrupted
+from riskrl.pipelines.tune import TuneSettings, infeasible_line
+from riskrl.pipelines.tune import tune_eta as tune_pipeline
 
 app = typer.Typer(
     name="riskrl",
@@ -27,10 +37,9 @@ app = typer.Typer(
 )
 
 EXIT_BAD_INPUT = 2
-
-
-class BadInput(Exception):
-    pass
+EXIT_INTERNAL = 1
+EXIT_INFEASIBLE = 3
+EXIT_INTERRUPTED = 130
 
 
 def _err(msg: str) -> None:
@@ -41,21 +50,44 @@ def _say(msg: str) -> None:
     typer.echo(f"riskrl: {msg}", err=True)
 
 
+def _err_internal(e: BaseException) -> None:
+    message = " ".join(str(e).split())
+    typer.echo(
+        f"riskrl: internal error: {type(e).__name__}: {message}; rerun with --debug for the traceback",
+        err=True,
+    )
+
+
+def _debug() -> bool:
+    return os.environ.get("RISKRL_DEBUG", "") not in ("", "0")
+
+
 def handle_errors(fn):
-    """One-line messages and exit code 2 for bad input; 130 on Ctrl-C."""
+    """One-line messages: RiskrlError -> its exit code (2), Ctrl-C -> 130, a bug -> 1."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        from riskrl.io import RunDirError
-
         try:
             return fn(*args, **kwargs)
-        except (ConfigError, RunDirError, BadInput) as e:
+        except typer.Exit:
+            raise
+        except RiskrlError as e:
             _err(str(e))
-            raise typer.Exit(EXIT_BAD_INPUT) from None
+            raise typer.Exit(e.exit_code) from None
+        except RiskInterrupted as e:
+            _err(
+                f"interrupted during risk estimation; training is complete in {e.path}: "
+                f"finish with `riskrl estimate-risk {e.path}`"
+            )
+            raise typer.Exit(EXIT_INTERRUPTED) from None
         except KeyboardInterrupt:
             _err("interrupted; nothing was left half-written")
-            raise typer.Exit(130) from None
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+        except Exception as e:
+            if _debug():
+                raise
+            _err_internal(e)
+            raise typer.Exit(EXIT_INTERNAL) from None
 
     return wrapper
 
@@ -71,8 +103,14 @@ def main(
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
     ] = False,
+    debug: Annotated[
+        bool,
+        typer.Option("--debug", help="Show the traceback of an internal error (also: RISKRL_DEBUG=1)."),
+    ] = False,
 ) -> None:
     """riskrl: learn policies whose failure probability stays below a threshold."""
+    if debug:
+        os.environ["RISKRL_DEBUG"] = "1"
 
 
 SetOpt = Annotated[
@@ -99,59 +137,6 @@ def _set_threads(threads: int | None) -> None:
     numba.set_num_threads(threads)
 
 
-def _parse_methods(method: str | None, applicable: tuple[str, ...]) -> list[str]:
-    if method is None:
-        return list(applicable)
-    methods = [m.strip() for m in method.split(",") if m.strip()]
-    for m in methods:
-        if m not in ("td", "mc", "exact"):
-            raise BadInput(f"--method {m}: unknown method; choose from td, mc, exact")
-        if m not in applicable:
-            raise BadInput(
-                f"--method {m}: does not apply to this world (applicable: {', '.join(applicable)})"
-            )
-    if not methods:
-        raise BadInput("--method: give at least one of td, mc, exact")
-    return methods
-
-
-def default_out(name: str) -> Path:
-    return Path("results") / name
-
-
-def do_train(experiment: Path, out: Path | None, overrides: list[str], force: bool) -> Path:
-    """Load, train, write a run directory; returns its path."""
-    from riskrl import io, runner
-    from riskrl.base.config import load_experiment
-
-    exp = load_experiment(experiment, overrides)
-    out = out or default_out(exp.name)
-    with io.staged_dir(out, force) as tmp:
-        t0 = time.perf_counter()
-        result = runner.train(exp, progress=_say)
-        io.write_train(tmp, exp, result, time.perf_counter() - t0)
-    _say(f"wrote {out}")
-    return out
-
-
-def do_estimate_risk(run: Path, methods: str | None, overrides: list[str]) -> None:
-    from riskrl import io, runner
-
-    for item in overrides:
-        if not item.startswith("risk."):
-            raise BadInput(f"--set {item}: estimate-risk only overrides risk.* keys")
-    exp = io.read_config(run, overrides)
-    chosen = _parse_methods(methods, runner.applicable_methods(exp))
-    io.read_manifest(run)
-    runs = io.read_runs(run, exp)
-    policy = io.read_grid_policy(run, exp, runs) if exp.env.type == "grid" else io.read_params(run, exp)
-    t0 = time.perf_counter()
-    res = runner.estimate_risk(exp, runs, policy, chosen, progress=_say)
-    for note in io.write_risk(run, exp, res, time.perf_counter() - t0):
-        _say(note)
-    _say(f"wrote {run / io.RISK_SUMMARY_CSV}")
-
-
 @app.command()
 @handle_errors
 def train(
@@ -169,7 +154,7 @@ def train(
     (grid) or weights.npz (continuous). Follow with `riskrl estimate-risk RUN_DIR`.
     """
     _set_threads(threads)
-    do_train(experiment, out, set_ or [], force)
+    train_pipeline.train(experiment, out, set_ or [], force, progress=_say)
 
 
 @app.command("estimate-risk")
@@ -193,7 +178,7 @@ def estimate_risk(
     Methods not rerun keep their earlier results unless a setting they depend on changed.
     """
     _set_threads(threads)
-    do_estimate_risk(run_dir, method, set_ or [])
+    train_pipeline.estimate_risk(run_dir, method, set_ or [], progress=_say)
 
 
 @app.command()
@@ -207,49 +192,7 @@ def run(
 ) -> None:
     """Train, then estimate risk by every method that applies (train + estimate-risk)."""
     _set_threads(threads)
-    path = do_train(experiment, out, set_ or [], force)
-    try:
-        do_estimate_risk(path, None, [])
-    except KeyboardInterrupt:
-        _err(f"interrupted during risk estimation; training is complete in {path}: "
-             f"finish with `riskrl estimate-risk {path}`")  # fmt: skip
-        raise typer.Exit(130) from None
-
-
-def do_solve(
-    experiment: Path,
-    deltas: list[float],
-    eta_max: float | None,
-    out: Path | None,
-    resolution: int | None,
-    overrides: list[str],
-    force: bool,
-) -> Path:
-    from riskrl import io
-    from riskrl.base.config import load_experiment
-    from riskrl.exact.solve import solve
-    from riskrl.report.exact_plots import write_solve_figures
-
-    exp = load_experiment(experiment, overrides)
-    for d in deltas:
-        if not 0.0 <= d <= 1.0:
-            raise BadInput(f"--delta {d}: must be a probability in [0, 1]")
-    if eta_max is not None and not eta_max > 0:
-        raise BadInput(f"--eta-max {eta_max}: must be > 0")
-    if resolution is not None and exp.env.type == "grid":
-        raise BadInput("--resolution: applies to continuous experiments only (grids are solved exactly)")
-    if deltas and exp.env.type != "grid":
-        raise BadInput("--delta: the exact constrained LP is for grid worlds; read breakpoints.csv instead")
-    out = out or default_out(f"{exp.name}-solve")
-    with io.staged_dir(out, force) as tmp:
-        res = solve(exp, deltas, eta_max, resolution, progress=_say)
-        io.write_tables(tmp, exp, res.tables)
-        kind = "exact" if exp.env.type == "grid" else "DP reference"
-        write_solve_figures(tmp, res.tables, exp.rewards.eta, kind)
-    for line in res.summary():
-        _say(line)
-    _say(f"wrote {out}")
-    return out
+    train_pipeline.run(experiment, out, set_ or [], force, progress=_say)
 
 
 def _extra_deltas(ctx: typer.Context, delta: list[float] | None) -> list[float]:
@@ -298,31 +241,9 @@ def solve(
     exact_frontier.png. Continuous worlds: value iteration on a fine grid with the Gaussian
     kernel, its policy checked by Monte Carlo in the true dynamics.
     """
-    do_solve(experiment, _extra_deltas(ctx, delta), eta_max, out, resolution, set_ or [], force)
-
-
-def do_frontier(experiment: Path, eta: str, out: Path | None, overrides: list[str], force: bool) -> Path:
-    from riskrl import io
-    from riskrl.base.config import load_experiment
-    from riskrl.frontier import FRONTIER_CSV, parse_etas, run_frontier
-    from riskrl.report.exact_plots import write_frontier_figure
-
-    try:
-        etas = parse_etas(eta)
-    except ValueError as e:
-        raise BadInput(str(e)) from None
-    exp = load_experiment(experiment, [*overrides, f"rewards.eta=[{', '.join(repr(e) for e in etas)}]"])
-    out = out or default_out(f"{exp.name}-frontier")
-    with io.staged_dir(out, force) as tmp:
-        res = run_frontier(exp, progress=_say)
-        tables = {FRONTIER_CSV: res.frame}
-        if res.reference is not None:
-            tables["breakpoints.csv"] = res.reference
-        io.write_tables(tmp, exp, tables)
-        kind = "exact" if exp.env.type == "grid" else "DP reference"
-        write_frontier_figure(tmp, res.frame, res.reference, kind)
-    _say(f"wrote {out}")
-    return out
+    solve_pipeline.solve(
+        experiment, _extra_deltas(ctx, delta), eta_max, out, resolution, set_ or [], force, progress=_say
+    )
 
 
 @app.command()
@@ -347,44 +268,7 @@ def frontier(
     frontier.png: the picture for choosing eta.
     """
     _set_threads(threads)
-    do_frontier(experiment, eta, out, set_ or [], force)
-
-
-EXIT_INFEASIBLE = 3
-
-
-def do_tune(
-    experiment: Path,
-    settings_kw: dict,
-    out: Path | None,
-    overrides: list[str],
-    force: bool,
-) -> Path:
-    """Search eta, certify, write the tune directory; exit 3 (trace kept) if infeasible."""
-    from riskrl import io
-    from riskrl.base.config import load_experiment
-    from riskrl.tune import TuneError, TuneSettings, infeasible_line, summary_lines, tune, write_tune
-
-    settings = TuneSettings(**settings_kw)
-    try:
-        settings.check()
-    except TuneError as e:
-        raise BadInput(str(e)) from None
-    exp = load_experiment(experiment, overrides)
-    out = out or default_out(f"{exp.name}-tune-{settings.delta:g}")
-    with io.staged_dir(out, force) as tmp:
-        try:
-            res = tune(exp, settings, progress=_say)
-        except TuneError as e:
-            raise BadInput(str(e)) from None
-        write_tune(tmp, exp, res)
-    for line in summary_lines(exp, res):
-        _say(line)
-    _say(f"wrote {out}")
-    if not res.feasible:
-        typer.echo(f"riskrl: {infeasible_line(res)}; trace in {out / 'tune.csv'}", err=True)
-        raise typer.Exit(EXIT_INFEASIBLE)
-    return out
+    frontier_pipeline.frontier(experiment, eta, out, set_ or [], force, progress=_say)
 
 
 @app.command("tune-eta")
@@ -416,35 +300,13 @@ def tune_eta(
     policy/ (an ordinary run directory). Infeasible: one line, exit code 3, tune.csv kept.
     """
     _set_threads(threads)
-    kw = {"delta": delta, "confidence": confidence, "eta_max": eta_max, "budget": budget, "mixture": mixture}
-    do_tune(experiment, kw, out, set_ or [], force)
-
-
-def do_report(run_dirs: list[Path], out: Path | None, formats: str) -> list[Path]:
-    """Figures and summary tables of each run directory; one line per missing phase."""
-    from riskrl import io
-    from riskrl.report.build import build_report, parse_formats
-
-    try:
-        fmts = parse_formats(formats)
-    except ValueError as e:
-        raise BadInput(str(e)) from None
-    for run in run_dirs:
-        io.check_run_dir(run)
-    outs, failed = [], False
-    for run in run_dirs:
-        dest = None if out is None else (out if len(run_dirs) == 1 else out / Path(run).resolve().name)
-        rep = build_report(run, dest, fmts)
-        for line in rep.missing_lines():
-            _say(line)
-        for name, err in rep.errors.items():
-            _err(f"{run}: figure {name} failed: {err}")
-        _say(f"wrote {len(rep.written)} files to {rep.out}")
-        outs.append(rep.out)
-        failed = failed or bool(rep.errors)
-    if failed:
-        raise typer.Exit(1)
-    return outs
+    settings = TuneSettings(
+        delta=delta, confidence=confidence, eta_max=eta_max, budget=budget, mixture=mixture
+    )
+    path, res = tune_pipeline(experiment, settings, out, set_ or [], force, progress=_say)
+    if not res.feasible:
+        typer.echo(f"riskrl: {infeasible_line(res)}; trace in {path / 'tune.csv'}", err=True)
+        raise typer.Exit(EXIT_INFEASIBLE)
 
 
 @app.command()
@@ -468,37 +330,45 @@ def report(
     lacking a phase still gets every figure it can, and one line naming the command that makes
     the rest.
     """
-    do_report(run_dirs, out, format_)
+    outcome = report_pipeline.report(run_dirs, out, format_, progress=_say, error=_err)
+    if not outcome.ok:
+        raise typer.Exit(EXIT_INTERNAL)
 
 
-def _click_exceptions():
-    """The click exception classes Typer raises (vendored as typer._click since Typer 0.22)."""
-    try:
-        from typer._click import exceptions
-    except ImportError:  # older Typer depends on click itself
-        from click import exceptions
-    return exceptions
+def _base(cls: type, name: str) -> type:
+    """The class ``name`` among the bases of a public Typer exception (Typer vendors click, so
+    click's classes are reached through Typer's public ones, never its private modules)."""
+    return next(c for c in cls.__mro__ if c.__name__ == name)
+
+
+UsageError = _base(typer.BadParameter, "UsageError")
+ClickException = _base(typer.BadParameter, "ClickException")
 
 
 def entry() -> int:
-    """Console script: like ``app()``, but a usage error is one line and exit code 2."""
-    exceptions = _click_exceptions()
+    """Console script: like ``app()``, but a usage error is one line and exit code 2, and an
+    unexpected exception one line and exit code 1 (``--debug``: the traceback)."""
     try:
         rc = app(prog_name="riskrl", standalone_mode=False)
-    except exceptions.NoArgsIsHelpError as e:
-        typer.echo(e.ctx.get_help())
-        return 0
-    except exceptions.UsageError as e:
+    except UsageError as e:
+        if type(e).__name__ == "NoArgsIsHelpError":
+            typer.echo(e.ctx.get_help())
+            return 0
         where = e.ctx.command_path if e.ctx is not None else "riskrl"
         first = " ".join(e.format_message().split())
         _err(f"{where}: {first} (see {where} --help)")
         return EXIT_BAD_INPUT
-    except exceptions.ClickException as e:
+    except ClickException as e:
         _err(" ".join(e.format_message().split()))
         return e.exit_code
-    except (exceptions.Abort, KeyboardInterrupt):
+    except (typer.Abort, KeyboardInterrupt):
         _err("interrupted")
-        return 130
+        return EXIT_INTERRUPTED
+    except Exception as e:  # raised outside a command (option parsing, the callback)
+        if _debug():
+            raise
+        _err_internal(e)
+        return EXIT_INTERNAL
     return rc if isinstance(rc, int) else 0
 
 

@@ -26,8 +26,8 @@ import riskrl
 from riskrl.base.config import Experiment, dump_yaml, load_experiment
 from riskrl.base.errors import RiskrlError
 from riskrl.base.rng import seed_fingerprint
-from riskrl.envs.grid import ACTIONS, SAFE, build_grid
-from riskrl.runner import RiskResult, Runs, TrainResult, outcome_fractions
+from riskrl.envs.grid import ACTIONS
+from riskrl.worlds import RiskResult, Runs, TrainResult, World, outcome_fractions
 
 
 class RunDirError(RiskrlError, ValueError):
@@ -37,9 +37,6 @@ class RunDirError(RiskrlError, ValueError):
 CONFIG = "config.yaml"
 MANIFEST = "manifest.json"
 TRAIN_CSV = "train.csv"
-POLICY_CSV = "policy.csv"
-Q_NPZ = "q.npz"
-WEIGHTS_NPZ = "weights.npz"
 RISK_CSV = "risk.csv"
 RISK_SUMMARY_CSV = "risk_summary.csv"
 
@@ -161,35 +158,18 @@ def train_frame(result: TrainResult, log_every: int, episodes: int) -> pd.DataFr
     return df
 
 
-def policy_frame(exp: Experiment, result: TrainResult) -> pd.DataFrame:
-    model, shape = build_grid(exp.env)
-    safe = np.flatnonzero(model.kind == SAFE)
-    runs = result.runs
-    acts = np.asarray(ACTIONS)[result.policy[:, safe]]
-    return pd.DataFrame(
-        {
-            "eta": np.repeat(runs.eta, safe.size),
-            "seed": np.repeat(runs.seed, safe.size),
-            "row": np.tile(safe // shape.n_cols, runs.n),
-            "col": np.tile(safe % shape.n_cols, runs.n),
-            "action": acts.ravel(),
-        }
-    )
-
-
-def write_train(run: Path, exp: Experiment, result: TrainResult, wall_seconds: float) -> None:
-    """config.yaml, manifest.json, train.csv and the learned policies."""
+def write_train(run: Path, world: World, result: TrainResult, wall_seconds: float) -> None:
+    """config.yaml, manifest.json, train.csv, the learned params and the world's extra tables."""
+    exp = world.exp
     (run / CONFIG).write_text(dump_yaml(exp))
     manifest = new_manifest(exp, result.runs.seeds)
     manifest["phases"]["train"] = phase_record(result.env_steps, result.kernel_seconds, wall_seconds)
     _write_json(run / MANIFEST, manifest)
     train_frame(result, exp.train.log_every, exp.train.episodes).to_csv(run / TRAIN_CSV, index=False)
+    for name, frame in world.extra_tables(result).items():
+        frame.to_csv(run / name, index=False)
     arrays = {"eta": result.runs.eta, "seed": result.runs.seed, "diverged": result.diverged}
-    if exp.env.type == "grid":
-        policy_frame(exp, result).to_csv(run / POLICY_CSV, index=False)
-        np.savez_compressed(run / Q_NPZ, q=result.params, **arrays)
-    else:
-        np.savez_compressed(run / WEIGHTS_NPZ, weights=result.params, **arrays)
+    np.savez_compressed(run / world.params_file, **{world.params_key: result.params}, **arrays)
 
 
 # The risk_summary.csv columns of each method, and the risk.* settings its results depend on.
@@ -234,7 +214,7 @@ def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, 
     for c in METHOD_COLUMNS["exact"]:
         summary[c] = exact.get(c, blank)
     df = pd.DataFrame(summary)
-    if res.diverged is not None:  # continuous worlds: the training run diverged
+    if res.diverged is not None:  # worlds whose learner can diverge: the training run diverged
         df["diverged"] = np.asarray(res.diverged, dtype=bool)
         if trace is not None:
             trace["diverged"] = np.repeat(np.asarray(res.diverged, dtype=bool), n_blocks)
@@ -272,14 +252,15 @@ def _keep_previous(
     return kept, notes
 
 
-def write_risk(run: Path, exp: Experiment, res: RiskResult, wall_seconds: float) -> list[str]:
+def write_risk(run: Path, world: World, res: RiskResult, wall_seconds: float) -> list[str]:
     """risk.csv, risk_summary.csv, and the risk phase of config.yaml / manifest.json, together.
 
     Results of methods not rerun now are kept from the previous estimate when the settings they
     depend on did not change (else dropped, with a note). Returns those notes.
     """
-    if exp.env.type == "continuous" and res.diverged is None:
-        res.diverged = read_diverged(run, exp)
+    exp = world.exp
+    if world.can_diverge and res.diverged is None:
+        res.diverged = read_diverged(run, world)
     trace, summary = risk_frames(exp, res)
     kept, notes = _keep_previous(run, exp, res.methods, summary)
     manifest = read_manifest(run)
@@ -347,47 +328,38 @@ def read_manifest(run: Path) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
-def read_runs(run: Path, exp: Experiment) -> Runs:
-    """The (eta, seed) pairs recorded in the run's policy file."""
-    etas = np.asarray(exp.rewards.eta, dtype=float)
-    with np.load(_policy_file(run, exp)) as z:
+def read_runs(run: Path, world: World) -> Runs:
+    """The (eta, seed) pairs recorded in the run's params file."""
+    etas = np.asarray(world.exp.rewards.eta, dtype=float)
+    with np.load(_params_file(run, world)) as z:
         seeds = np.unique(z["seed"])
     return Runs(etas, seeds)
 
 
-def _policy_file(run: Path, exp: Experiment) -> Path:
-    name = Q_NPZ if exp.env.type == "grid" else WEIGHTS_NPZ
-    path = Path(run) / name
+def _params_file(run: Path, world: World) -> Path:
+    path = Path(run) / world.params_file
     if not path.exists():
-        raise RunDirError(f"{run}: no {name}; the run has no trained policies, run `riskrl train`")
+        raise RunDirError(
+            f"{run}: no {world.params_file}; the run has no trained policies, run `riskrl train`"
+        )
     return path
 
 
-def read_params(run: Path, exp: Experiment) -> np.ndarray:
-    """Q tables (R, S, A) or weights (R, A, F) in run order."""
-    with np.load(_policy_file(run, exp)) as z:
-        return z["q" if exp.env.type == "grid" else "weights"]
+def read_params(run: Path, world: World) -> np.ndarray:
+    """The learned params (Q tables or weights) in run order."""
+    with np.load(_params_file(run, world)) as z:
+        return z[world.params_key]
 
 
-def read_diverged(run: Path, exp: Experiment) -> np.ndarray:
+def read_policy(run: Path, world: World) -> np.ndarray:
+    """Each run's policy (what the world acts on), from the saved params."""
+    return world.policy_from_params(read_params(run, world))
+
+
+def read_diverged(run: Path, world: World) -> np.ndarray:
     """(R,) bool: which training runs diverged, in run order."""
-    with np.load(_policy_file(run, exp)) as z:
+    with np.load(_params_file(run, world)) as z:
         return z["diverged"].astype(bool) if "diverged" in z else np.zeros(len(z["seed"]), dtype=bool)
-
-
-def read_grid_policy(run: Path, exp: Experiment, runs: Runs) -> np.ndarray:
-    """Greedy actions (R, S) from ``policy.csv`` (terminal cells get action 0, never used)."""
-    path = Path(run) / POLICY_CSV
-    if not path.exists():
-        raise RunDirError(f"{run}: no {POLICY_CSV}; run `riskrl train` first")
-    model, shape = build_grid(exp.env)
-    df = pd.read_csv(path)
-    policy = np.zeros((runs.n, model.kind.size), dtype=np.int64)
-    index = {(e, s): r for r, (e, s) in enumerate(zip(runs.eta, runs.seed, strict=True))}
-    code = {a: i for i, a in enumerate(ACTIONS)}
-    rows = [index[(e, s)] for e, s in zip(df["eta"].astype(float), df["seed"], strict=True)]
-    policy[rows, df["row"] * shape.n_cols + df["col"]] = df["action"].map(code).to_numpy()
-    return policy
 
 
 def read_csv(run: Path, name: str) -> pd.DataFrame | None:

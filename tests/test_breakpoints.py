@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from riskrl import runner
 from riskrl.base.config import validate
 from riskrl.base.stats import wilson_interval
 from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, build_grid
 from riskrl.exact.breakpoints import greedy, grid_breakpoints, grid_vertex, optimal_policy
 from riskrl.exact.grid import evaluate_policy, value_iteration
 from riskrl.exact.lp import solve_constrained
+from riskrl.worlds import world_of
 
 GOAL_S, UNSAFE_S = 1, 2
 
@@ -102,9 +102,9 @@ def test_learned_policy_exact_matches_monte_carlo(paper_grid):
     raw["train"].update(episodes=3000, seeds=4)
     raw["risk"].update(mc_episodes=20000, episodes=0)
     exp = validate(raw, "test")
-    trained = runner.train(exp)
+    trained = world_of(exp).train()
     model, _ = build_grid(exp.env)
-    res = runner.estimate_risk(exp, trained.runs, trained.policy, ["mc", "exact"])
+    res = world_of(exp).estimate_risk(trained.runs, trained.policy, ["mc", "exact"])
     n = res.mc.episodes
     low, high = wilson_interval(res.mc.counts[:, 1], n, 0.999)
     exact = res.exact["p_fail_exact"]

@@ -10,8 +10,9 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from riskrl import runner as runner_mod
 from riskrl.cli import app
+from riskrl.pipelines import train as train_pipeline
+from riskrl.worlds.base import World
 from tests.conftest import grid_raw
 
 cli = CliRunner()
@@ -123,7 +124,7 @@ def test_interrupted_run_leaves_nothing(exp_file, tmp_path, monkeypatch):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(runner_mod, "train", interrupted)
+    monkeypatch.setattr(World, "train", interrupted)
     res = invoke("train", exp_file, "--out", tmp_path / "run")
     assert res.exit_code == 130
     assert list(tmp_path.iterdir()) == [exp_file]
@@ -248,12 +249,10 @@ def test_usage_errors_are_one_line_from_the_console_script(args):
 
 
 def test_run_interrupted_in_the_risk_phase_says_what_is_kept(exp_file, tmp_path, monkeypatch):
-    import riskrl.cli as cli_mod
-
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli_mod, "do_estimate_risk", interrupted)
+    monkeypatch.setattr(train_pipeline, "estimate_risk", interrupted)
     res = invoke("run", exp_file, "--out", tmp_path / "run")
     assert res.exit_code == 130
     assert "training is complete" in res.output and "riskrl estimate-risk" in res.output

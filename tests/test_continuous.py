@@ -12,7 +12,6 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from riskrl import runner
 from riskrl.algorithms.features import (
     POLY,
     build_features,
@@ -28,6 +27,7 @@ from riskrl.base import rng
 from riskrl.base.config import ConfigError, Features, Schedule, load_experiment, validate
 from riskrl.cli import app
 from riskrl.envs.continuous import GOAL, SAFE, UNSAFE, build_continuous, classify, continuous_step
+from riskrl.worlds import world_of
 from tests import naive
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -212,7 +212,7 @@ def test_sarsa_matches_reference(features, collision):
     raw["features"] = features
     raw["env"]["collision"] = collision
     exp = validate(raw, "tiny")
-    res = runner.train(exp)
+    res = world_of(exp).train()
     assert not res.diverged.any()
     env, feat = naive_env(exp), naive_feat(exp)
     values = _schedule(exp, exp.train.episodes)
@@ -248,8 +248,8 @@ def test_td_and_mc_match_reference(features, timeout):
     raw = paper_raw(risk__timeout=timeout)
     raw["features"] = features
     exp = validate(raw, "tiny")
-    trained = runner.train(exp)
-    res = runner.estimate_risk(exp, trained.runs, trained.params)
+    trained = world_of(exp).train()
+    res = world_of(exp).estimate_risk(trained.runs, trained.policy)
     env, feat = naive_env(exp), naive_feat(exp)
     alpha = schedule_values(exp.risk.schedule, exp.risk.episodes)
     for r in range(res.runs.n):
@@ -269,7 +269,7 @@ def test_td_and_mc_match_reference(features, timeout):
 
 def test_trajectories_are_the_first_mc_episodes_and_noise_free_is_deterministic(paper_model):
     exp = validate(paper_raw(), "tiny")
-    trained = runner.train(exp)
+    trained = world_of(exp).train()
     spec = build_features(exp.features)
     w = trained.params[:1]
     state = rng.stream_states(exp.train.seed, [0], rng.PHASE_MC)
@@ -293,18 +293,18 @@ def test_same_results_on_1_and_2_threads_and_for_a_seed_subset():
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
-        one = runner.train(exp)
-        risk_one = runner.estimate_risk(exp, one.runs, one.params)
+        one = world_of(exp).train()
+        risk_one = world_of(exp).estimate_risk(one.runs, one.policy)
         numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
-        two = runner.train(exp)
-        risk_two = runner.estimate_risk(exp, two.runs, two.params)
+        two = world_of(exp).train()
+        risk_two = world_of(exp).estimate_risk(two.runs, two.policy)
     finally:
         numba.set_num_threads(before)
-    np.testing.assert_array_equal(one.params, two.params)
+    np.testing.assert_array_equal(one.params, two.policy)
     np.testing.assert_array_equal(one.log.q_start, two.log.q_start)
     np.testing.assert_array_equal(risk_one.td_trace, risk_two.td_trace)
     np.testing.assert_array_equal(risk_one.mc.counts, risk_two.mc.counts)
-    sub = runner.train(exp, seeds=np.array([2]))
+    sub = world_of(exp).train(seeds=np.array([2]))
     full_rows = two.runs.seed == 2
     np.testing.assert_array_equal(sub.params, two.params[full_rows])
     np.testing.assert_array_equal(sub.log.counts, two.log.counts[full_rows])
@@ -322,7 +322,7 @@ def test_poly_divergence_is_detected_flagged_and_warned(tmp_path):
     overrides = ["train.seeds=3", "train.episodes=3000", "risk.episodes=500", "risk.mc_episodes=500"]
     exp = load_experiment(POLY_EXP, overrides)
     lines: list[str] = []
-    res = runner.train(exp, progress=lines.append)
+    res = world_of(exp).train(progress=lines.append)
     assert res.diverged.any()
     assert np.isfinite(res.params).all()
     warnings = [line for line in lines if "WARNING" in line]
@@ -473,11 +473,11 @@ def test_td_divergence_stops_the_run_and_blanks_its_p_fail():
     300-episode policies mostly fail, P_fail ~ 1) stop, their trace is NaN after the stop, their
     p_fail_td is blank and the runner warns once; the others are untouched."""
     exp = validate(paper_raw(), "tiny")
-    trained = runner.train(exp)
-    full = runner.estimate_risk(exp, trained.runs, trained.params)
+    trained = world_of(exp).train()
+    full = world_of(exp).estimate_risk(trained.runs, trained.policy)
     low = exp.model_copy(update={"train": exp.train.model_copy(update={"max_weight": 0.5})})
     lines: list[str] = []
-    res = runner.estimate_risk(low, trained.runs, trained.params, progress=lines.append)
+    res = world_of(low).estimate_risk(trained.runs, trained.policy, progress=lines.append)
     stopped = np.isnan(res.p_fail_td)
     assert stopped.any() and len([line for line in lines if "WARNING" in line]) == 1
     np.testing.assert_array_equal(res.p_fail_td[~stopped], full.p_fail_td[~stopped])
@@ -503,8 +503,8 @@ def test_continuous_acceptance_at_eta_70(path, east_at_least, median_range):
     variation of the median well beyond that (measured over master seeds 0-2: 0.488-0.490 and
     0.286-0.292)."""
     exp = load_experiment(path)
-    trained = runner.train(exp)
-    res = runner.estimate_risk(exp, trained.runs, trained.params, methods=["mc"])
+    trained = world_of(exp).train()
+    res = world_of(exp).estimate_risk(trained.runs, trained.policy, methods=["mc"])
     at70 = trained.runs.eta == 70.0
     assert (trained.start_action[at70] == 3).sum() >= east_at_least
     p_fail = res.mc_table()["p_fail_mc"][at70]

@@ -17,6 +17,7 @@ from riskrl.exact.continuous_dp import (
     interval_masses,
     mc_cell_policy,
 )
+from riskrl.worlds import world_of
 
 
 def continuous_raw(**env) -> dict:
@@ -64,8 +65,8 @@ def test_noise_free_corridor_is_exact():
         noise_std=0.0,
     )
     exp = validate(raw, "corridor")
-    ref = ContinuousReference.build(exp, 12)
-    sol = ref.solve(exp, 10.0)
+    ref = ContinuousReference.build(world_of(exp).model, 12)
+    sol = ref.solve(exp.rewards.step_cost, exp.rewards.goal_reward, 10.0)
     assert sol.start_action == 3  # E
     dp = evaluate_dp(ref.grid, ref.kernel, sol)
     assert dp["p_fail_dp"] == pytest.approx(0.0, abs=1e-12)
@@ -76,7 +77,7 @@ def test_noise_free_corridor_is_exact():
 
 
 def test_cell_kinds_follow_geometry(paper):
-    ref = ContinuousReference.build(paper, 60)
+    ref = ContinuousReference.build(world_of(paper).model, 60)
     cx, cy = ref.grid.centres()
     i, j = np.searchsorted(cx, 0.3), np.searchsorted(cy, 0.4)  # inside the obstacle
     assert ref.grid.kind[i, j] != SAFE
@@ -90,8 +91,8 @@ def test_resolution_convergence(paper):
     for eta in (15.0, 70.0):
         p = []
         for n in (60, 120):
-            ref = ContinuousReference.build(paper, n)
-            sol = ref.solve(paper, eta)
+            ref = ContinuousReference.build(world_of(paper).model, n)
+            sol = ref.solve(paper.rewards.step_cost, paper.rewards.goal_reward, eta)
             p.append(evaluate_dp(ref.grid, ref.kernel, sol)["p_fail_dp"])
         assert abs(p[0] - p[1]) < 0.01, (eta, p)
 
@@ -101,9 +102,9 @@ def test_east_reference_safer_than_paper(paper):
     episodes, master seed 0, 95% Wilson interval), has P_fail ~0.29, far below the paper's
     learned ~0.48; Monte Carlo and the DP model agree within 0.015 (discretisation + noise).
     """
-    ref = ContinuousReference.build(paper, 60)
-    sol = ref.solve(paper, 70.0)
-    row = ref.row(paper, sol)
+    ref = ContinuousReference.build(world_of(paper).model, 60)
+    sol = ref.solve(paper.rewards.step_cost, paper.rewards.goal_reward, 70.0)
+    row = world_of(paper).optimal_row(ref, sol)
     assert row["start_action"] == "E"
     assert row["p_fail_high"] < 0.33
     assert row["p_fail_low"] > 0.25
@@ -142,8 +143,8 @@ def test_cell_policy_mc_matches_tile_policy_mc(paper):
     from riskrl.base import rng as rngmod
 
     n = 60
-    ref = ContinuousReference.build(paper, n)
-    sol = ref.solve(paper, 70.0)
+    ref = ContinuousReference.build(world_of(paper).model, n)
+    sol = ref.solve(paper.rewards.step_cost, paper.rewards.goal_reward, 70.0)
     box = ref.grid.model.box
     hx, hy = (box[2] - box[0]) / n, (box[3] - box[1]) / n
     i0 = int(math.floor((paper.env.start[0] - box[0]) / hx))
@@ -179,16 +180,14 @@ def test_reference_breakpoints_finds_routes_between_sweep_points(paper):
     eta 5 and 10), so the sweep must report N, S, W, E in that order, with the W route's P_fail
     ~0.6 (not E's), and every row must carry the policy a direct DP solve finds inside it.
     """
-    from riskrl.exact.continuous_dp import reference_breakpoints
-
-    ref = ContinuousReference.build(paper, 60)
-    bp = reference_breakpoints(paper, 25.0, n_eta=2, ref=ref)
+    ref = ContinuousReference.build(world_of(paper).model, 60)
+    bp = world_of(paper).dp_breakpoints(25.0, ref, n_eta=2)
     routes = bp["start_action"][bp["start_action"] != bp["start_action"].shift()]
     assert list(routes) == ["N", "S", "W", "E"]
     assert (bp["eta_low"].iloc[1:].to_numpy() == bp["eta_high"].iloc[:-1].to_numpy()).all()
     assert (np.diff(bp["p_fail"]) <= 1e-9).all()  # P_fail of the optimum is non-increasing in eta
     for eta, action in [(5.0, "S"), (10.0, "W"), (20.0, "E")]:
-        sol = ref.solve(paper, eta)
+        sol = ref.solve(paper.rewards.step_cost, paper.rewards.goal_reward, eta)
         row = bp[(bp["eta_low"] <= eta) & (eta < bp["eta_high"])].iloc[0]
         assert row["start_action"] == action == ACTIONS[sol.start_action], (eta, row)
         assert row["p_fail"] == pytest.approx(evaluate_dp(ref.grid, ref.kernel, sol)["p_fail_dp"], abs=1e-6)

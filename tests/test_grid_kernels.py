@@ -4,7 +4,6 @@ import numba
 import numpy as np
 import pytest
 
-from riskrl import runner
 from riskrl.algorithms.mc import mc_grid
 from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.schedules import schedule_values
@@ -12,6 +11,7 @@ from riskrl.algorithms.td import td_grid
 from riskrl.base import rng
 from riskrl.base.config import Schedule
 from riskrl.envs.grid import build_grid
+from riskrl.worlds import Runs, world_of
 from tests import naive
 
 MASTER = 11
@@ -26,7 +26,7 @@ def test_q_learning_matches_reference(model):
     episodes, every, max_steps = 300, 50, 200
     values = schedule_values(Schedule(type="harmonic", every=every), episodes)
     etas = np.array([15.0, 50.0])
-    streams = runner.Runs(etas, np.array([0, 1])).streams(MASTER, rng.PHASE_TRAIN)
+    streams = Runs(etas, np.array([0, 1])).streams(MASTER, rng.PHASE_TRAIN)
     q, log = q_learning(
         model, np.array([1.0, 5.0, 1.0]), np.repeat(etas, 2), values, values, max_steps, every, streams
     )
@@ -75,8 +75,8 @@ def test_mc_matches_reference(model):
 
 
 def _train_and_risk(exp, seeds=None):
-    res = runner.train(exp, seeds=seeds)
-    risk = runner.estimate_risk(exp, res.runs, res.policy, ["td", "mc"])
+    res = world_of(exp).train(seeds=seeds)
+    risk = world_of(exp).estimate_risk(res.runs, res.policy, ["td", "mc"])
     return res, risk
 
 

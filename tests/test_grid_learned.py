@@ -7,9 +7,9 @@ Carlo with 100,000 episodes each per policy.
 import numpy as np
 import pytest
 
-from riskrl import runner
 from riskrl.envs.grid import ACTIONS, build_grid
 from riskrl.exact.grid import evaluate_policy_horizon
+from riskrl.worlds import world_of
 
 
 @pytest.fixture(scope="module")
@@ -18,8 +18,8 @@ def learned(request):
     from tests.conftest import PAPER_GRID
 
     exp = load_experiment(PAPER_GRID)
-    res = runner.train(exp)
-    risk = runner.estimate_risk(exp, res.runs, res.policy)
+    res = world_of(exp).train()
+    risk = world_of(exp).estimate_risk(res.runs, res.policy)
     return exp, res, risk
 
 

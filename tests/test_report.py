@@ -18,8 +18,12 @@ from riskrl.cli import app
 from riskrl.envs.grid import build_grid
 from riskrl.exact.grid import value_iteration
 from riskrl.report import build as B
+from riskrl.report import continuous as C
 from riskrl.report import figures as F
-from riskrl.report.data import load_run, noise_free_path_grid, policy_agreement, seed_band
+from riskrl.report import grid as G
+from riskrl.report.data import load_run, policy_agreement, seed_band
+from riskrl.report.panels import panels
+from riskrl.worlds import world_of
 from tests.conftest import PAPER_GRID
 
 cli = CliRunner()
@@ -99,7 +103,7 @@ def test_report_writes_every_figure_and_table(grid_run, grid_report):
 
 
 def test_several_runs_go_to_out_by_name(grid_run, train_only_run, tmp_path, monkeypatch):
-    import riskrl.report.build as build_mod
+    import riskrl.pipelines.report as build_mod
 
     calls = []
 
@@ -201,20 +205,20 @@ def test_figures_have_expected_panels_and_legends(grid_data):
     fig = B.fig_training_outcomes(d)
     assert len(fig.axes) == 2 and _legend_texts(fig.axes[1]) == ["goal", "failure", "truncated"]
 
-    fig = B.fig_grid_trajectories(d)
+    fig = G.fig_trajectories(d)
     assert len(fig.axes) == 2
     counts = [int(t.split()[-1]) for t in _legend_texts(fig.axes[0])]
     assert sum(counts) == 100
 
-    fig = B.fig_grid_paths(d)
+    fig = G.fig_paths(d)
     texts = _legend_texts(fig.axes[0])
     for eta in (15, 50):  # the groups of each eta cover every seed
         assert sum(int(t.split(": ")[1].split("/")[0]) for t in texts if t.startswith(f"η = {eta}:")) == SEEDS
 
-    fig = B.fig_grid_policy(d)
+    fig = G.fig_policy(d)
     assert len(fig.axes) == 2 and f"{SEEDS} seeds agree" in " ".join(_legend_texts(fig.axes[0]))
 
-    fig = B.fig_grid_world(d)
+    fig = G.fig_world(d)
     assert "start I" in _legend_texts(fig.axes[0])
 
 
@@ -223,7 +227,7 @@ def test_plot_functions_take_and_return_axes(grid_data):
     band = seed_band(d.train[d.train["eta"] == 15], "q_start_W")
     ax = F.plot_q_convergence({"W": band}, SEEDS)
     assert isinstance(ax, Axes)
-    fig, (ax2,) = B._panels(1, (4, 3))
+    fig, (ax2,) = panels(1, (4, 3))
     assert F.plot_q_convergence({"W": band}, SEEDS, ax=ax2) is ax2
     kind = np.zeros((3, 4), dtype=int)
     kind[0] = 1
@@ -298,9 +302,9 @@ def test_policy_agreement_majority_and_count():
 def test_noise_free_path_of_optimal_policy(eta, steps, first_move):
     """Optimal policy (value iteration): eta = 15 goes West (7 steps), eta = 50 East (11)."""
     exp = load_experiment(PAPER_GRID)
-    model, _ = build_grid(exp.env)
-    q, _ = value_iteration(model, 1.0, 5.0, eta)
-    cells, outcome = noise_free_path_grid(exp, np.argmax(q, axis=1))
+    world = world_of(exp)
+    q, _ = value_iteration(world.model, 1.0, 5.0, eta)
+    cells, outcome = G.noise_free_path(world, np.argmax(q, axis=1))
     assert outcome == GOAL and len(cells) - 1 == steps
     assert tuple(cells[0]) == (1, 2) and tuple(cells[1]) == first_move and tuple(cells[-1]) == (6, 2)
 
@@ -363,33 +367,18 @@ def test_continuous_report_every_figure_and_summary(continuous_run):
 
 def test_continuous_figures_panels(continuous_run):
     d = load_run(continuous_run)
-    fig = B.fig_continuous_policy(d)
+    fig = C.fig_policy(d)
     assert len(fig.axes) == 2
     leg = fig.axes[0].get_legend()
     assert f"fewer of the {SEEDS} seeds agree" in leg.get_title().get_text()
     assert set(_legend_texts(fig.axes[0])) <= set("NWSE")
-    fig = B.fig_continuous_trajectories(d)
+    fig = C.fig_trajectories(d)
     assert sum(int(t.split()[-1]) for t in _legend_texts(fig.axes[1])) == 100
-    fig = B.fig_continuous_paths(d)
+    fig = C.fig_paths(d)
     texts = _legend_texts(fig.axes[0])
     assert sum(int(t.split(": ")[1].split("/")[0]) for t in texts) == 2 * SEEDS
     fig = B.fig_q_convergence(d)
     assert not any(t.startswith("Q*") for t in _legend_texts(fig.axes[0]))  # no exact Q* line
-
-
-def test_continuous_report_degrades_without_continuous_helpers(continuous_run, tmp_path, monkeypatch):
-    import sys
-
-    import riskrl.report
-
-    # As in a tree without issue 3: importing the continuous helpers raises ImportError.
-    monkeypatch.setitem(sys.modules, "riskrl.report.continuous", None)
-    monkeypatch.delattr(riskrl.report, "continuous", raising=False)
-    rep = B.build_report(continuous_run, tmp_path / "rep")
-    assert set(rep.skipped) == {"policy", "paths_noise_free", "trajectories_noisy"}
-    assert (tmp_path / "rep" / "figures" / "q_convergence.png").exists()
-    (line,) = rep.missing_lines()
-    assert "needs the continuous pipeline of issue 3" in line
 
 
 # --------------------------------------------------------------------------------------------
@@ -399,7 +388,7 @@ def test_continuous_report_degrades_without_continuous_helpers(continuous_run, t
 def test_reproduce_runs_every_stage_and_reports_a_missing_experiment(tmp_path, capsys):
     import yaml
 
-    from riskrl.reproduce import reproduce
+    from riskrl.pipelines.reproduce import reproduce
 
     raw = yaml.safe_load(PAPER_GRID.read_text())
     raw["train"].update(seeds=2, episodes=1000, schedule={"type": "harmonic", "every": 100})

@@ -8,7 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from riskrl.cli import app
-from riskrl.frontier import parse_etas
+from riskrl.pipelines.frontier import parse_etas
 from tests.conftest import PAPER_GRID, grid_raw
 
 cli = CliRunner()

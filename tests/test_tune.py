@@ -10,10 +10,11 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from riskrl import runner, tune
 from riskrl.base import rng as rngmod
 from riskrl.base.config import load_experiment, validate
 from riskrl.cli import app
+from riskrl.pipelines import tune
+from riskrl.worlds import world_of
 from tests.conftest import PAPER_GRID, grid_raw
 
 cli = CliRunner()
@@ -70,7 +71,8 @@ def test_search_and_validation_use_separate_streams(monkeypatch):
         phases.append(phase)
         return real(exp, seeds, policy, episodes, phase)
 
-    monkeypatch.setattr(tune, "rollouts", spy)
+    monkeypatch.setattr(tune.search, "rollouts", spy)
+    monkeypatch.setattr(tune.certificate, "rollouts", spy)
     res = tune.tune(_tiny_paper_grid(), tune.TuneSettings(delta=0.4, eta_max=64, rel_tol=0.05, exact=False))
     n_search = len(res.trials)
     assert phases[:n_search] == [rngmod.PHASE_SEARCH] * n_search
@@ -99,7 +101,7 @@ def test_certificate_error_rate():
     try:
         for rep in range(100):
             exp = _tiny_paper_grid(1000 + rep)
-            model = model or runner.grid_world(exp)[0]
+            model = model or world_of(exp).model
             res = tune.tune(exp, tune.TuneSettings(delta=delta, eta_max=64, rel_tol=0.05, exact=False))
             naive += any(c.p_fail <= delta for c in res.candidates)
             if res.chosen is not None:
@@ -115,7 +117,7 @@ def test_certificate_error_rate():
 def _exact_no_goal(model, exp, res, c) -> float:
     """Exact P(no goal within risk.max_steps) of candidate c: the event the certificate bounds."""
     policy = res.trials[c.trial].trained.policy[c.row : c.row + 1]
-    ex = runner.exact_risk(model, policy, exp.risk.max_steps)
+    ex = world_of(exp).exact_values(policy)
     return float(ex["p_fail_exact"][0] + ex["p_timeout_exact"][0])
 
 
@@ -137,7 +139,7 @@ def test_mixture_certificate_error_rate():
     try:
         for rep in range(100):
             exp = _tiny_paper_grid(2000 + rep)
-            model = model or runner.grid_world(exp)[0]
+            model = model or world_of(exp).model
             settings = tune.TuneSettings(delta=delta, eta_max=64, rel_tol=0.05, mixture=True, exact=False)
             res = tune.tune(exp, settings)
             m = res.mixture

@@ -29,31 +29,26 @@ that parks in the safe set (P_fail + P_goal < 1 in the DP model, timeouts in the
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 from numba import prange
 from scipy.special import ndtr
 
 from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
 from riskrl.base import rng as rngmod
-from riskrl.base.config import Experiment
 from riskrl.base.jit import jit_parallel
 from riskrl.base.stats import wilson_interval
+from riskrl.envs.continuous import GOAL as GOAL_KIND
 from riskrl.envs.continuous import (
-    ACTIONS,
     N_ACTIONS,
     SAFE,
     UNSAFE,
     ContinuousModel,
-    build_continuous,
     classify,
     move,
 )
-from riskrl.envs.continuous import GOAL as GOAL_KIND
 
 # Default cells per axis of the box: halving the cell size (120 -> 240) changes the DP P_fail of
 # the paper domain's reference by ~0.001 at eta = 15 and 70 (60 -> 120: ~0.006); see
@@ -316,67 +311,57 @@ def mc_cell_policy(
 
 
 # --------------------------------------------------------------------------------------------
-# Orchestration of `riskrl solve` for continuous worlds
+# The reference: a discretised world and its solutions
 
 
 @dataclass
 class ContinuousReference:
+    """The DP model of a continuous world at one resolution (cells and Gaussian step kernel)."""
+
     grid: DPGrid
     kernel: Kernel
 
     @classmethod
-    def build(cls, exp: Experiment, resolution: int | None = None) -> ContinuousReference:
-        grid = build_dp_grid(build_continuous(exp.env), resolution or DEFAULT_RESOLUTION)
+    def build(cls, model: ContinuousModel, resolution: int | None = None) -> ContinuousReference:
+        grid = build_dp_grid(model, resolution or DEFAULT_RESOLUTION)
         return cls(grid, gaussian_kernel(grid))
 
-    def solve(self, exp: Experiment, eta: float, v0: np.ndarray | None = None) -> DPSolution:
-        r = exp.rewards
-        return value_iteration_dp(self.grid, self.kernel, r.step_cost, r.goal_reward, eta, v0)
+    def solve(
+        self, step_cost: float, goal_reward: float, eta: float, v0: np.ndarray | None = None
+    ) -> DPSolution:
+        return value_iteration_dp(self.grid, self.kernel, step_cost, goal_reward, eta, v0)
 
-    def row(self, exp: Experiment, sol: DPSolution, mc: bool = True) -> dict[str, float | str]:
-        """One optimal.csv row: Q(I, .) from the DP, values by MC (true dynamics) and the DP model."""
-        r = exp.rewards
-        row: dict[str, float | str] = {
-            "eta": sol.eta,
-            "start_action": ACTIONS[sol.start_action],
-            "v_start": float(sol.q_start.max()),
-        }
-        row.update({f"q_start_{a}": float(sol.q_start[i]) for i, a in enumerate(ACTIONS)})
-        dp = evaluate_dp(self.grid, self.kernel, sol)
-        if mc:
-            row.update(
-                mc_cell_policy(
-                    self.grid.model,
-                    sol,
-                    r.step_cost,
-                    r.goal_reward,
-                    exp.risk.mc_episodes,
-                    exp.risk.max_steps,
-                    exp.train.seed,
-                )
-            )
-        row.update(dp)
-        row["travel_return_dp"] = -r.step_cost * dp["steps_dp"] + r.goal_reward * dp["p_goal_dp"]
-        row["resolution"] = self.grid.n
-        return row
+    def evaluate(self, sol: DPSolution) -> dict[str, float]:
+        return evaluate_dp(self.grid, self.kernel, sol)
 
 
 def sweep_etas(eta_max: float, n: int = DEFAULT_SWEEP) -> np.ndarray:
     return np.linspace(0.0, float(eta_max), n)
 
 
+@dataclass
+class Segment:
+    """One interval [eta_low, eta_high] of the approximate step function, with a policy solved
+    inside it and its DP-model values from I (``evaluate_dp``)."""
+
+    eta_low: float
+    eta_high: float
+    solution: DPSolution
+    values: dict[str, float]
+
+
 def reference_breakpoints(
-    exp: Experiment,
+    ref: ContinuousReference,
+    step_cost: float,
+    goal_reward: float,
     eta_max: float,
-    resolution: int | None = None,
     n_eta: int = DEFAULT_SWEEP,
     progress: Callable[[str], None] = lambda _: None,
-    ref: ContinuousReference | None = None,
     route_tol: float = 1e-3,
     p_tol: float = 1e-9,
     value_tol: float = 1e-7,
-) -> pd.DataFrame:
-    """Approximate breakpoints.csv of the DP reference: an eta sweep refined by bisection.
+) -> list[Segment]:
+    """Approximate breakpoints of the DP reference: an eta sweep refined by bisection.
 
     Value iteration (warm-started) at ``n_eta`` equally spaced etas on [0, eta_max]. Two solved
     etas "agree" when their start actions (routes) are equal and their DP P_fail differ by at
@@ -386,10 +371,10 @@ def reference_breakpoints(
     values travel - eta * P_fail cross if that lies inside the bracket (then, if the DP optimum
     there beats neither by more than ``value_tol``, that crossing is the boundary, exactly), else
     the middle. The midpoint of every sweep interval whose ends agree is solved too, and split
-    the same way if it disagrees. Each row is one interval between boundaries with the values
-    of a policy solved inside it (the DP model's values from I, no Monte Carlo; at the
-    resolution of ``ref``; ``riskrl solve`` uses at most ``SWEEP_RESOLUTION`` cells per axis for
-    the sweep, to stay within a minute).
+    the same way if it disagrees. Each segment is one interval between boundaries with a policy
+    solved inside it (the DP model's values from I, no Monte Carlo, at the resolution of
+    ``ref``; ``riskrl solve`` uses at most ``SWEEP_RESOLUTION`` cells per axis for the sweep, to
+    stay within a minute).
 
     Why this finds the routes: V(eta) = max over policies of travel - eta * P_fail is convex, so
     the optimal policy's P_fail is non-increasing in eta; where it is equal at two etas it is
@@ -400,18 +385,16 @@ def reference_breakpoints(
     ``value_tol`` at their crossing, is not reported. The values are those of the discretised
     model, not of the continuous world.
     """
-    ref = ref or ContinuousReference.build(exp, resolution)
-    r = exp.rewards
 
     def point(eta: float, v0) -> tuple[float, DPSolution, dict[str, float]]:
-        sol = ref.solve(exp, float(eta), v0)
-        return float(eta), sol, evaluate_dp(ref.grid, ref.kernel, sol)
+        sol = ref.solve(step_cost, goal_reward, float(eta), v0)
+        return float(eta), sol, ref.evaluate(sol)
 
     def agree(a, b) -> bool:
         return a[1].start_action == b[1].start_action and abs(a[2]["p_fail_dp"] - b[2]["p_fail_dp"]) <= p_tol
 
     def travel(p) -> float:
-        return -r.step_cost * p[2]["steps_dp"] + r.goal_reward * p[2]["p_goal_dp"]
+        return -step_cost * p[2]["steps_dp"] + goal_reward * p[2]["p_goal_dp"]
 
     def refine(lo, hi, out: list) -> None:
         """Append (boundary, point right of it) for each change between lo and hi, in order."""
@@ -458,84 +441,8 @@ def reference_breakpoints(
         f"solve: DP eta sweep, {n_eta} etas on [0, {eta_max:g}] at resolution {ref.grid.n}, "
         f"{len(changes)} changes located to {route_tol:g}"
     )
-    rows = []
-    segments = [(0.0, pts[0])] + changes
-    for k, (low, (_, sol, dp)) in enumerate(segments):
-        rows.append(
-            {
-                "eta_low": low,
-                "eta_high": float(eta_max) if k == len(segments) - 1 else segments[k + 1][0],
-                "p_fail": dp["p_fail_dp"],
-                "p_goal": dp["p_goal_dp"],
-                "steps": dp["steps_dp"],
-                "travel_return": -r.step_cost * dp["steps_dp"] + r.goal_reward * dp["p_goal_dp"],
-                "start_action": ACTIONS[sol.start_action],
-                "resolution": ref.grid.n,
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def solve_continuous(
-    exp: Experiment,
-    deltas: list[float] | None = None,
-    eta_max: float | None = None,
-    resolution: int | None = None,
-    progress: Callable[[str], None] = lambda _: None,
-):
-    """optimal.csv, optimal_policy.csv (cell actions) and an approximate breakpoints.csv."""
-    from riskrl.exact.solve import (
-        BREAKPOINTS_CSV,
-        OPTIMAL_CSV,
-        OPTIMAL_POLICY_CSV,
-        SolveResult,
-        default_eta_max,
-    )
-
-    if deltas:
-        raise ValueError(
-            "--delta: the exact constrained LP is for grid worlds; for a continuous world read the "
-            "eta sweep in breakpoints.csv"
-        )
-    secs: dict[str, float] = {}
-    t0 = time.perf_counter()
-    ref = ContinuousReference.build(exp, resolution)
-    rows, pol = [], []
-    cx, cy = ref.grid.centres()
-    ii, jj = np.nonzero(ref.grid.kind == SAFE)  # the safe cells, rows of optimal_policy.csv
-    v = None
-    for eta in sorted(exp.rewards.eta):
-        sol = ref.solve(exp, float(eta), v)
-        v = sol.v
-        rows.append(ref.row(exp, sol))
-        pol.append(
-            pd.DataFrame(
-                {
-                    "eta": float(eta),
-                    "seed": 0,
-                    "x": cx[ii],
-                    "y": cy[jj],
-                    "action": np.asarray(ACTIONS)[sol.policy[ii, jj]],
-                }
-            )
-        )
-        last = rows[-1]
-        progress(
-            f"solve: eta {eta:g}: DP {sol.sweeps} sweeps, start {ACTIONS[sol.start_action]}, P_fail MC "
-            f"{last['p_fail']:.4f} [{last['p_fail_low']:.4f}, {last['p_fail_high']:.4f}], "
-            f"DP model {last['p_fail_dp']:.4f}"
-        )
-    secs["reference"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    em = default_eta_max(exp) if eta_max is None else float(eta_max)
-    n_sweep = min(ref.grid.n, SWEEP_RESOLUTION)
-    sweep_ref = ref if n_sweep == ref.grid.n else ContinuousReference.build(exp, n_sweep)
-    bp = reference_breakpoints(exp, em, progress=progress, ref=sweep_ref)
-    secs["sweep"] = time.perf_counter() - t0
-    tables = {
-        OPTIMAL_CSV: pd.DataFrame(rows),
-        OPTIMAL_POLICY_CSV: pd.concat(pol, ignore_index=True),
-        BREAKPOINTS_CSV: bp,
-    }
-    progress("solve: " + ", ".join(f"{k} {v:.2f} s" for k, v in secs.items()))
-    return SolveResult(tables, None, [], secs)
+    bounds = [(0.0, pts[0])] + changes
+    return [
+        Segment(low, float(eta_max) if k == len(bounds) - 1 else bounds[k + 1][0], sol, dp)
+        for k, (low, (_, sol, dp)) in enumerate(bounds)
+    ]

@@ -1,18 +1,29 @@
-"""Report computations for continuous runs: greedy action field, noise-free and noisy rollouts.
+"""Report of a continuous run: its domain, greedy action field, noise-free and noisy rollouts.
 
-Uses the world model and features of the continuous pipeline (``riskrl.envs.continuous``,
+Computations use the world's model and features (``riskrl.envs.continuous``,
 ``riskrl.algorithms.features``, ``trajectories_continuous``); nothing here re-implements the
-dynamics. Weights are (A, F) per run, as saved in ``weights.npz``.
+dynamics. Weights are (A, F) per run, as saved in ``weights.npz``. ``FIGURES`` names the
+world-specific figures ``build_report`` draws beside the shared ones.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.figure import Figure
 
-from riskrl.algorithms.common import OUTCOMES
-from riskrl.algorithms.features import build_features, greedy_lattice
-from riskrl.envs.continuous import SAFE, build_continuous, classify
-from riskrl.report.data import N_TRAJECTORIES, RunData, Trajectories, split_trajectories
+from riskrl.algorithms.features import greedy_lattice
+from riskrl.algorithms.mc import trajectories_continuous
+from riskrl.envs.continuous import SAFE, classify
+from riskrl.report import figures as F
+from riskrl.report.data import (
+    N_TRAJECTORIES,
+    RunData,
+    Trajectories,
+    distinct_paths,
+    split_trajectories,
+    trajectory_split,
+)
+from riskrl.report.panels import PANEL, panels, path_entries, seeds_text, suptitle
 
 LATTICE = 0.005  # spacing of the action-field lattice (the tiles are 0.1 wide)
 
@@ -27,7 +38,7 @@ def lattice(box: np.ndarray, spacing: float = LATTICE) -> tuple[np.ndarray, np.n
 
 def safe_mask(data: RunData, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     """(ny, nx) True where a lattice point is a safe (non-terminal) state."""
-    m = build_continuous(data.exp.env)
+    m = data.world.model
     out = np.empty((ys.size, xs.size), dtype=bool)
     for j, y in enumerate(ys):
         for i, x in enumerate(xs):
@@ -43,8 +54,8 @@ def action_field(
     weights: (N, A, F) of one eta's seeds. Returns xs (nx,), ys (ny,), actions (ny, nx) majority
     action (-1 at terminal points or when every seed diverged), agreement (ny, nx) seed count.
     """
-    spec = build_features(data.exp.features)
-    m = build_continuous(data.exp.env)
+    spec = data.world.spec
+    m = data.world.model
     xs, ys = lattice(m.box, spacing)
     keep = np.ones(len(weights), dtype=bool) if diverged is None else ~np.asarray(diverged, bool)
     n_actions = weights.shape[1]
@@ -64,10 +75,8 @@ def noise_free_path(data: RunData, weights: np.ndarray) -> tuple[np.ndarray, int
 
     Returns (T, 2) points and the outcome GOAL / FAIL / TIMEOUT (``risk.max_steps`` reached).
     """
-    from riskrl.algorithms.mc import trajectories_continuous
-
-    spec = build_features(data.exp.features)
-    m = build_continuous(data.exp.env)
+    spec = data.world.spec
+    m = data.world.model
     paths, outcomes = trajectories_continuous(m, spec, weights, 1, data.exp.risk.max_steps, noise=False)
     pts = paths[0]
     return pts[np.isfinite(pts[:, 0])], int(outcomes[0])
@@ -79,12 +88,9 @@ def sample_trajectories(data: RunData, eta_index: int, n_total: int = N_TRAJECTO
     Seed i draws from its PHASE_VALIDATE stream. Diverged seeds are included (their policy is
     what was learned).
     """
-    from riskrl.algorithms.mc import trajectories_continuous
-
     exp, runs = data.exp, data.need("runs")
     weights = data.need("params")
-    spec = build_features(exp.features)
-    m = build_continuous(exp.env)
+    spec, m = data.world.spec, data.world.model
 
     def sample(r: int, k: int, stream: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
         paths, outcomes = trajectories_continuous(m, spec, weights[r], k, exp.risk.max_steps, stream)
@@ -93,4 +99,87 @@ def sample_trajectories(data: RunData, eta_index: int, n_total: int = N_TRAJECTO
     return split_trajectories(data, runs, eta_index, n_total, sample)
 
 
-__all__ = ["OUTCOMES", "action_field", "lattice", "noise_free_path", "safe_mask", "sample_trajectories"]
+# --------------------------------------------------------------------------------------------
+# Figures
+
+
+def _world_kwargs(data: RunData) -> dict:
+    env = data.exp.env
+    return {"box": env.box, "obstacles": env.obstacles, "goals": env.goals, "start": env.start}
+
+
+def fig_world(data: RunData) -> Figure:
+    env = data.exp.env
+    fig, (ax,) = panels(1, (7.9, 5.4))
+    F.plot_continuous_world(**_world_kwargs(data), ax=ax, legend=True)
+    ax.set_title(
+        f"{data.exp.name}: continuous domain\na step moves ({env.step[0]:g}, {env.step[1]:g}) plus "
+        f"N(0, {env.noise_std**2:.2g}) noise per coordinate",
+        fontsize=10,
+    )
+    return fig
+
+
+def fig_policy(data: RunData) -> Figure:
+    params = data.need("params")
+    fig, axes = panels(len(data.etas), PANEL)
+    for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
+        # Every seed's final policy, as in the P_fail columns (diverged ones included).
+        xs, ys, actions, agreement = action_field(data, params[data.rows(e)])
+        n_bad = int(data.diverged[data.rows(e)].sum()) if data.diverged is not None else 0
+        F.plot_action_field(_world_kwargs(data), xs, ys, actions, agreement, data.n_seeds, ax=ax)
+        bad = f" ({n_bad} diverged in training)" if n_bad else ""
+        ax.set_title(f"{F.eta_label(eta)}: majority of {seeds_text(data)}{bad}", fontsize=10)
+    suptitle(
+        fig,
+        f"{data.exp.name}: greedy action of each seed's final weights on a {len(xs)} x {len(ys)} lattice, "
+        "majority over seeds",
+        fontsize=11,
+    )
+    return fig
+
+
+def fig_paths(data: RunData) -> Figure:
+    params = data.need("params")
+    runs = data.need("runs")
+    paths = []
+    for e, eta in enumerate(data.etas):
+        rows = range(*data.rows(e).indices(runs.n))
+        found = distinct_paths([noise_free_path(data, params[r]) for r in rows], runs.seeds)
+        paths += path_entries(data, e, eta, found)
+    fig, (ax,) = panels(1, (6.0, 6.2))
+    F.plot_continuous_paths(_world_kwargs(data), paths, ax=ax)
+    ax.set_title(
+        f"{data.exp.name}: noise-free path of each greedy policy from I\n"
+        f"({seeds_text(data)} per η, equal paths grouped)",
+        fontsize=10,
+    )
+    return fig
+
+
+def fig_trajectories(data: RunData) -> Figure:
+    data.need("params")
+    fig, axes = panels(len(data.etas), PANEL)
+    split = trajectory_split(N_TRAJECTORIES, data.n_seeds)
+    each = f"{split[0]} from each seed" if split.min() == split.max() else "split evenly over seeds"
+    for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
+        tr = sample_trajectories(data, e, N_TRAJECTORIES)
+        F.plot_continuous_trajectories(
+            _world_kwargs(data), tr.points, tr.outcomes, ax=ax, max_steps=data.exp.risk.max_steps
+        )
+        ax.set_title(F.eta_label(eta), fontsize=11)
+    suptitle(
+        fig,
+        f"{data.exp.name}: {N_TRAJECTORIES} noisy episodes per η of the greedy policies of "
+        f"{seeds_text(data)} ({each})",
+        fontsize=10,
+    )
+    return fig
+
+
+FIGURES = {
+    "world": fig_world,
+    "policy": fig_policy,
+    "paths_noise_free": fig_paths,
+    "trajectories_noisy": fig_trajectories,
+}

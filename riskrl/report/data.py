@@ -18,8 +18,8 @@ from riskrl import io
 from riskrl.algorithms.common import FAIL, GOAL, OUTCOMES, TIMEOUT
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
-from riskrl.envs.grid import ACTIONS, SAFE, UNSAFE, build_grid
-from riskrl.runner import Runs
+from riskrl.envs.grid import ACTIONS
+from riskrl.worlds import Runs, World, world_of
 
 ESTIMATE_RISK = "riskrl estimate-risk {run}"
 N_TRAJECTORIES = 100
@@ -45,18 +45,15 @@ class RunData:
 
     path: Path
     exp: Experiment
+    world: World
     runs: Runs | None = None
     train: pd.DataFrame | None = None  # train.csv
     risk: pd.DataFrame | None = None  # risk.csv (TD traces)
     risk_summary: pd.DataFrame | None = None  # risk_summary.csv
-    policy: np.ndarray | None = None  # (R, S) greedy actions (grid)
-    params: np.ndarray | None = None  # (R, S, A) Q tables or (R, A, F) weights
+    policy: np.ndarray | None = None  # each run's policy (what the world acts on)
+    params: np.ndarray | None = None  # what the learner learned (Q tables or weights)
     diverged: np.ndarray | None = None  # (R,) bool
     missing: list[Missing] = field(default_factory=list)
-
-    @property
-    def is_grid(self) -> bool:
-        return self.exp.env.type == "grid"
 
     @property
     def etas(self) -> np.ndarray:
@@ -81,13 +78,9 @@ class RunData:
 
 _MISSING = {
     "train": lambda d: Missing(io.TRAIN_CSV, f"riskrl train EXPERIMENT --out {d.path} --force"),
-    "runs": lambda d: Missing(
-        io.Q_NPZ if d.is_grid else io.WEIGHTS_NPZ, f"riskrl train EXPERIMENT --out {d.path} --force"
-    ),
-    "params": lambda d: Missing(
-        io.Q_NPZ if d.is_grid else io.WEIGHTS_NPZ, f"riskrl train EXPERIMENT --out {d.path} --force"
-    ),
-    "policy": lambda d: Missing(io.POLICY_CSV, f"riskrl train EXPERIMENT --out {d.path} --force"),
+    "runs": lambda d: Missing(d.world.params_file, f"riskrl train EXPERIMENT --out {d.path} --force"),
+    "params": lambda d: Missing(d.world.params_file, f"riskrl train EXPERIMENT --out {d.path} --force"),
+    "policy": lambda d: Missing(d.world.params_file, f"riskrl train EXPERIMENT --out {d.path} --force"),
     "risk": lambda d: Missing(io.RISK_CSV, ESTIMATE_RISK.format(run=d.path)),
     "risk_summary": lambda d: Missing(io.RISK_SUMMARY_CSV, ESTIMATE_RISK.format(run=d.path)),
 }
@@ -100,27 +93,22 @@ def load_run(path: Path | str) -> RunData:
     """
     path = io.check_run_dir(Path(path))
     exp = io.read_config(path)
-    data = RunData(path, exp)
+    world = world_of(exp)
+    data = RunData(path, exp, world)
     data.train = io.read_csv(path, io.TRAIN_CSV)
     _check_etas(path, exp, data.train, io.TRAIN_CSV)
     try:
-        data.runs = io.read_runs(path, exp)
-        data.params = io.read_params(path, exp)
-        data.diverged = io.read_diverged(path, exp)
+        data.runs = io.read_runs(path, world)
+        data.params = io.read_params(path, world)
+        data.diverged = io.read_diverged(path, world)
+        data.policy = world.policy_from_params(data.params)
     except io.RunDirError:
         data.runs = data.params = None
-    if data.is_grid and data.runs is not None:
-        try:
-            data.policy = io.read_grid_policy(path, exp, data.runs)
-        except io.RunDirError:
-            data.policy = None
     data.risk = io.read_csv(path, io.RISK_CSV)
     data.risk_summary = io.read_csv(path, io.RISK_SUMMARY_CSV)
     _check_etas(path, exp, data.risk, io.RISK_CSV)
     _check_etas(path, exp, data.risk_summary, io.RISK_SUMMARY_CSV)
     for name in ("train", "runs", "policy", "risk", "risk_summary"):
-        if name == "policy" and not data.is_grid:
-            continue
         if getattr(data, name) is None:
             m = _MISSING[name](data)
             if m not in data.missing:
@@ -172,17 +160,6 @@ def final_values(train: pd.DataFrame, column: str) -> pd.DataFrame:
 # Grid geometry and policies
 
 
-@dataclass(frozen=True)
-class GridMap:
-    kind: np.ndarray  # (n_rows, n_cols) SAFE / UNSAFE / GOAL
-    start: tuple[int, int]  # (row, col)
-
-
-def grid_map(exp: Experiment) -> GridMap:
-    model, shape = build_grid(exp.env)
-    return GridMap(model.kind.reshape(shape), divmod(model.start, shape.n_cols))
-
-
 def policy_agreement(policy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Majority action per state over seeds and how many seeds choose it.
 
@@ -192,30 +169,6 @@ def policy_agreement(policy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     counts = np.stack([(policy == a).sum(axis=0) for a in range(len(ACTIONS))], axis=1)
     majority = counts.argmax(axis=1)
     return majority, counts[np.arange(counts.shape[0]), majority]
-
-
-def noise_free_path_grid(exp: Experiment, policy: np.ndarray) -> tuple[np.ndarray, int]:
-    """Cells visited from I when every move goes where intended (no slips).
-
-    policy: (S,) actions. Returns (T, 2) (row, col) and the outcome GOAL / FAIL, or TIMEOUT if
-    the path loops or reaches ``risk.max_steps``.
-    """
-    model, shape = build_grid(exp.env)
-    s = model.start
-    path = [s]
-    seen = {s}
-    outcome = TIMEOUT
-    for _ in range(exp.risk.max_steps):
-        s = int(model.next_state[s, policy[s], 0])  # successor 0 is the intended move
-        path.append(s)
-        if model.kind[s] != SAFE:
-            outcome = FAIL if model.kind[s] == UNSAFE else GOAL
-            break
-        if s in seen:
-            break
-        seen.add(s)
-    cells = np.array(path)
-    return np.stack([cells // shape.n_cols, cells % shape.n_cols], axis=1), outcome
 
 
 @dataclass
@@ -278,53 +231,6 @@ def split_trajectories(
     return Trajectories(pts, np.concatenate(outs), np.array(seeds))
 
 
-def sample_trajectories_grid(data: RunData, eta_index: int, n_total: int = N_TRAJECTORIES) -> Trajectories:
-    """``n_total`` noisy episodes of eta's greedy policies, split evenly over seeds.
-
-    Seed i draws from its PHASE_VALIDATE stream (independent of training, TD and MC).
-    """
-    from riskrl.algorithms.mc import trajectories_grid
-
-    exp, runs = data.exp, data.need("runs")
-    policy = data.need("policy")
-    model, shape = build_grid(exp.env)
-
-    def sample(r: int, k: int, stream: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
-        states, outcomes = trajectories_grid(model, policy[r], k, exp.risk.max_steps, stream)
-        cells = [row[row >= 0] for row in states]
-        return [np.stack([c // shape.n_cols, c % shape.n_cols], axis=1) for c in cells], outcomes
-
-    return split_trajectories(data, runs, eta_index, n_total, sample)
-
-
-# --------------------------------------------------------------------------------------------
-# Exact references (grids)
-
-
-@dataclass(frozen=True)
-class ExactGrid:
-    q_start: dict[str, float]  # Q*(I, a) per action name
-    p_fail_optimal: float  # exact P_fail of the optimal policy (untruncated)
-
-
-def exact_grid(exp: Experiment) -> dict[float, ExactGrid]:
-    """Q*(I, .) and the optimal policy's exact P_fail for each eta of a grid experiment."""
-    from riskrl.exact.breakpoints import optimal_policy
-    from riskrl.exact.grid import evaluate_policy, value_iteration
-
-    model, _ = build_grid(exp.env)
-    out = {}
-    rw = exp.rewards
-    for eta in rw.eta:
-        q, _ = value_iteration(model, rw.step_cost, rw.goal_reward, eta, exp.train.gamma)
-        # The optimal policy as `riskrl solve` defines it (its tie rule; at lambda = 0 the LP's
-        # surely terminating policy, not a greedy one that may cycle forever).
-        pol, _ = optimal_policy(model, rw.step_cost, rw.goal_reward, eta)
-        p_fail = float(evaluate_policy(model, pol).p_fail[model.start])
-        out[float(eta)] = ExactGrid({a: float(q[model.start, i]) for i, a in enumerate(ACTIONS)}, p_fail)
-    return out
-
-
 def start_actions(data: RunData) -> np.ndarray | None:
     """(R,) greedy action name at I of each run (risk_summary, else the saved policy)."""
     if data.risk_summary is not None and "start_action" in data.risk_summary:
@@ -335,20 +241,8 @@ def start_actions(data: RunData) -> np.ndarray | None:
             (float(e), int(s)): a for e, s, a in zip(rs["eta"], rs["seed"], rs["start_action"], strict=True)
         }
         return np.array([key[(float(e), int(s))] for e, s in zip(data.runs.eta, data.runs.seed, strict=True)])
-    if data.is_grid and data.policy is not None:
-        model, _ = build_grid(data.exp.env)
-        return np.asarray(ACTIONS)[data.policy[:, model.start]]
-    if not data.is_grid and data.params is not None:
-        from riskrl.algorithms.features import build_features, greedy_lattice
-
-        spec = build_features(data.exp.features)
-        x, y = data.exp.env.start
-        return np.array(
-            [
-                ACTIONS[int(greedy_lattice(spec, w, np.array([x]), np.array([y]))[0][0, 0])]
-                for w in data.params
-            ]
-        )
+    if data.policy is not None:
+        return np.asarray(ACTIONS)[data.world.start_actions(data.policy)]
     return None
 
 
@@ -356,21 +250,16 @@ __all__ = [
     "FAIL",
     "GOAL",
     "TIMEOUT",
-    "ExactGrid",
-    "GridMap",
     "Missing",
     "MissingInput",
     "RunData",
     "Trajectories",
     "distinct_paths",
-    "exact_grid",
     "final_values",
-    "grid_map",
     "load_run",
-    "noise_free_path_grid",
     "policy_agreement",
-    "sample_trajectories_grid",
     "seed_band",
+    "split_trajectories",
     "start_actions",
     "trajectory_split",
 ]

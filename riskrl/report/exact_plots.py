@@ -17,6 +17,7 @@ import pandas as pd
 from matplotlib.axes import Axes
 
 from riskrl.report.figures import agg_figure
+from riskrl.worlds.base import ReferenceKind
 
 ETA_STEP_PNG = "eta_step.png"
 EXACT_FRONTIER_PNG = "exact_frontier.png"
@@ -45,20 +46,24 @@ def _step(bp: pd.DataFrame, column: str, ax: Axes, etas, ylabel: str) -> Axes:
     return ax
 
 
-def plot_eta_pfail(bp: pd.DataFrame, ax: Axes | None = None, etas=None, kind: str = "exact") -> Axes:
+def plot_eta_pfail(
+    bp: pd.DataFrame, ax: Axes | None = None, etas=None, kind: ReferenceKind = ReferenceKind.EXACT
+) -> Axes:
     """eta -> P_fail of the optimal policy (breakpoints.csv rows; dotted: breakpoints).
 
-    kind: "exact" (grids) or e.g. "DP reference" (continuous), used in the labels.
+    kind: the world's reference (exact on grids, DP reference on continuous worlds), for the labels.
     """
-    ax = _step(bp, "p_fail", _ax(ax), etas, f"P_fail of the optimal policy ({kind})")
-    ax.set_title(f"eta -> P_fail ({kind} step function)")
+    ax = _step(bp, "p_fail", _ax(ax), etas, f"P_fail of the optimal policy ({kind.label})")
+    ax.set_title(f"eta -> P_fail ({kind.label} step function)")
     return ax
 
 
-def plot_eta_return(bp: pd.DataFrame, ax: Axes | None = None, etas=None, kind: str = "exact") -> Axes:
+def plot_eta_return(
+    bp: pd.DataFrame, ax: Axes | None = None, etas=None, kind: ReferenceKind = ReferenceKind.EXACT
+) -> Axes:
     """eta -> travel return E[-lambda steps + R^G 1{goal}] of the optimal policy."""
-    ax = _step(bp, "travel_return", _ax(ax), etas, f"travel return ({kind})")
-    ax.set_title(f"eta -> travel return ({kind} step function)")
+    ax = _step(bp, "travel_return", _ax(ax), etas, f"travel return ({kind.label})")
+    ax.set_title(f"eta -> travel return ({kind.label} step function)")
     return ax
 
 
@@ -131,7 +136,10 @@ def plot_exact_frontier(
 
 
 def plot_frontier(
-    frontier: pd.DataFrame, bp: pd.DataFrame | None = None, ax: Axes | None = None, kind: str = "exact"
+    frontier: pd.DataFrame,
+    bp: pd.DataFrame | None = None,
+    ax: Axes | None = None,
+    kind: ReferenceKind = ReferenceKind.EXACT,
 ) -> Axes:
     """Learned policies: one dot per (eta, seed), mean +/- 1 sd crosses, exact hull.
 
@@ -191,7 +199,8 @@ def plot_frontier(
         )
     if bp is not None:
         p, j = _hull(bp)
-        label = f"{kind} optimum " + ("(hull of optimal policies)" if kind == "exact" else "(eta sweep)")
+        how = "(hull of optimal policies)" if kind is ReferenceKind.EXACT else "(eta sweep)"
+        label = f"{kind.label} optimum {how}"
         ax.plot(p, j, "-s", color="0.55", lw=1, ms=4, zorder=1, label=label)
     if bp is not None or ringed.any():
         ax.legend(loc="lower right", fontsize=7)
@@ -216,7 +225,7 @@ def _save(fig, path: Path) -> None:
 
 
 def write_solve_figures(
-    out: Path, tables: dict[str, pd.DataFrame], etas=None, kind: str = "exact"
+    out: Path, tables: dict[str, pd.DataFrame], etas=None, kind: ReferenceKind = ReferenceKind.EXACT
 ) -> list[Path]:
     """eta_step.png and exact_frontier.png from the tables of ``riskrl solve``."""
     bp = tables["breakpoints.csv"]
@@ -228,13 +237,13 @@ def write_solve_figures(
     _save(fig, paths[0])
     fig = agg_figure((7, 5))
     ax = fig.subplots()
-    plot_exact_frontier(bp, tables.get("constrained.csv"), ax, label=kind)
+    plot_exact_frontier(bp, tables.get("constrained.csv"), ax, label=kind.label)
     _save(fig, paths[1])
     return paths
 
 
 def write_frontier_figure(
-    out: Path, frontier: pd.DataFrame, bp: pd.DataFrame | None, kind: str = "exact"
+    out: Path, frontier: pd.DataFrame, bp: pd.DataFrame | None, kind: ReferenceKind = ReferenceKind.EXACT
 ) -> Path:
     fig = agg_figure((7.5, 5))
     ax = fig.subplots()

@@ -27,13 +27,14 @@ Columns of ``summary_table`` (NaN where the run lacks the phase or the method do
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from riskrl.base.stats import wilson_interval
 from riskrl.envs.grid import ACTIONS
-from riskrl.report.data import RunData, exact_grid, final_values, start_actions
+from riskrl.report.data import RunData, final_values, start_actions
 
 CONFIDENCE = 0.95
 
@@ -51,7 +52,7 @@ def summary_table(data: RunData) -> pd.DataFrame:
     """One row per eta; see the module docstring for the columns."""
     div = _diverged_by_run(data)
     ok = None if div is None else div[~div["diverged"].astype(bool)][["eta", "seed"]]
-    exact = exact_grid(data.exp) if data.is_grid else {}
+    exact = data.world.optimal_at_start()
     starts = start_actions(data)
     rows = []
     for e, eta in enumerate(data.etas):
@@ -104,7 +105,7 @@ def summary_table(data: RunData) -> pd.DataFrame:
             row["p_fail_exact_mean"] = mine["p_fail_exact"].mean() if "p_fail_exact" in mine else math.nan
             row["return_mc_mean"] = mine["travel_return_mc"].mean()
             row["steps_mc_mean"] = mine["steps_mc"].mean()
-        row["p_fail_exact_optimal"] = exact[eta].p_fail_optimal if eta in exact else math.nan
+        row["p_fail_exact_optimal"] = exact[eta].p_fail if eta in exact else math.nan
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -156,7 +157,7 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
         "P_fail MC mean [95% Wilson, pooled]",
         "P_fail MC median",
     ]
-    if data.is_grid:
+    if data.world.has_exact:
         header.append("P_fail exact (learned / optimal)")
     header += ["return (MC)", "steps (MC)", "diverged"]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -183,7 +184,7 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
             mc,
             _num(col("p_fail_mc_median")),
         ]
-        if data.is_grid:
+        if data.world.has_exact:
             cells.append(f"{_num(col('p_fail_exact_mean'))} / {_num(col('p_fail_exact_optimal'))}")
         cells += [
             _num(col("return_mc_mean"), 3),
@@ -195,7 +196,7 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
         " Exact: 'learned' is the mean over seeds of each learned policy's exact P_fail within the "
         "step cap; 'optimal' is the optimal policy of the Lagrangian reward (value iteration), "
         "untruncated."
-        if data.is_grid
+        if data.world.has_exact
         else ""
     )
     lines += [
@@ -219,8 +220,6 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
 
 def write_tables(data: RunData, out_dir) -> tuple[pd.DataFrame, list]:
     """Write summary.csv and summary.md into ``out_dir``; returns the table and the paths."""
-    from pathlib import Path
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     table = summary_table(data)

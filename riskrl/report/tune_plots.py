@@ -18,6 +18,7 @@ import pandas as pd
 from matplotlib.axes import Axes
 
 from riskrl.report.figures import agg_figure
+from riskrl.worlds.base import ReferenceKind
 
 
 def _ax(ax: Axes | None) -> Axes:
@@ -35,6 +36,7 @@ def plot_tune_search(
     reference: pd.DataFrame | None = None,
     cert: dict[str, Any] | None = None,
     ax: Axes | None = None,
+    kind: ReferenceKind = ReferenceKind.EXACT,
 ) -> Axes:
     """Travel return vs P_fail of every policy the search tried, on top of the frontier.
 
@@ -49,7 +51,7 @@ def plot_tune_search(
         order = np.argsort(reference["p_fail"].to_numpy())
         p = reference["p_fail"].to_numpy()[order]
         j = reference["travel_return"].to_numpy()[order]
-        label = "DP reference (hull)" if "resolution" in reference else "exact optimum (hull)"
+        label = f"{kind.optimum_label} (hull)"
         ax.plot(p, j, "-s", color="0.55", lw=1, ms=4, zorder=1, label=label)
     ax.scatter(
         trace["p_fail_search"],
@@ -134,6 +136,7 @@ def plot_tune_eta(
     reference: pd.DataFrame | None = None,
     delta: float | None = None,
     ax: Axes | None = None,
+    kind: ReferenceKind = ReferenceKind.EXACT,
 ) -> Axes:
     """eta -> P_fail of every seed tried (search set, with its bound), beside the exact step function.
 
@@ -144,8 +147,7 @@ def plot_tune_eta(
     if reference is not None and len(reference):
         for lo, hi, y in zip(reference["eta_low"], reference["eta_high"], reference["p_fail"], strict=True):
             ax.plot([lo, hi], [y, y], color="0.55", lw=2, zorder=1)
-        what = "DP reference" if "resolution" in reference else "exact optimal"
-        ax.plot([], [], color="0.55", lw=2, label=f"{what} P_fail")
+        ax.plot([], [], color="0.55", lw=2, label=f"{kind.optimal_label} P_fail")
     ax.scatter(
         trace["eta"],
         trace["p_fail_search"],
@@ -171,13 +173,17 @@ def plot_tune_eta(
 
 
 def write_tune_figure(
-    path: Path, trace: pd.DataFrame, reference: pd.DataFrame | None, cert: dict[str, Any]
+    path: Path,
+    trace: pd.DataFrame,
+    reference: pd.DataFrame | None,
+    cert: dict[str, Any],
+    kind: ReferenceKind = ReferenceKind.EXACT,
 ) -> Path:
     """tune.png: the search on the frontier (left) and eta -> P_fail (right)."""
     fig = agg_figure((13, 5))
     a1, a2 = fig.subplots(1, 2)
-    plot_tune_search(trace, reference, cert, a1)
-    plot_tune_eta(trace, reference, cert["delta"], a2)
+    plot_tune_search(trace, reference, cert, a1, kind)
+    plot_tune_eta(trace, reference, cert["delta"], a2, kind)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     return Path(path)

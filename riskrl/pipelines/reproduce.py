@@ -14,7 +14,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from riskrl.cli import do_estimate_risk, do_train
+from riskrl.pipelines.train import estimate_risk, train
+from riskrl.report.build import build_report
 
 EXPERIMENTS = [Path("experiments/paper-grid.yaml"), Path("experiments/paper-continuous.yaml")]
 STAGES = ("train", "estimate risk", "report")
@@ -22,6 +23,10 @@ STAGES = ("train", "estimate risk", "report")
 
 def _print(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
+
+
+def _say(msg: str) -> None:
+    _print(f"riskrl: {msg}")
 
 
 @contextlib.contextmanager
@@ -40,8 +45,6 @@ def stage(label: str, t_start: float) -> Iterator[None]:
 
 def reproduce(experiments: list[Path], results: Path = Path("results")) -> list[str]:
     """Run every experiment and its report; returns the experiments that could not run."""
-    from riskrl.report.build import build_report
-
     t_start = time.perf_counter()
     failed = []
     n = len(experiments) * len(STAGES)
@@ -55,15 +58,10 @@ def reproduce(experiments: list[Path], results: Path = Path("results")) -> list[
             _print(f"riskrl: skipped {exp.stem}: {exp} not found")
             failed.append(exp.stem)
             continue
-        try:
-            with stage(label(0, "train"), t_start):
-                do_train(exp, out, [], force=True)
-            with stage(label(1, "estimate risk (TD, MC, exact where it applies)"), t_start):
-                do_estimate_risk(out, None, [])
-        except NotImplementedError as e:
-            _print(f"riskrl: skipped {exp.stem}: {e}")
-            failed.append(exp.stem)
-            continue
+        with stage(label(0, "train"), t_start):
+            train(exp, out, [], force=True, progress=_say)
+        with stage(label(1, "estimate risk (TD, MC, exact where it applies)"), t_start):
+            estimate_risk(out, None, [], progress=_say)
         with stage(label(2, "report"), t_start):
             rep = build_report(out)
         for line in rep.missing_lines():

@@ -1,0 +1,70 @@
+"""`riskrl solve`: the world's reference tables (exact on grids, DP on continuous worlds),
+their figures, and a few lines for the terminal."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from riskrl import io
+from riskrl.base.config import load_experiment
+from riskrl.base.errors import BadInput
+from riskrl.pipelines.common import Progress, default_out, quiet
+from riskrl.report.exact_plots import write_solve_figures
+from riskrl.worlds import SolveResult, world_of
+from riskrl.worlds.base import BREAKPOINTS_CSV, CONSTRAINED_CSV
+
+
+def solve(
+    experiment: Path,
+    deltas: list[float] = (),
+    eta_max: float | None = None,
+    out: Path | None = None,
+    resolution: int | None = None,
+    overrides: list[str] = (),
+    force: bool = False,
+    progress: Progress = quiet,
+) -> Path:
+    """Solve the experiment's world, write the tables and figures; returns the directory."""
+    exp = load_experiment(experiment, list(overrides))
+    world = world_of(exp)
+    deltas = list(deltas)
+    for d in deltas:
+        if not 0.0 <= d <= 1.0:
+            raise BadInput(f"--delta {d}: must be a probability in [0, 1]")
+    if eta_max is not None and not eta_max > 0:
+        raise BadInput(f"--eta-max {eta_max}: must be > 0")
+    world.check_solve(deltas, resolution)
+    out = out or default_out(f"{exp.name}-solve")
+    with io.staged_dir(out, force) as tmp:
+        res = world.solve(deltas, eta_max, resolution, progress=progress)
+        io.write_tables(tmp, exp, res.tables)
+        write_solve_figures(tmp, res.tables, exp.rewards.eta, world.reference_kind)
+    for line in summary_lines(res):
+        progress(line)
+    progress(f"wrote {out}")
+    return out
+
+
+def summary_lines(res: SolveResult) -> list[str]:
+    """A few lines for the terminal: breakpoints and the constrained optima."""
+    lines = []
+    bp = res.tables.get(BREAKPOINTS_CSV)
+    if bp is not None and 1 < len(bp) <= 12:
+        lines.append("breakpoints: " + ", ".join(f"{b:.6f}" for b in bp["eta_low"].iloc[1:]))
+    elif bp is not None and len(bp) > 12:
+        changes = bp["eta_low"][bp["start_action"] != bp["start_action"].shift()].iloc[1:]
+        lines.append(
+            f"{len(bp)} intervals in breakpoints.csv; route (start action) changes at "
+            + ", ".join(f"{b:.3f}" for b in changes)
+        )
+    con = res.tables.get(CONSTRAINED_CSV)
+    if con is not None:
+        for _, r in con.iterrows():
+            if r.feasible:
+                lines.append(
+                    f"Delta {r.delta:g}: travel return {r.travel_return:.4f}, P_fail {r.p_fail:.5f}, "
+                    f"eta_dual {r.eta_dual:.4f}; best eta-policy {r.eta_policy_travel_return:.4f}"
+                )
+            else:
+                lines.append(f"Delta {r.delta:g}: infeasible (smallest P_fail {r.min_p_fail:.5f})")
+    return lines

@@ -1,0 +1,169 @@
+"""Report of a grid run: its map, greedy policy, noise-free paths and noisy episodes.
+
+Computations (``grid_map``, ``noise_free_path``, ``sample_trajectories``) use the world's model
+arrays and the Monte Carlo kernel's trajectory form; nothing re-implements the dynamics.
+``FIGURES`` names the world-specific figures ``build_report`` draws beside the shared ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
+from riskrl.algorithms.mc import trajectories_grid
+from riskrl.envs.grid import ACTIONS, SAFE, UNSAFE
+from riskrl.report import figures as F
+from riskrl.report.data import (
+    N_TRAJECTORIES,
+    RunData,
+    Trajectories,
+    distinct_paths,
+    policy_agreement,
+    split_trajectories,
+    start_actions,
+    trajectory_split,
+)
+from riskrl.report.panels import PANEL, panels, path_entries, seeds_text, suptitle
+from riskrl.worlds import GridWorld
+
+
+@dataclass(frozen=True)
+class GridMap:
+    kind: np.ndarray  # (n_rows, n_cols) SAFE / UNSAFE / GOAL
+    start: tuple[int, int]  # (row, col)
+
+
+def grid_map(world: GridWorld) -> GridMap:
+    model, shape = world.model, world.shape
+    return GridMap(model.kind.reshape(shape), divmod(model.start, shape.n_cols))
+
+
+def noise_free_path(world: GridWorld, policy: np.ndarray) -> tuple[np.ndarray, int]:
+    """Cells visited from I when every move goes where intended (no slips).
+
+    policy: (S,) actions. Returns (T, 2) (row, col) and the outcome GOAL / FAIL, or TIMEOUT if
+    the path loops or reaches ``risk.max_steps``.
+    """
+    model, shape = world.model, world.shape
+    s = model.start
+    path = [s]
+    seen = {s}
+    outcome = TIMEOUT
+    for _ in range(world.exp.risk.max_steps):
+        s = int(model.next_state[s, policy[s], 0])  # successor 0 is the intended move
+        path.append(s)
+        if model.kind[s] != SAFE:
+            outcome = FAIL if model.kind[s] == UNSAFE else GOAL
+            break
+        if s in seen:
+            break
+        seen.add(s)
+    cells = np.array(path)
+    return np.stack([cells // shape.n_cols, cells % shape.n_cols], axis=1), outcome
+
+
+def sample_trajectories(data: RunData, eta_index: int, n_total: int = N_TRAJECTORIES) -> Trajectories:
+    """``n_total`` noisy episodes of eta's greedy policies, split evenly over seeds.
+
+    Seed i draws from its PHASE_VALIDATE stream (independent of training, TD and MC).
+    """
+    exp, runs = data.exp, data.need("runs")
+    policy = data.need("policy")
+    model, shape = data.world.model, data.world.shape
+
+    def sample(r: int, k: int, stream: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        states, outcomes = trajectories_grid(model, policy[r], k, exp.risk.max_steps, stream)
+        cells = [row[row >= 0] for row in states]
+        return [np.stack([c // shape.n_cols, c % shape.n_cols], axis=1) for c in cells], outcomes
+
+    return split_trajectories(data, runs, eta_index, n_total, sample)
+
+
+# --------------------------------------------------------------------------------------------
+# Figures
+
+
+def fig_world(data: RunData) -> Figure:
+    gm = grid_map(data.world)
+    fig, (ax,) = panels(1, (7.0, 5.0))
+    F.plot_grid_map(gm.kind, gm.start, ax=ax, legend=True)
+    p = data.exp.env.success_prob
+    ax.set_title(
+        f"{data.exp.name}: grid world; a move succeeds with p = {p:g}, else slips to a\n"
+        f"diagonal neighbour beside it ({(1 - p) / 2:g} each)",
+        fontsize=10,
+    )
+    return fig
+
+
+def fig_policy(data: RunData) -> Figure:
+    policy = data.need("policy")
+    gm = grid_map(data.world)
+    starts = start_actions(data)
+    fig, axes = panels(len(data.etas), PANEL)
+    for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
+        majority, count = policy_agreement(policy[data.rows(e)])
+        F.plot_grid_policy(
+            gm.kind,
+            gm.start,
+            majority.reshape(gm.kind.shape),
+            count.reshape(gm.kind.shape),
+            data.n_seeds,
+            ax=ax,
+        )
+        mine = starts[data.rows(e)]
+        at_i = ", ".join(f"{a} {int((mine == a).sum())}" for a in ACTIONS if (mine == a).any())
+        ax.set_title(f"{F.eta_label(eta)}: action at I: {at_i} (of {data.n_seeds})", fontsize=10)
+    suptitle(fig, f"{data.exp.name}: greedy policy, majority action over {seeds_text(data)}", fontsize=11)
+    return fig
+
+
+def fig_paths(data: RunData) -> Figure:
+    policy = data.need("policy")
+    runs = data.need("runs")
+    gm = grid_map(data.world)
+    paths = []
+    for e, eta in enumerate(data.etas):
+        rows = range(*data.rows(e).indices(runs.n))
+        found = distinct_paths([noise_free_path(data.world, policy[r]) for r in rows], runs.seeds)
+        paths += path_entries(data, e, eta, found)
+    fig, (ax,) = panels(1, (6.0, 6.2))
+    F.plot_grid_paths(gm.kind, gm.start, paths, ax=ax)
+    ax.set_title(
+        f"{data.exp.name}: noise-free path of each greedy policy from I\n"
+        f"(every move as intended; {seeds_text(data)} per η, equal paths grouped)",
+        fontsize=10,
+    )
+    return fig
+
+
+def fig_trajectories(data: RunData) -> Figure:
+    data.need("policy")
+    gm = grid_map(data.world)
+    fig, axes = panels(len(data.etas), PANEL)
+    split = trajectory_split(N_TRAJECTORIES, data.n_seeds)
+    each = f"{split[0]} from each seed" if split.min() == split.max() else "split evenly over seeds"
+    for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
+        tr = sample_trajectories(data, e, N_TRAJECTORIES)
+        F.plot_grid_trajectories(
+            gm.kind, gm.start, tr.points, tr.outcomes, ax=ax, max_steps=data.exp.risk.max_steps
+        )
+        ax.set_title(F.eta_label(eta), fontsize=11)
+    suptitle(
+        fig,
+        f"{data.exp.name}: {N_TRAJECTORIES} noisy episodes per η of the greedy policies of "
+        f"{seeds_text(data)} ({each}); paths jittered within cells",
+        fontsize=10,
+    )
+    return fig
+
+
+FIGURES = {
+    "world": fig_world,
+    "policy": fig_policy,
+    "paths_noise_free": fig_paths,
+    "trajectories_noisy": fig_trajectories,
+}

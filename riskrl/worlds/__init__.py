@@ -1,0 +1,53 @@
+"""Worlds: the one place that knows a grid from a continuous world.
+
+``world_of(exp)`` returns the world of a validated experiment; everything above this package
+asks the world (its model, learner, estimators, policy, reference, labels and run-directory
+files) and never branches on its type. A new world is one new module here with a ``World``
+subclass, registered in ``WORLDS`` under its ``env.type`` (and its config model in
+``riskrl.base.config``). See ``worlds.base`` for the interface.
+"""
+
+from __future__ import annotations
+
+from riskrl.base.config import Experiment
+from riskrl.worlds.base import (
+    OptimalAtStart,
+    Progress,
+    ReferenceKind,
+    RiskResult,
+    Runs,
+    SolveResult,
+    TrainResult,
+    TuneReference,
+    World,
+    mc_table,
+    outcome_fractions,
+)
+from riskrl.worlds.continuous import ContinuousWorld
+from riskrl.worlds.grid import GridWorld
+
+WORLDS: dict[str, type[World]] = {GridWorld.name: GridWorld, ContinuousWorld.name: ContinuousWorld}
+
+
+def world_of(exp: Experiment) -> World:
+    """The world of an experiment (by ``env.type``)."""
+    return WORLDS[exp.env.type](exp)
+
+
+__all__ = [
+    "WORLDS",
+    "ContinuousWorld",
+    "GridWorld",
+    "OptimalAtStart",
+    "Progress",
+    "ReferenceKind",
+    "RiskResult",
+    "Runs",
+    "SolveResult",
+    "TrainResult",
+    "TuneReference",
+    "World",
+    "mc_table",
+    "outcome_fractions",
+    "world_of",
+]

@@ -1,0 +1,409 @@
+"""The World interface: everything that differs between a grid and a continuous world.
+
+A ``World`` is built from a validated experiment (``worlds.world_of(exp)``) and knows
+
+* its model (``model``: the arrays the kernels read) and its learner (``train``);
+* its estimators (``td``, ``mc`` and, where the model is known, ``exact_values``) and the generic
+  ``estimate_risk`` that runs the ones asked for;
+* its *policy*: one array per run, whatever the world acts on -- greedy actions (R, S) on a
+  grid, SARSA weights (R, A, F) in the continuous world -- always called ``policy``, made from
+  the learned ``params`` by ``policy_from_params``; and the greedy action at the start
+  (``start_actions``);
+* its reference (``reference_kind``: exact solver or DP approximation; ``reference_breakpoints``,
+  ``solve``, ``tune_reference``);
+* its labels and its run-directory extras (``params_file``, ``extra_tables``).
+
+Everything above this package (io, report, pipelines, cli) asks the world and never branches on
+the world's type. Runs are the (eta, seed) pairs of an experiment, flattened eta-major: run
+``r = e * N + i`` is eta ``etas[e]`` and seed index ``seeds[i]``; seed index ``i`` uses the
+random streams of ``riskrl.base.rng`` for that index whatever else runs beside it.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+import pandas as pd
+
+from riskrl.algorithms.common import OUTCOMES, EpisodeLog
+from riskrl.algorithms.mc import MCCounts
+from riskrl.algorithms.schedules import schedule_values
+from riskrl.base import rng as rngmod
+from riskrl.base.config import Experiment
+from riskrl.base.errors import BadInput
+from riskrl.base.stats import wilson_interval
+
+Progress = Callable[[str], None]
+
+RISK_METHODS = ("td", "mc", "exact")
+
+# Tables of `riskrl solve` (file names: the same for every world).
+OPTIMAL_CSV = "optimal.csv"
+OPTIMAL_POLICY_CSV = "optimal_policy.csv"
+BREAKPOINTS_CSV = "breakpoints.csv"
+CONSTRAINED_CSV = "constrained.csv"
+CONSTRAINED_POLICY_CSV = "constrained_policy.csv"
+
+
+def quiet(_: str) -> None:
+    pass
+
+
+class ReferenceKind(enum.Enum):
+    """What a world's reference solution is: exact (known finite model) or a DP approximation."""
+
+    EXACT = "exact"
+    DP = "DP reference"
+
+    @property
+    def label(self) -> str:
+        """How figures and tables name it."""
+        return self.value
+
+    @property
+    def optimum_label(self) -> str:
+        """How a figure legend names the reference's optimum."""
+        return "exact optimum" if self is ReferenceKind.EXACT else self.value
+
+    @property
+    def optimal_label(self) -> str:
+        """How a figure legend names the reference's optimal policies."""
+        return "exact optimal" if self is ReferenceKind.EXACT else self.value
+
+    @property
+    def certificate_key(self) -> str:
+        """The key of ``certificate.json`` that holds the reference values."""
+        return "exact" if self is ReferenceKind.EXACT else "reference"
+
+
+@dataclass
+class Runs:
+    """Which (eta, seed) pairs an array's first axis holds."""
+
+    etas: np.ndarray  # (E,)
+    seeds: np.ndarray  # (N,) seed indices
+
+    @property
+    def n(self) -> int:
+        return len(self.etas) * len(self.seeds)
+
+    @property
+    def eta(self) -> np.ndarray:
+        """(R,) eta of each run."""
+        return np.repeat(self.etas, len(self.seeds))
+
+    @property
+    def seed(self) -> np.ndarray:
+        """(R,) seed index of each run."""
+        return np.tile(self.seeds, len(self.etas))
+
+    def streams(self, master: int, phase: int) -> np.ndarray:
+        """(R, 4) SFC64 states: run r gets seed[r]'s stream of ``phase`` (shared across etas)."""
+        per_seed = rngmod.stream_states(master, self.seeds, phase)
+        return np.tile(per_seed, (len(self.etas), 1))
+
+    def describe(self, mask: np.ndarray) -> str:
+        """``eta=15 seeds [0, 3]; eta=50 seeds [1]``: the runs selected by ``mask``."""
+        parts = []
+        for eta in self.etas:
+            seeds = self.seed[mask & (self.eta == eta)]
+            if seeds.size:
+                parts.append(f"eta={eta:g} seeds {seeds.tolist()}")
+        return "; ".join(parts)
+
+
+@dataclass
+class TrainResult:
+    runs: Runs
+    params: np.ndarray  # what the learner learned: (R, S, A) Q tables or (R, A, F) weights
+    policy: np.ndarray  # what the world acts on (see the module docstring)
+    start_action: np.ndarray  # (R,)
+    log: EpisodeLog
+    diverged: np.ndarray  # (R,) bool
+    env_steps: int
+    kernel_seconds: float
+
+    def single(self, row: int) -> TrainResult:
+        """The TrainResult of one run (one eta, one seed)."""
+        sl = slice(row, row + 1)
+        n = len(self.runs.seeds)
+        return TrainResult(
+            runs=Runs(self.runs.etas, self.runs.seeds[sl]),
+            params=self.params[sl],
+            policy=self.policy[sl],
+            start_action=self.start_action[sl],
+            log=EpisodeLog(*(a[sl] for a in self.log)),
+            diverged=self.diverged[sl],
+            env_steps=int(self.log.steps[row].sum()) if self.log.steps.size else self.env_steps // n,
+            kernel_seconds=self.kernel_seconds / n,
+        )
+
+
+@dataclass
+class RiskResult:
+    runs: Runs
+    start_action: np.ndarray  # (R,)
+    td_trace: np.ndarray | None = None  # (R, L) V(I) after each block
+    p_fail_td: np.ndarray | None = None  # (R,)
+    mc: MCCounts | None = None
+    exact: dict[str, np.ndarray] | None = None  # name -> (R,)
+    env_steps: int = 0
+    kernel_seconds: float = 0.0
+    methods: list[str] = field(default_factory=list)
+    diverged: np.ndarray | None = None  # (R,) bool, training diverged (worlds whose learner can)
+
+    def timed(self, kernel: Callable, *args, **kwargs):
+        """Call a kernel wrapper, adding its wall time to ``kernel_seconds``; returns its result."""
+        t0 = time.perf_counter()
+        out = kernel(*args, **kwargs)
+        self.kernel_seconds += time.perf_counter() - t0
+        return out
+
+    def mc_table(self, confidence: float = 0.95) -> dict[str, np.ndarray]:
+        return mc_table(self.mc, confidence)
+
+
+def mc_table(mc: MCCounts, confidence: float = 0.95) -> dict[str, np.ndarray]:
+    """Monte Carlo columns of risk_summary.csv from the counts (Wilson interval on P_fail)."""
+    n = mc.episodes
+    fail = mc.counts[:, 1]
+    low, high = wilson_interval(fail, n, confidence)
+    return {
+        "p_fail_mc": fail / n,
+        "p_fail_mc_low": low,
+        "p_fail_mc_high": high,
+        "p_timeout_mc": mc.counts[:, 2] / n,
+        "mc_episodes": n,
+        "travel_return_mc": mc.travel[:, 0] / n,
+        "steps_mc": mc.steps / n,
+    }
+
+
+def outcome_fractions(log: EpisodeLog) -> dict[str, np.ndarray]:
+    """(R, L) fractions of each outcome per logged block."""
+    n = log.counts.sum(axis=2)
+    with np.errstate(invalid="ignore", divide="ignore"):  # empty blocks after a divergence: NaN
+        return {f"{name}_frac": log.counts[:, :, i] / n for i, name in enumerate(OUTCOMES)}
+
+
+@dataclass(frozen=True)
+class OptimalAtStart:
+    """The optimal policy of one eta seen from I: Q*(I, a) per action name, its exact P_fail."""
+
+    q_start: dict[str, float]
+    p_fail: float
+
+
+@dataclass
+class SolveResult:
+    """Tables of ``riskrl solve`` (file name -> frame), the step function behind them (exact
+    worlds) and the seconds per part."""
+
+    tables: dict[str, pd.DataFrame]
+    step_function: Any = None
+    solutions: list = field(default_factory=list)
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class TuneReference:
+    """What an optimal policy could reach, for ``tune-eta`` to report (never to decide).
+
+    table: breakpoints.csv-style frame; summary: JSON-ready values for certificate.json
+    (an exact world also gives ``optimum_travel_return`` and ``best_eta_policy_travel_return``,
+    from which the gaps of the chosen policy are computed); breakpoints: the exact breakpoints,
+    or None where they are not known exactly.
+    """
+
+    table: pd.DataFrame
+    summary: dict[str, Any]
+    breakpoints: list[float] | None = None
+
+
+class World(ABC):
+    """One kind of world; see the module docstring. Subclasses set the class attributes."""
+
+    name: ClassVar[str]  # the experiment's env.type
+    learner: ClassVar[str]  # the experiment's train.algorithm
+    reference_kind: ClassVar[ReferenceKind]
+    risk_methods: ClassVar[tuple[str, ...]]  # the estimate-risk methods that apply
+    td_label: ClassVar[str]  # how progress lines name the TD estimator
+    params_file: ClassVar[str]  # run-directory file of the learned params (npz)
+    params_key: ClassVar[str]  # their array name in it
+    can_diverge: ClassVar[bool]  # whether the learner flags runs that diverged
+
+    def __init__(self, exp: Experiment):
+        self.exp = exp
+
+    @property
+    def has_exact(self) -> bool:
+        """Whether the model is known exactly (exact per-policy values, exact optimum)."""
+        return self.reference_kind is ReferenceKind.EXACT
+
+    # ----------------------------------------------------------------------------------------
+    # Learning
+
+    def runs(self, seeds: np.ndarray | None = None) -> Runs:
+        seeds = np.arange(self.exp.train.seeds) if seeds is None else np.asarray(seeds)
+        return Runs(np.asarray(self.exp.rewards.eta, dtype=float), seeds)
+
+    def train(self, seeds: np.ndarray | None = None, progress: Progress = quiet) -> TrainResult:
+        """Train every (eta, seed) run of the experiment with the world's learner."""
+        runs = self.runs(seeds)
+        tr = self.exp.train
+        progress(
+            f"train: {self.learner_text()}, {len(runs.etas)} eta x {len(runs.seeds)} seeds x "
+            f"{tr.episodes:,} episodes"
+        )
+        values = schedule_values(tr.schedule, tr.episodes)
+        reward = np.array([self.exp.rewards.step_cost, self.exp.rewards.goal_reward, tr.gamma])
+        t0 = time.perf_counter()
+        params, log, diverged = self._learn(runs, reward, values, runs.streams(tr.seed, rngmod.PHASE_TRAIN))
+        seconds = time.perf_counter() - t0
+        steps = int(log.steps.sum())
+        progress(f"train: {steps:,} env steps in {seconds:.2f} s ({steps / seconds / 1e6:.1f} M steps/s)")
+        if diverged.any():
+            progress(
+                f"WARNING: {int(diverged.sum())} of {runs.n} runs diverged (a weight non-finite or "
+                f"|w| > train.max_weight = {tr.max_weight:g}) and stopped early: "
+                f"{runs.describe(diverged)}; they are flagged diverged in train.csv and "
+                "risk_summary.csv"
+            )
+        policy = self.policy_from_params(params)
+        return TrainResult(runs, params, policy, self.start_actions(policy), log, diverged, steps, seconds)
+
+    def learner_text(self) -> str:
+        """The learner as progress lines name it."""
+        return self.learner
+
+    @abstractmethod
+    def _learn(
+        self, runs: Runs, reward: np.ndarray, values: np.ndarray, streams: np.ndarray
+    ) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
+        """Run the learner kernel: (params, log, diverged (R,) bool).
+
+        reward: (lambda, R^G, gamma); values: per-episode epsilon = alpha.
+        """
+
+    @abstractmethod
+    def policy_from_params(self, params: np.ndarray) -> np.ndarray:
+        """The policy the world acts on, from the learned params (see the module docstring)."""
+
+    @abstractmethod
+    def start_actions(self, policy: np.ndarray) -> np.ndarray:
+        """(R,) the greedy action at I of each run's policy."""
+
+    def check_policy(self, policy: np.ndarray, runs: Runs) -> np.ndarray:
+        """The policy as the kernels take it; ValueError if its shape does not fit ``runs``."""
+        return policy
+
+    # ----------------------------------------------------------------------------------------
+    # Risk estimation
+
+    @abstractmethod
+    def td(self, policy: np.ndarray, runs: Runs, progress: Progress) -> tuple[np.ndarray, np.ndarray, int]:
+        """TD(0) of each run's policy: the V(I) trace (R, L), the final P_fail (R,), env steps."""
+
+    @abstractmethod
+    def mc(
+        self, policy: np.ndarray, streams: np.ndarray, episodes: int, group: np.ndarray | None = None
+    ) -> MCCounts:
+        """``episodes`` Monte Carlo rollouts from I of each policy row (row r: ``streams[r]``),
+        capped at ``risk.max_steps``; ``group`` only balances threads."""
+
+    def exact_values(self, policy: np.ndarray, travel: bool = False) -> dict[str, np.ndarray]:
+        """Exact values of each policy from I (name -> (R,)); empty where the model is unknown.
+
+        p_fail_exact (within the cap), p_timeout_exact, p_fail_exact_uncapped and, with
+        ``travel``, travel_return_exact.
+        """
+        return {}
+
+    def estimate_risk(
+        self,
+        runs: Runs,
+        policy: np.ndarray,
+        methods: list[str] | None = None,
+        progress: Progress = quiet,
+    ) -> RiskResult:
+        """P_fail of each run's policy by TD(0), Monte Carlo and (known models) exactly."""
+        methods = methods or list(self.risk_methods)
+        policy = self.check_policy(policy, runs)
+        rk = self.exp.risk
+        master = self.exp.train.seed
+        res = RiskResult(runs, self.start_actions(policy), methods=methods)
+        if "td" in methods and rk.episodes > 0:
+            progress(f"risk: {self.td_label}, {runs.n} policies x {rk.episodes:,} episodes")
+            res.td_trace, res.p_fail_td, steps = res.timed(self.td, policy, runs, progress)
+            res.env_steps += steps
+        if "mc" in methods and rk.mc_episodes > 0:
+            progress(f"risk: Monte Carlo, {runs.n} policies x {rk.mc_episodes:,} episodes")
+            streams = runs.streams(master, rngmod.PHASE_MC)
+            res.mc = res.timed(self.mc, policy, streams, rk.mc_episodes, group=runs.eta)
+            res.env_steps += int(res.mc.steps.sum())
+        if "exact" in methods:
+            res.exact = self.exact_values(policy)
+        return res
+
+    def parse_methods(self, method: str | None) -> list[str]:
+        """``--method td,mc`` -> ["td", "mc"]; BadInput for an unknown or inapplicable method."""
+        if method is None:
+            return list(self.risk_methods)
+        methods = [m.strip() for m in method.split(",") if m.strip()]
+        for m in methods:
+            if m not in RISK_METHODS:
+                raise BadInput(f"--method {m}: unknown method; choose from {', '.join(RISK_METHODS)}")
+            if m not in self.risk_methods:
+                raise BadInput(
+                    f"--method {m}: does not apply to this world (applicable: {', '.join(self.risk_methods)})"
+                )
+        if not methods:
+            raise BadInput(f"--method: give at least one of {', '.join(RISK_METHODS)}")
+        return methods
+
+    # ----------------------------------------------------------------------------------------
+    # Run-directory extras
+
+    def extra_tables(self, result: TrainResult) -> dict[str, pd.DataFrame]:
+        """Tables a training run writes besides train.csv (file name -> frame)."""
+        return {}
+
+    # ----------------------------------------------------------------------------------------
+    # References
+
+    def optimal_at_start(self) -> dict[float, OptimalAtStart]:
+        """Per eta of the experiment, Q*(I, .) and the optimal policy's P_fail; empty where the
+        model is not known exactly."""
+        return {}
+
+    @abstractmethod
+    def reference_breakpoints(self, eta_max: float, progress: Progress = quiet) -> pd.DataFrame:
+        """breakpoints.csv of the reference on [0, max(1, eta_max)]: eta -> optimal policy."""
+
+    @abstractmethod
+    def check_solve(self, deltas: list[float], resolution: int | None) -> None:
+        """BadInput for ``riskrl solve`` options that do not apply to this world."""
+
+    @abstractmethod
+    def solve(
+        self,
+        deltas: list[float],
+        eta_max: float | None,
+        resolution: int | None,
+        progress: Progress = quiet,
+    ) -> SolveResult:
+        """The tables of ``riskrl solve``."""
+
+    @abstractmethod
+    def tune_reference(self, delta: float, eta_top: float, progress: Progress = quiet) -> TuneReference:
+        """The reference ``tune-eta`` reports beside its certified policy."""
+
+    def default_eta_max(self) -> float:
+        """Twice the largest eta of the config, at least 100."""
+        return float(max(100.0, 2.0 * max(self.exp.rewards.eta)))

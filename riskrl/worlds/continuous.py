@@ -1,0 +1,265 @@
+"""The continuous world of Section III: SARSA with linear features, semi-gradient TD(0), Monte
+Carlo, and the DP reference.
+
+The policy of a continuous run is its SARSA weights, (R, A, F) float64 (greedy in Q(x, .) =
+w . phi(x)); ``policy_from_params`` is the identity. Reference: a DP approximation (value
+iteration on a fine cell grid with the Gaussian step kernel, ``exact.continuous_dp``), its policy
+evaluated by Monte Carlo in the true dynamics.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pandas as pd
+
+from riskrl.algorithms.features import FeatureSpec, build_features
+from riskrl.algorithms.mc import MCCounts, mc_continuous
+from riskrl.algorithms.sarsa import sarsa, start_actions
+from riskrl.algorithms.schedules import schedule_values
+from riskrl.algorithms.td import td_continuous
+from riskrl.base import rng as rngmod
+from riskrl.base.config import Features
+from riskrl.base.errors import BadInput
+from riskrl.envs.continuous import ACTIONS, SAFE, ContinuousModel, build_continuous
+from riskrl.exact.continuous_dp import (
+    DEFAULT_SWEEP,
+    SWEEP_RESOLUTION,
+    ContinuousReference,
+    DPSolution,
+    mc_cell_policy,
+    reference_breakpoints,
+)
+from riskrl.worlds.base import (
+    BREAKPOINTS_CSV,
+    OPTIMAL_CSV,
+    OPTIMAL_POLICY_CSV,
+    Progress,
+    ReferenceKind,
+    Runs,
+    SolveResult,
+    TuneReference,
+    World,
+    quiet,
+)
+
+
+class ContinuousWorld(World):
+    name = "continuous"
+    learner = "sarsa"
+    reference_kind = ReferenceKind.DP
+    risk_methods = ("td", "mc")
+    td_label = "semi-gradient TD(0)"
+    params_file = "weights.npz"
+    params_key = "weights"
+    can_diverge = True
+
+    def __init__(self, exp):
+        super().__init__(exp)
+        self.model: ContinuousModel = build_continuous(exp.env)
+        self.spec: FeatureSpec = build_features(exp.features or Features())
+
+    # ----------------------------------------------------------------------------------------
+    # Learning
+
+    def learner_text(self) -> str:
+        return f"sarsa ({self.exp.features.type} features, {self.spec.n_features} per action)"
+
+    def _learn(self, runs, reward, values, streams):
+        tr = self.exp.train
+        return sarsa(
+            self.model,
+            self.spec,
+            reward,
+            runs.eta,
+            values,
+            values,
+            tr.max_steps,
+            tr.log_every,
+            tr.max_weight,
+            streams,
+        )
+
+    def policy_from_params(self, params: np.ndarray) -> np.ndarray:
+        return np.asarray(params, dtype=np.float64)
+
+    def start_actions(self, policy: np.ndarray) -> np.ndarray:
+        return start_actions(self.spec, policy, self.model.start)
+
+    def check_policy(self, policy: np.ndarray, runs: Runs) -> np.ndarray:
+        weights = np.asarray(policy, dtype=np.float64)
+        if weights.shape != (runs.n, 4, self.spec.n_features):
+            raise ValueError(f"weights must be ({runs.n}, 4, {self.spec.n_features}), got {weights.shape}")
+        return weights
+
+    # ----------------------------------------------------------------------------------------
+    # Risk
+
+    def td(self, policy: np.ndarray, runs: Runs, progress: Progress):
+        rk = self.exp.risk
+        alpha = schedule_values(rk.schedule, rk.episodes)
+        _, trace, steps, diverged = td_continuous(
+            self.model,
+            self.spec,
+            policy,
+            alpha,
+            rk.max_steps,
+            rk.timeout == "fail",
+            rk.log_every,
+            runs.streams(self.exp.train.seed, rngmod.PHASE_TD),
+            self.exp.train.max_weight,
+            group=runs.eta,
+        )
+        p_fail = trace[:, -1].copy()
+        p_fail[diverged] = np.nan
+        if diverged.any():
+            progress(
+                f"WARNING: TD(0) diverged for {int(diverged.sum())} of {runs.n} policies "
+                f"({runs.describe(diverged)}); their p_fail_td is left blank"
+            )
+        return trace, p_fail, steps
+
+    def mc(self, policy, streams, episodes, group=None) -> MCCounts:
+        reward = np.array([self.exp.rewards.step_cost, self.exp.rewards.goal_reward])
+        return mc_continuous(
+            self.model, self.spec, policy, reward, episodes, self.exp.risk.max_steps, streams, group=group
+        )
+
+    # ----------------------------------------------------------------------------------------
+    # The DP reference
+
+    def dp_reference(self, resolution: int | None = None) -> ContinuousReference:
+        return ContinuousReference.build(self.model, resolution)
+
+    def dp_breakpoints(
+        self, eta_max: float, ref: ContinuousReference, progress: Progress = quiet, n_eta: int = DEFAULT_SWEEP
+    ) -> pd.DataFrame:
+        """breakpoints.csv of the DP reference's eta sweep at the resolution of ``ref``."""
+        rw = self.exp.rewards
+        segments = reference_breakpoints(ref, rw.step_cost, rw.goal_reward, eta_max, n_eta, progress=progress)
+        return pd.DataFrame(
+            [
+                {
+                    "eta_low": seg.eta_low,
+                    "eta_high": seg.eta_high,
+                    "p_fail": seg.values["p_fail_dp"],
+                    "p_goal": seg.values["p_goal_dp"],
+                    "steps": seg.values["steps_dp"],
+                    "travel_return": -rw.step_cost * seg.values["steps_dp"]
+                    + rw.goal_reward * seg.values["p_goal_dp"],
+                    "start_action": ACTIONS[seg.solution.start_action],
+                    "resolution": ref.grid.n,
+                }
+                for seg in segments
+            ]
+        )
+
+    def reference_breakpoints(self, eta_max: float, progress: Progress = quiet) -> pd.DataFrame:
+        """The DP eta sweep at the sweep resolution on [0, max(1, eta_max)]."""
+        return self.dp_breakpoints(max(1.0, float(eta_max)), self.dp_reference(SWEEP_RESOLUTION), progress)
+
+    def optimal_row(
+        self, ref: ContinuousReference, sol: DPSolution, mc: bool = True
+    ) -> dict[str, float | str]:
+        """One optimal.csv row: Q(I, .) from the DP, values by MC (true dynamics) and the DP model."""
+        exp, rw = self.exp, self.exp.rewards
+        row: dict[str, float | str] = {
+            "eta": sol.eta,
+            "start_action": ACTIONS[sol.start_action],
+            "v_start": float(sol.q_start.max()),
+        }
+        row.update({f"q_start_{a}": float(sol.q_start[i]) for i, a in enumerate(ACTIONS)})
+        dp = ref.evaluate(sol)
+        if mc:
+            row.update(
+                mc_cell_policy(
+                    self.model,
+                    sol,
+                    rw.step_cost,
+                    rw.goal_reward,
+                    exp.risk.mc_episodes,
+                    exp.risk.max_steps,
+                    exp.train.seed,
+                )
+            )
+        row.update(dp)
+        row["travel_return_dp"] = -rw.step_cost * dp["steps_dp"] + rw.goal_reward * dp["p_goal_dp"]
+        row["resolution"] = ref.grid.n
+        return row
+
+    def check_solve(self, deltas: list[float], resolution: int | None) -> None:
+        if deltas:
+            raise BadInput(
+                "--delta: the exact constrained LP is for grid worlds; read breakpoints.csv instead"
+            )
+
+    def solve(self, deltas, eta_max, resolution, progress: Progress = quiet) -> SolveResult:
+        """optimal.csv, optimal_policy.csv (cell actions) and an approximate breakpoints.csv."""
+        self.check_solve(deltas, resolution)
+        rw = self.exp.rewards
+        secs: dict[str, float] = {}
+        t0 = time.perf_counter()
+        ref = self.dp_reference(resolution)
+        rows, pol = [], []
+        cx, cy = ref.grid.centres()
+        ii, jj = np.nonzero(ref.grid.kind == SAFE)  # the safe cells, rows of optimal_policy.csv
+        v = None
+        for eta in sorted(rw.eta):
+            sol = ref.solve(rw.step_cost, rw.goal_reward, float(eta), v)
+            v = sol.v
+            rows.append(self.optimal_row(ref, sol))
+            pol.append(
+                pd.DataFrame(
+                    {
+                        "eta": float(eta),
+                        "seed": 0,
+                        "x": cx[ii],
+                        "y": cy[jj],
+                        "action": np.asarray(ACTIONS)[sol.policy[ii, jj]],
+                    }
+                )
+            )
+            last = rows[-1]
+            progress(
+                f"solve: eta {eta:g}: DP {sol.sweeps} sweeps, start {ACTIONS[sol.start_action]}, P_fail MC "
+                f"{last['p_fail']:.4f} [{last['p_fail_low']:.4f}, {last['p_fail_high']:.4f}], "
+                f"DP model {last['p_fail_dp']:.4f}"
+            )
+        secs["reference"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        em = self.default_eta_max() if eta_max is None else float(eta_max)
+        n_sweep = min(ref.grid.n, SWEEP_RESOLUTION)
+        sweep_ref = ref if n_sweep == ref.grid.n else self.dp_reference(n_sweep)
+        bp = self.dp_breakpoints(em, sweep_ref, progress)
+        secs["sweep"] = time.perf_counter() - t0
+        tables = {
+            OPTIMAL_CSV: pd.DataFrame(rows),
+            OPTIMAL_POLICY_CSV: pd.concat(pol, ignore_index=True),
+            BREAKPOINTS_CSV: bp,
+        }
+        progress("solve: " + ", ".join(f"{k} {v:.2f} s" for k, v in secs.items()))
+        return SolveResult(tables, None, [], secs)
+
+    def tune_reference(self, delta: float, eta_top: float, progress: Progress = quiet) -> TuneReference:
+        """The DP reference's eta sweep (sweep resolution) and its best row meeting Delta: what an
+        optimal policy could reach (model values, not a certificate)."""
+        progress(f"tune: DP reference sweep on [0, {eta_top:g}] (resolution {SWEEP_RESOLUTION})")
+        bp = self.dp_breakpoints(eta_top, self.dp_reference(SWEEP_RESOLUTION))
+        ok = bp[bp["p_fail"] <= delta]
+        best = ok.loc[ok["travel_return"].idxmax()] if len(ok) else None
+        summary = {
+            "kind": "continuous DP reference (value iteration on a cell grid, DP model values, uncapped)",
+            "resolution": int(SWEEP_RESOLUTION),
+            "min_p_fail": float(bp["p_fail"].min()),
+            "best_meeting_delta": None
+            if best is None
+            else {
+                "eta_low": float(best["eta_low"]),
+                "eta_high": float(best["eta_high"]),
+                "p_fail": float(best["p_fail"]),
+                "travel_return": float(best["travel_return"]),
+                "start_action": str(best["start_action"]),
+            },
+        }
+        return TuneReference(bp, summary, None)

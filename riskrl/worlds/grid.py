@@ -1,0 +1,322 @@
+"""The grid world of Section II: Q-learning, TD(0) and Monte Carlo kernels, the exact solvers.
+
+The policy of a grid run is its greedy action per state, (R, S) int64, the argmax of its Q table
+(ties to the lowest action index). Reference: exact (value iteration, absorbing-chain policy
+evaluation, the exact step function eta -> optimal policy and the occupancy-measure LP of
+Problem 1).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pandas as pd
+
+from riskrl.algorithms.common import EpisodeLog
+from riskrl.algorithms.mc import MCCounts, mc_grid
+from riskrl.algorithms.q_learning import greedy_policy, q_learning
+from riskrl.algorithms.schedules import schedule_values
+from riskrl.algorithms.td import td_grid
+from riskrl.base import rng as rngmod
+from riskrl.base.errors import BadInput
+from riskrl.envs.grid import ACTIONS, SAFE, GridModel, GridShape, build_grid
+from riskrl.exact.breakpoints import StepFunction, Vertex, grid_breakpoints, grid_vertex, optimal_policy
+from riskrl.exact.grid import evaluate_policy, evaluate_policy_horizon, value_iteration
+from riskrl.exact.lp import ConstrainedSolution, min_p_fail, occupancy_lp, solve_constrained
+from riskrl.worlds.base import (
+    BREAKPOINTS_CSV,
+    CONSTRAINED_CSV,
+    CONSTRAINED_POLICY_CSV,
+    OPTIMAL_CSV,
+    OPTIMAL_POLICY_CSV,
+    RISK_METHODS,
+    OptimalAtStart,
+    Progress,
+    ReferenceKind,
+    Runs,
+    SolveResult,
+    TrainResult,
+    TuneReference,
+    World,
+    quiet,
+)
+
+POLICY_CSV = "policy.csv"
+
+
+class GridWorld(World):
+    name = "grid"
+    learner = "q_learning"
+    reference_kind = ReferenceKind.EXACT
+    risk_methods = RISK_METHODS
+    td_label = "TD(0)"
+    params_file = "q.npz"
+    params_key = "q"
+    can_diverge = False
+
+    def __init__(self, exp):
+        super().__init__(exp)
+        self.model: GridModel
+        self.shape: GridShape
+        self.model, self.shape = build_grid(exp.env)
+
+    # ----------------------------------------------------------------------------------------
+    # Learning
+
+    def _learn(self, runs, reward, values, streams):
+        tr = self.exp.train
+        q, log = q_learning(self.model, reward, runs.eta, values, values, tr.max_steps, tr.log_every, streams)
+        return q, log, np.zeros(runs.n, dtype=bool)
+
+    def policy_from_params(self, params: np.ndarray) -> np.ndarray:
+        return greedy_policy(params)
+
+    def start_actions(self, policy: np.ndarray) -> np.ndarray:
+        return policy[:, self.model.start]
+
+    # ----------------------------------------------------------------------------------------
+    # Risk
+
+    def td(self, policy: np.ndarray, runs: Runs, progress: Progress):
+        rk = self.exp.risk
+        alpha = schedule_values(rk.schedule, rk.episodes)
+        streams = runs.streams(self.exp.train.seed, rngmod.PHASE_TD)
+        v, trace, steps = td_grid(
+            self.model, policy, alpha, rk.max_steps, rk.timeout == "fail", rk.log_every, streams
+        )
+        return trace, v[:, self.model.start], steps
+
+    def mc(self, policy, streams, episodes, group=None) -> MCCounts:
+        reward = np.array([self.exp.rewards.step_cost, self.exp.rewards.goal_reward])
+        return mc_grid(self.model, policy, reward, episodes, self.exp.risk.max_steps, streams)
+
+    def exact_values(self, policy: np.ndarray, travel: bool = False) -> dict[str, np.ndarray]:
+        """Exact P_fail of each policy from I: within the cap (the MC event), P_timeout, uncapped;
+        with ``travel`` the uncapped travel return. Each distinct policy is evaluated once."""
+        model = self.model
+        names = ["p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped"]
+        if travel:
+            names.append("travel_return_exact")
+        out = {k: np.empty(len(policy)) for k in names}
+        cache: dict[bytes, tuple[float, ...]] = {}
+        rw = self.exp.rewards
+        for r, pol in enumerate(policy):
+            key = pol.tobytes()
+            if key not in cache:
+                p_fail, _, p_run = evaluate_policy_horizon(model, pol, self.exp.risk.max_steps)
+                ev = evaluate_policy(model, pol)
+                values: tuple[float, ...] = (p_fail, p_run, float(ev.p_fail[model.start]))
+                if travel:
+                    values += (float(ev.travel_return(rw.step_cost, rw.goal_reward)[model.start]),)
+                cache[key] = values
+            for name, value in zip(names, cache[key], strict=True):
+                out[name][r] = value
+        return out
+
+    # ----------------------------------------------------------------------------------------
+    # Run directory
+
+    def extra_tables(self, result: TrainResult) -> dict[str, pd.DataFrame]:
+        """policy.csv: the greedy action (N, W, S, E) of every non-terminal cell of every run."""
+        safe = np.flatnonzero(self.model.kind == SAFE)
+        runs = result.runs
+        acts = np.asarray(ACTIONS)[result.policy[:, safe]]
+        frame = pd.DataFrame(
+            {
+                "eta": np.repeat(runs.eta, safe.size),
+                "seed": np.repeat(runs.seed, safe.size),
+                "row": np.tile(safe // self.shape.n_cols, runs.n),
+                "col": np.tile(safe % self.shape.n_cols, runs.n),
+                "action": acts.ravel(),
+            }
+        )
+        return {POLICY_CSV: frame}
+
+    # ----------------------------------------------------------------------------------------
+    # Exact references
+
+    def optimal_at_start(self) -> dict[float, OptimalAtStart]:
+        model, rw = self.model, self.exp.rewards
+        out = {}
+        for eta in rw.eta:
+            q, _ = value_iteration(model, rw.step_cost, rw.goal_reward, eta, self.exp.train.gamma)
+            # The optimal policy as `riskrl solve` defines it (its tie rule; at lambda = 0 the LP's
+            # surely terminating policy, not a greedy one that may cycle forever).
+            pol, _ = optimal_policy(model, rw.step_cost, rw.goal_reward, eta)
+            p_fail = float(evaluate_policy(model, pol).p_fail[model.start])
+            out[float(eta)] = OptimalAtStart(
+                {a: float(q[model.start, i]) for i, a in enumerate(ACTIONS)}, p_fail
+            )
+        return out
+
+    def step_function(self, eta_max: float) -> StepFunction:
+        rw = self.exp.rewards
+        return grid_breakpoints(self.model, rw.step_cost, rw.goal_reward, eta_max)
+
+    def reference_breakpoints(self, eta_max: float, progress: Progress = quiet) -> pd.DataFrame:
+        return breakpoints_table(self.step_function(max(1.0, float(eta_max))), self.model.start)
+
+    def check_solve(self, deltas: list[float], resolution: int | None) -> None:
+        if resolution is not None:
+            raise BadInput("--resolution: applies to continuous experiments only (grids are solved exactly)")
+
+    def solve(self, deltas, eta_max, resolution, progress: Progress = quiet) -> SolveResult:
+        """optimal.csv (per eta of the config), optimal_policy.csv, breakpoints.csv (the exact step
+        function on [0, eta_max]) and, with ``deltas``, constrained.csv / constrained_policy.csv."""
+        model, shape = self.model, self.shape
+        lam, rg = self.exp.rewards.step_cost, self.exp.rewards.goal_reward
+        eta_max = self.default_eta_max() if eta_max is None else float(eta_max)
+        secs: dict[str, float] = {}
+        t0 = time.perf_counter()
+        sf = self.step_function(eta_max)
+        secs["breakpoints"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        optimal, optimal_pol = optimal_table(model, shape, lam, rg, self.exp.rewards.eta, sf)
+        secs["optimal"] = time.perf_counter() - t0
+        tables = {
+            OPTIMAL_CSV: optimal,
+            OPTIMAL_POLICY_CSV: optimal_pol,
+            BREAKPOINTS_CSV: breakpoints_table(sf, model.start),
+        }
+        sols: list[ConstrainedSolution] = []
+        if deltas:
+            t0 = time.perf_counter()
+            lp = occupancy_lp(model)
+            best_p, _ = min_p_fail(lp, lam, rg)
+            sols = [solve_constrained(model, lam, rg, d, lp=lp) for d in deltas]
+            tables[CONSTRAINED_CSV], tables[CONSTRAINED_POLICY_CSV] = constrained_tables(
+                sols, sf, shape, model.kind, best_p
+            )
+            secs["lp"] = time.perf_counter() - t0
+        timing = ", ".join(f"{k} {v:.2f} s" for k, v in secs.items())
+        n = len(sf.vertices)
+        progress(f"solve: {n} optimal polic{'y' if n == 1 else 'ies'} on [0, {sf.eta_high[-1]:g}]; {timing}")
+        return SolveResult(tables, sf, sols, secs)
+
+    def tune_reference(self, delta: float, eta_top: float, progress: Progress = quiet) -> TuneReference:
+        """The exact step function on [0, eta_top], the LP optimum J*(Delta) and the best
+        deterministic eta-policy meeting Delta."""
+        lam, rg = self.exp.rewards.step_cost, self.exp.rewards.goal_reward
+        sf = self.step_function(eta_top)
+        sol = solve_constrained(self.model, lam, rg, delta)
+        k = sf.best_meeting(delta)
+        summary = {
+            "optimum_feasible": sol.feasible,
+            "optimum_travel_return": sol.travel_return if sol.feasible else None,
+            "optimum_p_fail": sol.p_fail if sol.feasible else None,
+            "optimum_eta_dual": sol.eta_dual if sol.feasible else None,
+            "min_p_fail": sol.min_p_fail if not sol.feasible else None,
+            "best_eta_policy_travel_return": sf.vertices[k].travel_return if k is not None else None,
+            "best_eta_policy_p_fail": sf.vertices[k].p_fail if k is not None else None,
+            "best_eta_policy_eta_interval": None
+            if k is None
+            else [float(sf.eta_low[k]), float(sf.eta_high[k])],
+        }
+        return TuneReference(breakpoints_table(sf, self.model.start), summary, list(sf.breakpoints))
+
+
+# --------------------------------------------------------------------------------------------
+# Tables of `riskrl solve`
+
+
+def _cell(state: int, shape: GridShape) -> str:
+    return f"{state // shape.n_cols},{state % shape.n_cols}"
+
+
+def optimal_table(
+    model: GridModel,
+    shape: GridShape,
+    step_cost: float,
+    goal_reward: float,
+    etas: list[float],
+    sf: StepFunction | None = None,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """optimal.csv and optimal_policy.csv (policy.csv columns; seed is 0: one policy per eta)."""
+    rows, pol_rows = [], []
+    safe = np.flatnonzero(model.kind == SAFE)
+    for eta in etas:
+        policy, q = optimal_policy(model, step_cost, goal_reward, float(eta))
+        v = q.max(axis=1)
+        vert = grid_vertex(model, policy, step_cost, goal_reward)
+        s = model.start
+        row = {"eta": float(eta), "start_action": ACTIONS[policy[s]], "v_start": v[s]}
+        row.update({f"q_start_{a}": q[s, i] for i, a in enumerate(ACTIONS)})
+        row.update(p_fail=vert.p_fail, p_goal=vert.p_goal, steps=vert.steps, travel_return=vert.travel_return)
+        if sf is not None and eta <= sf.eta_high[-1]:
+            k = sf.interval(float(eta))
+            row.update(eta_low=sf.eta_low[k], eta_high=sf.eta_high[k])
+        rows.append(row)
+        pol_rows.append(
+            pd.DataFrame(
+                {
+                    "eta": float(eta),
+                    "seed": 0,
+                    "row": safe // shape.n_cols,
+                    "col": safe % shape.n_cols,
+                    "action": np.asarray(ACTIONS)[policy[safe]],
+                }
+            )
+        )
+    return pd.DataFrame(rows), pd.concat(pol_rows, ignore_index=True)
+
+
+def breakpoints_table(sf: StepFunction, start: int) -> pd.DataFrame:
+    """breakpoints.csv: one row per interval of the step function."""
+    return pd.DataFrame(
+        {
+            "eta_low": sf.eta_low,
+            "eta_high": sf.eta_high,
+            "p_fail": [v.p_fail for v in sf.vertices],
+            "p_goal": [v.p_goal for v in sf.vertices],
+            "steps": [v.steps for v in sf.vertices],
+            "travel_return": [v.travel_return for v in sf.vertices],
+            "start_action": [ACTIONS[v.policy[start]] for v in sf.vertices],
+        }
+    )
+
+
+def constrained_tables(
+    sols: list[ConstrainedSolution], sf: StepFunction, shape: GridShape, kind: np.ndarray, best_p: float
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """constrained.csv (with the best eta-policy meeting each Delta) and constrained_policy.csv."""
+    rows, pol = [], []
+    safe = np.flatnonzero(kind == SAFE)
+    for sol in sols:
+        row = {
+            "delta": sol.delta,
+            "feasible": sol.feasible,
+            "travel_return": sol.travel_return if sol.feasible else np.nan,
+            "p_fail": sol.p_fail if sol.feasible else np.nan,
+            "p_goal": sol.p_goal if sol.feasible else np.nan,
+            "steps": sol.steps if sol.feasible else np.nan,
+            "eta_dual": sol.eta_dual,
+            "randomized_states": ";".join(_cell(s, shape) for s in sol.randomized_states),
+            "min_p_fail": best_p,
+        }
+        k = sf.best_meeting(sol.delta)
+        v: Vertex | None = sf.vertices[k] if k is not None else None
+        row.update(
+            eta_policy_eta_low=sf.eta_low[k] if v else np.nan,
+            eta_policy_eta_high=sf.eta_high[k] if v else np.nan,
+            eta_policy_p_fail=v.p_fail if v else np.nan,
+            eta_policy_travel_return=v.travel_return if v else np.nan,
+        )
+        rows.append(row)
+        if sol.feasible:
+            frame = {"delta": sol.delta, "row": safe // shape.n_cols, "col": safe % shape.n_cols}
+            for i, a in enumerate(ACTIONS):
+                frame[f"p_{a}"] = sol.policy[safe, i]
+            pol.append(pd.DataFrame(frame))
+    cols = ["delta", "row", "col"] + [f"p_{a}" for a in ACTIONS]
+    return pd.DataFrame(rows), (pd.concat(pol, ignore_index=True) if pol else pd.DataFrame(columns=cols))
+
+
+__all__ = [
+    "POLICY_CSV",
+    "EpisodeLog",
+    "GridWorld",
+    "breakpoints_table",
+    "constrained_tables",
+    "optimal_table",
+]

@@ -17,14 +17,11 @@ from typing import Annotated
 import typer
 
 import riskrl
-from riskrl.base.errors import BadInput, RiskrlError
-from riskrl.pipelines import frontier as frontier_pipeline
-from riskrl.pipelines import report as report_pipeline
-from riskrl.pipelines import solve as solve_pipeline
-from riskrl.pipelines import train as train_pipeline
-from riskrl.pipelines.train import RiskInterrupted
-from riskrl.pipelines.tune import TuneSettings, infeasible_line
-from riskrl.pipelines.tune import tune_eta as tune_pipeline
+from riskrl.base.errors import BadInput, RiskInterrupted, RiskrlError
+
+# The pipelines are imported inside each command, not here: they pull in numba, scipy, pandas
+# and matplotlib, ~1.2 s measured with `python -X importtime -c "import riskrl.pipelines.frontier"`,
+# while `riskrl --help`, `--version` and usage errors answer in ~0.2 s without them.
 
 app = typer.Typer(
     name="riskrl",
@@ -129,7 +126,7 @@ ThreadsOpt = Annotated[
 def _set_threads(threads: int | None) -> None:
     if threads is None:
         return
-    import numba
+    import numba  # here, not at the top: numba costs ~0.3 s of CLI start-up (--help)
 
     limit = numba.config.NUMBA_NUM_THREADS
     if threads > limit:
@@ -153,6 +150,8 @@ def train(
     Writes config.yaml (fully resolved), manifest.json, train.csv, policy.csv and q.npz
     (grid) or weights.npz (continuous). Follow with `riskrl estimate-risk RUN_DIR`.
     """
+    from riskrl.pipelines import train as train_pipeline
+
     _set_threads(threads)
     train_pipeline.train(experiment, out, set_ or [], force, progress=_say)
 
@@ -177,6 +176,8 @@ def estimate_risk(
     With risk.timeout=fail an episode capped at risk.max_steps counts as a failure in TD.
     Methods not rerun keep their earlier results unless a setting they depend on changed.
     """
+    from riskrl.pipelines import train as train_pipeline
+
     _set_threads(threads)
     train_pipeline.estimate_risk(run_dir, method, set_ or [], progress=_say)
 
@@ -191,6 +192,8 @@ def run(
     threads: ThreadsOpt = None,
 ) -> None:
     """Train, then estimate risk by every method that applies (train + estimate-risk)."""
+    from riskrl.pipelines import train as train_pipeline
+
     _set_threads(threads)
     train_pipeline.run(experiment, out, set_ or [], force, progress=_say)
 
@@ -241,6 +244,8 @@ def solve(
     exact_frontier.png. Continuous worlds: value iteration on a fine grid with the Gaussian
     kernel, its policy checked by Monte Carlo in the true dynamics.
     """
+    from riskrl.pipelines import solve as solve_pipeline
+
     solve_pipeline.solve(
         experiment, _extra_deltas(ctx, delta), eta_max, out, resolution, set_ or [], force, progress=_say
     )
@@ -267,6 +272,8 @@ def frontier(
     steps_mc, ...), the exact (grid) or DP (continuous) reference as breakpoints.csv, and
     frontier.png: the picture for choosing eta.
     """
+    from riskrl.pipelines import frontier as frontier_pipeline
+
     _set_threads(threads)
     frontier_pipeline.frontier(experiment, eta, out, set_ or [], force, progress=_say)
 
@@ -299,11 +306,13 @@ def tune_eta(
     certified one with the best travel return. Writes tune.csv, certificate.json, tune.png and
     policy/ (an ordinary run directory). Infeasible: one line, exit code 3, tune.csv kept.
     """
+    from riskrl.pipelines.tune import TuneSettings, infeasible_line, tune_eta
+
     _set_threads(threads)
     settings = TuneSettings(
         delta=delta, confidence=confidence, eta_max=eta_max, budget=budget, mixture=mixture
     )
-    path, res = tune_pipeline(experiment, settings, out, set_ or [], force, progress=_say)
+    path, res = tune_eta(experiment, settings, out, set_ or [], force, progress=_say)
     if not res.feasible:
         typer.echo(f"riskrl: {infeasible_line(res)}; trace in {path / 'tune.csv'}", err=True)
         raise typer.Exit(EXIT_INFEASIBLE)
@@ -330,6 +339,8 @@ def report(
     lacking a phase still gets every figure it can, and one line naming the command that makes
     the rest.
     """
+    from riskrl.pipelines import report as report_pipeline
+
     outcome = report_pipeline.report(run_dirs, out, format_, progress=_say, error=_err)
     if not outcome.ok:
         raise typer.Exit(EXIT_INTERNAL)

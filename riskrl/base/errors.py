@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 class RiskrlError(Exception):
     """A user-facing error: one-line message, exit code ``exit_code``."""
@@ -15,3 +17,11 @@ class RiskrlError(Exception):
 
 class BadInput(RiskrlError, ValueError):
     """A bad command-line value or input file (other than the experiment file itself)."""
+
+
+class RiskInterrupted(KeyboardInterrupt):
+    """Ctrl-C during `riskrl run`'s risk phase: training is complete in ``path``."""
+
+    def __init__(self, path: Path):
+        super().__init__(str(path))
+        self.path = path

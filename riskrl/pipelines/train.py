@@ -7,7 +7,7 @@ from pathlib import Path
 
 from riskrl import io
 from riskrl.base.config import load_experiment
-from riskrl.base.errors import BadInput
+from riskrl.base.errors import BadInput, RiskInterrupted
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.worlds import world_of
 
@@ -60,11 +60,3 @@ def run(
     except KeyboardInterrupt:
         raise RiskInterrupted(path) from None
     return path
-
-
-class RiskInterrupted(KeyboardInterrupt):
-    """Ctrl-C during `riskrl run`'s risk phase: training is complete in ``path``."""
-
-    def __init__(self, path: Path):
-        super().__init__(str(path))
-        self.path = path

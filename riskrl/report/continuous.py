@@ -15,6 +15,7 @@ from riskrl.algorithms.features import greedy_lattice
 from riskrl.algorithms.mc import trajectories_continuous
 from riskrl.envs.continuous import SAFE, classify
 from riskrl.report import figures as F
+from riskrl.report import maps as M
 from riskrl.report.data import (
     N_TRAJECTORIES,
     RunData,
@@ -111,7 +112,7 @@ def _world_kwargs(data: RunData) -> dict:
 def fig_world(data: RunData) -> Figure:
     env = data.exp.env
     fig, (ax,) = panels(1, (7.9, 5.4))
-    F.plot_continuous_world(**_world_kwargs(data), ax=ax, legend=True)
+    M.plot_continuous_world(**_world_kwargs(data), ax=ax, legend=True)
     ax.set_title(
         f"{data.exp.name}: continuous domain\na step moves ({env.step[0]:g}, {env.step[1]:g}) plus "
         f"N(0, {env.noise_std**2:.2g}) noise per coordinate",
@@ -127,7 +128,7 @@ def fig_policy(data: RunData) -> Figure:
         # Every seed's final policy, as in the P_fail columns (diverged ones included).
         xs, ys, actions, agreement = action_field(data, params[data.rows(e)])
         n_bad = int(data.diverged[data.rows(e)].sum()) if data.diverged is not None else 0
-        F.plot_action_field(_world_kwargs(data), xs, ys, actions, agreement, data.n_seeds, ax=ax)
+        M.plot_action_field(_world_kwargs(data), xs, ys, actions, agreement, data.n_seeds, ax=ax)
         bad = f" ({n_bad} diverged in training)" if n_bad else ""
         ax.set_title(f"{F.eta_label(eta)}: majority of {seeds_text(data)}{bad}", fontsize=10)
     suptitle(
@@ -148,7 +149,7 @@ def fig_paths(data: RunData) -> Figure:
         found = distinct_paths([noise_free_path(data, params[r]) for r in rows], runs.seeds)
         paths += path_entries(data, e, eta, found)
     fig, (ax,) = panels(1, (6.0, 6.2))
-    F.plot_continuous_paths(_world_kwargs(data), paths, ax=ax)
+    M.plot_continuous_paths(_world_kwargs(data), paths, ax=ax)
     ax.set_title(
         f"{data.exp.name}: noise-free path of each greedy policy from I\n"
         f"({seeds_text(data)} per η, equal paths grouped)",
@@ -164,7 +165,7 @@ def fig_trajectories(data: RunData) -> Figure:
     each = f"{split[0]} from each seed" if split.min() == split.max() else "split evenly over seeds"
     for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
         tr = sample_trajectories(data, e, N_TRAJECTORIES)
-        F.plot_continuous_trajectories(
+        M.plot_continuous_trajectories(
             _world_kwargs(data), tr.points, tr.outcomes, ax=ax, max_steps=data.exp.risk.max_steps
         )
         ax.set_title(F.eta_label(eta), fontsize=11)

@@ -16,6 +16,7 @@ from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
 from riskrl.algorithms.mc import trajectories_grid
 from riskrl.envs.grid import ACTIONS, SAFE, UNSAFE
 from riskrl.report import figures as F
+from riskrl.report import maps as M
 from riskrl.report.data import (
     N_TRAJECTORIES,
     RunData,
@@ -89,7 +90,7 @@ def sample_trajectories(data: RunData, eta_index: int, n_total: int = N_TRAJECTO
 def fig_world(data: RunData) -> Figure:
     gm = grid_map(data.world)
     fig, (ax,) = panels(1, (7.0, 5.0))
-    F.plot_grid_map(gm.kind, gm.start, ax=ax, legend=True)
+    M.plot_grid_map(gm.kind, gm.start, ax=ax, legend=True)
     p = data.exp.env.success_prob
     ax.set_title(
         f"{data.exp.name}: grid world; a move succeeds with p = {p:g}, else slips to a\n"
@@ -106,7 +107,7 @@ def fig_policy(data: RunData) -> Figure:
     fig, axes = panels(len(data.etas), PANEL)
     for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
         majority, count = policy_agreement(policy[data.rows(e)])
-        F.plot_grid_policy(
+        M.plot_grid_policy(
             gm.kind,
             gm.start,
             majority.reshape(gm.kind.shape),
@@ -131,7 +132,7 @@ def fig_paths(data: RunData) -> Figure:
         found = distinct_paths([noise_free_path(data.world, policy[r]) for r in rows], runs.seeds)
         paths += path_entries(data, e, eta, found)
     fig, (ax,) = panels(1, (6.0, 6.2))
-    F.plot_grid_paths(gm.kind, gm.start, paths, ax=ax)
+    M.plot_grid_paths(gm.kind, gm.start, paths, ax=ax)
     ax.set_title(
         f"{data.exp.name}: noise-free path of each greedy policy from I\n"
         f"(every move as intended; {seeds_text(data)} per η, equal paths grouped)",
@@ -148,7 +149,7 @@ def fig_trajectories(data: RunData) -> Figure:
     each = f"{split[0]} from each seed" if split.min() == split.max() else "split evenly over seeds"
     for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
         tr = sample_trajectories(data, e, N_TRAJECTORIES)
-        F.plot_grid_trajectories(
+        M.plot_grid_trajectories(
             gm.kind, gm.start, tr.points, tr.outcomes, ax=ax, max_steps=data.exp.risk.max_steps
         )
         ax.set_title(F.eta_label(eta), fontsize=11)

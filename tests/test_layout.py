@@ -1,0 +1,105 @@
+"""The architecture, checked: layers import only downwards, no import cycles, no module over 600
+lines, and the grid / continuous decision taken in the worlds only."""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent / "riskrl"
+
+# Lowest first. A module may import its own layer and the layers below it, never above.
+LAYERS = ["base", "envs", "algorithms", "exact", "worlds", "io", "report", "pipelines", "cli"]
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in sorted(ROOT.rglob("*.py")):
+        rel = path.relative_to(ROOT.parent).with_suffix("")
+        name = ".".join(rel.parts).removesuffix(".__init__")
+        out[name] = path
+    return out
+
+
+def _imports(path: Path) -> set[str]:
+    """riskrl modules imported anywhere in the file (top level or inside functions)."""
+    tree = ast.parse(path.read_text())
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name.startswith("riskrl")}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("riskrl"):
+            found.add(node.module)
+            found |= {f"{node.module}.{a.name}" for a in node.names}
+    return found
+
+
+def _layer(module: str) -> int | None:
+    parts = module.split(".")
+    if len(parts) < 2 or parts[1] not in LAYERS:
+        return None  # riskrl itself, riskrl.__main__
+    return LAYERS.index(parts[1])
+
+
+MODULES = _modules()
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_imports_only_go_down(module):
+    mine = _layer(module)
+    if mine is None:
+        return
+    for target in _imports(MODULES[module]):
+        theirs = _layer(target)
+        if theirs is not None:
+            assert theirs <= mine, f"{module} (layer {LAYERS[mine]}) imports {target} ({LAYERS[theirs]})"
+
+
+def test_no_import_cycles():
+    graph = {m: {t for t in _imports(p) if t in MODULES and t != m} for m, p in MODULES.items()}
+    state: dict[str, int] = {}
+
+    def visit(m: str, stack: list[str]) -> None:
+        state[m] = 1
+        for t in sorted(graph[m]):
+            if state.get(t) == 1:
+                raise AssertionError("import cycle: " + " -> ".join([*stack[stack.index(t) :], t]))
+            if t not in state:
+                visit(t, [*stack, t])
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [m])
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_no_module_over_600_lines(module):
+    n = len(MODULES[module].read_text().splitlines())
+    assert n <= 600, f"{module}: {n} lines"
+
+
+# A branch on the world's type: env.type compared, the world's name compared, an is_grid flag.
+BRANCH = re.compile(r"env\.type\s*[=!]=|\.name\s*[=!]=\s*[\"'](grid|continuous)|is_grid|is_continuous")
+
+
+def test_grid_or_continuous_is_decided_in_the_worlds_only():
+    """Outside riskrl/worlds/ only config validation (base/config.py) may branch on the type."""
+    offenders = []
+    for module, path in MODULES.items():
+        if module.startswith(("riskrl.worlds", "riskrl.base.config")):
+            continue
+        for i, line in enumerate(path.read_text().splitlines(), 1):
+            if BRANCH.search(line):
+                offenders.append(f"{module}:{i}: {line.strip()}")
+    assert not offenders, "\n".join(offenders)
+
+
+def test_the_branch_pattern_catches_a_branch():
+    """The pattern above is not vacuous."""
+    assert BRANCH.search('if exp.env.type == "grid":')
+    assert BRANCH.search("kind = 1 if data.is_grid else 2")
+    assert not BRANCH.search("world = world_of(exp)")

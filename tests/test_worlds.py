@@ -1,0 +1,130 @@
+"""The World interface: one world per env.type, the same policy whichever file it is read from,
+and the command line's error handling (one line, exit codes, --debug)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from riskrl import io
+from riskrl.base.config import load_experiment, validate
+from riskrl.envs.grid import ACTIONS
+from riskrl.pipelines import train as train_pipeline
+from riskrl.worlds import WORLDS, ContinuousWorld, GridWorld, ReferenceKind, world_of
+from riskrl.worlds.base import RISK_METHODS, World
+from tests.conftest import ROOT, grid_raw
+
+QUICK_CONTINUOUS = ROOT / "experiments" / "quick-continuous.yaml"
+
+
+def test_world_of_picks_the_world_by_env_type(paper_grid):
+    grid, cont = world_of(paper_grid), world_of(load_experiment(QUICK_CONTINUOUS))
+    assert isinstance(grid, GridWorld) and isinstance(cont, ContinuousWorld)
+    assert grid.reference_kind is ReferenceKind.EXACT and cont.reference_kind is ReferenceKind.DP
+    assert grid.risk_methods == RISK_METHODS and "exact" not in cont.risk_methods
+    assert {w.name for w in WORLDS.values()} == set(WORLDS)
+    for cls in WORLDS.values():  # every abstract method of the interface is implemented
+        assert not cls.__abstractmethods__, cls.__abstractmethods__
+
+
+def test_parse_methods_names_what_is_wrong(paper_grid):
+    cont = world_of(load_experiment(QUICK_CONTINUOUS))
+    assert cont.parse_methods(None) == ["td", "mc"]
+    with pytest.raises(ValueError, match="--method exact: does not apply"):
+        cont.parse_methods("mc,exact")
+    with pytest.raises(ValueError, match="--method bogus: unknown method"):
+        world_of(paper_grid).parse_methods("bogus")
+
+
+def test_grid_policy_from_q_npz_equals_policy_csv(tmp_path, write_yaml):
+    """The policy estimate-risk reads (argmax of q.npz) is the one policy.csv lists, cell by cell."""
+    out = train_pipeline.train(write_yaml(grid_raw(layout="######\n#S..G#\n#....#\n######")), tmp_path / "r")
+    world = world_of(io.read_config(out))
+    policy = io.read_policy(out, world)
+    runs = io.read_runs(out, world)
+    df = pd.read_csv(out / "policy.csv")
+    row_of = {(e, s): r for r, (e, s) in enumerate(zip(runs.eta, runs.seed, strict=True))}
+    rows = [row_of[(float(e), int(s))] for e, s in zip(df["eta"], df["seed"], strict=True)]
+    cells = (df["row"] * world.shape.n_cols + df["col"]).to_numpy()
+    assert len(df) > 0
+    assert (np.asarray(ACTIONS)[policy[rows, cells]] == df["action"].to_numpy()).all()
+
+
+def test_continuous_policy_is_the_weights(tmp_path):
+    exp = load_experiment(QUICK_CONTINUOUS, ["train.episodes=300", "train.seeds=2", "train.log_every=100"])
+    world = world_of(exp)
+    trained = world.train()
+    assert trained.policy.shape == (4, 4, world.spec.n_features)
+    np.testing.assert_array_equal(trained.policy, trained.params)
+    with pytest.raises(ValueError, match="weights must be"):
+        world.check_policy(trained.policy[:1], trained.runs)
+
+
+class _Toy(GridWorld):
+    """A third world only by subclassing: the interface needs nothing else to run a command."""
+
+    name = "toy"
+
+
+def test_a_new_world_is_one_class(monkeypatch, corridor):
+    monkeypatch.setitem(WORLDS, "grid", _Toy)
+    world = world_of(corridor)
+    assert isinstance(world, _Toy) and isinstance(world, World)
+    res = world.estimate_risk(world.runs(), world.train().policy, ["exact"])
+    assert res.exact["p_fail_exact"].shape == (2,)
+
+
+# --------------------------------------------------------------------------------------------
+# The command line
+
+
+def _riskrl(*args, **env):
+    return subprocess.run(
+        [sys.executable, "-m", "riskrl", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={**__import__("os").environ, **env},
+    )
+
+
+def test_python_m_riskrl():
+    res = _riskrl("--version")
+    assert res.returncode == 0 and res.stdout.startswith("riskrl ")
+
+
+def test_unexpected_exception_is_one_line_exit_1(tmp_path, write_yaml, monkeypatch):
+    """An injected bug (World.train raising) prints one line and exits 1; --debug shows it."""
+    from typer.testing import CliRunner
+
+    from riskrl.cli import app
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("injected\nfault")
+
+    monkeypatch.setattr(World, "train", broken)
+    monkeypatch.setenv("RISKRL_DEBUG", "0")  # restored afterwards (--debug sets it to 1)
+    exp = write_yaml(grid_raw())
+    res = CliRunner().invoke(app, ["train", str(exp), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 1
+    lines = res.output.strip().splitlines()
+    assert lines == [
+        "riskrl: internal error: ZeroDivisionError: injected fault; rerun with --debug for the traceback"
+    ]
+    assert not (tmp_path / "run").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".run")]  # no partial left
+    res = CliRunner().invoke(app, ["--debug", "train", str(exp), "--out", str(tmp_path / "run")])
+    assert isinstance(res.exception, ZeroDivisionError)
+
+
+def test_bad_input_is_still_exit_2(tmp_path, write_yaml):
+    raw = grid_raw()
+    raw["train"]["episodes"] = 0
+    res = _riskrl("train", write_yaml(raw), "--out", tmp_path / "run")
+    assert res.returncode == 2
+    assert res.stderr.startswith("riskrl: error: ") and res.stderr.count("\n") == 1, res.stderr
+    assert validate(grid_raw(), "x").train.episodes == 200

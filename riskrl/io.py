@@ -9,11 +9,16 @@ and an existing run is replaced only with ``force``. Files added to an existing 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
+import fcntl
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -54,7 +59,12 @@ def staged_dir(out: Path, force: bool) -> Iterator[Path]:
     """Yield a temporary directory that becomes ``out`` when the block succeeds.
 
     ``force`` replaces an existing ``out`` only if riskrl wrote it (or it is empty): a
-    directory holding anything else is never deleted.
+    directory holding anything else is never deleted. The replacement is one atomic exchange of
+    the two directories where the system has one (Linux ``renameat2``), so a reader sees the old
+    run or the new one, never neither. Without ``force``, a directory that appeared at ``out``
+    while this one was being written (another command with the same ``--out``) is never
+    replaced: the finished results are kept beside it under a name the error gives. Stale
+    ``.NAME.partial-PID`` directories of processes that no longer exist are removed first.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -66,6 +76,7 @@ def staged_dir(out: Path, force: bool) -> Iterator[Path]:
             f"{out}: exists and was not written by riskrl; refusing to replace it, choose another --out"
         )
     out.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale(out.parent)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
@@ -77,13 +88,102 @@ def staged_dir(out: Path, force: bool) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    if out.exists():
+    _move_into_place(tmp, out, force)
+
+
+def _move_into_place(tmp: Path, out: Path, force: bool) -> None:
+    if force and out.is_dir() and _replaceable(out):
+        if _exchange(tmp, out):  # tmp now holds the old run
+            shutil.rmtree(tmp, ignore_errors=True)
+            return
         trash = out.parent / f".{out.name}.old-{os.getpid()}"
         out.rename(trash)
         tmp.rename(out)
         shutil.rmtree(trash, ignore_errors=True)
-    else:
-        tmp.rename(out)
+        return
+    try:
+        if out.exists() and any(out.iterdir()):
+            raise FileExistsError(out)
+        os.rename(tmp, out)  # fails if a non-empty directory appeared at out meanwhile
+    except OSError as e:
+        if e.errno not in (errno.EEXIST, errno.ENOTEMPTY) and not isinstance(e, FileExistsError):
+            raise
+        kept = out.parent / f"{out.name}.kept-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
+        os.rename(tmp, kept)
+        raise RunDirError(
+            f"{out}: appeared while this run was being written (another command with the same "
+            f"--out?); it was not replaced, and this run's results are kept in {kept}"
+        ) from None
+
+
+_RENAME_EXCHANGE = 2  # linux/fs.h
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd = -100
+    rc = renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE)
+    return rc == 0
+
+
+_STALE = re.compile(r"^\..+\.(partial|old)-(\d+)$")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale(parent: Path) -> list[Path]:
+    """Remove ``.NAME.partial-PID`` / ``.NAME.old-PID`` directories (riskrl's, by their marker)
+    left in ``parent`` by processes that no longer exist; returns what was removed."""
+    removed = []
+    try:
+        entries = list(Path(parent).iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        m = _STALE.match(p.name)
+        if m is None or not p.is_dir() or int(m.group(2)) == os.getpid() or _alive(int(m.group(2))):
+            continue
+        if (p / MARKER).exists() or not any(p.iterdir()):
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
+LOCK = ".riskrl.lock"
+
+
+@contextlib.contextmanager
+def locked(run: Path, what: str) -> Iterator[None]:
+    """Hold the run directory's lock while writing into it; one line (RunDirError) if another
+    riskrl command holds it. The lock (``flock`` on ``.riskrl.lock``) dies with its process."""
+    path = Path(run) / LOCK
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another riskrl command"
+            raise RunDirError(
+                f"{run}: {holder} is writing to this run directory; {what} again when it has finished"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"riskrl pid {os.getpid()}".encode(), 0)
+        yield
+    finally:
+        os.close(fd)
 
 
 def _git_commit() -> str | None:

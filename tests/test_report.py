@@ -21,6 +21,7 @@ from riskrl.report import build as B
 from riskrl.report import continuous as C
 from riskrl.report import figures as F
 from riskrl.report import grid as G
+from riskrl.report import maps as M
 from riskrl.report.data import load_run, policy_agreement, seed_band
 from riskrl.report.panels import panels
 from riskrl.worlds import world_of
@@ -232,7 +233,7 @@ def test_plot_functions_take_and_return_axes(grid_data):
     kind = np.zeros((3, 4), dtype=int)
     kind[0] = 1
     kind[2, 3] = 2
-    assert isinstance(F.plot_grid_map(kind, (1, 0)), Axes)
+    assert isinstance(M.plot_grid_map(kind, (1, 0)), Axes)
 
 
 def test_seed_band_is_mean_and_sample_sd(grid_data):

@@ -42,7 +42,8 @@ def report(
     outcome = ReportOutcome()
     for run in run_dirs:
         dest = None if out is None else (out if len(run_dirs) == 1 else out / Path(run).resolve().name)
-        rep = build_report(run, dest, fmts)
+        with io.locked(run, "run report"):
+            rep = build_report(run, dest, fmts)
         for line in rep.missing_lines():
             progress(line)
         for name, err in rep.errors.items():

@@ -3,6 +3,7 @@ their figures, and a few lines for the terminal."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from riskrl import io
@@ -61,9 +62,17 @@ def summary_lines(res: SolveResult) -> list[str]:
     if con is not None:
         for _, r in con.iterrows():
             if r.feasible:
+                if math.isfinite(r.eta_policy_travel_return):
+                    best = f"best eta-policy {r.eta_policy_travel_return:.4f}"
+                else:
+                    top = bp["eta_high"].iloc[-1] if bp is not None else math.nan
+                    best = (
+                        f"no deterministic eta-policy on [0, {top:g}] meets it "
+                        "(the optimum randomises; a larger --eta-max may find one)"
+                    )
                 lines.append(
                     f"Delta {r.delta:g}: travel return {r.travel_return:.4f}, P_fail {r.p_fail:.5f}, "
-                    f"eta_dual {r.eta_dual:.4f}; best eta-policy {r.eta_policy_travel_return:.4f}"
+                    f"eta_dual {r.eta_dual:.4f}; {best}"
                 )
             else:
                 lines.append(f"Delta {r.delta:g}: infeasible (smallest P_fail {r.min_p_fail:.5f})")

@@ -38,13 +38,14 @@ def estimate_risk(
     exp = io.read_config(run, list(overrides))
     world = world_of(exp)
     chosen = world.parse_methods(methods)
-    io.read_manifest(run)
-    runs = io.read_runs(run, world)
-    policy = io.read_policy(run, world)
-    t0 = time.perf_counter()
-    res = world.estimate_risk(runs, policy, chosen, progress=progress)
-    for note in io.write_risk(run, world, res, time.perf_counter() - t0):
-        progress(note)
+    with io.locked(run, "run estimate-risk"):
+        io.read_manifest(run)
+        runs = io.read_runs(run, world)
+        policy = io.read_policy(run, world)
+        t0 = time.perf_counter()
+        res = world.estimate_risk(runs, policy, chosen, progress=progress)
+        for note in io.write_risk(run, world, res, time.perf_counter() - t0):
+            progress(note)
     progress(f"wrote {run / io.RISK_SUMMARY_CSV}")
 
 

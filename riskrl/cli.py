@@ -118,6 +118,13 @@ SetOpt = Annotated[
         help="Override a config key: --set risk.episodes=2000 (dotted key, YAML value).",
     ),
 ]
+MemoryOpt = Annotated[
+    bool,
+    typer.Option(
+        "--no-memory-check",
+        help="Run even if the arrays are estimated not to fit in the available memory.",
+    ),
+]
 ThreadsOpt = Annotated[
     int | None, typer.Option("--threads", metavar="N", help="Numba threads (default: all cores).", min=1)
 ]
@@ -144,6 +151,7 @@ def train(
     set_: SetOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing run directory.")] = False,
     threads: ThreadsOpt = None,
+    no_memory_check: MemoryOpt = False,
 ) -> None:
     """Train every (eta, seed) run of EXPERIMENT and write a run directory.
 
@@ -153,7 +161,7 @@ def train(
     from riskrl.pipelines import train as train_pipeline
 
     _set_threads(threads)
-    train_pipeline.train(experiment, out, set_ or [], force, progress=_say)
+    train_pipeline.train(experiment, out, set_ or [], force, progress=_say, memory_check=not no_memory_check)
 
 
 @app.command("estimate-risk")
@@ -168,6 +176,7 @@ def estimate_risk(
     ] = None,
     set_: SetOpt = None,
     threads: ThreadsOpt = None,
+    no_memory_check: MemoryOpt = False,
 ) -> None:
     """Estimate P_fail of every learned greedy policy in RUN_DIR.
 
@@ -179,7 +188,7 @@ def estimate_risk(
     from riskrl.pipelines import train as train_pipeline
 
     _set_threads(threads)
-    train_pipeline.estimate_risk(run_dir, method, set_ or [], progress=_say)
+    train_pipeline.estimate_risk(run_dir, method, set_ or [], progress=_say, memory_check=not no_memory_check)
 
 
 @app.command()
@@ -190,12 +199,13 @@ def run(
     set_: SetOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing run directory.")] = False,
     threads: ThreadsOpt = None,
+    no_memory_check: MemoryOpt = False,
 ) -> None:
     """Train, then estimate risk by every method that applies (train + estimate-risk)."""
     from riskrl.pipelines import train as train_pipeline
 
     _set_threads(threads)
-    train_pipeline.run(experiment, out, set_ or [], force, progress=_say)
+    train_pipeline.run(experiment, out, set_ or [], force, progress=_say, memory_check=not no_memory_check)
 
 
 def _extra_deltas(ctx: typer.Context, delta: list[float] | None) -> list[float]:
@@ -265,6 +275,7 @@ def frontier(
     set_: SetOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
     threads: ThreadsOpt = None,
+    no_memory_check: MemoryOpt = False,
 ) -> None:
     """Train every eta (all seeds), Monte Carlo each greedy policy, plot travel return vs P_fail.
 
@@ -275,7 +286,9 @@ def frontier(
     from riskrl.pipelines import frontier as frontier_pipeline
 
     _set_threads(threads)
-    frontier_pipeline.frontier(experiment, eta, out, set_ or [], force, progress=_say)
+    frontier_pipeline.frontier(
+        experiment, eta, out, set_ or [], force, progress=_say, memory_check=not no_memory_check
+    )
 
 
 @app.command("tune-eta")
@@ -297,6 +310,7 @@ def tune_eta(
     set_: SetOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
     threads: ThreadsOpt = None,
+    no_memory_check: MemoryOpt = False,
 ) -> None:
     """Find the best learned policy with P_fail <= DELTA, with a statistical certificate.
 
@@ -312,7 +326,9 @@ def tune_eta(
     settings = TuneSettings(
         delta=delta, confidence=confidence, eta_max=eta_max, budget=budget, mixture=mixture
     )
-    path, res = tune_eta(experiment, settings, out, set_ or [], force, progress=_say)
+    path, res = tune_eta(
+        experiment, settings, out, set_ or [], force, progress=_say, memory_check=not no_memory_check
+    )
     if not res.feasible:
         typer.echo(f"riskrl: {infeasible_line(res)}; trace in {path / 'tune.csv'}", err=True)
         raise typer.Exit(EXIT_INFEASIBLE)

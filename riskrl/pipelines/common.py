@@ -5,6 +5,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from riskrl.base.resources import check_memory
+from riskrl.worlds import World
+
 Progress = Callable[[str], None]
 
 
@@ -15,3 +18,17 @@ def quiet(_: str) -> None:
 def default_out(name: str) -> Path:
     """``results/<name>``: where a command writes unless given ``--out``."""
     return Path("results") / name
+
+
+TRAIN_KEYS = ["train.seeds", "the number of rewards.eta values", "train.episodes / train.log_every"]
+RISK_KEYS = ["train.seeds", "risk.episodes / risk.log_every"]
+
+
+def guard_memory(
+    world: World, train: bool, risk: bool, check: bool = True, n_etas: int | None = None
+) -> None:
+    """Refuse (ResourceError, exit 2) a command whose arrays would not fit; ``check=False``
+    (``--no-memory-check``) skips it."""
+    if check:
+        keys = (TRAIN_KEYS if train else []) + [k for k in (RISK_KEYS if risk else []) if k not in TRAIN_KEYS]
+        check_memory(world.memory_needs(train, risk, n_etas), keys)

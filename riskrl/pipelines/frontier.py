@@ -20,7 +20,7 @@ from riskrl import io
 from riskrl.base.config import Experiment, load_experiment
 from riskrl.base.errors import BadInput
 from riskrl.envs.grid import ACTIONS
-from riskrl.pipelines.common import Progress, default_out, quiet
+from riskrl.pipelines.common import Progress, default_out, guard_memory, quiet
 from riskrl.report.exact_plots import write_frontier_figure
 from riskrl.worlds import world_of
 
@@ -106,6 +106,7 @@ def frontier(
     overrides: list[str] = (),
     force: bool = False,
     progress: Progress = quiet,
+    memory_check: bool = True,
 ) -> Path:
     """Train every eta of ``eta`` (a spec, see ``parse_etas``), write frontier.csv, the reference
     as breakpoints.csv and frontier.png; returns the directory."""
@@ -115,6 +116,7 @@ def frontier(
         raise BadInput(str(e)) from None
     exp = load_experiment(experiment, [*overrides, f"rewards.eta=[{', '.join(repr(e) for e in etas)}]"])
     world = world_of(exp)
+    guard_memory(world, train=True, risk=False, check=memory_check)
     out = out or default_out(f"{exp.name}-frontier")
     with io.staged_dir(out, force) as tmp:
         res = run_frontier(exp, progress=progress)

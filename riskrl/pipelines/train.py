@@ -8,17 +8,21 @@ from pathlib import Path
 from riskrl import io
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput, RiskInterrupted
-from riskrl.pipelines.common import Progress, default_out, quiet
+from riskrl.pipelines.common import Progress, default_out, guard_memory, quiet
 from riskrl.worlds import world_of
 
 
 def train(
     experiment: Path, out: Path | None = None, overrides: list[str] = (), force: bool = False,
-    progress: Progress = quiet,
+    progress: Progress = quiet, memory_check: bool = True, risk_follows: bool = False,
 ) -> Path:  # fmt: skip
-    """Load, train every (eta, seed) run, write a run directory; returns its path."""
+    """Load, train every (eta, seed) run, write a run directory; returns its path.
+
+    Refuses, before allocating, a run whose arrays would not fit in memory (``memory_check``;
+    ``risk_follows``: count the risk phase of ``run`` too)."""
     exp = load_experiment(experiment, list(overrides))
     world = world_of(exp)
+    guard_memory(world, train=True, risk=risk_follows, check=memory_check)
     out = out or default_out(exp.name)
     with io.staged_dir(out, force) as tmp:
         t0 = time.perf_counter()
@@ -29,7 +33,11 @@ def train(
 
 
 def estimate_risk(
-    run: Path, methods: str | None = None, overrides: list[str] = (), progress: Progress = quiet
+    run: Path,
+    methods: str | None = None,
+    overrides: list[str] = (),
+    progress: Progress = quiet,
+    memory_check: bool = True,
 ) -> None:
     """Estimate P_fail of every policy of a run directory by the chosen methods (comma list)."""
     for item in overrides:
@@ -38,6 +46,7 @@ def estimate_risk(
     exp = io.read_config(run, list(overrides))
     world = world_of(exp)
     chosen = world.parse_methods(methods)
+    guard_memory(world, train=False, risk=True, check=memory_check)
     with io.locked(run, "run estimate-risk"):
         io.read_manifest(run)
         runs = io.read_runs(run, world)
@@ -51,13 +60,13 @@ def estimate_risk(
 
 def run(
     experiment: Path, out: Path | None = None, overrides: list[str] = (), force: bool = False,
-    progress: Progress = quiet,
+    progress: Progress = quiet, memory_check: bool = True,
 ) -> Path:  # fmt: skip
     """Train, then estimate risk by every method that applies. A KeyboardInterrupt during the
     risk phase is re-raised as ``RiskInterrupted`` naming the finished run directory."""
-    path = train(experiment, out, overrides, force, progress)
+    path = train(experiment, out, overrides, force, progress, memory_check, risk_follows=True)
     try:
-        estimate_risk(path, None, [], progress)
+        estimate_risk(path, None, [], progress, memory_check=False)  # counted above
     except KeyboardInterrupt:
         raise RiskInterrupted(path) from None
     return path

@@ -368,6 +368,35 @@ class World(ABC):
         return methods
 
     # ----------------------------------------------------------------------------------------
+    # Memory
+
+    @abstractmethod
+    def param_shape(self) -> tuple[int, ...]:
+        """The shape of one run's params (Q table (S, A) or weights (A, F))."""
+
+    def memory_needs(
+        self, train: bool = True, risk: bool = True, n_etas: int | None = None
+    ) -> dict[str, int]:
+        """Bytes the arrays of a command hold at once (``base.resources.check_memory``): the
+        params with the wrapper's reordered copy, the logs and the CSV frames made from them."""
+        tr, rk = self.exp.train, self.exp.risk
+        runs = (len(self.exp.rewards.eta) if n_etas is None else n_etas) * tr.seeds
+        per_run = int(np.prod(self.param_shape())) * 8
+        needs: dict[str, int] = {"params": 2 * runs * per_run}
+        n_actions = 4
+        if train:
+            blocks = -(-tr.episodes // tr.log_every)
+            # counts (3), steps, return, Q(I, .) (A) per block, reordered copy; train.csv frame.
+            needs["training log"] = 2 * runs * blocks * (5 + n_actions) * 8
+            needs["train.csv frame"] = 2 * runs * blocks * (10 + n_actions) * 8
+            needs["schedules"] = 4 * tr.episodes * 8
+        if risk and rk.episodes:
+            blocks = -(-rk.episodes // rk.log_every)
+            needs["TD(0) values and trace"] = runs * (per_run // n_actions + blocks * 8)
+            needs["risk.csv frame"] = 2 * runs * blocks * 5 * 8
+        return needs
+
+    # ----------------------------------------------------------------------------------------
     # Run-directory extras
 
     def extra_tables(self, result: TrainResult) -> dict[str, pd.DataFrame]:

@@ -84,6 +84,9 @@ class ContinuousWorld(World):
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:
         return np.asarray(params, dtype=np.float64)
 
+    def param_shape(self) -> tuple[int, ...]:
+        return (4, self.spec.n_features)
+
     def start_actions(self, policy: np.ndarray) -> np.ndarray:
         return start_actions(self.spec, policy, self.model.start)
 

@@ -72,6 +72,9 @@ class GridWorld(World):
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:
         return greedy_policy(params)
 
+    def param_shape(self) -> tuple[int, ...]:
+        return self.model.next_state.shape[:2]
+
     def start_actions(self, policy: np.ndarray) -> np.ndarray:
         return policy[:, self.model.start]
 

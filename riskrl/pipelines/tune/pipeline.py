@@ -11,7 +11,7 @@ import numpy as np
 from riskrl import io
 from riskrl.base.config import Experiment, load_experiment
 from riskrl.base.errors import BadInput
-from riskrl.pipelines.common import default_out, quiet
+from riskrl.pipelines.common import default_out, guard_memory, quiet
 from riskrl.pipelines.tune.certificate import (
     Candidate,
     Mixture,
@@ -148,6 +148,7 @@ def tune_eta(
     overrides: list[str] = (),
     force: bool = False,
     progress: Progress = quiet,
+    memory_check: bool = True,
 ) -> tuple[Path, TuneResult]:
     """Search eta, certify, write the tune directory (also when infeasible: the trace is kept).
 
@@ -159,6 +160,7 @@ def tune_eta(
     except TuneError as e:
         raise BadInput(str(e)) from None
     exp = load_experiment(experiment, list(overrides))
+    guard_memory(world_of(exp), train=True, risk=False, check=memory_check, n_etas=1)
     out = out or default_out(f"{exp.name}-tune-{settings.delta:g}")
     with io.staged_dir(out, force) as tmp:
         res = tune(exp, settings, progress=progress)

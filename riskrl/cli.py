@@ -362,6 +362,51 @@ def report(
         raise typer.Exit(EXIT_INTERNAL)
 
 
+@app.command()
+@handle_errors
+def sweep(
+    sweep_file: Annotated[
+        Path, typer.Argument(metavar="SWEEP", help="Sweep YAML file (see experiments/sweep-noise.yaml).")
+    ],
+    workers: Annotated[
+        int | None,
+        typer.Option(metavar="N", help="Run the tasks on a local dask cluster of N worker processes."),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(metavar="ADDRESS", help="Run the tasks on an existing dask cluster (tcp://host:8786)."),
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="Sweep directory [default: results/<name>].")] = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Finish an interrupted sweep (rerunning does the same).")
+    ] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Start over when the directory holds another sweep.")
+    ] = False,
+) -> None:
+    """Run every cell of a sweep (overrides of one experiment) as idempotent tasks, then merge.
+
+    Without --workers / --scheduler the tasks run in this process (no dask needed). Finished
+    tasks are skipped on rerun; failed ones are listed with their error in sweep_status.csv
+    and the exit code is 4. Writes cells/cNNN/ (one run directory per cell, byte-identical to
+    `riskrl run` of the cell), cells.csv, sweep.csv (the swept keys beside every column of each
+    cell's risk_summary.csv / frontier.csv / tune.csv) and sweep_status.csv; `riskrl report
+    SWEEP_DIR` draws P_fail and travel return against each swept key.
+    """
+    from riskrl.pipelines import sweep as sweep_pipeline
+
+    outcome = sweep_pipeline.sweep(sweep_file, out, workers, scheduler, resume, force, progress=_say)
+    n = len(outcome.statuses)
+    _say(f"{n - len(outcome.failed)} of {n} tasks run now succeeded, {outcome.skipped} were done before")
+    _say(f"wrote {outcome.out}")
+    if outcome.failed:
+        _err(
+            f"{len(outcome.failed)} tasks failed (first: {outcome.failed[0]['task']}: "
+            f"{outcome.failed[0]['error']}); see {outcome.out / 'sweep_status.csv'}"
+        )
+        raise typer.Exit(sweep_pipeline.EXIT_SOME_FAILED)
+
+
 def _base(cls: type, name: str) -> type:
     """The class ``name`` among the bases of a public Typer exception (Typer vendors click, so
     click's classes are reached through Typer's public ones, never its private modules)."""

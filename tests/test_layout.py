@@ -103,3 +103,13 @@ def test_the_branch_pattern_catches_a_branch():
     assert BRANCH.search('if exp.env.type == "grid":')
     assert BRANCH.search("kind = 1 if data.is_grid else 2")
     assert not BRANCH.search("world = world_of(exp)")
+
+
+def test_benchmark_sections_import():
+    """`make bench` is not run in CI: its modules must at least import against the current API."""
+    import importlib
+
+    from benchmarks.run import SECTIONS
+
+    for name in SECTIONS:
+        importlib.import_module(name)

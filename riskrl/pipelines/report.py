@@ -5,10 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml
+
 from riskrl import io
 from riskrl.base.errors import BadInput
 from riskrl.pipelines.common import Progress, quiet
+from riskrl.pipelines.sweep import SWEEP_CSV, SWEEP_YAML, is_sweep_dir
 from riskrl.report.build import build_report, parse_formats
+from riskrl.report.sweep_plots import SWEEP_PNG, write_sweep_figure
 
 
 @dataclass
@@ -37,10 +41,14 @@ def report(
         fmts = parse_formats(formats)
     except ValueError as e:
         raise BadInput(str(e)) from None
+    sweeps = [run for run in run_dirs if is_sweep_dir(run)]
     for run in run_dirs:
-        io.check_run_dir(run)
+        if run not in sweeps:
+            io.check_run_dir(run)
     outcome = ReportOutcome()
-    for run in run_dirs:
+    for run in sweeps:
+        outcome.outs.append(_sweep_report(Path(run), progress))
+    for run in (r for r in run_dirs if r not in sweeps):
         dest = None if out is None else (out if len(run_dirs) == 1 else out / Path(run).resolve().name)
         with io.locked(run, "run report"):
             rep = build_report(run, dest, fmts)
@@ -52,3 +60,17 @@ def report(
         progress(f"wrote {len(rep.written)} files to {rep.out}")
         outcome.outs.append(rep.out)
     return outcome
+
+
+def _sweep_report(path: Path, progress: Progress) -> Path:
+    """figures/sweep.png of a sweep directory (its cells are ordinary run directories)."""
+    spec = yaml.safe_load((path / SWEEP_YAML).read_text())
+    table = io.read_csv(path, SWEEP_CSV)
+    if table is None:
+        raise io.RunDirError(f"{path}: no {SWEEP_CSV}; finish the sweep with `riskrl sweep ... --resume`")
+    keys = list(spec.get("grid", {})) + [k for g in spec.get("zip", []) for k in g]
+    (path / "figures").mkdir(exist_ok=True)
+    with io.locked(path, "run report"):
+        fig = write_sweep_figure(table, keys, path / "figures" / SWEEP_PNG, spec["name"])
+    progress(f"wrote {fig}" if fig else f"{path}: no Monte Carlo columns in {SWEEP_CSV}; no figure")
+    return path

@@ -1,0 +1,474 @@
+"""`riskrl sweep`: a Cartesian product of overrides of one experiment, as idempotent tasks.
+
+A sweep file names a base experiment, the command of every cell (``run``, ``frontier`` or
+``tune-eta``), a product of overrides (``grid``: any ``--set`` key with a list of values;
+``zip``: groups of keys whose lists advance together) and ``seeds_per_task``. A ``run`` cell is
+split into tasks of ``seeds_per_task`` seeds: seed i's results do not depend on which seeds run
+beside it, so the blocks merge back into a run directory byte-identical to a plain
+``riskrl run`` of the cell. ``frontier`` and ``tune-eta`` cells are one task each (their search
+decisions see all seeds).
+
+Tasks are keyed by a hash of their resolved config, command, options and seed block; each
+writes its result atomically (``tasks/KEY.npz``, or the cell directory), so rerunning the sweep
+(or ``--resume``) skips finished tasks. A task that fails (bad input, a bug) is recorded with its
+one-line error in ``sweep_status.csv`` and the others go on. Engines: in-process (the default,
+no dask import at all), a ``dask.distributed`` ``LocalCluster`` of ``workers`` processes with
+one Numba thread each, or an existing cluster at ``scheduler`` (``riskrl[dist]``); a killed
+worker's task is recomputed by dask. The same sweep gives the same bytes on all three.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import os
+import shutil
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import pandas as pd
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from riskrl import io
+from riskrl.algorithms.common import EpisodeLog
+from riskrl.algorithms.mc import MCCounts
+from riskrl.base.config import ConfigError, dump_yaml, load_experiment, load_raw
+from riskrl.base.errors import BadInput, RiskrlError
+from riskrl.pipelines.common import Progress, default_out, quiet
+from riskrl.pipelines.frontier import frontier
+from riskrl.pipelines.train import run
+from riskrl.pipelines.tune import TuneSettings, tune_eta
+from riskrl.worlds import RiskResult, Runs, TrainResult, world_of
+
+SWEEP_YAML = "sweep.yaml"
+SWEEP_CSV = "sweep.csv"
+STATUS_CSV = "sweep_status.csv"
+CELLS_CSV = "cells.csv"
+TASKS = "tasks"
+CELLS = "cells"
+EXIT_SOME_FAILED = 4
+
+
+class SweepSpec(BaseModel):
+    """The sweep file (keys: see the module docstring and ``experiments/sweep-noise.yaml``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
+    experiment: str
+    command: Literal["run", "frontier", "tune-eta"] = "run"
+    grid: dict[str, list[Any]] = {}
+    zip: list[dict[str, list[Any]]] = []
+    set: list[str] = []
+    seeds_per_task: Annotated[int, Field(gt=0)] | None = None
+    options: dict[str, Any] = {}
+
+    @model_validator(mode="after")
+    def _check(self) -> SweepSpec:
+        for key, values in self.grid.items():
+            if not values:
+                raise ValueError(f"grid.{key}: give at least one value")
+        for i, group in enumerate(self.zip):
+            lengths = {len(v) for v in group.values()}
+            if len(lengths) > 1:
+                raise ValueError(f"zip[{i}]: the lists of one group must have equal lengths")
+            if not group or lengths == {0}:
+                raise ValueError(f"zip[{i}]: give at least one key with values")
+        keys = list(self.grid) + [k for g in self.zip for k in g]
+        if len(set(keys)) != len(keys):
+            raise ValueError("grid / zip: a key is swept twice")
+        allowed = {
+            "run": set(),
+            "frontier": {"eta"},
+            "tune-eta": {"delta", "confidence", "eta_max", "mixture"},
+        }
+        bad = set(self.options) - allowed[self.command]
+        if bad:
+            raise ValueError(f"options: {sorted(bad)[0]} does not apply to {self.command}")
+        if self.command == "frontier" and "eta" not in self.options:
+            raise ValueError("options.eta: frontier needs an eta spec, e.g. 0:60:7")
+        if self.command == "tune-eta" and "delta" not in self.options:
+            raise ValueError("options.delta: tune-eta needs a delta")
+        return self
+
+    @property
+    def keys(self) -> list[str]:
+        return list(self.grid) + [k for g in self.zip for k in g]
+
+
+@dataclass(frozen=True)
+class Cell:
+    index: int
+    values: dict[str, Any]  # swept key -> value
+
+    @property
+    def name(self) -> str:
+        return f"c{self.index:03d}"
+
+    def overrides(self, spec: SweepSpec) -> list[str]:
+        return [*spec.set, *(f"{k}={json.dumps(v)}" for k, v in self.values.items())]
+
+
+@dataclass(frozen=True)
+class Task:
+    key: str
+    cell: int
+    experiment: str
+    overrides: tuple[str, ...]
+    command: str
+    options: tuple[tuple[str, Any], ...]
+    seeds: tuple[int, int] | None  # [first, last) seed indices, or None: the whole cell
+    out: str  # the sweep directory
+
+    @property
+    def label(self) -> str:
+        where = f"seeds {self.seeds[0]}-{self.seeds[1] - 1}" if self.seeds else "all seeds"
+        return f"c{self.cell:03d} {where}"
+
+    def result_path(self) -> Path:
+        if self.seeds is None:
+            return Path(self.out) / CELLS / f"c{self.cell:03d}"
+        return Path(self.out) / TASKS / f"{self.key}.npz"
+
+    def done(self) -> bool:
+        path = self.result_path()
+        if self.seeds is not None:
+            return path.exists()
+        stamp = path / ".sweep-task"
+        return stamp.exists() and stamp.read_text().strip() == self.key
+
+
+def load_spec(path: Path) -> SweepSpec:
+    raw = load_raw(Path(path))
+    try:
+        return SweepSpec.model_validate(raw)
+    except ValidationError as err:
+        e = err.errors()[0]
+        loc = ".".join(str(p) for p in e["loc"])
+        msg = "unknown key" if e["type"] == "extra_forbidden" else e["msg"].removeprefix("Value error, ")
+        raise ConfigError(f"{path}: {loc + ': ' if loc else ''}{msg}") from None
+
+
+def cells_of(spec: SweepSpec) -> list[Cell]:
+    """The product of the grid values and of each zip group's rows, in file order."""
+    dims: list[list[dict[str, Any]]] = [[{k: v} for v in vals] for k, vals in spec.grid.items()]
+    for group in spec.zip:
+        n = len(next(iter(group.values())))
+        dims.append([{k: vals[i] for k, vals in group.items()} for i in range(n)])
+    cells = []
+    for i, combo in enumerate(itertools.product(*dims) if dims else [()]):
+        values: dict[str, Any] = {}
+        for part in combo:
+            values.update(part)
+        cells.append(Cell(i, values))
+    return cells
+
+
+def _key(*parts: Any) -> str:
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def plan(spec: SweepSpec, spec_path: Path, out: Path) -> tuple[list[Cell], list[Task]]:
+    """Cells and their tasks; every cell's experiment is loaded and validated here (ConfigError
+    names the sweep file and the cell)."""
+    base = (Path(spec_path).parent / spec.experiment).resolve()
+    cells, tasks = cells_of(spec), []
+    options = tuple(sorted(spec.options.items()))
+    for cell in cells:
+        try:
+            exp = load_experiment(base, cell.overrides(spec))
+        except ConfigError as e:
+            raise ConfigError(f"{spec_path}: cell {cell.name} {cell.values}: {e}") from None
+        config = dump_yaml(exp)
+        n = exp.train.seeds
+        if spec.command == "run" and spec.seeds_per_task:
+            blocks = [(a, min(a + spec.seeds_per_task, n)) for a in range(0, n, spec.seeds_per_task)]
+        else:
+            blocks = [None]
+        for block in blocks:
+            key = _key(config, spec.command, options, block)
+            over = tuple(cell.overrides(spec))
+            tasks.append(Task(key, cell.index, str(base), over, spec.command, options, block, str(out)))
+    return cells, tasks
+
+
+# --------------------------------------------------------------------------------------------
+# One task (runs in this process or on a dask worker)
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Do one task and store its result atomically; never raises for a failing task: returns
+    its status (ok, the one-line error) so the sweep goes on."""
+    t0 = time.perf_counter()
+    status: dict[str, Any] = {"key": task.key, "cell": task.cell, "task": task.label, "status": "done"}
+    try:
+        if task.seeds is not None:
+            _run_block(task)
+        else:
+            _run_cell(task)
+    except RiskrlError as e:
+        status.update(status="failed", error=str(e))
+    except Exception as e:  # a bug: recorded in one line, the other tasks go on
+        last = traceback.extract_tb(e.__traceback__)[-1]
+        where = f" ({Path(last.filename).name}:{last.lineno})"
+        status.update(status="failed", error=f"internal error: {type(e).__name__}: {e}{where}")
+    status["seconds"] = round(time.perf_counter() - t0, 3)
+    return status
+
+
+def _run_block(task: Task) -> None:
+    exp = load_experiment(task.experiment, list(task.overrides))
+    world = world_of(exp)
+    trained = world.train(seeds=np.arange(*task.seeds))
+    risk = world.estimate_risk(trained.runs, trained.policy)
+    arrays: dict[str, np.ndarray] = {
+        "seeds": trained.runs.seeds,
+        "params": trained.params,
+        "diverged": trained.diverged,
+        "env_steps": np.array([trained.env_steps, risk.env_steps]),
+        "kernel_seconds": np.array([trained.kernel_seconds, risk.kernel_seconds]),
+        **{f"log_{name}": a for name, a in trained.log._asdict().items()},
+    }
+    if risk.td_trace is not None:
+        arrays.update(td_trace=risk.td_trace, p_fail_td=risk.p_fail_td)
+    if risk.mc is not None:
+        arrays.update({f"mc_{name}": a for name, a in risk.mc._asdict().items()})
+    for name, a in (risk.exact or {}).items():
+        arrays[f"exact_{name}"] = a
+    path = task.result_path()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def _run_cell(task: Task) -> None:
+    opts = dict(task.options)
+    out = task.result_path()
+    if task.command == "frontier":
+        frontier(Path(task.experiment), str(opts["eta"]), out, list(task.overrides), force=True)
+    elif task.command == "tune-eta":
+        tune_eta(Path(task.experiment), TuneSettings(**opts), out, list(task.overrides), force=True)
+    else:  # a run cell without seeds_per_task
+        run(Path(task.experiment), out, list(task.overrides), force=True)
+    (out / ".sweep-task").write_text(task.key + "\n")
+
+
+# --------------------------------------------------------------------------------------------
+# Merging the seed blocks of a run cell
+
+
+def _cat(blocks: list[np.ndarray], n_etas: int) -> np.ndarray:
+    """Concatenate per-block run arrays (eta-major within each block) into eta-major order."""
+    parts = [b.reshape(n_etas, -1, *b.shape[1:]) for b in blocks]
+    merged = np.concatenate(parts, axis=1)
+    return merged.reshape(-1, *merged.shape[2:])
+
+
+def merge_cell(tasks: list[Task], out: Path) -> Path:
+    """The run directory of one cell from its seed blocks (``io.write_train`` + ``write_risk``)."""
+    first = tasks[0]
+    exp = load_experiment(first.experiment, list(first.overrides))
+    world = world_of(exp)
+    loaded = []
+    for t in sorted(tasks, key=lambda t: t.seeds[0]):
+        with np.load(t.result_path()) as z:
+            loaded.append({k: z[k] for k in z.files})
+    etas = np.asarray(exp.rewards.eta, dtype=float)
+    n_e = len(etas)
+    runs = Runs(etas, np.concatenate([b["seeds"] for b in loaded]))
+
+    def cat(name: str) -> np.ndarray:
+        return _cat([b[name] for b in loaded], n_e)
+
+    params = cat("params")
+    policy = world.policy_from_params(params)
+    log = EpisodeLog(*(cat(f"log_{name}") for name in EpisodeLog._fields))
+    steps = np.sum([b["env_steps"] for b in loaded], axis=0)
+    secs = np.sum([b["kernel_seconds"] for b in loaded], axis=0)
+    trained = TrainResult(
+        runs, params, policy, world.start_actions(policy), log, cat("diverged"), int(steps[0]), float(secs[0])
+    )
+    risk = RiskResult(runs, trained.start_action, methods=list(world.risk_methods))
+    risk.env_steps, risk.kernel_seconds = int(steps[1]), float(secs[1])
+    if "td_trace" in loaded[0]:
+        risk.td_trace, risk.p_fail_td = cat("td_trace"), cat("p_fail_td")
+    if "mc_counts" in loaded[0]:
+        risk.mc = MCCounts(*(cat(f"mc_{name}") for name in MCCounts._fields))
+    exact = {k.removeprefix("exact_"): cat(k) for k in loaded[0] if k.startswith("exact_")}
+    risk.exact = exact or None
+    cell_dir = out / CELLS / f"c{first.cell:03d}"
+    with io.staged_dir(cell_dir, force=True) as tmp:
+        io.write_train(tmp, world, trained, 0.0)
+        io.write_risk(tmp, world, risk, 0.0)
+    return cell_dir
+
+
+# --------------------------------------------------------------------------------------------
+# The sweep
+
+
+@dataclass
+class SweepOutcome:
+    out: Path
+    statuses: list[dict[str, Any]] = field(default_factory=list)
+    skipped: int = 0
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        return [s for s in self.statuses if s["status"] == "failed"]
+
+
+def _engine(workers: int | None, scheduler: str | None):
+    """(map function, closer): in-process, or a dask client mapping run_task with retries."""
+    if workers is None and scheduler is None:
+
+        def local(tasks, on_done):
+            for t in tasks:
+                on_done(run_task(t))
+
+        return local, lambda: None
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise BadInput("--workers / --scheduler need dask.distributed: pip install 'riskrl[dist]'") from None
+    if scheduler is not None:
+        client = Client(scheduler)
+        closers = [client.close]
+    else:
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            env={"NUMBA_NUM_THREADS": "1"},  # one Numba thread per worker process
+        )
+        client = Client(cluster)
+        closers = [client.close, cluster.close]
+
+    def distributed(tasks, on_done):
+        futures = client.map(run_task, tasks, key=[f"riskrl-{t.key}" for t in tasks], retries=2, pure=False)
+        for fut in as_completed(futures):
+            on_done(fut.result())
+
+    def close():
+        for c in closers:
+            c()
+
+    return distributed, close
+
+
+def sweep(
+    spec_path: Path,
+    out: Path | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
+    force: bool = False,
+    progress: Progress = quiet,
+) -> SweepOutcome:
+    """Plan, run the missing tasks, merge every finished cell, write sweep.csv and the status."""
+    if workers is not None and scheduler is not None:
+        raise BadInput("--workers and --scheduler: give one of them")
+    if workers is not None and workers < 1:
+        raise BadInput(f"--workers {workers}: must be >= 1")
+    spec = load_spec(spec_path)
+    out = Path(out or default_out(spec.name))
+    text = yaml.safe_dump(spec.model_dump(mode="json"), sort_keys=False)
+    previous = out / SWEEP_YAML
+    if out.exists() and not previous.exists() and any(out.iterdir()):
+        raise io.RunDirError(f"{out}: exists and is not a sweep directory; choose another --out")
+    if previous.exists() and previous.read_text() != text:
+        if not force:
+            raise io.RunDirError(f"{out}: holds another sweep; pass --force to start over or --out DIR")
+        shutil.rmtree(out)
+    if resume and not previous.exists():
+        raise io.RunDirError(f"{out}: no sweep to resume")
+    cells, tasks = plan(spec, Path(spec_path), out)
+    out.mkdir(parents=True, exist_ok=True)
+    previous.write_text(text)
+    pd.DataFrame([{"cell": c.name, **c.values} for c in cells]).to_csv(out / CELLS_CSV, index=False)
+    todo = [t for t in tasks if not t.done()]
+    outcome = SweepOutcome(out, skipped=len(tasks) - len(todo))
+    progress(
+        f"sweep: {len(cells)} cells, {len(tasks)} tasks; {outcome.skipped} already done, {len(todo)} to run"
+        + (f" on {workers} workers" if workers else f" on {scheduler}" if scheduler else " in-process")
+    )
+    t0 = time.perf_counter()
+
+    def on_done(status: dict[str, Any]) -> None:
+        outcome.statuses.append(status)
+        k, n = len(outcome.statuses), len(todo)
+        rate = k / max(time.perf_counter() - t0, 1e-9)
+        eta = (n - k) / rate if rate > 0 else float("nan")
+        what = "done" if status["status"] == "done" else f"FAILED: {status['error']}"
+        progress(f"sweep: [{k}/{n}] {status['task']} {what} ({status['seconds']:.1f} s); ETA {eta:.0f} s")
+
+    run_all, close = _engine(workers, scheduler)
+    try:
+        run_all(todo, on_done)
+    finally:
+        close()
+    failed_cells = {s["cell"] for s in outcome.failed}
+    for cell in cells:
+        mine = [t for t in tasks if t.cell == cell.index]
+        if cell.index in failed_cells or not all(t.done() for t in mine):
+            continue
+        if mine[0].seeds is not None:
+            merge_cell(mine, out)
+    _write_status(out, tasks, outcome)
+    _write_sweep_csv(out, spec, cells, failed_cells)
+    return outcome
+
+
+def _write_status(out: Path, tasks: list[Task], outcome: SweepOutcome) -> None:
+    by_key = {s["key"]: s for s in outcome.statuses}
+    old = io.read_csv(out, STATUS_CSV)
+    old_by_key = {} if old is None else {r["key"]: r for r in old.to_dict("records")}
+    rows = []
+    for t in tasks:
+        s = by_key.get(t.key) or old_by_key.get(t.key) or {}
+        state = s.get("status", "done" if t.done() else "missing")
+        rows.append(
+            {
+                "key": t.key,
+                "cell": f"c{t.cell:03d}",
+                "seeds": "all" if t.seeds is None else f"{t.seeds[0]}-{t.seeds[1] - 1}",
+                "status": "done" if t.done() else state,
+                "error": s.get("error", "") if not t.done() else "",
+            }
+        )
+    tmp = out / f".{STATUS_CSV}.tmp-{os.getpid()}"
+    pd.DataFrame(rows).to_csv(tmp, index=False)
+    os.replace(tmp, out / STATUS_CSV)
+
+
+MAIN_TABLE = {"run": io.RISK_SUMMARY_CSV, "frontier": "frontier.csv", "tune-eta": "tune.csv"}
+
+
+def _write_sweep_csv(out: Path, spec: SweepSpec, cells: list[Cell], failed: set[int]) -> None:
+    """sweep.csv: the swept keys as columns beside every column of each cell's main table."""
+    frames = []
+    for cell in cells:
+        table = io.read_csv(out / CELLS / cell.name, MAIN_TABLE[spec.command])
+        if table is None or cell.index in failed:
+            continue
+        swept = {
+            "cell": cell.name,
+            **{k: json.dumps(v) if isinstance(v, list) else v for k, v in cell.values.items()},
+        }
+        frames.append(table.assign(**swept)[[*swept, *table.columns]])
+    if frames:
+        tmp = out / f".{SWEEP_CSV}.tmp-{os.getpid()}"
+        pd.concat(frames, ignore_index=True).to_csv(tmp, index=False)
+        os.replace(tmp, out / SWEEP_CSV)
+
+
+def is_sweep_dir(path: Path) -> bool:
+    return (Path(path) / SWEEP_YAML).exists()

@@ -94,6 +94,8 @@ def file_hash(path: Path) -> str:
                 h.update(np.ascontiguousarray(a).tobytes())
     elif path.suffix == ".json":
         h.update(json.dumps(_strip(json.loads(path.read_text())), sort_keys=True).encode())
+    elif path.suffix == ".md":  # summary.md names its run directory: hash it checkout-independent
+        h.update(path.read_bytes().replace(str(WORK).encode(), b"<golden>"))
     else:
         h.update(path.read_bytes())
     return h.hexdigest()[:16]

@@ -12,7 +12,8 @@ import math
 
 import numpy as np
 
-SAFE, UNSAFE, GOAL = 0, 1, 2
+CELL_SAFE, CELL_UNSAFE, CELL_GOAL = 0, 1, 2  # cell kinds
+OUTCOME_GOAL, OUTCOME_FAIL, OUTCOME_TIMEOUT = 0, 1, 2  # episode outcomes
 
 
 def generator(master: int, seed: int, phase: int) -> np.random.Generator:
@@ -51,20 +52,20 @@ def q_learning(model, step_cost, goal_reward, gamma, eta, epsilon, alpha, max_st
     episodes = []
     for ep in range(len(epsilon)):  # line 2
         s = model.start  # line 3
-        t, ret, outcome = 0, 0.0, 2
+        t, ret, outcome = 0, 0.0, OUTCOME_TIMEOUT
         while t < max_steps:  # line 4
             a = epsilon_greedy(Q[s], epsilon[ep], gen)  # line 5
             s2 = sample_next(model, s, a, gen.random())  # line 6
             t += 1
-            if model.kind[s2] == GOAL:  # lines 7-9
+            if model.kind[s2] == CELL_GOAL:  # lines 7-9
                 Q[s, a] = Q[s, a] + alpha[ep] * (-step_cost + goal_reward - Q[s, a])
                 ret += -step_cost + goal_reward
-                outcome = 0
+                outcome = OUTCOME_GOAL
                 break
-            elif model.kind[s2] == UNSAFE:  # lines 11-13
+            elif model.kind[s2] == CELL_UNSAFE:  # lines 11-13
                 Q[s, a] = Q[s, a] + alpha[ep] * (-step_cost - eta - Q[s, a])
                 ret += -step_cost - eta
-                outcome = 1
+                outcome = OUTCOME_FAIL
                 break
             else:  # lines 15-17
                 Q[s, a] = Q[s, a] + alpha[ep] * (-step_cost + gamma * max(Q[s2]) - Q[s, a])
@@ -84,10 +85,10 @@ def td0(model, policy, alpha, max_steps, timeout_fail, gen):
         while True:
             s2 = sample_next(model, s, policy[s], gen.random())  # lines 5-6
             t += 1
-            if model.kind[s2] == GOAL:  # line 8
+            if model.kind[s2] == CELL_GOAL:  # line 8
                 V[s] = V[s] - alpha[ep] * V[s]
                 break
-            elif model.kind[s2] == UNSAFE:  # line 12
+            elif model.kind[s2] == CELL_UNSAFE:  # line 12
                 V[s] = V[s] + alpha[ep] * (1.0 - V[s])
                 break
             elif t >= max_steps:  # the cap: failure (paper's code) or bootstrap and stop
@@ -106,12 +107,12 @@ def monte_carlo(model, policy, episodes, max_steps, gen):
     counts = [0, 0, 0]
     steps = 0
     for _ in range(episodes):
-        s, t, outcome = model.start, 0, 2
+        s, t, outcome = model.start, 0, OUTCOME_TIMEOUT
         while t < max_steps:
             s = sample_next(model, s, policy[s], gen.random())
             t += 1
-            if model.kind[s] != SAFE:
-                outcome = 0 if model.kind[s] == GOAL else 1
+            if model.kind[s] != CELL_SAFE:
+                outcome = OUTCOME_GOAL if model.kind[s] == CELL_GOAL else OUTCOME_FAIL
                 break
         counts[outcome] += 1
         steps += t
@@ -186,16 +187,16 @@ def continuous_step(env, x, y, a, n1, n2):
     y2 = y + dy + env["noise_std"] * n2
     bx0, by0, bx1, by1 = env["box"]
     if not (bx0 < x2 < bx1 and by0 < y2 < by1):
-        return x2, y2, UNSAFE
+        return x2, y2, CELL_UNSAFE
     for ob in env["obstacles"]:
         if inside(ob, x2, y2):
-            return x2, y2, UNSAFE
+            return x2, y2, CELL_UNSAFE
         if env["collision"] == "segment" and segment_meets(ob, x, y, x2, y2):
-            return x2, y2, UNSAFE
+            return x2, y2, CELL_UNSAFE
     for g in env["goals"]:
         if inside(g, x2, y2):
-            return x2, y2, GOAL
-    return x2, y2, SAFE
+            return x2, y2, CELL_GOAL
+    return x2, y2, CELL_SAFE
 
 
 def tile_features(feat, x, y):
@@ -245,18 +246,18 @@ def semi_gradient_sarsa(env, feat, step_cost, goal_reward, gamma, eta, epsilon, 
         x, y = x0, y0  # line 3
         phi = features(feat, x, y)
         a = epsilon_greedy([dot(w[b], phi) for b in range(4)], epsilon[ep], gen)  # line 4
-        t, ret, outcome = 0, 0.0, 2
+        t, ret, outcome = 0, 0.0, OUTCOME_TIMEOUT
         while t < max_steps:  # line 5
             n1, n2 = normal_pair(gen)
             x2, y2, kind = continuous_step(env, x, y, a, n1, n2)  # line 6
             t += 1
             q_sa = dot(w[a], phi)
-            if kind == GOAL:  # lines 7-9
+            if kind == CELL_GOAL:  # lines 7-9
                 reward = -step_cost + goal_reward
-                target, outcome = reward, 0
-            elif kind == UNSAFE:  # lines 11-13
+                target, outcome = reward, OUTCOME_GOAL
+            elif kind == CELL_UNSAFE:  # lines 11-13
                 reward = -step_cost - eta
-                target, outcome = reward, 1
+                target, outcome = reward, OUTCOME_FAIL
             else:  # lines 15-17
                 reward = -step_cost
                 phi2 = features(feat, x2, y2)
@@ -265,7 +266,7 @@ def semi_gradient_sarsa(env, feat, step_cost, goal_reward, gamma, eta, epsilon, 
             step = alpha[ep] * scale * (target - q_sa)
             w[a] = [wi + step * xi if xi != 0.0 else wi for wi, xi in zip(w[a], phi, strict=True)]
             ret += reward
-            if kind != SAFE:
+            if kind != CELL_SAFE:
                 break
             x, y, phi, a = x2, y2, phi2, a2  # lines 18-19
         phi0 = features(feat, x0, y0)
@@ -293,9 +294,9 @@ def semi_gradient_td0(env, feat, w, alpha, max_steps, timeout_fail, gen):
             n1, n2 = normal_pair(gen)
             x2, y2, kind = continuous_step(env, x, y, a, n1, n2)  # line 6
             t += 1
-            if kind == GOAL:  # line 8
+            if kind == CELL_GOAL:  # line 8
                 target = 0.0
-            elif kind == UNSAFE:  # line 12
+            elif kind == CELL_UNSAFE:  # line 12
                 target = 1.0
             elif t >= max_steps and timeout_fail:
                 target = 1.0
@@ -303,7 +304,7 @@ def semi_gradient_td0(env, feat, w, alpha, max_steps, timeout_fail, gen):
                 target = dot(v, features(feat, x2, y2))
             step = alpha[ep] * scale * (target - dot(v, phi))
             v = [vi + step * xi if xi != 0.0 else vi for vi, xi in zip(v, phi, strict=True)]
-            if kind != SAFE or t >= max_steps:
+            if kind != CELL_SAFE or t >= max_steps:
                 break
             x, y = x2, y2
         trace.append(dot(v, features(feat, x0, y0)))
@@ -316,14 +317,14 @@ def monte_carlo_continuous(env, feat, w, episodes, max_steps, gen):
     steps = 0
     for _ in range(episodes):
         x, y = env["start"]
-        t, outcome = 0, 2
+        t, outcome = 0, OUTCOME_TIMEOUT
         while t < max_steps:
             a = greedy(w, features(feat, x, y))
             n1, n2 = normal_pair(gen)
             x, y, kind = continuous_step(env, x, y, a, n1, n2)
             t += 1
-            if kind != SAFE:
-                outcome = 0 if kind == GOAL else 1
+            if kind != CELL_SAFE:
+                outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
                 break
         counts[outcome] += 1
         steps += t

@@ -7,7 +7,7 @@ import pytest
 
 from riskrl.base.config import validate
 from riskrl.base.stats import wilson_interval
-from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, build_grid
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel, build_grid
 from riskrl.exact.breakpoints import greedy, grid_breakpoints, grid_vertex, optimal_policy
 from riskrl.exact.grid import evaluate_policy, value_iteration
 from riskrl.exact.lp import solve_constrained
@@ -43,7 +43,7 @@ def four_routes() -> GridModel:
     Lines J - eta p: A = B at eta 0.7 / 0.3 = 7/3, B = D at 0.85 / 0.15 = 17/3; A and D cross at
     31/9 (between them), where B is above both: the search must find B there.
     """
-    kind = [SAFE, GOAL, UNSAFE, SAFE, SAFE, SAFE, SAFE]
+    kind = [CELL_SAFE, CELL_GOAL, CELL_UNSAFE, CELL_SAFE, CELL_SAFE, CELL_SAFE, CELL_SAFE]
     corridor = lambda g: [[(GOAL_S, g), (UNSAFE_S, 1 - g)]] * 4  # noqa: E731
     moves = {
         0: [[(GOAL_S, 0.5), (UNSAFE_S, 0.5)], [(3, 1.0)], [(4, 1.0)], [(5, 1.0)]],

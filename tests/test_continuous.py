@@ -26,7 +26,14 @@ from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng
 from riskrl.base.config import ConfigError, Features, Schedule, load_experiment, validate
 from riskrl.cli import app
-from riskrl.envs.continuous import GOAL, SAFE, UNSAFE, build_continuous, classify, continuous_step
+from riskrl.envs.continuous import (
+    CELL_GOAL,
+    CELL_SAFE,
+    CELL_UNSAFE,
+    build_continuous,
+    classify,
+    continuous_step,
+)
 from riskrl.worlds import world_of
 from tests import naive
 
@@ -149,7 +156,7 @@ def test_step_follows_eqs_17_18(paper_model):
             assert got == naive.continuous_step(env, 0.55, 0.45, a, n1, n2)
     x2, y2, kind = continuous_step(paper_model, 0.25, 0.65, 3, 1.0, -1.0)  # E
     assert math.isclose(x2, 0.25 + 0.1 + math.sqrt(0.0005)) and math.isclose(y2, 0.65 - math.sqrt(0.0005))
-    assert kind == SAFE
+    assert kind == CELL_SAFE
 
 
 def test_checks_in_order_box_obstacle_goal(paper_model):
@@ -158,26 +165,26 @@ def test_checks_in_order_box_obstacle_goal(paper_model):
     def kind(x, y):
         return classify(m.box, m.obstacles, m.goals, False, 0.5, 0.5, x, y)
 
-    assert kind(0.1, 0.5) == UNSAFE  # the box is open
-    assert kind(0.25, 0.1) == UNSAFE  # on the goal but on the box edge: the box comes first
-    assert kind(0.25, 0.15) == GOAL
-    assert kind(0.2, 0.2) == UNSAFE  # the obstacle is closed; also the goal's corner
-    assert kind(0.3, 0.2) == UNSAFE  # goal edge y = 0.2 is also obstacle edge: obstacle first
-    assert kind(0.3, 0.19) == GOAL
-    assert kind(0.45, 0.5) == SAFE
+    assert kind(0.1, 0.5) == CELL_UNSAFE  # the box is open
+    assert kind(0.25, 0.1) == CELL_UNSAFE  # on the goal but on the box edge: the box comes first
+    assert kind(0.25, 0.15) == CELL_GOAL
+    assert kind(0.2, 0.2) == CELL_UNSAFE  # the obstacle is closed; also the goal's corner
+    assert kind(0.3, 0.2) == CELL_UNSAFE  # goal edge y = 0.2 is also obstacle edge: obstacle first
+    assert kind(0.3, 0.19) == CELL_GOAL
+    assert kind(0.45, 0.5) == CELL_SAFE
 
 
 @pytest.mark.parametrize(
     "p0, p1, endpoint_kind, segment_kind",
     [
-        ((0.16, 0.55), (0.26, 0.65), SAFE, UNSAFE),  # clips the obstacle's corner (0.2, 0.6)
-        ((0.14, 0.55), (0.24, 0.65), SAFE, SAFE),  # passes the corner outside
-        ((0.44, 0.26), (0.36, 0.16), SAFE, UNSAFE),  # clips the bottom-right corner (0.4, 0.2)
-        ((0.15, 0.4), (0.45, 0.4), SAFE, UNSAFE),  # jumps across the whole obstacle
-        ((0.15, 0.65), (0.45, 0.65), SAFE, SAFE),  # runs above it
-        ((0.2, 0.65), (0.2, 0.61), SAFE, SAFE),  # vertical, stops short of the top edge
-        ((0.2, 0.65), (0.2, 0.55), UNSAFE, UNSAFE),  # vertical, ends on the closed edge
-        ((0.15, 0.3), (0.15, 0.15), SAFE, SAFE),  # vertical, beside the obstacle
+        ((0.16, 0.55), (0.26, 0.65), CELL_SAFE, CELL_UNSAFE),  # clips the obstacle's corner (0.2, 0.6)
+        ((0.14, 0.55), (0.24, 0.65), CELL_SAFE, CELL_SAFE),  # passes the corner outside
+        ((0.44, 0.26), (0.36, 0.16), CELL_SAFE, CELL_UNSAFE),  # clips the bottom-right corner (0.4, 0.2)
+        ((0.15, 0.4), (0.45, 0.4), CELL_SAFE, CELL_UNSAFE),  # jumps across the whole obstacle
+        ((0.15, 0.65), (0.45, 0.65), CELL_SAFE, CELL_SAFE),  # runs above it
+        ((0.2, 0.65), (0.2, 0.61), CELL_SAFE, CELL_SAFE),  # vertical, stops short of the top edge
+        ((0.2, 0.65), (0.2, 0.55), CELL_UNSAFE, CELL_UNSAFE),  # vertical, ends on the closed edge
+        ((0.15, 0.3), (0.15, 0.15), CELL_SAFE, CELL_SAFE),  # vertical, beside the obstacle
     ],
 )
 def test_segment_collision_hand_cases(paper_model, p0, p1, endpoint_kind, segment_kind):
@@ -186,7 +193,7 @@ def test_segment_collision_hand_cases(paper_model, p0, p1, endpoint_kind, segmen
     assert classify(m.box, m.obstacles, m.goals, True, *p0, *p1) == segment_kind
     for ob in m.obstacles:
         hit = naive.inside(ob, *p1) or naive.segment_meets(ob, *p0, *p1)
-        assert hit == (segment_kind == UNSAFE)
+        assert hit == (segment_kind == CELL_UNSAFE)
 
 
 # --------------------------------------------------------------------------------------------

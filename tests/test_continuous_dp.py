@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from riskrl.base.config import validate
 from riskrl.cli import app
-from riskrl.envs.continuous import ACTIONS, SAFE
+from riskrl.envs.continuous import ACTIONS, CELL_SAFE
 from riskrl.exact.continuous_dp import (
     ContinuousReference,
     evaluate_dp,
@@ -80,8 +80,8 @@ def test_cell_kinds_follow_geometry(paper):
     ref = ContinuousReference.build(world_of(paper).model, 60)
     cx, cy = ref.grid.centres()
     i, j = np.searchsorted(cx, 0.3), np.searchsorted(cy, 0.4)  # inside the obstacle
-    assert ref.grid.kind[i, j] != SAFE
-    assert ref.grid.kind[np.searchsorted(cx, 0.55), np.searchsorted(cy, 0.4)] == SAFE
+    assert ref.grid.kind[i, j] != CELL_SAFE
+    assert ref.grid.kind[np.searchsorted(cx, 0.55), np.searchsorted(cy, 0.4)] == CELL_SAFE
 
 
 def test_resolution_convergence(paper):

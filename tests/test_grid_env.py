@@ -3,7 +3,15 @@
 import numpy as np
 
 from riskrl.base.config import validate
-from riskrl.envs.grid import ACTIONS, GOAL, SAFE, UNSAFE, build_grid, grid_step, transition_matrix
+from riskrl.envs.grid import (
+    ACTIONS,
+    CELL_GOAL,
+    CELL_SAFE,
+    CELL_UNSAFE,
+    build_grid,
+    grid_step,
+    transition_matrix,
+)
 from tests.conftest import grid_raw
 
 
@@ -15,9 +23,9 @@ def test_paper_grid_kinds(paper_grid):
     model, shape = build_grid(paper_grid.env)
     assert (shape.n_rows, shape.n_cols) == (8, 8)
     assert model.start == _cell(shape, 1, 2)
-    assert model.kind[_cell(shape, 6, 2)] == GOAL
-    assert (model.kind == UNSAFE).sum() == 28 + 8  # the 8x8 border and the 4x2 obstacle
-    assert model.kind[_cell(shape, 2, 2)] == UNSAFE and model.kind[_cell(shape, 1, 1)] == SAFE
+    assert model.kind[_cell(shape, 6, 2)] == CELL_GOAL
+    assert (model.kind == CELL_UNSAFE).sum() == 28 + 8  # the 8x8 border and the 4x2 obstacle
+    assert model.kind[_cell(shape, 2, 2)] == CELL_UNSAFE and model.kind[_cell(shape, 1, 1)] == CELL_SAFE
 
 
 def test_slips_follow_eq3(paper_grid):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from riskrl.base.config import load_experiment
-from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, build_grid
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel, build_grid
 from riskrl.exact.breakpoints import grid_breakpoints
 from riskrl.exact.grid import evaluate_policy
 from riskrl.exact.lp import solve_constrained
@@ -37,7 +37,7 @@ def two_route(goal_reward: float = 1.0) -> GridModel:
         ]
     )
     cdf = np.cumsum(prob, axis=2)
-    kind = np.array([SAFE, GOAL, UNSAFE, SAFE])
+    kind = np.array([CELL_SAFE, CELL_GOAL, CELL_UNSAFE, CELL_SAFE])
     return GridModel(next_state, cdf, prob, kind, 0)
 
 

@@ -10,7 +10,7 @@ import pytest
 from matplotlib.axes import Axes
 from typer.testing import CliRunner
 
-from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.algorithms.mc import mc_grid, trajectories_grid
 from riskrl.base import rng as rngmod
 from riskrl.base.config import load_experiment
@@ -306,7 +306,7 @@ def test_noise_free_path_of_optimal_policy(eta, steps, first_move):
     world = world_of(exp)
     q, _ = value_iteration(world.model, 1.0, 5.0, eta)
     cells, outcome = G.noise_free_path(world, np.argmax(q, axis=1))
-    assert outcome == GOAL and len(cells) - 1 == steps
+    assert outcome == OUTCOME_GOAL and len(cells) - 1 == steps
     assert tuple(cells[0]) == (1, 2) and tuple(cells[1]) == first_move and tuple(cells[-1]) == (6, 2)
 
 
@@ -324,8 +324,10 @@ def test_trajectories_grid_repeats_mc_grid_draws():
     assert lengths.sum() == mc.steps[0]
     assert (states[:, 0] == model.start).all()
     ends = states[np.arange(300), lengths]
-    assert (model.kind[ends[outcomes == GOAL]] == 2).all() and (model.kind[ends[outcomes == FAIL]] == 1).all()
-    assert not (outcomes == TIMEOUT).any()
+    assert (model.kind[ends[outcomes == OUTCOME_GOAL]] == 2).all() and (
+        model.kind[ends[outcomes == OUTCOME_FAIL]] == 1
+    ).all()
+    assert not (outcomes == OUTCOME_TIMEOUT).any()
     assert stream[0].tolist() == rngmod.stream_states(0, [0], rngmod.PHASE_MC)[0].tolist()  # not advanced
 
 
@@ -475,7 +477,7 @@ def test_probability_bands_stay_within_0_1(grid_data):
     band = pd.DataFrame(
         {"episode": [100, 200, 300], "mean": [0.9, 1.0000000000000004, 0.1], "sd": [0.3, 0.0, 0.3], "n": 3}
     )
-    for ax in (F.plot_outcome_rates({FAIL: band}, 3), F.plot_p_fail_td({15.0: band}, 3)):
+    for ax in (F.plot_outcome_rates({OUTCOME_FAIL: band}, 3), F.plot_p_fail_td({15.0: band}, 3)):
         ys = np.concatenate([p.vertices[:, 1] for c in ax.collections for p in c.get_paths()])
         ys = np.concatenate([ys, *[ln.get_ydata() for ln in ax.get_lines() if len(ln.get_ydata()) == 3]])
         assert ys.min() >= 0.0 and ys.max() <= 1.0
@@ -509,7 +511,7 @@ def test_one_seed_wording():
     assert "Q(I, W), mean ± 1 sd of 1 seed" in _legend_texts(ax)
     ax = F.plot_p_fail_td({15.0: band}, 1)
     assert "η = 15: TD(0), mean ± 1 sd of 1 seed" in _legend_texts(ax)
-    ax = F.plot_outcome_rates({GOAL: band}, 1)
+    ax = F.plot_outcome_rates({OUTCOME_GOAL: band}, 1)
     assert ax.get_legend().get_title().get_text() == "mean ± 1 sd over 1 seed"
 
 

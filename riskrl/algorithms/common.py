@@ -10,9 +10,9 @@ from riskrl.base.jit import jit
 from riskrl.base.rng import uniform
 
 # Episode outcomes; the column order of ``EpisodeLog.counts`` and ``mc`` count arrays.
-GOAL = 0
-FAIL = 1
-TIMEOUT = 2
+OUTCOME_GOAL = 0
+OUTCOME_FAIL = 1
+OUTCOME_TIMEOUT = 2
 OUTCOMES = ("goal", "fail", "timeout")
 
 

@@ -7,13 +7,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT, argmax_first, interleaved
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, argmax_first, interleaved
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit, jit_parallel
 from riskrl.base.rng import ZIG, advance, load, normal, normal_slow, store, uniform, zig_split
 from riskrl.envs.continuous import ContinuousModel, classify, move
-from riskrl.envs.grid import GOAL as GOAL_CELL
-from riskrl.envs.grid import SAFE, GridModel, grid_step
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel, grid_step
 
 
 class MCCounts(NamedTuple):
@@ -57,16 +56,16 @@ def _mc_grid(model, policy, reward, episodes, max_steps, rng, out):
         for _ in range(episodes):
             s = start
             t = 0
-            outcome = TIMEOUT
+            outcome = OUTCOME_TIMEOUT
             while t < max_steps:
                 s2 = grid_step(next_state, cdf, s, pr[s], uniform(state))
                 t += 1
                 kind = kinds[s2]
-                if kind != SAFE:
-                    outcome = GOAL if kind == GOAL_CELL else FAIL
+                if kind != CELL_SAFE:
+                    outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
                     break
                 s = s2
-            travel = -reward[0] * t + (reward[1] if outcome == GOAL else 0.0)
+            travel = -reward[0] * t + (reward[1] if outcome == OUTCOME_GOAL else 0.0)
             counts[r, outcome] += 1
             steps[r] += t
             travel_sums[r, 0] += travel
@@ -98,13 +97,13 @@ def _trajectories_grid(model, policy, max_steps, state, states, outcomes):
     for i in range(states.shape[0]):
         s = model.start
         states[i, 0] = s
-        outcome = TIMEOUT
+        outcome = OUTCOME_TIMEOUT
         for t in range(max_steps):
             s2 = grid_step(next_state, cdf, s, policy[s], uniform(state))
             states[i, t + 1] = s2
             kind = kinds[s2]
-            if kind != SAFE:
-                outcome = GOAL if kind == GOAL_CELL else FAIL
+            if kind != CELL_SAFE:
+                outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
                 break
             s = s2
         outcomes[i] = outcome
@@ -117,8 +116,8 @@ def trajectories_grid(
 
     policy: (S,) actions. rng: (4,) uint64 SFC64 state of the run's stream (not modified).
     Returns states (n, max_steps + 1) int64, the visited cells padded with -1 after the episode
-    ends, and outcomes (n,) int64 GOAL / FAIL / TIMEOUT. With the PHASE_MC stream the episodes
-    are the first ``n`` episodes of ``mc_grid`` for that run.
+    ends, and outcomes (n,) int64 OUTCOME_GOAL / OUTCOME_FAIL / OUTCOME_TIMEOUT. With the PHASE_MC
+    stream the episodes are the first ``n`` episodes of ``mc_grid`` for that run.
     """
     policy = np.ascontiguousarray(policy, dtype=np.int64)
     if policy.ndim != 1 or np.asarray(rng).shape != (4,):
@@ -169,7 +168,7 @@ def _mc_continuous(model, spec, weights, reward, episodes, max_steps, rng, out):
             x = x0
             y = y0
             t = 0
-            outcome = TIMEOUT
+            outcome = OUTCOME_TIMEOUT
             while t < max_steps:
                 if tabular:
                     a = table[active_index(spec, 0, x, y)]
@@ -191,12 +190,12 @@ def _mc_continuous(model, spec, weights, reward, episodes, max_steps, rng, out):
                 x2, y2 = move(beta, noise_std, x, y, a, n1, n2)
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1
-                if kind != SAFE:
-                    outcome = GOAL if kind == GOAL_CELL else FAIL
+                if kind != CELL_SAFE:
+                    outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
                     break
                 x = x2
                 y = y2
-            travel = -reward[0] * t + (reward[1] if outcome == GOAL else 0.0)
+            travel = -reward[0] * t + (reward[1] if outcome == OUTCOME_GOAL else 0.0)
             counts[r, outcome] += 1
             steps[r] += t
             travel_sums[r, 0] += travel
@@ -242,7 +241,7 @@ def _trajectories_continuous(model, spec, w, max_steps, noise, state, paths, out
         y = model.start[1]
         paths[i, 0, 0] = x
         paths[i, 0, 1] = y
-        outcome = TIMEOUT
+        outcome = OUTCOME_TIMEOUT
         for t in range(max_steps):
             a = _greedy_at(spec, w, x, y, q)
             n1 = 0.0
@@ -254,8 +253,8 @@ def _trajectories_continuous(model, spec, w, max_steps, noise, state, paths, out
             kind = classify(box, obstacles, goals, model.segment, x, y, x2, y2)
             paths[i, t + 1, 0] = x2
             paths[i, t + 1, 1] = y2
-            if kind != SAFE:
-                outcome = GOAL if kind == GOAL_CELL else FAIL
+            if kind != CELL_SAFE:
+                outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
                 break
             x = x2
             y = y2
@@ -278,7 +277,7 @@ def trajectories_continuous(
     ``mc_continuous`` for that run; not needed when ``noise=False`` (noise-free dynamics: every
     episode is the same). Returns paths (n, max_steps + 1, 2) float64, the visited points from
     I to the terminal end point, NaN after the episode ends, and outcomes (n,) int64
-    GOAL / FAIL / TIMEOUT.
+    OUTCOME_GOAL / OUTCOME_FAIL / OUTCOME_TIMEOUT.
     """
     weights = np.ascontiguousarray(weights, dtype=np.float64)
     if weights.ndim != 2 or weights.shape[1] != spec.n_features:

@@ -6,17 +6,16 @@ import numpy as np
 from numba import prange
 
 from riskrl.algorithms.common import (
-    FAIL,
-    GOAL,
-    TIMEOUT,
+    OUTCOME_FAIL,
+    OUTCOME_GOAL,
+    OUTCOME_TIMEOUT,
     EpisodeLog,
     empty_log,
     interleaved,
 )
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import draw, load, store
-from riskrl.envs.grid import GOAL as GOAL_CELL
-from riskrl.envs.grid import SAFE, GridModel, grid_step
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel, grid_step
 
 
 @jit_parallel
@@ -48,7 +47,7 @@ def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log)
             s = start
             t = 0
             ret = 0.0
-            outcome = TIMEOUT
+            outcome = OUTCOME_TIMEOUT
             while t < max_steps:
                 # Line 5, epsilon-greedy with the draws of common.epsilon_greedy. The argmax is
                 # written out here: as a call it costs ~20% of the step (measured, make bench).
@@ -67,23 +66,23 @@ def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log)
                 s2 = grid_step(next_state, cdf, s, a, u)  # line 6
                 t += 1
                 kind = kinds[s2]
-                if kind == SAFE:  # line 16
+                if kind == CELL_SAFE:  # line 16
                     step_reward = -step_cost
                     best = qr[s2, 0]
                     for b in range(1, n_actions):
                         best = max(best, qr[s2, b])
                     target = step_reward + gamma * best
-                elif kind == GOAL_CELL:  # line 8
+                elif kind == CELL_GOAL:  # line 8
                     step_reward = -step_cost + goal_reward
                     target = step_reward
-                    outcome = GOAL
+                    outcome = OUTCOME_GOAL
                 else:  # line 12: entered an unsafe state
                     step_reward = -step_cost - eta_r
                     target = step_reward
-                    outcome = FAIL
+                    outcome = OUTCOME_FAIL
                 qr[s, a] += alpha * (target - qr[s, a])
                 ret += step_reward
-                if kind != SAFE:
+                if kind != CELL_SAFE:
                     break
                 s = s2
             block = ep // log_every

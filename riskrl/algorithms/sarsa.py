@@ -20,9 +20,9 @@ import numpy as np
 from numba import prange
 
 from riskrl.algorithms.common import (
-    FAIL,
-    GOAL,
-    TIMEOUT,
+    OUTCOME_FAIL,
+    OUTCOME_GOAL,
+    OUTCOME_TIMEOUT,
     EpisodeLog,
     argmax_first,
     empty_log,
@@ -38,8 +38,7 @@ from riskrl.algorithms.features import (
 )
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, advance, draw, load, normal_slow, store, zig_split
-from riskrl.envs.continuous import GOAL as GOAL_KIND
-from riskrl.envs.continuous import SAFE, UNSAFE, ContinuousModel, classify, move
+from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, ContinuousModel, classify, move
 
 
 @jit_parallel
@@ -99,7 +98,7 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
                 a = argmax_first(q)
             t = 0
             ret = 0.0
-            outcome = TIMEOUT
+            outcome = OUTCOME_TIMEOUT
             stop = False
             while t < max_steps:
                 # n1, n2: two rng.normal draws, written out (see rng.normal: the call is slow)
@@ -123,14 +122,14 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
                     q_sa += wr[a, idx[cur, k]] * val[cur, k]
                 nxt = 1 if cur == 0 else 0
                 a2 = a
-                if kind == GOAL_KIND:  # line 8
+                if kind == CELL_GOAL:  # line 8
                     step_reward = -step_cost + goal_reward
                     target = step_reward
-                    outcome = GOAL
-                elif kind == UNSAFE:  # line 12
+                    outcome = OUTCOME_GOAL
+                elif kind == CELL_UNSAFE:  # line 12
                     step_reward = -step_cost - eta[r]
                     target = step_reward
-                    outcome = FAIL
+                    outcome = OUTCOME_FAIL
                 else:  # lines 16-17
                     step_reward = -step_cost
                     for k in range(n_active):
@@ -157,7 +156,7 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
                     if not abs(wr[a, j]) <= max_weight:  # also catches NaN
                         stop = True
                 ret += step_reward
-                if stop or kind != SAFE:
+                if stop or kind != CELL_SAFE:
                     break
                 x = x2
                 y = y2

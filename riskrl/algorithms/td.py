@@ -20,7 +20,7 @@ from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_v
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, advance, load, normal_slow, store, uniform, zig_split
 from riskrl.envs.continuous import ContinuousModel, classify, move
-from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, grid_step
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel, grid_step
 
 
 @jit_parallel
@@ -47,16 +47,16 @@ def _td_grid(model, policy, alpha, max_steps, timeout_fail, log_every, rng, v, l
                 s2 = grid_step(next_state, cdf, s, pr[s], uniform(state))
                 t += 1
                 kind = kinds[s2]
-                if kind == GOAL:  # line 8
+                if kind == CELL_GOAL:  # line 8
                     target = 0.0
-                elif kind == UNSAFE:  # line 12
+                elif kind == CELL_UNSAFE:  # line 12
                     target = 1.0
                 elif t >= max_steps and timeout_fail:
                     target = 1.0
                 else:  # line 16
                     target = vr[s2]
                 vr[s] += a_ep * (target - vr[s])
-                if kind != SAFE or t >= max_steps:
+                if kind != CELL_SAFE or t >= max_steps:
                     break
                 s = s2
             steps[r] += t
@@ -174,9 +174,9 @@ def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_
                 v_s = 0.0
                 for k in range(n_active):
                     v_s += vr[idx[cur, k]] * val[cur, k]
-                if kind == GOAL:  # line 8
+                if kind == CELL_GOAL:  # line 8
                     target = 0.0
-                elif kind == UNSAFE:  # line 12
+                elif kind == CELL_UNSAFE:  # line 12
                     target = 1.0
                 elif t >= max_steps and timeout_fail:
                     target = 1.0
@@ -192,7 +192,7 @@ def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_
                     vr[j] += delta * val[cur, k]
                     if not abs(vr[j]) <= max_weight:  # also catches NaN
                         stop = True
-                if stop or kind != SAFE or t >= max_steps:
+                if stop or kind != CELL_SAFE or t >= max_steps:
                     break
                 x = x2
                 y = y2

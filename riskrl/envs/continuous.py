@@ -5,11 +5,12 @@ The safe region is an open box; leaving it is a failure. Obstacles are closed re
 ``beta2`` to x2, W subtracts ``beta1`` from x1, S subtracts ``beta2`` from x2, E adds ``beta1``
 to x1, and every step adds independent Gaussian noise ``N(0, noise_std^2)`` to both coordinates.
 
-A step's end point is classified in this order: outside the open box -> UNSAFE, inside a closed
-obstacle -> UNSAFE, inside a closed goal -> GOAL, else SAFE. With ``collision: segment`` the
-straight segment of the step is tested against the obstacles as well (Liang-Barsky clipping), so
-a step cannot jump across an obstacle's corner. The box needs no segment test: it is convex and
-the step starts inside it, so the segment stays inside exactly when the end point does.
+A step's end point is classified with the grid's cell kinds, in this order: outside the open box
+-> CELL_UNSAFE, inside a closed obstacle -> CELL_UNSAFE, inside a closed goal -> CELL_GOAL, else
+CELL_SAFE. With ``collision: segment`` the straight segment of the step is tested against the
+obstacles as well (Liang-Barsky clipping), so a step cannot jump across an obstacle's corner. The
+box needs no segment test: it is convex and the step starts inside it, so the segment stays
+inside exactly when the end point does.
 """
 
 from __future__ import annotations
@@ -20,14 +21,14 @@ import numpy as np
 
 from riskrl.base.config import ContinuousEnv
 from riskrl.base.jit import jit
-from riskrl.envs.grid import ACTIONS, GOAL, N_ACTIONS, SAFE, UNSAFE
+from riskrl.envs.grid import ACTIONS, CELL_GOAL, CELL_SAFE, CELL_UNSAFE, N_ACTIONS
 
 __all__ = [
     "ACTIONS",
     "N_ACTIONS",
-    "SAFE",
-    "UNSAFE",
-    "GOAL",
+    "CELL_SAFE",
+    "CELL_UNSAFE",
+    "CELL_GOAL",
     "ContinuousModel",
     "build_continuous",
     "classify",
@@ -105,23 +106,23 @@ def segment_hits_rect(x0, y0, x1, y1, rects, k):
 
 @jit
 def classify(box, obstacles, goals, segment, x, y, x2, y2):
-    """Kind of the step (x, y) -> (x2, y2): UNSAFE, GOAL or SAFE (see the module docstring).
+    """Kind of the step (x, y) -> (x2, y2): CELL_UNSAFE, CELL_GOAL or CELL_SAFE (see the module docstring).
 
     Takes the model's arrays, not the NamedTuple: reading an array attribute of a NamedTuple
     inside a called function costs a reference-count round trip (~20 ns) per call in Numba.
     """
     if not ((box[0] < x2) & (x2 < box[2]) & (box[1] < y2) & (y2 < box[3])):
-        return UNSAFE
+        return CELL_UNSAFE
     for k in range(obstacles.shape[0]):
         # The end point test also guards the segment test against rounding at t = 1.
         if _in_rect(obstacles, k, x2, y2):
-            return UNSAFE
+            return CELL_UNSAFE
         if segment and segment_hits_rect(x, y, x2, y2, obstacles, k):
-            return UNSAFE
+            return CELL_UNSAFE
     for k in range(goals.shape[0]):
         if _in_rect(goals, k, x2, y2):
-            return GOAL
-    return SAFE
+            return CELL_GOAL
+    return CELL_SAFE
 
 
 @jit

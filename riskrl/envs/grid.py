@@ -18,10 +18,11 @@ from riskrl.base.jit import jit
 
 ACTIONS = ("N", "W", "S", "E")
 N_ACTIONS = 4
-# Cell kinds.
-SAFE = 0
-UNSAFE = 1
-GOAL = 2
+# Cell kinds (the continuous world classifies its points with the same codes). Not the episode
+# outcomes (algorithms.common.OUTCOME_*), which number GOAL differently.
+CELL_SAFE = 0
+CELL_UNSAFE = 1
+CELL_GOAL = 2
 
 _MOVES = {"N": (-1, 0), "W": (0, -1), "S": (1, 0), "E": (0, 1)}
 # The two diagonal neighbours beside each intended direction.
@@ -39,7 +40,7 @@ class GridModel(NamedTuple):
     next_state: (S, A, K) int64, the K possible successors of (s, a).
     cdf:        (S, A, K) float64, cumulative probabilities of those successors (last = 1).
     prob:       (S, A, K) float64, their probabilities.
-    kind:       (S,) int64, SAFE / UNSAFE / GOAL.
+    kind:       (S,) int64, CELL_SAFE / CELL_UNSAFE / CELL_GOAL.
     start:      int, the start state I.
     """
 
@@ -65,7 +66,7 @@ def build_grid(env: GridEnv) -> tuple[GridModel, GridShape]:
     for r, row in enumerate(rows):
         for c, ch in enumerate(row):
             s = r * n_cols + c
-            kind[s] = {"#": UNSAFE, "G": GOAL}.get(ch, SAFE)
+            kind[s] = {"#": CELL_UNSAFE, "G": CELL_GOAL}.get(ch, CELL_SAFE)
             if ch == "S":
                 start = s
     if env.start is not None:

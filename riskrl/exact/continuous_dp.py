@@ -36,15 +36,15 @@ import numpy as np
 from numba import prange
 from scipy.special import ndtr
 
-from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.base import rng as rngmod
 from riskrl.base.jit import jit_parallel
 from riskrl.base.stats import wilson_interval
-from riskrl.envs.continuous import GOAL as GOAL_KIND
 from riskrl.envs.continuous import (
+    CELL_GOAL,
+    CELL_SAFE,
+    CELL_UNSAFE,
     N_ACTIONS,
-    SAFE,
-    UNSAFE,
     ContinuousModel,
     classify,
     move,
@@ -62,7 +62,10 @@ SWEEP_RESOLUTION = 60
 
 @dataclass
 class DPGrid:
-    """The discretised world. kind: (N, N) [ix, iy] SAFE / UNSAFE / GOAL of the cell centres."""
+    """The discretised world.
+
+    kind: (N, N) [ix, iy] CELL_SAFE / CELL_UNSAFE / CELL_GOAL of the cell centres.
+    """
 
     model: ContinuousModel
     edges_x: np.ndarray  # (N + 1,)
@@ -162,7 +165,7 @@ def value_iteration_dp(
     max_sweeps: int = 100_000,
 ) -> DPSolution:
     """Value iteration of the discretised Lagrangian problem (eq. 9); v0 warm-starts it."""
-    safe, goal = grid.kind == SAFE, grid.kind == GOAL_KIND
+    safe, goal = grid.kind == CELL_SAFE, grid.kind == CELL_GOAL
     terminal_w = np.where(goal, goal_reward, -eta)
     v = np.zeros(grid.kind.shape) if v0 is None else v0.copy()
     sweep = 0
@@ -194,7 +197,7 @@ def evaluate_dp(
     action and step) until the probability still running is below ``tol``; mass left then is
     reported as ``p_running_dp`` (a policy that parks in the safe set keeps it forever).
     """
-    safe, goal, unsafe = grid.kind == SAFE, grid.kind == GOAL_KIND, grid.kind == UNSAFE
+    safe, goal, unsafe = grid.kind == CELL_SAFE, grid.kind == CELL_GOAL, grid.kind == CELL_UNSAFE
     pick = [(sol.policy == a) & safe for a in range(N_ACTIONS)]
     a0 = sol.start_action
     d = np.outer(kernel.sx[a0], kernel.sy[a0])  # distribution after the first step
@@ -228,8 +231,8 @@ def _mc_cell_policy(model, policy, start_action, reward, episodes, max_steps, rn
     """Roll out the cell policy: run r of R does ``episodes`` episodes with stream rng[r].
 
     policy: (N, N) int64 actions of the box's cells; start_action: I's action.
-    reward: (lambda, R^G). counts: (R, 3) GOAL / FAIL / TIMEOUT. totals: (R, 3) steps, sum and
-    sum of squares of the travel return.
+    reward: (lambda, R^G). counts: (R, 3) OUTCOME_GOAL / OUTCOME_FAIL / OUTCOME_TIMEOUT.
+    totals: (R, 3) steps, sum and sum of squares of the travel return.
     """
     box, obstacles, goals, segment = model.box, model.obstacles, model.goals, model.segment
     beta, sigma = model.step, model.noise_std
@@ -243,20 +246,20 @@ def _mc_cell_policy(model, policy, start_action, reward, episodes, max_steps, rn
             y = model.start[1]
             a = start_action
             t = 0
-            outcome = TIMEOUT
+            outcome = OUTCOME_TIMEOUT
             while t < max_steps:
                 n1, n2 = rngmod.normal_pair(state)
                 x2, y2 = move(beta, sigma, x, y, a, n1, n2)
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1
-                if kind != SAFE:
-                    outcome = FAIL if kind == UNSAFE else GOAL
+                if kind != CELL_SAFE:
+                    outcome = OUTCOME_FAIL if kind == CELL_UNSAFE else OUTCOME_GOAL
                     break
                 x, y = x2, y2
                 i = min(max(int(math.floor((x - box[0]) / hx)), 0), n - 1)
                 j = min(max(int(math.floor((y - box[1]) / hy)), 0), n - 1)
                 a = policy[i, j]
-            travel = -reward[0] * t + (reward[1] if outcome == GOAL else 0.0)
+            travel = -reward[0] * t + (reward[1] if outcome == OUTCOME_GOAL else 0.0)
             counts[r, outcome] += 1
             totals[r, 0] += t
             totals[r, 1] += travel
@@ -296,13 +299,13 @@ def mc_cell_policy(
     )
     c, tot = counts.sum(axis=0), totals.sum(axis=0)
     n = int(c.sum())
-    low, high = wilson_interval(c[FAIL], n, confidence)
+    low, high = wilson_interval(c[OUTCOME_FAIL], n, confidence)
     return {
-        "p_fail": c[FAIL] / n,
+        "p_fail": c[OUTCOME_FAIL] / n,
         "p_fail_low": float(low),
         "p_fail_high": float(high),
-        "p_goal": c[GOAL] / n,
-        "p_timeout": c[TIMEOUT] / n,
+        "p_goal": c[OUTCOME_GOAL] / n,
+        "p_timeout": c[OUTCOME_TIMEOUT] / n,
         "steps": tot[0] / n,
         "travel_return": tot[1] / n,
         "travel_return_se": math.sqrt(max(tot[2] / n - (tot[1] / n) ** 2, 0.0) / n),

@@ -16,14 +16,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel
 
 
 def terminal_rewards(model: GridModel, step_cost: float, goal_reward: float, eta: float) -> np.ndarray:
     """Reward for entering each state: -lambda, plus R^G at a goal, minus eta at an unsafe state."""
     r = np.full(model.kind.shape, -float(step_cost))
-    r[model.kind == GOAL] += goal_reward
-    r[model.kind == UNSAFE] -= eta
+    r[model.kind == CELL_GOAL] += goal_reward
+    r[model.kind == CELL_UNSAFE] -= eta
     return r
 
 
@@ -38,7 +38,7 @@ def value_iteration(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Q* (S, A) and V* (S,) of the Lagrangian reward; Q* = 0 at terminal states."""
     r_enter = terminal_rewards(model, step_cost, goal_reward, eta)
-    safe = model.kind == SAFE
+    safe = model.kind == CELL_SAFE
     # Expected immediate reward of (s, a) and the successor weights of safe successors.
     r_sa = np.sum(model.prob * r_enter[model.next_state], axis=2)
     cont = model.prob * safe[model.next_state] * gamma
@@ -75,7 +75,7 @@ def chain(model: GridModel, policy: np.ndarray):
     n_states, n_actions, n_out = model.next_state.shape
     pi = policy_matrix(policy, n_actions)
     w = pi[:, :, None] * model.prob
-    w[model.kind != SAFE] = 0.0
+    w[model.kind != CELL_SAFE] = 0.0
     rows = np.broadcast_to(np.arange(n_states)[:, None, None], w.shape)
     return sp.csr_matrix((w.ravel(), (rows.ravel(), model.next_state.ravel())), shape=(n_states, n_states))
 
@@ -100,7 +100,7 @@ def evaluate_policy(model: GridModel, policy: np.ndarray) -> PolicyEval:
     import scipy.sparse.linalg as spla
 
     P = chain(model, policy)
-    safe = model.kind == SAFE
+    safe = model.kind == CELL_SAFE
     # States from which some terminal state is reachable.
     reach = ~safe
     Pb = (P > 0).astype(np.int8).tocsr()
@@ -110,13 +110,13 @@ def evaluate_policy(model: GridModel, policy: np.ndarray) -> PolicyEval:
             break
         reach = new
     T = np.flatnonzero(safe & reach)
-    p_fail = (~safe & (model.kind == UNSAFE)).astype(float)
-    p_goal = (model.kind == GOAL).astype(float)
+    p_fail = (~safe & (model.kind == CELL_UNSAFE)).astype(float)
+    p_goal = (model.kind == CELL_GOAL).astype(float)
     steps = np.where(safe, np.inf, 0.0)
     if T.size:
         A = sp.identity(T.size, format="csc") - P[T][:, T].tocsc()
-        to_unsafe = np.asarray(P[T][:, model.kind == UNSAFE].sum(axis=1)).ravel()
-        to_goal = np.asarray(P[T][:, model.kind == GOAL].sum(axis=1)).ravel()
+        to_unsafe = np.asarray(P[T][:, model.kind == CELL_UNSAFE].sum(axis=1)).ravel()
+        to_goal = np.asarray(P[T][:, model.kind == CELL_GOAL].sum(axis=1)).ravel()
         lu = spla.splu(A)
         p_fail[T] = lu.solve(to_unsafe)
         p_goal[T] = lu.solve(to_goal)
@@ -136,12 +136,12 @@ def evaluate_policy_horizon(model: GridModel, policy: np.ndarray, horizon: int) 
     P = chain(model, policy).T.tocsr()
     dist = np.zeros(model.kind.shape)
     dist[model.start] = 1.0
-    unsafe = model.kind == UNSAFE
-    goal = model.kind == GOAL
+    unsafe = model.kind == CELL_UNSAFE
+    goal = model.kind == CELL_GOAL
     p_fail = p_goal = 0.0
     for _ in range(horizon):
         dist = P @ dist
         p_fail += dist[unsafe].sum()
         p_goal += dist[goal].sum()
-        dist[~(model.kind == SAFE)] = 0.0
+        dist[~(model.kind == CELL_SAFE)] = 0.0
     return float(p_fail), float(p_goal), float(dist.sum())

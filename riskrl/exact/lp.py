@@ -50,7 +50,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel
 
 # x(s, a) below this fraction of the state's total visits is solver noise, not randomisation.
 _MIX_TOL = 1e-7
@@ -83,18 +83,18 @@ class OccupancyLP:
 def occupancy_lp(model: GridModel) -> OccupancyLP:
     """Flow equations and per-(s, a) failure / goal probabilities of a grid model."""
     n_states, n_actions, n_out = model.next_state.shape
-    if model.kind[model.start] != SAFE:
+    if model.kind[model.start] != CELL_SAFE:
         raise LPError("the start state is terminal")
-    safe = np.flatnonzero(model.kind == SAFE)
+    safe = np.flatnonzero(model.kind == CELL_SAFE)
     index = np.full(n_states, -1)
     index[safe] = np.arange(safe.size)
     nxt = model.next_state[safe]  # (T, A, K)
     prob = model.prob[safe]
     kind_next = model.kind[nxt]
-    p_fail = np.sum(prob * (kind_next == UNSAFE), axis=2).ravel()
-    p_goal = np.sum(prob * (kind_next == GOAL), axis=2).ravel()
+    p_fail = np.sum(prob * (kind_next == CELL_UNSAFE), axis=2).ravel()
+    p_goal = np.sum(prob * (kind_next == CELL_GOAL), axis=2).ravel()
     col = np.broadcast_to(np.arange(safe.size * n_actions).reshape(safe.size, n_actions, 1), nxt.shape)
-    keep = kind_next == SAFE
+    keep = kind_next == CELL_SAFE
     rows = np.concatenate([np.repeat(np.arange(safe.size), n_actions), index[nxt[keep]]])
     cols = np.concatenate([np.arange(safe.size * n_actions), col[keep]])
     vals = np.concatenate([np.ones(safe.size * n_actions), -prob[keep]])

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from riskrl.algorithms.common import FAIL, GOAL, OUTCOMES, TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, OUTCOMES
 from riskrl.report import continuous, grid
 from riskrl.report import figures as F
 from riskrl.report.data import Missing, MissingInput, RunData, load_run, seed_band
@@ -23,7 +23,7 @@ from riskrl.report.panels import CURVE_PANEL, DPI, eta_frame, panels, seeds_text
 from riskrl.report.tables import summary_table, write_tables
 
 FORMATS = ("png", "svg", "pdf")
-OUTCOME_NAMES = {"goal": GOAL, "fail": FAIL, "timeout": TIMEOUT}
+OUTCOME_NAMES = {"goal": OUTCOME_GOAL, "fail": OUTCOME_FAIL, "timeout": OUTCOME_TIMEOUT}
 
 FigureMaker = Callable[[RunData], Figure]
 

@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 
 from riskrl.algorithms.features import greedy_lattice
 from riskrl.algorithms.mc import trajectories_continuous
-from riskrl.envs.continuous import SAFE, classify
+from riskrl.envs.continuous import CELL_SAFE, classify
 from riskrl.report import figures as F
 from riskrl.report import maps as M
 from riskrl.report.data import (
@@ -43,7 +43,7 @@ def safe_mask(data: RunData, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     out = np.empty((ys.size, xs.size), dtype=bool)
     for j, y in enumerate(ys):
         for i, x in enumerate(xs):
-            out[j, i] = classify(m.box, m.obstacles, m.goals, False, x, y, x, y) == SAFE
+            out[j, i] = classify(m.box, m.obstacles, m.goals, False, x, y, x, y) == CELL_SAFE
     return out
 
 
@@ -74,7 +74,8 @@ def action_field(
 def noise_free_path(data: RunData, weights: np.ndarray) -> tuple[np.ndarray, int]:
     """Points visited from I by the greedy policy of ``weights`` (A, F) without noise.
 
-    Returns (T, 2) points and the outcome GOAL / FAIL / TIMEOUT (``risk.max_steps`` reached).
+    Returns (T, 2) points and the outcome OUTCOME_GOAL / OUTCOME_FAIL / OUTCOME_TIMEOUT
+    (``risk.max_steps`` reached).
     """
     spec = data.world.spec
     m = data.world.model

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from riskrl import io
-from riskrl.algorithms.common import FAIL, GOAL, OUTCOMES, TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, OUTCOMES
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
 from riskrl.envs.grid import ACTIONS
@@ -199,7 +199,7 @@ class Trajectories:
     """Noisy episodes of one eta's greedy policies, from every seed."""
 
     points: list[np.ndarray]  # each (T_j, 2): (row, col) for grids, (x, y) for continuous
-    outcomes: np.ndarray  # (n,) GOAL / FAIL / TIMEOUT
+    outcomes: np.ndarray  # (n,) OUTCOME_GOAL / OUTCOME_FAIL / OUTCOME_TIMEOUT
     seeds: np.ndarray  # (n,) seed index of each
 
     def counts(self) -> dict[str, int]:
@@ -247,9 +247,9 @@ def start_actions(data: RunData) -> np.ndarray | None:
 
 
 __all__ = [
-    "FAIL",
-    "GOAL",
-    "TIMEOUT",
+    "OUTCOME_FAIL",
+    "OUTCOME_GOAL",
+    "OUTCOME_TIMEOUT",
     "Missing",
     "MissingInput",
     "RunData",

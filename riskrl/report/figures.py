@@ -16,14 +16,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter
 
-from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 
 # Colours: map cells, outcomes, and one colour per eta / action (tab10).
 FREE = "#fbf7ef"
 UNSAFE_COLOR = "#8c1d18"
 GOAL_COLOR = "#2e8b57"
-OUTCOME_COLORS = {GOAL: "#1f5fbf", FAIL: "#d0209b", TIMEOUT: "#6e6e6e"}
-OUTCOME_LABELS = {GOAL: "goal", FAIL: "failure", TIMEOUT: "truncated"}
+OUTCOME_COLORS = {OUTCOME_GOAL: "#1f5fbf", OUTCOME_FAIL: "#d0209b", OUTCOME_TIMEOUT: "#6e6e6e"}
+OUTCOME_LABELS = {OUTCOME_GOAL: "goal", OUTCOME_FAIL: "failure", OUTCOME_TIMEOUT: "truncated"}
 ETA_COLORS = ("C0", "C1", "C2", "C3", "C4", "C5")
 ACTION_COLORS = {"N": "C4", "W": "C0", "S": "C3", "E": "C1"}  # N not green: the goal is
 # Unit moves (dx, dy) on a map whose y axis points down.

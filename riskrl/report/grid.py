@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 from matplotlib.figure import Figure
 
-from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.algorithms.mc import trajectories_grid
-from riskrl.envs.grid import ACTIONS, SAFE, UNSAFE
+from riskrl.envs.grid import ACTIONS, CELL_SAFE, CELL_UNSAFE
 from riskrl.report import figures as F
 from riskrl.report import maps as M
 from riskrl.report.data import (
@@ -33,7 +33,7 @@ from riskrl.worlds import GridWorld
 
 @dataclass(frozen=True)
 class GridMap:
-    kind: np.ndarray  # (n_rows, n_cols) SAFE / UNSAFE / GOAL
+    kind: np.ndarray  # (n_rows, n_cols) CELL_SAFE / CELL_UNSAFE / OUTCOME_GOAL
     start: tuple[int, int]  # (row, col)
 
 
@@ -45,19 +45,19 @@ def grid_map(world: GridWorld) -> GridMap:
 def noise_free_path(world: GridWorld, policy: np.ndarray) -> tuple[np.ndarray, int]:
     """Cells visited from I when every move goes where intended (no slips).
 
-    policy: (S,) actions. Returns (T, 2) (row, col) and the outcome GOAL / FAIL, or TIMEOUT if
-    the path loops or reaches ``risk.max_steps``.
+    policy: (S,) actions. Returns (T, 2) (row, col) and the outcome OUTCOME_GOAL / OUTCOME_FAIL,
+    or OUTCOME_TIMEOUT if the path loops or reaches ``risk.max_steps``.
     """
     model, shape = world.model, world.shape
     s = model.start
     path = [s]
     seen = {s}
-    outcome = TIMEOUT
+    outcome = OUTCOME_TIMEOUT
     for _ in range(world.exp.risk.max_steps):
         s = int(model.next_state[s, policy[s], 0])  # successor 0 is the intended move
         path.append(s)
-        if model.kind[s] != SAFE:
-            outcome = FAIL if model.kind[s] == UNSAFE else GOAL
+        if model.kind[s] != CELL_SAFE:
+            outcome = OUTCOME_FAIL if model.kind[s] == CELL_UNSAFE else OUTCOME_GOAL
             break
         if s in seen:
             break

@@ -15,7 +15,7 @@ from matplotlib.colors import ListedColormap, to_rgba
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
-from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.envs.grid import ACTIONS
 from riskrl.report.figures import (
     ACTION_COLORS,
@@ -193,7 +193,7 @@ def plot_grid_paths(
                 arrowprops={"arrowstyle": "-|>", "color": color, "lw": 2.2, "mutation_scale": 18},
                 zorder=5,
             )
-        if outcome != GOAL:
+        if outcome != OUTCOME_GOAL:
             ax.plot(x[-1], y[-1], marker="x", color=color, markersize=10, mew=2.5, zorder=5)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), frameon=False, fontsize=8, ncol=1)
     return ax
@@ -214,7 +214,7 @@ def plot_grid_trajectories(
     """
     ax = plot_grid_map(kind, start, ax)
     jitter = np.random.default_rng(0).uniform(-0.3, 0.3, size=(len(cells), 2))
-    for k in (GOAL, TIMEOUT, FAIL):
+    for k in (OUTCOME_GOAL, OUTCOME_TIMEOUT, OUTCOME_FAIL):
         for j in np.flatnonzero(outcomes == k):
             c = cells[j]
             ax.plot(
@@ -238,7 +238,7 @@ def _outcome_legend(ax: Axes, outcomes: np.ndarray, max_steps: int | None) -> No
             linewidth=2,
             label=f"{OUTCOME_LABELS[k]} {int((outcomes == k).sum())}",
         )
-        for k in (GOAL, FAIL, TIMEOUT)
+        for k in (OUTCOME_GOAL, OUTCOME_FAIL, OUTCOME_TIMEOUT)
     ]
     cap = f", truncated = still running after {max_steps} steps" if max_steps else ""
     ax.legend(
@@ -422,7 +422,7 @@ def plot_continuous_paths(
                 arrowprops={"arrowstyle": "-|>", "color": color, "lw": 2, "mutation_scale": 16},
                 zorder=5,
             )
-        if outcome != GOAL:
+        if outcome != OUTCOME_GOAL:
             ax.plot(*pts[-1], marker="x", color=color, markersize=10, mew=2.5, zorder=5)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), frameon=False, fontsize=8)
     return ax
@@ -437,7 +437,7 @@ def plot_continuous_trajectories(
 ) -> Axes:
     """Sampled noisy episodes in the continuous domain, coloured by outcome."""
     ax = plot_continuous_world(**world, ax=ax)
-    for k in (GOAL, TIMEOUT, FAIL):
+    for k in (OUTCOME_GOAL, OUTCOME_TIMEOUT, OUTCOME_FAIL):
         for j in np.flatnonzero(outcomes == k):
             p = points[j]
             ax.plot(p[:, 0], p[:, 1], color=OUTCOME_COLORS[k], linewidth=0.8, alpha=0.5, zorder=4)

@@ -7,7 +7,7 @@ import textwrap
 import numpy as np
 from matplotlib.figure import Figure
 
-from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.report import figures as F
 from riskrl.report.data import NoiseFreePath, RunData
 
@@ -38,7 +38,11 @@ def eta_frame(df, eta):
 
 def path_label(eta: float, n: int, n_seeds: int, outcome: int, steps: int) -> str:
     n_steps = f"{steps} step{'s' if steps != 1 else ''}"
-    end = {GOAL: f"goal in {n_steps}", FAIL: f"unsafe after {n_steps}", TIMEOUT: "no end within the cap"}
+    end = {
+        OUTCOME_GOAL: f"goal in {n_steps}",
+        OUTCOME_FAIL: f"unsafe after {n_steps}",
+        OUTCOME_TIMEOUT: "no end within the cap",
+    }
     return f"{F.eta_label(eta)}: {n}/{F.seeds_text(n_seeds)} ({end[outcome]})"
 
 

@@ -22,7 +22,7 @@ from riskrl.algorithms.td import td_continuous
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Features
 from riskrl.base.errors import BadInput
-from riskrl.envs.continuous import ACTIONS, SAFE, ContinuousModel, build_continuous
+from riskrl.envs.continuous import ACTIONS, CELL_SAFE, ContinuousModel, build_continuous
 from riskrl.exact.continuous_dp import (
     DEFAULT_SWEEP,
     SWEEP_RESOLUTION,
@@ -206,7 +206,7 @@ class ContinuousWorld(World):
         ref = self.dp_reference(resolution)
         rows, pol = [], []
         cx, cy = ref.grid.centres()
-        ii, jj = np.nonzero(ref.grid.kind == SAFE)  # the safe cells, rows of optimal_policy.csv
+        ii, jj = np.nonzero(ref.grid.kind == CELL_SAFE)  # the safe cells, rows of optimal_policy.csv
         v = None
         for eta in sorted(rw.eta):
             sol = ref.solve(rw.step_cost, rw.goal_reward, float(eta), v)

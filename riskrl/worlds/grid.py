@@ -20,7 +20,7 @@ from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_grid
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
-from riskrl.envs.grid import ACTIONS, SAFE, GridModel, GridShape, build_grid
+from riskrl.envs.grid import ACTIONS, CELL_SAFE, GridModel, GridShape, build_grid
 from riskrl.exact.breakpoints import StepFunction, Vertex, grid_breakpoints, grid_vertex, optimal_policy
 from riskrl.exact.grid import evaluate_policy, evaluate_policy_horizon, value_iteration
 from riskrl.exact.lp import ConstrainedSolution, min_p_fail, occupancy_lp, solve_constrained
@@ -122,7 +122,7 @@ class GridWorld(World):
 
     def extra_tables(self, result: TrainResult) -> dict[str, pd.DataFrame]:
         """policy.csv: the greedy action (N, W, S, E) of every non-terminal cell of every run."""
-        safe = np.flatnonzero(self.model.kind == SAFE)
+        safe = np.flatnonzero(self.model.kind == CELL_SAFE)
         runs = result.runs
         acts = np.asarray(ACTIONS)[result.policy[:, safe]]
         frame = pd.DataFrame(
@@ -237,7 +237,7 @@ def optimal_table(
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """optimal.csv and optimal_policy.csv (policy.csv columns; seed is 0: one policy per eta)."""
     rows, pol_rows = [], []
-    safe = np.flatnonzero(model.kind == SAFE)
+    safe = np.flatnonzero(model.kind == CELL_SAFE)
     for eta in etas:
         policy, q = optimal_policy(model, step_cost, goal_reward, float(eta))
         v = q.max(axis=1)
@@ -284,7 +284,7 @@ def constrained_tables(
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """constrained.csv (with the best eta-policy meeting each Delta) and constrained_policy.csv."""
     rows, pol = [], []
-    safe = np.flatnonzero(kind == SAFE)
+    safe = np.flatnonzero(kind == CELL_SAFE)
     for sol in sols:
         row = {
             "delta": sol.delta,

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from riskrl.algorithms.common import FAIL, TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_TIMEOUT
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
 from riskrl.base.stats import clopper_pearson_upper
@@ -160,8 +160,8 @@ def certify(
                     seed=int(t.seeds[r]),
                     episodes=int(mc.episodes[j]),
                     failures=int(fails[j]),
-                    unsafe=int(mc.counts[j, FAIL]),
-                    timeouts=int(mc.counts[j, TIMEOUT]),
+                    unsafe=int(mc.counts[j, OUTCOME_FAIL]),
+                    timeouts=int(mc.counts[j, OUTCOME_TIMEOUT]),
                     upper=float(upper[j]),
                     travel_return=float(mc.travel[j, 0] / mc.episodes[j]),
                     certified=bool(upper[j] <= delta),

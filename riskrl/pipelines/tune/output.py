@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from riskrl import io
-from riskrl.algorithms.common import TIMEOUT
+from riskrl.algorithms.common import OUTCOME_TIMEOUT
 from riskrl.base.config import Experiment
 from riskrl.pipelines.tune.certificate import EVENT, Candidate, TuneResult
 from riskrl.pipelines.tune.search import eta_experiment, failures, start_action_names
@@ -47,7 +47,7 @@ def trace_frame(exp: Experiment, res: TuneResult) -> pd.DataFrame:
                 "diverged": bool(t.trained.diverged[r]),
                 "search_episodes": int(t.search.episodes[r]),
                 "search_failures": int(failures(t.search)[r]),
-                "search_timeouts": int(t.search.counts[r, TIMEOUT]),
+                "search_timeouts": int(t.search.counts[r, OUTCOME_TIMEOUT]),
                 "p_fail_search": t.p_fail[r],
                 "p_fail_search_upper": t.upper[r],
                 "travel_return_search": t.travel[r],

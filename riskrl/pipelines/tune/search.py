@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from riskrl.algorithms.common import FAIL, TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_TIMEOUT
 from riskrl.algorithms.mc import MCCounts
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
@@ -123,7 +123,7 @@ class Trial:
 
 def failures(mc: MCCounts) -> np.ndarray:
     """(R,) episodes that did not reach the goal: unsafe plus step cap (the certified event)."""
-    return mc.counts[:, FAIL] + mc.counts[:, TIMEOUT]
+    return mc.counts[:, OUTCOME_FAIL] + mc.counts[:, OUTCOME_TIMEOUT]
 
 
 def eta_experiment(exp: Experiment, eta: float, seeds: int | None = None) -> Experiment:

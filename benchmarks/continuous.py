@@ -14,6 +14,7 @@ import numba
 import numpy as np
 
 from benchmarks.common import Report, best_of, thread_counts
+from riskrl.algorithms.common import RewardSpec, TDSpec, TrainSpec
 from riskrl.algorithms.features import build_features
 from riskrl.algorithms.sarsa import sarsa
 from riskrl.algorithms.schedules import schedule_values
@@ -33,7 +34,9 @@ def run(report: Report) -> None:
     exp = load_experiment(ROOT / "experiments" / "paper-continuous.yaml")
     model = build_continuous(exp.env)
     spec = build_features(exp.features)
-    reward = np.array([exp.rewards.step_cost, exp.rewards.goal_reward, 1.0])
+    rewards = RewardSpec.from_config(exp.rewards)
+    settings = TrainSpec(gamma=1.0, max_steps=1000, log_every=100, max_weight=1e6)
+    td_settings = TDSpec(max_steps=100, timeout_fail=True, log_every=100, max_weight=1e6)
     etas = np.array(exp.rewards.eta, dtype=float)
     best: dict[str, float] = {}
     kernel_1t: dict[str, float] = {}
@@ -42,19 +45,17 @@ def run(report: Report) -> None:
         runs = Runs(etas, np.arange(seeds))
         values = schedule_values(exp.train.schedule, episodes)
         streams = runs.streams(0, rng.PHASE_TRAIN)
-        weights = sarsa(model, spec, reward, runs.eta, values, values, 1000, 100, 1e6, streams)[0]
+        weights = sarsa(model, spec, rewards, runs.eta, values, values, settings, streams)[0]
         td_streams = runs.streams(0, rng.PHASE_TD)
         for threads in thread_counts():
             numba.set_num_threads(threads)
 
             def train(runs=runs, values=values, streams=streams) -> int:
-                log = sarsa(model, spec, reward, runs.eta, values, values, 1000, 100, 1e6, streams)[1]
+                log = sarsa(model, spec, rewards, runs.eta, values, values, settings, streams)[1]
                 return int(log.steps.sum())
 
             def td(weights=weights, values=values, td_streams=td_streams, runs=runs) -> int:
-                return td_continuous(
-                    model, spec, weights, values, 100, True, 100, td_streams, group=runs.eta
-                )[2]
+                return td_continuous(model, spec, weights, values, td_settings, td_streams, group=runs.eta)[2]
 
             for name, fn in (("sarsa", train), ("td", td)):
                 seconds, steps = best_of(fn)
@@ -91,7 +92,7 @@ def run(report: Report) -> None:
     naive.semi_gradient_td0(env, feat, w_ref, alpha, 100, True, gen)
     seconds = time.perf_counter() - t0
     steps_td = td_continuous(
-        model, spec, np.array(w_ref)[None], alpha, 100, True, 100, rng.stream_states(0, [0], rng.PHASE_TD)
+        model, spec, np.array(w_ref)[None], alpha, td_settings, rng.stream_states(0, [0], rng.PHASE_TD)
     )[2]
     ref_td = report.add("continuous td (reference)", "1 seed x 500 ep", "py", steps_td, seconds)
 

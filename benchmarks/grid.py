@@ -11,6 +11,7 @@ import numba
 import numpy as np
 
 from benchmarks.common import Report, best_of, thread_counts
+from riskrl.algorithms.common import RewardSpec, TDSpec, TrainSpec
 from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_grid
@@ -27,7 +28,9 @@ TARGETS = {"q_learning": 100e6, "td": 150e6}
 def run(report: Report) -> None:
     exp = load_experiment(ROOT / "experiments" / "paper-grid.yaml")
     model, _ = build_grid(exp.env)
-    reward = np.array([exp.rewards.step_cost, exp.rewards.goal_reward, 1.0])
+    rewards = RewardSpec.from_config(exp.rewards)
+    settings = TrainSpec(gamma=1.0, max_steps=1000, log_every=100)
+    td_settings = TDSpec(max_steps=100, timeout_fail=True, log_every=100)
     etas = np.array(exp.rewards.eta)
     best: dict[str, float] = {}
     kernel_1t: dict[str, float] = {}
@@ -36,18 +39,18 @@ def run(report: Report) -> None:
         runs = Runs(etas, np.arange(seeds))
         values = schedule_values(exp.train.schedule, episodes)
         streams = runs.streams(0, rng.PHASE_TRAIN)
-        q, _ = q_learning(model, reward, runs.eta, values, values, 1000, 100, streams)
+        q, _ = q_learning(model, rewards, runs.eta, values, values, settings, streams)
         policy = q.argmax(axis=-1)
         td_streams = runs.streams(0, rng.PHASE_TD)
         for threads in thread_counts():
             numba.set_num_threads(threads)
 
             def train(runs=runs, values=values, streams=streams) -> int:
-                log = q_learning(model, reward, runs.eta, values, values, 1000, 100, streams)[1]
+                log = q_learning(model, rewards, runs.eta, values, values, settings, streams)[1]
                 return int(log.steps.sum())
 
             def td(policy=policy, values=values, td_streams=td_streams) -> int:
-                return td_grid(model, policy, values, 100, True, 100, td_streams)[2]
+                return td_grid(model, policy, values, td_settings, td_streams)[2]
 
             for name, fn in (("q_learning", train), ("td", td)):
                 seconds, steps = best_of(fn)
@@ -72,7 +75,7 @@ def run(report: Report) -> None:
     gen = naive.generator(0, 0, rng.PHASE_TD)
     naive.td0(model, policy, values, 100, True, gen)
     steps_td = int(
-        td_grid(model, policy[None], values, 100, True, 100, rng.stream_states(0, [0], rng.PHASE_TD))[2]
+        td_grid(model, policy[None], values, td_settings, rng.stream_states(0, [0], rng.PHASE_TD))[2]
     )
     ref_td = report.add("grid td (reference)", "1 seed x 2,000 ep", "py", steps_td, time.perf_counter() - t0)
 

@@ -12,6 +12,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from riskrl.algorithms.common import RewardSpec, TrainSpec
 from riskrl.algorithms.features import (
     POLY,
     build_features,
@@ -280,7 +281,7 @@ def test_trajectories_are_the_first_mc_episodes_and_noise_free_is_deterministic(
     spec = build_features(exp.features)
     w = trained.params[:1]
     state = rng.stream_states(exp.train.seed, [0], rng.PHASE_MC)
-    mc = mc_continuous(paper_model, spec, w, np.array([1.0, 5.0]), 40, 25, state)
+    mc = mc_continuous(paper_model, spec, w, RewardSpec(1.0, 5.0), 40, 25, state)
     paths, outcomes = trajectories_continuous(paper_model, spec, w[0], 40, 25, state[0])
     assert np.bincount(outcomes, minlength=3).tolist() == mc.counts[0].tolist()
     assert paths.shape == (40, 26, 2) and np.isfinite(paths[:, 0]).all()
@@ -357,13 +358,11 @@ def test_sarsa_stops_on_non_finite_weights(paper_model):
     w, log, diverged = sarsa(
         paper_model,
         spec,
-        np.array([1.0, 5.0, 1.0]),
+        RewardSpec(1.0, 5.0),
         np.array([1e308 * 10]),
         values,
         values,
-        100,
-        10,
-        1e300,
+        TrainSpec(gamma=1.0, max_steps=100, log_every=10, max_weight=1e300),
         state,
     )
     assert diverged[0]

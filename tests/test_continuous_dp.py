@@ -8,6 +8,7 @@ import pytest
 from scipy.stats import norm
 from typer.testing import CliRunner
 
+from riskrl.algorithms.common import RewardSpec
 from riskrl.base.config import validate
 from riskrl.cli import app
 from riskrl.envs.continuous import ACTIONS, CELL_SAFE
@@ -72,7 +73,7 @@ def test_noise_free_corridor_is_exact():
     assert dp["p_fail_dp"] == pytest.approx(0.0, abs=1e-12)
     assert dp["steps_dp"] == pytest.approx(5.0, abs=1e-12)
     assert sol.q_start.max() == pytest.approx(-5.0 + 5.0, abs=1e-9)
-    mc = mc_cell_policy(ref.grid.model, sol, 1.0, 5.0, 1000, 100, 0)
+    mc = mc_cell_policy(ref.grid.model, sol, RewardSpec(1.0, 5.0), 1000, 100, 0)
     assert mc["p_fail"] == 0.0 and mc["steps"] == 5.0 and mc["travel_return"] == 0.0
 
 
@@ -161,13 +162,13 @@ def test_cell_policy_mc_matches_tile_policy_mc(paper):
         ref.grid.model,
         spec,
         w,
-        np.array([1.0, 5.0]),
+        RewardSpec(1.0, 5.0),
         episodes,
         100,
         rngmod.stream_states(7, np.arange(1), rngmod.PHASE_MC),
     )
     p_theirs = theirs.counts[0, 1] / episodes
-    ours = mc_cell_policy(ref.grid.model, sol, 1.0, 5.0, episodes, 100, 0)
+    ours = mc_cell_policy(ref.grid.model, sol, RewardSpec(1.0, 5.0), episodes, 100, 0)
     p = 0.5 * (p_theirs + ours["p_fail"])
     se = math.sqrt(2 * p * (1 - p) / episodes)
     assert abs(p_theirs - ours["p_fail"]) < 4 * se, (p_theirs, ours["p_fail"])

@@ -4,6 +4,7 @@ import numba
 import numpy as np
 import pytest
 
+from riskrl.algorithms.common import RewardSpec, TDSpec, TrainSpec
 from riskrl.algorithms.mc import mc_grid
 from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.schedules import schedule_values
@@ -27,9 +28,8 @@ def test_q_learning_matches_reference(model):
     values = schedule_values(Schedule(type="harmonic", every=every), episodes)
     etas = np.array([15.0, 50.0])
     streams = Runs(etas, np.array([0, 1])).streams(MASTER, rng.PHASE_TRAIN)
-    q, log = q_learning(
-        model, np.array([1.0, 5.0, 1.0]), np.repeat(etas, 2), values, values, max_steps, every, streams
-    )
+    settings = TrainSpec(gamma=1.0, max_steps=max_steps, log_every=every)
+    q, log = q_learning(model, RewardSpec(1.0, 5.0), np.repeat(etas, 2), values, values, settings, streams)
     for r, (eta, seed) in enumerate([(15.0, 0), (15.0, 1), (50.0, 0), (50.0, 1)]):
         gen = naive.generator(MASTER, seed, rng.PHASE_TRAIN)
         q_ref, episodes_ref = naive.q_learning(model, 1.0, 5.0, 1.0, eta, values, values, max_steps, gen)
@@ -53,7 +53,7 @@ def test_td_matches_reference(model, timeout_fail):
     alpha = schedule_values(Schedule(type="harmonic", every=100), 500)
     max_steps = 7
     streams = rng.stream_states(MASTER, [0, 1], rng.PHASE_TD)
-    v, trace, steps = td_grid(model, policy, alpha, max_steps, timeout_fail, 100, streams)
+    v, trace, steps = td_grid(model, policy, alpha, TDSpec(max_steps, timeout_fail, 100), streams)
     for r in range(2):
         gen = naive.generator(MASTER, r, rng.PHASE_TD)
         v_ref, trace_ref = naive.td0(model, policy[r], alpha, max_steps, timeout_fail, gen)
@@ -65,7 +65,7 @@ def test_td_matches_reference(model, timeout_fail):
 def test_mc_matches_reference(model):
     policy = np.random.default_rng(1).integers(0, 4, size=(2, model.kind.size))
     streams = rng.stream_states(MASTER, [0, 1], rng.PHASE_MC)
-    out = mc_grid(model, policy, np.array([1.0, 5.0]), 400, 9, streams)
+    out = mc_grid(model, policy, RewardSpec(1.0, 5.0), 400, 9, streams)
     for r in range(2):
         counts, steps = naive.monte_carlo(model, policy[r], 400, 9, naive.generator(MASTER, r, rng.PHASE_MC))
         np.testing.assert_array_equal(out.counts[r], counts)
@@ -122,7 +122,21 @@ def test_logs_are_written_inside_parallel_kernels(model):
     """Guards the Numba NamedTuple-in-prange pitfall (docs/DEVELOPING.md): logs must not be 0."""
     values = schedule_values(Schedule(type="constant", value=0.5), 100)
     streams = rng.stream_states(0, range(4), 0)
-    q, log = q_learning(model, np.array([1.0, 5.0, 1.0]), np.full(4, 15.0), values, values, 100, 10, streams)
+    settings = TrainSpec(gamma=1.0, max_steps=100, log_every=10)
+    q, log = q_learning(model, RewardSpec(1.0, 5.0), np.full(4, 15.0), values, values, settings, streams)
     assert log.counts.sum() == 400
     assert np.all(log.q_start[:, -1] == q[:, model.start])
     assert np.any(log.q_start != 0)
+
+
+def test_kernel_specs_are_typed_once_and_checked():
+    """The wrappers pass their settings through typed(): one cached specialisation per kernel
+    whatever scalar types the caller used, and a zero step cap or log interval is refused."""
+    typed = TrainSpec(np.float32(1), np.int32(5), 2.0, 3).typed()
+    assert [type(x) for x in typed] == [float, int, int, float] and typed == (1.0, 5, 2, 3.0)
+    td = TDSpec(np.int64(7), np.bool_(True), 10).typed()
+    assert [type(x) for x in td] == [int, bool, int, float] and td.max_weight == np.inf
+    assert [type(x) for x in RewardSpec(1, np.float32(5)).typed()] == [float, float]
+    for bad in (TrainSpec(1.0, 0, 10), TDSpec(10, True, 0)):
+        with pytest.raises(ValueError, match="must be >= 1"):
+            bad.typed()

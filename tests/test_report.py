@@ -10,7 +10,7 @@ import pytest
 from matplotlib.axes import Axes
 from typer.testing import CliRunner
 
-from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, RewardSpec
 from riskrl.algorithms.mc import mc_grid, trajectories_grid
 from riskrl.base import rng as rngmod
 from riskrl.base.config import load_experiment
@@ -318,7 +318,7 @@ def test_trajectories_grid_repeats_mc_grid_draws():
     policy = np.argmax(q, axis=1)
     stream = rngmod.stream_states(0, [0], rngmod.PHASE_MC)
     states, outcomes = trajectories_grid(model, policy, 300, 100, stream[0])
-    mc = mc_grid(model, policy[None], np.array([1.0, 5.0]), 300, 100, stream)
+    mc = mc_grid(model, policy[None], RewardSpec(1.0, 5.0), 300, 100, stream)
     assert np.bincount(outcomes, minlength=3).tolist() == mc.counts[0].tolist()
     lengths = (states >= 0).sum(axis=1) - 1
     assert lengths.sum() == mc.steps[0]

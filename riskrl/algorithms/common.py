@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -14,6 +15,85 @@ OUTCOME_GOAL = 0
 OUTCOME_FAIL = 1
 OUTCOME_TIMEOUT = 2
 OUTCOMES = ("goal", "fail", "timeout")
+
+
+# Kernel settings: NamedTuples of scalars (like features.FeatureSpec), read by name in the kernels
+# at no cost in the hot loop. The wrappers pass them through ``typed()``, so every call compiles
+# to the one cached specialisation whatever Python or NumPy scalar types the caller used.
+
+
+class RewardSpec(NamedTuple):
+    """The travel part of the Lagrangian reward; the risk price eta is per run, an array beside it.
+
+    step_cost:   lambda, paid on every step.
+    goal_reward: R^G, received on entering a goal state.
+    """
+
+    step_cost: float
+    goal_reward: float
+
+    @classmethod
+    def from_config(cls, rewards) -> RewardSpec:
+        """From a validated ``rewards:`` block (``base.config.Rewards``)."""
+        return cls(float(rewards.step_cost), float(rewards.goal_reward))
+
+    def typed(self) -> RewardSpec:
+        return RewardSpec(float(self.step_cost), float(self.goal_reward))
+
+
+class TrainSpec(NamedTuple):
+    """Settings of a learner (Q-learning, SARSA).
+
+    gamma:      discount factor.
+    max_steps:  step cap per training episode (a capped episode is truncated, not failed).
+    log_every:  episodes per row of the EpisodeLog.
+    max_weight: SARSA stops a run when a weight is non-finite or exceeds this in absolute value
+                (Q-learning ignores it).
+    """
+
+    gamma: float
+    max_steps: int
+    log_every: int
+    max_weight: float = math.inf
+
+    @classmethod
+    def from_config(cls, train) -> TrainSpec:
+        """From a validated ``train:`` block (``base.config.Train``)."""
+        return cls(train.gamma, train.max_steps, train.log_every, train.max_weight).typed()
+
+    def typed(self) -> TrainSpec:
+        if self.max_steps < 1 or self.log_every < 1:
+            raise ValueError(f"max_steps and log_every must be >= 1, got {self}")
+        return TrainSpec(float(self.gamma), int(self.max_steps), int(self.log_every), float(self.max_weight))
+
+
+class TDSpec(NamedTuple):
+    """Settings of TD(0) risk estimation (Algorithms 2 and 4).
+
+    max_steps:    step cap per episode.
+    timeout_fail: a capped episode's last update counts as a failure (``risk.timeout: fail``);
+                  else it bootstraps (``exclude``); see ``algorithms.td``.
+    log_every:    episodes per logged V(I).
+    max_weight:   the continuous kernel stops a run when a value weight is non-finite or exceeds
+                  this in absolute value (the grid kernel ignores it).
+    """
+
+    max_steps: int
+    timeout_fail: bool
+    log_every: int
+    max_weight: float = math.inf
+
+    @classmethod
+    def from_config(cls, risk, max_weight: float = math.inf) -> TDSpec:
+        """From a validated ``risk:`` block (``base.config.Risk``) and the weight bound."""
+        return cls(risk.max_steps, risk.timeout == "fail", risk.log_every, max_weight).typed()
+
+    def typed(self) -> TDSpec:
+        if self.max_steps < 1 or self.log_every < 1:
+            raise ValueError(f"max_steps and log_every must be >= 1, got {self}")
+        return TDSpec(
+            int(self.max_steps), bool(self.timeout_fail), int(self.log_every), float(self.max_weight)
+        )
 
 
 class EpisodeLog(NamedTuple):

@@ -7,7 +7,14 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
-from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, argmax_first, interleaved
+from riskrl.algorithms.common import (
+    OUTCOME_FAIL,
+    OUTCOME_GOAL,
+    OUTCOME_TIMEOUT,
+    RewardSpec,
+    argmax_first,
+    interleaved,
+)
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit, jit_parallel
 from riskrl.base.rng import ZIG, advance, load, normal, normal_slow, store, uniform, zig_split
@@ -40,11 +47,13 @@ def empty_counts(n_runs: int) -> MCCounts:
 
 
 @jit_parallel
-def _mc_grid(model, policy, reward, episodes, max_steps, rng, out):
+def _mc_grid(model, policy, rewards, episodes, max_steps, rng, out):
     """Roll out policy[r] ``episodes`` times from I for every run r in parallel.
 
-    reward: float64[2] = (lambda, R^G). out: MCCounts, accumulated in place.
+    rewards: RewardSpec (for the travel return). out: MCCounts, accumulated in place.
     """
+    step_cost = rewards.step_cost
+    goal_reward = rewards.goal_reward
     # Bind the output arrays to locals: Numba (0.68) loses writes made through a NamedTuple
     # attribute inside a prange body (tests/test_grid_kernels.py guards this).
     counts, steps, travel_sums = out.counts, out.steps, out.travel
@@ -65,7 +74,7 @@ def _mc_grid(model, policy, reward, episodes, max_steps, rng, out):
                     outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
                     break
                 s = s2
-            travel = -reward[0] * t + (reward[1] if outcome == OUTCOME_GOAL else 0.0)
+            travel = -step_cost * t + (goal_reward if outcome == OUTCOME_GOAL else 0.0)
             counts[r, outcome] += 1
             steps[r] += t
             travel_sums[r, 0] += travel
@@ -75,14 +84,15 @@ def _mc_grid(model, policy, reward, episodes, max_steps, rng, out):
 def mc_grid(
     model: GridModel,
     policy: np.ndarray,
-    reward: np.ndarray,
+    rewards: RewardSpec,
     episodes: int,
     max_steps: int,
     rng: np.ndarray,
 ) -> MCCounts:
+    """Monte Carlo rollouts of each run's policy (R, S) from I; rng (R, 4) (copied)."""
     policy = np.ascontiguousarray(policy, dtype=np.int64)
     out = empty_counts(policy.shape[0])
-    _mc_grid(model, policy, np.asarray(reward, float), int(episodes), int(max_steps), rng.copy(), out)
+    _mc_grid(model, policy, rewards.typed(), int(episodes), int(max_steps), rng.copy(), out)
     return out
 
 
@@ -145,12 +155,14 @@ def _greedy_at(spec, w, x, y, q):
 
 
 @jit_parallel
-def _mc_continuous(model, spec, weights, reward, episodes, max_steps, rng, out):
+def _mc_continuous(model, spec, weights, rewards, episodes, max_steps, rng, out):
     """Roll out the greedy policy of weights[r] ``episodes`` times from I for every run r.
 
-    weights: (R, A, F). reward: float64[2] = (lambda, R^G). Two rng.normal draws per step.
-    out: MCCounts, accumulated in place.
+    weights: (R, A, F). rewards: RewardSpec (for the travel return). Two rng.normal draws per
+    step. out: MCCounts, accumulated in place.
     """
+    step_cost = rewards.step_cost
+    goal_reward = rewards.goal_reward
     counts, steps, travel_sums = out.counts, out.steps, out.travel
     box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
     noise_std, segment = model.noise_std, model.segment
@@ -195,7 +207,7 @@ def _mc_continuous(model, spec, weights, reward, episodes, max_steps, rng, out):
                     break
                 x = x2
                 y = y2
-            travel = -reward[0] * t + (reward[1] if outcome == OUTCOME_GOAL else 0.0)
+            travel = -step_cost * t + (goal_reward if outcome == OUTCOME_GOAL else 0.0)
             counts[r, outcome] += 1
             steps[r] += t
             travel_sums[r, 0] += travel
@@ -207,7 +219,7 @@ def mc_continuous(
     model: ContinuousModel,
     spec: FeatureSpec,
     weights: np.ndarray,
-    reward: np.ndarray,
+    rewards: RewardSpec,
     episodes: int,
     max_steps: int,
     rng: np.ndarray,
@@ -223,7 +235,7 @@ def mc_continuous(
     order = np.arange(n_runs) if group is None else interleaved(group)
     out = empty_counts(n_runs)
     _mc_continuous(
-        model, spec, weights[order], np.asarray(reward, float), int(episodes), int(max_steps), rng[order], out
+        model, spec, weights[order], rewards.typed(), int(episodes), int(max_steps), rng[order], out
     )
     inverse = np.argsort(order)
     return MCCounts(*(a[inverse] for a in out))

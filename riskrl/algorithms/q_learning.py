@@ -10,6 +10,8 @@ from riskrl.algorithms.common import (
     OUTCOME_GOAL,
     OUTCOME_TIMEOUT,
     EpisodeLog,
+    RewardSpec,
+    TrainSpec,
     empty_log,
     interleaved,
 )
@@ -19,17 +21,19 @@ from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel, grid_step
 
 
 @jit_parallel
-def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log):
+def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
     """Algorithm 1 for every run r (one eta, one seed) in parallel.
 
-    model: GridModel. reward: float64[3] = (lambda, R^G, gamma). eta: (R,) per run.
-    schedule: (2, episodes) epsilon and alpha per episode. rng: (R, 4) uint64 SFC64 states,
-    advanced in place. q: (R, S, A) initial Q (zero at terminal states), updated in place.
-    log: EpisodeLog written in place.
+    model: GridModel. rewards: RewardSpec. eta: (R,) per run. schedule: (2, episodes) epsilon
+    and alpha per episode. settings: TrainSpec (max_weight unused). rng: (R, 4) uint64 SFC64
+    states, advanced in place. q: (R, S, A) initial Q (zero at terminal states), updated in
+    place. log: EpisodeLog written in place.
     """
-    step_cost = reward[0]
-    goal_reward = reward[1]
-    gamma = reward[2]
+    step_cost = rewards.step_cost
+    goal_reward = rewards.goal_reward
+    gamma = settings.gamma
+    max_steps = settings.max_steps
+    log_every = settings.log_every
     episodes = schedule.shape[1]
     # Bind outputs to locals: Numba (0.68) loses writes made through a NamedTuple attribute
     # inside a prange body (tests/test_grid_kernels.py guards this).
@@ -97,12 +101,11 @@ def _q_learning(model, reward, eta, schedule, max_steps, log_every, rng, q, log)
 
 def q_learning(
     model: GridModel,
-    reward: np.ndarray,
+    rewards: RewardSpec,
     eta: np.ndarray,
     epsilon: np.ndarray,
     alpha: np.ndarray,
-    max_steps: int,
-    log_every: int,
+    settings: TrainSpec,
     rng: np.ndarray,
 ) -> tuple[np.ndarray, EpisodeLog]:
     """Train ``len(eta)`` runs; returns Q of shape (R, S, A) and the EpisodeLog.
@@ -115,14 +118,12 @@ def q_learning(
         raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
     n_states, n_actions = model.next_state.shape[:2]
     q = np.zeros((n_runs, n_states, n_actions))
-    log = empty_log(n_runs, len(epsilon), log_every, n_actions)
+    settings = settings.typed()
+    log = empty_log(n_runs, len(epsilon), settings.log_every, n_actions)
     schedule = np.ascontiguousarray(np.stack([epsilon, alpha]))
     eta = np.asarray(eta, float)
     order = interleaved(eta)
-    _q_learning(
-        model, np.asarray(reward, float), eta[order], schedule, int(max_steps), int(log_every),
-        rng[order], q, log,
-    )  # fmt: skip
+    _q_learning(model, rewards.typed(), eta[order], schedule, settings, rng[order], q, log)
     inverse = np.argsort(order)
     q, log = q[inverse], EpisodeLog(*(a[inverse] for a in log))
     return q, log

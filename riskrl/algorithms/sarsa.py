@@ -24,6 +24,8 @@ from riskrl.algorithms.common import (
     OUTCOME_GOAL,
     OUTCOME_TIMEOUT,
     EpisodeLog,
+    RewardSpec,
+    TrainSpec,
     argmax_first,
     empty_log,
     interleaved,
@@ -42,21 +44,21 @@ from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, Continuous
 
 
 @jit_parallel
-def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
+def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged):
     """Algorithm 3 for every run r (one eta, one seed) in parallel.
 
-    model: ContinuousModel. spec: FeatureSpec. reward: float64[4] = (lambda, R^G, gamma,
-    max_weight). eta: (R,). schedule: (2, episodes) epsilon and alpha per episode (alpha is
-    multiplied by spec.alpha_scale). limits: int64[2] = (max_steps, log_every). rng: (R, 4)
-    uint64 SFC64 states, advanced in place. w: (R, A, F) initial weights, updated in place.
-    log: EpisodeLog written in place. diverged: (R,) bool written in place.
+    model: ContinuousModel. spec: FeatureSpec. rewards: RewardSpec. eta: (R,). schedule:
+    (2, episodes) epsilon and alpha per episode (alpha is multiplied by spec.alpha_scale).
+    settings: TrainSpec. rng: (R, 4) uint64 SFC64 states, advanced in place. w: (R, A, F)
+    initial weights, updated in place. log: EpisodeLog written in place. diverged: (R,) bool
+    written in place.
     """
-    step_cost = reward[0]
-    goal_reward = reward[1]
-    gamma = reward[2]
-    max_weight = reward[3]
-    max_steps = limits[0]
-    log_every = limits[1]
+    step_cost = rewards.step_cost
+    goal_reward = rewards.goal_reward
+    gamma = settings.gamma
+    max_weight = settings.max_weight
+    max_steps = settings.max_steps
+    log_every = settings.log_every
     episodes = schedule.shape[1]
     n_active = spec.n_active
     n_actions = w.shape[1]
@@ -182,33 +184,30 @@ def _sarsa(model, spec, reward, eta, schedule, limits, rng, w, log, diverged):
 def sarsa(
     model: ContinuousModel,
     spec: FeatureSpec,
-    reward: np.ndarray,
+    rewards: RewardSpec,
     eta: np.ndarray,
     epsilon: np.ndarray,
     alpha: np.ndarray,
-    max_steps: int,
-    log_every: int,
-    max_weight: float,
+    settings: TrainSpec,
     rng: np.ndarray,
 ) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
     """Train ``len(eta)`` runs from w = 0: weights (R, A, F), EpisodeLog, diverged (R,) bool.
 
-    reward: (lambda, R^G, gamma). ``rng`` (R, 4) is copied, not advanced. Runs are dealt out
-    over threads by ``interleaved(eta)``; the results do not depend on it.
+    ``rng`` (R, 4) is copied, not advanced. Runs are dealt out over threads by
+    ``interleaved(eta)``; the results do not depend on it.
     """
     n_runs = len(eta)
     if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
         raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
     n_actions = 4
     w = np.zeros((n_runs, n_actions, spec.n_features))
-    log = empty_log(n_runs, len(epsilon), log_every, n_actions)
+    settings = settings.typed()
+    log = empty_log(n_runs, len(epsilon), settings.log_every, n_actions)
     diverged = np.zeros(n_runs, dtype=np.bool_)
-    reward4 = np.array([reward[0], reward[1], reward[2], max_weight], dtype=np.float64)
     schedule = np.ascontiguousarray(np.stack([epsilon, alpha]), dtype=np.float64)
-    limits = np.array([max_steps, log_every], dtype=np.int64)
     eta = np.asarray(eta, float)
     order = interleaved(eta)  # deal each eta's runs evenly over the threads (speed only)
-    _sarsa(model, spec, reward4, eta[order], schedule, limits, rng[order], w, log, diverged)
+    _sarsa(model, spec, rewards.typed(), eta[order], schedule, settings, rng[order], w, log, diverged)
     inverse = np.argsort(order)
     return w[inverse], EpisodeLog(*(a[inverse] for a in log)), diverged[inverse]
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from riskrl.algorithms.common import argmax_first, interleaved, n_blocks
+from riskrl.algorithms.common import TDSpec, argmax_first, interleaved, n_blocks
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, advance, load, normal_slow, store, uniform, zig_split
@@ -24,14 +24,17 @@ from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel, grid_
 
 
 @jit_parallel
-def _td_grid(model, policy, alpha, max_steps, timeout_fail, log_every, rng, v, log_v, steps):
+def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
     """Algorithm 2 for every run r in parallel.
 
-    policy: (R, S) int64 actions. alpha: (episodes,) step sizes. rng: (R, 4) uint64.
-    v: (R, S) initial V (zero at terminals), updated in place.
+    policy: (R, S) int64 actions. alpha: (episodes,) step sizes. settings: TDSpec (max_weight
+    unused). rng: (R, 4) uint64. v: (R, S) initial V (zero at terminals), updated in place.
     log_v: (R, L) V(I) at the end of each block of ``log_every`` episodes.
     steps: (R,) int64 total env steps taken, written in place.
     """
+    max_steps = settings.max_steps
+    timeout_fail = settings.timeout_fail
+    log_every = settings.log_every
     episodes = alpha.shape[0]
     next_state, cdf, kinds = model.next_state, model.cdf, model.kind
     start = model.start
@@ -68,31 +71,22 @@ def td_grid(
     model: GridModel,
     policy: np.ndarray,
     alpha: np.ndarray,
-    max_steps: int,
-    timeout_fail: bool,
-    log_every: int,
+    settings: TDSpec,
     rng: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """TD(0) estimate of each run's P_fail: V (R, S), the V(I) trace (R, L), env steps."""
+    """TD(0) estimate of each run's P_fail: V (R, S), the V(I) trace (R, L), env steps.
+
+    ``rng`` (R, 4) is copied, not advanced.
+    """
+    settings = settings.typed()
     policy = np.ascontiguousarray(policy, dtype=np.int64)
     n_runs = policy.shape[0]
     if rng.shape != (n_runs, 4):
         raise ValueError("rng must have one (4,) state per policy")
     v = np.zeros((n_runs, policy.shape[1]))
-    log_v = np.zeros((n_runs, n_blocks(len(alpha), log_every)))
+    log_v = np.zeros((n_runs, n_blocks(len(alpha), settings.log_every)))
     steps = np.zeros(n_runs, dtype=np.int64)
-    _td_grid(
-        model,
-        policy,
-        np.asarray(alpha, float),
-        int(max_steps),
-        bool(timeout_fail),
-        int(log_every),
-        rng.copy(),
-        v,
-        log_v,
-        steps,
-    )
+    _td_grid(model, policy, np.asarray(alpha, float), settings, rng.copy(), v, log_v, steps)
     return v, log_v, int(steps.sum())
 
 
@@ -101,19 +95,20 @@ def td_grid(
 
 
 @jit_parallel
-def _td_continuous(model, spec, weights, alpha, limits, max_weight, rng, v, log_v, steps, diverged):
+def _td_continuous(model, spec, weights, alpha, settings, rng, v, log_v, steps, diverged):
     """Algorithm 4 (semi-gradient TD(0)) for every run r in parallel.
 
     The policy is greedy in each run's SARSA weights (R, A, F); v: (R, F) state-value weights
     over the same features, updated in place (alpha is multiplied by spec.alpha_scale).
-    limits: int64[3] = (max_steps, timeout_fail, log_every). rng: (R, 4) uint64.
-    log_v: (R, L) v(I) after each block. steps: (R,) int64 env steps. diverged: (R,) bool, set
-    when a weight becomes non-finite or exceeds max_weight (the run then stops).
+    settings: TDSpec. rng: (R, 4) uint64. log_v: (R, L) v(I) after each block. steps: (R,)
+    int64 env steps. diverged: (R,) bool, set when a weight becomes non-finite or exceeds
+    settings.max_weight (the run then stops).
     Per step two rng.normal draws (n1, n2), as in ``_sarsa``.
     """
-    max_steps = limits[0]
-    timeout_fail = limits[1] != 0
-    log_every = limits[2]
+    max_steps = settings.max_steps
+    timeout_fail = settings.timeout_fail
+    log_every = settings.log_every
+    max_weight = settings.max_weight
     episodes = alpha.shape[0]
     n_active = spec.n_active
     n_actions = weights.shape[1]
@@ -217,11 +212,8 @@ def td_continuous(
     spec: FeatureSpec,
     weights: np.ndarray,
     alpha: np.ndarray,
-    max_steps: int,
-    timeout_fail: bool,
-    log_every: int,
+    settings: TDSpec,
     rng: np.ndarray,
-    max_weight: float = 1e6,
     group: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """Semi-gradient TD(0) estimate of each run's P_fail.
@@ -235,24 +227,14 @@ def td_continuous(
     n_runs = weights.shape[0]
     if rng.shape != (n_runs, 4) or weights.shape[2] != spec.n_features:
         raise ValueError("rng must be (R, 4) and weights (R, A, spec.n_features)")
+    settings = settings.typed()
     v = np.zeros((n_runs, spec.n_features))
-    log_v = np.full((n_runs, n_blocks(len(alpha), log_every)), np.nan)
+    log_v = np.full((n_runs, n_blocks(len(alpha), settings.log_every)), np.nan)
     steps = np.zeros(n_runs, dtype=np.int64)
     diverged = np.zeros(n_runs, dtype=np.bool_)
-    limits = np.array([max_steps, int(bool(timeout_fail)), log_every], dtype=np.int64)
     order = np.arange(n_runs) if group is None else interleaved(group)  # speed only
     _td_continuous(
-        model,
-        spec,
-        weights[order],
-        np.asarray(alpha, float),
-        limits,
-        float(max_weight),
-        rng[order],
-        v,
-        log_v,
-        steps,
-        diverged,
+        model, spec, weights[order], np.asarray(alpha, float), settings, rng[order], v, log_v, steps, diverged
     )
     inverse = np.argsort(order)
     v, log_v, steps, diverged = v[inverse], log_v[inverse], steps[inverse], diverged[inverse]

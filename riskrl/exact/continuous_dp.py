@@ -36,7 +36,7 @@ import numpy as np
 from numba import prange
 from scipy.special import ndtr
 
-from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, RewardSpec
 from riskrl.base import rng as rngmod
 from riskrl.base.jit import jit_parallel
 from riskrl.base.stats import wilson_interval
@@ -227,15 +227,17 @@ def evaluate_dp(
 
 
 @jit_parallel
-def _mc_cell_policy(model, policy, start_action, reward, episodes, max_steps, rng, counts, totals):
+def _mc_cell_policy(model, policy, start_action, rewards, episodes, max_steps, rng, counts, totals):
     """Roll out the cell policy: run r of R does ``episodes`` episodes with stream rng[r].
 
     policy: (N, N) int64 actions of the box's cells; start_action: I's action.
-    reward: (lambda, R^G). counts: (R, 3) OUTCOME_GOAL / OUTCOME_FAIL / OUTCOME_TIMEOUT.
+    rewards: RewardSpec. counts: (R, 3) OUTCOME_GOAL / OUTCOME_FAIL / OUTCOME_TIMEOUT.
     totals: (R, 3) steps, sum and sum of squares of the travel return.
     """
     box, obstacles, goals, segment = model.box, model.obstacles, model.goals, model.segment
     beta, sigma = model.step, model.noise_std
+    step_cost = rewards.step_cost
+    goal_reward = rewards.goal_reward
     n = policy.shape[0]
     hx = (box[2] - box[0]) / n
     hy = (box[3] - box[1]) / n
@@ -259,7 +261,7 @@ def _mc_cell_policy(model, policy, start_action, reward, episodes, max_steps, rn
                 i = min(max(int(math.floor((x - box[0]) / hx)), 0), n - 1)
                 j = min(max(int(math.floor((y - box[1]) / hy)), 0), n - 1)
                 a = policy[i, j]
-            travel = -reward[0] * t + (reward[1] if outcome == OUTCOME_GOAL else 0.0)
+            travel = -step_cost * t + (goal_reward if outcome == OUTCOME_GOAL else 0.0)
             counts[r, outcome] += 1
             totals[r, 0] += t
             totals[r, 1] += travel
@@ -269,8 +271,7 @@ def _mc_cell_policy(model, policy, start_action, reward, episodes, max_steps, rn
 def mc_cell_policy(
     model: ContinuousModel,
     sol: DPSolution,
-    step_cost: float,
-    goal_reward: float,
+    rewards: RewardSpec,
     episodes: int,
     max_steps: int,
     master_seed: int,
@@ -290,7 +291,7 @@ def mc_cell_policy(
         model,
         np.ascontiguousarray(sol.policy, dtype=np.int64),
         np.int64(sol.start_action),
-        np.array([step_cost, goal_reward], dtype=float),
+        rewards.typed(),
         per,
         int(max_steps),
         rng,

@@ -31,7 +31,7 @@ from typing import Any, ClassVar
 import numpy as np
 import pandas as pd
 
-from riskrl.algorithms.common import OUTCOMES, EpisodeLog
+from riskrl.algorithms.common import OUTCOMES, EpisodeLog, RewardSpec, TrainSpec
 from riskrl.algorithms.mc import MCCounts
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
@@ -262,9 +262,10 @@ class World(ABC):
             f"{tr.episodes:,} episodes"
         )
         values = schedule_values(tr.schedule, tr.episodes)
-        reward = np.array([self.exp.rewards.step_cost, self.exp.rewards.goal_reward, tr.gamma])
+        rewards, settings = RewardSpec.from_config(self.exp.rewards), TrainSpec.from_config(tr)
+        streams = runs.streams(tr.seed, rngmod.PHASE_TRAIN)
         t0 = time.perf_counter()
-        params, log, diverged = self._learn(runs, reward, values, runs.streams(tr.seed, rngmod.PHASE_TRAIN))
+        params, log, diverged = self._learn(runs, rewards, settings, values, streams)
         seconds = time.perf_counter() - t0
         steps = int(log.steps.sum())
         progress(f"train: {steps:,} env steps in {seconds:.2f} s ({steps / seconds / 1e6:.1f} M steps/s)")
@@ -284,12 +285,10 @@ class World(ABC):
 
     @abstractmethod
     def _learn(
-        self, runs: Runs, reward: np.ndarray, values: np.ndarray, streams: np.ndarray
+        self, runs: Runs, rewards: RewardSpec, settings: TrainSpec, values: np.ndarray, streams: np.ndarray
     ) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
-        """Run the learner kernel: (params, log, diverged (R,) bool).
-
-        reward: (lambda, R^G, gamma); values: per-episode epsilon = alpha.
-        """
+        """Run the learner kernel: (params, log, diverged (R,) bool); values: per-episode
+        epsilon = alpha."""
 
     @abstractmethod
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ import time
 import numpy as np
 import pandas as pd
 
+from riskrl.algorithms.common import RewardSpec, TDSpec
 from riskrl.algorithms.features import FeatureSpec, build_features
 from riskrl.algorithms.mc import MCCounts, mc_continuous
 from riskrl.algorithms.sarsa import sarsa, start_actions
@@ -66,20 +67,8 @@ class ContinuousWorld(World):
     def learner_text(self) -> str:
         return f"sarsa ({self.exp.features.type} features, {self.spec.n_features} per action)"
 
-    def _learn(self, runs, reward, values, streams):
-        tr = self.exp.train
-        return sarsa(
-            self.model,
-            self.spec,
-            reward,
-            runs.eta,
-            values,
-            values,
-            tr.max_steps,
-            tr.log_every,
-            tr.max_weight,
-            streams,
-        )
+    def _learn(self, runs, rewards, settings, values, streams):
+        return sarsa(self.model, self.spec, rewards, runs.eta, values, values, settings, streams)
 
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:
         return np.asarray(params, dtype=np.float64)
@@ -107,11 +96,8 @@ class ContinuousWorld(World):
             self.spec,
             policy,
             alpha,
-            rk.max_steps,
-            rk.timeout == "fail",
-            rk.log_every,
+            TDSpec.from_config(rk, self.exp.train.max_weight),
             runs.streams(self.exp.train.seed, rngmod.PHASE_TD),
-            self.exp.train.max_weight,
             group=runs.eta,
         )
         p_fail = trace[:, -1].copy()
@@ -124,9 +110,9 @@ class ContinuousWorld(World):
         return trace, p_fail, steps
 
     def mc(self, policy, streams, episodes, group=None) -> MCCounts:
-        reward = np.array([self.exp.rewards.step_cost, self.exp.rewards.goal_reward])
+        rewards = RewardSpec.from_config(self.exp.rewards)
         return mc_continuous(
-            self.model, self.spec, policy, reward, episodes, self.exp.risk.max_steps, streams, group=group
+            self.model, self.spec, policy, rewards, episodes, self.exp.risk.max_steps, streams, group=group
         )
 
     # ----------------------------------------------------------------------------------------
@@ -179,8 +165,7 @@ class ContinuousWorld(World):
                 mc_cell_policy(
                     self.model,
                     sol,
-                    rw.step_cost,
-                    rw.goal_reward,
+                    RewardSpec.from_config(rw),
                     exp.risk.mc_episodes,
                     exp.risk.max_steps,
                     exp.train.seed,

@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from riskrl.algorithms.common import EpisodeLog
+from riskrl.algorithms.common import EpisodeLog, RewardSpec, TDSpec
 from riskrl.algorithms.mc import MCCounts, mc_grid
 from riskrl.algorithms.q_learning import greedy_policy, q_learning
 from riskrl.algorithms.schedules import schedule_values
@@ -64,9 +64,8 @@ class GridWorld(World):
     # ----------------------------------------------------------------------------------------
     # Learning
 
-    def _learn(self, runs, reward, values, streams):
-        tr = self.exp.train
-        q, log = q_learning(self.model, reward, runs.eta, values, values, tr.max_steps, tr.log_every, streams)
+    def _learn(self, runs, rewards, settings, values, streams):
+        q, log = q_learning(self.model, rewards, runs.eta, values, values, settings, streams)
         return q, log, np.zeros(runs.n, dtype=bool)
 
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:
@@ -85,14 +84,12 @@ class GridWorld(World):
         rk = self.exp.risk
         alpha = schedule_values(rk.schedule, rk.episodes)
         streams = runs.streams(self.exp.train.seed, rngmod.PHASE_TD)
-        v, trace, steps = td_grid(
-            self.model, policy, alpha, rk.max_steps, rk.timeout == "fail", rk.log_every, streams
-        )
+        v, trace, steps = td_grid(self.model, policy, alpha, TDSpec.from_config(rk), streams)
         return trace, v[:, self.model.start], steps
 
     def mc(self, policy, streams, episodes, group=None) -> MCCounts:
-        reward = np.array([self.exp.rewards.step_cost, self.exp.rewards.goal_reward])
-        return mc_grid(self.model, policy, reward, episodes, self.exp.risk.max_steps, streams)
+        rewards = RewardSpec.from_config(self.exp.rewards)
+        return mc_grid(self.model, policy, rewards, episodes, self.exp.risk.max_steps, streams)
 
     def exact_values(self, policy: np.ndarray, travel: bool = False) -> dict[str, np.ndarray]:
         """Exact P_fail of each policy from I: within the cap (the MC event), P_timeout, uncapped;

@@ -219,10 +219,15 @@ def new_manifest(exp: Experiment, seeds: np.ndarray) -> dict[str, Any]:
     }
 
 
-def phase_record(env_steps: int, kernel_seconds: float, wall_seconds: float) -> dict[str, Any]:
+def phase_record(
+    env_steps: int, kernel_seconds: float, wall_seconds: float, load_seconds: float = 0.0
+) -> dict[str, Any]:
+    """A phase of the manifest: env steps; kernel_seconds is the kernels' execution only,
+    load_seconds the loading of them from the JIT cache (compiling on a first run)."""
     return {
         "env_steps": int(env_steps),
         "kernel_seconds": round(kernel_seconds, 4),
+        "load_seconds": round(load_seconds, 4),
         "wall_seconds": round(wall_seconds, 4),
         "threads": numba.get_num_threads(),
     }
@@ -263,7 +268,9 @@ def write_train(run: Path, world: World, result: TrainResult, wall_seconds: floa
     exp = world.exp
     (run / CONFIG).write_text(dump_yaml(exp))
     manifest = new_manifest(exp, result.runs.seeds)
-    manifest["phases"]["train"] = phase_record(result.env_steps, result.kernel_seconds, wall_seconds)
+    manifest["phases"]["train"] = phase_record(
+        result.env_steps, result.kernel_seconds, wall_seconds, result.load_seconds
+    )
     _write_json(run / MANIFEST, manifest)
     train_frame(result, exp.train.log_every, exp.train.episodes).to_csv(run / TRAIN_CSV, index=False)
     for name, frame in world.extra_tables(result).items():
@@ -364,7 +371,9 @@ def write_risk(run: Path, world: World, res: RiskResult, wall_seconds: float) ->
     trace, summary = risk_frames(exp, res)
     kept, notes = _keep_previous(run, exp, res.methods, summary)
     manifest = read_manifest(run)
-    manifest["phases"]["risk"] = phase_record(res.env_steps, res.kernel_seconds, wall_seconds)
+    manifest["phases"]["risk"] = phase_record(
+        res.env_steps, res.kernel_seconds, wall_seconds, res.load_seconds
+    )
     manifest["phases"]["risk"]["methods"] = res.methods
     if kept:
         manifest["phases"]["risk"]["kept_from_previous"] = kept

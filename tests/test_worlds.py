@@ -128,3 +128,17 @@ def test_bad_input_is_still_exit_2(tmp_path, write_yaml):
     assert res.returncode == 2
     assert res.stderr.startswith("riskrl: error: ") and res.stderr.count("\n") == 1, res.stderr
     assert validate(grid_raw(), "x").train.episodes == 200
+
+
+def test_manifest_separates_kernel_time_from_loading(tmp_path, write_yaml):
+    """kernel_seconds is the kernel's execution; the one-episode call that loads the JIT cache is
+    load_seconds, and it leaves the results untouched (the same arrays as without it)."""
+    import json
+
+    out = train_pipeline.run(write_yaml(grid_raw()), tmp_path / "run")
+    phases = json.loads((out / "manifest.json").read_text())["phases"]
+    for phase in ("train", "risk"):
+        assert {"kernel_seconds", "load_seconds", "wall_seconds"} <= set(phases[phase])
+    world = world_of(io.read_config(out))
+    trained = world.train()
+    np.testing.assert_array_equal(trained.params, io.read_params(out, world))

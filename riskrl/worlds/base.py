@@ -127,7 +127,8 @@ class TrainResult:
     log: EpisodeLog
     diverged: np.ndarray  # (R,) bool
     env_steps: int
-    kernel_seconds: float
+    kernel_seconds: float  # the kernel's execution only
+    load_seconds: float = 0.0  # loading (or compiling) the kernel from the JIT cache
 
     def single(self, row: int) -> TrainResult:
         """The TrainResult of one run (one eta, one seed)."""
@@ -154,7 +155,8 @@ class RiskResult:
     mc: MCCounts | None = None
     exact: dict[str, np.ndarray] | None = None  # name -> (R,)
     env_steps: int = 0
-    kernel_seconds: float = 0.0
+    kernel_seconds: float = 0.0  # the kernels' execution only
+    load_seconds: float = 0.0  # loading (or compiling) them from the JIT cache
     methods: list[str] = field(default_factory=list)
     diverged: np.ndarray | None = None  # (R,) bool, training diverged (worlds whose learner can)
 
@@ -164,6 +166,13 @@ class RiskResult:
         out = kernel(*args, **kwargs)
         self.kernel_seconds += time.perf_counter() - t0
         return out
+
+    def loaded(self, kernel: Callable, *args, **kwargs) -> None:
+        """Call a kernel wrapper on a tiny problem of the same types first, adding its wall time
+        to ``load_seconds``: the JIT cache is loaded there, so ``kernel_seconds`` is execution."""
+        t0 = time.perf_counter()
+        kernel(*args, **kwargs)
+        self.load_seconds += time.perf_counter() - t0
 
     def mc_table(self, confidence: float = 0.95) -> dict[str, np.ndarray]:
         return mc_table(self.mc, confidence)
@@ -264,6 +273,11 @@ class World(ABC):
         values = schedule_values(tr.schedule, tr.episodes)
         rewards, settings = RewardSpec.from_config(self.exp.rewards), TrainSpec.from_config(tr)
         streams = runs.streams(tr.seed, rngmod.PHASE_TRAIN)
+        # One episode of one run first (same types, copies of the streams): loads the kernel
+        # from the JIT cache, so the timing below is the kernel's execution only.
+        t0 = time.perf_counter()
+        self._learn(Runs(runs.etas[:1], runs.seeds[:1]), rewards, settings, values[:1], streams[:1])
+        load = time.perf_counter() - t0
         t0 = time.perf_counter()
         params, log, diverged = self._learn(runs, rewards, settings, values, streams)
         seconds = time.perf_counter() - t0
@@ -277,7 +291,8 @@ class World(ABC):
                 "risk_summary.csv"
             )
         policy = self.policy_from_params(params)
-        return TrainResult(runs, params, policy, self.start_actions(policy), log, diverged, steps, seconds)
+        start = self.start_actions(policy)
+        return TrainResult(runs, params, policy, start, log, diverged, steps, seconds, load)
 
     def learner_text(self) -> str:
         """The learner as progress lines name it."""
@@ -306,8 +321,11 @@ class World(ABC):
     # Risk estimation
 
     @abstractmethod
-    def td(self, policy: np.ndarray, runs: Runs, progress: Progress) -> tuple[np.ndarray, np.ndarray, int]:
-        """TD(0) of each run's policy: the V(I) trace (R, L), the final P_fail (R,), env steps."""
+    def td(
+        self, policy: np.ndarray, runs: Runs, progress: Progress, episodes: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, int]:
+        """TD(0) of each run's policy: the V(I) trace (R, L), the final P_fail (R,), env steps.
+        ``episodes`` overrides ``risk.episodes`` (the one-episode call that loads the kernel)."""
 
     @abstractmethod
     def mc(
@@ -337,13 +355,16 @@ class World(ABC):
         rk = self.exp.risk
         master = self.exp.train.seed
         res = RiskResult(runs, self.start_actions(policy), methods=methods)
+        one = Runs(runs.etas[:1], runs.seeds[:1])  # one run, one episode: loads the kernel
         if "td" in methods and rk.episodes > 0:
             progress(f"risk: {self.td_label}, {runs.n} policies x {rk.episodes:,} episodes")
+            res.loaded(self.td, policy[:1], one, quiet, episodes=1)
             res.td_trace, res.p_fail_td, steps = res.timed(self.td, policy, runs, progress)
             res.env_steps += steps
         if "mc" in methods and rk.mc_episodes > 0:
             progress(f"risk: Monte Carlo, {runs.n} policies x {rk.mc_episodes:,} episodes")
             streams = runs.streams(master, rngmod.PHASE_MC)
+            res.loaded(self.mc, policy[:1], streams[:1], 1, group=runs.eta[:1])
             res.mc = res.timed(self.mc, policy, streams, rk.mc_episodes, group=runs.eta)
             res.env_steps += int(res.mc.steps.sum())
         if "exact" in methods:

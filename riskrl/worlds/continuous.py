@@ -88,9 +88,9 @@ class ContinuousWorld(World):
     # ----------------------------------------------------------------------------------------
     # Risk
 
-    def td(self, policy: np.ndarray, runs: Runs, progress: Progress):
+    def td(self, policy: np.ndarray, runs: Runs, progress: Progress, episodes: int | None = None):
         rk = self.exp.risk
-        alpha = schedule_values(rk.schedule, rk.episodes)
+        alpha = schedule_values(rk.schedule, rk.episodes if episodes is None else episodes)
         _, trace, steps, diverged = td_continuous(
             self.model,
             self.spec,

@@ -80,9 +80,9 @@ class GridWorld(World):
     # ----------------------------------------------------------------------------------------
     # Risk
 
-    def td(self, policy: np.ndarray, runs: Runs, progress: Progress):
+    def td(self, policy: np.ndarray, runs: Runs, progress: Progress, episodes: int | None = None):
         rk = self.exp.risk
-        alpha = schedule_values(rk.schedule, rk.episodes)
+        alpha = schedule_values(rk.schedule, rk.episodes if episodes is None else episodes)
         streams = runs.streams(self.exp.train.seed, rngmod.PHASE_TD)
         v, trace, steps = td_grid(self.model, policy, alpha, TDSpec.from_config(rk), streams)
         return trace, v[:, self.model.start], steps

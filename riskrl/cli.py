@@ -364,6 +364,29 @@ def report(
 
 @app.command()
 @handle_errors
+def benchmark(
+    suite_file: Annotated[
+        Path, typer.Argument(metavar="SUITE", help="Suite YAML file (see experiments/benchmark-grids.yaml).")
+    ],
+    out: Annotated[Path | None, typer.Option(help="Output directory [default: results/<name>].")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
+    threads: ThreadsOpt = None,
+) -> None:
+    """Every Delta-targeting method of SUITE on every world and Delta, against the exact optimum.
+
+    For each (world, Delta, method, seed): the policy's exact travel return and P_fail, regret
+    J*(Delta) - J(pi) (the LP optimum, as `riskrl solve --delta`), violation, feasible, the
+    episodes and env steps used. Writes benchmark.csv, benchmark.md (medians, IQR, bootstrap 95%
+    intervals over seeds, feasible fractions), regret_violation.png and regret_steps.png.
+    """
+    from riskrl.pipelines import benchmark as benchmark_pipeline
+
+    _set_threads(threads)
+    benchmark_pipeline.benchmark(suite_file, out, force, progress=_say)
+
+
+@app.command()
+@handle_errors
 def sweep(
     sweep_file: Annotated[
         Path, typer.Argument(metavar="SWEEP", help="Sweep YAML file (see experiments/sweep-noise.yaml).")

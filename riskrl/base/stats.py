@@ -37,3 +37,21 @@ def clopper_pearson_upper(failures, n, confidence: float = 0.95) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         ub = betaincinv(failures + 1.0, np.maximum(n - failures, 1e-300), confidence)
     return np.where(failures >= n, 1.0, ub)
+
+
+def bootstrap_interval(
+    values, statistic=np.median, confidence: float = 0.95, resamples: int = 2000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of ``statistic`` over the values (e.g. seeds).
+
+    Resamples with replacement from ``numpy.random.default_rng(seed)``, so the interval is
+    reproducible. NaNs are dropped; fewer than two values give (nan, nan).
+    """
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size < 2:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    stats = statistic(x[rng.integers(0, x.size, size=(resamples, x.size))], axis=1)
+    alpha = (1.0 - confidence) / 2.0
+    return float(np.quantile(stats, alpha)), float(np.quantile(stats, 1.0 - alpha))

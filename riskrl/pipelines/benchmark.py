@@ -1,0 +1,361 @@
+"""`riskrl benchmark`: Delta-targeting methods side by side, against the exact constrained optimum.
+
+A suite lists grid worlds (experiment files), their Delta values, the methods and a training
+budget (episodes per method and seed). Every seed is an independent replica (master seed
+``train.seed = seed``, one run). For every (world, Delta, method, seed) the returned policy is
+judged **exactly** (absorbing chain, uncapped): travel return J(pi), P_fail(pi), regret
+``J*(Delta) - J(pi)`` against the LP optimum over randomised policies (``exact.lp``, the same
+numbers as ``riskrl solve --delta``), violation ``max(0, P_fail - Delta)``, feasible or not,
+the training episodes and env steps it used, and its wall time.
+
+Methods:
+
+* ``fixed-eta``: the paper's way. Train on an eta grid (``fixed_eta.etas``), the budget split
+  evenly over the etas; roll every policy out by Monte Carlo (``mc_episodes``) and keep the best
+  MC travel return whose MC P_fail meets Delta (else the smallest MC P_fail). Trained once per
+  world and seed, shared by its Deltas.
+* ``tune-eta``: bracketing and bisection of eta with a Clopper-Pearson certificate
+  (``pipelines.tune``), ``tune.trials`` trials of ``budget / trials`` episodes each.
+* ``tune-eta-mixture``: the same with ``--mixture``: the certified per-episode mix of two
+  policies (its exact values are linear in the mix).
+
+An infeasible Delta (below the world's smallest P_fail) is reported as such per world (J*
+blank, every policy infeasible), not a crash.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import pandas as pd
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from riskrl import io
+from riskrl.base import rng as rngmod
+from riskrl.base.config import ConfigError, Experiment, load_experiment, load_raw
+from riskrl.base.stats import bootstrap_interval
+from riskrl.exact.lp import solve_constrained
+from riskrl.pipelines.common import Progress, default_out, quiet
+from riskrl.pipelines.tune import TuneSettings, tune
+from riskrl.report.benchmark_plots import write_benchmark_figures
+from riskrl.worlds import mc_table, world_of
+
+BENCHMARK_CSV = "benchmark.csv"
+BENCHMARK_MD = "benchmark.md"
+METHODS = ("fixed-eta", "tune-eta", "tune-eta-mixture")
+
+Probability = Annotated[float, Field(gt=0.0, lt=1.0)]
+
+
+class SuiteWorld(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
+    experiment: str
+    deltas: list[Probability]
+    set: list[str] = []
+
+
+class FixedEta(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    etas: list[Annotated[float, Field(ge=0.0)]] = [0.0, 2.0, 5.0, 10.0, 20.0, 35.0, 50.0, 100.0]
+
+
+class TuneOptions(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    trials: Annotated[int, Field(gt=1)] = 10
+    confidence: Probability = 0.95
+    eta_max: Annotated[float, Field(gt=0.0)] = 1000.0
+
+
+class Suite(BaseModel):
+    """The suite file; see ``experiments/benchmark-grids.yaml``."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
+    worlds: Annotated[list[SuiteWorld], Field(min_length=1)]
+    methods: list[Literal["fixed-eta", "tune-eta", "tune-eta-mixture"]] = list(METHODS)
+    seeds: Annotated[int, Field(gt=0)] = 10
+    budget: Annotated[int, Field(gt=0)] = 100_000
+    mc_episodes: Annotated[int, Field(gt=0)] = 20_000
+    fixed_eta: FixedEta = FixedEta()
+    tune: TuneOptions = TuneOptions()
+
+    @model_validator(mode="after")
+    def _check(self) -> Suite:
+        names = [w.name for w in self.worlds]
+        if len(set(names)) != len(names):
+            raise ValueError("worlds: names must be distinct")
+        if self.budget < len(self.fixed_eta.etas) or self.budget < self.tune.trials:
+            raise ValueError("budget: must give every eta / trial at least one episode")
+        return self
+
+
+def load_suite(path: Path) -> Suite:
+    raw = load_raw(Path(path))
+    try:
+        return Suite.model_validate(raw)
+    except ValidationError as err:
+        e = err.errors()[0]
+        loc = ".".join(str(p) for p in e["loc"])
+        msg = "unknown key" if e["type"] == "extra_forbidden" else e["msg"].removeprefix("Value error, ")
+        raise ConfigError(f"{path}: {loc + ': ' if loc else ''}{msg}") from None
+
+
+@dataclass
+class Outcome:
+    """What a method returned for one seed: its policy's exact values and what it cost."""
+
+    travel_return: float
+    p_fail: float
+    train_episodes: int
+    env_steps: int
+    seconds: float
+    eta: float = math.nan  # the eta of the policy (mixtures: of the safer part)
+    note: str = ""
+
+
+def _replica(exp: Experiment, seed: int, episodes: int | None = None) -> Experiment:
+    """Seed ``seed`` as an independent replica: its own master seed, one run."""
+    update = {"seeds": 1, "seed": int(seed)}
+    if episodes is not None:
+        update["episodes"] = int(episodes)
+        update["log_every"] = min(exp.train.log_every, int(episodes))
+    return exp.model_copy(update={"train": exp.train.model_copy(update=update)})
+
+
+def _exact(exp: Experiment, policy: np.ndarray) -> tuple[float, float]:
+    """Exact (uncapped) travel return and P_fail of one policy (S,)."""
+    ex = world_of(exp).exact_values(policy[None, :], travel=True)
+    return float(ex["travel_return_exact"][0]), float(ex["p_fail_exact_uncapped"][0])
+
+
+@dataclass
+class FixedEtaRuns:
+    """One seed's policies on the eta grid with their MC estimates (shared by the Deltas)."""
+
+    etas: np.ndarray
+    policies: np.ndarray  # (K, S)
+    p_fail_mc: np.ndarray  # (K,)
+    travel_mc: np.ndarray  # (K,)
+    env_steps: int
+    seconds: float
+
+
+def fixed_eta_runs(exp: Experiment, suite: Suite, seed: int) -> FixedEtaRuns:
+    t0 = time.perf_counter()
+    etas = np.asarray(suite.fixed_eta.etas, dtype=float)
+    per_eta = suite.budget // len(etas)
+    e = _replica(exp, seed, per_eta)
+    e = e.model_copy(update={"rewards": e.rewards.model_copy(update={"eta": [float(x) for x in etas]})})
+    world = world_of(e)
+    trained = world.train()
+    streams = trained.runs.streams(e.train.seed, rngmod.PHASE_MC)
+    mc = world.mc(trained.policy, streams, suite.mc_episodes)
+    table = mc_table(mc)
+    steps = trained.env_steps + int(mc.steps.sum())
+    return FixedEtaRuns(
+        etas, trained.policy, table["p_fail_mc"], table["travel_return_mc"], steps, time.perf_counter() - t0
+    )
+
+
+def fixed_eta(exp: Experiment, runs: FixedEtaRuns, delta: float, budget: int) -> Outcome:
+    ok = np.flatnonzero(runs.p_fail_mc <= delta)
+    k = int(ok[np.argmax(runs.travel_mc[ok])]) if ok.size else int(np.argmin(runs.p_fail_mc))
+    travel, p_fail = _exact(exp, runs.policies[k])
+    note = "" if ok.size else "no eta met Delta by MC: the safest kept"
+    per_eta = budget // len(runs.etas)
+    return Outcome(
+        travel, p_fail, per_eta * len(runs.etas), runs.env_steps, runs.seconds, float(runs.etas[k]), note
+    )
+
+
+def tuned(exp: Experiment, suite: Suite, delta: float, seed: int, mixture: bool) -> Outcome:
+    t0 = time.perf_counter()
+    opts = suite.tune
+    per_trial = suite.budget // opts.trials
+    e = _replica(exp, seed, per_trial)
+    settings = TuneSettings(
+        delta=delta,
+        confidence=opts.confidence,
+        eta_max=opts.eta_max,
+        mixture=mixture,
+        episodes=max(1, suite.mc_episodes // 4),
+        max_trials=opts.trials,
+        exact=False,
+    )
+    res = tune(e, settings)
+    steps = sum(t.trained.env_steps + int(t.search.steps.sum()) for t in res.trials)
+    train_episodes = res.usage.training_episodes
+    if res.chosen is None:  # nothing certified: the safest candidate is what the method has
+        c = res.best_upper
+        policy = res.trials[c.trial].trained.policy[c.row]
+        travel, p_fail = _exact(e, policy)
+        return Outcome(
+            travel, p_fail, train_episodes, steps, time.perf_counter() - t0, c.eta, "not certified"
+        )
+    c = res.candidates[res.chosen]
+    travel, p_fail = _exact(e, res.trials[c.trial].trained.policy[c.row])
+    if res.mixture is not None:
+        m = res.mixture
+        a, b = res.candidates[m.safe], res.candidates[m.risky]
+        ja, pa = _exact(e, res.trials[a.trial].trained.policy[a.row])
+        jb, pb = _exact(e, res.trials[b.trial].trained.policy[b.row])
+        travel, p_fail = m.q * ja + (1 - m.q) * jb, m.q * pa + (1 - m.q) * pb
+        return Outcome(
+            travel, p_fail, train_episodes, steps, time.perf_counter() - t0, a.eta, f"mix q={m.q:.3f}"
+        )
+    return Outcome(travel, p_fail, train_episodes, steps, time.perf_counter() - t0, c.eta)
+
+
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class BenchmarkResult:
+    frame: pd.DataFrame  # benchmark.csv
+    table: pd.DataFrame  # the aggregated rows of benchmark.md
+    infeasible: list[tuple[str, float, float]] = field(default_factory=list)  # world, delta, min P_fail
+
+
+def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> BenchmarkResult:
+    rows, infeasible = [], []
+    for w in suite.worlds:
+        path = (Path(suite_path).parent / w.experiment).resolve()
+        try:
+            exp = load_experiment(path, w.set)
+        except ConfigError as e:
+            raise ConfigError(f"{suite_path}: worlds.{w.name}: {e}") from None
+        world = world_of(exp)
+        if not world.has_exact:
+            raise ConfigError(
+                f"{suite_path}: worlds.{w.name}: the benchmark needs a grid world (exact values)"
+            )
+        lam, rg = exp.rewards.step_cost, exp.rewards.goal_reward
+        optimum = {d: solve_constrained(world.model, lam, rg, d) for d in w.deltas}
+        for d, sol in optimum.items():
+            if not sol.feasible:
+                infeasible.append((w.name, d, sol.min_p_fail))
+                progress(
+                    f"benchmark: {w.name}: Delta {d:g} is infeasible (smallest P_fail {sol.min_p_fail:.4f})"
+                )
+        fixed = {}
+        if "fixed-eta" in suite.methods:
+            progress(f"benchmark: {w.name}: fixed-eta grid, {suite.seeds} seeds")
+            fixed = {s: fixed_eta_runs(exp, suite, s) for s in range(suite.seeds)}
+        for d in w.deltas:
+            sol = optimum[d]
+            j_star = sol.travel_return if sol.feasible else math.nan
+            for method in suite.methods:
+                progress(f"benchmark: {w.name}: Delta {d:g}: {method}, {suite.seeds} seeds")
+                for s in range(suite.seeds):
+                    if method == "fixed-eta":
+                        out = fixed_eta(exp, fixed[s], d, suite.budget)
+                    else:
+                        out = tuned(exp, suite, d, s, mixture=method == "tune-eta-mixture")
+                    rows.append(
+                        {
+                            "world": w.name,
+                            "delta": d,
+                            "method": method,
+                            "seed": s,
+                            "j_star": j_star,
+                            "eta_star": sol.eta_dual if sol.feasible else math.nan,
+                            "travel_return": out.travel_return,
+                            "p_fail": out.p_fail,
+                            "regret": j_star - out.travel_return,
+                            "violation": max(0.0, out.p_fail - d),
+                            "feasible": bool(out.p_fail <= d + 1e-9),
+                            "eta": out.eta,
+                            "train_episodes": out.train_episodes,
+                            "env_steps": out.env_steps,
+                            "wall_seconds": round(out.seconds, 4),
+                            "note": out.note,
+                        }
+                    )
+    frame = pd.DataFrame(rows)
+    return BenchmarkResult(frame, aggregate(frame), infeasible)
+
+
+def aggregate(frame: pd.DataFrame) -> pd.DataFrame:
+    """Per (world, Delta, method): median and IQR of regret and violation over seeds, the fraction
+    of seeds feasible, with 95% percentile-bootstrap intervals over seeds (seed 0, 2000 draws)."""
+    out = []
+    for (world, delta, method), g in frame.groupby(["world", "delta", "method"], sort=False):
+        reg, vio, feas = g["regret"].to_numpy(), g["violation"].to_numpy(), g["feasible"].to_numpy(float)
+        row: dict[str, Any] = {"world": world, "delta": delta, "method": method, "seeds": len(g)}
+        for name, x in (("regret", reg), ("violation", vio)):
+            finite = x[np.isfinite(x)]
+            row[f"{name}_median"] = float(np.median(finite)) if finite.size else math.nan
+            row[f"{name}_iqr"] = (
+                float(np.subtract(*np.percentile(finite, [75, 25]))) if finite.size else math.nan
+            )
+            row[f"{name}_median_low"], row[f"{name}_median_high"] = bootstrap_interval(x)
+        row["feasible_frac"] = float(feas.mean())
+        row["feasible_low"], row["feasible_high"] = bootstrap_interval(feas, np.mean)
+        row["train_episodes_median"] = float(g["train_episodes"].median())
+        row["env_steps_median"] = float(g["env_steps"].median())
+        row["wall_seconds_median"] = float(g["wall_seconds"].median())
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    return "--" if not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def markdown(suite: Suite, res: BenchmarkResult) -> str:
+    lines = [
+        f"# {suite.name}: Delta-targeting methods against the exact optimum",
+        "",
+        f"{suite.seeds} independent seeds per method, a training budget of {suite.budget:,} episodes per "
+        f"method and seed, {suite.mc_episodes:,} Monte Carlo rollouts for selection. Every policy is "
+        "judged exactly (uncapped). Regret = J*(Delta) - J(pi) (the LP optimum over randomised policies, "
+        "as `riskrl solve --delta`); violation = max(0, P_fail - Delta). Median [95% bootstrap interval "
+        "over seeds] (IQR); feasible: fraction of seeds with P_fail <= Delta.",
+        "",
+        "| world | Delta | J* | method | regret median [95%] (IQR) | violation median [95%] | feasible "
+        "[95%] | train episodes | env steps | seconds |",
+        "|---|---:|---:|---|---|---|---|---:|---:|---:|",
+    ]
+    js = res.frame.groupby(["world", "delta"])["j_star"].first()
+    for _, r in res.table.iterrows():
+        lines.append(
+            f"| {r.world} | {r.delta:g} | {_fmt(js[(r.world, r.delta)])} | {r.method} | "
+            f"{_fmt(r.regret_median)} [{_fmt(r.regret_median_low)}, {_fmt(r.regret_median_high)}] "
+            f"({_fmt(r.regret_iqr)}) | {_fmt(r.violation_median)} [{_fmt(r.violation_median_low)}, "
+            f"{_fmt(r.violation_median_high)}] | {r.feasible_frac:.1f} [{_fmt(r.feasible_low, 1)}, "
+            f"{_fmt(r.feasible_high, 1)}] | {r.train_episodes_median:,.0f} | {r.env_steps_median:,.0f} | "
+            f"{r.wall_seconds_median:.2f} |"
+        )
+    if res.infeasible:
+        lines += ["", "Infeasible (no policy meets Delta, so no J* and no feasible seed):"]
+        lines += [f"- {w}: Delta {d:g} (smallest P_fail {p:.4f})" for w, d, p in res.infeasible]
+    return "\n".join(lines) + "\n"
+
+
+def benchmark(
+    suite_path: Path, out: Path | None = None, force: bool = False, progress: Progress = quiet
+) -> tuple[Path, BenchmarkResult]:
+    """Run the suite, write benchmark.csv, benchmark.md and the figures; returns the directory."""
+    suite = load_suite(suite_path)
+    out = Path(out or default_out(suite.name))
+    t0 = time.perf_counter()
+    with io.staged_dir(out, force) as tmp:
+        res = run_suite(suite, Path(suite_path), progress)
+        res.frame.to_csv(tmp / BENCHMARK_CSV, index=False)
+        (tmp / BENCHMARK_MD).write_text(markdown(suite, res))
+        (tmp / "suite.yaml").write_text(Path(suite_path).read_text())
+        write_benchmark_figures(res.frame, tmp)
+    progress(f"benchmark: {len(res.frame)} rows in {time.perf_counter() - t0:.1f} s")
+    progress(f"wrote {out}")
+    return out, res
+
+
+__all__ = ["BENCHMARK_CSV", "BENCHMARK_MD", "METHODS", "Suite", "aggregate", "benchmark", "run_suite"]

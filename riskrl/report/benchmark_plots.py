@@ -1,0 +1,65 @@
+"""Figures of `riskrl benchmark`, from benchmark.csv rows.
+
+``regret_violation.png``: regret J* - J(pi) against violation max(0, P_fail - Delta), one point
+per (world, Delta, seed), one colour per method, the method's median over all of them as a large
+marker with 95% bootstrap intervals. ``regret_steps.png``: regret against the env steps each
+method used.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from riskrl.base.stats import bootstrap_interval
+from riskrl.report.figures import agg_figure
+
+REGRET_VIOLATION_PNG = "regret_violation.png"
+REGRET_STEPS_PNG = "regret_steps.png"
+
+
+def _colours(methods) -> dict[str, str]:
+    return {m: f"C{i}" for i, m in enumerate(methods)}
+
+
+def write_benchmark_figures(frame: pd.DataFrame, out: Path) -> list[Path]:
+    rows = frame[np.isfinite(frame["regret"])]
+    methods = list(dict.fromkeys(frame["method"]))
+    colours = _colours(methods)
+    paths = []
+    fig = agg_figure((7.5, 5.5), "constrained")
+    ax = fig.add_subplot()
+    for m in methods:
+        g = rows[rows["method"] == m]
+        ax.scatter(g["violation"], g["regret"], s=14, alpha=0.35, color=colours[m], lw=0)
+        rx, vx = np.median(g["regret"]), np.median(g["violation"])
+        rlo, rhi = bootstrap_interval(g["regret"])
+        vlo, vhi = bootstrap_interval(g["violation"])
+        ax.errorbar(
+            vx, rx, xerr=[[vx - vlo], [vhi - vx]], yerr=[[rx - rlo], [rhi - rx]], fmt="o", ms=9,
+            color=colours[m], mec="k", capsize=3, label=f"{m} (median, 95%)",
+        )  # fmt: skip
+    ax.set_xlabel("violation max(0, P_fail - Delta) (exact)")
+    ax.set_ylabel("regret J*(Delta) - J(pi) (exact)")
+    ax.set_title("every (world, Delta, seed): regret against violation", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    paths.append(out / REGRET_VIOLATION_PNG)
+    fig.savefig(paths[-1], dpi=130)
+
+    fig = agg_figure((7.5, 5.5), "constrained")
+    ax = fig.add_subplot()
+    for m in methods:
+        g = rows[rows["method"] == m]
+        ax.scatter(g["env_steps"], g["regret"], s=14, alpha=0.5, color=colours[m], lw=0, label=m)
+    ax.set_xscale("log")
+    ax.set_xlabel("env steps used (training + rollouts)")
+    ax.set_ylabel("regret J*(Delta) - J(pi) (exact)")
+    ax.set_title("what each method spent, and how close it came", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    paths.append(out / REGRET_STEPS_PNG)
+    fig.savefig(paths[-1], dpi=130)
+    return paths

@@ -25,6 +25,8 @@ def _suite(tmp_path, **kw):
         "mc_episodes": 2000,
         "fixed_eta": {"etas": [0, 15, 50]},
         "tune": {"trials": 4},
+        "dual": {"update_every": 1000, "snapshots": 5},
+        "pid": {"update_every": 1000, "snapshots": 5},
         "worlds": [
             {"name": "paper", "experiment": str(PAPER_GRID), "deltas": [0.40, 0.2]},
             {"name": "two-goals", "experiment": str(TWO_GOALS), "deltas": [0.1]},
@@ -102,3 +104,14 @@ def test_bootstrap_interval_is_reproducible_and_covers_the_median():
     lo, hi = bootstrap_interval(x)
     assert lo <= np.median(x) <= hi and (lo, hi) == bootstrap_interval(x)
     assert np.isnan(bootstrap_interval([1.0])[0])
+
+
+def test_online_methods_give_last_iterate_and_mixture_rows(result):
+    _, _, res = result
+    f = res.frame
+    for name in ("dual", "dual-mix", "pid", "pid-mix"):
+        rows = f[f["method"] == name]
+        assert len(rows) == 3 * 2 and rows["eta"].notna().all()  # 3 (world, Delta) x 2 seeds
+    last, mix = f[f["method"] == "dual"], f[f["method"] == "dual-mix"]
+    assert (last["env_steps"].to_numpy() == mix["env_steps"].to_numpy()).all()  # one training
+    assert (f.loc[f["method"] == "dual", "train_episodes"] == 20000).all()

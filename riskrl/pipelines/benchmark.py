@@ -18,6 +18,11 @@ Methods:
   (``pipelines.tune``), ``tune.trials`` trials of ``budget / trials`` episodes each.
 * ``tune-eta-mixture``: the same with ``--mixture``: the certified per-episode mix of two
   policies (its exact values are linear in the mix).
+* ``dual`` and ``pid``: eta learned online beside the policy (``algorithms.multipliers``: dual
+  ascent and the PID Lagrangian on the training episodes' failure fraction), the whole budget
+  in one training run; each gives two rows: the last iterate (``dual``, ``pid``) and the uniform
+  mixture of the greedy policies after the last ``snapshots`` updates (``dual-mix``,
+  ``pid-mix``). The ``eta`` column holds the final eta, ``eta_star`` the LP's dual multiplier.
 
 An infeasible Delta (below the world's smallest P_fail) is reported as such per world (J*
 blank, every policy infeasible), not a crash.
@@ -36,6 +41,9 @@ import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from riskrl import io
+from riskrl.algorithms.common import RewardSpec, TrainSpec
+from riskrl.algorithms.multipliers import MultiplierSpec, q_learning_online
+from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
 from riskrl.base.config import ConfigError, Experiment, load_experiment, load_raw
 from riskrl.base.stats import bootstrap_interval
@@ -47,7 +55,10 @@ from riskrl.worlds import mc_table, world_of
 
 BENCHMARK_CSV = "benchmark.csv"
 BENCHMARK_MD = "benchmark.md"
-METHODS = ("fixed-eta", "tune-eta", "tune-eta-mixture")
+METHODS = ("fixed-eta", "tune-eta", "tune-eta-mixture", "dual", "pid")
+# Online multipliers give two rows each: the last iterate, and the uniform mixture of the last
+# ``snapshots`` greedy policies (exact values by linearity).
+ONLINE = {"dual": ("dual", "dual-mix"), "pid": ("pid", "pid-mix")}
 
 Probability = Annotated[float, Field(gt=0.0, lt=1.0)]
 
@@ -73,6 +84,25 @@ class TuneOptions(BaseModel):
     eta_max: Annotated[float, Field(gt=0.0)] = 1000.0
 
 
+class Online(BaseModel):
+    """Settings of an online multiplier (``algorithms.multipliers.MultiplierSpec``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    update_every: Annotated[int, Field(gt=0)] = 1000
+    eta_init: Annotated[float, Field(ge=0.0)] = 0.0
+    eta_max: Annotated[float, Field(gt=0.0)] = 1000.0
+    lr: Annotated[float, Field(ge=0.0)] = 5.0
+    kp: Annotated[float, Field(ge=0.0)] = 20.0
+    ki: Annotated[float, Field(ge=0.0)] = 2.0
+    kd: Annotated[float, Field(ge=0.0)] = 0.0
+    ema: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.95
+    d_delay: Annotated[int, Field(gt=0)] = 10
+    snapshots: Annotated[int, Field(gt=0)] = 20
+
+    def spec(self, method: str, timeout_fails: bool) -> MultiplierSpec:
+        return MultiplierSpec(method=method, timeout_fails=timeout_fails, **self.model_dump())
+
+
 class Suite(BaseModel):
     """The suite file; see ``experiments/benchmark-grids.yaml``."""
 
@@ -80,12 +110,14 @@ class Suite(BaseModel):
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
     worlds: Annotated[list[SuiteWorld], Field(min_length=1)]
-    methods: list[Literal["fixed-eta", "tune-eta", "tune-eta-mixture"]] = list(METHODS)
+    methods: list[Literal["fixed-eta", "tune-eta", "tune-eta-mixture", "dual", "pid"]] = list(METHODS)
     seeds: Annotated[int, Field(gt=0)] = 10
     budget: Annotated[int, Field(gt=0)] = 100_000
     mc_episodes: Annotated[int, Field(gt=0)] = 20_000
     fixed_eta: FixedEta = FixedEta()
     tune: TuneOptions = TuneOptions()
+    dual: Online = Online()
+    pid: Online = Online()
 
     @model_validator(mode="after")
     def _check(self) -> Suite:
@@ -214,6 +246,48 @@ def tuned(exp: Experiment, suite: Suite, delta: float, seed: int, mixture: bool)
     return Outcome(travel, p_fail, train_episodes, steps, time.perf_counter() - t0, c.eta)
 
 
+def online(exp: Experiment, suite: Suite, deltas: list[float], method: str) -> dict:
+    """Every (Delta, seed) of one world with an online multiplier, in one parallel kernel call.
+
+    Returns (delta, seed) -> (last-iterate Outcome, snapshot-mixture Outcome).
+    """
+    t0 = time.perf_counter()
+    world = world_of(exp)
+    opts = getattr(suite, method)
+    spec = opts.spec(method, exp.risk.timeout == "fail")
+    tr = exp.train
+    log_every = min(tr.log_every, spec.update_every)
+    if spec.update_every % log_every:
+        log_every = spec.update_every
+    settings = TrainSpec(tr.gamma, tr.max_steps, log_every, tr.max_weight)
+    values = schedule_values(tr.schedule, suite.budget)
+    keys = [(d, s) for d in deltas for s in range(suite.seeds)]
+    # Seed s is the replica with master seed s (as the other methods), seed index 0.
+    streams = np.concatenate([rngmod.stream_states(s, np.array([0]), rngmod.PHASE_TRAIN) for _, s in keys])
+    res = q_learning_online(
+        world.model, RewardSpec.from_config(exp.rewards), np.array([d for d, _ in keys]), values, values,
+        settings, spec, streams,
+    )  # fmt: skip
+    seconds = (time.perf_counter() - t0) / len(keys)
+    steps = res.log.steps.sum(axis=1)
+    out = {}
+    for r, key in enumerate(keys):
+        last = world.exact_values(res.snapshots[r, -1:], travel=True)
+        snaps = world.exact_values(res.snapshots[r], travel=True)
+        eta = float(res.eta[r, -1])
+        common = {"train_episodes": suite.budget, "env_steps": int(steps[r]), "seconds": seconds, "eta": eta}
+        out[key] = (
+            Outcome(float(last["travel_return_exact"][0]), float(last["p_fail_exact_uncapped"][0]), **common),
+            Outcome(
+                float(snaps["travel_return_exact"].mean()),
+                float(snaps["p_fail_exact_uncapped"].mean()),
+                note=f"mixture of the last {res.snapshots.shape[1]} greedy policies",
+                **common,
+            ),
+        )
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 
 
@@ -249,6 +323,13 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
         if "fixed-eta" in suite.methods:
             progress(f"benchmark: {w.name}: fixed-eta grid, {suite.seeds} seeds")
             fixed = {s: fixed_eta_runs(exp, suite, s) for s in range(suite.seeds)}
+        learned = {}
+        for method in ONLINE:
+            if method in suite.methods:
+                progress(
+                    f"benchmark: {w.name}: {method} multiplier, {len(w.deltas)} Deltas x {suite.seeds} seeds"
+                )
+                learned[method] = online(exp, suite, list(w.deltas), method)
         for d in w.deltas:
             sol = optimum[d]
             j_star = sol.travel_return if sol.feasible else math.nan
@@ -256,29 +337,32 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                 progress(f"benchmark: {w.name}: Delta {d:g}: {method}, {suite.seeds} seeds")
                 for s in range(suite.seeds):
                     if method == "fixed-eta":
-                        out = fixed_eta(exp, fixed[s], d, suite.budget)
+                        results = [(method, fixed_eta(exp, fixed[s], d, suite.budget))]
+                    elif method in ONLINE:
+                        results = list(zip(ONLINE[method], learned[method][(d, s)], strict=True))
                     else:
-                        out = tuned(exp, suite, d, s, mixture=method == "tune-eta-mixture")
-                    rows.append(
-                        {
-                            "world": w.name,
-                            "delta": d,
-                            "method": method,
-                            "seed": s,
-                            "j_star": j_star,
-                            "eta_star": sol.eta_dual if sol.feasible else math.nan,
-                            "travel_return": out.travel_return,
-                            "p_fail": out.p_fail,
-                            "regret": j_star - out.travel_return,
-                            "violation": max(0.0, out.p_fail - d),
-                            "feasible": bool(out.p_fail <= d + 1e-9),
-                            "eta": out.eta,
-                            "train_episodes": out.train_episodes,
-                            "env_steps": out.env_steps,
-                            "wall_seconds": round(out.seconds, 4),
-                            "note": out.note,
-                        }
-                    )
+                        results = [(method, tuned(exp, suite, d, s, mixture=method == "tune-eta-mixture"))]
+                    for name, out in results:
+                        rows.append(
+                            {
+                                "world": w.name,
+                                "delta": d,
+                                "method": name,
+                                "seed": s,
+                                "j_star": j_star,
+                                "eta_star": sol.eta_dual if sol.feasible else math.nan,
+                                "travel_return": out.travel_return,
+                                "p_fail": out.p_fail,
+                                "regret": j_star - out.travel_return,
+                                "violation": max(0.0, out.p_fail - d),
+                                "feasible": bool(out.p_fail <= d + 1e-9),
+                                "eta": out.eta,
+                                "train_episodes": out.train_episodes,
+                                "env_steps": out.env_steps,
+                                "wall_seconds": round(out.seconds, 4),
+                                "note": out.note,
+                            }
+                        )
     frame = pd.DataFrame(rows)
     return BenchmarkResult(frame, aggregate(frame), infeasible)
 

@@ -1,0 +1,180 @@
+"""Online Lagrange multipliers learned beside the policy: dual ascent and the PID Lagrangian.
+
+The learner (grid Q-learning, Algorithm 1, the kernel of ``algorithms.q_learning``) runs in
+chunks of ``update_every`` episodes; after each chunk every run's eta is updated from the chunk's
+failure fraction ``c`` (the per-episode cost 1{entered an unsafe state}; with
+``timeout_fails`` a capped episode counts as a failure too) against its threshold Delta:
+
+* **dual ascent** (OmniSafe ``common/lagrange.py`` with direct assignment):
+  ``eta <- clip(eta + lr * (c - Delta), 0, eta_max)``;
+* **PID Lagrangian** (Stooke, Achiam & Abbeel, ICML 2020; rlpyt ``cppo_pid.py``): with
+  ``e = c - Delta``, ``I <- max(0, I + ki * e)``, ``P <- ema * P + (1 - ema) * e``, the cost EMA
+  ``C <- ema * C + (1 - ema) * c`` and ``D = max(0, C - C from d_delay updates ago)`` (the
+  oldest kept while fewer updates have been made; it reacts to rising cost only),
+  ``eta = clip(kp * P + I + kd * D, 0, eta_max)``.
+
+Defaults and where they come from: ``update_every = 1000`` episodes (the paper's schedule block:
+epsilon = alpha is constant within it, and each update sees 1,000 episodes, a P_fail error of
+~0.015); dual ``lr = 5``, ``eta_init = 0``; PID ``kp = 20, ki = 2, kd = 0, ema = 0.95,
+d_delay = 10``: the rlpyt structure with its EMA and delay defaults, the gains scaled up because
+riskrl's eta prices a 0/1 failure against step costs of 1 (OmniSafe's Kp 0.1 / Ki 0.01 are for
+costs summed over hundreds of steps); ``eta_max = 1000``. On the paper grid at Delta = 0.40
+(LP eta* = 26.5) these end within a factor 2 of eta* in most seeds (``tests/test_multipliers.py``);
+larger steps overshoot: the cost is the behaviour policy's, inflated by exploration early on, and
+eta comes down slowly once the policy is safe (dual ``lr = 20`` ends near 65).
+
+Chunking changes nothing else: with the multiplier held fixed the chunked run is bit-identical
+to one call of the kernel (tested), because the kernel keeps each run's Q table and random
+stream in place between calls and ``update_every`` is a multiple of ``log_every``.
+
+Known behaviour, shown rather than hidden: a greedy policy's P_fail is a step function of eta,
+so near eta* the last iterate alternates between the routes on either side of the breakpoint;
+the constrained optimum is their mixture. ``OnlineResult.snapshots`` keeps the greedy policies
+after the last ``snapshots`` updates; their uniform mixture (its exact values are the average of
+theirs) is reported beside the last iterate.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from riskrl.algorithms.common import (
+    OUTCOME_FAIL,
+    OUTCOME_TIMEOUT,
+    EpisodeLog,
+    RewardSpec,
+    TrainSpec,
+    empty_log,
+    interleaved,
+)
+from riskrl.algorithms.q_learning import _q_learning, greedy_policy
+from riskrl.envs.grid import GridModel
+
+DUAL = "dual"
+PID = "pid"
+
+
+class MultiplierSpec(NamedTuple):
+    """How eta is learned (see the module docstring for the update rules and defaults)."""
+
+    method: str = DUAL  # "dual" or "pid"
+    update_every: int = 1000  # episodes per update (a multiple of train.log_every)
+    eta_init: float = 0.0
+    eta_max: float = 1000.0
+    lr: float = 5.0  # dual ascent step
+    kp: float = 20.0  # PID gains
+    ki: float = 2.0
+    kd: float = 0.0
+    ema: float = 0.95  # weight of the old value in the PID's EMAs
+    d_delay: int = 10  # updates back for the derivative
+    timeout_fails: bool = True  # a capped episode counts as a failure (risk.timeout: fail)
+    snapshots: int = 20  # greedy policies kept from the last updates
+
+
+class MultiplierState(NamedTuple):
+    eta: np.ndarray  # (R,)
+    integral: np.ndarray  # (R,) PID I
+    p_error: np.ndarray  # (R,) PID EMA of the error
+    cost_ema: np.ndarray  # (R,) PID EMA of the cost
+    history: list  # the cost EMAs of the last d_delay updates (each (R,))
+
+
+def initial_state(spec: MultiplierSpec, n_runs: int) -> MultiplierState:
+    eta = np.full(n_runs, float(spec.eta_init))
+    zeros = np.zeros(n_runs)
+    return MultiplierState(
+        eta, eta.copy() if spec.method == PID else zeros.copy(), zeros.copy(), zeros.copy(), []
+    )
+
+
+def update(
+    spec: MultiplierSpec, state: MultiplierState, cost: np.ndarray, delta: np.ndarray
+) -> MultiplierState:
+    """One multiplier update from the chunk's failure fractions ``cost`` (R,) against ``delta``."""
+    error = cost - delta
+    if spec.method == DUAL:
+        eta = np.clip(state.eta + spec.lr * error, 0.0, spec.eta_max)
+        return state._replace(eta=eta)
+    if spec.method != PID:
+        raise ValueError(f"unknown multiplier method {spec.method!r}; choose dual or pid")
+    integral = np.maximum(0.0, state.integral + spec.ki * error)
+    p_error = spec.ema * state.p_error + (1.0 - spec.ema) * error
+    cost_ema = spec.ema * state.cost_ema + (1.0 - spec.ema) * cost
+    history = [*state.history, cost_ema][-(spec.d_delay + 1) :]
+    derivative = np.maximum(0.0, cost_ema - history[0])
+    eta = np.clip(spec.kp * p_error + integral + spec.kd * derivative, 0.0, spec.eta_max)
+    return MultiplierState(eta, integral, p_error, cost_ema, history)
+
+
+class OnlineResult(NamedTuple):
+    q: np.ndarray  # (R, S, A) final Q tables
+    log: EpisodeLog  # as q_learning's, over all episodes
+    eta: np.ndarray  # (R, U) eta used in each chunk (U updates)
+    fail_frac: np.ndarray  # (R, U) the failure fraction of each chunk
+    snapshots: np.ndarray  # (R, K, S) greedy policies after the last K chunks
+
+
+def q_learning_online(
+    model: GridModel,
+    rewards: RewardSpec,
+    delta: np.ndarray,
+    epsilon: np.ndarray,
+    alpha: np.ndarray,
+    settings: TrainSpec,
+    spec: MultiplierSpec,
+    rng: np.ndarray,
+) -> OnlineResult:
+    """Q-learning of ``len(delta)`` runs, each with its eta learned online against its Delta.
+
+    ``rng`` (R, 4) is copied, not advanced. Runs are dealt out over threads by
+    ``interleaved(delta)``; the results do not depend on it.
+    """
+    settings = settings.typed()
+    chunk = int(spec.update_every)
+    if chunk < 1 or chunk % settings.log_every:
+        raise ValueError(
+            f"update_every {chunk} must be a positive multiple of log_every {settings.log_every}"
+        )
+    delta = np.asarray(delta, dtype=float)
+    n_runs = len(delta)
+    if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
+        raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
+    n_states, n_actions = model.next_state.shape[:2]
+    episodes = len(epsilon)
+    schedule = np.ascontiguousarray(np.stack([epsilon, alpha]))
+    order = interleaved(delta)
+    inverse = np.argsort(order)
+    q = np.zeros((n_runs, n_states, n_actions))
+    streams = np.ascontiguousarray(rng[order])
+    log = empty_log(n_runs, episodes, settings.log_every, n_actions)
+    starts = list(range(0, episodes, chunk))
+    etas, fails, snaps = [], [], []
+    state = initial_state(spec, n_runs)
+    rewards = rewards.typed()
+    for first in starts:
+        last = min(first + chunk, episodes)
+        part = empty_log(n_runs, last - first, settings.log_every, n_actions)
+        eta = np.ascontiguousarray(state.eta[order])
+        part_schedule = np.ascontiguousarray(schedule[:, first:last])  # C layout: one specialisation
+        _q_learning(model, rewards, eta, part_schedule, settings, streams, q, part)
+        b0 = first // settings.log_every
+        for whole, piece in zip(log, part, strict=True):
+            whole[:, b0 : b0 + piece.shape[1]] = piece
+        failed = part.counts[:, :, OUTCOME_FAIL].sum(axis=1)
+        if spec.timeout_fails:
+            failed = failed + part.counts[:, :, OUTCOME_TIMEOUT].sum(axis=1)
+        cost = (failed / (last - first))[inverse]
+        etas.append(state.eta)
+        fails.append(cost)
+        snaps.append(greedy_policy(q[inverse]))
+        snaps = snaps[-spec.snapshots :]
+        state = update(spec, state, cost, delta)
+    return OnlineResult(
+        q[inverse],
+        EpisodeLog(*(a[inverse] for a in log)),
+        np.stack(etas, axis=1),
+        np.stack(fails, axis=1),
+        np.stack(snaps, axis=1),
+    )

@@ -1,0 +1,89 @@
+"""Online multipliers: the chunked learner is the plain kernel when eta is held, the updates
+are rlpyt's / OmniSafe's formulas, and on the paper grid eta lands near the LP's eta*."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from riskrl.algorithms.common import RewardSpec, TrainSpec
+from riskrl.algorithms.multipliers import MultiplierSpec, initial_state, q_learning_online, update
+from riskrl.algorithms.q_learning import q_learning
+from riskrl.algorithms.schedules import schedule_values
+from riskrl.base import rng
+from riskrl.base.config import load_experiment
+from riskrl.exact.lp import solve_constrained
+from riskrl.worlds import world_of
+from tests.conftest import PAPER_GRID
+
+
+def _setup(episodes: int, seeds: int):
+    exp = load_experiment(PAPER_GRID, [f"train.episodes={episodes}"])
+    world = world_of(exp)
+    values = schedule_values(exp.train.schedule, episodes)
+    streams = rng.stream_states(0, np.arange(seeds), rng.PHASE_TRAIN)
+    return exp, world, values, RewardSpec.from_config(exp.rewards), TrainSpec.from_config(exp.train), streams
+
+
+@pytest.mark.parametrize("update_every", [100, 1000])
+def test_chunked_learner_with_a_fixed_eta_is_the_kernel(update_every):
+    """lr = 0 from eta_init = 15: every chunk boundary is invisible, bit for bit."""
+    exp, world, values, rewards, settings, streams = _setup(5000, 3)
+    spec = MultiplierSpec(method="dual", lr=0.0, eta_init=15.0, update_every=update_every)
+    online = q_learning_online(world.model, rewards, np.full(3, 0.4), values, values, settings, spec, streams)
+    q, log = q_learning(world.model, rewards, np.full(3, 15.0), values, values, settings, streams)
+    np.testing.assert_array_equal(online.q, q)
+    for a, b in zip(online.log, log, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert (online.eta == 15.0).all() and online.eta.shape == (3, 5000 // update_every)
+
+
+def test_updates_follow_the_published_rules():
+    """Dual: one clipped step. PID: rlpyt's cppo_pid recursion, written out independently."""
+    dual = MultiplierSpec(method="dual", lr=10.0, eta_max=3.0)
+    s = update(dual, initial_state(dual, 2), np.array([0.5, 0.1]), np.array([0.4, 0.4]))
+    np.testing.assert_allclose(s.eta, [1.0, 0.0])  # 0 + 10 * 0.1; 0 + 10 * (-0.3) clipped at 0
+    s = update(dual, s, np.array([0.9, 0.1]), np.array([0.4, 0.4]))
+    np.testing.assert_allclose(s.eta, [3.0, 0.0])  # clipped at eta_max
+    pid = MultiplierSpec(method="pid", kp=2.0, ki=0.5, kd=3.0, ema=0.9, d_delay=2, eta_max=100.0)
+    costs = [0.9, 0.2, 0.6, 0.7, 0.1]
+    state = initial_state(pid, 1)
+    i_term, p_ema, c_ema, delayed = 0.0, 0.0, 0.0, []
+    for c in costs:
+        state = update(pid, state, np.array([c]), np.array([0.4]))
+        e = c - 0.4
+        i_term = max(0.0, i_term + 0.5 * e)
+        p_ema = 0.9 * p_ema + 0.1 * e
+        c_ema = 0.9 * c_ema + 0.1 * c
+        delayed.append(c_ema)
+        d_term = max(0.0, c_ema - delayed[-3] if len(delayed) >= 3 else c_ema - delayed[0])
+        expected = min(100.0, max(0.0, 2.0 * p_ema + i_term + 3.0 * d_term))
+        assert state.eta[0] == pytest.approx(expected, abs=1e-12)
+
+
+@pytest.mark.parametrize("method", ["dual", "pid"])
+def test_eta_converges_near_the_lp_multiplier(method):
+    """Paper grid, Delta = 0.40, 10 seeds (master seed 0) x 100,000 episodes, the defaults.
+
+    The LP's eta* is 26.51. Sized from the observed spread: final eta within [eta*/2, 2 eta*] in
+    at least 7 of 10 seeds, and the exact P_fail of the uniform mixture of the last 20 greedy
+    policies within 0.07 of Delta in at least 7 of 10 (the last iterate is deterministic and
+    sits on one side of the breakpoint: P_fail 0.337 or 0.461).
+    """
+    exp, world, values, rewards, settings, streams = _setup(100_000, 10)
+    star = solve_constrained(world.model, 1.0, 5.0, 0.40).eta_dual
+    assert star == pytest.approx(26.51, abs=0.01)
+    res = q_learning_online(
+        world.model,
+        rewards,
+        np.full(10, 0.4),
+        values,
+        values,
+        settings,
+        MultiplierSpec(method=method),
+        streams,
+    )
+    final = res.eta[:, -1]
+    assert ((final >= star / 2) & (final <= 2 * star)).sum() >= 7, final
+    mix = np.array([world.exact_values(res.snapshots[r])["p_fail_exact_uncapped"].mean() for r in range(10)])
+    assert (np.abs(mix - 0.4) <= 0.07).sum() >= 7, mix

@@ -12,7 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent / "riskrl"
 
 # Lowest first. A module may import its own layer and the layers below it, never above.
-LAYERS = ["base", "envs", "algorithms", "exact", "worlds", "io", "report", "pipelines", "cli"]
+LAYERS = ["base", "envs", "algorithms", "exact", "worlds", "io", "report", "gym", "pipelines", "cli"]
 
 
 def _modules() -> dict[str, Path]:
@@ -80,6 +80,23 @@ def test_no_import_cycles():
 def test_no_module_over_600_lines(module):
     n = len(MODULES[module].read_text().splitlines())
     assert n <= 600, f"{module}: {n} lines"
+
+
+def test_only_riskrl_gym_imports_gymnasium():
+    """gymnasium is the optional extra riskrl[gym]: the core install must work without it."""
+    offenders = []
+    for module, path in MODULES.items():
+        if module == "riskrl.gym" or module.startswith("riskrl.gym."):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            offenders += [f"{module}: {n}" for n in names if n.split(".")[0] in ("gymnasium", "gym")]
+            offenders += [f"{module}: {n}" for n in names if n == "riskrl.gym" or n.startswith("riskrl.gym.")]
+    assert not offenders, offenders
 
 
 # A branch on the world's type: env.type compared, the world's name compared, an is_grid flag.

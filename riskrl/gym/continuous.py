@@ -1,0 +1,139 @@
+"""The continuous world of Section III as a Gymnasium env.
+
+Observation ``Box`` float64 of shape (2,): the point (x1, x2) -- inside the open box while the
+episode runs, the end point of the last step (possibly outside it) when it has failed. The
+space is the box widened by one step plus 8 noise standard deviations (``observation_bounds``),
+so a failing end point lies outside it with probability < 1e-15 per step; such a point is
+clipped into the space (only the terminal observation can be);
+actions ``Discrete(4)``: N, W, S, E. A step is ``envs.continuous.move`` (eqs. 17, 18) with two
+standard-normal draws from ``self.np_random`` and ``envs.continuous.classify`` of the step, the
+functions the Numba kernels call. Reward, cost, ``terminated`` / ``truncated``,
+``info["outcome"]`` and ``max_steps``: as in ``riskrl.gym.grid``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from riskrl.base.config import Experiment
+from riskrl.envs.continuous import GOAL, N_ACTIONS, SAFE, UNSAFE, ContinuousModel, classify, move
+from riskrl.gym.build import experiment_from
+from riskrl.gym.grid import step_cap
+from riskrl.gym.render import ContinuousCanvas
+from riskrl.worlds import world_of
+
+MARGIN_SIGMAS = 8.0
+
+
+def observation_bounds(model: ContinuousModel) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of the observation space: the box widened by a step and 8 sigma."""
+    margin = np.max(model.step) + MARGIN_SIGMAS * model.noise_std
+    return model.box[:2] - margin, model.box[2:] + margin
+
+
+def continuous_world(exp: Experiment):
+    world = world_of(exp)
+    if not isinstance(world.model, ContinuousModel):
+        raise TypeError(f"experiment {exp.name}: not a continuous world")
+    return world
+
+
+class ContinuousEnv(gymnasium.Env):
+    """A riskrl continuous world; see the module docstring.
+
+    Built from ``experiment`` (a YAML file), ``config`` (a mapping) or keyword arguments
+    (``box=``, ``obstacles=``, ``goals=``, ``start=``, ``step=``, ``noise_std=``, ``collision=``,
+    ``step_cost=``, ``goal_reward=``). ``eta``: the penalty on failure added to the reward.
+    ``reset(options={"start": (x1, x2)})`` starts at another safe point.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        experiment: str | Path | Experiment | None = None,
+        *,
+        config: dict[str, Any] | None = None,
+        eta: float = 0.0,
+        max_steps: int | None = None,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ):
+        self.experiment = experiment_from("continuous", experiment, config, **kwargs)
+        self.world = continuous_world(self.experiment)
+        self.model: ContinuousModel = self.world.model
+        rw = self.experiment.rewards
+        self.step_cost, self.goal_reward, self.eta = float(rw.step_cost), float(rw.goal_reward), float(eta)
+        self.max_steps = step_cap(self.experiment, max_steps)
+        self.low, self.high = observation_bounds(self.model)
+        self.observation_space = spaces.Box(self.low, self.high, shape=(2,), dtype=np.float64)
+        self.action_space = spaces.Discrete(N_ACTIONS)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r}: choose from {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        self._canvas: ContinuousCanvas | None = None
+        self.x = self.model.start.copy()
+        self.t = 0
+        self.outcome = "running"
+        self.path = [self.x.copy()]
+
+    def _start(self, options: dict[str, Any] | None) -> np.ndarray:
+        start = (options or {}).get("start")
+        if start is None:
+            return self.model.start.copy()
+        x = np.asarray(start, dtype=np.float64).reshape(2)
+        m = self.model
+        if classify(m.box, m.obstacles, m.goals, False, x[0], x[1], x[0], x[1]) != SAFE:
+            raise ValueError(f"options['start'] = {start!r}: not a safe point of the world")
+        return x
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.x = self._start(options)
+        self.t = 0
+        self.outcome = "running"
+        self.path = [self.x.copy()]
+        return self.x.copy(), {}
+
+    def step(self, action):
+        a = int(action)
+        if not 0 <= a < N_ACTIONS:
+            raise ValueError(f"action {action!r}: must be 0..3 (N, W, S, E)")
+        if self.outcome in ("goal", "fail"):  # stepping after the end: stay
+            return self.x.copy(), 0.0, True, False, {"cost": 0.0, "outcome": self.outcome}
+        m = self.model
+        n1, n2 = self.np_random.standard_normal(2)
+        x, y = self.x
+        x2, y2 = move(m.step, m.noise_std, x, y, a, n1, n2)
+        kind = classify(m.box, m.obstacles, m.goals, m.segment, x, y, x2, y2)
+        self.x = np.clip(np.array([x2, y2]), self.low, self.high)
+        self.path.append(self.x.copy())
+        self.t += 1
+        terminated = bool(kind != SAFE)
+        truncated = not terminated and self.max_steps > 0 and self.t >= self.max_steps
+        reward = -self.step_cost
+        if kind == GOAL:
+            self.outcome = "goal"
+            reward += self.goal_reward
+        elif kind == UNSAFE:
+            self.outcome = "fail"
+            reward -= self.eta
+        else:
+            self.outcome = "truncated" if truncated else "running"
+        info = {"cost": 1.0 if kind == UNSAFE else 0.0, "outcome": self.outcome}
+        return self.x.copy(), float(reward), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            if self._canvas is None:
+                self._canvas = ContinuousCanvas(self.model)
+            return self._canvas.frame(np.array(self.path))
+        return None
+
+    def close(self):
+        self._canvas = None

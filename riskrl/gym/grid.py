@@ -1,0 +1,176 @@
+"""The grid world of Section II as a Gymnasium env (like ``toy_text/frozen_lake.py``).
+
+Observation ``Discrete(n_states)``: the cell ``row * n_cols + col`` (``info["row"]``,
+``info["col"]``); actions ``Discrete(4)``: N, W, S, E. A step is ``envs.grid.grid_step`` of the
+world's model arrays with one uniform from ``self.np_random`` -- the function the Numba kernels
+call, so the env and ``riskrl``'s learners share one implementation of the dynamics.
+
+Reward: the travel reward, -lambda per step and +R^G on entering the goal; with ``eta`` also
+-eta on entering an unsafe cell (the Lagrangian reward of eq. 10). ``info["cost"]`` is 1.0 on the
+step that enters an unsafe cell, else 0.0 (Safety-Gymnasium's convention). ``terminated`` on
+entering a goal or an unsafe cell; ``truncated`` after ``max_steps`` steps (default
+``risk.max_steps``, the cap under which ``riskrl`` estimates P_fail; ``max_steps=0``: no cap,
+leave it to a ``TimeLimit``), never counted as a failure. ``info["outcome"]``: ``goal``,
+``fail``, ``running`` or ``truncated``.
+
+The exact model: ``P[s][a]`` is a list of ``(prob, next_state, reward, terminated)`` as in
+FrozenLake (one entry per slip outcome; a move clamped at the map edge can list a cell twice;
+terminal cells loop on themselves with reward 0), and ``model`` holds the arrays
+(``riskrl.envs.grid.GridModel``); ``transition_matrix()`` is the dense (S, A, S) form.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from riskrl.base.config import Experiment
+from riskrl.envs.grid import ACTIONS, GOAL, N_ACTIONS, SAFE, UNSAFE, GridModel, grid_step, transition_matrix
+from riskrl.exact.grid import terminal_rewards
+from riskrl.gym.build import experiment_from
+from riskrl.gym.render import GridCanvas, grid_ansi
+from riskrl.worlds import world_of
+
+OUTCOMES = ("running", "goal", "fail", "truncated")
+
+
+def step_cap(exp: Experiment, max_steps: int | None) -> int:
+    """The env's step cap: ``risk.max_steps`` by default, 0 for none."""
+    cap = exp.risk.max_steps if max_steps is None else int(max_steps)
+    if cap < 0:
+        raise ValueError(f"max_steps must be >= 0 (0: no cap), got {max_steps}")
+    return cap
+
+
+def grid_world(exp: Experiment):
+    world = world_of(exp)
+    if not isinstance(world.model, GridModel):
+        raise TypeError(f"experiment {exp.name}: not a grid world")
+    return world
+
+
+def transition_lists(model: GridModel, rewards: np.ndarray) -> dict[int, dict[int, list[tuple]]]:
+    """FrozenLake's ``P[s][a] = [(prob, next_state, reward, terminated), ...]``.
+
+    rewards: (S,) the reward for entering each cell (``exact.grid.terminal_rewards``).
+    """
+    P: dict[int, dict[int, list[tuple]]] = {}
+    for s in range(model.kind.size):
+        if model.kind[s] != SAFE:
+            P[s] = {a: [(1.0, s, 0.0, True)] for a in range(N_ACTIONS)}
+            continue
+        P[s] = {
+            a: [
+                (float(p), int(s2), float(rewards[s2]), bool(model.kind[s2] != SAFE))
+                for p, s2 in zip(model.prob[s, a], model.next_state[s, a], strict=True)
+            ]
+            for a in range(N_ACTIONS)
+        }
+    return P
+
+
+class GridEnv(gymnasium.Env):
+    """A riskrl grid world; see the module docstring.
+
+    Built from ``experiment`` (a YAML file), ``config`` (a mapping) or keyword arguments
+    (``layout=``, ``success_prob=``, ``start=``, ``step_cost=``, ``goal_reward=``; they also
+    override a file or mapping). ``eta``: the penalty on failure added to the reward (default 0).
+    ``reset(options={"start": (row, col)})`` starts elsewhere (a state index also works).
+    """
+
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        experiment: str | Path | Experiment | None = None,
+        *,
+        config: dict[str, Any] | None = None,
+        eta: float = 0.0,
+        max_steps: int | None = None,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ):
+        self.experiment = experiment_from("grid", experiment, config, **kwargs)
+        self.world = grid_world(self.experiment)
+        self.model: GridModel = self.world.model
+        self.shape = self.world.shape
+        rw = self.experiment.rewards
+        self.step_cost, self.goal_reward, self.eta = float(rw.step_cost), float(rw.goal_reward), float(eta)
+        self.max_steps = step_cap(self.experiment, max_steps)
+        self.n_states = int(self.model.kind.size)
+        self.observation_space = spaces.Discrete(self.n_states)
+        self.action_space = spaces.Discrete(N_ACTIONS)
+        self.rewards = terminal_rewards(self.model, self.step_cost, self.goal_reward, self.eta)
+        self.P = transition_lists(self.model, self.rewards)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r}: choose from {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        self._canvas: GridCanvas | None = None
+        self.s = int(self.model.start)
+        self.t = 0
+        self.outcome = "running"
+        self.last_action: int | None = None
+
+    def transition_matrix(self) -> np.ndarray:
+        """Dense P[s, a, s'] of the model (``envs.grid.transition_matrix``)."""
+        return transition_matrix(self.model)
+
+    def _info(self) -> dict[str, Any]:
+        row, col = divmod(self.s, self.shape.n_cols)
+        return {"row": row, "col": col}
+
+    def _start(self, options: dict[str, Any] | None) -> int:
+        start = (options or {}).get("start")
+        if start is None:
+            return int(self.model.start)
+        s = int(start) if np.ndim(start) == 0 else int(start[0]) * self.shape.n_cols + int(start[1])
+        if not (0 <= s < self.n_states) or self.model.kind[s] != SAFE:
+            raise ValueError(f"options['start'] = {start!r}: not a safe cell of the map")
+        return s
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.s = self._start(options)
+        self.t = 0
+        self.outcome = "running"
+        self.last_action = None
+        return self.s, self._info()
+
+    def step(self, action):
+        a = int(action)
+        if not 0 <= a < N_ACTIONS:
+            raise ValueError(f"action {action!r}: must be 0..3 (N, W, S, E)")
+        self.last_action = a
+        if self.model.kind[self.s] != SAFE:  # stepping after the end: stay (as P says)
+            return self.s, 0.0, True, False, {**self._info(), "cost": 0.0, "outcome": self.outcome}
+        model = self.model
+        self.s = int(grid_step(model.next_state, model.cdf, self.s, a, self.np_random.random()))
+        self.t += 1
+        kind = model.kind[self.s]
+        terminated = bool(kind != SAFE)
+        truncated = not terminated and self.max_steps > 0 and self.t >= self.max_steps
+        if kind == GOAL:
+            self.outcome = "goal"
+        elif kind == UNSAFE:
+            self.outcome = "fail"
+        else:
+            self.outcome = "truncated" if truncated else "running"
+        info = {**self._info(), "cost": 1.0 if kind == UNSAFE else 0.0, "outcome": self.outcome}
+        return self.s, float(self.rewards[self.s]), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode == "ansi":
+            last = ACTIONS[self.last_action] if self.last_action is not None else None
+            return grid_ansi(self.model, self.shape, self.s, last)
+        if self.render_mode == "rgb_array":
+            if self._canvas is None:
+                self._canvas = GridCanvas(self.model, self.shape)
+            return self._canvas.frame(*divmod(self.s, self.shape.n_cols))
+        return None
+
+    def close(self):
+        self._canvas = None

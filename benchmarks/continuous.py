@@ -14,7 +14,6 @@ import numba
 import numpy as np
 
 from benchmarks.common import Report, best_of, thread_counts
-from riskrl import runner
 from riskrl.algorithms.features import build_features
 from riskrl.algorithms.sarsa import sarsa
 from riskrl.algorithms.schedules import schedule_values
@@ -22,6 +21,7 @@ from riskrl.algorithms.td import td_continuous
 from riskrl.base import rng
 from riskrl.base.config import load_experiment
 from riskrl.envs.continuous import build_continuous
+from riskrl.worlds import Runs
 from tests import naive
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,7 +39,7 @@ def run(report: Report) -> None:
     kernel_1t: dict[str, float] = {}
     for seeds, episodes in ((10, 100_000), (200, 10_000)):
         size = f"{len(etas)} eta x {seeds} seeds x {episodes:,} ep"
-        runs = runner.Runs(etas, np.arange(seeds))
+        runs = Runs(etas, np.arange(seeds))
         values = schedule_values(exp.train.schedule, episodes)
         streams = runs.streams(0, rng.PHASE_TRAIN)
         weights = sarsa(model, spec, reward, runs.eta, values, values, 1000, 100, 1e6, streams)[0]

@@ -11,13 +11,13 @@ import numba
 import numpy as np
 
 from benchmarks.common import Report, best_of, thread_counts
-from riskrl import runner
 from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_grid
 from riskrl.base import rng
 from riskrl.base.config import load_experiment
 from riskrl.envs.grid import build_grid
+from riskrl.worlds import Runs
 from tests import naive
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,7 +33,7 @@ def run(report: Report) -> None:
     kernel_1t: dict[str, float] = {}
     for seeds, episodes in ((10, 100_000), (1000, 5_000)):
         size = f"{len(etas)} eta x {seeds} seeds x {episodes:,} ep"
-        runs = runner.Runs(etas, np.arange(seeds))
+        runs = Runs(etas, np.arange(seeds))
         values = schedule_values(exp.train.schedule, episodes)
         streams = runs.streams(0, rng.PHASE_TRAIN)
         q, _ = q_learning(model, reward, runs.eta, values, values, 1000, 100, streams)

@@ -12,7 +12,7 @@ import numba
 
 from benchmarks.common import Report
 
-SECTIONS = ["benchmarks.grid", "benchmarks.continuous"]
+SECTIONS = ["benchmarks.grid", "benchmarks.continuous", "benchmarks.gym"]
 
 
 def main() -> int:

@@ -336,6 +336,66 @@ def tune_eta(
 
 @app.command()
 @handle_errors
+def evaluate(
+    experiment: Annotated[
+        Path,
+        typer.Argument(
+            metavar="EXPERIMENT", help="Experiment YAML file, or a run directory (its config.yaml)."
+        ),
+    ],
+    policy: Annotated[
+        str,
+        typer.Argument(
+            metavar="POLICY",
+            help="Grids: policy.csv (row, col, action), a CSV of p_N..p_E, or a .npy of one action "
+            "per state. Continuous: module:function (states (n, 2) -> n actions) or a lattice CSV "
+            "(x, y, action).",
+        ),
+    ],
+    method: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated: exact, mc, td (grids); mc, dp (continuous) [default: exact,mc / mc,dp]."
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Output directory [default: results/<name>-evaluate].")
+    ] = None,
+    set_: SetOpt = None,
+    eta: Annotated[
+        float | None, typer.Option(help="Pick the policy of this eta from a file with several (eta column).")
+    ] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option(
+            help="Pick the policy of this seed (seed column); also the seed index of the random "
+            "streams [default: the file's seed, else 0]."
+        ),
+    ] = None,
+    delta: Annotated[
+        float | None, typer.Option(help="Pick the policy of this Delta (constrained_policy.csv).")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
+    threads: ThreadsOpt = None,
+) -> None:
+    """Judge a policy riskrl did not learn: P_fail with intervals, in the world of EXPERIMENT.
+
+    Grids: exact P_fail (within risk.max_steps and uncapped), P_timeout and travel return
+    (absorbing chain), Monte Carlo with 95% Wilson intervals (risk.mc_episodes), TD(0) with
+    --method td. Continuous: Monte Carlo in the true dynamics and the policy in the DP model.
+    Writes evaluation.csv (risk_summary.csv column names) and config.yaml.
+    """
+    from riskrl.pipelines import evaluate as evaluate_pipeline
+    from riskrl.worlds.foreign import Selection
+
+    _set_threads(threads)
+    evaluate_pipeline.evaluate(
+        experiment, policy, method, out, set_ or [], Selection(eta, seed, delta), force, progress=_say
+    )
+
+
+@app.command()
+@handle_errors
 def report(
     run_dirs: Annotated[
         list[Path], typer.Argument(metavar="RUN_DIR", help="Run directories written by `riskrl run`.")

@@ -295,3 +295,121 @@ def trajectories_continuous(
         model, spec, weights, int(max_steps), bool(noise), np.array(rng, dtype=np.uint64), paths, outcomes
     )
     return paths, outcomes
+
+
+# --------------------------------------------------------------------------------------------
+# Policies that riskrl did not learn (`riskrl evaluate`)
+
+
+@jit_parallel
+def _mc_grid_stochastic(model, action_cdf, reward, episodes, max_steps, rng, out):
+    """As ``_mc_grid`` for randomised policies: action_cdf (R, S, A) cumulative action
+    probabilities per state (last = 1); each step draws one uniform for the action, then one
+    for the move."""
+    counts, steps, travel_sums = out.counts, out.steps, out.travel
+    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
+    start = model.start
+    last = action_cdf.shape[2] - 1
+    for r in prange(action_cdf.shape[0]):
+        pr = action_cdf[r]
+        state = rng[r]
+        for _ in range(episodes):
+            s = start
+            t = 0
+            outcome = TIMEOUT
+            while t < max_steps:
+                u = uniform(state)
+                a = 0
+                while a < last and u >= pr[s, a]:
+                    a += 1
+                s2 = grid_step(next_state, cdf, s, a, uniform(state))
+                t += 1
+                kind = kinds[s2]
+                if kind != SAFE:
+                    outcome = GOAL if kind == GOAL_CELL else FAIL
+                    break
+                s = s2
+            travel = -reward[0] * t + (reward[1] if outcome == GOAL else 0.0)
+            counts[r, outcome] += 1
+            steps[r] += t
+            travel_sums[r, 0] += travel
+            travel_sums[r, 1] += travel * travel
+
+
+def mc_grid_stochastic(
+    model: GridModel,
+    policy: np.ndarray,
+    reward: np.ndarray,
+    episodes: int,
+    max_steps: int,
+    rng: np.ndarray,
+) -> MCCounts:
+    """Monte Carlo of randomised grid policies: policy (R, S, A) action probabilities (rows
+    summing to 1), rng (R, 4) (copied). Counts as ``mc_grid``."""
+    action_cdf = np.cumsum(np.asarray(policy, dtype=np.float64), axis=2)
+    action_cdf[:, :, -1] = 1.0  # the last action catches every u < 1
+    out = empty_counts(action_cdf.shape[0])
+    _mc_grid_stochastic(
+        model, np.ascontiguousarray(action_cdf), np.asarray(reward, float), int(episodes), int(max_steps),
+        rng.copy(), out,
+    )  # fmt: skip
+    return out
+
+
+@jit_parallel
+def _mc_lattice(model, table, lattice, reward, episodes, max_steps, rng, out):
+    """Roll out lattice policies from I: table (R, NX, NY) int64 actions of the lattice cells,
+    lattice = (x_low, y_low, hx, hy) the lower corner of cell (0, 0) and the cell size; a point
+    acts as the cell it lies in (indices clamped to the table). Two normals per step."""
+    counts, steps, travel_sums = out.counts, out.steps, out.travel
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    noise_std, segment = model.noise_std, model.segment
+    nx = table.shape[1]
+    ny = table.shape[2]
+    zig = ZIG
+    for r in prange(table.shape[0]):
+        tr = table[r]
+        rs = load(rng, r)
+        for _ in range(episodes):
+            x = model.start[0]
+            y = model.start[1]
+            t = 0
+            outcome = TIMEOUT
+            while t < max_steps:
+                i = min(max(int(np.floor((x - lattice[0]) / lattice[2])), 0), nx - 1)
+                j = min(max(int(np.floor((y - lattice[1]) / lattice[3])), 0), ny - 1)
+                rs, n1 = normal(rs, zig)
+                rs, n2 = normal(rs, zig)
+                x2, y2 = move(beta, noise_std, x, y, tr[i, j], n1, n2)
+                kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
+                t += 1
+                if kind != SAFE:
+                    outcome = GOAL if kind == GOAL_CELL else FAIL
+                    break
+                x = x2
+                y = y2
+            travel = -reward[0] * t + (reward[1] if outcome == GOAL else 0.0)
+            counts[r, outcome] += 1
+            steps[r] += t
+            travel_sums[r, 0] += travel
+            travel_sums[r, 1] += travel * travel
+        store(rng, r, rs)
+
+
+def mc_lattice(
+    model: ContinuousModel,
+    table: np.ndarray,
+    lattice: np.ndarray,
+    reward: np.ndarray,
+    episodes: int,
+    max_steps: int,
+    rng: np.ndarray,
+) -> MCCounts:
+    """Monte Carlo of action tables on a lattice of cells (see ``_mc_lattice``): table
+    (R, NX, NY), lattice (4,) (x_low, y_low, hx, hy), rng (R, 4) (copied)."""
+    out = empty_counts(table.shape[0])
+    _mc_lattice(
+        model, np.ascontiguousarray(table, dtype=np.int64), np.asarray(lattice, dtype=np.float64),
+        np.asarray(reward, float), int(episodes), int(max_steps), rng.copy(), out,
+    )  # fmt: skip
+    return out

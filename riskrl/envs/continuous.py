@@ -31,8 +31,10 @@ __all__ = [
     "ContinuousModel",
     "build_continuous",
     "classify",
+    "classify_many",
     "continuous_step",
     "move",
+    "move_many",
     "segment_hits_rect",
 ]
 
@@ -152,3 +154,23 @@ def continuous_step(model, x, y, action, n1, n2):
     """
     x2, y2 = move(model.step, model.noise_std, x, y, action, n1, n2)
     return x2, y2, classify(model.box, model.obstacles, model.goals, model.segment, x, y, x2, y2)
+
+
+@jit
+def move_many(beta, noise_std, x, y, actions, n1, n2):
+    """``move`` of every element: (n,) arrays in, the (n,) end points out (the same function,
+    element by element, so the result is bit for bit ``move``'s)."""
+    x2 = np.empty(x.shape[0])
+    y2 = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        x2[i], y2[i] = move(beta, noise_std, x[i], y[i], actions[i], n1[i], n2[i])
+    return x2, y2
+
+
+@jit
+def classify_many(box, obstacles, goals, segment, x, y, x2, y2):
+    """``classify`` of every step (x[i], y[i]) -> (x2[i], y2[i]): (n,) int64 kinds."""
+    kinds = np.empty(x.shape[0], dtype=np.int64)
+    for i in range(x.shape[0]):
+        kinds[i] = classify(box, obstacles, goals, segment, x[i], y[i], x2[i], y2[i])
+    return kinds

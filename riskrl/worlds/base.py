@@ -237,6 +237,8 @@ class World(ABC):
     params_file: ClassVar[str]  # run-directory file of the learned params (npz)
     params_key: ClassVar[str]  # their array name in it
     can_diverge: ClassVar[bool]  # whether the learner flags runs that diverged
+    evaluate_methods: ClassVar[tuple[str, ...]] = ()  # what `riskrl evaluate` can compute
+    evaluate_defaults: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, exp: Experiment):
         self.exp = exp
@@ -366,6 +368,33 @@ class World(ABC):
         if not methods:
             raise BadInput(f"--method: give at least one of {', '.join(RISK_METHODS)}")
         return methods
+
+    # ----------------------------------------------------------------------------------------
+    # Policies riskrl did not learn (`riskrl evaluate`)
+
+    def parse_evaluate_methods(self, method: str | None) -> list[str]:
+        """``--method exact,mc`` of ``riskrl evaluate``; BadInput for one that does not apply."""
+        if method is None:
+            return list(self.evaluate_defaults)
+        methods = [m.strip() for m in method.split(",") if m.strip()]
+        for m in methods:
+            if m not in self.evaluate_methods:
+                raise BadInput(
+                    f"--method {m}: not a method of evaluate in this world "
+                    f"(choose from {', '.join(self.evaluate_methods)})"
+                )
+        if not methods:
+            raise BadInput(f"--method: give at least one of {', '.join(self.evaluate_methods)}")
+        return methods
+
+    def read_foreign_policy(self, text: str, selection: Any) -> Any:
+        """The policy named by ``text`` (a file or a callable), checked: a
+        ``worlds.foreign.ForeignPolicy``; BadInput naming what is wrong."""
+        raise BadInput(f"evaluate: the {self.name} world does not evaluate foreign policies")
+
+    def evaluate_foreign(self, policy: Any, methods: list[str], progress: Progress = quiet) -> dict[str, Any]:
+        """One row of evaluation.csv for a ``ForeignPolicy`` (risk_summary.csv column names)."""
+        raise BadInput(f"evaluate: the {self.name} world does not evaluate foreign policies")
 
     # ----------------------------------------------------------------------------------------
     # Memory

@@ -31,6 +31,7 @@ from riskrl.exact.continuous_dp import (
     mc_cell_policy,
     reference_breakpoints,
 )
+from riskrl.worlds import continuous_eval
 from riskrl.worlds.base import (
     BREAKPOINTS_CSV,
     OPTIMAL_CSV,
@@ -54,6 +55,8 @@ class ContinuousWorld(World):
     params_file = "weights.npz"
     params_key = "weights"
     can_diverge = True
+    evaluate_methods = ("mc", "dp")
+    evaluate_defaults = ("mc", "dp")
 
     def __init__(self, exp):
         super().__init__(exp)
@@ -128,6 +131,12 @@ class ContinuousWorld(World):
         return mc_continuous(
             self.model, self.spec, policy, reward, episodes, self.exp.risk.max_steps, streams, group=group
         )
+
+    def read_foreign_policy(self, text, selection):
+        return continuous_eval.read_continuous_policy(self, text, selection)
+
+    def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
+        return continuous_eval.evaluate_continuous(self, policy, methods, progress)
 
     # ----------------------------------------------------------------------------------------
     # The DP reference

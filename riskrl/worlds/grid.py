@@ -24,6 +24,7 @@ from riskrl.envs.grid import ACTIONS, SAFE, GridModel, GridShape, build_grid
 from riskrl.exact.breakpoints import StepFunction, Vertex, grid_breakpoints, grid_vertex, optimal_policy
 from riskrl.exact.grid import evaluate_policy, evaluate_policy_horizon, value_iteration
 from riskrl.exact.lp import ConstrainedSolution, min_p_fail, occupancy_lp, solve_constrained
+from riskrl.worlds import grid_eval
 from riskrl.worlds.base import (
     BREAKPOINTS_CSV,
     CONSTRAINED_CSV,
@@ -54,6 +55,8 @@ class GridWorld(World):
     params_file = "q.npz"
     params_key = "q"
     can_diverge = False
+    evaluate_methods = ("exact", "mc", "td")
+    evaluate_defaults = ("exact", "mc")
 
     def __init__(self, exp):
         super().__init__(exp)
@@ -116,6 +119,12 @@ class GridWorld(World):
             for name, value in zip(names, cache[key], strict=True):
                 out[name][r] = value
         return out
+
+    def read_foreign_policy(self, text, selection):
+        return grid_eval.read_grid_policy(self, text, selection)
+
+    def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
+        return grid_eval.evaluate_grid(self, policy, methods, progress)
 
     # ----------------------------------------------------------------------------------------
     # Run directory

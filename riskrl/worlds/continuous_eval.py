@@ -1,0 +1,215 @@
+"""``riskrl evaluate`` in the continuous world: callables and lattice tables, Monte Carlo in the
+true dynamics and the DP model's value of the policy.
+
+Policies:
+
+* a Python callable ``module:function`` mapping an (n, 2) float64 array of states to n actions
+  (0..3 = N, W, S, E). The Monte Carlo loop steps every live episode together and calls it once
+  per step (numpy, with ``envs.continuous.move_many`` / ``classify_many``: the kernels' step,
+  element by element); noise from NumPy's SFC64 seeded with the seed's Monte Carlo stream.
+* a CSV action table on a lattice: columns ``x, y, action``, the centres of a regular lattice of
+  cells (``riskrl solve``'s continuous ``optimal_policy.csv``, ``eta`` / ``seed`` picking one);
+  a point acts as the cell it lies in. The cells must cover the box; a centre may be missing only
+  where it is not a safe point (in an obstacle, a goal or outside the box: such cells take the
+  action of the nearest given centre). Evaluated in a Numba kernel (``algorithms.mc.mc_lattice``).
+
+Beside the Monte Carlo: the policy in the DP model of ``exact.continuous_dp`` (the cell grid
+of the DP reference, each cell acting as the policy does at its centre, I as the policy at I):
+``p_fail_dp``, ``p_goal_dp``, ``steps_dp``, ``p_running_dp``, uncapped, a discretisation.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
+from riskrl.algorithms.mc import MCCounts, mc_lattice
+from riskrl.base import rng as rngmod
+from riskrl.base.errors import BadInput
+from riskrl.envs.continuous import GOAL as GOAL_KIND
+from riskrl.envs.continuous import SAFE, UNSAFE, classify, classify_many, move_many
+from riskrl.exact.continuous_dp import DEFAULT_RESOLUTION, DPSolution, evaluate_dp
+from riskrl.worlds.base import Progress, Runs, mc_table
+from riskrl.worlds.foreign import (
+    ForeignPolicy,
+    Selection,
+    action_indices,
+    load_callable,
+    read_csv,
+    select,
+    source_of,
+    start_text,
+)
+
+DP_MAX_STEPS = 20_000  # forward propagation of the DP model: what is still running then is reported
+
+
+def read_continuous_policy(world, text: str, sel: Selection) -> ForeignPolicy:
+    source = source_of(text, callables=True)
+    if isinstance(source, tuple):
+        fn = load_callable(*source)
+        pol = ForeignPolicy(
+            "callable", fn, text, float("nan") if sel.eta is None else float(sel.eta), int(sel.seed or 0)
+        )
+        actions_of(pol, world.model.start[None, :].copy())  # fails early on a broken callable
+        return pol
+    if source.suffix.lower() != ".csv":
+        raise BadInput(
+            f"policy {source}: expected a lattice .csv (x, y, action) or a callable module:function"
+        )
+    frame, eta, seed = select(read_csv(source), sel, source)
+    table, lattice = _lattice(world, frame, source)
+    return ForeignPolicy("lattice", (table, lattice), str(source), eta, seed)
+
+
+def actions_of(pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:
+    """(n,) int64 actions of the policy at (n, 2) states; BadInput if a callable raises or
+    returns something else than n actions 0..3."""
+    if pol.kind == "lattice":
+        table, lat = pol.data
+        i = np.clip(np.floor((states[:, 0] - lat[0]) / lat[2]).astype(np.int64), 0, table.shape[0] - 1)
+        j = np.clip(np.floor((states[:, 1] - lat[1]) / lat[3]).astype(np.int64), 0, table.shape[1] - 1)
+        return table[i, j]
+    n = states.shape[0]
+    what = f"policy {pol.name}"
+    try:
+        out = pol.data(states.copy())
+    except Exception as e:  # the user's code: its error, in one line
+        msg = " ".join(str(e).split())
+        raise BadInput(
+            f"{what}: raised {type(e).__name__}: {msg} (called with {n} states of shape ({n}, 2))"
+        ) from None
+    a = np.asarray(out)
+    if a.shape != (n,):
+        raise BadInput(f"{what}: returned shape {a.shape} for {n} states; expected ({n},) actions 0..3")
+    if a.dtype.kind == "f" and np.all(np.isfinite(a)) and np.all(a == np.round(a)):
+        a = a.astype(np.int64)
+    if a.dtype.kind not in "iuUSO":
+        raise BadInput(f"{what}: returned dtype {a.dtype}; expected actions 0..3 (N, W, S, E)")
+    return action_indices(a, what)
+
+
+def _lattice(world, frame, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    what = f"policy {path}"
+    if not {"x", "y", "action"} <= set(frame.columns):
+        raise BadInput(
+            f"{what}: columns {list(frame.columns)}; expected x, y, action (a lattice of cell centres)"
+        )
+    try:
+        x = frame["x"].to_numpy(dtype=float)
+        y = frame["y"].to_numpy(dtype=float)
+    except ValueError:
+        raise BadInput(f"{what}: x and y must be numbers") from None
+    actions = action_indices(frame["action"].to_numpy(), what)
+    axes = []
+    for name, v in (("x", x), ("y", y)):
+        u = np.unique(v)
+        if u.size < 2:
+            raise BadInput(f"{what}: the lattice needs at least 2 distinct {name} values")
+        h = float(np.min(np.diff(u)))
+        k = (u - u[0]) / h
+        if not np.allclose(k, np.round(k), rtol=0, atol=1e-6):
+            raise BadInput(f"{what}: the {name} values are not a regular lattice (spacing {h:g})")
+        axes.append((u[0], h, int(round(k[-1])) + 1))
+    (x0, hx, nx), (y0, hy, ny) = axes
+    i = np.round((x - x0) / hx).astype(np.int64)
+    j = np.round((y - y0) / hy).astype(np.int64)
+    if len(np.unique(i * ny + j)) != len(i):
+        raise BadInput(f"{what}: a lattice point appears more than once")
+    box = world.model.box
+    lo_x, lo_y, hi_x, hi_y = x0 - hx / 2, y0 - hy / 2, x0 + (nx - 0.5) * hx, y0 + (ny - 0.5) * hy
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(box))))
+    if lo_x > box[0] + tol or lo_y > box[1] + tol or hi_x < box[2] - tol or hi_y < box[3] - tol:
+        raise BadInput(
+            f"{what}: the lattice cells cover [{lo_x:g}, {hi_x:g}] x [{lo_y:g}, {hi_y:g}], not the box "
+            f"[{box[0]:g}, {box[2]:g}] x [{box[1]:g}, {box[3]:g}]"
+        )
+    table = np.full((nx, ny), -1, dtype=np.int64)
+    table[i, j] = actions
+    missing = np.argwhere(table < 0)
+    if missing.size:
+        m = world.model
+        for a, b in missing:
+            cx, cy = x0 + a * hx, y0 + b * hy
+            if classify(m.box, m.obstacles, m.goals, False, cx, cy, cx, cy) == SAFE:
+                raise BadInput(f"{what}: no action at the lattice point ({cx:g}, {cy:g}), a safe point")
+        from scipy.ndimage import distance_transform_edt  # only for lattices with gaps
+
+        _, (ii, jj) = distance_transform_edt(table < 0, return_indices=True)
+        table = table[ii, jj]
+    return table, np.array([lo_x, lo_y, hx, hy])
+
+
+def _mc_callable(world, pol: ForeignPolicy, stream: np.random.SeedSequence) -> MCCounts:
+    """Every episode stepped together, one policy call per step (see the module docstring)."""
+    exp, m = world.exp, world.model
+    n, cap = exp.risk.mc_episodes, exp.risk.max_steps
+    gen = np.random.Generator(np.random.SFC64(stream))
+    x = np.full(n, m.start[0])
+    y = np.full(n, m.start[1])
+    steps = np.zeros(n, dtype=np.int64)
+    outcome = np.full(n, TIMEOUT, dtype=np.int64)
+    live = np.arange(n)
+    for _ in range(cap):
+        if live.size == 0:
+            break
+        xs, ys = x[live], y[live]
+        a = actions_of(pol, np.column_stack([xs, ys]))
+        noise = gen.standard_normal((live.size, 2))
+        x2, y2 = move_many(m.step, m.noise_std, xs, ys, a, noise[:, 0], noise[:, 1])
+        kinds = classify_many(m.box, m.obstacles, m.goals, m.segment, xs, ys, x2, y2)
+        steps[live] += 1
+        x[live], y[live] = x2, y2
+        outcome[live[kinds == GOAL_KIND]] = GOAL
+        outcome[live[kinds == UNSAFE]] = FAIL
+        live = live[kinds == SAFE]
+    rw = exp.rewards
+    travel = -rw.step_cost * steps + np.where(outcome == GOAL, rw.goal_reward, 0.0)
+    counts = np.bincount(outcome, minlength=3)[None, :].astype(np.int64)
+    return MCCounts(counts, np.array([steps.sum()]), np.array([[travel.sum(), (travel * travel).sum()]]))
+
+
+def evaluate_continuous(
+    world, pol: ForeignPolicy, methods: list[str], progress: Progress
+) -> dict[str, object]:
+    """One evaluation.csv row: Monte Carlo (Wilson interval) and the policy in the DP model."""
+    exp, m = world.exp, world.model
+    row: dict[str, object] = {
+        "start_action": start_text(np.eye(4)[actions_of(pol, m.start[None, :].copy())[0]])
+    }
+    if "mc" in methods and exp.risk.mc_episodes > 0:
+        progress(f"evaluate: Monte Carlo of a {pol.kind} policy, {exp.risk.mc_episodes:,} episodes")
+        runs = Runs(np.array([pol.eta]), np.array([pol.seed]))
+        reward = np.array([exp.rewards.step_cost, exp.rewards.goal_reward])
+        if pol.kind == "lattice":
+            table, lattice = pol.data
+            streams = runs.streams(exp.train.seed, rngmod.PHASE_MC)
+            mc = mc_lattice(
+                m, table[None], lattice, reward, exp.risk.mc_episodes, exp.risk.max_steps, streams
+            )
+        else:
+            mc = _mc_callable(world, pol, rngmod.seed_sequence(exp.train.seed, pol.seed, rngmod.PHASE_MC))
+        row |= {k: np.asarray(v).ravel()[0] for k, v in mc_table(mc).items()}
+    if "dp" in methods:
+        row |= dp_values(world, pol, progress)
+    return row
+
+
+def dp_values(
+    world, pol: ForeignPolicy, progress: Progress, resolution: int = DEFAULT_RESOLUTION
+) -> dict[str, float]:
+    """The policy's values in the DP model (module docstring), uncapped."""
+    progress(f"evaluate: the policy in the DP model ({resolution} x {resolution} cells)")
+    ref = world.dp_reference(resolution)
+    cx, cy = ref.grid.centres()
+    gx, gy = np.meshgrid(cx, cy, indexing="ij")
+    cells = actions_of(pol, np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
+    start = int(actions_of(pol, world.model.start[None, :].copy())[0])
+    sol = DPSolution(float(pol.eta), cells, start, np.zeros(4), np.zeros(gx.shape), 0)
+    dp = evaluate_dp(ref.grid, ref.kernel, sol, max_steps=DP_MAX_STEPS)
+    rw = world.exp.rewards
+    dp["travel_return_dp"] = -rw.step_cost * dp["steps_dp"] + rw.goal_reward * dp["p_goal_dp"]
+    dp["resolution"] = ref.grid.n
+    return dp

@@ -31,7 +31,6 @@ from riskrl.exact.continuous_dp import (
     mc_cell_policy,
     reference_breakpoints,
 )
-from riskrl.worlds import continuous_eval
 from riskrl.worlds.base import (
     BREAKPOINTS_CSV,
     OPTIMAL_CSV,
@@ -44,6 +43,7 @@ from riskrl.worlds.base import (
     World,
     quiet,
 )
+from riskrl.worlds.continuous_eval import evaluate_continuous, read_continuous_policy
 
 
 class ContinuousWorld(World):
@@ -133,10 +133,10 @@ class ContinuousWorld(World):
         )
 
     def read_foreign_policy(self, text, selection):
-        return continuous_eval.read_continuous_policy(self, text, selection)
+        return read_continuous_policy(self, text, selection)
 
     def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
-        return continuous_eval.evaluate_continuous(self, policy, methods, progress)
+        return evaluate_continuous(self, policy, methods, progress)
 
     # ----------------------------------------------------------------------------------------
     # The DP reference

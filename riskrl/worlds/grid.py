@@ -24,7 +24,6 @@ from riskrl.envs.grid import ACTIONS, SAFE, GridModel, GridShape, build_grid
 from riskrl.exact.breakpoints import StepFunction, Vertex, grid_breakpoints, grid_vertex, optimal_policy
 from riskrl.exact.grid import evaluate_policy, evaluate_policy_horizon, value_iteration
 from riskrl.exact.lp import ConstrainedSolution, min_p_fail, occupancy_lp, solve_constrained
-from riskrl.worlds import grid_eval
 from riskrl.worlds.base import (
     BREAKPOINTS_CSV,
     CONSTRAINED_CSV,
@@ -42,6 +41,7 @@ from riskrl.worlds.base import (
     World,
     quiet,
 )
+from riskrl.worlds.grid_eval import evaluate_grid, read_grid_policy
 
 POLICY_CSV = "policy.csv"
 
@@ -121,10 +121,10 @@ class GridWorld(World):
         return out
 
     def read_foreign_policy(self, text, selection):
-        return grid_eval.read_grid_policy(self, text, selection)
+        return read_grid_policy(self, text, selection)
 
     def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
-        return grid_eval.evaluate_grid(self, policy, methods, progress)
+        return evaluate_grid(self, policy, methods, progress)
 
     # ----------------------------------------------------------------------------------------
     # Run directory

@@ -41,6 +41,8 @@ def read_grid_policy(world, text: str, sel: Selection) -> ForeignPolicy:
     path = source_of(text, callables=False)
     assert isinstance(path, Path)
     if path.suffix.lower() == ".npy":
+        if sel.delta is not None:
+            raise BadInput(f"policy {path}: --delta picks rows of a CSV; a .npy holds one policy")
         table, kind = _from_npy(world, path)
         eta, seed = float("nan") if sel.eta is None else float(sel.eta), int(sel.seed or 0)
     elif path.suffix.lower() == ".csv":

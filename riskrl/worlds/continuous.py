@@ -44,6 +44,7 @@ from riskrl.worlds.base import (
     World,
     quiet,
 )
+from riskrl.worlds.continuous_eval import evaluate_continuous, read_continuous_policy
 
 
 class ContinuousWorld(World):
@@ -55,6 +56,8 @@ class ContinuousWorld(World):
     params_file = "weights.npz"
     params_key = "weights"
     can_diverge = True
+    evaluate_methods = ("mc", "dp")
+    evaluate_defaults = ("mc", "dp")
 
     def __init__(self, exp):
         super().__init__(exp)
@@ -114,6 +117,12 @@ class ContinuousWorld(World):
         return mc_continuous(
             self.model, self.spec, policy, rewards, episodes, self.exp.risk.max_steps, streams, group=group
         )
+
+    def read_foreign_policy(self, text, selection):
+        return read_continuous_policy(self, text, selection)
+
+    def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
+        return evaluate_continuous(self, policy, methods, progress)
 
     # ----------------------------------------------------------------------------------------
     # The DP reference

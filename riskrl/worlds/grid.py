@@ -41,6 +41,7 @@ from riskrl.worlds.base import (
     World,
     quiet,
 )
+from riskrl.worlds.grid_eval import evaluate_grid, read_grid_policy
 
 POLICY_CSV = "policy.csv"
 
@@ -54,6 +55,8 @@ class GridWorld(World):
     params_file = "q.npz"
     params_key = "q"
     can_diverge = False
+    evaluate_methods = ("exact", "mc", "td")
+    evaluate_defaults = ("exact", "mc")
 
     def __init__(self, exp):
         super().__init__(exp)
@@ -113,6 +116,12 @@ class GridWorld(World):
             for name, value in zip(names, cache[key], strict=True):
                 out[name][r] = value
         return out
+
+    def read_foreign_policy(self, text, selection):
+        return read_grid_policy(self, text, selection)
+
+    def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
+        return evaluate_grid(self, policy, methods, progress)
 
     # ----------------------------------------------------------------------------------------
     # Run directory

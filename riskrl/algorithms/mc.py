@@ -313,7 +313,7 @@ def trajectories_continuous(
 
 
 @jit_parallel
-def _mc_grid_stochastic(model, action_cdf, reward, episodes, max_steps, rng, out):
+def _mc_grid_stochastic(model, action_cdf, rewards, episodes, max_steps, rng, out):
     """As ``_mc_grid`` for randomised policies: action_cdf (R, S, A) cumulative action
     probabilities per state (last = 1); each step draws one uniform for the action, then one
     for the move."""
@@ -327,7 +327,7 @@ def _mc_grid_stochastic(model, action_cdf, reward, episodes, max_steps, rng, out
         for _ in range(episodes):
             s = start
             t = 0
-            outcome = TIMEOUT
+            outcome = OUTCOME_TIMEOUT
             while t < max_steps:
                 u = uniform(state)
                 a = 0
@@ -336,11 +336,11 @@ def _mc_grid_stochastic(model, action_cdf, reward, episodes, max_steps, rng, out
                 s2 = grid_step(next_state, cdf, s, a, uniform(state))
                 t += 1
                 kind = kinds[s2]
-                if kind != SAFE:
-                    outcome = GOAL if kind == GOAL_CELL else FAIL
+                if kind != CELL_SAFE:
+                    outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
                     break
                 s = s2
-            travel = -reward[0] * t + (reward[1] if outcome == GOAL else 0.0)
+            travel = -rewards.step_cost * t + (rewards.goal_reward if outcome == OUTCOME_GOAL else 0.0)
             counts[r, outcome] += 1
             steps[r] += t
             travel_sums[r, 0] += travel
@@ -350,7 +350,7 @@ def _mc_grid_stochastic(model, action_cdf, reward, episodes, max_steps, rng, out
 def mc_grid_stochastic(
     model: GridModel,
     policy: np.ndarray,
-    reward: np.ndarray,
+    rewards: RewardSpec,
     episodes: int,
     max_steps: int,
     rng: np.ndarray,
@@ -361,14 +361,14 @@ def mc_grid_stochastic(
     action_cdf[:, :, -1] = 1.0  # the last action catches every u < 1
     out = empty_counts(action_cdf.shape[0])
     _mc_grid_stochastic(
-        model, np.ascontiguousarray(action_cdf), np.asarray(reward, float), int(episodes), int(max_steps),
+        model, np.ascontiguousarray(action_cdf), rewards.typed(), int(episodes), int(max_steps),
         rng.copy(), out,
     )  # fmt: skip
     return out
 
 
 @jit_parallel
-def _mc_lattice(model, table, lattice, reward, episodes, max_steps, rng, out):
+def _mc_lattice(model, table, lattice, rewards, episodes, max_steps, rng, out):
     """Roll out lattice policies from I: table (R, NX, NY) int64 actions of the lattice cells,
     lattice = (x_low, y_low, hx, hy) the lower corner of cell (0, 0) and the cell size; a point
     acts as the cell it lies in (indices clamped to the table). Two normals per step."""
@@ -385,7 +385,7 @@ def _mc_lattice(model, table, lattice, reward, episodes, max_steps, rng, out):
             x = model.start[0]
             y = model.start[1]
             t = 0
-            outcome = TIMEOUT
+            outcome = OUTCOME_TIMEOUT
             while t < max_steps:
                 i = min(max(int(np.floor((x - lattice[0]) / lattice[2])), 0), nx - 1)
                 j = min(max(int(np.floor((y - lattice[1]) / lattice[3])), 0), ny - 1)
@@ -394,12 +394,12 @@ def _mc_lattice(model, table, lattice, reward, episodes, max_steps, rng, out):
                 x2, y2 = move(beta, noise_std, x, y, tr[i, j], n1, n2)
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1
-                if kind != SAFE:
-                    outcome = GOAL if kind == GOAL_CELL else FAIL
+                if kind != CELL_SAFE:
+                    outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
                     break
                 x = x2
                 y = y2
-            travel = -reward[0] * t + (reward[1] if outcome == GOAL else 0.0)
+            travel = -rewards.step_cost * t + (rewards.goal_reward if outcome == OUTCOME_GOAL else 0.0)
             counts[r, outcome] += 1
             steps[r] += t
             travel_sums[r, 0] += travel
@@ -411,7 +411,7 @@ def mc_lattice(
     model: ContinuousModel,
     table: np.ndarray,
     lattice: np.ndarray,
-    reward: np.ndarray,
+    rewards: RewardSpec,
     episodes: int,
     max_steps: int,
     rng: np.ndarray,
@@ -421,6 +421,6 @@ def mc_lattice(
     out = empty_counts(table.shape[0])
     _mc_lattice(
         model, np.ascontiguousarray(table, dtype=np.int64), np.asarray(lattice, dtype=np.float64),
-        np.asarray(reward, float), int(episodes), int(max_steps), rng.copy(), out,
+        rewards.typed(), int(episodes), int(max_steps), rng.copy(), out,
     )  # fmt: skip
     return out

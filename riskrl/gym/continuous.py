@@ -21,7 +21,15 @@ import numpy as np
 from gymnasium import spaces
 
 from riskrl.base.config import Experiment
-from riskrl.envs.continuous import GOAL, N_ACTIONS, SAFE, UNSAFE, ContinuousModel, classify, move
+from riskrl.envs.continuous import (
+    CELL_GOAL,
+    CELL_SAFE,
+    CELL_UNSAFE,
+    N_ACTIONS,
+    ContinuousModel,
+    classify,
+    move,
+)
 from riskrl.gym.build import experiment_from
 from riskrl.gym.grid import step_cap
 from riskrl.gym.render import ContinuousCanvas
@@ -88,7 +96,7 @@ class ContinuousEnv(gymnasium.Env):
             return self.model.start.copy()
         x = np.asarray(start, dtype=np.float64).reshape(2)
         m = self.model
-        if classify(m.box, m.obstacles, m.goals, False, x[0], x[1], x[0], x[1]) != SAFE:
+        if classify(m.box, m.obstacles, m.goals, False, x[0], x[1], x[0], x[1]) != CELL_SAFE:
             raise ValueError(f"options['start'] = {start!r}: not a safe point of the world")
         return x
 
@@ -114,18 +122,18 @@ class ContinuousEnv(gymnasium.Env):
         self.x = np.clip(np.array([x2, y2]), self.low, self.high)
         self.path.append(self.x.copy())
         self.t += 1
-        terminated = bool(kind != SAFE)
+        terminated = bool(kind != CELL_SAFE)
         truncated = not terminated and self.max_steps > 0 and self.t >= self.max_steps
         reward = -self.step_cost
-        if kind == GOAL:
+        if kind == CELL_GOAL:
             self.outcome = "goal"
             reward += self.goal_reward
-        elif kind == UNSAFE:
+        elif kind == CELL_UNSAFE:
             self.outcome = "fail"
             reward -= self.eta
         else:
             self.outcome = "truncated" if truncated else "running"
-        info = {"cost": 1.0 if kind == UNSAFE else 0.0, "outcome": self.outcome}
+        info = {"cost": 1.0 if kind == CELL_UNSAFE else 0.0, "outcome": self.outcome}
         return self.x.copy(), float(reward), terminated, truncated, info
 
     def render(self):

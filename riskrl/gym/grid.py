@@ -29,7 +29,16 @@ import numpy as np
 from gymnasium import spaces
 
 from riskrl.base.config import Experiment
-from riskrl.envs.grid import ACTIONS, GOAL, N_ACTIONS, SAFE, UNSAFE, GridModel, grid_step, transition_matrix
+from riskrl.envs.grid import (
+    ACTIONS,
+    CELL_GOAL,
+    CELL_SAFE,
+    CELL_UNSAFE,
+    N_ACTIONS,
+    GridModel,
+    grid_step,
+    transition_matrix,
+)
 from riskrl.exact.grid import terminal_rewards
 from riskrl.gym.build import experiment_from
 from riskrl.gym.render import GridCanvas, grid_ansi
@@ -60,12 +69,12 @@ def transition_lists(model: GridModel, rewards: np.ndarray) -> dict[int, dict[in
     """
     P: dict[int, dict[int, list[tuple]]] = {}
     for s in range(model.kind.size):
-        if model.kind[s] != SAFE:
+        if model.kind[s] != CELL_SAFE:
             P[s] = {a: [(1.0, s, 0.0, True)] for a in range(N_ACTIONS)}
             continue
         P[s] = {
             a: [
-                (float(p), int(s2), float(rewards[s2]), bool(model.kind[s2] != SAFE))
+                (float(p), int(s2), float(rewards[s2]), bool(model.kind[s2] != CELL_SAFE))
                 for p, s2 in zip(model.prob[s, a], model.next_state[s, a], strict=True)
             ]
             for a in range(N_ACTIONS)
@@ -128,7 +137,7 @@ class GridEnv(gymnasium.Env):
         if start is None:
             return int(self.model.start)
         s = int(start) if np.ndim(start) == 0 else int(start[0]) * self.shape.n_cols + int(start[1])
-        if not (0 <= s < self.n_states) or self.model.kind[s] != SAFE:
+        if not (0 <= s < self.n_states) or self.model.kind[s] != CELL_SAFE:
             raise ValueError(f"options['start'] = {start!r}: not a safe cell of the map")
         return s
 
@@ -145,21 +154,21 @@ class GridEnv(gymnasium.Env):
         if not 0 <= a < N_ACTIONS:
             raise ValueError(f"action {action!r}: must be 0..3 (N, W, S, E)")
         self.last_action = a
-        if self.model.kind[self.s] != SAFE:  # stepping after the end: stay (as P says)
+        if self.model.kind[self.s] != CELL_SAFE:  # stepping after the end: stay (as P says)
             return self.s, 0.0, True, False, {**self._info(), "cost": 0.0, "outcome": self.outcome}
         model = self.model
         self.s = int(grid_step(model.next_state, model.cdf, self.s, a, self.np_random.random()))
         self.t += 1
         kind = model.kind[self.s]
-        terminated = bool(kind != SAFE)
+        terminated = bool(kind != CELL_SAFE)
         truncated = not terminated and self.max_steps > 0 and self.t >= self.max_steps
-        if kind == GOAL:
+        if kind == CELL_GOAL:
             self.outcome = "goal"
-        elif kind == UNSAFE:
+        elif kind == CELL_UNSAFE:
             self.outcome = "fail"
         else:
             self.outcome = "truncated" if truncated else "running"
-        info = {**self._info(), "cost": 1.0 if kind == UNSAFE else 0.0, "outcome": self.outcome}
+        info = {**self._info(), "cost": 1.0 if kind == CELL_UNSAFE else 0.0, "outcome": self.outcome}
         return self.s, float(self.rewards[self.s]), terminated, truncated, info
 
     def render(self):

@@ -6,14 +6,14 @@ from __future__ import annotations
 import numpy as np
 
 from riskrl.envs.continuous import ContinuousModel
-from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel, GridShape
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel, GridShape
 from riskrl.report.figures import agg_figure
 from riskrl.report.maps import plot_continuous_world, plot_grid_map
 
 AGENT_COLOR = "#1f3fbf"
 FIGSIZE = (4.0, 4.0)
 DPI = 80
-ANSI_CHARS = {SAFE: ".", UNSAFE: "#", GOAL: "G"}
+ANSI_CHARS = {CELL_SAFE: ".", CELL_UNSAFE: "#", CELL_GOAL: "G"}
 
 
 class GridCanvas:

@@ -24,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 from riskrl.base.config import Experiment
 from riskrl.base.jit import jit
 from riskrl.envs.continuous import classify, move
-from riskrl.envs.grid import GOAL, N_ACTIONS, SAFE, UNSAFE, grid_step
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, N_ACTIONS, grid_step
 from riskrl.exact.grid import terminal_rewards
 from riskrl.gym.build import experiment_from
 from riskrl.gym.continuous import continuous_world, observation_bounds
@@ -51,14 +51,14 @@ def _flags(n: int) -> Flags:
 @jit
 def _finish(flags, i, kind, t, max_steps, prev_done):
     """Flags of copy i after a step into a cell / point of ``kind`` at step count t."""
-    term = kind != SAFE
+    term = kind != CELL_SAFE
     trunc = (not term) and max_steps > 0 and t >= max_steps
     flags.terminated[i] = term
     flags.truncated[i] = trunc
-    flags.cost[i] = 1.0 if kind == UNSAFE else 0.0
-    if kind == GOAL:
+    flags.cost[i] = 1.0 if kind == CELL_UNSAFE else 0.0
+    if kind == CELL_GOAL:
         flags.outcome[i] = GOAL_OUT
-    elif kind == UNSAFE:
+    elif kind == CELL_UNSAFE:
         flags.outcome[i] = FAIL_OUT
     else:
         flags.outcome[i] = TRUNCATED if trunc else RUNNING
@@ -95,11 +95,19 @@ def _grid_steps(model, rewards, max_steps, actions, u, state, steps, prev_done, 
         _finish(flags, i, kind[s2], steps[i], max_steps, prev_done)
 
 
+class StepReward(NamedTuple):
+    """The continuous vector env's reward: -step_cost per step, +goal_reward, -eta on failure."""
+
+    step_cost: float
+    goal_reward: float
+    eta: float
+
+
 @jit
 def _continuous_steps(model, reward, max_steps, actions, noise, state, steps, prev_done, flags):
     """One step of every copy. state: (N, 2) points; noise: (N, 2) standard normals.
 
-    reward: (lambda, R^G, eta).
+    reward: StepReward (lambda, R^G, eta).
     """
     box, obstacles, goals, segment = model.box, model.obstacles, model.goals, model.segment
     beta, sigma = model.step, model.noise_std
@@ -116,11 +124,11 @@ def _continuous_steps(model, reward, max_steps, actions, noise, state, steps, pr
         state[i, 0] = x2
         state[i, 1] = y2
         steps[i] += 1
-        r = -reward[0]
-        if kind == GOAL:
-            r += reward[1]
-        elif kind == UNSAFE:
-            r -= reward[2]
+        r = -reward.step_cost
+        if kind == CELL_GOAL:
+            r += reward.goal_reward
+        elif kind == CELL_UNSAFE:
+            r -= reward.eta
         flags.reward[i] = r
         _finish(flags, i, kind, steps[i], max_steps, prev_done)
 
@@ -218,7 +226,7 @@ class ContinuousVectorEnv(_WorldVectorEnv):
         world = continuous_world(exp)
         self._setup(num_envs, exp, eta, max_steps)
         self.model = world.model
-        self.reward = np.array([self.step_cost, self.goal_reward, self.eta])
+        self.reward = StepReward(float(self.step_cost), float(self.goal_reward), float(self.eta))
         self.low, self.high = observation_bounds(self.model)
         self.single_observation_space = spaces.Box(self.low, self.high, shape=(2,), dtype=np.float64)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

@@ -24,12 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from riskrl.algorithms.common import FAIL, GOAL, TIMEOUT
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, RewardSpec
 from riskrl.algorithms.mc import MCCounts, mc_lattice
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
-from riskrl.envs.continuous import GOAL as GOAL_KIND
-from riskrl.envs.continuous import SAFE, UNSAFE, classify, classify_many, move_many
+from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, classify, classify_many, move_many
 from riskrl.exact.continuous_dp import DEFAULT_RESOLUTION, DPSolution, evaluate_dp
 from riskrl.worlds.base import Progress, Runs, mc_table
 from riskrl.worlds.foreign import (
@@ -133,7 +132,7 @@ def _lattice(world, frame, path: Path) -> tuple[np.ndarray, np.ndarray]:
         m = world.model
         for a, b in missing:
             cx, cy = x0 + a * hx, y0 + b * hy
-            if classify(m.box, m.obstacles, m.goals, False, cx, cy, cx, cy) == SAFE:
+            if classify(m.box, m.obstacles, m.goals, False, cx, cy, cx, cy) == CELL_SAFE:
                 raise BadInput(f"{what}: no action at the lattice point ({cx:g}, {cy:g}), a safe point")
         from scipy.ndimage import distance_transform_edt  # only for lattices with gaps
 
@@ -150,7 +149,7 @@ def _mc_callable(world, pol: ForeignPolicy, stream: np.random.SeedSequence) -> M
     x = np.full(n, m.start[0])
     y = np.full(n, m.start[1])
     steps = np.zeros(n, dtype=np.int64)
-    outcome = np.full(n, TIMEOUT, dtype=np.int64)
+    outcome = np.full(n, OUTCOME_TIMEOUT, dtype=np.int64)
     live = np.arange(n)
     for _ in range(cap):
         if live.size == 0:
@@ -162,11 +161,11 @@ def _mc_callable(world, pol: ForeignPolicy, stream: np.random.SeedSequence) -> M
         kinds = classify_many(m.box, m.obstacles, m.goals, m.segment, xs, ys, x2, y2)
         steps[live] += 1
         x[live], y[live] = x2, y2
-        outcome[live[kinds == GOAL_KIND]] = GOAL
-        outcome[live[kinds == UNSAFE]] = FAIL
-        live = live[kinds == SAFE]
+        outcome[live[kinds == CELL_GOAL]] = OUTCOME_GOAL
+        outcome[live[kinds == CELL_UNSAFE]] = OUTCOME_FAIL
+        live = live[kinds == CELL_SAFE]
     rw = exp.rewards
-    travel = -rw.step_cost * steps + np.where(outcome == GOAL, rw.goal_reward, 0.0)
+    travel = -rw.step_cost * steps + np.where(outcome == OUTCOME_GOAL, rw.goal_reward, 0.0)
     counts = np.bincount(outcome, minlength=3)[None, :].astype(np.int64)
     return MCCounts(counts, np.array([steps.sum()]), np.array([[travel.sum(), (travel * travel).sum()]]))
 
@@ -182,12 +181,12 @@ def evaluate_continuous(
     if "mc" in methods and exp.risk.mc_episodes > 0:
         progress(f"evaluate: Monte Carlo of a {pol.kind} policy, {exp.risk.mc_episodes:,} episodes")
         runs = Runs(np.array([pol.eta]), np.array([pol.seed]))
-        reward = np.array([exp.rewards.step_cost, exp.rewards.goal_reward])
+        rewards = RewardSpec.from_config(exp.rewards)
         if pol.kind == "lattice":
             table, lattice = pol.data
             streams = runs.streams(exp.train.seed, rngmod.PHASE_MC)
             mc = mc_lattice(
-                m, table[None], lattice, reward, exp.risk.mc_episodes, exp.risk.max_steps, streams
+                m, table[None], lattice, rewards, exp.risk.mc_episodes, exp.risk.max_steps, streams
             )
         else:
             mc = _mc_callable(world, pol, rngmod.seed_sequence(exp.train.seed, pol.seed, rngmod.PHASE_MC))

@@ -19,10 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+from riskrl.algorithms.common import RewardSpec
 from riskrl.algorithms.mc import mc_grid_stochastic
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
-from riskrl.envs.grid import ACTIONS, N_ACTIONS, SAFE
+from riskrl.envs.grid import ACTIONS, CELL_SAFE, N_ACTIONS
 from riskrl.worlds.base import Progress, Runs, mc_table
 from riskrl.worlds.foreign import (
     ForeignPolicy,
@@ -51,7 +52,7 @@ def read_grid_policy(world, text: str, sel: Selection) -> ForeignPolicy:
     else:
         raise BadInput(f"policy {path}: expected a .csv or .npy file")
     if kind == "stochastic":
-        safe = world.model.kind == SAFE
+        safe = world.model.kind == CELL_SAFE
         if np.all(np.isclose(table[safe].max(axis=1), 1.0, rtol=0, atol=1e-12)):
             table, kind = np.argmax(table, axis=1).astype(np.int64), "deterministic"
     return ForeignPolicy(kind, table, str(path), eta, seed)
@@ -64,7 +65,7 @@ def _from_npy(world, path: Path) -> tuple[np.ndarray, str]:
         raise BadInput(f"policy {path}: not a readable .npy array ({type(e).__name__})") from None
     n_rows, n_cols = world.shape
     n_states = n_rows * n_cols
-    safe = world.model.kind == SAFE
+    safe = world.model.kind == CELL_SAFE
     shapes = {(n_states,): "deterministic", (n_rows, n_cols): "deterministic"}
     shapes |= {(n_states, N_ACTIONS): "stochastic", (n_rows, n_cols, N_ACTIONS): "stochastic"}
     kind = shapes.get(arr.shape)
@@ -124,7 +125,7 @@ def _from_csv(world, frame, path: Path) -> tuple[np.ndarray, str]:
         raise BadInput(
             f"{what}: cell ({s // n_cols}, {s % n_cols}) appears {int(counts[counts > 1][0])} times"
         )
-    safe = world.model.kind == SAFE
+    safe = world.model.kind == CELL_SAFE
     absent = np.flatnonzero(safe & ~np.isin(np.arange(n_rows * n_cols), states))
     if absent.size:
         cells = ", ".join(f"({s // n_cols}, {s % n_cols})" for s in absent[:5])
@@ -161,9 +162,9 @@ def evaluate_grid(world, pol: ForeignPolicy, methods: list[str], progress: Progr
             row |= {k: np.asarray(v).ravel()[0] for k, v in res.mc_table().items()}
     elif "mc" in methods and exp.risk.mc_episodes > 0:
         progress(f"evaluate: Monte Carlo of a randomised policy, {exp.risk.mc_episodes:,} episodes")
-        reward = np.array([exp.rewards.step_cost, exp.rewards.goal_reward])
+        rewards = RewardSpec.from_config(exp.rewards)
         streams = runs.streams(exp.train.seed, rngmod.PHASE_MC)
-        mc = mc_grid_stochastic(model, policy, reward, exp.risk.mc_episodes, exp.risk.max_steps, streams)
+        mc = mc_grid_stochastic(model, policy, rewards, exp.risk.mc_episodes, exp.risk.max_steps, streams)
         row |= {k: np.asarray(v).ravel()[0] for k, v in mc_table(mc).items()}
     if "exact" in methods:
         row |= {k: float(v[0]) for k, v in world.exact_values(policy, travel=True).items()}

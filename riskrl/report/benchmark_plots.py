@@ -29,23 +29,33 @@ def write_benchmark_figures(frame: pd.DataFrame, out: Path) -> list[Path]:
     methods = list(dict.fromkeys(frame["method"]))
     colours = _colours(methods)
     paths = []
-    fig = agg_figure((7.5, 5.5), "constrained")
-    ax = fig.add_subplot()
-    for m in methods:
+    n = len(methods)
+    cols = min(n, 4)
+    nrows = -(-n // cols)
+    fig = agg_figure((3.4 * cols, 3.0 * nrows + 0.6), "constrained")
+    axes = np.asarray(fig.subplots(nrows, cols, squeeze=False, sharex=True, sharey=True)).ravel()
+    for ax, m in zip(axes, methods, strict=False):
         g = rows[rows["method"] == m]
-        ax.scatter(g["violation"], g["regret"], s=14, alpha=0.35, color=colours[m], lw=0)
+        ax.scatter(g["violation"], g["regret"], s=12, alpha=0.4, color=colours[m], lw=0)
         rx, vx = np.median(g["regret"]), np.median(g["violation"])
         rlo, rhi = bootstrap_interval(g["regret"])
         vlo, vhi = bootstrap_interval(g["violation"])
         ax.errorbar(
-            vx, rx, xerr=[[vx - vlo], [vhi - vx]], yerr=[[rx - rlo], [rhi - rx]], fmt="o", ms=9,
-            color=colours[m], mec="k", capsize=3, label=f"{m} (median, 95%)",
+            vx, rx, xerr=[[vx - vlo], [vhi - vx]], yerr=[[rx - rlo], [rhi - rx]], fmt="o", ms=8,
+            color=colours[m], mec="k", capsize=3,
         )  # fmt: skip
-    ax.set_xlabel("violation max(0, P_fail - Delta) (exact)")
-    ax.set_ylabel("regret J*(Delta) - J(pi) (exact)")
-    ax.set_title("every (world, Delta, seed): regret against violation", fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+        ax.set_title(f"{m}: median {rx:.2f} [{rlo:.2f}, {rhi:.2f}]", fontsize=9)
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.grid(alpha=0.3)
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    fig.supxlabel("violation max(0, P_fail - Delta) (exact)", fontsize=9)
+    fig.supylabel("regret J*(Delta) - J(pi) (exact, symlog)", fontsize=9)
+    fig.suptitle(
+        "every (world, Delta, seed) by method: regret against violation; large marker: median "
+        "with 95% bootstrap intervals over all of them",
+        fontsize=10,
+    )
     paths.append(out / REGRET_VIOLATION_PNG)
     fig.savefig(paths[-1], dpi=130)
 
@@ -55,6 +65,7 @@ def write_benchmark_figures(frame: pd.DataFrame, out: Path) -> list[Path]:
         g = rows[rows["method"] == m]
         ax.scatter(g["env_steps"], g["regret"], s=14, alpha=0.5, color=colours[m], lw=0, label=m)
     ax.set_xscale("log")
+    ax.set_yscale("symlog", linthresh=1.0)
     ax.set_xlabel("env steps used (training + rollouts)")
     ax.set_ylabel("regret J*(Delta) - J(pi) (exact)")
     ax.set_title("what each method spent, and how close it came", fontsize=10)

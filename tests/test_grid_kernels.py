@@ -11,7 +11,7 @@ from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_grid
 from riskrl.base import rng
 from riskrl.base.config import Schedule
-from riskrl.envs.grid import build_grid
+from riskrl.envs.grid import GridModel, build_grid, kernel_model
 from riskrl.worlds import Runs, world_of
 from tests import naive
 
@@ -23,7 +23,45 @@ def model(paper_grid):
     return build_grid(paper_grid.env)[0]
 
 
-def test_q_learning_matches_reference(model):
+def _model_variant(model: GridModel, variant: str) -> GridModel:
+    """The paper grid as built (one slip row shared by every (s, a): the kernels' 1-D cdf path),
+    with slip probabilities that differ by state (the (S, A, 3) table path), or with two
+    successors only (padded by kernel_model)."""
+    if variant == "varied":
+        prob = model.prob.copy()
+        prob[::3] = [0.8, 0.15, 0.05]
+        cdf = np.cumsum(prob, axis=2)
+        cdf[:, :, -1] = 1.0
+        return model._replace(prob=prob, cdf=cdf)
+    if variant == "two":
+        prob = np.broadcast_to([0.9, 0.1], model.prob.shape[:2] + (2,)).copy()
+        return model._replace(
+            next_state=model.next_state[:, :, :2].copy(), prob=prob, cdf=np.cumsum(prob, axis=2)
+        )
+    return model
+
+
+@pytest.fixture(params=["paper", "varied", "two"])
+def variant_model(request, model):
+    return _model_variant(model, request.param)
+
+
+def test_kernel_model_shapes(model):
+    assert kernel_model(model).cdf.shape == (3,)
+    assert kernel_model(_model_variant(model, "varied")).cdf.shape == model.cdf.shape
+    two = kernel_model(_model_variant(model, "two"))
+    assert two.next_state.shape == model.next_state.shape and two.cdf.shape == (3,)
+    np.testing.assert_array_equal(two.next_state[:, :, 2], two.next_state[:, :, 1])
+    for bad in (
+        model._replace(next_state=model.next_state[:, :3]),
+        model._replace(next_state=np.tile(model.next_state, 2)),
+    ):
+        with pytest.raises(ValueError, match="grid kernels take 4 actions"):
+            kernel_model(bad)
+
+
+def test_q_learning_matches_reference(variant_model):
+    model = variant_model
     episodes, every, max_steps = 300, 50, 200
     values = schedule_values(Schedule(type="harmonic", every=every), episodes)
     etas = np.array([15.0, 50.0])
@@ -47,7 +85,8 @@ def test_q_learning_matches_reference(model):
 
 
 @pytest.mark.parametrize("timeout_fail", [True, False])
-def test_td_matches_reference(model, timeout_fail):
+def test_td_matches_reference(variant_model, timeout_fail):
+    model = variant_model
     # Random policies loop often, so the short cap is hit and both timeout modes are exercised.
     policy = np.random.default_rng(0).integers(0, 4, size=(2, model.kind.size))
     alpha = schedule_values(Schedule(type="harmonic", every=100), 500)
@@ -62,7 +101,8 @@ def test_td_matches_reference(model, timeout_fail):
     assert steps >= 1000  # at least one step per episode
 
 
-def test_mc_matches_reference(model):
+def test_mc_matches_reference(variant_model):
+    model = variant_model
     policy = np.random.default_rng(1).integers(0, 4, size=(2, model.kind.size))
     streams = rng.stream_states(MASTER, [0, 1], rng.PHASE_MC)
     out = mc_grid(model, policy, RewardSpec(1.0, 5.0), 400, 9, streams)

@@ -17,9 +17,9 @@ from riskrl.algorithms.common import (
 )
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit, jit_parallel
-from riskrl.base.rng import ZIG, advance, load, normal, normal_slow, store, uniform, zig_split
+from riskrl.base.rng import ZIG, advance, draw, load, normal, normal_slow, store, uniform, zig_split
 from riskrl.envs.continuous import ContinuousModel, classify, move
-from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel, grid_step
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel, grid_step, kernel_model
 
 
 class MCCounts(NamedTuple):
@@ -50,7 +50,9 @@ def empty_counts(n_runs: int) -> MCCounts:
 def _mc_grid(model, policy, rewards, episodes, max_steps, rng, out):
     """Roll out policy[r] ``episodes`` times from I for every run r in parallel.
 
-    rewards: RewardSpec (for the travel return). out: MCCounts, accumulated in place.
+    model: GridModel in ``kernel_model`` shape. rewards: RewardSpec (for the travel return).
+    rng: (R, 4) uint64, advanced in place. out: MCCounts, zero, written in place. One uniform
+    per step; the RNG state and the run's totals stay in registers (as in ``_q_learning``).
     """
     step_cost = rewards.step_cost
     goal_reward = rewards.goal_reward
@@ -61,13 +63,20 @@ def _mc_grid(model, policy, rewards, episodes, max_steps, rng, out):
     start = model.start
     for r in prange(policy.shape[0]):
         pr = policy[r]
-        state = rng[r]
+        rs = load(rng, r)
+        n_goal = 0
+        n_fail = 0
+        n_timeout = 0
+        run_steps = 0
+        travel_sum = 0.0
+        travel_sq = 0.0
         for _ in range(episodes):
             s = start
             t = 0
             outcome = OUTCOME_TIMEOUT
             while t < max_steps:
-                s2 = grid_step(next_state, cdf, s, pr[s], uniform(state))
+                rs, u = draw(rs)
+                s2 = grid_step(next_state, cdf, s, pr[s], u)
                 t += 1
                 kind = kinds[s2]
                 if kind != CELL_SAFE:
@@ -75,10 +84,22 @@ def _mc_grid(model, policy, rewards, episodes, max_steps, rng, out):
                     break
                 s = s2
             travel = -step_cost * t + (goal_reward if outcome == OUTCOME_GOAL else 0.0)
-            counts[r, outcome] += 1
-            steps[r] += t
-            travel_sums[r, 0] += travel
-            travel_sums[r, 1] += travel * travel
+            if outcome == OUTCOME_GOAL:
+                n_goal += 1
+            elif outcome == OUTCOME_FAIL:
+                n_fail += 1
+            else:
+                n_timeout += 1
+            run_steps += t
+            travel_sum += travel
+            travel_sq += travel * travel
+        counts[r, OUTCOME_GOAL] = n_goal
+        counts[r, OUTCOME_FAIL] = n_fail
+        counts[r, OUTCOME_TIMEOUT] = n_timeout
+        steps[r] = run_steps
+        travel_sums[r, 0] = travel_sum
+        travel_sums[r, 1] = travel_sq
+        store(rng, r, rs)
 
 
 def mc_grid(
@@ -90,6 +111,7 @@ def mc_grid(
     rng: np.ndarray,
 ) -> MCCounts:
     """Monte Carlo rollouts of each run's policy (R, S) from I; rng (R, 4) (copied)."""
+    model = kernel_model(model)
     policy = np.ascontiguousarray(policy, dtype=np.int64)
     out = empty_counts(policy.shape[0])
     _mc_grid(model, policy, rewards.typed(), int(episodes), int(max_steps), rng.copy(), out)
@@ -129,6 +151,7 @@ def trajectories_grid(
     ends, and outcomes (n,) int64 OUTCOME_GOAL / OUTCOME_FAIL / OUTCOME_TIMEOUT. With the PHASE_MC
     stream the episodes are the first ``n`` episodes of ``mc_grid`` for that run.
     """
+    model = kernel_model(model)
     policy = np.ascontiguousarray(policy, dtype=np.int64)
     if policy.ndim != 1 or np.asarray(rng).shape != (4,):
         raise ValueError("trajectories_grid takes one policy (S,) and one (4,) rng state")

@@ -50,7 +50,7 @@ from riskrl.algorithms.common import (
     interleaved,
 )
 from riskrl.algorithms.q_learning import _q_learning, greedy_policy
-from riskrl.envs.grid import GridModel
+from riskrl.envs.grid import GridModel, kernel_model
 
 DUAL = "dual"
 PID = "pid"
@@ -141,6 +141,7 @@ def q_learning_online(
     n_runs = len(delta)
     if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
         raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
+    model = kernel_model(model)  # the shape the Q-learning kernel is compiled for
     n_states, n_actions = model.next_state.shape[:2]
     episodes = len(epsilon)
     schedule = np.ascontiguousarray(np.stack([epsilon, alpha]))

@@ -17,17 +17,21 @@ from riskrl.algorithms.common import (
 )
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import draw, load, store
-from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel, grid_step
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, N_ACTIONS, GridModel, grid_step, kernel_model
 
 
 @jit_parallel
 def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
     """Algorithm 1 for every run r (one eta, one seed) in parallel.
 
-    model: GridModel. rewards: RewardSpec. eta: (R,) per run. schedule: (2, episodes) epsilon
-    and alpha per episode. settings: TrainSpec (max_weight unused). rng: (R, 4) uint64 SFC64
-    states, advanced in place. q: (R, S, A) initial Q (zero at terminal states), updated in
-    place. log: EpisodeLog written in place.
+    model: GridModel in ``kernel_model`` shape. rewards: RewardSpec. eta: (R,) per run.
+    schedule: (2, episodes) epsilon and alpha per episode. settings: TrainSpec (max_weight
+    unused). rng: (R, 4) uint64 SFC64 states, advanced in place. q: (R, S, N_ACTIONS) initial
+    Q (zero at terminal states), updated in place. log: EpisodeLog written in place.
+
+    Speed (episodes average ~5 steps, so per-episode work counts as much as per-step work):
+    the action count is the constant N_ACTIONS and grid_step inlined for 3 successors; the
+    RNG state and the current log block's totals stay in registers, written once per block.
     """
     step_cost = rewards.step_cost
     goal_reward = rewards.goal_reward
@@ -40,11 +44,17 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
     counts, steps_log, ret_log, q_start = log.counts, log.steps, log.ret, log.q_start
     start = model.start
     next_state, cdf, kinds = model.next_state, model.cdf, model.kind
-    n_actions = q.shape[2]
     for r in prange(q.shape[0]):
         qr = q[r]
         rs = load(rng, r)
         eta_r = eta[r]
+        block = 0
+        in_block = 0  # counters, not ep // log_every: integer division is slow
+        n_goal = 0
+        n_fail = 0
+        n_timeout = 0
+        block_steps = 0
+        block_ret = 0.0
         for ep in range(episodes):
             epsilon = schedule[0, ep]
             alpha = schedule[1, ep]
@@ -58,11 +68,11 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
                 rs, u = draw(rs)
                 if u < epsilon:
                     rs, u = draw(rs)
-                    a = int(u * n_actions)
+                    a = int(u * N_ACTIONS)
                 else:
                     a = 0
                     best = qr[s, 0]
-                    for b in range(1, n_actions):
+                    for b in range(1, N_ACTIONS):
                         if qr[s, b] > best:
                             a = b
                             best = qr[s, b]
@@ -73,7 +83,7 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
                 if kind == CELL_SAFE:  # line 16
                     step_reward = -step_cost
                     best = qr[s2, 0]
-                    for b in range(1, n_actions):
+                    for b in range(1, N_ACTIONS):
                         best = max(best, qr[s2, b])
                     target = step_reward + gamma * best
                 elif kind == CELL_GOAL:  # line 8
@@ -89,13 +99,30 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
                 if kind != CELL_SAFE:
                     break
                 s = s2
-            block = ep // log_every
-            counts[r, block, outcome] += 1
-            steps_log[r, block] += t
-            ret_log[r, block] += ret
-            if ep == episodes - 1 or (ep + 1) % log_every == 0:
-                for b in range(n_actions):
+            if outcome == OUTCOME_GOAL:
+                n_goal += 1
+            elif outcome == OUTCOME_FAIL:
+                n_fail += 1
+            else:
+                n_timeout += 1
+            block_steps += t
+            block_ret += ret  # the same sum, in the same order, as adding to ret_log[r, block]
+            in_block += 1
+            if in_block == log_every or ep == episodes - 1:
+                counts[r, block, OUTCOME_GOAL] = n_goal
+                counts[r, block, OUTCOME_FAIL] = n_fail
+                counts[r, block, OUTCOME_TIMEOUT] = n_timeout
+                steps_log[r, block] = block_steps
+                ret_log[r, block] = block_ret
+                for b in range(N_ACTIONS):
                     q_start[r, block, b] = qr[start, b]
+                block += 1
+                in_block = 0
+                n_goal = 0
+                n_fail = 0
+                n_timeout = 0
+                block_steps = 0
+                block_ret = 0.0
         store(rng, r, rs)
 
 
@@ -116,6 +143,7 @@ def q_learning(
     n_runs = len(eta)
     if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
         raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
+    model = kernel_model(model)
     n_states, n_actions = model.next_state.shape[:2]
     q = np.zeros((n_runs, n_states, n_actions))
     settings = settings.typed()

@@ -18,19 +18,21 @@ from numba import prange
 from riskrl.algorithms.common import TDSpec, argmax_first, interleaved, n_blocks
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit_parallel
-from riskrl.base.rng import ZIG, advance, load, normal_slow, store, uniform, zig_split
+from riskrl.base.rng import ZIG, advance, draw, load, normal_slow, store, zig_split
 from riskrl.envs.continuous import ContinuousModel, classify, move
-from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel, grid_step
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel, grid_step, kernel_model
 
 
 @jit_parallel
 def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
     """Algorithm 2 for every run r in parallel.
 
-    policy: (R, S) int64 actions. alpha: (episodes,) step sizes. settings: TDSpec (max_weight
-    unused). rng: (R, 4) uint64. v: (R, S) initial V (zero at terminals), updated in place.
-    log_v: (R, L) V(I) at the end of each block of ``log_every`` episodes.
-    steps: (R,) int64 total env steps taken, written in place.
+    model: GridModel in ``kernel_model`` shape. policy: (R, S) int64 actions. alpha:
+    (episodes,) step sizes. settings: TDSpec (max_weight unused). rng: (R, 4) uint64, advanced
+    in place. v: (R, S) initial V (zero at terminals), updated in place. log_v: (R, L) V(I) at
+    the end of each block of ``log_every`` episodes. steps: (R,) int64 total env steps taken,
+    written in place. One uniform per step; the RNG state stays in registers (as in
+    ``_q_learning``).
     """
     max_steps = settings.max_steps
     timeout_fail = settings.timeout_fail
@@ -41,13 +43,17 @@ def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
     for r in prange(v.shape[0]):
         vr = v[r]
         pr = policy[r]
-        state = rng[r]
+        rs = load(rng, r)
+        run_steps = 0
+        block = 0
+        in_block = 0  # counters, not ep // log_every: integer division is slow
         for ep in range(episodes):
             a_ep = alpha[ep]
             s = start
             t = 0
             while True:
-                s2 = grid_step(next_state, cdf, s, pr[s], uniform(state))
+                rs, u = draw(rs)
+                s2 = grid_step(next_state, cdf, s, pr[s], u)
                 t += 1
                 kind = kinds[s2]
                 if kind == CELL_GOAL:  # line 8
@@ -62,9 +68,14 @@ def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
                 if kind != CELL_SAFE or t >= max_steps:
                     break
                 s = s2
-            steps[r] += t
-            if ep == episodes - 1 or (ep + 1) % log_every == 0:
-                log_v[r, ep // log_every] = vr[start]
+            run_steps += t
+            in_block += 1
+            if in_block == log_every or ep == episodes - 1:
+                log_v[r, block] = vr[start]
+                block += 1
+                in_block = 0
+        steps[r] = run_steps
+        store(rng, r, rs)
 
 
 def td_grid(
@@ -79,6 +90,7 @@ def td_grid(
     ``rng`` (R, 4) is copied, not advanced.
     """
     settings = settings.typed()
+    model = kernel_model(model)
     policy = np.ascontiguousarray(policy, dtype=np.int64)
     n_runs = policy.shape[0]
     if rng.shape != (n_runs, 4):

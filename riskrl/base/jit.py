@@ -8,6 +8,7 @@ semantics. Parallel kernels use ``prange`` over independent (eta, seed) runs onl
 from __future__ import annotations
 
 import numba
+from numba.extending import overload
 
 _OPTIONS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"}
 
@@ -15,6 +16,23 @@ _OPTIONS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "num
 def jit(fn):
     """Serial kernel or helper (LLVM may inline it into callers)."""
     return numba.njit(**_OPTIONS)(fn)
+
+
+def jit_inline(fn):
+    """Helper called in a hot loop: inlined into the caller by Numba itself (``inline="always"``).
+
+    A call to a plain ``jit`` helper that takes arrays costs reference counting (~15-25 ns, as
+    much as a grid step) unless LLVM happens to inline it; Numba-level inlining never leaves a
+    call. Compile time of every caller grows with the helper's size: keep these small.
+    """
+    return numba.njit(inline="always", **_OPTIONS)(fn)
+
+
+def overload_inline(py_func):
+    """Type-dispatched helper: ``@overload_inline(f)`` on a function that receives the argument
+    *types* and returns the implementation for them, inlined into the caller. Lets one kernel
+    body compile to specialised code for differently shaped inputs (``envs.grid.slip_cdf``)."""
+    return overload(py_func, inline="always", jit_options={"fastmath": False, "error_model": "numpy"})
 
 
 def jit_parallel(fn):

@@ -14,10 +14,13 @@ from typing import NamedTuple
 import numpy as np
 
 from riskrl.base.config import GridEnv
-from riskrl.base.jit import jit
+from riskrl.base.jit import jit_inline, overload_inline
 
 ACTIONS = ("N", "W", "S", "E")
 N_ACTIONS = 4
+# Successors of each (s, a): the intended cell and the two slips of eq. 3. The kernels are
+# compiled for these two counts (``kernel_model``).
+N_SUCCESSORS = 3
 # Cell kinds (the continuous world classifies its points with the same codes). Not the episode
 # outcomes (algorithms.common.OUTCOME_*), which number GOAL differently.
 CELL_SAFE = 0
@@ -38,7 +41,8 @@ class GridModel(NamedTuple):
     """Model data of a grid world.
 
     next_state: (S, A, K) int64, the K possible successors of (s, a).
-    cdf:        (S, A, K) float64, cumulative probabilities of those successors (last = 1).
+    cdf:        (S, A, K) float64, cumulative probabilities of those successors (last = 1);
+                in a ``kernel_model`` possibly the one row (K,) that every (s, a) shares.
     prob:       (S, A, K) float64, their probabilities.
     kind:       (S,) int64, CELL_SAFE / CELL_UNSAFE / CELL_GOAL.
     start:      int, the start state I.
@@ -102,11 +106,61 @@ def transition_matrix(model: GridModel) -> np.ndarray:
     return P
 
 
-@jit
+def kernel_model(model: GridModel) -> GridModel:
+    """The model in the form the grid kernels are compiled for.
+
+    * N_ACTIONS actions and N_SUCCESSORS successors per (s, a): fewer successors are padded
+      with copies of the last one behind cdf 1, which no draw in [0, 1) reaches, so sampling
+      is unchanged; other action counts or more successors are refused. Fixed counts let the
+      kernels write the argmax and the successor walk out (a length known only at run time
+      cost ~10% and ~25% of a Q-learning step, measured).
+    * If every (s, a) has the same slip probabilities (every grid built from a config: one
+      ``success_prob``), ``cdf`` becomes that one row (N_SUCCESSORS,), and the kernels compile
+      a variant whose successor draw does not wait for loading (s, a)'s row (~30% of a TD(0)
+      step, measured). Any other model keeps its (S, A, N_SUCCESSORS) table.
+    """
+    n_states, n_actions, n_succ = model.next_state.shape
+    if n_actions != N_ACTIONS or n_succ > N_SUCCESSORS:
+        raise ValueError(
+            f"grid kernels take {N_ACTIONS} actions and at most {N_SUCCESSORS} successors per "
+            f"(s, a); the model has {n_actions} and {n_succ}"
+        )
+    if model.cdf.ndim == 1:  # already a kernel model
+        return model
+    if n_succ < N_SUCCESSORS:
+        pad = [(0, 0), (0, 0), (0, N_SUCCESSORS - n_succ)]
+        model = model._replace(
+            next_state=np.pad(model.next_state, pad, mode="edge"),
+            cdf=np.pad(model.cdf, pad, constant_values=1.0),
+            prob=np.pad(model.prob, pad),
+        )
+    row = model.cdf[0, 0]
+    if np.array_equal(model.cdf, np.broadcast_to(row, model.cdf.shape)):
+        model = model._replace(cdf=np.ascontiguousarray(row))
+    return model
+
+
+def slip_cdf(cdf, s, a, k):
+    """``cdf[s, a, k]`` of a (S, A, K) table, ``cdf[k]`` of one row shared by every (s, a)."""
+    return cdf[k] if cdf.ndim == 1 else cdf[s, a, k]
+
+
+@overload_inline(slip_cdf)
+def _slip_cdf(cdf, s, a, k):
+    if cdf.ndim == 1:  # decided at compile time: one kernel variant per cdf shape
+        return lambda cdf, s, a, k: cdf[k]
+    return lambda cdf, s, a, k: cdf[s, a, k]
+
+
+@jit_inline
 def grid_step(next_state, cdf, s, a, u):
-    """Successor of (s, a) for a uniform draw ``u`` in [0, 1)."""
-    k = 0
-    last = next_state.shape[2] - 1
-    while k < last and u >= cdf[s, a, k]:
-        k += 1
-    return next_state[s, a, k]
+    """Successor of (s, a) for a uniform draw ``u`` in [0, 1): the first k with u < cdf[k].
+
+    For a ``kernel_model``: N_SUCCESSORS = 3, written out (the last successor is taken for
+    any u >= the second cdf value, whatever the stored last one); cdf (S, A, 3) or (3,).
+    """
+    if u < slip_cdf(cdf, s, a, 0):
+        return next_state[s, a, 0]
+    if u < slip_cdf(cdf, s, a, 1):
+        return next_state[s, a, 1]
+    return next_state[s, a, 2]

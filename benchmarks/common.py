@@ -28,12 +28,18 @@ class Report:
     """Collects rows ``(name, size, threads, steps, seconds)`` and prints a markdown table."""
 
     def __init__(self) -> None:
-        self.rows: list[tuple[str, str, str, int, float]] = []
+        self.rows: list[tuple[str, str, str, str, str, float]] = []
         self.notes: list[str] = []
 
     def add(self, name: str, size: str, threads: int | str, steps: int, seconds: float) -> float:
-        self.rows.append((name, size, str(threads), steps, seconds))
-        rate = steps / seconds
+        return self._row(name, size, threads, f"{steps:,}", f"{seconds:.3f}", steps / seconds)
+
+    def add_rate(self, name: str, size: str, threads: int | str, rate: float) -> float:
+        """A row known only by its rate (e.g. reported by another program)."""
+        return self._row(name, size, threads, "", "", rate)
+
+    def _row(self, name: str, size: str, threads: int | str, steps: str, seconds: str, rate: float) -> float:
+        self.rows.append((name, size, str(threads), steps, seconds, rate))
         print(f"  {name:<28} {size:<26} threads={threads!s:<3} {rate / 1e6:9.2f} M steps/s", flush=True)
         return rate
 
@@ -46,8 +52,6 @@ class Report:
             "| kernel | size | threads | env steps | seconds | M steps/s |",
             "|---|---|---|---:|---:|---:|",
         ]
-        for name, size, threads, steps, seconds in self.rows:
-            lines.append(
-                f"| {name} | {size} | {threads} | {steps:,} | {seconds:.3f} | {steps / seconds / 1e6:.2f} |"
-            )
+        for name, size, threads, steps, seconds, rate in self.rows:
+            lines.append(f"| {name} | {size} | {threads} | {steps} | {seconds} | {rate / 1e6:.2f} |")
         return "\n".join(lines + [""] + [f"- {n}" for n in self.notes])

@@ -12,7 +12,13 @@ import numba
 
 from benchmarks.common import Report
 
-SECTIONS = ["benchmarks.grid", "benchmarks.continuous", "benchmarks.gym", "benchmarks.sweep"]
+SECTIONS = [
+    "benchmarks.grid",
+    "benchmarks.probe",
+    "benchmarks.continuous",
+    "benchmarks.gym",
+    "benchmarks.sweep",
+]
 
 
 def main() -> int:

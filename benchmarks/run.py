@@ -16,6 +16,7 @@ SECTIONS = [
     "benchmarks.grid",
     "benchmarks.probe",
     "benchmarks.continuous",
+    "benchmarks.chunking",
     "benchmarks.gym",
     "benchmarks.sweep",
 ]

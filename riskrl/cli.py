@@ -17,6 +17,7 @@ from typing import Annotated
 import typer
 
 import riskrl
+from riskrl.base import progress
 from riskrl.base.errors import BadInput, RiskInterrupted, RiskrlError
 
 # The pipelines are imported inside each command, not here: they pull in numba, scipy, pandas
@@ -104,10 +105,17 @@ def main(
         bool,
         typer.Option("--debug", help="Show the traceback of an internal error (also: RISKRL_DEBUG=1)."),
     ] = False,
+    quiet: Annotated[
+        bool,
+        typer.Option(
+            "--quiet", "-q", help="No progress display (a bar on a terminal, else a line every 5 s)."
+        ),
+    ] = False,
 ) -> None:
     """riskrl: learn policies whose failure probability stays below a threshold."""
     if debug:
         os.environ["RISKRL_DEBUG"] = "1"
+    progress.configure(enabled=not quiet)
 
 
 SetOpt = Annotated[

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from collections.abc import Iterator
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -164,3 +165,35 @@ def epsilon_greedy(values, epsilon, state):
     if uniform(state) < epsilon:
         return int(uniform(state) * values.shape[0])
     return argmax_first(values)
+
+
+class Chunker(Protocol):
+    """Splits a kernel's episodes into chunks, for progress display (``base.progress.Ticker``).
+
+    ``next(done, total)`` is called before each chunk with the episodes done so far and returns
+    how many to run next. The kernels keep every run's state (tables, weights, random stream,
+    counters) in place between chunks, so the results are bit-identical whatever the chunking.
+    """
+
+    def next(self, done: int, total: int) -> int: ...
+
+
+def episode_chunks(total: int, chunker: Chunker | None, align: int = 1) -> Iterator[tuple[int, int]]:
+    """[first, last) episode ranges: one if ``chunker`` is None, else as it asks, each boundary
+    a multiple of ``align`` (the log interval, so logged blocks never straddle two chunks)."""
+    if chunker is None:
+        yield 0, total
+        return
+    done = 0
+    while done < total:
+        n = max(1, int(chunker.next(done, total)))
+        n = max(align, -(-n // align) * align)
+        yield done, min(done + n, total)
+        done = min(done + n, total)
+    chunker.next(total, total)  # the last report: all done
+
+
+def copy_blocks(whole: EpisodeLog, part: EpisodeLog, first_block: int) -> None:
+    """Write a chunk's log into the run's log from block ``first_block`` on."""
+    for w, p in zip(whole, part, strict=True):
+        w[:, first_block : first_block + p.shape[1]] = p

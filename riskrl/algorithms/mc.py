@@ -11,8 +11,10 @@ from riskrl.algorithms.common import (
     OUTCOME_FAIL,
     OUTCOME_GOAL,
     OUTCOME_TIMEOUT,
+    Chunker,
     RewardSpec,
     argmax_first,
+    episode_chunks,
     interleaved,
 )
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
@@ -64,12 +66,14 @@ def _mc_grid(model, policy, rewards, episodes, max_steps, rng, out):
     for r in prange(policy.shape[0]):
         pr = policy[r]
         rs = load(rng, r)
-        n_goal = 0
-        n_fail = 0
-        n_timeout = 0
-        run_steps = 0
-        travel_sum = 0.0
-        travel_sq = 0.0
+        # Totals in locals, continued from ``out`` (zero on a first call), so a run split into
+        # chunks sums in the same order as one call: bit-identical.
+        n_goal = counts[r, OUTCOME_GOAL]
+        n_fail = counts[r, OUTCOME_FAIL]
+        n_timeout = counts[r, OUTCOME_TIMEOUT]
+        run_steps = steps[r]
+        travel_sum = travel_sums[r, 0]
+        travel_sq = travel_sums[r, 1]
         for _ in range(episodes):
             s = start
             t = 0
@@ -109,12 +113,16 @@ def mc_grid(
     episodes: int,
     max_steps: int,
     rng: np.ndarray,
+    chunker: Chunker | None = None,
 ) -> MCCounts:
-    """Monte Carlo rollouts of each run's policy (R, S) from I; rng (R, 4) (copied)."""
+    """Monte Carlo rollouts of each run's policy (R, S) from I; rng (R, 4) (copied).
+    ``chunker``: as ``q_learning``'s."""
     model = kernel_model(model)
     policy = np.ascontiguousarray(policy, dtype=np.int64)
     out = empty_counts(policy.shape[0])
-    _mc_grid(model, policy, rewards.typed(), int(episodes), int(max_steps), rng.copy(), out)
+    rng, rewards = rng.copy(), rewards.typed()
+    for first, last in episode_chunks(int(episodes), chunker):
+        _mc_grid(model, policy, rewards, last - first, int(max_steps), rng, out)
     return out
 
 
@@ -247,19 +255,20 @@ def mc_continuous(
     max_steps: int,
     rng: np.ndarray,
     group: np.ndarray | None = None,
+    chunker: Chunker | None = None,
 ) -> MCCounts:
     """Monte Carlo rollouts of each run's greedy policy; weights (R, A, F), rng (R, 4) (copied).
 
     group: e.g. each run's eta; runs are dealt out over threads by ``interleaved(group)`` (speed
-    only: results do not depend on it).
+    only: results do not depend on it). ``chunker``: as ``q_learning``'s.
     """
     weights = np.ascontiguousarray(weights, dtype=np.float64)
     n_runs = weights.shape[0]
     order = np.arange(n_runs) if group is None else interleaved(group)
     out = empty_counts(n_runs)
-    _mc_continuous(
-        model, spec, weights[order], rewards.typed(), int(episodes), int(max_steps), rng[order], out
-    )
+    weights, rng, rewards = weights[order], rng[order], rewards.typed()
+    for first, last in episode_chunks(int(episodes), chunker):
+        _mc_continuous(model, spec, weights, rewards, last - first, int(max_steps), rng, out)
     inverse = np.argsort(order)
     return MCCounts(*(a[inverse] for a in out))
 

@@ -9,10 +9,13 @@ from riskrl.algorithms.common import (
     OUTCOME_FAIL,
     OUTCOME_GOAL,
     OUTCOME_TIMEOUT,
+    Chunker,
     EpisodeLog,
     RewardSpec,
     TrainSpec,
+    copy_blocks,
     empty_log,
+    episode_chunks,
     interleaved,
 )
 from riskrl.base.jit import jit_parallel
@@ -134,11 +137,13 @@ def q_learning(
     alpha: np.ndarray,
     settings: TrainSpec,
     rng: np.ndarray,
+    chunker: Chunker | None = None,
 ) -> tuple[np.ndarray, EpisodeLog]:
     """Train ``len(eta)`` runs; returns Q of shape (R, S, A) and the EpisodeLog.
 
     ``rng`` (R, 4) is copied, not advanced. Runs are dealt out over threads by
-    ``interleaved(eta)``; the results do not depend on it.
+    ``interleaved(eta)``; the results do not depend on it. ``chunker`` runs the episodes in
+    chunks (progress display); the results do not depend on it either.
     """
     n_runs = len(eta)
     if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
@@ -151,7 +156,16 @@ def q_learning(
     schedule = np.ascontiguousarray(np.stack([epsilon, alpha]))
     eta = np.asarray(eta, float)
     order = interleaved(eta)
-    _q_learning(model, rewards.typed(), eta[order], schedule, settings, rng[order], q, log)
+    eta, rng, rewards = eta[order], rng[order], rewards.typed()
+    for first, last in episode_chunks(len(epsilon), chunker, settings.log_every):
+        if first == 0 and last == len(epsilon):
+            _q_learning(model, rewards, eta, schedule, settings, rng, q, log)
+            continue
+        part = empty_log(n_runs, last - first, settings.log_every, n_actions)
+        _q_learning(
+            model, rewards, eta, np.ascontiguousarray(schedule[:, first:last]), settings, rng, q, part
+        )
+        copy_blocks(log, part, first // settings.log_every)
     inverse = np.argsort(order)
     q, log = q[inverse], EpisodeLog(*(a[inverse] for a in log))
     return q, log

@@ -23,11 +23,13 @@ from riskrl.algorithms.common import (
     OUTCOME_FAIL,
     OUTCOME_GOAL,
     OUTCOME_TIMEOUT,
+    Chunker,
     EpisodeLog,
     RewardSpec,
     TrainSpec,
     argmax_first,
     empty_log,
+    episode_chunks,
     interleaved,
 )
 from riskrl.algorithms.features import (
@@ -190,11 +192,13 @@ def sarsa(
     alpha: np.ndarray,
     settings: TrainSpec,
     rng: np.ndarray,
+    chunker: Chunker | None = None,
 ) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
     """Train ``len(eta)`` runs from w = 0: weights (R, A, F), EpisodeLog, diverged (R,) bool.
 
     ``rng`` (R, 4) is copied, not advanced. Runs are dealt out over threads by
-    ``interleaved(eta)``; the results do not depend on it.
+    ``interleaved(eta)``; the results do not depend on it. ``chunker``: as ``q_learning``'s
+    (a run that diverged in one chunk is not resumed in the next).
     """
     n_runs = len(eta)
     if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
@@ -207,7 +211,20 @@ def sarsa(
     schedule = np.ascontiguousarray(np.stack([epsilon, alpha]), dtype=np.float64)
     eta = np.asarray(eta, float)
     order = interleaved(eta)  # deal each eta's runs evenly over the threads (speed only)
-    _sarsa(model, spec, rewards.typed(), eta[order], schedule, settings, rng[order], w, log, diverged)
+    eta, rng, rewards = eta[order], rng[order], rewards.typed()
+    for first, last in episode_chunks(len(epsilon), chunker, settings.log_every):
+        if (first, last) == (0, len(epsilon)):
+            _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
+            continue
+        alive = np.flatnonzero(~diverged)  # a diverged run stopped for good
+        part = empty_log(alive.size, last - first, settings.log_every, n_actions)
+        chunk = np.ascontiguousarray(schedule[:, first:last])
+        sub_rng, sub_w, sub_div = rng[alive], w[alive], diverged[alive]
+        _sarsa(model, spec, rewards, eta[alive], chunk, settings, sub_rng, sub_w, part, sub_div)
+        rng[alive], w[alive], diverged[alive] = sub_rng, sub_w, sub_div
+        b0 = first // settings.log_every
+        for whole, piece in zip(log, part, strict=True):
+            whole[alive, b0 : b0 + piece.shape[1]] = piece
     inverse = np.argsort(order)
     return w[inverse], EpisodeLog(*(a[inverse] for a in log)), diverged[inverse]
 

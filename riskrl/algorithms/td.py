@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from riskrl.algorithms.common import TDSpec, argmax_first, interleaved, n_blocks
+from riskrl.algorithms.common import Chunker, TDSpec, argmax_first, episode_chunks, interleaved, n_blocks
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, advance, draw, load, normal_slow, store, zig_split
@@ -44,7 +44,7 @@ def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
         vr = v[r]
         pr = policy[r]
         rs = load(rng, r)
-        run_steps = 0
+        run_steps = steps[r]  # continued: a run split into chunks counts as one call
         block = 0
         in_block = 0  # counters, not ep // log_every: integer division is slow
         for ep in range(episodes):
@@ -84,10 +84,11 @@ def td_grid(
     alpha: np.ndarray,
     settings: TDSpec,
     rng: np.ndarray,
+    chunker: Chunker | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """TD(0) estimate of each run's P_fail: V (R, S), the V(I) trace (R, L), env steps.
 
-    ``rng`` (R, 4) is copied, not advanced.
+    ``rng`` (R, 4) is copied, not advanced. ``chunker``: as ``q_learning``'s.
     """
     settings = settings.typed()
     model = kernel_model(model)
@@ -98,7 +99,17 @@ def td_grid(
     v = np.zeros((n_runs, policy.shape[1]))
     log_v = np.zeros((n_runs, n_blocks(len(alpha), settings.log_every)))
     steps = np.zeros(n_runs, dtype=np.int64)
-    _td_grid(model, policy, np.asarray(alpha, float), settings, rng.copy(), v, log_v, steps)
+    alpha, rng = np.asarray(alpha, float), rng.copy()
+    for first, last in episode_chunks(len(alpha), chunker, settings.log_every):
+        part = (
+            log_v
+            if (first, last) == (0, len(alpha))
+            else np.zeros((n_runs, n_blocks(last - first, settings.log_every)))
+        )
+        _td_grid(model, policy, np.ascontiguousarray(alpha[first:last]), settings, rng, v, part, steps)
+        if part is not log_v:
+            b0 = first // settings.log_every
+            log_v[:, b0 : b0 + part.shape[1]] = part
     return v, log_v, int(steps.sum())
 
 
@@ -227,13 +238,15 @@ def td_continuous(
     settings: TDSpec,
     rng: np.ndarray,
     group: np.ndarray | None = None,
+    chunker: Chunker | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
     """Semi-gradient TD(0) estimate of each run's P_fail.
 
     weights: (R, A, F) SARSA weights defining the greedy policies. Returns the value weights
     (R, F), the v(I) trace (R, L) (NaN after a diverged run stopped), env steps, diverged (R,).
     group: e.g. each run's eta; runs are dealt out over threads by ``interleaved(group)`` (speed
-    only: results do not depend on it). ``rng`` is copied, not advanced.
+    only: results do not depend on it). ``rng`` is copied, not advanced. ``chunker``: as
+    ``q_learning``'s (a run that diverged in one chunk is not resumed in the next).
     """
     weights = np.ascontiguousarray(weights, dtype=np.float64)
     n_runs = weights.shape[0]
@@ -245,9 +258,19 @@ def td_continuous(
     steps = np.zeros(n_runs, dtype=np.int64)
     diverged = np.zeros(n_runs, dtype=np.bool_)
     order = np.arange(n_runs) if group is None else interleaved(group)  # speed only
-    _td_continuous(
-        model, spec, weights[order], np.asarray(alpha, float), settings, rng[order], v, log_v, steps, diverged
-    )
+    weights, rng, alpha = weights[order], rng[order], np.asarray(alpha, float)
+    for first, last in episode_chunks(len(alpha), chunker, settings.log_every):
+        if (first, last) == (0, len(alpha)):
+            _td_continuous(model, spec, weights, alpha, settings, rng, v, log_v, steps, diverged)
+            continue
+        alive = np.flatnonzero(~diverged)  # a diverged run stopped for good
+        part = np.full((alive.size, n_blocks(last - first, settings.log_every)), np.nan)
+        sub = (rng[alive], v[alive], steps[alive], diverged[alive])
+        a = np.ascontiguousarray(alpha[first:last])
+        _td_continuous(model, spec, weights[alive], a, settings, *sub[:2], part, *sub[2:])
+        rng[alive], v[alive], steps[alive], diverged[alive] = sub
+        b0 = first // settings.log_every
+        log_v[alive, b0 : b0 + part.shape[1]] = part
     inverse = np.argsort(order)
     v, log_v, steps, diverged = v[inverse], log_v[inverse], steps[inverse], diverged[inverse]
     return v, log_v, int(steps.sum()), diverged

@@ -31,9 +31,10 @@ from typing import Any, ClassVar
 import numpy as np
 import pandas as pd
 
-from riskrl.algorithms.common import OUTCOMES, EpisodeLog, RewardSpec, TrainSpec
+from riskrl.algorithms.common import OUTCOMES, Chunker, EpisodeLog, RewardSpec, TrainSpec
 from riskrl.algorithms.mc import MCCounts
 from riskrl.algorithms.schedules import schedule_values
+from riskrl.base import progress as progress_display
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
 from riskrl.base.errors import BadInput
@@ -281,7 +282,8 @@ class World(ABC):
         self._learn(Runs(runs.etas[:1], runs.seeds[:1]), rewards, settings, values[:1], streams[:1])
         load = time.perf_counter() - t0
         t0 = time.perf_counter()
-        params, log, diverged = self._learn(runs, rewards, settings, values, streams)
+        chunker = progress_display.ticker("train", runs.n)
+        params, log, diverged = self._learn(runs, rewards, settings, values, streams, chunker)
         seconds = time.perf_counter() - t0
         steps = int(log.steps.sum())
         progress(f"train: {steps:,} env steps in {seconds:.2f} s ({steps / seconds / 1e6:.1f} M steps/s)")
@@ -302,10 +304,16 @@ class World(ABC):
 
     @abstractmethod
     def _learn(
-        self, runs: Runs, rewards: RewardSpec, settings: TrainSpec, values: np.ndarray, streams: np.ndarray
+        self,
+        runs: Runs,
+        rewards: RewardSpec,
+        settings: TrainSpec,
+        values: np.ndarray,
+        streams: np.ndarray,
+        chunker: Chunker | None = None,
     ) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
         """Run the learner kernel: (params, log, diverged (R,) bool); values: per-episode
-        epsilon = alpha."""
+        epsilon = alpha; ``chunker``: progress display (results do not depend on it)."""
 
     @abstractmethod
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:
@@ -324,14 +332,24 @@ class World(ABC):
 
     @abstractmethod
     def td(
-        self, policy: np.ndarray, runs: Runs, progress: Progress, episodes: int | None = None
+        self,
+        policy: np.ndarray,
+        runs: Runs,
+        progress: Progress,
+        episodes: int | None = None,
+        chunker: Chunker | None = None,
     ) -> tuple[np.ndarray, np.ndarray, int]:
         """TD(0) of each run's policy: the V(I) trace (R, L), the final P_fail (R,), env steps.
         ``episodes`` overrides ``risk.episodes`` (the one-episode call that loads the kernel)."""
 
     @abstractmethod
     def mc(
-        self, policy: np.ndarray, streams: np.ndarray, episodes: int, group: np.ndarray | None = None
+        self,
+        policy: np.ndarray,
+        streams: np.ndarray,
+        episodes: int,
+        group: np.ndarray | None = None,
+        chunker: Chunker | None = None,
     ) -> MCCounts:
         """``episodes`` Monte Carlo rollouts from I of each policy row (row r: ``streams[r]``),
         capped at ``risk.max_steps``; ``group`` only balances threads."""
@@ -361,13 +379,15 @@ class World(ABC):
         if "td" in methods and rk.episodes > 0:
             progress(f"risk: {self.td_label}, {runs.n} policies x {rk.episodes:,} episodes")
             res.loaded(self.td, policy[:1], one, quiet, episodes=1)
-            res.td_trace, res.p_fail_td, steps = res.timed(self.td, policy, runs, progress)
+            ticker = progress_display.ticker("risk: TD(0)", runs.n)
+            res.td_trace, res.p_fail_td, steps = res.timed(self.td, policy, runs, progress, chunker=ticker)
             res.env_steps += steps
         if "mc" in methods and rk.mc_episodes > 0:
             progress(f"risk: Monte Carlo, {runs.n} policies x {rk.mc_episodes:,} episodes")
             streams = runs.streams(master, rngmod.PHASE_MC)
             res.loaded(self.mc, policy[:1], streams[:1], 1, group=runs.eta[:1])
-            res.mc = res.timed(self.mc, policy, streams, rk.mc_episodes, group=runs.eta)
+            ticker = progress_display.ticker("risk: Monte Carlo", runs.n)
+            res.mc = res.timed(self.mc, policy, streams, rk.mc_episodes, group=runs.eta, chunker=ticker)
             res.env_steps += int(res.mc.steps.sum())
         if "exact" in methods:
             res.exact = self.exact_values(policy)

@@ -70,8 +70,8 @@ class ContinuousWorld(World):
     def learner_text(self) -> str:
         return f"sarsa ({self.exp.features.type} features, {self.spec.n_features} per action)"
 
-    def _learn(self, runs, rewards, settings, values, streams):
-        return sarsa(self.model, self.spec, rewards, runs.eta, values, values, settings, streams)
+    def _learn(self, runs, rewards, settings, values, streams, chunker=None):
+        return sarsa(self.model, self.spec, rewards, runs.eta, values, values, settings, streams, chunker)
 
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:
         return np.asarray(params, dtype=np.float64)
@@ -91,7 +91,7 @@ class ContinuousWorld(World):
     # ----------------------------------------------------------------------------------------
     # Risk
 
-    def td(self, policy: np.ndarray, runs: Runs, progress: Progress, episodes: int | None = None):
+    def td(self, policy, runs: Runs, progress: Progress, episodes: int | None = None, chunker=None):
         rk = self.exp.risk
         alpha = schedule_values(rk.schedule, rk.episodes if episodes is None else episodes)
         _, trace, steps, diverged = td_continuous(
@@ -102,6 +102,7 @@ class ContinuousWorld(World):
             TDSpec.from_config(rk, self.exp.train.max_weight),
             runs.streams(self.exp.train.seed, rngmod.PHASE_TD),
             group=runs.eta,
+            chunker=chunker,
         )
         p_fail = trace[:, -1].copy()
         p_fail[diverged] = np.nan
@@ -112,10 +113,10 @@ class ContinuousWorld(World):
             )
         return trace, p_fail, steps
 
-    def mc(self, policy, streams, episodes, group=None) -> MCCounts:
+    def mc(self, policy, streams, episodes, group=None, chunker=None) -> MCCounts:
         rewards = RewardSpec.from_config(self.exp.rewards)
         return mc_continuous(
-            self.model, self.spec, policy, rewards, episodes, self.exp.risk.max_steps, streams, group=group
+            self.model, self.spec, policy, rewards, episodes, self.exp.risk.max_steps, streams, group, chunker
         )
 
     def read_foreign_policy(self, text, selection):

@@ -67,8 +67,8 @@ class GridWorld(World):
     # ----------------------------------------------------------------------------------------
     # Learning
 
-    def _learn(self, runs, rewards, settings, values, streams):
-        q, log = q_learning(self.model, rewards, runs.eta, values, values, settings, streams)
+    def _learn(self, runs, rewards, settings, values, streams, chunker=None):
+        q, log = q_learning(self.model, rewards, runs.eta, values, values, settings, streams, chunker)
         return q, log, np.zeros(runs.n, dtype=bool)
 
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:
@@ -83,16 +83,16 @@ class GridWorld(World):
     # ----------------------------------------------------------------------------------------
     # Risk
 
-    def td(self, policy: np.ndarray, runs: Runs, progress: Progress, episodes: int | None = None):
+    def td(self, policy, runs: Runs, progress: Progress, episodes: int | None = None, chunker=None):
         rk = self.exp.risk
         alpha = schedule_values(rk.schedule, rk.episodes if episodes is None else episodes)
         streams = runs.streams(self.exp.train.seed, rngmod.PHASE_TD)
-        v, trace, steps = td_grid(self.model, policy, alpha, TDSpec.from_config(rk), streams)
+        v, trace, steps = td_grid(self.model, policy, alpha, TDSpec.from_config(rk), streams, chunker)
         return trace, v[:, self.model.start], steps
 
-    def mc(self, policy, streams, episodes, group=None) -> MCCounts:
+    def mc(self, policy, streams, episodes, group=None, chunker=None) -> MCCounts:
         rewards = RewardSpec.from_config(self.exp.rewards)
-        return mc_grid(self.model, policy, rewards, episodes, self.exp.risk.max_steps, streams)
+        return mc_grid(self.model, policy, rewards, episodes, self.exp.risk.max_steps, streams, chunker)
 
     def exact_values(self, policy: np.ndarray, travel: bool = False) -> dict[str, np.ndarray]:
         """Exact P_fail of each policy from I: within the cap (the MC event), P_timeout, uncapped;

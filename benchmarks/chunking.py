@@ -1,0 +1,33 @@
+"""Progress chunking: training the paper grid (10 seeds x 100,000 episodes, both etas) with the
+progress display on (the kernel runs in chunks sized from its speed) against off (one call),
+best of 5 each, same run; the results are the same bytes (tests/test_chunks.py)."""
+
+from __future__ import annotations
+
+import io
+import time
+from pathlib import Path
+
+from benchmarks.common import Report
+from riskrl.base import progress
+from riskrl.base.config import load_experiment
+from riskrl.worlds import world_of
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(report: Report) -> None:
+    world = world_of(load_experiment(ROOT / "experiments" / "paper-grid.yaml"))
+    world.train()  # warm
+    best = {}
+    for label, on in (("off", False), ("on", True), ("off", False), ("on", True)):
+        progress.configure(on, io.StringIO())
+        for _ in range(3):
+            t0 = time.perf_counter()
+            res = world.train()
+            best[label] = min(best.get(label, float("inf")), time.perf_counter() - t0)
+    progress.configure(False)
+    steps = res.env_steps
+    report.add("q_learning, progress off", "paper grid 2 eta x 10 seeds", "all", steps, best["off"])
+    report.add("q_learning, progress on", "paper grid 2 eta x 10 seeds", "all", steps, best["on"])
+    report.note(f"progress chunking at the paper's size: {100 * (best['on'] / best['off'] - 1):+.1f}% time")

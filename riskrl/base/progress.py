@@ -1,0 +1,103 @@
+"""Progress of long kernels: a bar on a terminal, a plain line every few seconds otherwise.
+
+The kernels run their episodes in chunks asked of a ``Ticker`` (``algorithms.common.Chunker``);
+the results never depend on the chunking. A ticker sizes the chunks from the measured speed to
+about ``TARGET`` seconds each (the first one is a short probe), so a run of a few seconds is at
+most two kernel calls and the chunking costs well under 1% at the paper's sizes (``make
+bench``). Off unless ``configure`` turned it on (the CLI does, ``--quiet`` turns it off), so
+library calls and tests print nothing.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+TARGET = 1.0  # seconds per chunk
+PROBE = 50  # the first chunk is 1/PROBE of the episodes
+LINE_EVERY = 5.0  # seconds between plain lines (no terminal)
+
+_enabled = False
+_stream: TextIO = sys.stderr
+
+
+def configure(enabled: bool, stream: TextIO | None = None) -> None:
+    """Turn progress display on (the CLI) or off (``--quiet``, the default for library use)."""
+    global _enabled, _stream
+    _enabled = bool(enabled)
+    _stream = stream or sys.stderr
+
+
+def ticker(label: str, runs: int) -> Ticker | None:
+    """A ticker for a kernel of ``runs`` parallel runs, or None when progress is off."""
+    if not _enabled:
+        return None
+    return Ticker(label, runs, _stream)
+
+
+class Ticker:
+    """Chunk sizes from the measured speed, and the display (see the module docstring)."""
+
+    def __init__(self, label: str, runs: int, stream: TextIO):
+        self.label, self.runs, self.stream = label, runs, stream
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.t0 = time.perf_counter()
+        self.last_line = self.t0
+        self.bar = None
+
+    def next(self, done: int, total: int) -> int:
+        now = time.perf_counter()
+        elapsed = now - self.t0
+        if done >= total:
+            self._finish(total, elapsed)
+            return 0
+        if done == 0:
+            return max(1, total // PROBE)
+        rate = done / max(elapsed, 1e-9)  # episodes per second (every run advances together)
+        remaining = total - done
+        self._show(done, total, rate, remaining / rate, now)
+        if remaining / rate < 2 * TARGET:
+            return remaining
+        return max(1, int(rate * TARGET))
+
+    def _text(self, done: int, total: int, rate: float, eta: float) -> str:
+        return (
+            f"riskrl: {self.label}: {done:,}/{total:,} episodes ({100 * done / total:.0f}%) x "
+            f"{self.runs} runs, {rate * self.runs:,.0f} episodes/s, ETA {eta:.0f} s"
+        )
+
+    def _show(self, done: int, total: int, rate: float, eta: float, now: float) -> None:
+        if self.tty:
+            if self.bar is None:
+                # Imported here: rich (Typer's dependency) costs ~40 ms and only a terminal needs it.
+                from rich.console import Console
+                from rich.progress import (
+                    BarColumn,
+                    Progress,
+                    TaskProgressColumn,
+                    TextColumn,
+                    TimeRemainingColumn,
+                )
+
+                self.bar = Progress(
+                    TextColumn(f"riskrl: {self.label}"),
+                    BarColumn(),
+                    TaskProgressColumn(),
+                    TextColumn(f"of {total:,} episodes x {self.runs} runs"),
+                    TimeRemainingColumn(),
+                    console=Console(file=self.stream),
+                    transient=True,
+                )
+                self.bar.start()
+                self.task = self.bar.add_task(self.label, total=total)
+            self.bar.update(self.task, completed=done)
+        elif now - self.last_line >= LINE_EVERY:
+            self.last_line = now
+            print(self._text(done, total, rate, eta), file=self.stream, flush=True)
+
+    def _finish(self, total: int, elapsed: float) -> None:
+        if self.bar is not None:
+            self.bar.update(self.task, completed=total)
+            self.bar.stop()
+            self.bar = None

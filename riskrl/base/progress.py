@@ -19,21 +19,24 @@ PROBE = 50  # the first chunk is 1/PROBE of the episodes
 LINE_EVERY = 5.0  # seconds between plain lines (no terminal)
 
 _enabled = False
-_stream: TextIO = sys.stderr
+_stream: TextIO | None = None  # None: whatever sys.stderr is when a kernel starts
 
 
 def configure(enabled: bool, stream: TextIO | None = None) -> None:
     """Turn progress display on (the CLI) or off (``--quiet``, the default for library use)."""
     global _enabled, _stream
     _enabled = bool(enabled)
-    _stream = stream or sys.stderr
+    _stream = stream
 
 
 def ticker(label: str, runs: int) -> Ticker | None:
     """A ticker for a kernel of ``runs`` parallel runs, or None when progress is off."""
     if not _enabled:
         return None
-    return Ticker(label, runs, _stream)
+    stream = _stream or sys.stderr
+    if getattr(stream, "closed", False):
+        return None
+    return Ticker(label, runs, stream)
 
 
 class Ticker:
@@ -41,7 +44,10 @@ class Ticker:
 
     def __init__(self, label: str, runs: int, stream: TextIO):
         self.label, self.runs, self.stream = label, runs, stream
-        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        try:
+            self.tty = bool(stream.isatty())
+        except (AttributeError, ValueError, OSError):
+            self.tty = False
         self.t0 = time.perf_counter()
         self.last_line = self.t0
         self.bar = None

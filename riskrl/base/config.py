@@ -315,11 +315,14 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]
     return out
 
 
-def load_raw(path: Path) -> dict[str, Any]:
+def load_raw(path: Path, what: str = "experiment") -> dict[str, Any]:
+    """The YAML mapping of an experiment (or sweep / suite: ``what``) file; ConfigError if not."""
     if not path.exists():
-        raise ConfigError(f"{path}: no such experiment file")
+        raise ConfigError(f"{path}: no such {what} file")
     if path.is_dir():
-        raise ConfigError(f"{path}: is a directory, expected an experiment YAML file")
+        raise ConfigError(
+            f"{path}: is a directory, expected a{'n' if what[0] in 'aeiou' else ''} {what} YAML file"
+        )
     try:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:

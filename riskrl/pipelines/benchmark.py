@@ -130,7 +130,7 @@ class Suite(BaseModel):
 
 
 def load_suite(path: Path) -> Suite:
-    raw = load_raw(Path(path))
+    raw = load_raw(Path(path), "suite")
     try:
         return Suite.model_validate(raw)
     except ValidationError as err:

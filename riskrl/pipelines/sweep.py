@@ -145,7 +145,7 @@ class Task:
 
 
 def load_spec(path: Path) -> SweepSpec:
-    raw = load_raw(Path(path))
+    raw = load_raw(Path(path), "sweep")
     try:
         return SweepSpec.model_validate(raw)
     except ValidationError as err:

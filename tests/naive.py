@@ -119,6 +119,71 @@ def monte_carlo(model, policy, episodes, max_steps, gen):
 
 
 # --------------------------------------------------------------------------------------------
+# Exact grid solvers as NumPy (riskrl's implementation before the Numba kernels): the kernels of
+# riskrl.exact.grid must agree with them bit for bit.
+
+
+def value_iteration_numpy(model, step_cost, goal_reward, eta, gamma=1.0, tol=1e-12, max_iter=1_000_000):
+    """Q* (S, A) and V* (S,) by synchronous sweeps of the Bellman optimality operator from V = 0."""
+    r_enter = np.full(model.kind.shape, -float(step_cost))  # reward for entering each state
+    r_enter[model.kind == GOAL] += goal_reward
+    r_enter[model.kind == UNSAFE] -= eta
+    safe = model.kind == SAFE
+    r_sa = np.sum(model.prob * r_enter[model.next_state], axis=2)
+    cont = model.prob * safe[model.next_state] * gamma
+    v = np.zeros(model.kind.shape)
+    for _ in range(max_iter):
+        q = r_sa + np.sum(cont * v[model.next_state], axis=2)
+        q[~safe] = 0.0
+        v_new = q.max(axis=1)
+        if np.max(np.abs(v_new - v)) < tol:
+            v = v_new
+            break
+        v = v_new
+    else:
+        raise RuntimeError(f"value iteration did not converge in {max_iter} sweeps")
+    q = r_sa + np.sum(cont * v[model.next_state], axis=2)
+    q[~safe] = 0.0
+    return q, q.max(axis=1)
+
+
+def evaluate_policy_numpy(model, policy):
+    """(p_fail, p_goal, steps) per state: reachability by repeated sparse products, then LU solves."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from riskrl.exact.grid import chain
+
+    P = chain(model, policy)
+    safe = model.kind == SAFE
+    reach = ~safe  # states from which some terminal state is reachable
+    Pb = (P > 0).astype(np.int8).tocsr()
+    while True:
+        new = reach | (Pb @ reach.astype(np.int8) > 0)
+        if np.array_equal(new, reach):
+            break
+        reach = new
+    T = np.flatnonzero(safe & reach)
+    p_fail = (~safe & (model.kind == UNSAFE)).astype(float)
+    p_goal = (model.kind == GOAL).astype(float)
+    steps = np.where(safe, np.inf, 0.0)
+    if T.size:
+        A = sp.identity(T.size, format="csc") - P[T][:, T].tocsc()
+        to_unsafe = np.asarray(P[T][:, model.kind == UNSAFE].sum(axis=1)).ravel()
+        to_goal = np.asarray(P[T][:, model.kind == GOAL].sum(axis=1)).ravel()
+        lu = spla.splu(A)
+        p_fail[T] = lu.solve(to_unsafe)
+        p_goal[T] = lu.solve(to_goal)
+        sure = np.zeros(model.kind.shape, dtype=bool)
+        sure[T] = p_fail[T] + p_goal[T] > 1.0 - 1e-9
+        if sure.any():
+            S_ = np.flatnonzero(sure)
+            A2 = sp.identity(S_.size, format="csc") - P[S_][:, S_].tocsc()
+            steps[S_] = spla.spsolve(A2, np.ones(S_.size))
+    return p_fail, p_goal, steps
+
+
+# --------------------------------------------------------------------------------------------
 # Continuous world (Section III), plain Python. Per step of a learner the draws are: two
 # ziggurat normals for the noise (as riskrl.base.rng.normal), then -- if the episode goes on -- one
 # uniform for epsilon-greedy (a second only when exploring).

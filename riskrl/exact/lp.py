@@ -44,7 +44,7 @@ safest measures, maximising J); ``policy`` is then the safest policy.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -54,6 +54,9 @@ from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel
 
 # x(s, a) below this fraction of the state's total visits is solver noise, not randomisation.
 _MIX_TOL = 1e-7
+# method="auto": HiGHS up to this many safe states, Lagrangian duality (``exact.lagrange``) above
+# (with lambda > 0). HiGHS takes ~0.1 s at 1,000 safe states, ~3 s at 3,600, ~30 s at 14,000.
+LP_MAX_STATES = 2000
 
 
 class LPError(RuntimeError):
@@ -69,6 +72,7 @@ class OccupancyLP:
     b_eq:   (T,) the start indicator.
     p_fail: (T*A,) P(next state unsafe | s, a).
     p_goal: (T*A,) P(next state goal | s, a).
+    model:  the model (for ``method="duality"``); cache: that method's solves, reused.
     """
 
     n_states: int
@@ -78,6 +82,8 @@ class OccupancyLP:
     b_eq: np.ndarray
     p_fail: np.ndarray
     p_goal: np.ndarray
+    model: GridModel | None = None
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
 
 
 def occupancy_lp(model: GridModel) -> OccupancyLP:
@@ -101,7 +107,7 @@ def occupancy_lp(model: GridModel) -> OccupancyLP:
     a_eq = sp.csr_matrix((vals, (rows, cols)), shape=(safe.size, safe.size * n_actions))
     b_eq = np.zeros(safe.size)
     b_eq[index[model.start]] = 1.0
-    return OccupancyLP(n_states, n_actions, safe, a_eq, b_eq, p_fail, p_goal)
+    return OccupancyLP(n_states, n_actions, safe, a_eq, b_eq, p_fail, p_goal, model)
 
 
 @dataclass
@@ -152,8 +158,29 @@ def _policy(x: np.ndarray, lp: OccupancyLP, fallback: np.ndarray) -> tuple[np.nd
     return pi, mixed
 
 
-def min_p_fail(lp: OccupancyLP, step_cost: float, goal_reward: float) -> tuple[float, np.ndarray]:
-    """Smallest P_fail of a surely terminating policy, and among those the best-return measure x."""
+def _method(lp: OccupancyLP, step_cost: float, method: str) -> str:
+    if method not in ("auto", "lp", "duality"):
+        raise ValueError(f"method must be 'auto', 'lp' or 'duality', got {method!r}")
+    if method == "auto":
+        big = lp.model is not None and lp.safe.size > LP_MAX_STATES
+        method = "duality" if big and step_cost > 0.0 else "lp"
+    if method == "duality" and (lp.model is None or not step_cost > 0.0):
+        raise ValueError("method='duality' needs lp.model and step_cost > 0")
+    return method
+
+
+def min_p_fail(
+    lp: OccupancyLP, step_cost: float, goal_reward: float, method: str = "auto"
+) -> tuple[float, np.ndarray]:
+    """Smallest P_fail of a surely terminating policy, and among those the best-return measure x.
+
+    method: "lp" (two HiGHS solves), "duality" (``exact.lagrange.safest``: lexicographic policy
+    iteration) or "auto" (``LP_MAX_STATES``).
+    """
+    if _method(lp, step_cost, method) == "duality":
+        from riskrl.exact import lagrange
+
+        return lagrange.safest(lp, step_cost, goal_reward)
     res = _linprog(lp.p_fail, lp)
     _check(res, "minimising P_fail")
     best = float(res.fun)
@@ -164,6 +191,27 @@ def min_p_fail(lp: OccupancyLP, step_cost: float, goal_reward: float) -> tuple[f
     return best, res2.x
 
 
+def _constrained_lp(
+    lp: OccupancyLP, step_cost: float, goal_reward: float, delta: float
+) -> tuple[np.ndarray, float] | None:
+    """HiGHS optimum (x, eta_dual) of Problem 1 at delta; None when delta is infeasible."""
+    c = step_cost - goal_reward * lp.p_goal  # minimise -J
+    res = _linprog(c, lp, lp.p_fail[None, :], np.array([delta]))
+    if res.status == 2:
+        return None
+    _check(res, f"Delta = {delta}")
+    x = res.x
+    eta_dual = max(0.0, -float(res.ineqlin.marginals[0]))
+    if step_cost == 0.0:
+        # Circulations are free at lambda = 0: among optimal measures take the fewest steps.
+        tol = 1e-12 * max(1.0, abs(res.fun))
+        a_ub = sp.vstack([sp.csr_matrix(lp.p_fail[None, :]), sp.csr_matrix(c[None, :])])
+        res2 = _linprog(np.ones_like(c), lp, a_ub, np.array([delta, res.fun + tol]))
+        _check(res2, f"fewest steps at Delta = {delta}")
+        x = res2.x
+    return x, eta_dual
+
+
 def solve_constrained(
     model: GridModel,
     step_cost: float,
@@ -171,6 +219,7 @@ def solve_constrained(
     delta: float,
     fallback: np.ndarray | None = None,
     lp: OccupancyLP | None = None,
+    method: str = "auto",
 ) -> ConstrainedSolution:
     """Exact optimum of Problem 1 (max travel return s.t. P_fail <= delta) over randomised policies.
 
@@ -178,29 +227,30 @@ def solve_constrained(
     policy never visits (they do not change any value from I); default: the greedy action of
     value iteration at ``eta = eta_dual``. Terminal rows get their fallback action (never used).
     Values are those of the LP optimum; ``exact.grid.evaluate_policy(model, sol.policy)``
-    reproduces them (tests check it).
+    reproduces them (tests check it). method: "lp" (HiGHS), "duality" (``exact.lagrange``:
+    the same optimum from Problem 2's solutions, for large maps with lambda > 0) or "auto"
+    (``LP_MAX_STATES``); both give the optimal value, P_fail and eta_dual, and a policy that
+    randomises in at most one state (where several optima exist, possibly a different one).
     """
     from riskrl.exact.grid import value_iteration
 
     lp = lp or occupancy_lp(model)
-    c = step_cost - goal_reward * lp.p_goal  # minimise -J
-    res = _linprog(c, lp, lp.p_fail[None, :], np.array([float(delta)]))
-    feasible = res.status == 0
-    if res.status not in (0, 2):
-        _check(res, f"Delta = {delta}")
-    if feasible:
-        x = res.x
-        eta_dual = max(0.0, -float(res.ineqlin.marginals[0]))
-        if step_cost == 0.0:
-            # Circulations are free at lambda = 0: among optimal measures take the fewest steps.
-            tol = 1e-12 * max(1.0, abs(res.fun))
-            a_ub = sp.vstack([sp.csr_matrix(lp.p_fail[None, :]), sp.csr_matrix(c[None, :])])
-            res2 = _linprog(np.ones_like(c), lp, a_ub, np.array([float(delta), res.fun + tol]))
-            _check(res2, f"fewest steps at Delta = {delta}")
-            x = res2.x
+    method = _method(lp, step_cost, method)
+    found = None  # (x, eta_dual) when delta is feasible
+    if method == "duality":
+        from riskrl.exact import lagrange
+
+        found = lagrange.constrained(lp, step_cost, goal_reward, float(delta))
+        if found is None and delta >= lagrange.safest(lp, step_cost, goal_reward)[0]:
+            method = "lp"  # feasible, but the walk left the dual line (a guard, never seen)
+    if method == "lp":
+        found = _constrained_lp(lp, step_cost, goal_reward, float(delta))
+    feasible = found is not None
+    if found is not None:
+        x, eta_dual = found
         best_p = np.nan
     else:
-        best_p, x = min_p_fail(lp, step_cost, goal_reward)
+        best_p, x = min_p_fail(lp, step_cost, goal_reward, method)
         eta_dual = np.nan
     if fallback is None:
         q, _ = value_iteration(model, step_cost, goal_reward, 0.0 if np.isnan(eta_dual) else eta_dual)

@@ -29,6 +29,9 @@ import numpy as np
 from riskrl.base.jit import jit
 from riskrl.envs.grid import GOAL, SAFE, UNSAFE, GridModel
 
+# evaluate_policy: SuperLU's COLAMD column order up to this many states, the natural order above.
+COLAMD_MAX_STATES = 2000
+
 
 def terminal_rewards(model: GridModel, step_cost: float, goal_reward: float, eta: float) -> np.ndarray:
     """Reward for entering each state: -lambda, plus R^G at a goal, minus eta at an unsafe state."""
@@ -270,11 +273,14 @@ class PolicyEval(NamedTuple):
 def evaluate_policy(model: GridModel, policy: np.ndarray) -> PolicyEval:
     """Exact P_fail, P_goal and expected steps from every state (untruncated episodes).
 
-    One sparse LU factorisation (SuperLU, COLAMD order) of ``I - P_pi`` on the states that can
-    terminate, solved for the three right-hand sides. The system is assembled by a kernel
+    One sparse LU factorisation (SuperLU) of ``I - P_pi`` on the states that can terminate,
+    solved for the three right-hand sides. The system is assembled by a kernel
     (``_absorbing_system``) with the values, order and rounding of the SciPy expression
-    ``identity - chain(model, policy)[T][:, T]`` (``tests/naive.py``), so the result is
-    bit-identical to it.
+    ``identity - chain(model, policy)[T][:, T]`` (``tests/naive.py``). Up to
+    ``COLAMD_MAX_STATES`` states SuperLU reorders columns by COLAMD, as before, and the result
+    is bit-identical to the reference; above, it keeps the natural (row-major) order, in which
+    a grid policy's ``I - P_pi`` is nearly banded and factors in half the time (values then
+    differ from COLAMD's in the last bits, ~1e-14).
     """
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
@@ -297,14 +303,15 @@ def evaluate_policy(model: GridModel, policy: np.ndarray) -> PolicyEval:
             A = sp.identity(T.size, format="csc") - PT[:, T].tocsc()
             to_unsafe = np.asarray(PT[:, model.kind == UNSAFE].sum(axis=1)).ravel()
             to_goal = np.asarray(PT[:, model.kind == GOAL].sum(axis=1)).ravel()
-        lu = spla.splu(A)
+        lu = spla.splu(A, permc_spec="COLAMD" if T.size <= COLAMD_MAX_STATES else "NATURAL")
         p_fail[T] = lu.solve(to_unsafe)
         p_goal[T] = lu.solve(to_goal)
         absorbed = p_fail[T] + p_goal[T]
         sure = np.zeros(model.kind.shape, dtype=bool)
         sure[T] = absorbed > 1.0 - 1e-9
         if sure[T].all():
-            # The usual case: the same matrix (splu's solve equals spsolve's bit for bit).
+            # The usual case: the same matrix (with COLAMD, splu's solve equals spsolve's bit
+            # for bit).
             steps[T] = lu.solve(np.ones(T.size))
         elif sure.any():
             S_ = np.flatnonzero(sure)
@@ -518,7 +525,8 @@ def visits(model: GridModel, policy: np.ndarray) -> np.ndarray:
     e_start = np.zeros(states.size)
     e_start[index[model.start]] = 1.0
     x = np.zeros(safe.size)
-    x[states] = spla.splu(sp.identity(states.size, format="csc") - p_tt).solve(e_start, trans="T")
+    a = sp.identity(states.size, format="csc") - p_tt
+    x[states] = spla.splu(a, permc_spec="NATURAL").solve(e_start, trans="T")
     return x
 
 

@@ -19,6 +19,7 @@ from riskrl.exact.breakpoints import (
     trace_breakpoints,
 )
 from riskrl.exact.grid import (
+    COLAMD_MAX_STATES,
     evaluate_policy,
     policy_iteration,
     reachable,
@@ -103,6 +104,15 @@ def test_evaluate_policy_is_bit_identical_to_numpy(model):
             np.testing.assert_array_equal(got, want)
 
 
+def test_evaluate_policy_on_a_large_map_matches_numpy():
+    """Above COLAMD_MAX_STATES the LU keeps the natural order: equal to rounding (1e-12)."""
+    model = random_model(50, 7)
+    assert np.sum(model.kind == SAFE) > COLAMD_MAX_STATES
+    pol = greedy(value_iteration(model, 1.0, 5.0, 100.0)[0])
+    for got, want in zip(evaluate_policy(model, pol), naive.evaluate_policy_numpy(model, pol), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-13)
+
+
 def test_reachability_helpers(model):
     rng = np.random.default_rng(1)
     for _ in range(5):
@@ -165,15 +175,30 @@ def test_warm_started_breakpoints_match_value_iteration_search(model):
     )
 
 
-def test_grid_solver_uses_policy_iteration_and_caps_memory(model):
-    solver = GridSolver(model, 1.0, 5.0, keep=3)
-    for eta in (0.0, 200.0, 150.0, 160.0, 170.0, 155.0):
-        pol = solver.policy(eta)
-        np.testing.assert_array_equal(solver.vertex(pol).policy, pol)
-    assert solver.counts["policy_iteration"] >= 3 and len(solver.solved) == 3
-    # The same policies (by values) as optimal_policy.
-    want = grid_vertex(model, optimal_policy(model, 1.0, 5.0, 155.0)[0], 1.0, 5.0)
-    assert solver.vertex(pol).value(155.0) == pytest.approx(want.value(155.0), abs=1e-9 * 155)
+def test_grid_solver_warm_starts_from_two_vertices(model):
+    """between() warm-starts from two vertices of the solver: the same policy (by values) as a
+    cold solve; a vertex without its per-state values means a cold solve."""
+    solver = GridSolver(model, 1.0, 5.0)
+    v_lo = solver.vertex(solver.policy(10.0))
+    v_hi = solver.vertex(solver.policy(300.0))
+    for eta in (150.0, 60.0, 200.0):
+        pol = solver.between(eta, v_lo, v_hi)
+        want = grid_vertex(model, optimal_policy(model, 1.0, 5.0, eta)[0], 1.0, 5.0)
+        got = solver.vertex(pol)
+        np.testing.assert_array_equal(got.policy, pol)
+        assert got.value(eta) == pytest.approx(want.value(eta), abs=1e-9 * eta)
+    assert solver.counts["warm"] == 3 and solver.counts["cold"] == 2
+    solver.between(100.0, grid_vertex(model, v_lo.policy, 1.0, 5.0), v_hi)
+    assert solver.counts["cold"] == 3
+
+
+def test_breakpoints_do_not_depend_on_threads(model):
+    one = grid_breakpoints(model, 1.0, 5.0, 500.0, threads=1)
+    two = grid_breakpoints(model, 1.0, 5.0, 500.0, threads=2)
+    np.testing.assert_array_equal(one.eta_low, two.eta_low)
+    for a, b in zip(one.vertices, two.vertices, strict=True):
+        np.testing.assert_array_equal(a.policy, b.policy)
+        assert a.warm is None and (a.p_fail, a.travel_return) == (b.p_fail, b.travel_return)
 
 
 def test_safest_policy_matches_the_lp(model):

@@ -29,7 +29,7 @@ The search is generic: ``trace_breakpoints`` takes a solver ``eta -> policy`` an
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -49,6 +49,8 @@ class Vertex:
     steps: float
     travel_return: float
     policy: np.ndarray
+    # (J, P_fail) per state (S,) while a solver may warm-start from this vertex (GridSolver).
+    warm: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     def value(self, eta: float) -> float:
         """Lagrangian value J - eta * P_fail (eq. 8)."""
@@ -112,37 +114,66 @@ def trace_breakpoints(
     eta_max: float,
     hull_tol: float = 1e-9,
     max_vertices: int = 10_000,
+    solve_between: Callable[[float, Vertex, Vertex], np.ndarray] | None = None,
+    threads: int = 1,
 ) -> StepFunction:
     """Trace the convex envelope V*(eta) on [0, eta_max] (see the module docstring).
 
     solve: eta -> optimal deterministic policy. evaluate: policy -> its exact Vertex from I.
     hull_tol: relative margin by which a new line must beat the crossing point to count.
+    solve_between: (eta_c, v1, v2) -> optimal policy at the crossing eta_c of v1 and v2 (a solver
+    that warm-starts from their policies); default ``solve(eta_c)``. threads: the intervals of
+    the search are independent, so up to this many are solved at once (the callables must be
+    thread-safe); the result does not depend on it.
     """
     if not eta_max > 0:
         raise ValueError(f"eta_max must be > 0, got {eta_max}")
     lo, hi = evaluate(solve(0.0)), evaluate(solve(float(eta_max)))
-    found: list[tuple[float, Vertex]] = []  # (breakpoint, vertex above it)
-    count = [2]
+    # (breakpoint, position in the search tree, vertex above it); the position orders equal
+    # (clamped) breakpoints as the depth-first search meets them.
+    found: list[tuple[float, tuple[int, ...], Vertex]] = []
+    count = 2
 
-    def recurse(v1: Vertex, v2: Vertex) -> None:
+    def crossing_vertex(v1: Vertex, v2: Vertex) -> tuple[float, Vertex] | None:
         # v1 optimal left of v2; a different optimal line has strictly smaller P_fail.
         if same_line(v1, v2) or v1.p_fail - v2.p_fail <= 1e-12:
-            return
+            return None
         eta_c = crossing(v1, v2)
-        v3 = evaluate(solve(eta_c))
-        if above(v3, v1, v2, eta_c, hull_tol):
-            count[0] += 1
-            if count[0] > max_vertices:
-                raise RuntimeError(f"more than {max_vertices} optimal policies; check the model")
-            recurse(v1, v3)
-            recurse(v3, v2)
-        else:
-            found.append((min(max(eta_c, 0.0), float(eta_max)), v2))
+        return eta_c, evaluate(solve(eta_c) if solve_between is None else solve_between(eta_c, v1, v2))
 
-    recurse(lo, hi)
-    found.sort(key=lambda t: t[0])
-    lows = [0.0] + [b for b, _ in found]
-    verts = [lo] + [v for _, v in found]
+    def settle(v1: Vertex, v2: Vertex, path: tuple[int, ...], result) -> list:
+        """Record the interval's outcome; the two sub-intervals to search when v3 is new."""
+        nonlocal count
+        if result is None:
+            return []
+        eta_c, v3 = result
+        if above(v3, v1, v2, eta_c, hull_tol):
+            count += 1
+            if count > max_vertices:
+                raise RuntimeError(f"more than {max_vertices} optimal policies; check the model")
+            return [(v1, v3, (*path, 0)), (v3, v2, (*path, 1))]
+        found.append((min(max(eta_c, 0.0), float(eta_max)), path, v2))
+        return []
+
+    if threads <= 1:
+        stack = [(lo, hi, ())]
+        while stack:
+            v1, v2, path = stack.pop()
+            stack.extend(reversed(settle(v1, v2, path, crossing_vertex(v1, v2))))
+    else:
+        from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+        with ThreadPoolExecutor(threads) as pool:
+            running = {pool.submit(crossing_vertex, lo, hi): (lo, hi, ())}
+            while running:
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    v1, v2, path = running.pop(future)
+                    for task in settle(v1, v2, path, future.result()):
+                        running[pool.submit(crossing_vertex, task[0], task[1])] = task
+    found.sort(key=lambda t: (t[0], t[1]))
+    lows = [0.0] + [b for b, _, _ in found]
+    verts = [lo] + [v for _, _, v in found]
     highs = lows[1:] + [float(eta_max)]
     return StepFunction(np.array(lows), np.array(highs), verts)
 
@@ -167,101 +198,104 @@ def _vertex(ev, start: int, policy: np.ndarray, step_cost: float, goal_reward: f
 class GridSolver:
     """Optimal deterministic policies of Problem 2 on one grid model at many eta (warm starts).
 
-    ``policy(eta)`` is ``optimal_policy(model, step_cost, goal_reward, eta)[0]`` up to the
-    rounding of the solvers, by policy iteration (``exact.grid.policy_iteration``) when
-    lambda > 0. Warm: when a kept eta is within half of the larger one, or kept etas lie on both
-    sides, it starts from the kept policies' exact values at the new eta -- per state linear in
-    eta, ``V = J - eta * P_fail``, so no solve -- switching in each state to the best of them.
-    Cold: from the greedy policy of a rough value iteration (value iteration needs about eta
-    sweeps to 1e-12; policy iteration from a distant policy about as many solves). Then
-    ``greedy`` of the final Q (value iteration's tie rule). Exact value iteration
-    (``optimal_policy``) when policy iteration meets a policy that may not terminate, and always
-    when lambda = 0 (there with the LP).
+    ``policy(eta)`` and ``between(eta, v1, v2)`` return ``optimal_policy(model, step_cost,
+    goal_reward, eta)[0]`` up to the rounding of the solvers, by policy iteration
+    (``exact.grid.policy_iteration``) when lambda > 0:
 
-    Each policy returned is evaluated exactly once (``evaluate_policy``), for ``vertex`` and as
-    a later warm start; the last ``keep`` evaluations are kept. ``counts`` tallies the methods.
+    * ``between``: started from the policies of two vertices found at other eta (the hull
+      search's neighbours of eta). Their exact per-state P_fail and travel return (kept on the
+      vertex, ``Vertex.warm``) give their values at the new eta without a solve (per state
+      ``V = J - eta * P_fail``, linear in eta); each state starts from the better of the two.
+      Usually one or two solves.
+    * ``policy``: from the greedy policy of a rough value iteration (value iteration needs about
+      eta sweeps to converge to 1e-12; to 1e-6 eta, a third of them).
+
+    Then ``greedy`` of the final Q (value iteration's tie rule). Exact value iteration
+    (``optimal_policy``) when policy iteration meets a policy that may not terminate, and always
+    when lambda = 0 (there with the LP). A result depends only on the arguments, never on
+    earlier calls, and the methods are thread-safe (``trace_breakpoints(threads=...)``).
+
+    Each policy returned is evaluated exactly once (``evaluate_policy``); ``vertex`` of it, in
+    the same thread, needs no new solve. ``counts`` tallies the methods.
     """
 
-    def __init__(
-        self, model: GridModel, step_cost: float, goal_reward: float, tie_tol: float = 1e-9, keep: int = 16
-    ) -> None:
+    def __init__(self, model: GridModel, step_cost: float, goal_reward: float, tie_tol: float = 1e-9) -> None:
+        import threading
+
         self.model, self.step_cost, self.goal_reward, self.tie_tol = model, step_cost, goal_reward, tie_tol
-        self.keep = keep
-        self.solved: list[tuple[float, np.ndarray, PolicyEval]] = []  # (eta, policy, evaluation)
-        self.counts = {"policy_iteration": 0, "value_iteration": 0, "exact_value_iteration": 0}
-        self._last: tuple[np.ndarray, PolicyEval] | None = None
+        self.counts = {"warm": 0, "cold": 0, "value_iteration": 0}
+        self._lock = threading.Lock()
+        self._local = threading.local()  # .last: (policy, evaluation) returned last in this thread
+
+    def _count(self, key: str) -> None:
+        with self._lock:
+            self.counts[key] += 1
 
     def policy(self, eta: float) -> np.ndarray:
-        """(S,) optimal deterministic policy at eta (see the class docstring)."""
-        from riskrl.exact.grid import evaluate_policy, policy_iteration, value_iteration
+        """(S,) optimal deterministic policy at eta, from scratch."""
+        from riskrl.exact.grid import policy_iteration, value_iteration
 
-        model, lam, rg = self.model, self.step_cost, self.goal_reward
         result = None
-        if lam > 0.0 and self._warm(eta):
-            start, values = self._warm_start(eta)
-            result = policy_iteration(model, lam, rg, eta, start, values, self.tie_tol)
-            self.counts["policy_iteration"] += 1
-        elif lam > 0.0:
-            # Cold: a rough value iteration (to 1e-6 eta, a third of the sweeps to 1e-12), then
-            # policy iteration from its greedy policy.
-            q, _ = value_iteration(model, lam, rg, eta, tol=1e-6 * max(1.0, abs(eta)))
-            result = policy_iteration(model, lam, rg, eta, greedy(q, self.tie_tol), None, self.tie_tol)
-            self.counts["value_iteration"] += 1
+        if self.step_cost > 0.0:
+            m, lam, rg = self.model, self.step_cost, self.goal_reward
+            q, _ = value_iteration(m, lam, rg, eta, tol=1e-6 * max(1.0, abs(eta)))
+            result = policy_iteration(m, lam, rg, eta, greedy(q, self.tie_tol), None, self.tie_tol)
+            self._count("cold")
+        return self._finish(eta, result)
+
+    def between(self, eta: float, v1: Vertex, v2: Vertex) -> np.ndarray:
+        """(S,) optimal deterministic policy at eta, warm-started from two vertices' policies
+        (made by ``vertex`` of this solver; else, or when lambda = 0, as ``policy``)."""
+        from riskrl.exact.grid import policy_iteration
+
+        if self.step_cost == 0.0 or v1.warm is None or v2.warm is None:
+            return self.policy(eta)
+        safe = self.model.kind == SAFE
+        (j1, p1), (j2, p2) = v1.warm, v2.warm
+        values1 = np.where(safe, j1 - eta * p1, 0.0)
+        values2 = np.where(safe, j2 - eta * p2, 0.0)
+        second = values2 > values1
+        start = np.where(second, v2.policy, v1.policy)
+        values = np.where(second, values2, values1)
+        result = policy_iteration(
+            self.model, self.step_cost, self.goal_reward, eta, start, values, self.tie_tol
+        )
+        self._count("warm")
+        return self._finish(eta, result)
+
+    def _finish(self, eta: float, result) -> np.ndarray:
+        from riskrl.exact.grid import evaluate_policy
+
         if result is None:
-            policy = optimal_policy(model, lam, rg, eta, self.tie_tol)[0]
-            ev = evaluate_policy(model, policy)
-            self.counts["exact_value_iteration"] += 1
+            policy = optimal_policy(self.model, self.step_cost, self.goal_reward, eta, self.tie_tol)[0]
+            ev = evaluate_policy(self.model, policy)
+            self._count("value_iteration")
         else:
             final, q, ev = result
             policy = greedy(q, self.tie_tol)
             if not np.array_equal(policy, final):
-                ev = evaluate_policy(model, policy)
-        if lam > 0.0 and np.all(np.isfinite(ev.steps)):  # a valid warm start
-            self.add(eta, policy, ev)
-        self._last = (policy, ev)
+                ev = evaluate_policy(self.model, policy)
+        self._local.last = (policy, ev)
         return policy
-
-    def _warm(self, eta: float) -> bool:
-        """Warm-start at eta: a kept eta within half of the larger one, or kept etas on both sides."""
-        etas = [t[0] for t in self.solved]
-        if not etas:
-            return False
-        near = min(etas, key=lambda e: abs(e - eta))
-        return abs(near - eta) <= 0.5 * max(abs(near), abs(eta)) or min(etas) <= eta <= max(etas)
-
-    def add(self, eta: float, policy: np.ndarray, ev: PolicyEval) -> None:
-        """Keep a policy and its evaluation as a warm start (eta may be inf: optimal as eta grows)."""
-        self.solved.append((float(eta), policy, ev))
-        del self.solved[: -self.keep]
-
-    def _warm_start(self, eta: float) -> tuple[np.ndarray, np.ndarray]:
-        """The switching policy of the kept policies at eta and its lower bound on V*: in each
-        state the largest of their exact values (V = J - eta * P_fail) and that policy's action."""
-        from riskrl.exact.grid import lagrangian_values
-
-        safe = self.model.kind == SAFE
-        best_v = best_pol = None
-        for _, pol, ev in self.solved:
-            v = lagrangian_values(ev, self.step_cost, self.goal_reward, eta, safe)
-            if best_v is None:
-                best_v, best_pol = v.copy(), pol.copy()
-            else:
-                better = v > best_v
-                best_v[better] = v[better]
-                best_pol[better] = pol[better]
-        return best_pol, best_v
 
     def evaluation(self, policy: np.ndarray) -> PolicyEval:
         """``evaluate_policy`` of a policy (no new solve for the policy just returned)."""
         from riskrl.exact.grid import evaluate_policy
 
-        if self._last is not None and self._last[0] is policy:
-            return self._last[1]
+        last = getattr(self._local, "last", None)
+        if last is not None and last[0] is policy:
+            return last[1]
         return evaluate_policy(self.model, policy)
 
-    def vertex(self, policy: np.ndarray) -> Vertex:
-        """Exact values of a policy from the start (``grid_vertex``)."""
-        return _vertex(self.evaluation(policy), self.model.start, policy, self.step_cost, self.goal_reward)
+    def vertex(self, policy: np.ndarray, ev: PolicyEval | None = None) -> Vertex:
+        """Exact values of a policy from the start (``grid_vertex``), with its per-state J and
+        P_fail for ``between`` (16 bytes a state) when it terminates from everywhere; ev: its
+        evaluation if known."""
+        ev = self.evaluation(policy) if ev is None else ev
+        v = _vertex(ev, self.model.start, policy, self.step_cost, self.goal_reward)
+        if self.step_cost > 0.0 and np.all(np.isfinite(ev.steps)):
+            v.warm = (ev.travel_return(self.step_cost, self.goal_reward), ev.p_fail)
+        return v
 
 
 def optimal_policy(
@@ -286,12 +320,27 @@ def optimal_policy(
 
 
 def grid_breakpoints(
-    model: GridModel, step_cost: float, goal_reward: float, eta_max: float, tie_tol: float = 1e-9
+    model: GridModel,
+    step_cost: float,
+    goal_reward: float,
+    eta_max: float,
+    tie_tol: float = 1e-9,
+    threads: int | None = None,
 ) -> StepFunction:
     """Exact eta -> optimal policy step function of a grid model on [0, eta_max].
 
     lambda = 0: optimal among surely terminating policies (``optimal_policy``). The solves reuse
-    each other's work (``GridSolver``).
+    each other's work (``GridSolver``); threads: intervals searched at once (default Numba's
+    thread count); the result does not depend on it.
     """
     solver = GridSolver(model, step_cost, goal_reward, tie_tol)
-    return trace_breakpoints(solver.policy, solver.vertex, eta_max)
+    if threads is None:
+        import numba
+
+        threads = numba.get_num_threads()
+    sf = trace_breakpoints(
+        solver.policy, solver.vertex, eta_max, solve_between=solver.between, threads=threads
+    )
+    for v in sf.vertices:
+        v.warm = None  # the per-state arrays were for the search only
+    return sf

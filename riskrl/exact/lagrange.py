@@ -34,7 +34,7 @@ import numpy as np
 
 from riskrl.base.jit import jit
 from riskrl.envs.grid import SAFE
-from riskrl.exact.breakpoints import GridSolver, _vertex, above, crossing
+from riskrl.exact.breakpoints import GridSolver, Vertex, above, crossing
 
 if TYPE_CHECKING:
     from riskrl.exact.grid import PolicyEval
@@ -45,40 +45,52 @@ _LINE_TOL = 1e-9
 
 
 def safest_policy(
-    solver: GridSolver, tol_p: float = 1e-12, tie_tol: float = 1e-9, max_iter: int = 500
+    solver: GridSolver,
+    policy: np.ndarray | None = None,
+    ev: PolicyEval | None = None,
+    tol_p: float = 1e-10,
+    tie_tol: float = 1e-9,
+    max_iter: int = 500,
 ) -> tuple[np.ndarray, PolicyEval]:
     """(S,) policy with the smallest P_fail from every state among surely terminating policies,
     and among those the best travel return; and its evaluation.
 
-    Lexicographic policy iteration from the solver's policy of largest eta (else its eta = 0
-    policy): a state switches to the action of smallest Q_P (within ``tol_p``), and among
-    those of largest Q_J, when that beats its current action in P_fail by more than ``tol_p``,
-    or ties it and beats it in travel return by more than ``tie_tol`` (relative). With lambda > 0
-    every iterate terminates surely (a closed cycle of safe states would need a strict travel
-    return improvement at zero P_fail cost around it, impossible when each step costs lambda),
-    and the fixed point is optimal for both objectives (for any surely terminating mu,
-    ``p - p_mu <= P_mu (p - p_mu) <= P_mu^n (p - p_mu) -> 0``; likewise for J on the ties).
+    Policy iteration in two phases from ``policy`` (surely terminating; ``ev`` its evaluation;
+    default the solver's eta = 0 policy), each step an exact evaluation. Phase 1 minimises
+    P_fail: a state switches to its action of smallest Q_P where that beats the current one by
+    more than ``tol_p``. Phase 2 maximises the travel return over the actions within ``tol_p``
+    of the smallest Q_P (fixed from phase 1's values): a state switches to the best of them
+    where it beats the current one by more than ``tie_tol`` (relative). Every iterate
+    terminates surely: around a closed cycle of safe states, the stationary average of
+    Q_P - P_fail is 0 (no failure on it), so phase 1 cannot have a switch there, and that of
+    Q_J - J is -lambda < 0, so phase 2 cannot either.
+    Each fixed point is optimal for its objective (for any surely terminating mu,
+    ``p - p_mu <= P_mu (p - p_mu) <= P_mu^n (p - p_mu) -> 0``; likewise for J).
     """
     from riskrl.exact.grid import evaluate_policy
 
-    model, lam = solver.model, solver.step_cost
+    model, lam, rg = solver.model, solver.step_cost, solver.goal_reward
     if not lam > 0.0:
         raise ValueError("safest_policy needs step_cost > 0")
-    if solver.solved:
-        _, policy, ev = max(solver.solved, key=lambda t: t[0])
-    else:
+    if policy is None:
         policy = solver.policy(0.0)
-        ev = solver.evaluation(policy)
+    ev = solver.evaluation(policy) if ev is None else ev
     policy = np.array(policy, dtype=np.int64)
     safe = model.kind == SAFE
-    q_p = np.empty(model.next_state.shape[:2])
-    q_j = np.empty_like(q_p)
+    q = np.empty(model.next_state.shape[:2])
+    allowed = None
     for _ in range(max_iter):
         if not np.all(np.isfinite(ev.steps)):
             raise RuntimeError("safest_policy: an iterate may never terminate")
-        _expect(model.next_state, model.prob, ev.p_fail, 0.0, q_p)
-        _expect(model.next_state, model.prob, ev.travel_return(lam, solver.goal_reward), -lam, q_j)
-        if _improve_lexicographic(q_p, q_j, policy, safe, tol_p, tie_tol) == 0:
+        if allowed is None:  # phase 1
+            _expect(model.next_state, model.prob, ev.p_fail, 0.0, q)
+            if _improve_p(q, policy, safe, tol_p) == 0:
+                allowed = q <= q.min(axis=1, keepdims=True) + tol_p
+            else:
+                ev = evaluate_policy(model, policy)
+                continue
+        _expect(model.next_state, model.prob, ev.travel_return(lam, rg), -lam, q)
+        if _improve_j(q, allowed, policy, safe, tie_tol) == 0:
             return policy, ev
         ev = evaluate_policy(model, policy)
     raise RuntimeError(f"safest_policy: no convergence in {max_iter} steps")
@@ -97,43 +109,70 @@ def _expect(next_state, prob, values, reward, out):
 
 
 @jit
-def _improve_lexicographic(q_p, q_j, policy, safe, tol_p, tie_tol):
-    """Lexicographic improvement step of ``safest_policy`` in place; returns states switched."""
+def _improve_p(q_p, policy, safe, tol_p):
+    """Phase 1 step in place: to the (first) action of smallest Q_P where the current action's
+    Q_P is more than tol_p above it; returns the number of states switched."""
     n_states, n_actions = q_p.shape
     switched = 0
     for s in range(n_states):
-        if not safe[s]:
-            continue
-        low = q_p[s, 0]
-        for a in range(1, n_actions):
-            low = min(low, q_p[s, a])
-        best = -1
-        for a in range(n_actions):  # the lexicographic best: Q_P within tol_p of low, then max Q_J
-            if (q_p[s, a] <= low + tol_p) & ((best < 0) or (q_j[s, a] > q_j[s, best])):
-                best = a
-        cur = policy[s]
-        if q_p[s, cur] > low + tol_p:
-            switch = True
-        else:
-            switch = q_j[s, best] > q_j[s, cur] + tie_tol * max(1.0, abs(q_j[s, cur]))
-        if switch and best != cur:
-            policy[s] = best
-            switched += 1
+        if safe[s]:
+            best = 0
+            for a in range(1, n_actions):
+                if q_p[s, a] < q_p[s, best]:
+                    best = a
+            if q_p[s, policy[s]] > q_p[s, best] + tol_p:
+                policy[s] = best
+                switched += 1
+    return switched
+
+
+@jit
+def _improve_j(q_j, allowed, policy, safe, tie_tol):
+    """Phase 2 step in place: to the (first) allowed action of largest Q_J where it beats the
+    current action by more than tie_tol * max(1, |Q_J|); returns the number of states switched."""
+    n_states, n_actions = q_j.shape
+    switched = 0
+    for s in range(n_states):
+        if safe[s]:
+            best = policy[s]
+            for a in range(n_actions):
+                if allowed[s, a] and q_j[s, a] > q_j[s, best]:
+                    best = a
+            cur = q_j[s, policy[s]]
+            if q_j[s, best] > cur + tie_tol * max(1.0, abs(cur)):
+                policy[s] = best
+                switched += 1
     return switched
 
 
 def safest(lp: OccupancyLP, step_cost: float, goal_reward: float) -> tuple[float, np.ndarray]:
     """``lp.min_p_fail`` by ``safest_policy``: the smallest P_fail from I and its visits x."""
-    policy, ev = _safest(lp, step_cost, goal_reward)
-    return float(ev.p_fail[lp.model.start]), _measure(lp, policy)
+    v = _safest(lp, step_cost, goal_reward)
+    return v.p_fail, _measure(lp, v.policy)
 
 
-def _safest(lp: OccupancyLP, step_cost: float, goal_reward: float) -> tuple[np.ndarray, PolicyEval]:
+def _riskiest(lp: OccupancyLP, step_cost: float, goal_reward: float) -> Vertex:
+    """The eta = 0 optimum (largest travel return), cached on lp."""
+    key = ("eta=0", step_cost, goal_reward)
+    if key not in lp.cache:
+        solver = _solver(lp, step_cost, goal_reward)
+        lp.cache[key] = solver.vertex(solver.policy(0.0))
+    return lp.cache[key]
+
+
+def _safest(lp: OccupancyLP, step_cost: float, goal_reward: float) -> Vertex:
+    """The vertex of ``safest_policy``, cached on lp.
+
+    It starts from a policy that already avoids risk, the optimum at a large eta: one that
+    makes a failure cost more than ten straight crossings of the map (10 lambda sqrt(S) + R^G);
+    from the eta = 0 optimum it needs four times the solves on a 128x128 map.
+    """
     key = ("safest", step_cost, goal_reward)
     if key not in lp.cache:
         solver = _solver(lp, step_cost, goal_reward)
-        lp.cache[key] = safest_policy(solver)
-        solver.add(np.inf, *lp.cache[key])  # optimal for all large eta: a warm start
+        eta_start = 10.0 * step_cost * np.sqrt(lp.safe.size) + abs(goal_reward)
+        policy, ev = safest_policy(solver, solver.policy(eta_start))
+        lp.cache[key] = solver.vertex(policy, ev)
     return lp.cache[key]
 
 
@@ -149,17 +188,16 @@ def constrained(
 
     solver = _solver(lp, step_cost, goal_reward)
     model = solver.model
-    lo = solver.vertex(solver.policy(0.0))
+    lo = _riskiest(lp, step_cost, goal_reward)
     if delta >= lo.p_fail:
         return _measure(lp, lo.policy), 0.0
-    safest_pol, safest_ev = _safest(lp, step_cost, goal_reward)
-    hi = _vertex(safest_ev, model.start, safest_pol, step_cost, goal_reward)
+    hi = _safest(lp, step_cost, goal_reward)
     if delta < hi.p_fail:
         return None
     # Narrow to the two adjacent vertices around Delta (the hull search along one path).
     while True:
         eta_c = crossing(lo, hi)
-        policy_c = solver.policy(eta_c)
+        policy_c = solver.between(eta_c, lo, hi)
         mid = solver.vertex(policy_c)
         if not above(mid, lo, hi, eta_c):
             break

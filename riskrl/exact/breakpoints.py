@@ -24,6 +24,11 @@ converged values.
 
 The search is generic: ``trace_breakpoints`` takes a solver ``eta -> policy`` and an evaluator
 ``policy -> PointValue``, so the discretised continuous model (``exact.continuous_dp``) reuses it.
+
+On grids (``grid_breakpoints``) each solve at a crossing starts from the two vertices whose lines
+cross there (``GridSolver``: policy iteration from their exact values, typically one or two
+sparse solves instead of a value iteration of ~eta sweeps), and independent intervals of the
+search run on several threads; neither changes the result.
 """
 
 from __future__ import annotations

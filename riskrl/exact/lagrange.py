@@ -178,8 +178,10 @@ def _safest(lp: OccupancyLP, step_cost: float, goal_reward: float) -> Vertex:
 
 def constrained(
     lp: OccupancyLP, step_cost: float, goal_reward: float, delta: float
-) -> tuple[np.ndarray, float] | None:
-    """Problem 1's optimum for one Delta as (x, eta_dual), see the module docstring.
+) -> tuple[np.ndarray, float, np.ndarray] | None:
+    """Problem 1's optimum for one Delta as (x, eta_dual, actions): see the module docstring;
+    actions (S,) is an optimal action of Problem 2 at eta_dual in every state (the greedy
+    action of its exact Q), for the states the optimum never visits.
 
     None when Delta is infeasible, or (never seen; a guard) when a policy of the walk falls off
     the dual line: the caller then uses the LP.
@@ -189,8 +191,11 @@ def constrained(
     solver = _solver(lp, step_cost, goal_reward)
     model = solver.model
     lo = _riskiest(lp, step_cost, goal_reward)
-    if delta >= lo.p_fail:
-        return _measure(lp, lo.policy), 0.0
+    safe = model.kind == SAFE
+    if delta >= lo.p_fail:  # slack: the eta = 0 optimum
+        values = np.where(safe, lo.warm[0], 0.0)
+        actions = np.argmax(lagrangian_q(model, step_cost, goal_reward, 0.0, values), axis=1)
+        return _measure(lp, lo.policy), 0.0, actions
     hi = _safest(lp, step_cost, goal_reward)
     if delta < hi.p_fail:
         return None
@@ -207,7 +212,6 @@ def constrained(
             hi = mid
     eta_dual = eta_c
     # An optimal action at eta_dual in every state, for the states neither vertex visits.
-    safe = model.kind == SAFE
     values = lagrangian_values(solver.evaluation(policy_c), step_cost, goal_reward, eta_dual, safe)
     base = np.argmax(lagrangian_q(model, step_cost, goal_reward, eta_dual, values), axis=1)
     sigma_lo = np.where(reachable(model, lo.policy), lo.policy, base)
@@ -227,12 +231,13 @@ def constrained(
         return abs(j - eta_dual * p_fail - v_star) <= _LINE_TOL * max(1.0, abs(v_star))
 
     try:
-        return _bisect(walk, on_line, differ.size, delta, eta_dual)
+        found = _bisect(walk, on_line, differ.size, delta)
     except ValueError:  # a policy of the walk may not terminate (a guard, never seen)
         return None
+    return None if found is None else (found, float(eta_dual), base)
 
 
-def _bisect(walk, on_line, n: int, delta: float, eta_dual: float) -> tuple[np.ndarray, float] | None:
+def _bisect(walk, on_line, n: int, delta: float) -> np.ndarray | None:
     """Two neighbours of the walk (0: P_fail <= delta, n: P_fail >= delta) straddling delta, and
     the convex combination of their measures with P_fail = delta; None if one is off the line."""
     a, b = 0, n
@@ -250,7 +255,7 @@ def _bisect(walk, on_line, n: int, delta: float, eta_dual: float) -> tuple[np.nd
         return None
     theta = (delta - p_a) / (p_b - p_a) if p_b > p_a else 0.0
     theta = min(max(theta, 0.0), 1.0)
-    return (1.0 - theta) * x_a + theta * x_b, float(eta_dual)
+    return (1.0 - theta) * x_a + theta * x_b
 
 
 def _solver(lp: OccupancyLP, step_cost: float, goal_reward: float) -> GridSolver:

@@ -40,6 +40,11 @@ counts only the failures on the way to the parking cycle); it is excluded by thi
 Infeasible Delta (below the smallest P_fail of any surely terminating policy): reported as
 ``feasible = False`` with that smallest P_fail (a second LP minimising P_fail, then, among the
 safest measures, maximising J); ``policy`` is then the safest policy.
+
+Large maps. HiGHS needs about one simplex pivot per state (~30 s per LP at 14,000 safe states),
+so above ``LP_MAX_STATES`` safe states and with lambda > 0, ``solve_constrained`` and
+``min_p_fail`` (``method="auto"``) take the same optimum from Problem 2's exact solutions by
+Lagrangian duality instead (``exact.lagrange``), reported in the same form (the vector x).
 """
 
 from __future__ import annotations
@@ -225,12 +230,13 @@ def solve_constrained(
 
     step_cost: lambda >= 0; goal_reward: R^G. fallback: (S,) actions given to states the optimal
     policy never visits (they do not change any value from I); default: the greedy action of
-    value iteration at ``eta = eta_dual``. Terminal rows get their fallback action (never used).
-    Values are those of the LP optimum; ``exact.grid.evaluate_policy(model, sol.policy)``
-    reproduces them (tests check it). method: "lp" (HiGHS), "duality" (``exact.lagrange``:
-    the same optimum from Problem 2's solutions, for large maps with lambda > 0) or "auto"
-    (``LP_MAX_STATES``); both give the optimal value, P_fail and eta_dual, and a policy that
-    randomises in at most one state (where several optima exist, possibly a different one).
+    value iteration at ``eta = eta_dual`` (with method "duality", of the exact Q there).
+    Terminal rows get their fallback action (never used). Values are those of the optimum;
+    ``exact.grid.evaluate_policy(model, sol.policy)`` reproduces them (tests check it).
+    method: "lp" (HiGHS), "duality" (``exact.lagrange``: the same optimum from Problem 2's
+    solutions, for large maps with lambda > 0) or "auto" (``LP_MAX_STATES``); both give the
+    optimal value, P_fail and eta_dual, and a policy that randomises in at most one state
+    (where several optima exist, possibly a different one).
     """
     from riskrl.exact.grid import value_iteration
 
@@ -240,8 +246,12 @@ def solve_constrained(
     if method == "duality":
         from riskrl.exact import lagrange
 
-        found = lagrange.constrained(lp, step_cost, goal_reward, float(delta))
-        if found is None and delta >= lagrange.safest(lp, step_cost, goal_reward)[0]:
+        dual = lagrange.constrained(lp, step_cost, goal_reward, float(delta))
+        if dual is not None:
+            x, eta_dual, actions = dual
+            found = x, eta_dual
+            fallback = actions if fallback is None else fallback
+        elif delta >= lagrange.safest(lp, step_cost, goal_reward)[0]:
             method = "lp"  # feasible, but the walk left the dual line (a guard, never seen)
     if method == "lp":
         found = _constrained_lp(lp, step_cost, goal_reward, float(delta))

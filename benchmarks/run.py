@@ -12,7 +12,7 @@ import numba
 
 from benchmarks.common import Report
 
-SECTIONS = ["benchmarks.grid", "benchmarks.continuous"]
+SECTIONS = ["benchmarks.grid", "benchmarks.continuous", "benchmarks.solve_large"]
 
 
 def main() -> int:

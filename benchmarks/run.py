@@ -19,6 +19,7 @@ SECTIONS = [
     "benchmarks.chunking",
     "benchmarks.gym",
     "benchmarks.sweep",
+    "benchmarks.solve_large",
 ]
 
 

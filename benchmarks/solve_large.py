@@ -24,7 +24,7 @@ from benchmarks.common import Report
 from benchmarks.maps import experiment, write_experiment
 from riskrl.base.config import validate
 from riskrl.base.jit import jit
-from riskrl.envs.grid import SAFE, UNSAFE, build_grid
+from riskrl.envs.grid import CELL_SAFE, CELL_UNSAFE, build_grid
 
 # side -> seconds asked for `--eta-max 2000 --delta 0.3` (issue 13)
 TARGETS = {128: 20.0, 256: 180.0}
@@ -44,12 +44,13 @@ def _gauss_seidel_p_fail(next_state, prob, policy, kind, p, tol, max_sweeps):
     for sweep in range(max_sweeps):
         diff = 0.0
         for s in range(kind.size):
-            if kind[s] == SAFE:
+            if kind[s] == CELL_SAFE:
                 a = policy[s]
                 acc = 0.0
                 for k in range(n_out):
                     t = next_state[s, a, k]
-                    acc += prob[s, a, k] * (1.0 if kind[t] == UNSAFE else (p[t] if kind[t] == SAFE else 0.0))
+                    after = 1.0 if kind[t] == CELL_UNSAFE else (p[t] if kind[t] == CELL_SAFE else 0.0)
+                    acc += prob[s, a, k] * after
                 diff = max(diff, abs(acc - p[s]))
                 p[s] = acc
         if diff < tol:
@@ -77,7 +78,7 @@ def _evaluation_methods(report: Report) -> None:
     t0 = time.process_time()
     sweeps = _gauss_seidel_p_fail(model.next_state, model.prob, policy, model.kind, p, 1e-12, 10**6)
     t_gs = time.process_time() - t0
-    err = np.abs(p - ev.p_fail)[model.kind == SAFE].max()
+    err = np.abs(p - ev.p_fail)[model.kind == CELL_SAFE].max()
     report.note(
         f"policy evaluation, 128x128 map, optimal policy at eta 2000: sparse LU (P_fail, P_goal, steps) "
         f"{t_lu * 1e3:.0f} ms CPU; Gauss-Seidel (P_fail only, to 1e-12) {sweeps} sweeps, "

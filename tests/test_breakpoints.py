@@ -9,8 +9,8 @@ from riskrl.base.config import validate
 from riskrl.base.stats import wilson_interval
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel, build_grid
 from riskrl.exact.breakpoints import greedy, grid_breakpoints, grid_vertex, optimal_policy
+from riskrl.exact.constrained import solve_constrained
 from riskrl.exact.grid import evaluate_policy, value_iteration
-from riskrl.exact.lp import solve_constrained
 from riskrl.worlds import world_of
 
 GOAL_S, UNSAFE_S = 1, 2

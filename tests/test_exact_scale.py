@@ -18,6 +18,7 @@ from riskrl.exact.breakpoints import (
     optimal_policy,
     trace_breakpoints,
 )
+from riskrl.exact.constrained import min_p_fail, occupancy_lp, solve_constrained
 from riskrl.exact.grid import (
     COLAMD_MAX_STATES,
     evaluate_policy,
@@ -28,7 +29,6 @@ from riskrl.exact.grid import (
     visits,
 )
 from riskrl.exact.lagrange import safest_policy
-from riskrl.exact.lp import min_p_fail, occupancy_lp, solve_constrained
 from tests import naive
 from tests.conftest import PAPER_GRID
 from tests.test_breakpoints import four_routes

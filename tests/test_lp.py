@@ -8,8 +8,8 @@ import pytest
 from riskrl.base.config import load_experiment
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel, build_grid
 from riskrl.exact.breakpoints import grid_breakpoints
+from riskrl.exact.constrained import solve_constrained
 from riskrl.exact.grid import evaluate_policy
-from riskrl.exact.lp import solve_constrained
 
 
 def two_route(goal_reward: float = 1.0) -> GridModel:

@@ -12,7 +12,7 @@ from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng
 from riskrl.base.config import load_experiment
-from riskrl.exact.lp import solve_constrained
+from riskrl.exact.constrained import solve_constrained
 from riskrl.worlds import world_of
 from tests.conftest import PAPER_GRID
 

@@ -35,14 +35,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from riskrl.envs.grid import CELL_SAFE, GridModel
-
-if TYPE_CHECKING:
-    from riskrl.exact.grid import PolicyEval
+from riskrl.exact.grid import PolicyEval, evaluate_policy, policy_iteration, value_iteration
+from riskrl.exact.lp import solve_lagrangian
 
 
 @dataclass
@@ -185,7 +183,6 @@ def trace_breakpoints(
 
 def grid_vertex(model: GridModel, policy: np.ndarray, step_cost: float, goal_reward: float) -> Vertex:
     """Exact values of a deterministic grid policy from the start (absorbing-chain solve)."""
-    from riskrl.exact.grid import evaluate_policy
 
     return _vertex(evaluate_policy(model, policy), model.start, policy, step_cost, goal_reward)
 
@@ -238,7 +235,6 @@ class GridSolver:
 
     def policy(self, eta: float) -> np.ndarray:
         """(S,) optimal deterministic policy at eta, from scratch."""
-        from riskrl.exact.grid import policy_iteration, value_iteration
 
         result = None
         if self.step_cost > 0.0:
@@ -251,7 +247,6 @@ class GridSolver:
     def between(self, eta: float, v1: Vertex, v2: Vertex) -> np.ndarray:
         """(S,) optimal deterministic policy at eta, warm-started from two vertices' policies
         (made by ``vertex`` of this solver; else, or when lambda = 0, as ``policy``)."""
-        from riskrl.exact.grid import policy_iteration
 
         if self.step_cost == 0.0 or v1.warm is None or v2.warm is None:
             return self.policy(eta)
@@ -269,7 +264,6 @@ class GridSolver:
         return self._finish(eta, result)
 
     def _finish(self, eta: float, result) -> np.ndarray:
-        from riskrl.exact.grid import evaluate_policy
 
         if result is None:
             policy = optimal_policy(self.model, self.step_cost, self.goal_reward, eta, self.tie_tol)[0]
@@ -285,7 +279,6 @@ class GridSolver:
 
     def evaluation(self, policy: np.ndarray) -> PolicyEval:
         """``evaluate_policy`` of a policy (no new solve for the policy just returned)."""
-        from riskrl.exact.grid import evaluate_policy
 
         last = getattr(self._local, "last", None)
         if last is not None and last[0] is policy:
@@ -313,13 +306,10 @@ def optimal_policy(
     comes from the occupancy LP over surely terminating policies (``lp.solve_lagrangian``); the
     returned Q is then value iteration's, which may include parking values.
     """
-    from riskrl.exact.grid import value_iteration
 
     q, _ = value_iteration(model, step_cost, goal_reward, eta)
     policy = greedy(q, tie_tol)
     if step_cost == 0.0:
-        from riskrl.exact.lp import solve_lagrangian
-
         policy = solve_lagrangian(model, step_cost, goal_reward, eta, policy)
     return policy, q
 

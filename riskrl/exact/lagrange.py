@@ -22,23 +22,26 @@ Processes*, ch. 3 and 12; Beutler & Ross 1985):
   dual line, hence optimal; its policy randomises in the one state where they differ.
 
 The solution is returned as the LP's vector ``x`` (visits of each (safe state, action)), so
-``exact.lp.solve_constrained`` reports it exactly as an LP optimum. Each step costs a sparse LU
+``exact.constrained.solve_constrained`` reports it exactly as an LP optimum. Each step costs a sparse LU
 solve (``exact.grid``), a few dozen in all.
 """
 
 from __future__ import annotations
-
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from riskrl.base.jit import jit
 from riskrl.envs.grid import CELL_SAFE
 from riskrl.exact.breakpoints import GridSolver, Vertex, above, crossing
-
-if TYPE_CHECKING:
-    from riskrl.exact.grid import PolicyEval
-    from riskrl.exact.lp import OccupancyLP
+from riskrl.exact.grid import (
+    PolicyEval,
+    evaluate_policy,
+    lagrangian_q,
+    lagrangian_values,
+    reachable,
+    visits,
+)
+from riskrl.exact.lp import OccupancyLP
 
 # An occupancy measure on the dual line: |J - eta * P_fail - V*| within this (relative) margin.
 _LINE_TOL = 1e-9
@@ -67,7 +70,6 @@ def safest_policy(
     Each fixed point is optimal for its objective (for any surely terminating mu,
     ``p - p_mu <= P_mu (p - p_mu) <= P_mu^n (p - p_mu) -> 0``; likewise for J).
     """
-    from riskrl.exact.grid import evaluate_policy
 
     model, lam, rg = solver.model, solver.step_cost, solver.goal_reward
     if not lam > 0.0:
@@ -146,7 +148,7 @@ def _improve_j(q_j, allowed, policy, safe, tie_tol):
 
 
 def safest(lp: OccupancyLP, step_cost: float, goal_reward: float) -> tuple[float, np.ndarray]:
-    """``lp.min_p_fail`` by ``safest_policy``: the smallest P_fail from I and its visits x."""
+    """``constrained.min_p_fail`` by ``safest_policy``: the smallest P_fail from I and its visits x."""
     v = _safest(lp, step_cost, goal_reward)
     return v.p_fail, _measure(lp, v.policy)
 
@@ -186,7 +188,6 @@ def constrained(
     None when Delta is infeasible, or (never seen; a guard) when a policy of the walk falls off
     the dual line: the caller then uses the LP.
     """
-    from riskrl.exact.grid import lagrangian_q, lagrangian_values, reachable
 
     solver = _solver(lp, step_cost, goal_reward)
     model = solver.model
@@ -267,7 +268,6 @@ def _solver(lp: OccupancyLP, step_cost: float, goal_reward: float) -> GridSolver
 
 def _measure(lp: OccupancyLP, policy: np.ndarray) -> np.ndarray:
     """The LP's vector x (T*A,) of a deterministic policy: its visits from I on (s, policy[s])."""
-    from riskrl.exact.grid import visits
 
     x = np.zeros(lp.safe.size * lp.n_actions)
     x[np.arange(lp.safe.size) * lp.n_actions + np.asarray(policy)[lp.safe]] = visits(lp.model, policy)[

@@ -163,39 +163,6 @@ def _policy(x: np.ndarray, lp: OccupancyLP, fallback: np.ndarray) -> tuple[np.nd
     return pi, mixed
 
 
-def _method(lp: OccupancyLP, step_cost: float, method: str) -> str:
-    if method not in ("auto", "lp", "duality"):
-        raise ValueError(f"method must be 'auto', 'lp' or 'duality', got {method!r}")
-    if method == "auto":
-        big = lp.model is not None and lp.safe.size > LP_MAX_STATES
-        method = "duality" if big and step_cost > 0.0 else "lp"
-    if method == "duality" and (lp.model is None or not step_cost > 0.0):
-        raise ValueError("method='duality' needs lp.model and step_cost > 0")
-    return method
-
-
-def min_p_fail(
-    lp: OccupancyLP, step_cost: float, goal_reward: float, method: str = "auto"
-) -> tuple[float, np.ndarray]:
-    """Smallest P_fail of a surely terminating policy, and among those the best-return measure x.
-
-    method: "lp" (two HiGHS solves), "duality" (``exact.lagrange.safest``: lexicographic policy
-    iteration) or "auto" (``LP_MAX_STATES``).
-    """
-    if _method(lp, step_cost, method) == "duality":
-        from riskrl.exact import lagrange
-
-        return lagrange.safest(lp, step_cost, goal_reward)
-    res = _linprog(lp.p_fail, lp)
-    _check(res, "minimising P_fail")
-    best = float(res.fun)
-    c = step_cost - goal_reward * lp.p_goal
-    tol = 1e-12 * max(1.0, abs(best))
-    res2 = _linprog(c, lp, lp.p_fail[None, :], np.array([best + tol]))
-    _check(res2, "best return at the smallest P_fail")
-    return best, res2.x
-
-
 def _constrained_lp(
     lp: OccupancyLP, step_cost: float, goal_reward: float, delta: float
 ) -> tuple[np.ndarray, float] | None:
@@ -215,71 +182,6 @@ def _constrained_lp(
         _check(res2, f"fewest steps at Delta = {delta}")
         x = res2.x
     return x, eta_dual
-
-
-def solve_constrained(
-    model: GridModel,
-    step_cost: float,
-    goal_reward: float,
-    delta: float,
-    fallback: np.ndarray | None = None,
-    lp: OccupancyLP | None = None,
-    method: str = "auto",
-) -> ConstrainedSolution:
-    """Exact optimum of Problem 1 (max travel return s.t. P_fail <= delta) over randomised policies.
-
-    step_cost: lambda >= 0; goal_reward: R^G. fallback: (S,) actions given to states the optimal
-    policy never visits (they do not change any value from I); default: the greedy action of
-    value iteration at ``eta = eta_dual`` (with method "duality", of the exact Q there).
-    Terminal rows get their fallback action (never used). Values are those of the optimum;
-    ``exact.grid.evaluate_policy(model, sol.policy)`` reproduces them (tests check it).
-    method: "lp" (HiGHS), "duality" (``exact.lagrange``: the same optimum from Problem 2's
-    solutions, for large maps with lambda > 0) or "auto" (``LP_MAX_STATES``); both give the
-    optimal value, P_fail and eta_dual, and a policy that randomises in at most one state
-    (where several optima exist, possibly a different one).
-    """
-    from riskrl.exact.grid import value_iteration
-
-    lp = lp or occupancy_lp(model)
-    method = _method(lp, step_cost, method)
-    found = None  # (x, eta_dual) when delta is feasible
-    if method == "duality":
-        from riskrl.exact import lagrange
-
-        dual = lagrange.constrained(lp, step_cost, goal_reward, float(delta))
-        if dual is not None:
-            x, eta_dual, actions = dual
-            found = x, eta_dual
-            fallback = actions if fallback is None else fallback
-        elif delta >= lagrange.safest(lp, step_cost, goal_reward)[0]:
-            method = "lp"  # feasible, but the walk left the dual line (a guard, never seen)
-    if method == "lp":
-        found = _constrained_lp(lp, step_cost, goal_reward, float(delta))
-    feasible = found is not None
-    if found is not None:
-        x, eta_dual = found
-        best_p = np.nan
-    else:
-        best_p, x = min_p_fail(lp, step_cost, goal_reward, method)
-        eta_dual = np.nan
-    if fallback is None:
-        q, _ = value_iteration(model, step_cost, goal_reward, 0.0 if np.isnan(eta_dual) else eta_dual)
-        fallback = np.argmax(q, axis=1)
-    pi, mixed = _policy(x, lp, np.asarray(fallback))
-    steps = float(np.sum(x))
-    p_goal = float(lp.p_goal @ x)
-    return ConstrainedSolution(
-        delta=float(delta),
-        feasible=bool(feasible),
-        travel_return=-step_cost * steps + goal_reward * p_goal,
-        p_fail=float(lp.p_fail @ x),
-        p_goal=p_goal,
-        steps=steps,
-        eta_dual=eta_dual,
-        policy=pi,
-        randomized_states=mixed,
-        min_p_fail=float(best_p),
-    )
 
 
 def solve_lagrangian(

@@ -47,7 +47,7 @@ from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
 from riskrl.base.config import ConfigError, Experiment, load_experiment, load_raw
 from riskrl.base.stats import bootstrap_interval
-from riskrl.exact.lp import solve_constrained
+from riskrl.exact.constrained import solve_constrained
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.tune import TuneSettings, tune
 from riskrl.report.benchmark_plots import write_benchmark_figures

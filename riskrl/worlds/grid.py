@@ -22,8 +22,8 @@ from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
 from riskrl.envs.grid import ACTIONS, CELL_SAFE, GridModel, GridShape, build_grid
 from riskrl.exact.breakpoints import StepFunction, Vertex, grid_breakpoints, grid_vertex, optimal_policy
+from riskrl.exact.constrained import ConstrainedSolution, min_p_fail, occupancy_lp, solve_constrained
 from riskrl.exact.grid import evaluate_policy, evaluate_policy_horizon, value_iteration
-from riskrl.exact.lp import ConstrainedSolution, min_p_fail, occupancy_lp, solve_constrained
 from riskrl.worlds.base import (
     BREAKPOINTS_CSV,
     CONSTRAINED_CSV,

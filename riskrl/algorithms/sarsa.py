@@ -42,7 +42,15 @@ from riskrl.algorithms.features import (
 )
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, advance, draw, load, normal_slow, store, zig_split
-from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, ContinuousModel, classify, move
+from riskrl.envs.continuous import (
+    CELL_GOAL,
+    CELL_SAFE,
+    CELL_UNSAFE,
+    N_ACTIONS,
+    ContinuousModel,
+    classify,
+    move,
+)
 
 
 @jit_parallel
@@ -63,7 +71,6 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
     log_every = settings.log_every
     episodes = schedule.shape[1]
     n_active = spec.n_active
-    n_actions = w.shape[1]
     # Hoist the model's arrays: helpers take arrays, not the NamedTuple (see envs.continuous).
     box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
     noise_std, segment = model.noise_std, model.segment
@@ -79,7 +86,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
         # Rows 0 and 1 alternate as S_t and S_{t+1}; row 2 holds the start point I.
         idx = np.empty((3, n_active), dtype=np.int64)
         val = np.empty((3, n_active))
-        q = np.empty(n_actions)
+        q = np.empty(N_ACTIONS)
         active_features(spec, x0, y0, idx, val, 2)
         block = 0
         in_block = 0
@@ -89,7 +96,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
             x = x0
             y = y0
             cur = 2
-            for b in range(n_actions):
+            for b in range(N_ACTIONS):
                 total = 0.0
                 for k in range(n_active):
                     total += wr[b, idx[cur, k]] * val[cur, k]
@@ -97,7 +104,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
             rs, u = draw(rs)  # line 4, epsilon_greedy written out (see below)
             if u < epsilon:
                 rs, u = draw(rs)
-                a = int(u * n_actions)
+                a = int(u * N_ACTIONS)
             else:
                 a = argmax_first(q)
             t = 0
@@ -139,7 +146,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
                     for k in range(n_active):
                         idx[nxt, k] = active_index(spec, k, x2, y2)
                         val[nxt, k] = active_value(spec, k, x2, y2)
-                    for b in range(n_actions):
+                    for b in range(N_ACTIONS):
                         total = 0.0
                         for k in range(n_active):
                             total += wr[b, idx[nxt, k]] * val[nxt, k]
@@ -149,7 +156,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
                     rs, u = draw(rs)
                     if u < epsilon:
                         rs, u = draw(rs)
-                        a2 = int(u * n_actions)
+                        a2 = int(u * N_ACTIONS)
                     else:
                         a2 = argmax_first(q)
                     target = step_reward + gamma * q[a2]
@@ -168,7 +175,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
                 a = a2  # lines 18-19
             if stop:
                 diverged[r] = True
-                for b in range(n_actions):
+                for b in range(N_ACTIONS):
                     q_start[r, block, b] = action_value(wr, b, idx, val, 2, n_active)
                 break
             counts[r, block, outcome] += 1
@@ -176,7 +183,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
             ret_log[r, block] += ret
             in_block += 1  # counters, not ep // log_every: integer division is slow
             if ep == episodes - 1 or in_block == log_every:
-                for b in range(n_actions):
+                for b in range(N_ACTIONS):
                     q_start[r, block, b] = action_value(wr, b, idx, val, 2, n_active)
                 block += 1
                 in_block = 0
@@ -203,7 +210,7 @@ def sarsa(
     n_runs = len(eta)
     if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
         raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
-    n_actions = 4
+    n_actions = N_ACTIONS
     w = np.zeros((n_runs, n_actions, spec.n_features))
     settings = settings.typed()
     log = empty_log(n_runs, len(epsilon), settings.log_every, n_actions)

@@ -33,7 +33,7 @@ from riskrl.envs.grid import build_grid
 ROOT = Path(__file__).resolve().parents[1]
 PROBE = ROOT.parent / "shared" / "bench" / "probe.py"
 SEEDS, EPISODES, ETA = 400, 100_000, 15.0
-ROUNDS = 2
+ROUNDS = 3
 TARGET = 0.8  # riskrl / probe, each kernel (issue 13)
 
 
@@ -96,7 +96,7 @@ def run(report: Report) -> None:
         ratio = rates[name] / probe[name]
         verdict = "meets" if ratio >= TARGET else "MISSES"
         report.note(
-            f"probe: grid {name} at {ratio:.2f}x the probe's steps/s ({verdict} target {TARGET:.1f}x), "
+            f"probe: grid {name} at {ratio:.3f}x the probe's steps/s ({verdict} target {TARGET:.1f}x), "
             f"{threads} threads, best of {ROUNDS}"
         )
 

@@ -62,11 +62,15 @@ def test_grid_kernels_do_not_depend_on_the_chunking(make):
     _equal(one, chunked)
     policy = one[0].argmax(axis=2)
     td = TDSpec(100, True, 50)
-    _equal(td_grid(model, policy, values, td, streams), td_grid(model, policy, values, td, streams, make()))
+    etas3 = np.array([15.0, 50.0, 15.0])
+    _equal(
+        td_grid(model, policy, values, td, streams),
+        td_grid(model, policy, values, td, streams, group=etas3, chunker=make()),
+    )
     rewards = RewardSpec(0.3, 5.0)  # a travel return that is not an integer: sums must keep order
     _equal(
         mc_grid(model, policy, rewards, 3000, 100, streams),
-        mc_grid(model, policy, rewards, 3000, 100, streams, chunker=make()),
+        mc_grid(model, policy, rewards, 3000, 100, streams, group=etas3, chunker=make()),
     )
 
 

@@ -113,17 +113,23 @@ def mc_grid(
     episodes: int,
     max_steps: int,
     rng: np.ndarray,
+    group: np.ndarray | None = None,
     chunker: Chunker | None = None,
 ) -> MCCounts:
     """Monte Carlo rollouts of each run's policy (R, S) from I; rng (R, 4) (copied).
-    ``chunker``: as ``q_learning``'s."""
+
+    group: e.g. each run's eta; runs are dealt out over threads by ``interleaved(group)`` (speed
+    only: results do not depend on it). ``chunker``: as ``q_learning``'s.
+    """
     model = kernel_model(model)
     policy = np.ascontiguousarray(policy, dtype=np.int64)
+    order = np.arange(len(policy)) if group is None else interleaved(group)
     out = empty_counts(policy.shape[0])
-    rng, rewards = rng.copy(), rewards.typed()
+    policy, rng, rewards = policy[order], rng[order], rewards.typed()
     for first, last in episode_chunks(int(episodes), chunker):
         _mc_grid(model, policy, rewards, last - first, int(max_steps), rng, out)
-    return out
+    inverse = np.argsort(order)
+    return MCCounts(*(a[inverse] for a in out))
 
 
 @jit

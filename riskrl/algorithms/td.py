@@ -84,11 +84,14 @@ def td_grid(
     alpha: np.ndarray,
     settings: TDSpec,
     rng: np.ndarray,
+    group: np.ndarray | None = None,
     chunker: Chunker | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """TD(0) estimate of each run's P_fail: V (R, S), the V(I) trace (R, L), env steps.
 
-    ``rng`` (R, 4) is copied, not advanced. ``chunker``: as ``q_learning``'s.
+    ``rng`` (R, 4) is copied, not advanced. group: e.g. each run's eta; runs are dealt out over
+    threads by ``interleaved(group)`` (speed only: results do not depend on it). ``chunker``: as
+    ``q_learning``'s.
     """
     settings = settings.typed()
     model = kernel_model(model)
@@ -99,7 +102,8 @@ def td_grid(
     v = np.zeros((n_runs, policy.shape[1]))
     log_v = np.zeros((n_runs, n_blocks(len(alpha), settings.log_every)))
     steps = np.zeros(n_runs, dtype=np.int64)
-    alpha, rng = np.asarray(alpha, float), rng.copy()
+    order = np.arange(n_runs) if group is None else interleaved(group)  # speed only
+    policy, alpha, rng = policy[order], np.asarray(alpha, float), rng[order]
     for first, last in episode_chunks(len(alpha), chunker, settings.log_every):
         part = (
             log_v
@@ -110,7 +114,8 @@ def td_grid(
         if part is not log_v:
             b0 = first // settings.log_every
             log_v[:, b0 : b0 + part.shape[1]] = part
-    return v, log_v, int(steps.sum())
+    inverse = np.argsort(order)
+    return v[inverse], log_v[inverse], int(steps.sum())
 
 
 # --------------------------------------------------------------------------------------------

@@ -87,12 +87,17 @@ class GridWorld(World):
         rk = self.exp.risk
         alpha = schedule_values(rk.schedule, rk.episodes if episodes is None else episodes)
         streams = runs.streams(self.exp.train.seed, rngmod.PHASE_TD)
-        v, trace, steps = td_grid(self.model, policy, alpha, TDSpec.from_config(rk), streams, chunker)
+        v, trace, steps = td_grid(
+            self.model, policy, alpha, TDSpec.from_config(rk), streams, group=runs.eta, chunker=chunker
+        )
         return trace, v[:, self.model.start], steps
 
     def mc(self, policy, streams, episodes, group=None, chunker=None) -> MCCounts:
         rewards = RewardSpec.from_config(self.exp.rewards)
-        return mc_grid(self.model, policy, rewards, episodes, self.exp.risk.max_steps, streams, chunker)
+        max_steps = self.exp.risk.max_steps
+        return mc_grid(
+            self.model, policy, rewards, episodes, max_steps, streams, group=group, chunker=chunker
+        )
 
     def exact_values(self, policy: np.ndarray, travel: bool = False) -> dict[str, np.ndarray]:
         """Exact P_fail of each policy from I: within the cap (the MC event), P_timeout, uncapped;

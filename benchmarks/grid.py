@@ -49,8 +49,8 @@ def run(report: Report) -> None:
                 log = q_learning(model, rewards, runs.eta, values, values, settings, streams)[1]
                 return int(log.steps.sum())
 
-            def td(policy=policy, values=values, td_streams=td_streams) -> int:
-                return td_grid(model, policy, values, td_settings, td_streams)[2]
+            def td(policy=policy, values=values, td_streams=td_streams, group=runs.eta) -> int:
+                return td_grid(model, policy, values, td_settings, td_streams, group=group)[2]
 
             for name, fn in (("q_learning", train), ("td", td)):
                 seconds, steps = best_of(fn)

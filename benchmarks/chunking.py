@@ -1,6 +1,6 @@
 """Progress chunking: training the paper grid (10 seeds x 100,000 episodes, both etas) with the
 progress display on (the kernel runs in chunks sized from its speed) against off (one call),
-best of 5 each, same run; the results are the same bytes (tests/test_chunks.py)."""
+best of 6 alternating calls each, same run; the results are the same bytes (tests/test_chunks.py)."""
 
 from __future__ import annotations
 
@@ -20,9 +20,9 @@ def run(report: Report) -> None:
     world = world_of(load_experiment(ROOT / "experiments" / "paper-grid.yaml"))
     world.train()  # warm
     best = {}
-    for label, on in (("off", False), ("on", True), ("off", False), ("on", True)):
-        progress.configure(on, io.StringIO())
-        for _ in range(3):
+    for _ in range(6):  # alternate, one call each: both see the same machine load
+        for label, on in (("off", False), ("on", True)):
+            progress.configure(on, io.StringIO())
             t0 = time.perf_counter()
             res = world.train()
             best[label] = min(best.get(label, float("inf")), time.perf_counter() - t0)

@@ -115,3 +115,21 @@ def test_online_methods_give_last_iterate_and_mixture_rows(result):
     last, mix = f[f["method"] == "dual"], f[f["method"] == "dual-mix"]
     assert (last["env_steps"].to_numpy() == mix["env_steps"].to_numpy()).all()  # one training
     assert (f.loc[f["method"] == "dual", "train_episodes"] == 20000).all()
+
+
+def test_regret_agrees_with_riskrl_evaluate_of_the_same_policy(result, tmp_path):
+    """The fixed-eta policy of one row, saved as a .npy and judged by `riskrl evaluate`: the
+    same exact P_fail and travel return as the benchmark row (so the same regret)."""
+    from riskrl.pipelines.evaluate import evaluate
+
+    tmp, _, res = result
+    f = res.frame
+    row = f[(f["world"] == "paper") & (f["method"] == "fixed-eta") & (f["delta"] == 0.4)].iloc[0]
+    suite = B.load_suite(tmp / "suite.yaml")
+    runs = B.fixed_eta_runs(load_experiment(PAPER_GRID), suite, int(row["seed"]))
+    policy = runs.policies[list(runs.etas).index(row["eta"])]
+    np.save(tmp_path / "policy.npy", policy)
+    _, ev = evaluate(PAPER_GRID, str(tmp_path / "policy.npy"), "exact", tmp_path / "ev")
+    assert ev["p_fail_exact_uncapped"].iloc[0] == pytest.approx(row["p_fail"], abs=1e-12)
+    assert ev["travel_return_exact"].iloc[0] == pytest.approx(row["travel_return"], abs=1e-12)
+    assert row["j_star"] - ev["travel_return_exact"].iloc[0] == pytest.approx(row["regret"], abs=1e-12)

@@ -345,6 +345,17 @@ def validate(raw: dict[str, Any], source: str, overrides: list[str] | None = Non
         raise ConfigError(_format_errors(source, err, overrides)) from None
 
 
+def load_model(path: Path | str, model: type[BaseModel], what: str) -> BaseModel:
+    """Read and validate another YAML file of riskrl's (a sweep or a benchmark suite) against
+    ``model``, with the experiment files' one-line messages (file, dotted key, problem)."""
+    path = Path(path)
+    raw = load_raw(path, what)
+    try:
+        return model.model_validate(raw)
+    except ValidationError as err:
+        raise ConfigError(_format_errors(str(path), err)) from None
+
+
 def load_experiment(path: Path | str, overrides: list[str] | None = None) -> Experiment:
     """Read, override (``--set``) and validate an experiment file."""
     path = Path(path)

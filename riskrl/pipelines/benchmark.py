@@ -38,14 +38,14 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import pandas as pd
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from riskrl import io
 from riskrl.algorithms.common import RewardSpec, TrainSpec
 from riskrl.algorithms.multipliers import MultiplierSpec, q_learning_online
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
-from riskrl.base.config import ConfigError, Experiment, load_experiment, load_raw
+from riskrl.base.config import ConfigError, Experiment, load_experiment, load_model
 from riskrl.base.stats import bootstrap_interval
 from riskrl.exact.constrained import solve_constrained
 from riskrl.pipelines.common import Progress, default_out, quiet
@@ -130,14 +130,7 @@ class Suite(BaseModel):
 
 
 def load_suite(path: Path) -> Suite:
-    raw = load_raw(Path(path), "suite")
-    try:
-        return Suite.model_validate(raw)
-    except ValidationError as err:
-        e = err.errors()[0]
-        loc = ".".join(str(p) for p in e["loc"])
-        msg = "unknown key" if e["type"] == "extra_forbidden" else e["msg"].removeprefix("Value error, ")
-        raise ConfigError(f"{path}: {loc + ': ' if loc else ''}{msg}") from None
+    return load_model(path, Suite, "suite")
 
 
 @dataclass

@@ -33,12 +33,12 @@ from typing import Annotated, Any, Literal
 import numpy as np
 import pandas as pd
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from riskrl import io
 from riskrl.algorithms.common import EpisodeLog
 from riskrl.algorithms.mc import MCCounts
-from riskrl.base.config import ConfigError, dump_yaml, load_experiment, load_raw
+from riskrl.base.config import ConfigError, dump_yaml, load_experiment, load_model
 from riskrl.base.errors import BadInput, RiskrlError
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.frontier import frontier
@@ -145,14 +145,7 @@ class Task:
 
 
 def load_spec(path: Path) -> SweepSpec:
-    raw = load_raw(Path(path), "sweep")
-    try:
-        return SweepSpec.model_validate(raw)
-    except ValidationError as err:
-        e = err.errors()[0]
-        loc = ".".join(str(p) for p in e["loc"])
-        msg = "unknown key" if e["type"] == "extra_forbidden" else e["msg"].removeprefix("Value error, ")
-        raise ConfigError(f"{path}: {loc + ': ' if loc else ''}{msg}") from None
+    return load_model(path, SweepSpec, "sweep")
 
 
 def cells_of(spec: SweepSpec) -> list[Cell]:

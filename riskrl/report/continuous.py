@@ -20,11 +20,9 @@ from riskrl.report.data import (
     N_TRAJECTORIES,
     RunData,
     Trajectories,
-    distinct_paths,
     split_trajectories,
-    trajectory_split,
 )
-from riskrl.report.panels import PANEL, panels, path_entries, seeds_text, suptitle
+from riskrl.report.panels import PANEL, panels, paths_figure, seeds_text, suptitle, trajectories_figure
 
 LATTICE = 0.005  # spacing of the action-field lattice (the tiles are 0.1 wide)
 
@@ -143,40 +141,22 @@ def fig_policy(data: RunData) -> Figure:
 
 def fig_paths(data: RunData) -> Figure:
     params = data.need("params")
-    runs = data.need("runs")
-    paths = []
-    for e, eta in enumerate(data.etas):
-        rows = range(*data.rows(e).indices(runs.n))
-        found = distinct_paths([noise_free_path(data, params[r]) for r in rows], runs.seeds)
-        paths += path_entries(data, e, eta, found)
-    fig, (ax,) = panels(1, (6.0, 6.2))
-    M.plot_continuous_paths(_world_kwargs(data), paths, ax=ax)
-    ax.set_title(
-        f"{data.exp.name}: noise-free path of each greedy policy from I\n"
-        f"({seeds_text(data)} per η, equal paths grouped)",
-        fontsize=10,
-    )
-    return fig
+
+    def draw(paths, ax):
+        M.plot_continuous_paths(_world_kwargs(data), paths, ax=ax)
+
+    return paths_figure(data, lambda r: noise_free_path(data, params[r]), draw)
 
 
 def fig_trajectories(data: RunData) -> Figure:
     data.need("params")
-    fig, axes = panels(len(data.etas), PANEL)
-    split = trajectory_split(N_TRAJECTORIES, data.n_seeds)
-    each = f"{split[0]} from each seed" if split.min() == split.max() else "split evenly over seeds"
-    for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
-        tr = sample_trajectories(data, e, N_TRAJECTORIES)
+
+    def draw(tr, ax):
         M.plot_continuous_trajectories(
             _world_kwargs(data), tr.points, tr.outcomes, ax=ax, max_steps=data.exp.risk.max_steps
         )
-        ax.set_title(F.eta_label(eta), fontsize=11)
-    suptitle(
-        fig,
-        f"{data.exp.name}: {N_TRAJECTORIES} noisy episodes per η of the greedy policies of "
-        f"{seeds_text(data)} ({each})",
-        fontsize=10,
-    )
-    return fig
+
+    return trajectories_figure(data, lambda e, n: sample_trajectories(data, e, n), draw)
 
 
 FIGURES = {

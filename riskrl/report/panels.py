@@ -3,13 +3,22 @@
 from __future__ import annotations
 
 import textwrap
+from collections.abc import Callable
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.report import figures as F
-from riskrl.report.data import NoiseFreePath, RunData
+from riskrl.report.data import (
+    N_TRAJECTORIES,
+    NoiseFreePath,
+    RunData,
+    Trajectories,
+    distinct_paths,
+    trajectory_split,
+)
 
 DPI = 150
 PANEL = (5.4, 5.6)  # inches per eta panel of the map figures
@@ -58,3 +67,50 @@ def path_entries(data: RunData, e: int, eta: float, found: list[NoiseFreePath]) 
         )
         for k, p in enumerate(found)
     ]
+
+
+def paths_figure(
+    data: RunData,
+    noise_free: Callable[[int], tuple[np.ndarray, int]],
+    draw: Callable[[list[tuple], Axes], None],
+    how: str = "",
+) -> Figure:
+    """The noise-free path of every run's greedy policy (``noise_free(r)``: points, outcome),
+    equal ones grouped, drawn on the world's map by ``draw(paths, ax)``."""
+    runs = data.need("runs")
+    paths = []
+    for e, eta in enumerate(data.etas):
+        rows = range(*data.rows(e).indices(runs.n))
+        found = distinct_paths([noise_free(r) for r in rows], runs.seeds)
+        paths += path_entries(data, e, eta, found)
+    fig, (ax,) = panels(1, (6.0, 6.2))
+    draw(paths, ax)
+    ax.set_title(
+        f"{data.exp.name}: noise-free path of each greedy policy from I\n"
+        f"({how}{seeds_text(data)} per η, equal paths grouped)",
+        fontsize=10,
+    )
+    return fig
+
+
+def trajectories_figure(
+    data: RunData,
+    sample: Callable[[int, int], Trajectories],
+    draw: Callable[[Trajectories, Axes], None],
+    note: str = "",
+) -> Figure:
+    """``N_TRAJECTORIES`` noisy episodes per eta (``sample(eta_index, n)``) split over the seeds,
+    one panel per eta drawn by ``draw(trajectories, ax)``."""
+    fig, axes = panels(len(data.etas), PANEL)
+    split = trajectory_split(N_TRAJECTORIES, data.n_seeds)
+    each = f"{split[0]} from each seed" if split.min() == split.max() else "split evenly over seeds"
+    for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
+        draw(sample(e, N_TRAJECTORIES), ax)
+        ax.set_title(F.eta_label(eta), fontsize=11)
+    suptitle(
+        fig,
+        f"{data.exp.name}: {N_TRAJECTORIES} noisy episodes per η of the greedy policies of "
+        f"{seeds_text(data)} ({each}){note}",
+        fontsize=10,
+    )
+    return fig

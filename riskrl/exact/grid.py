@@ -171,10 +171,7 @@ def policy_iteration(
             if values is None:
                 return None
         _q_values(model.next_state, cont, r_sa, safe, values, q)
-        if step == 0:
-            switched = _greedy_step(q, policy, safe, tie_tol)
-        else:
-            switched = _improve(q, policy, safe, tie_tol)
+        switched = _retie(q, policy, safe, tie_tol, step > 0)  # the first step re-ties every state
         if switched == 0 and ev is not None:
             return policy, q, ev
         values = None
@@ -182,9 +179,11 @@ def policy_iteration(
 
 
 @jit
-def _greedy_step(q, policy, safe, tie_tol):
-    """policy (S,) in place := the tie rule's action (lowest index within tie_tol of the best)
-    in every safe state; returns the number of states changed."""
+def _retie(q, policy, safe, tie_tol, keep_within):
+    """policy (S,) in place := the tie rule's action (the lowest index within
+    ``tie_tol * max(1, |best|)`` of the best) in every safe state; with ``keep_within`` a state
+    whose current action is within that margin keeps it (policy improvement). Returns the number
+    of states changed."""
     n_states, n_actions = q.shape
     switched = 0
     for s in range(n_states):
@@ -193,6 +192,8 @@ def _greedy_step(q, policy, safe, tie_tol):
             for a in range(1, n_actions):
                 best = max(best, q[s, a])
             floor = best - tie_tol * max(1.0, abs(best))
+            if keep_within and q[s, policy[s]] >= floor:
+                continue
             a = 0
             while q[s, a] < floor:
                 a += 1
@@ -210,28 +211,6 @@ def lagrangian_values(
     if not np.all(np.isfinite(ev.steps)):
         return None
     return np.where(safe, ev.travel_return(step_cost, goal_reward) - eta * ev.p_fail, 0.0)
-
-
-@jit
-def _improve(q, policy, safe, tie_tol):
-    """Policy improvement in place where the current action is worse than the best by more
-    than ``tie_tol * max(1, |best|)``: to the lowest-index action within that margin (the tie
-    rule of ``breakpoints.greedy``). Returns the number of states switched."""
-    n_states, n_actions = q.shape
-    switched = 0
-    for s in range(n_states):
-        if safe[s]:
-            best = q[s, 0]
-            for a in range(1, n_actions):
-                best = max(best, q[s, a])
-            floor = best - tie_tol * max(1.0, abs(best))
-            if q[s, policy[s]] < floor:
-                a = 0
-                while q[s, a] < floor:
-                    a += 1
-                policy[s] = a
-                switched += 1
-    return switched
 
 
 def policy_matrix(policy: np.ndarray, n_actions: int) -> np.ndarray:

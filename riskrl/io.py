@@ -44,6 +44,8 @@ MANIFEST = "manifest.json"
 TRAIN_CSV = "train.csv"
 RISK_CSV = "risk.csv"
 RISK_SUMMARY_CSV = "risk_summary.csv"
+MULTIPLIER_CSV = "multiplier.csv"  # constrained runs: one row per (Delta, seed, update)
+MULTIPLIER_SUMMARY_CSV = "multiplier_summary.csv"  # constrained runs: one row per (Delta, seed)
 
 
 MARKER = ".riskrl"  # in every directory riskrl writes: only such a directory may be replaced
@@ -243,10 +245,13 @@ def train_frame(result: TrainResult, log_every: int, episodes: int) -> pd.DataFr
     episode = np.minimum((np.arange(n_blocks) + 1) * log_every, episodes)
     n_ep = log.counts.sum(axis=2)
     cols: dict[str, Any] = {
-        "eta": np.repeat(runs.eta, n_blocks),
+        runs.key: np.repeat(runs.group, n_blocks),
         "seed": np.repeat(runs.seed, n_blocks),
         "episode": np.tile(episode, runs.n),
     }
+    if result.online is not None:  # the eta each block was trained at (blocks never straddle updates)
+        update_every = int(result.online.episode[0])
+        cols["eta"] = result.online.eta[:, (episode - 1) // update_every].ravel()
     for name, frac in outcome_fractions(log).items():
         cols[name] = frac.ravel()
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -275,8 +280,48 @@ def write_train(run: Path, world: World, result: TrainResult, wall_seconds: floa
     train_frame(result, exp.train.log_every, exp.train.episodes).to_csv(run / TRAIN_CSV, index=False)
     for name, frame in world.extra_tables(result).items():
         frame.to_csv(run / name, index=False)
-    arrays = {"eta": result.runs.eta, "seed": result.runs.seed, "diverged": result.diverged}
+    runs = result.runs
+    arrays = {runs.key: runs.group, "seed": runs.seed, "diverged": result.diverged}
+    if result.online is not None:
+        for name, frame in multiplier_frames(result).items():
+            frame.to_csv(run / name, index=False)
+        arrays |= {"eta": result.online.final_eta, "snapshots": result.online.snapshots}
     np.savez_compressed(run / world.params_file, **{world.params_key: result.params}, **arrays)
+
+
+def multiplier_frames(result: TrainResult) -> dict[str, pd.DataFrame]:
+    """multiplier.csv (per update: the eta of the chunk, its failure fraction, the greedy
+    policy's P_fail after it) and multiplier_summary.csv (per run: final eta, eta* of the
+    constrained optimum, the last snapshot's and the snapshot mixture's values)."""
+    runs, on = result.runs, result.online
+    n_up = len(on.episode)
+    per_update = pd.DataFrame(
+        {
+            "delta": np.repeat(runs.group, n_up),
+            "seed": np.repeat(runs.seed, n_up),
+            "update": np.tile(np.arange(1, n_up + 1), runs.n),
+            "episode": np.tile(on.episode, runs.n),
+            "eta": on.eta.ravel(),
+            "fail_frac": on.fail_frac.ravel(),
+            "p_fail_greedy": on.p_fail.ravel(),
+        }
+    )
+    eta_star = np.repeat(on.eta_star, len(runs.seeds))
+    summary = pd.DataFrame(
+        {
+            "delta": runs.group,
+            "seed": runs.seed,
+            "eta_final": on.final_eta,
+            "eta_star": eta_star,
+            "snapshots": on.snapshots.shape[1],
+            **on.mixture,
+            "diverged": result.diverged,
+        }
+    )
+    for which in ("last", "mixture"):
+        if f"p_fail_{which}" in summary:
+            summary[f"feasible_{which}"] = summary[f"p_fail_{which}"] <= summary["delta"]
+    return {MULTIPLIER_CSV: per_update, MULTIPLIER_SUMMARY_CSV: summary}
 
 
 # The risk_summary.csv columns of each method, and the risk.* settings its results depend on.
@@ -301,7 +346,7 @@ def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, 
         episode = np.minimum((np.arange(n_blocks) + 1) * exp.risk.log_every, exp.risk.episodes)
         trace = pd.DataFrame(
             {
-                "eta": np.repeat(runs.eta, n_blocks),
+                runs.key: np.repeat(runs.group, n_blocks),
                 "seed": np.repeat(runs.seed, n_blocks),
                 "episode": np.tile(episode, runs.n),
                 "p_fail_td": res.td_trace.ravel(),
@@ -309,7 +354,7 @@ def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, 
         )
     blank = np.full(runs.n, np.nan)
     summary: dict[str, Any] = {
-        "eta": runs.eta,
+        runs.key: runs.group,
         "seed": runs.seed,
         "start_action": np.asarray(ACTIONS)[res.start_action],
         "p_fail_td": res.p_fail_td if res.p_fail_td is not None else blank,
@@ -341,8 +386,8 @@ def _keep_previous(
     if old is None:
         return [], []
     previous = read_config(run).risk
-    old = old.set_index(["eta", "seed"])
-    key = pd.MultiIndex.from_arrays([summary["eta"], summary["seed"]])
+    old = old.set_index([exp.run_key, "seed"])
+    key = pd.MultiIndex.from_arrays([summary[exp.run_key], summary["seed"]])
     kept, notes = [], []
     for method, cols in METHOD_COLUMNS.items():
         if method in methods or cols[0] not in old or old[cols[0]].isna().all():
@@ -369,6 +414,8 @@ def write_risk(run: Path, world: World, res: RiskResult, wall_seconds: float) ->
     if world.can_diverge and res.diverged is None:
         res.diverged = read_diverged(run, world)
     trace, summary = risk_frames(exp, res)
+    if exp.constraint is not None:  # the eta each policy was learned with, at the end
+        summary.insert(2, "eta", read_final_eta(run, world))
     kept, notes = _keep_previous(run, exp, res.methods, summary)
     manifest = read_manifest(run)
     manifest["phases"]["risk"] = phase_record(
@@ -438,11 +485,17 @@ def read_manifest(run: Path) -> dict[str, Any]:
 
 
 def read_runs(run: Path, world: World) -> Runs:
-    """The (eta, seed) pairs recorded in the run's params file."""
-    etas = np.asarray(world.exp.rewards.eta, dtype=float)
+    """The (eta or Delta, seed) pairs recorded in the run's params file."""
+    exp = world.exp
     with np.load(_params_file(run, world)) as z:
         seeds = np.unique(z["seed"])
-    return Runs(etas, seeds)
+    return Runs(np.asarray(exp.run_groups, dtype=float), seeds, exp.run_key)
+
+
+def read_final_eta(run: Path, world: World) -> np.ndarray:
+    """(R,) the eta of each run at the end of training (learned online, or the fixed one)."""
+    with np.load(_params_file(run, world)) as z:
+        return np.asarray(z["eta"], dtype=float)
 
 
 def _params_file(run: Path, world: World) -> Path:

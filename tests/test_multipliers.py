@@ -32,7 +32,7 @@ def test_chunked_learner_with_a_fixed_eta_is_the_kernel(update_every):
     spec = MultiplierSpec(method="dual", lr=0.0, eta_init=15.0, update_every=update_every)
     online = q_learning_online(world.model, rewards, np.full(3, 0.4), values, values, settings, spec, streams)
     q, log = q_learning(world.model, rewards, np.full(3, 15.0), values, values, settings, streams)
-    np.testing.assert_array_equal(online.q, q)
+    np.testing.assert_array_equal(online.params, q)
     for a, b in zip(online.log, log, strict=True):
         np.testing.assert_array_equal(a, b)
     assert (online.eta == 15.0).all() and online.eta.shape == (3, 5000 // update_every)

@@ -1,7 +1,8 @@
 """Online Lagrange multipliers learned beside the policy: dual ascent and the PID Lagrangian.
 
-The learner (grid Q-learning, Algorithm 1, the kernel of ``algorithms.q_learning``) runs in
-chunks of ``update_every`` episodes; after each chunk every run's eta is updated from the chunk's
+The learner (grid Q-learning, Algorithm 1, or the continuous world's semi-gradient SARSA,
+Algorithm 3: ``QLearner`` / ``SarsaLearner``, their kernels kept in place) runs in chunks of
+``update_every`` episodes; after each chunk every run's eta is updated from the chunk's
 failure fraction ``c`` (the per-episode cost 1{entered an unsafe state}; with
 ``timeout_fails`` a capped episode counts as a failure too) against its threshold Delta:
 
@@ -36,21 +37,17 @@ theirs) is reported beside the last iterate.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from riskrl.algorithms.common import (
-    OUTCOME_FAIL,
-    OUTCOME_TIMEOUT,
-    EpisodeLog,
-    RewardSpec,
-    TrainSpec,
-    empty_log,
-    interleaved,
-)
-from riskrl.algorithms.q_learning import _q_learning, greedy_policy
-from riskrl.envs.grid import GridModel, kernel_model
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_TIMEOUT, EpisodeLog, RewardSpec, TrainSpec
+from riskrl.algorithms.features import FeatureSpec
+from riskrl.algorithms.q_learning import QLearner
+from riskrl.algorithms.sarsa import SarsaLearner
+from riskrl.envs.continuous import ContinuousModel
+from riskrl.envs.grid import GridModel
 
 DUAL = "dual"
 PID = "pid"
@@ -109,11 +106,63 @@ def update(
 
 
 class OnlineResult(NamedTuple):
-    q: np.ndarray  # (R, S, A) final Q tables
-    log: EpisodeLog  # as q_learning's, over all episodes
+    params: np.ndarray  # (R, ...) final Q tables (R, S, A) or weights (R, A, F)
+    log: EpisodeLog  # as the learner's, over all episodes
     eta: np.ndarray  # (R, U) eta used in each chunk (U updates)
-    fail_frac: np.ndarray  # (R, U) the failure fraction of each chunk
-    snapshots: np.ndarray  # (R, K, S) greedy policies after the last K chunks
+    fail_frac: np.ndarray  # (R, U) the failure fraction of each chunk (NaN: no episode, diverged)
+    snapshots: np.ndarray  # (R, K, ...) greedy policies after the last K chunks
+    final_eta: np.ndarray  # (R,) eta after the last update
+    tracked: np.ndarray  # (R, U) ``track`` of the greedy policy after each chunk (NaN: none)
+    diverged: np.ndarray  # (R,) bool
+
+
+class ChunkLearner(Protocol):
+    """A learner whose runs stay in place between chunks (``QLearner``, ``SarsaLearner``)."""
+
+    def run(self, eta: np.ndarray, first: int, last: int) -> EpisodeLog: ...
+
+    def greedy(self) -> np.ndarray: ...
+
+    def result(self) -> tuple[np.ndarray, EpisodeLog, np.ndarray]: ...
+
+
+def learn_online(
+    learner: ChunkLearner,
+    delta: np.ndarray,
+    episodes: int,
+    log_every: int,
+    spec: MultiplierSpec,
+    track: Callable[[np.ndarray, int], np.ndarray] | None = None,
+) -> OnlineResult:
+    """Run ``learner`` in chunks of ``spec.update_every`` episodes, updating each run's eta
+    against its ``delta`` after every chunk. ``track(policy, k)`` (optional) gives a value per
+    run, e.g. the exact P_fail, of the greedy policies after chunk k."""
+    chunk = int(spec.update_every)
+    if chunk < 1 or chunk % log_every:
+        raise ValueError(f"update_every {chunk} must be a positive multiple of log_every {log_every}")
+    delta = np.asarray(delta, dtype=float)
+    etas, fails, snaps, tracked = [], [], [], []
+    state = initial_state(spec, len(delta))
+    for first in range(0, episodes, chunk):
+        last = min(first + chunk, episodes)
+        part = learner.run(state.eta, first, last)
+        failed = part.counts[:, :, OUTCOME_FAIL].sum(axis=1)
+        if spec.timeout_fails:
+            failed = failed + part.counts[:, :, OUTCOME_TIMEOUT].sum(axis=1)
+        n = part.counts.sum(axis=(1, 2))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cost = np.where(n > 0, failed / n, np.nan)  # n == 0: the run diverged
+        etas.append(state.eta)
+        fails.append(cost)
+        policy = learner.greedy()
+        snaps = [*snaps, policy][-spec.snapshots :]
+        tracked.append(track(policy, len(etas) - 1) if track else np.full(len(delta), np.nan))
+        state = update(spec, state, np.where(np.isnan(cost), delta, cost), delta)
+    params, log, diverged = learner.result()
+    return OnlineResult(
+        params, log, np.stack(etas, axis=1), np.stack(fails, axis=1), np.stack(snaps, axis=1),
+        state.eta, np.stack(tracked, axis=1), diverged,
+    )  # fmt: skip
 
 
 def q_learning_online(
@@ -125,57 +174,28 @@ def q_learning_online(
     settings: TrainSpec,
     spec: MultiplierSpec,
     rng: np.ndarray,
+    track: Callable[[np.ndarray, int], np.ndarray] | None = None,
 ) -> OnlineResult:
-    """Q-learning of ``len(delta)`` runs, each with its eta learned online against its Delta.
+    """Q-learning of ``len(delta)`` runs, each with its eta learned online against its Delta;
+    snapshots are greedy actions (R, K, S). ``rng`` (R, 4) is copied, not advanced."""
+    learner = QLearner(model, rewards, epsilon, alpha, settings, rng, np.asarray(delta, float))
+    return learn_online(learner, delta, len(epsilon), learner.settings.log_every, spec, track)
 
-    ``rng`` (R, 4) is copied, not advanced. Runs are dealt out over threads by
-    ``interleaved(delta)``; the results do not depend on it.
-    """
-    settings = settings.typed()
-    chunk = int(spec.update_every)
-    if chunk < 1 or chunk % settings.log_every:
-        raise ValueError(
-            f"update_every {chunk} must be a positive multiple of log_every {settings.log_every}"
-        )
-    delta = np.asarray(delta, dtype=float)
-    n_runs = len(delta)
-    if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
-        raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
-    model = kernel_model(model)  # the shape the Q-learning kernel is compiled for
-    n_states, n_actions = model.next_state.shape[:2]
-    episodes = len(epsilon)
-    schedule = np.ascontiguousarray(np.stack([epsilon, alpha]))
-    order = interleaved(delta)
-    inverse = np.argsort(order)
-    q = np.zeros((n_runs, n_states, n_actions))
-    streams = np.ascontiguousarray(rng[order])
-    log = empty_log(n_runs, episodes, settings.log_every, n_actions)
-    starts = list(range(0, episodes, chunk))
-    etas, fails, snaps = [], [], []
-    state = initial_state(spec, n_runs)
-    rewards = rewards.typed()
-    for first in starts:
-        last = min(first + chunk, episodes)
-        part = empty_log(n_runs, last - first, settings.log_every, n_actions)
-        eta = np.ascontiguousarray(state.eta[order])
-        part_schedule = np.ascontiguousarray(schedule[:, first:last])  # C layout: one specialisation
-        _q_learning(model, rewards, eta, part_schedule, settings, streams, q, part)
-        b0 = first // settings.log_every
-        for whole, piece in zip(log, part, strict=True):
-            whole[:, b0 : b0 + piece.shape[1]] = piece
-        failed = part.counts[:, :, OUTCOME_FAIL].sum(axis=1)
-        if spec.timeout_fails:
-            failed = failed + part.counts[:, :, OUTCOME_TIMEOUT].sum(axis=1)
-        cost = (failed / (last - first))[inverse]
-        etas.append(state.eta)
-        fails.append(cost)
-        snaps.append(greedy_policy(q[inverse]))
-        snaps = snaps[-spec.snapshots :]
-        state = update(spec, state, cost, delta)
-    return OnlineResult(
-        q[inverse],
-        EpisodeLog(*(a[inverse] for a in log)),
-        np.stack(etas, axis=1),
-        np.stack(fails, axis=1),
-        np.stack(snaps, axis=1),
-    )
+
+def sarsa_online(
+    model: ContinuousModel,
+    features: FeatureSpec,
+    rewards: RewardSpec,
+    delta: np.ndarray,
+    epsilon: np.ndarray,
+    alpha: np.ndarray,
+    settings: TrainSpec,
+    spec: MultiplierSpec,
+    rng: np.ndarray,
+    track: Callable[[np.ndarray, int], np.ndarray] | None = None,
+) -> OnlineResult:
+    """Semi-gradient SARSA of ``len(delta)`` runs with eta learned online; snapshots are
+    weights (R, K, A, F). A run that diverges keeps its eta from then on (no episodes, no cost)."""
+    group = np.asarray(delta, float)
+    learner = SarsaLearner(model, features, rewards, epsilon, alpha, settings, rng, group)
+    return learn_online(learner, delta, len(epsilon), learner.settings.log_every, spec, track)

@@ -129,6 +129,57 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
         store(rng, r, rs)
 
 
+class QLearner:
+    """Q-learning runs kept in place between chunks of episodes: every run's Q table, random
+    stream and schedule position survive from one ``run`` call to the next, so any chunking
+    gives the same results as one call. Used by ``q_learning`` (progress display) and by the
+    online multipliers (``algorithms.multipliers``: eta changes between chunks).
+
+    ``rng`` (R, 4) is copied, not advanced. Runs are dealt out over threads by
+    ``interleaved(group)``; the results do not depend on it. Arrays in and out are in run order.
+    """
+
+    def __init__(self, model, rewards, epsilon, alpha, settings, rng, group):
+        n_runs = len(group)
+        if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
+            raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
+        self.model = kernel_model(model)
+        n_states, self.n_actions = self.model.next_state.shape[:2]
+        self.q = np.zeros((n_runs, n_states, self.n_actions))
+        self.settings = settings.typed()
+        self.rewards = rewards.typed()
+        self.episodes = len(epsilon)
+        self.log = empty_log(n_runs, self.episodes, self.settings.log_every, self.n_actions)
+        self.schedule = np.ascontiguousarray(np.stack([epsilon, alpha]))
+        self.order = interleaved(np.asarray(group))
+        self.inverse = np.argsort(self.order)
+        self.rng = np.ascontiguousarray(rng[self.order])
+
+    def run(self, eta: np.ndarray, first: int, last: int) -> EpisodeLog:
+        """Episodes [first, last) of every run at prices ``eta`` (R,); returns their log
+        blocks (``first`` a multiple of ``log_every``)."""
+        eta = np.ascontiguousarray(np.asarray(eta, float)[self.order])
+        if first == 0 and last == self.episodes:
+            _q_learning(
+                self.model, self.rewards, eta, self.schedule, self.settings, self.rng, self.q, self.log
+            )
+            return EpisodeLog(*(a[self.inverse] for a in self.log))
+        part = empty_log(len(eta), last - first, self.settings.log_every, self.n_actions)
+        chunk = np.ascontiguousarray(self.schedule[:, first:last])  # C layout: one specialisation
+        _q_learning(self.model, self.rewards, eta, chunk, self.settings, self.rng, self.q, part)
+        copy_blocks(self.log, part, first // self.settings.log_every)
+        return EpisodeLog(*(a[self.inverse] for a in part))
+
+    def greedy(self) -> np.ndarray:
+        """(R, S) the greedy policy of each run now."""
+        return greedy_policy(self.q[self.inverse])
+
+    def result(self) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
+        """Q tables (R, S, A), the whole EpisodeLog, diverged (R,) (never: Q-learning is bounded)."""
+        inv = self.inverse
+        return self.q[inv], EpisodeLog(*(a[inv] for a in self.log)), np.zeros(len(inv), dtype=bool)
+
+
 def q_learning(
     model: GridModel,
     rewards: RewardSpec,
@@ -145,29 +196,11 @@ def q_learning(
     ``interleaved(eta)``; the results do not depend on it. ``chunker`` runs the episodes in
     chunks (progress display); the results do not depend on it either.
     """
-    n_runs = len(eta)
-    if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
-        raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
-    model = kernel_model(model)
-    n_states, n_actions = model.next_state.shape[:2]
-    q = np.zeros((n_runs, n_states, n_actions))
-    settings = settings.typed()
-    log = empty_log(n_runs, len(epsilon), settings.log_every, n_actions)
-    schedule = np.ascontiguousarray(np.stack([epsilon, alpha]))
     eta = np.asarray(eta, float)
-    order = interleaved(eta)
-    eta, rng, rewards = eta[order], rng[order], rewards.typed()
-    for first, last in episode_chunks(len(epsilon), chunker, settings.log_every):
-        if first == 0 and last == len(epsilon):
-            _q_learning(model, rewards, eta, schedule, settings, rng, q, log)
-            continue
-        part = empty_log(n_runs, last - first, settings.log_every, n_actions)
-        _q_learning(
-            model, rewards, eta, np.ascontiguousarray(schedule[:, first:last]), settings, rng, q, part
-        )
-        copy_blocks(log, part, first // settings.log_every)
-    inverse = np.argsort(order)
-    q, log = q[inverse], EpisodeLog(*(a[inverse] for a in log))
+    learner = QLearner(model, rewards, epsilon, alpha, settings, rng, eta)
+    for first, last in episode_chunks(len(epsilon), chunker, learner.settings.log_every):
+        learner.run(eta, first, last)
+    q, log, _ = learner.result()
     return q, log
 
 

@@ -190,6 +190,65 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
         store(rng, r, rs)
 
 
+class SarsaLearner:
+    """SARSA runs kept in place between chunks of episodes (as ``q_learning.QLearner``): weights,
+    random streams and divergence flags survive between ``run`` calls, and a run that diverged
+    in one chunk is not resumed in the next. ``rng`` (R, 4) is copied, not advanced; runs are
+    dealt out over threads by ``interleaved(group)``. Arrays in and out are in run order.
+    """
+
+    def __init__(self, model, spec, rewards, epsilon, alpha, settings, rng, group):
+        n_runs = len(group)
+        if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
+            raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
+        self.model, self.spec = model, spec
+        self.w = np.zeros((n_runs, N_ACTIONS, spec.n_features))
+        self.settings = settings.typed()
+        self.rewards = rewards.typed()
+        self.episodes = len(epsilon)
+        self.log = empty_log(n_runs, self.episodes, self.settings.log_every, N_ACTIONS)
+        self.diverged = np.zeros(n_runs, dtype=np.bool_)
+        self.schedule = np.ascontiguousarray(np.stack([epsilon, alpha]), dtype=np.float64)
+        self.order = interleaved(np.asarray(group))  # deal each group evenly over the threads
+        self.inverse = np.argsort(self.order)
+        self.rng = rng[self.order]
+
+    def run(self, eta: np.ndarray, first: int, last: int) -> EpisodeLog:
+        """Episodes [first, last) of every run at prices ``eta`` (R,); returns their log blocks
+        (empty for runs that have diverged)."""
+        eta = np.asarray(eta, float)[self.order]
+        settings, n_actions = self.settings, N_ACTIONS
+        if first == 0 and last == self.episodes:
+            _sarsa(
+                self.model, self.spec, self.rewards, eta, self.schedule, settings, self.rng, self.w,
+                self.log, self.diverged,
+            )  # fmt: skip
+            return EpisodeLog(*(a[self.inverse] for a in self.log))
+        alive = np.flatnonzero(~self.diverged)  # a diverged run stopped for good
+        part = empty_log(alive.size, last - first, settings.log_every, n_actions)
+        chunk = np.ascontiguousarray(self.schedule[:, first:last])
+        sub_rng, sub_w, sub_div = self.rng[alive], self.w[alive], self.diverged[alive]
+        _sarsa(
+            self.model, self.spec, self.rewards, eta[alive], chunk, settings, sub_rng, sub_w, part, sub_div
+        )
+        self.rng[alive], self.w[alive], self.diverged[alive] = sub_rng, sub_w, sub_div
+        b0 = first // settings.log_every
+        whole = empty_log(len(eta), last - first, settings.log_every, n_actions)
+        for all_runs, piece, log in zip(whole, part, self.log, strict=True):
+            all_runs[alive] = piece
+            log[alive, b0 : b0 + piece.shape[1]] = piece
+        return EpisodeLog(*(a[self.inverse] for a in whole))
+
+    def greedy(self) -> np.ndarray:
+        """(R, A, F) a copy of each run's weights now (the greedy policy they define)."""
+        return self.w[self.inverse].copy()
+
+    def result(self) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
+        """Weights (R, A, F), the whole EpisodeLog, diverged (R,) bool."""
+        inv = self.inverse
+        return self.w[inv], EpisodeLog(*(a[inv] for a in self.log)), self.diverged[inv]
+
+
 def sarsa(
     model: ContinuousModel,
     spec: FeatureSpec,
@@ -207,33 +266,11 @@ def sarsa(
     ``interleaved(eta)``; the results do not depend on it. ``chunker``: as ``q_learning``'s
     (a run that diverged in one chunk is not resumed in the next).
     """
-    n_runs = len(eta)
-    if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
-        raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
-    n_actions = N_ACTIONS
-    w = np.zeros((n_runs, n_actions, spec.n_features))
-    settings = settings.typed()
-    log = empty_log(n_runs, len(epsilon), settings.log_every, n_actions)
-    diverged = np.zeros(n_runs, dtype=np.bool_)
-    schedule = np.ascontiguousarray(np.stack([epsilon, alpha]), dtype=np.float64)
     eta = np.asarray(eta, float)
-    order = interleaved(eta)  # deal each eta's runs evenly over the threads (speed only)
-    eta, rng, rewards = eta[order], rng[order], rewards.typed()
-    for first, last in episode_chunks(len(epsilon), chunker, settings.log_every):
-        if (first, last) == (0, len(epsilon)):
-            _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
-            continue
-        alive = np.flatnonzero(~diverged)  # a diverged run stopped for good
-        part = empty_log(alive.size, last - first, settings.log_every, n_actions)
-        chunk = np.ascontiguousarray(schedule[:, first:last])
-        sub_rng, sub_w, sub_div = rng[alive], w[alive], diverged[alive]
-        _sarsa(model, spec, rewards, eta[alive], chunk, settings, sub_rng, sub_w, part, sub_div)
-        rng[alive], w[alive], diverged[alive] = sub_rng, sub_w, sub_div
-        b0 = first // settings.log_every
-        for whole, piece in zip(log, part, strict=True):
-            whole[alive, b0 : b0 + piece.shape[1]] = piece
-    inverse = np.argsort(order)
-    return w[inverse], EpisodeLog(*(a[inverse] for a in log)), diverged[inverse]
+    learner = SarsaLearner(model, spec, rewards, epsilon, alpha, settings, rng, eta)
+    for first, last in episode_chunks(len(epsilon), chunker, learner.settings.log_every):
+        learner.run(eta, first, last)
+    return learner.result()
 
 
 def start_actions(spec: FeatureSpec, weights: np.ndarray, start: np.ndarray) -> np.ndarray:

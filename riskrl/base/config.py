@@ -150,11 +150,15 @@ class Features(_Model):
 
 
 class Rewards(_Model):
-    """-lambda every step, +R^G on reaching a goal, -eta on entering an unsafe state (eq. 10)."""
+    """-lambda every step, +R^G on reaching a goal, -eta on entering an unsafe state (eq. 10).
+
+    ``eta`` is the fixed price of each run group; an experiment with a ``constraint`` section
+    learns eta instead and gives no ``eta`` here.
+    """
 
     step_cost: Annotated[float, Field(ge=0.0)] = 1.0
     goal_reward: float = 5.0
-    eta: list[Annotated[float, Field(ge=0.0)]]
+    eta: list[Annotated[float, Field(ge=0.0)]] | None = None
 
     @field_validator("eta", mode="before")
     @classmethod
@@ -163,11 +167,64 @@ class Rewards(_Model):
 
     @field_validator("eta")
     @classmethod
-    def _non_empty(cls, v: list[float]) -> list[float]:
+    def _non_empty(cls, v: list[float] | None) -> list[float] | None:
+        if v is None:
+            return v
         if not v:
             raise ValueError("give at least one eta")
         if len(set(v)) != len(v):
             raise ValueError("eta values must be distinct")
+        return v
+
+
+class Multiplier(_Model):
+    """Gains of an online Lagrange multiplier (``algorithms.multipliers``: the update rules, the
+    defaults and where they come from)."""
+
+    update_every: PositiveInt = 1000
+    eta_init: Annotated[float, Field(ge=0.0)] = 0.0
+    eta_max: Annotated[float, Field(gt=0.0)] = 1000.0
+    lr: Annotated[float, Field(ge=0.0)] = 5.0
+    kp: Annotated[float, Field(ge=0.0)] = 20.0
+    ki: Annotated[float, Field(ge=0.0)] = 2.0
+    kd: Annotated[float, Field(ge=0.0)] = 0.0
+    ema: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.95
+    d_delay: PositiveInt = 10
+    snapshots: PositiveInt = 20
+
+    @model_validator(mode="after")
+    def _check_init(self) -> Multiplier:
+        if self.eta_init > self.eta_max:
+            raise ValueError(f"eta_init: {self.eta_init:g} is above eta_max {self.eta_max:g}")
+        return self
+
+
+class Constraint(Multiplier):
+    """The chance constraint P_fail <= Delta, met by learning eta online beside the policy.
+
+    Each Delta of ``delta`` is a run group (as each eta of ``rewards.eta`` is without this
+    section); every ``update_every`` training episodes each run's eta is updated from the
+    block's failure fraction (a capped episode counts as a failure with ``risk.timeout: fail``)
+    by ``method``. ``eval_episodes``: Monte Carlo rollouts of each greedy snapshot where the
+    model is not known exactly (continuous worlds); grids evaluate them exactly.
+    """
+
+    delta: list[Annotated[float, Field(gt=0.0, lt=1.0)]]
+    method: Literal["dual", "pid"] = "dual"
+    eval_episodes: PositiveInt = 1000
+
+    @field_validator("delta", mode="before")
+    @classmethod
+    def _scalar_to_list(cls, v: Any) -> Any:
+        return [v] if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+
+    @field_validator("delta")
+    @classmethod
+    def _distinct(cls, v: list[float]) -> list[float]:
+        if not v:
+            raise ValueError("give at least one Delta")
+        if len(set(v)) != len(v):
+            raise ValueError("delta values must be distinct")
         return v
 
 
@@ -218,9 +275,36 @@ class Experiment(_Model):
     rewards: Rewards
     train: Train
     risk: Risk = Risk()
+    constraint: Constraint | None = None
+
+    @property
+    def run_key(self) -> str:
+        """What tells the run groups apart: ``eta`` (fixed prices) or ``delta`` (constraint)."""
+        return "eta" if self.constraint is None else "delta"
+
+    @property
+    def run_groups(self) -> list[float]:
+        """The eta of each run group, or its Delta for a constrained experiment."""
+        return list(self.rewards.eta) if self.constraint is None else list(self.constraint.delta)
 
     @model_validator(mode="after")
     def _check_combination(self) -> Experiment:
+        if self.constraint is None and self.rewards.eta is None:
+            raise ValueError("rewards.eta: required key is missing (or give a constraint section)")
+        if self.constraint is not None:
+            if self.rewards.eta is not None:
+                raise ValueError(
+                    "rewards.eta: give either fixed etas or a constraint section (eta learned "
+                    "online), not both"
+                )
+            every = self.constraint.update_every
+            if every % self.train.log_every:
+                raise ValueError(
+                    f"constraint.update_every: {every} must be a multiple of train.log_every "
+                    f"({self.train.log_every})"
+                )
+            if every > self.train.episodes:
+                raise ValueError(f"constraint.update_every: {every} must be <= train.episodes")
         if self.env.type == "grid":
             if self.train.algorithm != "q_learning":
                 raise ValueError("train.algorithm: the grid world learns with q_learning")
@@ -245,7 +329,14 @@ class Experiment(_Model):
         return self.model_copy(update=update) if update else self
 
     def to_dict(self) -> dict[str, Any]:
-        return self.model_dump(mode="json")
+        """The mapping config.yaml records; the sections an experiment leaves out (``constraint``,
+        ``rewards.eta`` of a constrained one) are left out, so it loads back equal."""
+        out = self.model_dump(mode="json")
+        if self.constraint is None:
+            del out["constraint"]
+        else:
+            del out["rewards"]["eta"]
+        return out
 
 
 # --------------------------------------------------------------------------------------------

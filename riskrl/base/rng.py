@@ -24,6 +24,7 @@ PHASE_TD = 1
 PHASE_MC = 2
 PHASE_VALIDATE = 3
 PHASE_SEARCH = 4  # tune-eta: search-time rollouts (never used to certify)
+PHASE_TRACK = 5  # online multipliers: rollouts of each update's greedy policy (one stream per update)
 
 _U11 = np.uint64(11)
 _U3 = np.uint64(3)
@@ -34,16 +35,19 @@ _U255 = np.uint64(255)
 _TO_UNIT = 1.0 / 9007199254740992.0  # 2**-53
 
 
-def seed_sequence(master: int, seed: int, phase: int) -> np.random.SeedSequence:
-    """The SeedSequence of seed index ``seed`` in ``phase``."""
-    return np.random.SeedSequence(master, spawn_key=(seed, phase))
+def seed_sequence(master: int, seed: int, phase: int, part: tuple[int, ...] = ()) -> np.random.SeedSequence:
+    """The SeedSequence of seed index ``seed`` in ``phase`` (``part``: a sub-stream of it,
+    e.g. one per multiplier update)."""
+    return np.random.SeedSequence(master, spawn_key=(seed, phase, *part))
 
 
-def stream_states(master: int, seeds: np.ndarray | range, phase: int) -> np.ndarray:
+def stream_states(
+    master: int, seeds: np.ndarray | range, phase: int, part: tuple[int, ...] = ()
+) -> np.ndarray:
     """Initial SFC64 states, shape ``(len(seeds), 4)`` uint64, one row per seed index."""
     out = np.empty((len(seeds), 4), dtype=np.uint64)
     for row, i in enumerate(seeds):
-        bitgen = np.random.SFC64(seed_sequence(master, int(i), phase))
+        bitgen = np.random.SFC64(seed_sequence(master, int(i), phase, part))
         out[row] = bitgen.state["state"]["state"]
     return out
 

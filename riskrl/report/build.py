@@ -16,10 +16,10 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, OUTCOMES
-from riskrl.report import continuous, grid
+from riskrl.report import continuous, grid, online
 from riskrl.report import figures as F
 from riskrl.report.data import Missing, MissingInput, RunData, load_run, seed_band
-from riskrl.report.panels import CURVE_PANEL, DPI, eta_frame, panels, seeds_text, suptitle
+from riskrl.report.panels import CURVE_PANEL, DPI, panels, seeds_text, suptitle
 from riskrl.report.tables import summary_table, write_tables
 
 FORMATS = ("png", "svg", "pdf")
@@ -59,32 +59,32 @@ class Report:
 # Figures shared by both worlds
 
 
-def _diverged_runs(df) -> set[tuple[float, int]]:
-    """(eta, seed) of runs flagged diverged in a train.csv / risk_summary.csv frame."""
+def _diverged_runs(df, key: str) -> set[tuple[float, int]]:
+    """(group, seed) of runs flagged diverged in a train.csv / risk_summary.csv frame."""
     if "diverged" not in df:
         return set()
     bad = df[df["diverged"].astype(bool)]
-    return set(zip(bad["eta"].astype(float), bad["seed"].astype(int), strict=True))
+    return set(zip(bad[key].astype(float), bad["seed"].astype(int), strict=True))
 
 
-def _drop_runs(df, runs: set[tuple[float, int]]):
+def _drop_runs(df, runs: set[tuple[float, int]], key: str):
     if not runs:
         return df
-    keys = list(zip(df["eta"].astype(float), df["seed"].astype(int), strict=True))
+    keys = list(zip(df[key].astype(float), df["seed"].astype(int), strict=True))
     return df[[k not in runs for k in keys]]
 
 
 def fig_q_convergence(data: RunData) -> Figure:
     train = data.need("train")
     exact = data.world.optimal_at_start()
-    diverged = _diverged_runs(train)  # their weights ran away: left out of the bands
-    fig, axes = panels(len(data.etas), CURVE_PANEL)
-    for ax, eta in zip(axes, data.etas, strict=True):
-        mine = _drop_runs(eta_frame(train, eta), diverged)
+    diverged = _diverged_runs(train, data.key)  # their weights ran away: left out of the bands
+    fig, axes = panels(len(data.groups), CURVE_PANEL)
+    for ax, eta in zip(axes, data.groups, strict=True):
+        mine = _drop_runs(data.frame(train, eta), diverged, data.key)
         n_bad = sum(1 for e, _ in diverged if e == eta)
-        bands = {a: seed_band(mine, f"q_start_{a}") for a in ("W", "E")}
+        bands = {a: seed_band(mine, f"q_start_{a}", data.key) for a in ("W", "E")}
         ref = {a: exact[eta].q_start[a] for a in ("W", "E")} if eta in exact else None
-        title = F.eta_label(eta) + (
+        title = data.label(eta) + (
             f" ({n_bad} diverged seed{'s' if n_bad != 1 else ''} left out)" if n_bad else ""
         )
         if mine.empty:
@@ -97,7 +97,7 @@ def fig_q_convergence(data: RunData) -> Figure:
                 transform=ax.transAxes,
                 fontsize=11,
             )
-            ax.set_title(F.eta_label(eta))
+            ax.set_title(data.label(eta))
             ax.set_xticks([])
             ax.set_yticks([])
             continue
@@ -119,17 +119,20 @@ def fig_p_fail_td(data: RunData) -> Figure:
     blank = set()
     if rs is not None and "p_fail_td" in rs:
         bad = rs[rs["p_fail_td"].isna()]
-        blank = set(zip(bad["eta"].astype(float), bad["seed"].astype(int), strict=True))
-    bands = {eta: seed_band(_drop_runs(eta_frame(risk, eta), blank), "p_fail_td") for eta in data.etas}
+        blank = set(zip(bad[data.key].astype(float), bad["seed"].astype(int), strict=True))
+    bands = {
+        eta: seed_band(_drop_runs(data.frame(risk, eta), blank, data.key), "p_fail_td", data.key)
+        for eta in data.groups
+    }
     mc, exact, traces = {}, {}, {}
     if rs is not None:
-        for eta in data.etas:
-            mine = eta_frame(rs, eta)
+        for eta in data.groups:
+            mine = data.frame(rs, eta)
             mc[eta] = float(mine["p_fail_mc"].mean())
             if "start_action" in mine and mine["start_action"].nunique() > 1:
                 # Seeds split between routes: the band lies between them, so draw each seed too.
                 keep = mine[["seed", "start_action"]]
-                traces[eta] = _drop_runs(eta_frame(risk, eta), blank).merge(keep, on="seed")
+                traces[eta] = _drop_runs(data.frame(risk, eta), blank, data.key).merge(keep, on="seed")
             if "p_fail_exact" in mine and mine["p_fail_exact"].notna().any():
                 # TD with timeout=fail estimates P(unsafe or still running at the cap).
                 ex = mine["p_fail_exact"]
@@ -137,7 +140,7 @@ def fig_p_fail_td(data: RunData) -> Figure:
                     ex = ex + mine["p_timeout_exact"].fillna(0.0)
                 exact[eta] = float(ex.mean())
     fig, (ax,) = panels(1, (7.5, 5.8))
-    F.plot_p_fail_td(bands, data.n_seeds, mc, exact, ax=ax, seed_traces=traces)
+    F.plot_p_fail_td(bands, data.n_seeds, mc, exact, ax=ax, seed_traces=traces, label=data.label)
     refs = (
         "\ndotted: Monte Carlo"
         + (", wide pale: exact" if exact else "")
@@ -154,11 +157,11 @@ def fig_p_fail_td(data: RunData) -> Figure:
 
 def fig_training_outcomes(data: RunData) -> Figure:
     train = data.need("train")
-    fig, axes = panels(len(data.etas), CURVE_PANEL)
-    for ax, eta in zip(axes, data.etas, strict=True):
-        mine = eta_frame(train, eta)
-        bands = {OUTCOME_NAMES[o]: seed_band(mine, f"{o}_frac") for o in OUTCOMES}
-        F.plot_outcome_rates(bands, data.n_seeds, ax=ax, title=F.eta_label(eta))
+    fig, axes = panels(len(data.groups), CURVE_PANEL)
+    for ax, eta in zip(axes, data.groups, strict=True):
+        mine = data.frame(train, eta)
+        bands = {OUTCOME_NAMES[o]: seed_band(mine, f"{o}_frac", data.key) for o in OUTCOMES}
+        F.plot_outcome_rates(bands, data.n_seeds, ax=ax, title=data.label(eta))
     suptitle(
         fig,
         f"{data.exp.name}: outcomes of training episodes (blocks of {data.exp.train.log_every}), "
@@ -170,10 +173,10 @@ def fig_training_outcomes(data: RunData) -> Figure:
 
 def fig_p_fail_methods(data: RunData) -> Figure:
     rs = data.need("risk_summary")
-    table = summary_table(data).set_index("eta")
-    fig, axes = panels(len(data.etas), (max(5.5, 0.45 * data.n_seeds + 2.5), 4.6))
-    for ax, eta in zip(axes, data.etas, strict=True):
-        mine = eta_frame(rs, eta).sort_values("seed")
+    table = summary_table(data).set_index(data.key)
+    fig, axes = panels(len(data.groups), (max(5.5, 0.45 * data.n_seeds + 2.5), 4.6))
+    for ax, eta in zip(axes, data.groups, strict=True):
+        mine = data.frame(rs, eta).sort_values("seed")
         t = table.loc[eta]
 
         def get(name: str, t=t) -> float:
@@ -188,7 +191,7 @@ def fig_p_fail_methods(data: RunData) -> Figure:
             "exact_mean": get("p_fail_exact_mean"),
             "exact_optimal": get("p_fail_exact_optimal"),
         }
-        F.plot_p_fail_methods(mine, pooled, ax=ax, title=F.eta_label(eta))
+        F.plot_p_fail_methods(mine, pooled, ax=ax, title=data.label(eta))
     suptitle(
         fig,
         f"{data.exp.name}: P_fail of each seed's greedy policy by method ({seeds_text(data)}; "
@@ -204,7 +207,7 @@ def fig_p_fail_methods(data: RunData) -> Figure:
 def figure_makers(data: RunData) -> dict[str, FigureMaker]:
     """Figure name -> function, in the order of the paper."""
     own = WORLD_FIGURES[data.world.name]
-    return {
+    makers = {
         "world": own["world"],
         "q_convergence": fig_q_convergence,
         "policy": own["policy"],
@@ -214,6 +217,9 @@ def figure_makers(data: RunData) -> dict[str, FigureMaker]:
         "training_outcomes": fig_training_outcomes,
         "p_fail_methods": fig_p_fail_methods,
     }
+    if data.exp.constraint is not None:  # eta learned online: its course and the greedy P_fail
+        makers |= online.FIGURES
+    return makers
 
 
 def parse_formats(text: str) -> tuple[str, ...]:

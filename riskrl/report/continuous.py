@@ -14,7 +14,6 @@ from matplotlib.figure import Figure
 from riskrl.algorithms.features import greedy_lattice
 from riskrl.algorithms.mc import trajectories_continuous
 from riskrl.envs.continuous import CELL_SAFE, classify
-from riskrl.report import figures as F
 from riskrl.report import maps as M
 from riskrl.report.data import (
     N_TRAJECTORIES,
@@ -122,14 +121,14 @@ def fig_world(data: RunData) -> Figure:
 
 def fig_policy(data: RunData) -> Figure:
     params = data.need("params")
-    fig, axes = panels(len(data.etas), PANEL)
-    for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
+    fig, axes = panels(len(data.groups), PANEL)
+    for e, (ax, eta) in enumerate(zip(axes, data.groups, strict=True)):
         # Every seed's final policy, as in the P_fail columns (diverged ones included).
         xs, ys, actions, agreement = action_field(data, params[data.rows(e)])
         n_bad = int(data.diverged[data.rows(e)].sum()) if data.diverged is not None else 0
         M.plot_action_field(_world_kwargs(data), xs, ys, actions, agreement, data.n_seeds, ax=ax)
         bad = f" ({n_bad} diverged in training)" if n_bad else ""
-        ax.set_title(f"{F.eta_label(eta)}: majority of {seeds_text(data)}{bad}", fontsize=10)
+        ax.set_title(f"{data.label(eta)}: majority of {seeds_text(data)}{bad}", fontsize=10)
     suptitle(
         fig,
         f"{data.exp.name}: greedy action of each seed's final weights on a {len(xs)} x {len(ys)} lattice, "

@@ -19,6 +19,7 @@ from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
 from riskrl.envs.grid import ACTIONS
+from riskrl.report import figures as F
 from riskrl.worlds import Runs, World, world_of
 
 ESTIMATE_RISK = "riskrl estimate-risk {run}"
@@ -53,11 +54,32 @@ class RunData:
     policy: np.ndarray | None = None  # each run's policy (what the world acts on)
     params: np.ndarray | None = None  # what the learner learned (Q tables or weights)
     diverged: np.ndarray | None = None  # (R,) bool
+    multiplier: pd.DataFrame | None = None  # multiplier.csv (constrained runs)
+    multiplier_summary: pd.DataFrame | None = None  # multiplier_summary.csv (constrained runs)
     missing: list[Missing] = field(default_factory=list)
 
     @property
-    def etas(self) -> np.ndarray:
-        return np.asarray(self.exp.rewards.eta, dtype=float)
+    def key(self) -> str:
+        """The column that tells the run groups apart: ``eta``, or ``delta`` (constrained)."""
+        return self.exp.run_key
+
+    @property
+    def groups(self) -> np.ndarray:
+        """(E,) the eta (or Delta) of each run group."""
+        return np.asarray(self.exp.run_groups, dtype=float)
+
+    @property
+    def symbol(self) -> str:
+        """η or Δ."""
+        return "η" if self.key == "eta" else "Δ"
+
+    def label(self, value: float) -> str:
+        """``η = 15`` or ``Δ = 0.4``: how a figure names a group."""
+        return F.group_label(self.key, value)
+
+    def frame(self, df: pd.DataFrame, value: float) -> pd.DataFrame:
+        """The rows of ``df`` of one group."""
+        return df[np.isclose(df[self.key].to_numpy(float), value)]
 
     @property
     def n_seeds(self) -> int:
@@ -71,7 +93,7 @@ class RunData:
         return value
 
     def rows(self, eta_index: int) -> slice:
-        """Runs of one eta (eta-major flattening)."""
+        """Runs of one group (group-major flattening)."""
         n = self.n_seeds
         return slice(eta_index * n, (eta_index + 1) * n)
 
@@ -82,6 +104,7 @@ _MISSING = {
     "params": lambda d: Missing(d.world.params_file, f"riskrl train EXPERIMENT --out {d.path} --force"),
     "policy": lambda d: Missing(d.world.params_file, f"riskrl train EXPERIMENT --out {d.path} --force"),
     "risk": lambda d: Missing(io.RISK_CSV, ESTIMATE_RISK.format(run=d.path)),
+    "multiplier": lambda d: Missing(io.MULTIPLIER_CSV, f"riskrl train EXPERIMENT --out {d.path} --force"),
     "risk_summary": lambda d: Missing(io.RISK_SUMMARY_CSV, ESTIMATE_RISK.format(run=d.path)),
 }
 
@@ -96,7 +119,7 @@ def load_run(path: Path | str) -> RunData:
     world = world_of(exp)
     data = RunData(path, exp, world)
     data.train = io.read_csv(path, io.TRAIN_CSV)
-    _check_etas(path, exp, data.train, io.TRAIN_CSV)
+    _check_groups(path, exp, data.train, io.TRAIN_CSV)
     try:
         data.runs = io.read_runs(path, world)
         data.params = io.read_params(path, world)
@@ -106,8 +129,12 @@ def load_run(path: Path | str) -> RunData:
         data.runs = data.params = None
     data.risk = io.read_csv(path, io.RISK_CSV)
     data.risk_summary = io.read_csv(path, io.RISK_SUMMARY_CSV)
-    _check_etas(path, exp, data.risk, io.RISK_CSV)
-    _check_etas(path, exp, data.risk_summary, io.RISK_SUMMARY_CSV)
+    _check_groups(path, exp, data.risk, io.RISK_CSV)
+    _check_groups(path, exp, data.risk_summary, io.RISK_SUMMARY_CSV)
+    data.multiplier = io.read_csv(path, io.MULTIPLIER_CSV)
+    data.multiplier_summary = io.read_csv(path, io.MULTIPLIER_SUMMARY_CSV)
+    _check_groups(path, exp, data.multiplier, io.MULTIPLIER_CSV)
+    _check_groups(path, exp, data.multiplier_summary, io.MULTIPLIER_SUMMARY_CSV)
     for name in ("train", "runs", "policy", "risk", "risk_summary"):
         if getattr(data, name) is None:
             m = _MISSING[name](data)
@@ -116,18 +143,22 @@ def load_run(path: Path | str) -> RunData:
     return data
 
 
-def _check_etas(path: Path, exp: Experiment, df: pd.DataFrame | None, name: str) -> None:
-    """Raise io.RunDirError naming ``name`` when it lacks an eta of config.yaml (a stale file)."""
+def _check_groups(path: Path, exp: Experiment, df: pd.DataFrame | None, name: str) -> None:
+    """Raise io.RunDirError naming ``name`` when it lacks an eta (or Delta) of config.yaml (a
+    stale file)."""
     if df is None:
         return
-    if "eta" not in df:
-        raise io.RunDirError(f"{path / name}: no eta column; remake it with `riskrl train` / `estimate-risk`")
-    have = np.unique(df["eta"].to_numpy(float))
-    absent = [float(e) for e in exp.rewards.eta if not np.isclose(have, float(e)).any()]
-    if absent:
-        etas = ", ".join(f"{e:g}" for e in absent)
+    key = exp.run_key
+    if key not in df:
         raise io.RunDirError(
-            f"{path / name}: no rows for eta = {etas} of {io.CONFIG}; the file is from another "
+            f"{path / name}: no {key} column; remake it with `riskrl train` / `estimate-risk`"
+        )
+    have = np.unique(df[key].to_numpy(float))
+    absent = [float(e) for e in exp.run_groups if not np.isclose(have, float(e)).any()]
+    if absent:
+        values = ", ".join(f"{e:g}" for e in absent)
+        raise io.RunDirError(
+            f"{path / name}: no rows for {key} = {values} of {io.CONFIG}; the file is from another "
             "configuration: remake it (`riskrl train` / `riskrl estimate-risk`)"
         )
 
@@ -136,24 +167,24 @@ def _check_etas(path: Path, exp: Experiment, df: pd.DataFrame | None, name: str)
 # Curves over episodes
 
 
-def seed_band(df: pd.DataFrame, column: str) -> pd.DataFrame:
-    """Mean and sd over seeds of ``column`` at each (eta, episode).
+def seed_band(df: pd.DataFrame, column: str, key: str = "eta") -> pd.DataFrame:
+    """Mean and sd over seeds of ``column`` at each (group, episode); ``key`` names the group
+    column (``eta``, or ``delta`` for constrained runs).
 
-    df: long table with columns eta, seed, episode, ``column``. Returns columns eta, episode,
-    mean, sd (ddof=1; 0 for a single seed), n (seeds with a finite value).
+    df: long table with columns ``key``, seed, episode, ``column``. Returns columns ``key``,
+    episode, mean, sd (ddof=1; 0 for a single seed), n (seeds with a finite value).
     """
-    g = df.groupby(["eta", "episode"])[column]
+    g = df.groupby([key, "episode"])[column]
     out = pd.DataFrame({"mean": g.mean(), "sd": g.std(ddof=1), "n": g.count()}).reset_index()
     out["sd"] = out["sd"].fillna(0.0)
     return out
 
 
-def final_values(train: pd.DataFrame, column: str) -> pd.DataFrame:
-    """Each (eta, seed)'s last finite value of ``column`` (diverged runs stop early)."""
+def final_values(train: pd.DataFrame, column: str, key: str = "eta") -> pd.DataFrame:
+    """Each (group, seed)'s last finite value of ``column`` (diverged runs stop early)."""
     finite = train[np.isfinite(train[column])]
-    return (
-        finite.sort_values("episode").groupby(["eta", "seed"], as_index=False).last()[["eta", "seed", column]]
-    )
+    last = finite.sort_values("episode").groupby([key, "seed"], as_index=False).last()
+    return last[[key, "seed", column]]
 
 
 # --------------------------------------------------------------------------------------------
@@ -237,10 +268,11 @@ def start_actions(data: RunData) -> np.ndarray | None:
         rs = data.risk_summary
         if data.runs is None:
             return rs["start_action"].to_numpy(dtype=str)
-        key = {
-            (float(e), int(s)): a for e, s, a in zip(rs["eta"], rs["seed"], rs["start_action"], strict=True)
-        }
-        return np.array([key[(float(e), int(s))] for e, s in zip(data.runs.eta, data.runs.seed, strict=True)])
+        col = data.key
+        key = {(float(e), int(s)): a for e, s, a in zip(rs[col], rs["seed"], rs["start_action"], strict=True)}
+        return np.array(
+            [key[(float(e), int(s))] for e, s in zip(data.runs.group, data.runs.seed, strict=True)]
+        )
     if data.policy is not None:
         return np.asarray(ACTIONS)[data.world.start_actions(data.policy)]
     return None

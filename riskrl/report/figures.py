@@ -7,7 +7,7 @@ is made. Map panels (grid cells, the continuous domain) are in ``riskrl.report.m
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -45,6 +45,11 @@ def eta_label(eta: float) -> str:
     return f"η = {eta:g}"
 
 
+def group_label(key: str, value: float) -> str:
+    """``η = 15`` for a fixed-eta group, ``Δ = 0.4`` for a constrained one."""
+    return eta_label(value) if key == "eta" else f"Δ = {value:g}"
+
+
 def seeds_text(n: int) -> str:
     """``1 seed``, ``3 seeds``."""
     return f"{n} seed{'s' if n != 1 else ''}"
@@ -79,7 +84,7 @@ def _n(band: pd.DataFrame, default: int) -> int:
     return int(band["n"].iloc[-1]) if "n" in band and len(band) else default
 
 
-def _episode_axis(ax: Axes) -> None:
+def episode_axis(ax: Axes) -> None:
     ax.set_xlabel("episode")
     ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:,.0f}"))
     ax.grid(True, alpha=0.3)
@@ -126,7 +131,7 @@ def plot_q_convergence(
             )
             refs.append(q)
     _robust_ylim(ax, list(bands.values()), refs)
-    _episode_axis(ax)
+    episode_axis(ax)
     ax.set_ylabel("Q(I, a)")
     if title:
         ax.set_title(title)
@@ -141,6 +146,7 @@ def plot_p_fail_td(
     exact: Mapping[float, float] | None = None,
     ax: Axes | None = None,
     seed_traces: Mapping[float, pd.DataFrame] | None = None,
+    label: Callable[[float], str] = eta_label,
 ) -> Axes:
     """TD(0) P_fail over episodes per eta, mean +/- 1 sd over seeds, with reference lines.
 
@@ -157,12 +163,12 @@ def plot_p_fail_td(
     for i, (eta, band) in enumerate(bands.items()):
         color = ETA_COLORS[i % len(ETA_COLORS)]
         if eta in seed_traces:
-            route_labels += _route_lines(ax, seed_traces[eta], color, eta)
+            route_labels += _route_lines(ax, seed_traces[eta], color, label(eta))
         plot_band(
             ax,
             band,
             color,
-            f"{eta_label(eta)}: TD(0), mean ± 1 sd of {seeds_text(_n(band, n_seeds))}",
+            f"{label(eta)}: TD(0), mean ± 1 sd of {seeds_text(_n(band, n_seeds))}",
             clip=(0.0, 1.0),
         )
         if exact and np.isfinite(exact.get(eta, np.nan)):
@@ -172,7 +178,7 @@ def plot_p_fail_td(
                 alpha=0.35,
                 linewidth=4.5,
                 zorder=2,
-                label=f"{eta_label(eta)}: exact = {exact[eta]:.3f}",
+                label=f"{label(eta)}: exact = {exact[eta]:.3f}",
             )
         if mc and np.isfinite(mc.get(eta, np.nan)):
             ax.axhline(
@@ -181,17 +187,17 @@ def plot_p_fail_td(
                 linestyle=":",
                 linewidth=1.6,
                 zorder=3,
-                label=f"{eta_label(eta)}: Monte Carlo = {mc[eta]:.3f}",
+                label=f"{label(eta)}: Monte Carlo = {mc[eta]:.3f}",
             )
     _label_right(ax, route_labels)
     ax.set_ylim(0, 1.02)
-    _episode_axis(ax)
+    episode_axis(ax)
     ax.set_ylabel("P_fail of the greedy policy")
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     return ax
 
 
-def _route_lines(ax: Axes, traces: pd.DataFrame, color: str, eta: float) -> list[tuple[float, str, str]]:
+def _route_lines(ax: Axes, traces: pd.DataFrame, color: str, group: str) -> list[tuple[float, str, str]]:
     """Mean over the seeds of each start action (route), thin; returns (y, label, colour) each."""
     ends = []
     for k, (a, mine) in enumerate(traces.groupby("start_action")):
@@ -204,10 +210,10 @@ def _route_lines(ax: Axes, traces: pd.DataFrame, color: str, eta: float) -> list
             linewidth=0.6,
             alpha=0.65,
             zorder=1,
-            label=f"{eta_label(eta)}: mean of the seeds of each action at I (right)" if k == 0 else None,
+            label=f"{group}: mean of the seeds of each action at I (right)" if k == 0 else None,
         )
         y_end = float(np.median(y[-max(1, len(y) // 10) :]))
-        ends.append((y_end, f"{eta_label(eta)}: {a} {mine['seed'].nunique()}", color))
+        ends.append((y_end, f"{group}: {a} {mine['seed'].nunique()}", color))
     return ends
 
 
@@ -242,7 +248,7 @@ def plot_outcome_rates(
     for k, band in bands.items():
         plot_band(ax, band, OUTCOME_COLORS[k], OUTCOME_LABELS[k], clip=(0.0, 1.0))
     ax.set_ylim(-0.02, 1.02)
-    _episode_axis(ax)
+    episode_axis(ax)
     ax.set_ylabel("fraction of episodes")
     if title:
         ax.set_title(title)

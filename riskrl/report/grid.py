@@ -15,7 +15,6 @@ from matplotlib.figure import Figure
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.algorithms.mc import trajectories_grid
 from riskrl.envs.grid import ACTIONS, CELL_SAFE, CELL_UNSAFE
-from riskrl.report import figures as F
 from riskrl.report import maps as M
 from riskrl.report.data import (
     N_TRAJECTORIES,
@@ -102,8 +101,8 @@ def fig_policy(data: RunData) -> Figure:
     policy = data.need("policy")
     gm = grid_map(data.world)
     starts = start_actions(data)
-    fig, axes = panels(len(data.etas), PANEL)
-    for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
+    fig, axes = panels(len(data.groups), PANEL)
+    for e, (ax, eta) in enumerate(zip(axes, data.groups, strict=True)):
         majority, count = policy_agreement(policy[data.rows(e)])
         M.plot_grid_policy(
             gm.kind,
@@ -115,7 +114,7 @@ def fig_policy(data: RunData) -> Figure:
         )
         mine = starts[data.rows(e)]
         at_i = ", ".join(f"{a} {int((mine == a).sum())}" for a in ACTIONS if (mine == a).any())
-        ax.set_title(f"{F.eta_label(eta)}: action at I: {at_i} (of {data.n_seeds})", fontsize=10)
+        ax.set_title(f"{data.label(eta)}: action at I: {at_i} (of {data.n_seeds})", fontsize=10)
     suptitle(fig, f"{data.exp.name}: greedy policy, majority action over {seeds_text(data)}", fontsize=11)
     return fig
 

@@ -1,4 +1,4 @@
-"""Figure layout shared by the report's figures: panels per eta, wrapped titles, path labels."""
+"""Figure layout shared by the report's figures: panels per eta (or Delta), wrapped titles, path labels."""
 
 from __future__ import annotations
 
@@ -41,25 +41,22 @@ def seeds_text(data: RunData) -> str:
     return F.seeds_text(data.n_seeds)
 
 
-def eta_frame(df, eta):
-    return df[np.isclose(df["eta"].to_numpy(float), eta)]
-
-
-def path_label(eta: float, n: int, n_seeds: int, outcome: int, steps: int) -> str:
+def path_label(group: str, n: int, n_seeds: int, outcome: int, steps: int) -> str:
+    """``η = 15: 3/3 seeds (goal in 9 steps)``; ``group``: the group's label."""
     n_steps = f"{steps} step{'s' if steps != 1 else ''}"
     end = {
         OUTCOME_GOAL: f"goal in {n_steps}",
         OUTCOME_FAIL: f"unsafe after {n_steps}",
         OUTCOME_TIMEOUT: "no end within the cap",
     }
-    return f"{F.eta_label(eta)}: {n}/{F.seeds_text(n_seeds)} ({end[outcome]})"
+    return f"{group}: {n}/{F.seeds_text(n_seeds)} ({end[outcome]})"
 
 
 def path_entries(data: RunData, e: int, eta: float, found: list[NoiseFreePath]) -> list[tuple]:
-    """(label, cells, outcome, colour, style) of each distinct path of eta number ``e``."""
+    """(label, cells, outcome, colour, style) of each distinct path of group number ``e``."""
     return [
         (
-            path_label(eta, len(p.seeds), data.n_seeds, p.outcome, len(p.cells) - 1),
+            path_label(data.label(eta), len(p.seeds), data.n_seeds, p.outcome, len(p.cells) - 1),
             p.cells,
             p.outcome,
             F.ETA_COLORS[e % len(F.ETA_COLORS)],
@@ -79,7 +76,7 @@ def paths_figure(
     equal ones grouped, drawn on the world's map by ``draw(paths, ax)``."""
     runs = data.need("runs")
     paths = []
-    for e, eta in enumerate(data.etas):
+    for e, eta in enumerate(data.groups):
         rows = range(*data.rows(e).indices(runs.n))
         found = distinct_paths([noise_free(r) for r in rows], runs.seeds)
         paths += path_entries(data, e, eta, found)
@@ -87,7 +84,7 @@ def paths_figure(
     draw(paths, ax)
     ax.set_title(
         f"{data.exp.name}: noise-free path of each greedy policy from I\n"
-        f"({how}{seeds_text(data)} per η, equal paths grouped)",
+        f"({how}{seeds_text(data)} per {data.symbol}, equal paths grouped)",
         fontsize=10,
     )
     return fig
@@ -101,15 +98,15 @@ def trajectories_figure(
 ) -> Figure:
     """``N_TRAJECTORIES`` noisy episodes per eta (``sample(eta_index, n)``) split over the seeds,
     one panel per eta drawn by ``draw(trajectories, ax)``."""
-    fig, axes = panels(len(data.etas), PANEL)
+    fig, axes = panels(len(data.groups), PANEL)
     split = trajectory_split(N_TRAJECTORIES, data.n_seeds)
     each = f"{split[0]} from each seed" if split.min() == split.max() else "split evenly over seeds"
-    for e, (ax, eta) in enumerate(zip(axes, data.etas, strict=True)):
+    for e, (ax, eta) in enumerate(zip(axes, data.groups, strict=True)):
         draw(sample(e, N_TRAJECTORIES), ax)
-        ax.set_title(F.eta_label(eta), fontsize=11)
+        ax.set_title(data.label(eta), fontsize=11)
     suptitle(
         fig,
-        f"{data.exp.name}: {N_TRAJECTORIES} noisy episodes per η of the greedy policies of "
+        f"{data.exp.name}: {N_TRAJECTORIES} noisy episodes per {data.symbol} of the greedy policies of "
         f"{seeds_text(data)} ({each}){note}",
         fontsize=10,
     )

@@ -40,25 +40,27 @@ CONFIDENCE = 0.95
 
 
 def _diverged_by_run(data: RunData) -> pd.DataFrame | None:
-    """(eta, seed, diverged) per run, from the policy file or train.csv."""
+    """(group, seed, diverged) per run, from the policy file or train.csv."""
+    key = data.key
     if data.runs is not None and data.diverged is not None:
-        return pd.DataFrame({"eta": data.runs.eta, "seed": data.runs.seed, "diverged": data.diverged})
+        return pd.DataFrame({key: data.runs.group, "seed": data.runs.seed, "diverged": data.diverged})
     if data.train is not None and "diverged" in data.train:
-        return data.train.groupby(["eta", "seed"], as_index=False)["diverged"].first()
+        return data.train.groupby([key, "seed"], as_index=False)["diverged"].first()
     return None
 
 
 def summary_table(data: RunData) -> pd.DataFrame:
-    """One row per eta; see the module docstring for the columns."""
+    """One row per eta (or Delta); see the module docstring for the columns."""
+    key = data.key
     div = _diverged_by_run(data)
-    ok = None if div is None else div[~div["diverged"].astype(bool)][["eta", "seed"]]
+    ok = None if div is None else div[~div["diverged"].astype(bool)][[key, "seed"]]
     exact = data.world.optimal_at_start()
     starts = start_actions(data)
     rows = []
-    for e, eta in enumerate(data.etas):
-        row: dict[str, object] = {"eta": eta, "seeds": data.n_seeds}
+    for e, eta in enumerate(data.groups):
+        row: dict[str, object] = {key: eta, "seeds": data.n_seeds}
         row["diverged"] = (
-            int(div.loc[div["eta"] == eta, "diverged"].astype(bool).sum()) if div is not None else 0
+            int(div.loc[div[key] == eta, "diverged"].astype(bool).sum()) if div is not None else 0
         )
         if starts is not None:
             mine = starts[data.rows(e)] if data.runs is not None else starts
@@ -70,8 +72,8 @@ def summary_table(data: RunData) -> pd.DataFrame:
         if data.train is not None:
             for a in ("W", "E"):
                 col = f"q_start_{a}"
-                vals = _keep(final_values(data.train, col), ok)
-                vals = vals.loc[vals["eta"] == eta, col]
+                vals = _keep(final_values(data.train, col, key), ok, key)
+                vals = vals.loc[vals[key] == eta, col]
                 row[f"q_I_{a}_mean"] = vals.mean()
                 row[f"q_I_{a}_sd"] = vals.std(ddof=1)
                 row[f"q_I_{a}_exact"] = exact[eta].q_start[a] if eta in exact else math.nan
@@ -79,7 +81,7 @@ def summary_table(data: RunData) -> pd.DataFrame:
         if rs is not None:
             # Every seed's greedy policy counts here, diverged or not: it is the policy the run
             # ended with (its Q values, above, are not meaningful).
-            mine = rs[rs["eta"] == eta]
+            mine = rs[rs[key] == eta]
             row["p_fail_td_mean"] = mine["p_fail_td"].mean()
             row["p_fail_td_sd"] = mine["p_fail_td"].std(ddof=1)
             row["p_fail_td_median"] = mine["p_fail_td"].median()
@@ -106,15 +108,33 @@ def summary_table(data: RunData) -> pd.DataFrame:
             row["return_mc_mean"] = mine["travel_return_mc"].mean()
             row["steps_mc_mean"] = mine["steps_mc"].mean()
         row["p_fail_exact_optimal"] = exact[eta].p_fail if eta in exact else math.nan
+        if data.multiplier_summary is not None:
+            row.update(_multiplier_columns(data.frame(data.multiplier_summary, eta)))
         rows.append(row)
     return pd.DataFrame(rows)
 
 
-def _keep(df: pd.DataFrame, ok: pd.DataFrame | None) -> pd.DataFrame:
+def _multiplier_columns(mine: pd.DataFrame) -> dict[str, object]:
+    """The online multiplier's columns of one Delta (multiplier_summary.csv rows)."""
+    row: dict[str, object] = {
+        "eta_final_mean": mine["eta_final"].mean(),
+        "eta_final_sd": mine["eta_final"].std(ddof=1),
+        "eta_star": mine["eta_star"].iloc[0] if len(mine) else math.nan,
+    }
+    for which in ("last", "mixture"):
+        for name in (f"p_fail_{which}", f"travel_return_{which}"):
+            if name in mine:
+                row[f"{name}_mean"] = mine[name].mean()
+        if f"feasible_{which}" in mine:
+            row[f"feasible_{which}"] = int(mine[f"feasible_{which}"].astype(bool).sum())
+    return row
+
+
+def _keep(df: pd.DataFrame, ok: pd.DataFrame | None, key: str = "eta") -> pd.DataFrame:
     """Rows of runs that did not diverge."""
     if ok is None:
         return df
-    return df.merge(ok, on=["eta", "seed"], how="inner")
+    return df.merge(ok, on=[key, "seed"], how="inner")
 
 
 # --------------------------------------------------------------------------------------------
@@ -149,7 +169,7 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
     ]
     by_action = "p_fail_mc_by_start" in table
     header = [
-        "eta",
+        "eta" if data.key == "eta" else "Delta",
         "greedy action at I (seeds): mean P_fail MC" if by_action else "greedy action at I (seeds)",
         "Q(I,W) end",
         "Q(I,E) end",
@@ -177,7 +197,7 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
             mc += f" [{col('p_fail_mc_pooled_low'):.4f}, {col('p_fail_mc_pooled_high'):.4f}]"
         starts = col("p_fail_mc_by_start") if by_action else col("start_actions")
         cells = [
-            f"{r['eta']:g}",
+            f"{r[data.key]:g}",
             starts if isinstance(starts, str) else "--",
             *q,
             _pm(col("p_fail_td_mean"), col("p_fail_td_sd")),
@@ -210,12 +230,63 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
         f"where no learned policy is; the median is a typical seed.{exact_note} Return is the "
         "travel return -lambda * steps + R^G on reaching the goal.",
     ]
+    if data.multiplier_summary is not None:
+        lines += multiplier_markdown(data, table)
     if data.missing:
         lines += [
             "",
             "Missing from this run: " + "; ".join(f"{m.what} (`{m.command}`)" for m in data.missing),
         ]
     return "\n".join(lines) + "\n"
+
+
+def multiplier_markdown(data: RunData, table: pd.DataFrame) -> list[str]:
+    """The online multiplier's section of summary.md (constrained runs)."""
+    con = data.exp.constraint
+    k = int(data.multiplier_summary["snapshots"].iloc[0])
+    lines = [
+        "",
+        f"## Online multiplier: {con.method}, an update every {con.update_every:,} episodes",
+        "",
+        "| Delta | final eta (mean ± sd) | eta* (LP dual) | P_fail last iterate | P_fail mixture "
+        "| return last | return mixture | feasible last / mixture |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for _, r in table.iterrows():
+
+        def col(name: str, r=r) -> object:
+            return r[name] if name in r.index else math.nan
+
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    f"{r['delta']:g}",
+                    _pm(col("eta_final_mean"), col("eta_final_sd"), 2),
+                    _num(col("eta_star"), 2),
+                    _num(col("p_fail_last_mean")),
+                    _num(col("p_fail_mixture_mean")),
+                    _num(col("travel_return_last_mean"), 3),
+                    _num(col("travel_return_mixture_mean"), 3),
+                    f"{int(col('feasible_last'))} / {int(col('feasible_mixture'))} of {int(r['seeds'])}",
+                ]
+            )
+            + " |"
+        )
+    how = (
+        "exact (uncapped, by policy evaluation; a mixture's values are the mean of its members')"
+        if data.world.has_exact
+        else f"Monte Carlo, {con.eval_episodes:,} rollouts per policy capped at risk.max_steps"
+    )
+    lines += [
+        "",
+        f"Means over seeds. 'Last iterate' is the greedy policy at the end of training, 'mixture' "
+        f"the uniform mixture of the greedy policies after the last {k} updates (one drawn at the "
+        f"start of each episode); their P_fail and travel return are {how}. Feasible: P_fail <= "
+        "Delta, counted over seeds. eta* is the constrained optimum's multiplier (the dual of the "
+        "occupancy-measure LP; -- where the Delta is infeasible or the model is not known exactly).",
+    ]
+    return lines
 
 
 def write_tables(data: RunData, out_dir) -> tuple[pd.DataFrame, list]:

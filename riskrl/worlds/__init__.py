@@ -10,21 +10,10 @@ subclass, registered in ``WORLDS`` under its ``env.type`` (and its config model 
 from __future__ import annotations
 
 from riskrl.base.config import Experiment
-from riskrl.worlds.base import (
-    OptimalAtStart,
-    Progress,
-    ReferenceKind,
-    RiskResult,
-    Runs,
-    SolveResult,
-    TrainResult,
-    TuneReference,
-    World,
-    mc_table,
-    outcome_fractions,
-)
+from riskrl.worlds.base import OptimalAtStart, Progress, ReferenceKind, SolveResult, TuneReference, World
 from riskrl.worlds.continuous import ContinuousWorld
 from riskrl.worlds.grid import GridWorld
+from riskrl.worlds.runs import OnlineLog, RiskResult, Runs, TrainResult, mc_table, outcome_fractions
 
 WORLDS: dict[str, type[World]] = {GridWorld.name: GridWorld, ContinuousWorld.name: ContinuousWorld}
 
@@ -38,6 +27,7 @@ __all__ = [
     "WORLDS",
     "ContinuousWorld",
     "GridWorld",
+    "OnlineLog",
     "OptimalAtStart",
     "Progress",
     "ReferenceKind",

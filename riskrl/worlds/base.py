@@ -31,14 +31,15 @@ from typing import Any, ClassVar
 import numpy as np
 import pandas as pd
 
-from riskrl.algorithms.common import OUTCOMES, Chunker, EpisodeLog, RewardSpec, TrainSpec
+from riskrl.algorithms.common import Chunker, EpisodeLog, RewardSpec, TrainSpec
 from riskrl.algorithms.mc import MCCounts
+from riskrl.algorithms.multipliers import MultiplierSpec, OnlineResult
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import progress as progress_display
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
 from riskrl.base.errors import BadInput
-from riskrl.base.stats import wilson_interval
+from riskrl.worlds.runs import OnlineLog, RiskResult, Runs, TrainResult
 
 Progress = Callable[[str], None]
 
@@ -81,125 +82,6 @@ class ReferenceKind(enum.Enum):
     def certificate_key(self) -> str:
         """The key of ``certificate.json`` that holds the reference values."""
         return "exact" if self is ReferenceKind.EXACT else "reference"
-
-
-@dataclass
-class Runs:
-    """Which (eta, seed) pairs an array's first axis holds."""
-
-    etas: np.ndarray  # (E,)
-    seeds: np.ndarray  # (N,) seed indices
-
-    @property
-    def n(self) -> int:
-        return len(self.etas) * len(self.seeds)
-
-    @property
-    def eta(self) -> np.ndarray:
-        """(R,) eta of each run."""
-        return np.repeat(self.etas, len(self.seeds))
-
-    @property
-    def seed(self) -> np.ndarray:
-        """(R,) seed index of each run."""
-        return np.tile(self.seeds, len(self.etas))
-
-    def streams(self, master: int, phase: int) -> np.ndarray:
-        """(R, 4) SFC64 states: run r gets seed[r]'s stream of ``phase`` (shared across etas)."""
-        per_seed = rngmod.stream_states(master, self.seeds, phase)
-        return np.tile(per_seed, (len(self.etas), 1))
-
-    def describe(self, mask: np.ndarray) -> str:
-        """``eta=15 seeds [0, 3]; eta=50 seeds [1]``: the runs selected by ``mask``."""
-        parts = []
-        for eta in self.etas:
-            seeds = self.seed[mask & (self.eta == eta)]
-            if seeds.size:
-                parts.append(f"eta={eta:g} seeds {seeds.tolist()}")
-        return "; ".join(parts)
-
-
-@dataclass
-class TrainResult:
-    runs: Runs
-    params: np.ndarray  # what the learner learned: (R, S, A) Q tables or (R, A, F) weights
-    policy: np.ndarray  # what the world acts on (see the module docstring)
-    start_action: np.ndarray  # (R,)
-    log: EpisodeLog
-    diverged: np.ndarray  # (R,) bool
-    env_steps: int
-    kernel_seconds: float  # the kernel's execution only
-    load_seconds: float = 0.0  # loading (or compiling) the kernel from the JIT cache
-
-    def single(self, row: int) -> TrainResult:
-        """The TrainResult of one run (one eta, one seed)."""
-        sl = slice(row, row + 1)
-        n = len(self.runs.seeds)
-        return TrainResult(
-            runs=Runs(self.runs.etas, self.runs.seeds[sl]),
-            params=self.params[sl],
-            policy=self.policy[sl],
-            start_action=self.start_action[sl],
-            log=EpisodeLog(*(a[sl] for a in self.log)),
-            diverged=self.diverged[sl],
-            env_steps=int(self.log.steps[row].sum()) if self.log.steps.size else self.env_steps // n,
-            kernel_seconds=self.kernel_seconds / n,
-        )
-
-
-@dataclass
-class RiskResult:
-    runs: Runs
-    start_action: np.ndarray  # (R,)
-    td_trace: np.ndarray | None = None  # (R, L) V(I) after each block
-    p_fail_td: np.ndarray | None = None  # (R,)
-    mc: MCCounts | None = None
-    exact: dict[str, np.ndarray] | None = None  # name -> (R,)
-    env_steps: int = 0
-    kernel_seconds: float = 0.0  # the kernels' execution only
-    load_seconds: float = 0.0  # loading (or compiling) them from the JIT cache
-    methods: list[str] = field(default_factory=list)
-    diverged: np.ndarray | None = None  # (R,) bool, training diverged (worlds whose learner can)
-
-    def timed(self, kernel: Callable, *args, **kwargs):
-        """Call a kernel wrapper, adding its wall time to ``kernel_seconds``; returns its result."""
-        t0 = time.perf_counter()
-        out = kernel(*args, **kwargs)
-        self.kernel_seconds += time.perf_counter() - t0
-        return out
-
-    def loaded(self, kernel: Callable, *args, **kwargs) -> None:
-        """Call a kernel wrapper on a tiny problem of the same types first, adding its wall time
-        to ``load_seconds``: the JIT cache is loaded there, so ``kernel_seconds`` is execution."""
-        t0 = time.perf_counter()
-        kernel(*args, **kwargs)
-        self.load_seconds += time.perf_counter() - t0
-
-    def mc_table(self, confidence: float = 0.95) -> dict[str, np.ndarray]:
-        return mc_table(self.mc, confidence)
-
-
-def mc_table(mc: MCCounts, confidence: float = 0.95) -> dict[str, np.ndarray]:
-    """Monte Carlo columns of risk_summary.csv from the counts (Wilson interval on P_fail)."""
-    n = mc.episodes
-    fail = mc.counts[:, 1]
-    low, high = wilson_interval(fail, n, confidence)
-    return {
-        "p_fail_mc": fail / n,
-        "p_fail_mc_low": low,
-        "p_fail_mc_high": high,
-        "p_timeout_mc": mc.counts[:, 2] / n,
-        "mc_episodes": n,
-        "travel_return_mc": mc.travel[:, 0] / n,
-        "steps_mc": mc.steps / n,
-    }
-
-
-def outcome_fractions(log: EpisodeLog) -> dict[str, np.ndarray]:
-    """(R, L) fractions of each outcome per logged block."""
-    n = log.counts.sum(axis=2)
-    with np.errstate(invalid="ignore", divide="ignore"):  # empty blocks after a divergence: NaN
-        return {f"{name}_frac": log.counts[:, :, i] / n for i, name in enumerate(OUTCOMES)}
 
 
 @dataclass(frozen=True)
@@ -263,12 +145,14 @@ class World(ABC):
 
     def runs(self, seeds: np.ndarray | None = None) -> Runs:
         seeds = np.arange(self.exp.train.seeds) if seeds is None else np.asarray(seeds)
-        return Runs(np.asarray(self.exp.rewards.eta, dtype=float), seeds)
+        return Runs(np.asarray(self.exp.run_groups, dtype=float), seeds, self.exp.run_key)
 
     def train(self, seeds: np.ndarray | None = None, progress: Progress = quiet) -> TrainResult:
         """Train every (eta, seed) run of the experiment with the world's learner."""
         runs = self.runs(seeds)
         tr = self.exp.train
+        if self.exp.constraint is not None:
+            return self.train_online(runs, progress)
         progress(
             f"train: {self.learner_text()}, {len(runs.etas)} eta x {len(runs.seeds)} seeds x "
             f"{tr.episodes:,} episodes"
@@ -279,7 +163,7 @@ class World(ABC):
         # One episode of one run first (same types, copies of the streams): loads the kernel
         # from the JIT cache, so the timing below is the kernel's execution only.
         t0 = time.perf_counter()
-        self._learn(Runs(runs.etas[:1], runs.seeds[:1]), rewards, settings, values[:1], streams[:1])
+        self._learn(runs.first(), rewards, settings, values[:1], streams[:1])
         load = time.perf_counter() - t0
         t0 = time.perf_counter()
         chunker = progress_display.ticker("train", runs.n)
@@ -297,6 +181,71 @@ class World(ABC):
         policy = self.policy_from_params(params)
         start = self.start_actions(policy)
         return TrainResult(runs, params, policy, start, log, diverged, steps, seconds, load)
+
+    def train_online(self, runs: Runs, progress: Progress = quiet) -> TrainResult:
+        """Train every (Delta, seed) run with eta learned online (``exp.constraint``): the
+        multiplier's log, each update's greedy P_fail (``track``) and the last snapshots."""
+        tr, con = self.exp.train, self.exp.constraint
+        spec = MultiplierSpec(
+            method=con.method, update_every=con.update_every, eta_init=con.eta_init, eta_max=con.eta_max,
+            lr=con.lr, kp=con.kp, ki=con.ki, kd=con.kd, ema=con.ema, d_delay=con.d_delay,
+            timeout_fails=self.exp.risk.timeout == "fail", snapshots=con.snapshots,
+        )  # fmt: skip
+        progress(
+            f"train: {self.learner_text()} with eta learned online ({con.method}, an update every "
+            f"{con.update_every:,} episodes), {len(runs.groups)} Delta x {len(runs.seeds)} seeds x "
+            f"{tr.episodes:,} episodes; P_fail of each update's greedy policy: {self.track_label}"
+        )
+        values = schedule_values(tr.schedule, tr.episodes)
+        rewards, settings = RewardSpec.from_config(self.exp.rewards), TrainSpec.from_config(tr)
+        streams = runs.streams(tr.seed, rngmod.PHASE_TRAIN)
+        n_updates = -(-tr.episodes // con.update_every)
+        ticker = progress_display.ticker("train", runs.n)
+
+        def track(policy: np.ndarray, k: int) -> np.ndarray:
+            if ticker is not None:
+                ticker.next(min((k + 1) * con.update_every, tr.episodes), tr.episodes)
+            return self.track_p_fail(policy, runs, k)
+
+        t0 = time.perf_counter()
+        res = self._learn_online(runs.group, rewards, settings, values, streams, spec, track)
+        seconds = time.perf_counter() - t0
+        steps = int(res.log.steps.sum())
+        progress(
+            f"train: {steps:,} env steps in {seconds:.2f} s, with the P_fail of {n_updates} "
+            "greedy policies per run"
+        )
+        episode = np.minimum((np.arange(n_updates) + 1) * con.update_every, tr.episodes)
+        mixture = self.mixture_values(res.snapshots, runs)
+        eta_star = np.array([self.optimum_eta(d) for d in runs.groups])
+        online = OnlineLog(
+            episode, res.eta, res.fail_frac, res.tracked, res.final_eta, res.snapshots, mixture, eta_star,
+            self.track_label,
+        )  # fmt: skip
+        policy = self.policy_from_params(res.params)
+        start = self.start_actions(policy)
+        return TrainResult(
+            runs, res.params, policy, start, res.log, res.diverged, steps, seconds, 0.0, online
+        )
+
+    track_label: ClassVar[str] = "exact"
+
+    def _learn_online(self, delta, rewards, settings, values, streams, spec, track) -> OnlineResult:
+        """The learner with an online multiplier (``algorithms.multipliers``)."""
+        raise BadInput(f"the {self.name} world has no learner with an online multiplier")
+
+    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int) -> np.ndarray:
+        """(R,) P_fail of the greedy policies after update ``k`` (``track_label`` says how)."""
+        return np.full(runs.n, np.nan)
+
+    def mixture_values(self, snapshots: np.ndarray, runs: Runs) -> dict[str, np.ndarray]:
+        """Per run, the values of the uniform mixture of its K snapshots and of the last one
+        (name -> (R,)): p_fail_last / p_fail_mixture, travel_return_last / _mixture."""
+        return {}
+
+    def optimum_eta(self, delta: float) -> float:
+        """The constrained optimum's multiplier eta*(Delta) (the LP's dual); NaN if unknown."""
+        return float("nan")
 
     def learner_text(self) -> str:
         """The learner as progress lines name it."""
@@ -375,7 +324,7 @@ class World(ABC):
         rk = self.exp.risk
         master = self.exp.train.seed
         res = RiskResult(runs, self.start_actions(policy), methods=methods)
-        one = Runs(runs.etas[:1], runs.seeds[:1])  # one run, one episode: loads the kernel
+        one = runs.first()  # one run, one episode: loads the kernel
         if "td" in methods and rk.episodes > 0:
             progress(f"risk: {self.td_label}, {runs.n} policies x {rk.episodes:,} episodes")
             res.loaded(self.td, policy[:1], one, quiet, episodes=1)
@@ -385,9 +334,9 @@ class World(ABC):
         if "mc" in methods and rk.mc_episodes > 0:
             progress(f"risk: Monte Carlo, {runs.n} policies x {rk.mc_episodes:,} episodes")
             streams = runs.streams(master, rngmod.PHASE_MC)
-            res.loaded(self.mc, policy[:1], streams[:1], 1, group=runs.eta[:1])
+            res.loaded(self.mc, policy[:1], streams[:1], 1, group=runs.group[:1])
             ticker = progress_display.ticker("risk: Monte Carlo", runs.n)
-            res.mc = res.timed(self.mc, policy, streams, rk.mc_episodes, group=runs.eta, chunker=ticker)
+            res.mc = res.timed(self.mc, policy, streams, rk.mc_episodes, group=runs.group, chunker=ticker)
             res.env_steps += int(res.mc.steps.sum())
         if "exact" in methods:
             res.exact = self.exact_values(policy)
@@ -449,7 +398,7 @@ class World(ABC):
         """Bytes the arrays of a command hold at once (``base.resources.check_memory``): the
         params with the wrapper's reordered copy, the logs and the CSV frames made from them."""
         tr, rk = self.exp.train, self.exp.risk
-        runs = (len(self.exp.rewards.eta) if n_etas is None else n_etas) * tr.seeds
+        runs = (len(self.exp.run_groups) if n_etas is None else n_etas) * tr.seeds
         per_run = int(np.prod(self.param_shape())) * 8
         needs: dict[str, int] = {"params": 2 * runs * per_run}
         n_actions = 4
@@ -504,4 +453,4 @@ class World(ABC):
 
     def default_eta_max(self) -> float:
         """Twice the largest eta of the config, at least 100."""
-        return float(max(100.0, 2.0 * max(self.exp.rewards.eta)))
+        return float(max(100.0, 2.0 * max(self.exp.rewards.eta or [0.0])))

@@ -17,6 +17,7 @@ import pandas as pd
 from riskrl.algorithms.common import RewardSpec, TDSpec
 from riskrl.algorithms.features import FeatureSpec, build_features
 from riskrl.algorithms.mc import MCCounts, mc_continuous
+from riskrl.algorithms.multipliers import sarsa_online
 from riskrl.algorithms.sarsa import sarsa, start_actions
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_continuous
@@ -70,6 +71,45 @@ class ContinuousWorld(World):
     def learner_text(self) -> str:
         return f"sarsa ({self.exp.features.type} features, {self.spec.n_features} per action)"
 
+    def _learn_online(self, delta, rewards, settings, values, streams, spec, track):
+        return sarsa_online(
+            self.model, self.spec, rewards, delta, values, values, settings, spec, streams, track
+        )
+
+    @property
+    def track_label(self) -> str:  # type: ignore[override]
+        n = self.exp.constraint.eval_episodes if self.exp.constraint else 0
+        return f"Monte Carlo, {n:,} rollouts capped at risk.max_steps = {self.exp.risk.max_steps}"
+
+    def _mc_p_fail(
+        self, policy: np.ndarray, runs: Runs, part: tuple[int, ...]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(R,) Monte Carlo P_fail and travel return of each policy (``constraint.eval_episodes``
+        rollouts from the PHASE_TRACK stream ``part``)."""
+        n = self.exp.constraint.eval_episodes
+        streams = runs.streams(self.exp.train.seed, rngmod.PHASE_TRACK, part)
+        mc = self.mc(policy, streams, n, group=runs.group)
+        return mc.counts[:, 1] / n, mc.travel[:, 0] / n
+
+    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int) -> np.ndarray:
+        """Monte Carlo P(fail within risk.max_steps) (a capped rollout is not a failure), from
+        the PHASE_TRACK stream (0, k) of update k (the mixture's members use (1, j))."""
+        return self._mc_p_fail(policy, runs, (0, k))[0]
+
+    def mixture_values(self, snapshots: np.ndarray, runs: Runs) -> dict[str, np.ndarray]:
+        """Monte Carlo: the mixture's values are the mean of its members' (each member gets
+        ``eval_episodes`` rollouts of its own stream), the last snapshot's its own."""
+        k = snapshots.shape[1]
+        p_fail, travel = np.empty((runs.n, k)), np.empty((runs.n, k))
+        for j in range(k):
+            p_fail[:, j], travel[:, j] = self._mc_p_fail(snapshots[:, j], runs, (1, j))
+        return {
+            "p_fail_last": p_fail[:, -1],
+            "p_fail_mixture": p_fail.mean(axis=1),
+            "travel_return_last": travel[:, -1],
+            "travel_return_mixture": travel.mean(axis=1),
+        }
+
     def _learn(self, runs, rewards, settings, values, streams, chunker=None):
         return sarsa(self.model, self.spec, rewards, runs.eta, values, values, settings, streams, chunker)
 
@@ -101,7 +141,7 @@ class ContinuousWorld(World):
             alpha,
             TDSpec.from_config(rk, self.exp.train.max_weight),
             runs.streams(self.exp.train.seed, rngmod.PHASE_TD),
-            group=runs.eta,
+            group=runs.group,
             chunker=chunker,
         )
         p_fail = trace[:, -1].copy()

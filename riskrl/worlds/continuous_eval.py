@@ -30,7 +30,7 @@ from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
 from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, classify, classify_many, move_many
 from riskrl.exact.continuous_dp import DEFAULT_RESOLUTION, DPSolution, evaluate_dp
-from riskrl.worlds.base import Progress, Runs, mc_table
+from riskrl.worlds.base import Progress
 from riskrl.worlds.foreign import (
     ForeignPolicy,
     Selection,
@@ -41,6 +41,7 @@ from riskrl.worlds.foreign import (
     source_of,
     start_text,
 )
+from riskrl.worlds.runs import Runs, mc_table
 
 DP_MAX_STEPS = 20_000  # forward propagation of the DP model: what is still running then is reported
 

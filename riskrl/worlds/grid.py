@@ -15,6 +15,7 @@ import pandas as pd
 
 from riskrl.algorithms.common import EpisodeLog, RewardSpec, TDSpec
 from riskrl.algorithms.mc import MCCounts, mc_grid
+from riskrl.algorithms.multipliers import q_learning_online
 from riskrl.algorithms.q_learning import greedy_policy, q_learning
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_grid
@@ -71,6 +72,33 @@ class GridWorld(World):
         q, log = q_learning(self.model, rewards, runs.eta, values, values, settings, streams, chunker)
         return q, log, np.zeros(runs.n, dtype=bool)
 
+    def _learn_online(self, delta, rewards, settings, values, streams, spec, track):
+        return q_learning_online(self.model, rewards, delta, values, values, settings, spec, streams, track)
+
+    track_label = "exact, uncapped (the LP's constraint)"
+
+    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int) -> np.ndarray:
+        return self.exact_values(policy)["p_fail_exact_uncapped"]
+
+    def mixture_values(self, snapshots: np.ndarray, runs: Runs) -> dict[str, np.ndarray]:
+        """Exact: a mixture's values are the mean of its members' (linearity in the policy
+        chosen at the start of each episode)."""
+        n, k = snapshots.shape[:2]
+        ex = self.exact_values(snapshots.reshape(n * k, -1), travel=True)
+        p_fail = ex["p_fail_exact_uncapped"].reshape(n, k)
+        travel = ex["travel_return_exact"].reshape(n, k)
+        return {
+            "p_fail_last": p_fail[:, -1],
+            "p_fail_mixture": p_fail.mean(axis=1),
+            "travel_return_last": travel[:, -1],
+            "travel_return_mixture": travel.mean(axis=1),
+        }
+
+    def optimum_eta(self, delta: float) -> float:
+        rw = self.exp.rewards
+        sol = solve_constrained(self.model, rw.step_cost, rw.goal_reward, float(delta))
+        return float(sol.eta_dual) if sol.feasible else float("nan")
+
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:
         return greedy_policy(params)
 
@@ -88,7 +116,7 @@ class GridWorld(World):
         alpha = schedule_values(rk.schedule, rk.episodes if episodes is None else episodes)
         streams = runs.streams(self.exp.train.seed, rngmod.PHASE_TD)
         v, trace, steps = td_grid(
-            self.model, policy, alpha, TDSpec.from_config(rk), streams, group=runs.eta, chunker=chunker
+            self.model, policy, alpha, TDSpec.from_config(rk), streams, group=runs.group, chunker=chunker
         )
         return trace, v[:, self.model.start], steps
 
@@ -138,7 +166,7 @@ class GridWorld(World):
         acts = np.asarray(ACTIONS)[result.policy[:, safe]]
         frame = pd.DataFrame(
             {
-                "eta": np.repeat(runs.eta, safe.size),
+                runs.key: np.repeat(runs.group, safe.size),
                 "seed": np.repeat(runs.seed, safe.size),
                 "row": np.tile(safe // self.shape.n_cols, runs.n),
                 "col": np.tile(safe % self.shape.n_cols, runs.n),
@@ -153,7 +181,7 @@ class GridWorld(World):
     def optimal_at_start(self) -> dict[float, OptimalAtStart]:
         model, rw = self.model, self.exp.rewards
         out = {}
-        for eta in rw.eta:
+        for eta in rw.eta or []:
             q, _ = value_iteration(model, rw.step_cost, rw.goal_reward, eta, self.exp.train.gamma)
             # The optimal policy as `riskrl solve` defines it (its tie rule; at lambda = 0 the LP's
             # surely terminating policy, not a greedy one that may cycle forever).

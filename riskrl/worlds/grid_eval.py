@@ -24,7 +24,7 @@ from riskrl.algorithms.mc import mc_grid_stochastic
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
 from riskrl.envs.grid import ACTIONS, CELL_SAFE, N_ACTIONS
-from riskrl.worlds.base import Progress, Runs, mc_table
+from riskrl.worlds.base import Progress
 from riskrl.worlds.foreign import (
     ForeignPolicy,
     Selection,
@@ -35,6 +35,7 @@ from riskrl.worlds.foreign import (
     source_of,
     start_text,
 )
+from riskrl.worlds.runs import Runs, mc_table
 
 
 def read_grid_policy(world, text: str, sel: Selection) -> ForeignPolicy:

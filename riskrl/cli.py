@@ -274,9 +274,21 @@ def solve(
 def frontier(
     experiment: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="Experiment YAML file.")],
     eta: Annotated[
-        str,
-        typer.Option(metavar="SPEC", help="eta values: START:STOP:COUNT (0:200:41) or a list (5,10,20,50)."),
-    ],
+        str | None,
+        typer.Option(
+            metavar="SPEC",
+            help="Fixed eta values: START:STOP:COUNT (0:200:41) or a list (5,10,20,50); drops any "
+            "constraint section.",
+        ),
+    ] = None,
+    delta: Annotated[
+        str | None,
+        typer.Option(
+            metavar="SPEC",
+            help="Delta values instead (0.3,0.4,0.5 or 0.3:0.5:5): eta learned online against each, "
+            "with the experiment's constraint section or its defaults (--set constraint.method=pid).",
+        ),
+    ] = None,
     out: Annotated[
         Path | None, typer.Option(help="Output directory [default: results/<name>-frontier].")
     ] = None,
@@ -285,17 +297,20 @@ def frontier(
     threads: ThreadsOpt = None,
     no_memory_check: MemoryOpt = False,
 ) -> None:
-    """Train every eta (all seeds), Monte Carlo each greedy policy, plot travel return vs P_fail.
+    """Train every eta (or Delta; all seeds), Monte Carlo each greedy policy, plot travel return
+    vs P_fail.
 
-    Writes frontier.csv (eta, seed, p_fail_mc, p_fail_mc_low, p_fail_mc_high, travel_return_mc,
-    steps_mc, ...), the exact (grid) or DP (continuous) reference as breakpoints.csv, and
-    frontier.png: the picture for choosing eta.
+    Give --eta (the paper's fixed prices) or --delta (eta learned online by dual ascent / PID).
+    Writes frontier.csv (eta or delta, seed, p_fail_mc, p_fail_mc_low, p_fail_mc_high,
+    travel_return_mc, steps_mc, ...; with --delta also each policy's final eta), the exact (grid)
+    or DP (continuous) reference as breakpoints.csv, and frontier.png: the picture for choosing
+    eta, or for seeing where each Delta's learned policies land against the optimum.
     """
     from riskrl.pipelines import frontier as frontier_pipeline
 
     _set_threads(threads)
     frontier_pipeline.frontier(
-        experiment, eta, out, set_ or [], force, progress=_say, memory_check=not no_memory_check
+        experiment, eta, out, set_ or [], force, progress=_say, memory_check=not no_memory_check, delta=delta
     )
 
 

@@ -27,10 +27,10 @@ from riskrl.worlds import world_of
 FRONTIER_CSV = "frontier.csv"
 
 
-def parse_etas(spec: str) -> list[float]:
+def parse_etas(spec: str, option: str = "--eta") -> list[float]:
     """``"0:200:41"`` (start:stop:count, inclusive, like linspace) or ``"5,10,20,50"``.
 
-    Raises ValueError with a one-line message.
+    Raises ValueError with a one-line message naming ``option``.
     """
     spec = spec.strip()
     try:
@@ -46,14 +46,16 @@ def parse_etas(spec: str) -> list[float]:
             etas = [float(e) for e in spec.split(",") if e.strip()]
     except ValueError:
         raise ValueError(
-            f"--eta {spec}: expected START:STOP:COUNT (e.g. 0:200:41) or a list (e.g. 5,10,20,50)"
+            f"{option} {spec}: expected START:STOP:COUNT (e.g. 0:200:41) or a list (e.g. 5,10,20,50)"
         ) from None
     if not etas:
-        raise ValueError(f"--eta {spec}: no values")
+        raise ValueError(f"{option} {spec}: no values")
+    if option == "--delta" and any(not np.isfinite(e) or not 0 < e < 1 for e in etas):
+        raise ValueError(f"{option} {spec}: every Delta must be in (0, 1)")
     if any(not np.isfinite(e) or e < 0 for e in etas):
-        raise ValueError(f"--eta {spec}: every eta must be a finite number >= 0")
+        raise ValueError(f"{option} {spec}: every eta must be a finite number >= 0")
     if len(set(etas)) != len(etas):
-        raise ValueError(f"--eta {spec}: values must be distinct")
+        raise ValueError(f"{option} {spec}: values must be distinct")
     return etas
 
 
@@ -72,10 +74,12 @@ def run_frontier(exp: Experiment, progress: Progress = quiet, reference: bool = 
     runs = trained.runs
     risk = world.estimate_risk(runs, trained.policy, ["mc"], progress=progress)
     mc = risk.mc_table()
+    learned = {} if trained.online is None else {"eta": trained.online.final_eta}  # eta at the end
     frame = pd.DataFrame(
         {
-            "eta": runs.eta,
+            runs.key: runs.group,
             "seed": runs.seed,
+            **learned,
             "start_action": np.asarray(ACTIONS)[trained.start_action],
             "p_fail_mc": mc["p_fail_mc"],
             "p_fail_mc_low": mc["p_fail_mc_low"],
@@ -94,27 +98,44 @@ def run_frontier(exp: Experiment, progress: Progress = quiet, reference: bool = 
             if k in exact
         }
     )
-    ref = world.reference_breakpoints(max(exp.rewards.eta), progress) if reference else None
+    top = max(exp.rewards.eta) if trained.online is None else 2.0 * float(np.max(trained.online.final_eta))
+    ref = world.reference_breakpoints(top, progress) if reference else None
     steps = trained.env_steps + risk.env_steps
     return FrontierResult(frame, ref, steps, trained.kernel_seconds + risk.kernel_seconds)
 
 
+def frontier_overrides(eta: str | None, delta: str | None) -> list[str]:
+    """The --set items of ``--eta SPEC`` (fixed etas: any constraint section is dropped) or
+    ``--delta SPEC`` (eta learned online against each Delta: rewards.eta is dropped); BadInput
+    unless exactly one is given."""
+    if (eta is None) == (delta is None):
+        raise BadInput(
+            "frontier: give --eta SPEC (fixed etas) or --delta SPEC (eta learned online), one of them"
+        )
+    try:
+        values = parse_etas(eta, "--eta") if eta is not None else parse_etas(delta, "--delta")
+    except ValueError as e:
+        raise BadInput(str(e)) from None
+    listed = f"[{', '.join(repr(v) for v in values)}]"
+    if eta is not None:
+        return ["constraint=null", f"rewards.eta={listed}"]
+    return ["rewards.eta=null", f"constraint.delta={listed}"]
+
+
 def frontier(
     experiment: Path,
-    eta: str,
+    eta: str | None,
     out: Path | None = None,
     overrides: list[str] = (),
     force: bool = False,
     progress: Progress = quiet,
     memory_check: bool = True,
+    delta: str | None = None,
 ) -> Path:
-    """Train every eta of ``eta`` (a spec, see ``parse_etas``), write frontier.csv, the reference
-    as breakpoints.csv and frontier.png; returns the directory."""
-    try:
-        etas = parse_etas(eta)
-    except ValueError as e:
-        raise BadInput(str(e)) from None
-    exp = load_experiment(experiment, [*overrides, f"rewards.eta=[{', '.join(repr(e) for e in etas)}]"])
+    """Train every eta of ``eta`` (a spec, see ``parse_etas``) or, with ``delta``, every Delta
+    with eta learned online (the experiment's constraint section, or the default gains); write
+    frontier.csv, the reference as breakpoints.csv and frontier.png; returns the directory."""
+    exp = load_experiment(experiment, [*overrides, *frontier_overrides(eta, delta)])
     world = world_of(exp)
     guard_memory(world, train=True, risk=False, check=memory_check)
     out = out or default_out(f"{exp.name}-frontier")
@@ -124,6 +145,6 @@ def frontier(
         if res.reference is not None:
             tables["breakpoints.csv"] = res.reference
         io.write_tables(tmp, exp, tables)
-        write_frontier_figure(tmp, res.frame, res.reference, world.reference_kind)
+        write_frontier_figure(tmp, res.frame, res.reference, world.reference_kind, exp.run_key)
     progress(f"wrote {out}")
     return out

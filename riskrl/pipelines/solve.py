@@ -29,6 +29,8 @@ def solve(
     exp = load_experiment(experiment, list(overrides))
     world = world_of(exp)
     deltas = list(deltas)
+    if not deltas and exp.constraint is not None and world.has_exact:
+        deltas = list(exp.constraint.delta)  # a constrained experiment: the optimum of each Delta
     for d in deltas:
         if not 0.0 <= d <= 1.0:
             raise BadInput(f"--delta {d}: must be a probability in [0, 1]")
@@ -39,7 +41,7 @@ def solve(
     with io.staged_dir(out, force) as tmp:
         res = world.solve(deltas, eta_max, resolution, progress=progress)
         io.write_tables(tmp, exp, res.tables)
-        write_solve_figures(tmp, res.tables, exp.rewards.eta, world.reference_kind)
+        write_solve_figures(tmp, res.tables, exp.rewards.eta or None, world.reference_kind)
     for line in summary_lines(res):
         progress(line)
     progress(f"wrote {out}")

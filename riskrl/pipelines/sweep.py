@@ -44,7 +44,7 @@ from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.frontier import frontier
 from riskrl.pipelines.train import run
 from riskrl.pipelines.tune import TuneSettings, tune_eta
-from riskrl.worlds import RiskResult, Runs, TrainResult, world_of
+from riskrl.worlds import OnlineLog, RiskResult, Runs, TrainResult, world_of
 
 SWEEP_YAML = "sweep.yaml"
 SWEEP_CSV = "sweep.csv"
@@ -85,14 +85,16 @@ class SweepSpec(BaseModel):
             raise ValueError("grid / zip: a key is swept twice")
         allowed = {
             "run": set(),
-            "frontier": {"eta"},
+            "frontier": {"eta", "delta"},
             "tune-eta": {"delta", "confidence", "eta_max", "mixture"},
         }
         bad = set(self.options) - allowed[self.command]
         if bad:
             raise ValueError(f"options: {sorted(bad)[0]} does not apply to {self.command}")
-        if self.command == "frontier" and "eta" not in self.options:
-            raise ValueError("options.eta: frontier needs an eta spec, e.g. 0:60:7")
+        if self.command == "frontier" and ("eta" in self.options) == ("delta" in self.options):
+            raise ValueError(
+                "options.eta: frontier needs an eta spec, e.g. 0:60:7, or a delta spec (not both)"
+            )
         if self.command == "tune-eta" and "delta" not in self.options:
             raise ValueError("options.delta: tune-eta needs a delta")
         return self
@@ -234,6 +236,13 @@ def _run_block(task: Task) -> None:
         arrays.update({f"mc_{name}": a for name, a in risk.mc._asdict().items()})
     for name, a in (risk.exact or {}).items():
         arrays[f"exact_{name}"] = a
+    on = trained.online
+    if on is not None:  # eta learned online: the multiplier's log per run
+        arrays.update(
+            online_episode=on.episode, online_eta_star=on.eta_star, online_eta=on.eta,
+            online_fail_frac=on.fail_frac, online_p_fail=on.p_fail, online_final_eta=on.final_eta,
+            online_snapshots=on.snapshots, **{f"mixture_{k}": v for k, v in on.mixture.items()},
+        )  # fmt: skip
     path = task.result_path()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}.npz")
@@ -245,7 +254,11 @@ def _run_cell(task: Task) -> None:
     opts = dict(task.options)
     out = task.result_path()
     if task.command == "frontier":
-        frontier(Path(task.experiment), str(opts["eta"]), out, list(task.overrides), force=True)
+        eta, delta = opts.get("eta"), opts.get("delta")
+        frontier(
+            Path(task.experiment), None if eta is None else str(eta), out, list(task.overrides), force=True,
+            delta=None if delta is None else str(delta),
+        )  # fmt: skip
     elif task.command == "tune-eta":
         tune_eta(Path(task.experiment), TuneSettings(**opts), out, list(task.overrides), force=True)
     else:  # a run cell without seeds_per_task
@@ -273,9 +286,9 @@ def merge_cell(tasks: list[Task], out: Path) -> Path:
     for t in sorted(tasks, key=lambda t: t.seeds[0]):
         with np.load(t.result_path()) as z:
             loaded.append({k: z[k] for k in z.files})
-    etas = np.asarray(exp.rewards.eta, dtype=float)
-    n_e = len(etas)
-    runs = Runs(etas, np.concatenate([b["seeds"] for b in loaded]))
+    groups = np.asarray(exp.run_groups, dtype=float)
+    n_e = len(groups)
+    runs = Runs(groups, np.concatenate([b["seeds"] for b in loaded]), exp.run_key)
 
     def cat(name: str) -> np.ndarray:
         return _cat([b[name] for b in loaded], n_e)
@@ -288,6 +301,14 @@ def merge_cell(tasks: list[Task], out: Path) -> Path:
     trained = TrainResult(
         runs, params, policy, world.start_actions(policy), log, cat("diverged"), int(steps[0]), float(secs[0])
     )
+    if "online_eta" in loaded[0]:
+        first_block = loaded[0]
+        trained.online = OnlineLog(
+            first_block["online_episode"], cat("online_eta"), cat("online_fail_frac"), cat("online_p_fail"),
+            cat("online_final_eta"), cat("online_snapshots"),
+            {k.removeprefix("mixture_"): cat(k) for k in first_block if k.startswith("mixture_")},
+            first_block["online_eta_star"], world.track_label,
+        )  # fmt: skip
     risk = RiskResult(runs, trained.start_action, methods=list(world.risk_methods))
     risk.env_steps, risk.kernel_seconds = int(steps[1]), float(secs[1])
     if "td_trace" in loaded[0]:

@@ -140,8 +140,12 @@ def plot_frontier(
     bp: pd.DataFrame | None = None,
     ax: Axes | None = None,
     kind: ReferenceKind = ReferenceKind.EXACT,
+    key: str = "eta",
 ) -> Axes:
     """Learned policies: one dot per (eta, seed), mean +/- 1 sd crosses, exact hull.
+
+    ``key``: the column of the run groups, ``eta`` or ``delta`` (eta learned online against
+    each Delta; a dotted vertical line marks each Delta).
 
     frontier: frontier.csv rows (eta, seed, p_fail_mc, travel_return_mc, optionally
     start_action, ...). A cross summarises the seeds of one eta with the same greedy action at
@@ -150,20 +154,21 @@ def plot_frontier(
     to [0, 1]. bp: breakpoints.csv of the exact (grid) or DP (continuous) reference (the hull).
     """
     ax = _ax(ax)
-    etas = np.sort(frontier["eta"].unique())
-    n_seeds = frontier.groupby("eta")["seed"].nunique().max()
+    etas = np.sort(frontier[key].unique())
+    n_seeds = frontier.groupby(key)["seed"].nunique().max()
+    name = "eta" if key == "eta" else "Delta"
     cmap = matplotlib.colormaps["viridis"]
     top = etas.max() if etas.max() > etas.min() else etas.min() + 1.0
     norm = matplotlib.colors.Normalize(etas.min(), top)
     colours = {e: cmap(norm(e)) for e in etas}
     routes = "start_action" in frontier
-    split = frontier.groupby("eta")["start_action"].nunique() > 1 if routes else pd.Series(dtype=bool)
+    split = frontier.groupby(key)["start_action"].nunique() > 1 if routes else pd.Series(dtype=bool)
     split_etas = set(split.index[split])
-    ringed = frontier["eta"].isin(split_etas)
+    ringed = frontier[key].isin(split_etas)
     ax.scatter(
         frontier["p_fail_mc"],
         frontier["travel_return_mc"],
-        c=[colours[e] for e in frontier["eta"]],
+        c=[colours[e] for e in frontier[key]],
         s=22,
         alpha=0.6,
         lw=0,
@@ -178,20 +183,20 @@ def plot_frontier(
             edgecolors="C3",
             lw=0.9,
             zorder=3,
-            label="seeds of this eta split on the action at I (a cross per action)",
+            label=f"seeds of this {name} split on the action at I (a cross per action)",
         )
     cols = ["p_fail_mc", "travel_return_mc"]
-    g = frontier.groupby(["eta", "start_action"] if routes else ["eta"])
+    g = frontier.groupby([key, "start_action"] if routes else [key])
     mean, sd = g[cols].mean(), g[cols].std(ddof=1).fillna(0.0)
-    for key in mean.index:
-        e = key[0] if routes else key
-        p, j = mean.loc[key, "p_fail_mc"], mean.loc[key, "travel_return_mc"]
-        s_p = sd.loc[key, "p_fail_mc"]
+    for cell in mean.index:
+        e = cell[0] if routes else cell
+        p, j = mean.loc[cell, "p_fail_mc"], mean.loc[cell, "travel_return_mc"]
+        s_p = sd.loc[cell, "p_fail_mc"]
         ax.errorbar(
             p,
             j,
             xerr=[[p - max(p - s_p, 0.0)], [min(p + s_p, 1.0) - p]],
-            yerr=sd.loc[key, "travel_return_mc"],
+            yerr=sd.loc[cell, "travel_return_mc"],
             color=colours[e],
             lw=1.2,
             capsize=2,
@@ -202,16 +207,19 @@ def plot_frontier(
         how = "(hull of optimal policies)" if kind is ReferenceKind.EXACT else "(eta sweep)"
         label = f"{kind.label} optimum {how}"
         ax.plot(p, j, "-s", color="0.55", lw=1, ms=4, zorder=1, label=label)
+    if key == "delta":
+        for e in etas:
+            ax.axvline(e, color=colours[e], linestyle=":", lw=1.2, zorder=1)
     if bp is not None or ringed.any():
         ax.legend(loc="lower right", fontsize=7)
     sm = matplotlib.cm.ScalarMappable(cmap=cmap, norm=norm)
-    ax.figure.colorbar(sm, ax=ax, label="eta")
+    ax.figure.colorbar(sm, ax=ax, label=name if key == "eta" else "Delta (eta learned online; dotted: Delta)")
     ax.set_xlabel("P_fail (Monte Carlo)")
     ax.set_ylabel("travel return (Monte Carlo)")
-    per = "per eta and action at I" if routes else "per eta"
+    per = f"per {name} and action at I" if routes else f"per {name}"
     seeds = f"{n_seeds} seed{'s' if n_seeds != 1 else ''}"
     ax.set_title(
-        f"Learned greedy policies: {seeds} per eta, crosses = mean +/- 1 sd {per}\n"
+        f"Learned greedy policies: {seeds} per {name}, crosses = mean +/- 1 sd {per}\n"
         "(P_fail bars clipped to [0, 1])",
         fontsize=9,
     )
@@ -243,11 +251,15 @@ def write_solve_figures(
 
 
 def write_frontier_figure(
-    out: Path, frontier: pd.DataFrame, bp: pd.DataFrame | None, kind: ReferenceKind = ReferenceKind.EXACT
+    out: Path,
+    frontier: pd.DataFrame,
+    bp: pd.DataFrame | None,
+    kind: ReferenceKind = ReferenceKind.EXACT,
+    key: str = "eta",
 ) -> Path:
     fig = agg_figure((7.5, 5))
     ax = fig.subplots()
-    plot_frontier(frontier, bp, ax, kind)
+    plot_frontier(frontier, bp, ax, kind, key)
     path = Path(out) / FRONTIER_PNG
     _save(fig, path)
     return path

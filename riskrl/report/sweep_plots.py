@@ -37,18 +37,19 @@ def write_sweep_figure(sweep: pd.DataFrame, keys: list[str], path: Path, name: s
         return None
     fig = agg_figure((max(7.0, 4.6 * len(keys)), 7.4), "constrained")
     axes = np.asarray(fig.subplots(2, len(keys), squeeze=False))
-    etas = sorted(sweep["eta"].unique()) if "eta" in sweep else [None]
+    group = "delta" if "delta" in sweep else "eta"  # eta learned online: its Delta is the group
+    etas = sorted(sweep[group].unique()) if group in sweep else [None]
     for j, key in enumerate(keys):
         xs, labels = _numeric(sweep[key].astype(str))
         for e, eta in enumerate(etas):
-            mine = sweep if eta is None else sweep[sweep["eta"] == eta]
+            mine = sweep if eta is None else sweep[sweep[group] == eta]
             colour = ETA_COLORS[e % len(ETA_COLORS)]
             for row, column in enumerate(("p_fail_mc", "travel_return_mc")):
                 g = mine.groupby(mine[key].astype(str))[column]
                 mean = np.array([g.mean().get(lab, np.nan) for lab in labels])
                 sd = np.array([g.std(ddof=1).get(lab, np.nan) for lab in labels])
                 ax = axes[row, j]
-                label = f"η = {eta:g}" if eta is not None else None
+                label = f"{'η' if group == 'eta' else 'Δ'} = {eta:g}" if eta is not None else None
                 ax.plot(xs, mean, "o-", color=colour, label=label)
                 ax.fill_between(
                     xs, mean - np.nan_to_num(sd), mean + np.nan_to_num(sd), color=colour, alpha=0.2

@@ -243,7 +243,7 @@ class ContinuousWorld(World):
         cx, cy = ref.grid.centres()
         ii, jj = np.nonzero(ref.grid.kind == CELL_SAFE)  # the safe cells, rows of optimal_policy.csv
         v = None
-        for eta in sorted(rw.eta):
+        for eta in sorted(rw.eta or []):
             sol = ref.solve(rw.step_cost, rw.goal_reward, float(eta), v)
             v = sol.v
             rows.append(self.optimal_row(ref, sol))
@@ -271,11 +271,12 @@ class ContinuousWorld(World):
         sweep_ref = ref if n_sweep == ref.grid.n else self.dp_reference(n_sweep)
         bp = self.dp_breakpoints(em, sweep_ref, progress)
         secs["sweep"] = time.perf_counter() - t0
-        tables = {
-            OPTIMAL_CSV: pd.DataFrame(rows),
-            OPTIMAL_POLICY_CSV: pd.concat(pol, ignore_index=True),
-            BREAKPOINTS_CSV: bp,
-        }
+        tables = (
+            {OPTIMAL_CSV: pd.DataFrame(rows), OPTIMAL_POLICY_CSV: pd.concat(pol, ignore_index=True)}
+            if rows
+            else {}
+        )
+        tables[BREAKPOINTS_CSV] = bp
         progress("solve: " + ", ".join(f"{k} {v:.2f} s" for k, v in secs.items()))
         return SolveResult(tables, None, [], secs)
 

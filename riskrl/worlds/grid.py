@@ -204,7 +204,7 @@ class GridWorld(World):
             raise BadInput("--resolution: applies to continuous experiments only (grids are solved exactly)")
 
     def solve(self, deltas, eta_max, resolution, progress: Progress = quiet) -> SolveResult:
-        """optimal.csv (per eta of the config), optimal_policy.csv, breakpoints.csv (the exact step
+        """optimal.csv (per eta of the config, if any), optimal_policy.csv, breakpoints.csv (the exact step
         function on [0, eta_max]) and, with ``deltas``, constrained.csv / constrained_policy.csv."""
         model, shape = self.model, self.shape
         lam, rg = self.exp.rewards.step_cost, self.exp.rewards.goal_reward
@@ -213,14 +213,13 @@ class GridWorld(World):
         t0 = time.perf_counter()
         sf = self.step_function(eta_max)
         secs["breakpoints"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        optimal, optimal_pol = optimal_table(model, shape, lam, rg, self.exp.rewards.eta, sf)
-        secs["optimal"] = time.perf_counter() - t0
-        tables = {
-            OPTIMAL_CSV: optimal,
-            OPTIMAL_POLICY_CSV: optimal_pol,
-            BREAKPOINTS_CSV: breakpoints_table(sf, model.start),
-        }
+        tables = {}
+        if self.exp.rewards.eta:  # a constrained experiment has no fixed eta to solve for
+            t0 = time.perf_counter()
+            optimal, optimal_pol = optimal_table(model, shape, lam, rg, self.exp.rewards.eta, sf)
+            secs["optimal"] = time.perf_counter() - t0
+            tables = {OPTIMAL_CSV: optimal, OPTIMAL_POLICY_CSV: optimal_pol}
+        tables[BREAKPOINTS_CSV] = breakpoints_table(sf, model.start)
         sols: list[ConstrainedSolution] = []
         if deltas:
             t0 = time.perf_counter()

@@ -160,6 +160,9 @@ def tune_eta(
     except TuneError as e:
         raise BadInput(str(e)) from None
     exp = load_experiment(experiment, list(overrides))
+    if exp.constraint is not None:
+        progress("tune-eta: the experiment's constraint section is not used: tune-eta searches one fixed eta")
+        exp = exp.model_copy(update={"constraint": None})
     guard_memory(world_of(exp), train=True, risk=False, check=memory_check, n_etas=1)
     out = out or default_out(f"{exp.name}-tune-{settings.delta:g}")
     with io.staged_dir(out, force) as tmp:

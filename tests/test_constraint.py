@@ -1,0 +1,312 @@
+"""Experiments with a ``constraint:`` section (eta learned online) through the commands.
+
+Independent truths used here: a multiplier held fixed (lr = 0) must reproduce the fixed-eta
+learner bit for bit, through the kernels and through `riskrl train`; the logged greedy P_fail
+and the snapshot mixture must equal exact policy evaluation of the saved policies; a sweep cell
+must equal one `riskrl train`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from riskrl import io
+from riskrl.algorithms.common import RewardSpec, TrainSpec
+from riskrl.algorithms.multipliers import MultiplierSpec, sarsa_online
+from riskrl.algorithms.sarsa import sarsa
+from riskrl.algorithms.schedules import schedule_values
+from riskrl.base import rng
+from riskrl.base.config import ConfigError, dump_yaml, load_experiment, validate
+from riskrl.cli import app
+from riskrl.worlds import world_of
+from tests.conftest import PAPER_GRID, ROOT
+
+QUICK_GRID = ROOT / "experiments" / "quick-grid.yaml"
+QUICK_CONTINUOUS = ROOT / "experiments" / "quick-continuous.yaml"
+cli = CliRunner()
+
+
+def invoke(*args):
+    return cli.invoke(app, [str(a) for a in args])
+
+
+def constrained(path, **constraint) -> dict:
+    """The raw experiment of ``path`` with eta learned online (``constraint``) instead."""
+    raw = yaml.safe_load(path.read_text())
+    del raw["rewards"]["eta"]
+    raw["constraint"] = {"delta": [0.35, 0.5], "update_every": 1000, **constraint}
+    return raw
+
+
+@pytest.fixture
+def grid_file(tmp_path):
+    raw = constrained(QUICK_GRID)
+    raw["train"].update(episodes=10_000, seeds=2)
+    raw["risk"].update(episodes=2000, mc_episodes=2000)
+    path = tmp_path / "cg.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# Config
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda r: r["rewards"].update(eta=[15]), "rewards.eta: give either fixed etas or a constraint"),
+        (lambda r: r.pop("constraint"), "rewards.eta: required key is missing"),
+        (
+            lambda r: r["constraint"].update(delta=[0.4, 1.0]),
+            "constraint.delta[1]: Input should be less than 1",
+        ),
+        (
+            lambda r: r["constraint"].update(update_every=150),
+            "constraint.update_every: 150 must be a multiple",
+        ),
+        (lambda r: r["constraint"].update(update_every=10**6), "constraint.update_every: 1000000 must be <="),
+        (
+            lambda r: r["constraint"].update(method="adam"),
+            "constraint.method: Input should be 'dual' or 'pid'",
+        ),
+        (
+            lambda r: r["constraint"].update(eta_init=5, eta_max=1),
+            "constraint.eta_init: 5 is above eta_max 1",
+        ),
+        (
+            lambda r: r["constraint"].update(delta=[0.3, 0.3]),
+            "constraint.delta: delta values must be distinct",
+        ),
+        (lambda r: r["constraint"].update(gain=1), "constraint.gain: unknown key"),
+    ],
+)
+def test_bad_constraint_sections_name_the_key(edit, message):
+    raw = constrained(QUICK_GRID)
+    edit(raw)
+    with pytest.raises(ConfigError) as err:
+        validate(raw, "x.yaml")
+    assert str(err.value).startswith("x.yaml: ") and message in str(err.value), str(err.value)
+
+
+def test_constraint_config_round_trips_and_keys_the_runs():
+    exp = validate(constrained(QUICK_GRID, delta=0.4), "x.yaml")
+    assert exp.constraint.delta == [0.4] and exp.run_key == "delta" and exp.run_groups == [0.4]
+    again = validate(yaml.safe_load(dump_yaml(exp)), "again")
+    assert again == exp and "eta" not in again.to_dict()["rewards"]
+    assert "constraint" not in load_experiment(QUICK_GRID).to_dict()  # fixed-eta files unchanged
+
+
+# --------------------------------------------------------------------------------------------
+# Kernels
+
+
+@pytest.mark.parametrize("update_every", [100, 1000])
+def test_sarsa_with_a_held_multiplier_is_the_fixed_eta_kernel(update_every):
+    """lr = 0 from eta_init = 15: the chunked continuous learner is plain SARSA, bit for bit,
+    including runs that diverge (max_weight 16.8 stops 7 of these 8 seeds, after 223 to 1,331
+    episodes: inside the first chunk and after several)."""
+    exp = load_experiment(QUICK_CONTINUOUS, ["train.episodes=3000"])
+    world = world_of(exp)
+    values = schedule_values(exp.train.schedule, 3000)
+    streams = rng.stream_states(0, np.arange(8), rng.PHASE_TRAIN)
+    settings = TrainSpec(1.0, 1000, 100, 16.8)
+    rewards = RewardSpec.from_config(exp.rewards)
+    spec = MultiplierSpec(lr=0.0, eta_init=15.0, update_every=update_every)
+    on = sarsa_online(
+        world.model, world.spec, rewards, np.full(8, 0.3), values, values, settings, spec, streams
+    )
+    w, log, diverged = sarsa(
+        world.model, world.spec, rewards, np.full(8, 15.0), values, values, settings, streams
+    )
+    assert diverged.any() and not diverged.all(), diverged  # the test covers both kinds of run
+    np.testing.assert_array_equal(on.params, w)
+    np.testing.assert_array_equal(on.diverged, diverged)
+    for a, b in zip(on.log, log, strict=True):
+        np.testing.assert_array_equal(a, b)
+    # After a run diverged its chunks hold no episode: no cost, and eta is left where it was.
+    assert np.isnan(on.fail_frac[diverged, -1]).all() and not np.isnan(on.fail_frac[~diverged]).any()
+
+
+# --------------------------------------------------------------------------------------------
+# riskrl train / estimate-risk / report on a constrained experiment
+
+
+def test_train_writes_the_multiplier_log_consistent_with_the_saved_policies(grid_file, tmp_path):
+    out = tmp_path / "run"
+    res = invoke("train", grid_file, "--out", out)
+    assert res.exit_code == 0, res.output
+    exp = load_experiment(grid_file)
+    world = world_of(exp)
+    train = pd.read_csv(out / io.TRAIN_CSV)
+    log = pd.read_csv(out / io.MULTIPLIER_CSV)
+    summary = pd.read_csv(out / io.MULTIPLIER_SUMMARY_CSV)
+    assert list(train.columns[:4]) == ["delta", "seed", "episode", "eta"]
+    assert len(log) == 2 * 2 * 10 and list(summary[["delta", "seed"]].itertuples(index=False)) == [
+        (0.35, 0), (0.35, 1), (0.5, 0), (0.5, 1)
+    ]  # fmt: skip
+    # train.csv's eta of each block is the eta of the update interval that holds it.
+    update = (train["episode"] - 1) // 1000 + 1
+    merged = train.assign(update=update).merge(log, on=["delta", "seed", "update"], suffixes=("", "_log"))
+    assert len(merged) == len(train)
+    np.testing.assert_array_equal(merged["eta"], merged["eta_log"])
+    # eta moves by lr * (fail_frac - Delta) per update (dual ascent, lr = 5, from 0, clipped).
+    for key, run in log.groupby(["delta", "seed"]):
+        eta, used = 0.0, []
+        for c, d in zip(run["fail_frac"], run["delta"], strict=True):
+            used.append(eta)
+            eta = min(1000.0, max(0.0, eta + 5.0 * (c - d)))
+        np.testing.assert_allclose(run["eta"], used, rtol=0, atol=1e-12)
+        assert summary.set_index(["delta", "seed"]).loc[key, "eta_final"] == pytest.approx(
+            eta, abs=1e-12
+        )
+    with np.load(out / world.params_file) as z:
+        q, snapshots, final_eta = z["q"], z["snapshots"], z["eta"]
+    np.testing.assert_allclose(final_eta, summary["eta_final"])
+    policy = world.policy_from_params(q)
+    np.testing.assert_array_equal(snapshots[:, -1], policy)  # the last snapshot is the final policy
+    exact = world.exact_values(policy)["p_fail_exact_uncapped"]
+    np.testing.assert_allclose(
+        log.groupby(["delta", "seed"])["p_fail_greedy"].last(), exact, rtol=0, atol=1e-12
+    )
+    members = np.stack([world.exact_values(s, travel=True)["travel_return_exact"] for s in snapshots])
+    np.testing.assert_allclose(summary["travel_return_mixture"], members.mean(axis=1), atol=1e-12)
+    np.testing.assert_allclose(
+        summary["eta_star"], [26.513504851998047] * 2 + [3.3041616599851826] * 2, atol=1e-6
+    )
+    assert (summary["feasible_mixture"] == (summary["p_fail_mixture"] <= summary["delta"])).all()
+
+
+def test_a_held_multiplier_trains_exactly_the_fixed_eta_run(tmp_path, write_yaml):
+    """constraint {lr: 0, eta_init: 15} through `riskrl train` == rewards.eta 15."""
+    fixed = yaml.safe_load(QUICK_GRID.read_text())
+    fixed["rewards"]["eta"] = [15.0]
+    fixed["train"].update(episodes=5000, seeds=2)
+    held = constrained(QUICK_GRID, delta=[0.4], lr=0.0, eta_init=15.0)
+    held["train"].update(episodes=5000, seeds=2)
+    for name, raw in (("fixed", fixed), ("held", held)):
+        assert invoke("train", write_yaml(raw, f"{name}.yaml"), "--out", tmp_path / name).exit_code == 0
+    with np.load(tmp_path / "fixed" / "q.npz") as a, np.load(tmp_path / "held" / "q.npz") as b:
+        np.testing.assert_array_equal(a["q"], b["q"])
+    a = pd.read_csv(tmp_path / "fixed" / io.TRAIN_CSV)
+    b = pd.read_csv(tmp_path / "held" / io.TRAIN_CSV)
+    pd.testing.assert_frame_equal(a.drop(columns="eta"), b.drop(columns=["delta", "eta"]))
+    assert (b["eta"] == 15.0).all()
+
+
+def test_estimate_risk_and_report_work_on_constrained_runs(grid_file, tmp_path):
+    out = tmp_path / "run"
+    assert invoke("run", grid_file, "--out", out).exit_code == 0
+    rs = pd.read_csv(out / io.RISK_SUMMARY_CSV)
+    assert list(rs.columns[:3]) == ["delta", "seed", "eta"]
+    summary = pd.read_csv(out / io.MULTIPLIER_SUMMARY_CSV)
+    np.testing.assert_allclose(rs["eta"], summary["eta_final"])
+    np.testing.assert_allclose(rs["p_fail_exact_uncapped"], summary["p_fail_last"], atol=1e-12)
+    # A second estimate of one method keeps the other methods' columns (runs keyed by delta).
+    res = invoke("estimate-risk", out, "--method", "mc", "--set", "risk.mc_episodes=1000")
+    assert res.exit_code == 0, res.output
+    again = pd.read_csv(out / io.RISK_SUMMARY_CSV)
+    np.testing.assert_array_equal(again["p_fail_td"], rs["p_fail_td"])
+    assert (again["mc_episodes"] == 1000).all()
+    res = invoke("report", out)
+    assert res.exit_code == 0, res.output
+    for name in ("multiplier_eta", "multiplier_p_fail", "q_convergence", "p_fail_td", "policy"):
+        assert (out / "figures" / f"{name}.png").stat().st_size > 10_000, name
+    md = (out / "summary.md").read_text()
+    assert "| Delta |" in md and "## Online multiplier: dual" in md
+    table = pd.read_csv(out / "summary.csv")
+    assert list(table["delta"]) == [0.35, 0.5]
+    np.testing.assert_allclose(table["eta_final_mean"], summary.groupby("delta")["eta_final"].mean())
+
+
+def test_continuous_constrained_run_tracks_the_greedy_policy_by_monte_carlo(tmp_path, write_yaml):
+    raw = constrained(QUICK_CONTINUOUS, method="pid", eval_episodes=200)
+    raw["train"].update(episodes=4000, seeds=2)
+    raw["risk"].update(episodes=2000, mc_episodes=2000)
+    out = tmp_path / "run"
+    res = invoke("run", write_yaml(raw), "--out", out)
+    assert res.exit_code == 0, res.output
+    log = pd.read_csv(out / io.MULTIPLIER_CSV)
+    summary = pd.read_csv(out / io.MULTIPLIER_SUMMARY_CSV)
+    # Monte Carlo of 200 rollouts: multiples of 1/200 in [0, 1].
+    k = log["p_fail_greedy"] * 200
+    np.testing.assert_allclose(k, np.round(k), atol=1e-9)
+    assert log["p_fail_greedy"].between(0, 1).all() and summary["eta_star"].isna().all()
+    assert invoke("report", out).exit_code == 0
+    assert (out / "figures" / "multiplier_p_fail.png").exists()
+
+
+def test_frontier_takes_delta_or_eta_and_says_so(grid_file, tmp_path):
+    res = invoke("frontier", grid_file, "--out", tmp_path / "f")
+    assert res.exit_code == 2 and "give --eta SPEC (fixed etas) or --delta SPEC" in res.output
+    res = invoke("frontier", grid_file, "--delta", "0.3,1.2", "--out", tmp_path / "f")
+    assert res.exit_code == 2 and "--delta 0.3,1.2: every Delta must be in (0, 1)" in res.output
+    res = invoke(
+        "frontier", grid_file, "--delta", "0.4,0.5", "--out", tmp_path / "f", "--set", "train.seeds=1"
+    )
+    assert res.exit_code == 0, res.output
+    frame = pd.read_csv(tmp_path / "f" / "frontier.csv")
+    assert list(frame.columns[:3]) == ["delta", "seed", "eta"] and list(frame["delta"]) == [0.4, 0.5]
+    res = invoke("frontier", grid_file, "--eta", "10,30", "--out", tmp_path / "g", "--set", "train.seeds=1")
+    assert res.exit_code == 0, res.output
+    assert list(pd.read_csv(tmp_path / "g" / "frontier.csv")["eta"]) == [10.0, 30.0]
+
+
+def test_solve_of_a_constrained_grid_experiment_solves_its_deltas(grid_file, tmp_path):
+    res = invoke("solve", grid_file, "--out", tmp_path / "s")
+    assert res.exit_code == 0, res.output
+    con = pd.read_csv(tmp_path / "s" / "constrained.csv")
+    assert list(con["delta"]) == [0.35, 0.5] and con["feasible"].all()
+    assert not (tmp_path / "s" / "optimal.csv").exists()  # no fixed eta to solve for
+
+
+def test_a_sweep_cell_of_a_constrained_experiment_is_one_train(grid_file, tmp_path):
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text(
+        yaml.safe_dump(
+            {
+                "name": "s",
+                "experiment": str(grid_file),
+                "command": "run",
+                "grid": {"constraint.method": ["pid"]},
+                "seeds_per_task": 1,
+            }  # fmt: skip
+        )
+    )
+    assert invoke("sweep", sweep, "--out", tmp_path / "sw").exit_code == 0
+    assert (
+        invoke("run", grid_file, "--out", tmp_path / "one", "--set", "constraint.method=pid").exit_code == 0
+    )
+    for name in (io.MULTIPLIER_CSV, io.MULTIPLIER_SUMMARY_CSV, io.TRAIN_CSV, io.RISK_SUMMARY_CSV):
+        a = (tmp_path / "sw" / "cells" / "c000" / name).read_bytes()
+        assert a == (tmp_path / "one" / name).read_bytes(), name
+
+
+def test_online_multiplier_on_the_paper_grid_meets_delta_via_train(tmp_path):
+    """The issue's acceptance check through `riskrl train` (10 seeds x 100,000 episodes, the
+    paper grid, Delta = 0.40, both methods; sizes and tolerances as tests/test_multipliers.py:
+    final eta within [eta*/2, 2 eta*] and the mixture's exact P_fail within 0.07 of Delta in at
+    least 7 of 10 seeds; eta* = 26.51)."""
+    for method in ("dual", "pid"):
+        out = tmp_path / method
+        res = invoke(
+            "train", ROOT / "experiments" / "paper-grid-dual.yaml", "--out", out,
+            "--set", "constraint.delta=[0.4]", "--set", f"constraint.method={method}",
+        )  # fmt: skip
+        assert res.exit_code == 0, res.output
+        s = pd.read_csv(out / io.MULTIPLIER_SUMMARY_CSV)
+        star = s["eta_star"].iloc[0]
+        assert star == pytest.approx(26.51, abs=0.01)
+        assert s["eta_final"].between(star / 2, 2 * star).sum() >= 7, s["eta_final"].tolist()
+        assert ((s["p_fail_mixture"] - 0.4).abs() <= 0.07).sum() >= 7, s["p_fail_mixture"].tolist()
+
+
+def test_paper_grid_dual_file_is_the_paper_grid(tmp_path):
+    a = load_experiment(PAPER_GRID).model_dump()
+    b = load_experiment(ROOT / "experiments" / "paper-grid-dual.yaml").model_dump()
+    for section in ("env", "train", "risk"):
+        assert a[section] == b[section], section

@@ -164,7 +164,9 @@ def train(
     """Train every (eta, seed) run of EXPERIMENT and write a run directory.
 
     Writes config.yaml (fully resolved), manifest.json, train.csv, policy.csv and q.npz
-    (grid) or weights.npz (continuous). Follow with `riskrl estimate-risk RUN_DIR`.
+    (grid) or weights.npz (continuous). With a constraint: section each run learns its eta
+    online against each Delta (dual ascent or PID Lagrangian) and multiplier.csv /
+    multiplier_summary.csv are written too. Follow with `riskrl estimate-risk RUN_DIR`.
     """
     from riskrl.pipelines import train as train_pipeline
 
@@ -434,9 +436,9 @@ def report(
     """Draw every figure of the paper and the summary tables of each RUN_DIR.
 
     Writes figures/*.png (world, q_convergence, policy, paths_noise_free, p_fail_td,
-    trajectories_noisy, training_outcomes, p_fail_methods), summary.md and summary.csv. A run
-    lacking a phase still gets every figure it can, and one line naming the command that makes
-    the rest.
+    trajectories_noisy, training_outcomes, p_fail_methods; runs with eta learned online also
+    multiplier_eta and multiplier_p_fail), summary.md and summary.csv. A run lacking a phase
+    still gets every figure it can, and one line naming the command that makes the rest.
     """
     from riskrl.pipelines import report as report_pipeline
 

@@ -8,10 +8,13 @@ import pandas as pd
 import pytest
 import yaml
 
+from riskrl.base import rng
 from riskrl.base.config import ConfigError, load_experiment
 from riskrl.base.stats import bootstrap_interval
+from riskrl.exact.constrained import mixture_optimum, solve_constrained
 from riskrl.pipelines import benchmark as B
 from riskrl.pipelines.solve import solve
+from riskrl.worlds import world_of
 from tests.conftest import PAPER_GRID, ROOT
 
 TWO_GOALS = ROOT / "experiments" / "grids" / "two-goals.yaml"
@@ -67,9 +70,10 @@ def test_regret_and_violation_follow_from_exact_values(result):
     row = f[(f["world"] == "paper") & (f["method"] == "fixed-eta")].iloc[0]
     runs = B.fixed_eta_runs(exp, suite, int(row["seed"]))
     k = list(runs.etas).index(row["eta"])
-    travel, p_fail = B._exact(exp, runs.policies[k])
-    assert travel == pytest.approx(row["travel_return"], abs=1e-12)
-    assert p_fail == pytest.approx(row["p_fail"], abs=1e-12)
+    ex = world_of(exp).exact_values(runs.policies[k][None], travel=True)
+    assert ex["travel_return_exact"][0] == pytest.approx(row["travel_return"], abs=1e-12)
+    assert ex["p_fail_exact_uncapped"][0] == pytest.approx(row["p_fail"], abs=1e-12)
+    assert row["p_fail_low"] == row["p_fail_high"] == row["p_fail"] and row["reference"] == "exact"
 
 
 def test_infeasible_delta_is_reported_not_a_crash(result):
@@ -133,3 +137,59 @@ def test_regret_agrees_with_riskrl_evaluate_of_the_same_policy(result, tmp_path)
     assert ev["p_fail_exact_uncapped"].iloc[0] == pytest.approx(row["p_fail"], abs=1e-12)
     assert ev["travel_return_exact"].iloc[0] == pytest.approx(row["travel_return"], abs=1e-12)
     assert row["j_star"] - ev["travel_return_exact"].iloc[0] == pytest.approx(row["regret"], abs=1e-12)
+
+
+def test_mixture_optimum_of_the_exact_vertices_is_the_lp_optimum():
+    """The hull of the exact step function's policies (P_fail, J) read at Delta is Problem 1's
+    optimum: the same J* and multiplier as the occupancy-measure LP, on two maps, feasible and
+    infeasible Deltas, and Deltas beyond the unconstrained optimum (eta* = 0). Vertices on
+    [0, 1e5]: the safest policy of two-goals (Delta 0.01) needs an eta above 500."""
+    for path, deltas in (
+        (PAPER_GRID, [0.3, 0.34, 0.35, 0.4, 0.46, 0.5, 0.9, 1.0]),
+        (TWO_GOALS, [0.01, 0.05, 0.1, 0.15, 0.6]),
+    ):
+        world = world_of(load_experiment(path))
+        rw = world.exp.rewards
+        sf = world.step_function(1e5)
+        p = np.array([v.p_fail for v in sf.vertices])
+        j = np.array([v.travel_return for v in sf.vertices])
+        for d in deltas:
+            m, lp = mixture_optimum(p, j, d), solve_constrained(world.model, rw.step_cost, rw.goal_reward, d)
+            assert m.feasible == lp.feasible, (path.name, d)
+            if lp.feasible:
+                assert m.travel_return == pytest.approx(lp.travel_return, abs=1e-9), (path.name, d)
+                assert m.eta == pytest.approx(lp.eta_dual, abs=1e-6), (path.name, d)
+
+
+QUICK_CONTINUOUS = ROOT / "experiments" / "quick-continuous.yaml"
+
+
+def test_continuous_worlds_are_judged_by_monte_carlo_against_the_dp_reference(tmp_path):
+    """A continuous world in a suite: J* is the DP reference's best mixture (never below its best
+    single policy meeting Delta), each policy's P_fail is the Monte Carlo estimate of its
+    validation stream (recomputed here) inside its Wilson interval."""
+    path = _suite(
+        tmp_path, seeds=2, budget=10000, mc_episodes=2000, methods=["fixed-eta", "dual"],
+        tune={"trials": 2, "eta_max": 60},
+        worlds=[{"name": "quick-c", "experiment": str(QUICK_CONTINUOUS), "deltas": [0.5]}],
+    )  # fmt: skip
+    out, res = B.benchmark(path, tmp_path / "out")
+    f = res.frame
+    assert set(f["method"]) == {"fixed-eta", "dual", "dual-mix"} and (f["reference"] == "DP reference").all()
+    exp = load_experiment(QUICK_CONTINUOUS)
+    world = world_of(exp)
+    bp = world.reference_breakpoints(60.0)
+    best_single = bp.loc[bp["p_fail"] <= 0.5, "travel_return"].max()
+    assert f["j_star"].iloc[0] >= best_single - 1e-12 and f["j_star"].nunique() == 1
+    assert ((f["p_fail_low"] <= f["p_fail"]) & (f["p_fail"] <= f["p_fail_high"])).all()
+    assert (f["p_fail_high"] > f["p_fail_low"]).all()  # an estimate, not an exact value
+    np.testing.assert_allclose(f["regret"], f["j_star"] - f["travel_return"])
+    row = f[f["method"] == "fixed-eta"].iloc[0]
+    runs = B.fixed_eta_runs(exp, B.load_suite(path), int(row["seed"]))
+    policy = runs.policies[list(runs.etas).index(row["eta"])]
+    streams = rng.stream_states(int(row["seed"]), np.arange(1), rng.PHASE_VALIDATE)
+    mc = world.mc(policy[None], streams, 2000)
+    assert mc.counts[0, 1] / 2000 == row["p_fail"] and mc.travel[0, 0] / 2000 == pytest.approx(
+        row["travel_return"]
+    )
+    assert "DP reference" in (out / "benchmark.md").read_text()

@@ -8,6 +8,8 @@ other (``exact.grid`` < ``exact.lp`` < ``exact.breakpoints`` < ``exact.lagrange`
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from riskrl.envs.grid import GridModel
@@ -24,7 +26,15 @@ from riskrl.exact.lp import (
     occupancy_lp,
 )
 
-__all__ = ["LP_MAX_STATES", "ConstrainedSolution", "min_p_fail", "occupancy_lp", "solve_constrained"]
+__all__ = [
+    "LP_MAX_STATES",
+    "ConstrainedSolution",
+    "MixtureOptimum",
+    "min_p_fail",
+    "mixture_optimum",
+    "occupancy_lp",
+    "solve_constrained",
+]
 
 
 def _method(lp: OccupancyLP, step_cost: float, method: str) -> str:
@@ -117,3 +127,50 @@ def solve_constrained(
         randomized_states=mixed,
         min_p_fail=float(best_p),
     )
+
+
+@dataclass(frozen=True)
+class MixtureOptimum:
+    """The best mixture of given deterministic policies meeting Delta (``mixture_optimum``)."""
+
+    delta: float
+    feasible: bool
+    travel_return: float  # NaN when infeasible
+    p_fail: float  # NaN when infeasible
+    eta: float  # the slope of the hull there: the mixture's Lagrange multiplier (NaN: infeasible)
+    min_p_fail: float
+
+
+def mixture_optimum(p_fail: np.ndarray, travel_return: np.ndarray, delta: float) -> MixtureOptimum:
+    """max E[J] s.t. E[P_fail] <= delta over mixtures (one policy drawn per episode) of policies
+    with the given values: the upper concave hull of the points (P_fail, J), read at
+    min(delta, P_fail of the best J). Where the points are the optimal policies of every eta (the
+    vertices of the exact step function) this is Problem 1's optimum, the LP's (tested).
+    """
+    p, j = np.asarray(p_fail, dtype=float), np.asarray(travel_return, dtype=float)
+    keep = np.isfinite(p) & np.isfinite(j)
+    p, j = p[keep], j[keep]
+    best_p = float(p.min()) if p.size else np.nan
+    if not p.size or delta < best_p:
+        return MixtureOptimum(float(delta), False, np.nan, np.nan, np.nan, best_p)
+    order = np.lexsort((-j, p))  # by P_fail, the best J first among equal P_fail
+    hull: list[tuple[float, float]] = []
+    for x, y in zip(p[order], j[order], strict=True):
+        if hull and x == hull[-1][0]:
+            continue
+        while len(hull) >= 2:  # upper hull: drop the last point while it lies below the chord
+            (x1, y1), (x2, y2) = hull[-2], hull[-1]
+            if (y2 - y1) * (x - x1) <= (y - y1) * (x2 - x1):
+                hull.pop()
+            else:
+                break
+        hull.append((float(x), float(y)))
+    top = max(range(len(hull)), key=lambda k: hull[k][1])  # the hull rises up to its best J
+    hull = hull[: top + 1]
+    if delta >= hull[-1][0]:
+        return MixtureOptimum(float(delta), True, hull[-1][1], hull[-1][0], 0.0, best_p)
+    for (x1, y1), (x2, y2) in zip(hull, hull[1:], strict=False):
+        if x1 <= delta < x2:
+            slope = (y2 - y1) / (x2 - x1)
+            return MixtureOptimum(float(delta), True, y1 + slope * (delta - x1), float(delta), slope, best_p)
+    raise AssertionError("unreachable: delta lies within the hull's P_fail range")

@@ -1,12 +1,15 @@
-"""`riskrl benchmark`: Delta-targeting methods side by side, against the exact constrained optimum.
+"""`riskrl benchmark`: Delta-targeting methods side by side, against the constrained optimum.
 
-A suite lists grid worlds (experiment files), their Delta values, the methods and a training
-budget (episodes per method and seed). Every seed is an independent replica (master seed
+A suite lists worlds (experiment files), their Delta values, the methods and a training budget
+(episodes per method and seed). Every seed is an independent replica (master seed
 ``train.seed = seed``, one run). For every (world, Delta, method, seed) the returned policy is
-judged **exactly** (absorbing chain, uncapped): travel return J(pi), P_fail(pi), regret
-``J*(Delta) - J(pi)`` against the LP optimum over randomised policies (``exact.lp``, the same
-numbers as ``riskrl solve --delta``), violation ``max(0, P_fail - Delta)``, feasible or not,
-the training episodes and env steps it used, and its wall time.
+judged by the world (``World.judge``): **exactly** on grids (absorbing chain, uncapped), by
+Monte Carlo in the true dynamics with a 95% Wilson interval in continuous worlds. Each row has
+its travel return J(pi), P_fail(pi), regret ``J*(Delta) - J(pi)`` against the world's reference
+(``World.constrained_reference``: the LP optimum over randomised policies on grids, the same
+numbers as ``riskrl solve --delta``; in continuous worlds the best mixture of the DP reference's
+policies over its eta sweep, an approximation), violation ``max(0, P_fail - Delta)``, feasible or
+not, the training episodes and env steps it used, and its wall time.
 
 Methods:
 
@@ -42,16 +45,15 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from riskrl import io
 from riskrl.algorithms.common import RewardSpec, TrainSpec
-from riskrl.algorithms.multipliers import MultiplierSpec, q_learning_online
+from riskrl.algorithms.multipliers import MultiplierSpec
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
-from riskrl.base.config import ConfigError, Experiment, load_experiment, load_model
+from riskrl.base.config import ConfigError, Experiment, Multiplier, load_experiment, load_model
 from riskrl.base.stats import bootstrap_interval
-from riskrl.exact.constrained import solve_constrained
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.tune import TuneSettings, tune
 from riskrl.report.benchmark_plots import write_benchmark_figures
-from riskrl.worlds import mc_table, world_of
+from riskrl.worlds import ReferenceKind, World, mc_table, world_of
 
 BENCHMARK_CSV = "benchmark.csv"
 BENCHMARK_MD = "benchmark.md"
@@ -84,23 +86,10 @@ class TuneOptions(BaseModel):
     eta_max: Annotated[float, Field(gt=0.0)] = 1000.0
 
 
-class Online(BaseModel):
-    """Settings of an online multiplier (``algorithms.multipliers.MultiplierSpec``)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-    update_every: Annotated[int, Field(gt=0)] = 1000
-    eta_init: Annotated[float, Field(ge=0.0)] = 0.0
-    eta_max: Annotated[float, Field(gt=0.0)] = 1000.0
-    lr: Annotated[float, Field(ge=0.0)] = 5.0
-    kp: Annotated[float, Field(ge=0.0)] = 20.0
-    ki: Annotated[float, Field(ge=0.0)] = 2.0
-    kd: Annotated[float, Field(ge=0.0)] = 0.0
-    ema: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.95
-    d_delay: Annotated[int, Field(gt=0)] = 10
-    snapshots: Annotated[int, Field(gt=0)] = 20
-
-    def spec(self, method: str, timeout_fails: bool) -> MultiplierSpec:
-        return MultiplierSpec(method=method, timeout_fails=timeout_fails, **self.model_dump())
+def multiplier_spec(opts: Multiplier, method: str, timeout_fails: bool) -> MultiplierSpec:
+    """The kernel settings of a suite's ``dual:`` / ``pid:`` section (``base.config.Multiplier``,
+    the gains of an experiment's ``constraint:`` section)."""
+    return MultiplierSpec(method=method, timeout_fails=timeout_fails, **opts.model_dump())
 
 
 class Suite(BaseModel):
@@ -116,8 +105,8 @@ class Suite(BaseModel):
     mc_episodes: Annotated[int, Field(gt=0)] = 20_000
     fixed_eta: FixedEta = FixedEta()
     tune: TuneOptions = TuneOptions()
-    dual: Online = Online()
-    pid: Online = Online()
+    dual: Multiplier = Multiplier()
+    pid: Multiplier = Multiplier()
 
     @model_validator(mode="after")
     def _check(self) -> Suite:
@@ -144,6 +133,8 @@ class Outcome:
     seconds: float
     eta: float = math.nan  # the eta of the policy (mixtures: of the safer part)
     note: str = ""
+    p_fail_low: float = math.nan  # the judge's 95% interval (exact: the point itself)
+    p_fail_high: float = math.nan
 
 
 def _replica(exp: Experiment, seed: int, episodes: int | None = None) -> Experiment:
@@ -155,10 +146,21 @@ def _replica(exp: Experiment, seed: int, episodes: int | None = None) -> Experim
     return exp.model_copy(update={"train": exp.train.model_copy(update=update)})
 
 
-def _exact(exp: Experiment, policy: np.ndarray) -> tuple[float, float]:
-    """Exact (uncapped) travel return and P_fail of one policy (S,)."""
-    ex = world_of(exp).exact_values(policy[None, :], travel=True)
-    return float(ex["travel_return_exact"][0]), float(ex["p_fail_exact_uncapped"][0])
+def _judge(world: World, policy: np.ndarray, seed: int, episodes: int, mixture: bool = False) -> dict:
+    """The values of one policy (mixture: of the uniform mixture of the K given) by the world's
+    judge (``World.judge``: exact and uncapped on grids, Monte Carlo elsewhere, from seed
+    ``seed``'s validation streams, independent of its training)."""
+    policy = policy if mixture else policy[None]
+    streams = rngmod.stream_states(seed, np.arange(len(policy)), rngmod.PHASE_VALIDATE)
+    v = world.judge(policy, streams, episodes, mixture=mixture)
+    return {k: float(a[0]) for k, a in v.items()}
+
+
+def _outcome(judged: dict, **kwargs) -> Outcome:
+    return Outcome(
+        judged["travel_return"], judged["p_fail"], p_fail_low=judged["p_fail_low"],
+        p_fail_high=judged["p_fail_high"], **kwargs,
+    )  # fmt: skip
 
 
 @dataclass
@@ -190,15 +192,16 @@ def fixed_eta_runs(exp: Experiment, suite: Suite, seed: int) -> FixedEtaRuns:
     )
 
 
-def fixed_eta(exp: Experiment, runs: FixedEtaRuns, delta: float, budget: int) -> Outcome:
+def fixed_eta(exp: Experiment, runs: FixedEtaRuns, delta: float, suite: Suite, seed: int) -> Outcome:
     ok = np.flatnonzero(runs.p_fail_mc <= delta)
     k = int(ok[np.argmax(runs.travel_mc[ok])]) if ok.size else int(np.argmin(runs.p_fail_mc))
-    travel, p_fail = _exact(exp, runs.policies[k])
+    judged = _judge(world_of(exp), runs.policies[k], seed, suite.mc_episodes)
     note = "" if ok.size else "no eta met Delta by MC: the safest kept"
-    per_eta = budget // len(runs.etas)
-    return Outcome(
-        travel, p_fail, per_eta * len(runs.etas), runs.env_steps, runs.seconds, float(runs.etas[k]), note
-    )
+    per_eta = suite.budget // len(runs.etas)
+    return _outcome(
+        judged, train_episodes=per_eta * len(runs.etas), env_steps=runs.env_steps, seconds=runs.seconds,
+        eta=float(runs.etas[k]), note=note,
+    )  # fmt: skip
 
 
 def tuned(exp: Experiment, suite: Suite, delta: float, seed: int, mixture: bool) -> Outcome:
@@ -217,26 +220,23 @@ def tuned(exp: Experiment, suite: Suite, delta: float, seed: int, mixture: bool)
     )
     res = tune(e, settings)
     steps = sum(t.trained.env_steps + int(t.search.steps.sum()) for t in res.trials)
-    train_episodes = res.usage.training_episodes
+    used = {"train_episodes": res.usage.training_episodes, "env_steps": steps}
+    world = world_of(e)
+
+    def judged(c) -> dict:
+        return _judge(world, res.trials[c.trial].trained.policy[c.row], seed, suite.mc_episodes)
+
     if res.chosen is None:  # nothing certified: the safest candidate is what the method has
         c = res.best_upper
-        policy = res.trials[c.trial].trained.policy[c.row]
-        travel, p_fail = _exact(e, policy)
-        return Outcome(
-            travel, p_fail, train_episodes, steps, time.perf_counter() - t0, c.eta, "not certified"
-        )
+        return _outcome(judged(c), seconds=time.perf_counter() - t0, eta=c.eta, note="not certified", **used)
     c = res.candidates[res.chosen]
-    travel, p_fail = _exact(e, res.trials[c.trial].trained.policy[c.row])
     if res.mixture is not None:
         m = res.mixture
         a, b = res.candidates[m.safe], res.candidates[m.risky]
-        ja, pa = _exact(e, res.trials[a.trial].trained.policy[a.row])
-        jb, pb = _exact(e, res.trials[b.trial].trained.policy[b.row])
-        travel, p_fail = m.q * ja + (1 - m.q) * jb, m.q * pa + (1 - m.q) * pb
-        return Outcome(
-            travel, p_fail, train_episodes, steps, time.perf_counter() - t0, a.eta, f"mix q={m.q:.3f}"
-        )
-    return Outcome(travel, p_fail, train_episodes, steps, time.perf_counter() - t0, c.eta)
+        va, vb = judged(a), judged(b)
+        mix = {k: m.q * va[k] + (1 - m.q) * vb[k] for k in va}  # values are linear in the mix
+        return _outcome(mix, seconds=time.perf_counter() - t0, eta=a.eta, note=f"mix q={m.q:.3f}", **used)
+    return _outcome(judged(c), seconds=time.perf_counter() - t0, eta=c.eta, **used)
 
 
 def online(exp: Experiment, suite: Suite, deltas: list[float], method: str) -> dict:
@@ -246,8 +246,7 @@ def online(exp: Experiment, suite: Suite, deltas: list[float], method: str) -> d
     """
     t0 = time.perf_counter()
     world = world_of(exp)
-    opts = getattr(suite, method)
-    spec = opts.spec(method, exp.risk.timeout == "fail")
+    spec = multiplier_spec(getattr(suite, method), method, exp.risk.timeout == "fail")
     tr = exp.train
     log_every = min(tr.log_every, spec.update_every)
     if spec.update_every % log_every:
@@ -257,27 +256,18 @@ def online(exp: Experiment, suite: Suite, deltas: list[float], method: str) -> d
     keys = [(d, s) for d in deltas for s in range(suite.seeds)]
     # Seed s is the replica with master seed s (as the other methods), seed index 0.
     streams = np.concatenate([rngmod.stream_states(s, np.array([0]), rngmod.PHASE_TRAIN) for _, s in keys])
-    res = q_learning_online(
-        world.model, RewardSpec.from_config(exp.rewards), np.array([d for d, _ in keys]), values, values,
-        settings, spec, streams,
-    )  # fmt: skip
+    delta = np.array([d for d, _ in keys])
+    res = world.learn_online(delta, RewardSpec.from_config(exp.rewards), settings, values, streams, spec)
     seconds = (time.perf_counter() - t0) / len(keys)
     steps = res.log.steps.sum(axis=1)
     out = {}
-    for r, key in enumerate(keys):
-        last = world.exact_values(res.snapshots[r, -1:], travel=True)
-        snaps = world.exact_values(res.snapshots[r], travel=True)
+    for r, (d, s) in enumerate(keys):
+        last = _judge(world, res.snapshots[r, -1], s, suite.mc_episodes)
+        mix = _judge(world, res.snapshots[r], s, suite.mc_episodes, mixture=True)
+        common = {"train_episodes": suite.budget, "env_steps": int(steps[r]), "seconds": seconds}
         eta = float(res.eta[r, -1])
-        common = {"train_episodes": suite.budget, "env_steps": int(steps[r]), "seconds": seconds, "eta": eta}
-        out[key] = (
-            Outcome(float(last["travel_return_exact"][0]), float(last["p_fail_exact_uncapped"][0]), **common),
-            Outcome(
-                float(snaps["travel_return_exact"].mean()),
-                float(snaps["p_fail_exact_uncapped"].mean()),
-                note=f"mixture of the last {res.snapshots.shape[1]} greedy policies",
-                **common,
-            ),
-        )
+        note = f"mixture of the last {res.snapshots.shape[1]} greedy policies"
+        out[(d, s)] = (_outcome(last, eta=eta, **common), _outcome(mix, eta=eta, note=note, **common))
     return out
 
 
@@ -299,13 +289,10 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
             exp = load_experiment(path, w.set)
         except ConfigError as e:
             raise ConfigError(f"{suite_path}: worlds.{w.name}: {e}") from None
+        if exp.constraint is not None:  # the methods set eta themselves
+            exp = exp.model_copy(update={"constraint": None})
         world = world_of(exp)
-        if not world.has_exact:
-            raise ConfigError(
-                f"{suite_path}: worlds.{w.name}: the benchmark needs a grid world (exact values)"
-            )
-        lam, rg = exp.rewards.step_cost, exp.rewards.goal_reward
-        optimum = {d: solve_constrained(world.model, lam, rg, d) for d in w.deltas}
+        optimum = world.constrained_reference(list(w.deltas), suite.tune.eta_max, progress)
         for d, sol in optimum.items():
             if not sol.feasible:
                 infeasible.append((w.name, d, sol.min_p_fail))
@@ -325,12 +312,12 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                 learned[method] = online(exp, suite, list(w.deltas), method)
         for d in w.deltas:
             sol = optimum[d]
-            j_star = sol.travel_return if sol.feasible else math.nan
+            j_star = sol.travel_return
             for method in suite.methods:
                 progress(f"benchmark: {w.name}: Delta {d:g}: {method}, {suite.seeds} seeds")
                 for s in range(suite.seeds):
                     if method == "fixed-eta":
-                        results = [(method, fixed_eta(exp, fixed[s], d, suite.budget))]
+                        results = [(method, fixed_eta(exp, fixed[s], d, suite, s))]
                     elif method in ONLINE:
                         results = list(zip(ONLINE[method], learned[method][(d, s)], strict=True))
                     else:
@@ -342,10 +329,13 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                                 "delta": d,
                                 "method": name,
                                 "seed": s,
+                                "reference": world.reference_kind.label,
                                 "j_star": j_star,
-                                "eta_star": sol.eta_dual if sol.feasible else math.nan,
+                                "eta_star": sol.eta,
                                 "travel_return": out.travel_return,
                                 "p_fail": out.p_fail,
+                                "p_fail_low": out.p_fail_low,
+                                "p_fail_high": out.p_fail_high,
                                 "regret": j_star - out.travel_return,
                                 "violation": max(0.0, out.p_fail - d),
                                 "feasible": bool(out.p_fail <= d + 1e-9),
@@ -388,13 +378,23 @@ def _fmt(x: float, digits: int = 3) -> str:
 
 
 def markdown(suite: Suite, res: BenchmarkResult) -> str:
+    dp = "reference" in res.frame and (res.frame["reference"] != ReferenceKind.EXACT.label).any()
+    judged = (
+        "Every policy is judged exactly (uncapped). Regret = J*(Delta) - J(pi) (the LP optimum over "
+        "randomised policies, as `riskrl solve --delta`)"
+        if not dp
+        else "Grid policies are judged exactly (uncapped), continuous ones by Monte Carlo in the true "
+        f"dynamics ({suite.mc_episodes:,} rollouts, capped at risk.max_steps; feasible on the point "
+        "estimate). Regret = J*(Delta) - J(pi), J* the LP optimum over randomised policies on grids, "
+        "the best mixture of the DP reference's policies (DP-model values, an approximation: a "
+        "negative regret is a policy beating it) in continuous worlds"
+    )
     lines = [
-        f"# {suite.name}: Delta-targeting methods against the exact optimum",
+        f"# {suite.name}: Delta-targeting methods against the {'reference' if dp else 'exact'} optimum",
         "",
         f"{suite.seeds} independent seeds per method, a training budget of {suite.budget:,} episodes per "
-        f"method and seed, {suite.mc_episodes:,} Monte Carlo rollouts for selection. Every policy is "
-        "judged exactly (uncapped). Regret = J*(Delta) - J(pi) (the LP optimum over randomised policies, "
-        "as `riskrl solve --delta`); violation = max(0, P_fail - Delta). Median [95% bootstrap interval "
+        f"method and seed, {suite.mc_episodes:,} Monte Carlo rollouts for selection. {judged}; "
+        "violation = max(0, P_fail - Delta). Median [95% bootstrap interval "
         "over seeds] (IQR); feasible: fraction of seeds with P_fail <= Delta.",
         "",
         "| world | Delta | J* | method | regret median [95%] (IQR) | violation median [95%] | feasible "

@@ -39,7 +39,8 @@ from riskrl.base import progress as progress_display
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
 from riskrl.base.errors import BadInput
-from riskrl.worlds.runs import OnlineLog, RiskResult, Runs, TrainResult
+from riskrl.base.stats import wilson_interval
+from riskrl.worlds.runs import OnlineLog, RiskResult, Runs, TrainResult, mc_table
 
 Progress = Callable[[str], None]
 
@@ -116,6 +117,18 @@ class TuneReference:
     table: pd.DataFrame
     summary: dict[str, Any]
     breakpoints: list[float] | None = None
+
+
+@dataclass(frozen=True)
+class ConstrainedReference:
+    """The reference optimum of Problem 1 at one Delta: exact (the LP) on grids, the best mixture
+    of the DP reference's policies (DP-model values) in continuous worlds."""
+
+    delta: float
+    feasible: bool
+    travel_return: float  # J*(Delta); NaN when infeasible
+    eta: float  # its multiplier (the LP's dual; the hull's slope); NaN when infeasible
+    min_p_fail: float  # the smallest P_fail of the reference (NaN where the solver did not need it)
 
 
 class World(ABC):
@@ -208,7 +221,7 @@ class World(ABC):
             return self.track_p_fail(policy, runs, k)
 
         t0 = time.perf_counter()
-        res = self._learn_online(runs.group, rewards, settings, values, streams, spec, track)
+        res = self.learn_online(runs.group, rewards, settings, values, streams, spec, track)
         seconds = time.perf_counter() - t0
         steps = int(res.log.steps.sum())
         progress(
@@ -230,7 +243,7 @@ class World(ABC):
 
     track_label: ClassVar[str] = "exact"
 
-    def _learn_online(self, delta, rewards, settings, values, streams, spec, track) -> OnlineResult:
+    def learn_online(self, delta, rewards, settings, values, streams, spec, track=None) -> OnlineResult:
         """The learner with an online multiplier (``algorithms.multipliers``)."""
         raise BadInput(f"the {self.name} world has no learner with an online multiplier")
 
@@ -246,6 +259,46 @@ class World(ABC):
     def optimum_eta(self, delta: float) -> float:
         """The constrained optimum's multiplier eta*(Delta) (the LP's dual); NaN if unknown."""
         return float("nan")
+
+    # ----------------------------------------------------------------------------------------
+    # Judging a returned policy (`riskrl benchmark`)
+
+    judge_label: ClassVar[str] = ""  # how ``judge`` values a policy
+
+    def constrained_reference(
+        self, deltas: list[float], eta_max: float, progress: Progress = quiet
+    ) -> dict[float, ConstrainedReference]:
+        """The reference optimum of every Delta (``eta_max``: the top of an eta sweep, where one
+        is needed)."""
+        raise BadInput(f"the {self.name} world has no constrained reference")
+
+    def judge(
+        self, policy: np.ndarray, streams: np.ndarray, episodes: int, mixture: bool = False
+    ) -> dict[str, np.ndarray]:
+        """travel_return, p_fail, p_fail_low, p_fail_high (each (K,)) of K policies: exact where
+        the model is known (low = high), else ``episodes`` Monte Carlo rollouts each from
+        ``streams`` (K, 4) with a 95% Wilson interval. ``mixture``: the values (each (1,)) of the
+        uniform mixture of the K policies (one drawn per episode): the mean of theirs; by Monte
+        Carlo the episodes are split evenly over them and the interval is of the pooled counts."""
+        k = len(policy)
+        n = max(1, episodes // k) if mixture else episodes
+        mc = self.mc(policy, streams, n)
+        if not mixture:
+            t = mc_table(mc)
+            return {
+                "travel_return": t["travel_return_mc"],
+                "p_fail": t["p_fail_mc"],
+                "p_fail_low": t["p_fail_mc_low"],
+                "p_fail_high": t["p_fail_mc_high"],
+            }
+        fails = int(mc.counts[:, 1].sum())
+        low, high = wilson_interval(fails, n * k)
+        return {
+            "travel_return": np.array([mc.travel[:, 0].sum() / (n * k)]),
+            "p_fail": np.array([fails / (n * k)]),
+            "p_fail_low": np.atleast_1d(low),
+            "p_fail_high": np.atleast_1d(high),
+        }
 
     def learner_text(self) -> str:
         """The learner as progress lines name it."""

@@ -25,6 +25,7 @@ from riskrl.base import rng as rngmod
 from riskrl.base.config import Features
 from riskrl.base.errors import BadInput
 from riskrl.envs.continuous import ACTIONS, CELL_SAFE, ContinuousModel, build_continuous
+from riskrl.exact.constrained import mixture_optimum
 from riskrl.exact.continuous_dp import (
     DEFAULT_SWEEP,
     SWEEP_RESOLUTION,
@@ -37,6 +38,7 @@ from riskrl.worlds.base import (
     BREAKPOINTS_CSV,
     OPTIMAL_CSV,
     OPTIMAL_POLICY_CSV,
+    ConstrainedReference,
     Progress,
     ReferenceKind,
     Runs,
@@ -71,7 +73,7 @@ class ContinuousWorld(World):
     def learner_text(self) -> str:
         return f"sarsa ({self.exp.features.type} features, {self.spec.n_features} per action)"
 
-    def _learn_online(self, delta, rewards, settings, values, streams, spec, track):
+    def learn_online(self, delta, rewards, settings, values, streams, spec, track=None):
         return sarsa_online(
             self.model, self.spec, rewards, delta, values, values, settings, spec, streams, track
         )
@@ -279,6 +281,20 @@ class ContinuousWorld(World):
         tables[BREAKPOINTS_CSV] = bp
         progress("solve: " + ", ".join(f"{k} {v:.2f} s" for k, v in secs.items()))
         return SolveResult(tables, None, [], secs)
+
+    judge_label = "Monte Carlo (95% Wilson interval)"
+
+    def constrained_reference(self, deltas, eta_max, progress: Progress = quiet):
+        """The best mixture of the DP reference's policies over its eta sweep on [0, eta_max]
+        (``exact.constrained.mixture_optimum`` on their DP-model values, uncapped): an
+        approximation of Problem 1's optimum (the DP's cell grid), so a learned policy may beat it."""
+        progress(f"DP reference sweep on [0, {eta_max:g}] (resolution {SWEEP_RESOLUTION})")
+        bp = self.dp_breakpoints(float(eta_max), self.dp_reference(SWEEP_RESOLUTION), progress)
+        out = {}
+        for d in deltas:
+            m = mixture_optimum(bp["p_fail"].to_numpy(), bp["travel_return"].to_numpy(), float(d))
+            out[d] = ConstrainedReference(float(d), m.feasible, m.travel_return, m.eta, m.min_p_fail)
+        return out
 
     def tune_reference(self, delta: float, eta_top: float, progress: Progress = quiet) -> TuneReference:
         """The DP reference's eta sweep (sweep resolution) and its best row meeting Delta: what an

@@ -32,6 +32,7 @@ from riskrl.worlds.base import (
     OPTIMAL_CSV,
     OPTIMAL_POLICY_CSV,
     RISK_METHODS,
+    ConstrainedReference,
     OptimalAtStart,
     Progress,
     ReferenceKind,
@@ -72,7 +73,7 @@ class GridWorld(World):
         q, log = q_learning(self.model, rewards, runs.eta, values, values, settings, streams, chunker)
         return q, log, np.zeros(runs.n, dtype=bool)
 
-    def _learn_online(self, delta, rewards, settings, values, streams, spec, track):
+    def learn_online(self, delta, rewards, settings, values, streams, spec, track=None):
         return q_learning_online(self.model, rewards, delta, values, values, settings, spec, streams, track)
 
     track_label = "exact, uncapped (the LP's constraint)"
@@ -95,9 +96,28 @@ class GridWorld(World):
         }
 
     def optimum_eta(self, delta: float) -> float:
+        return self.constrained_reference([delta], 0.0)[delta].eta
+
+    judge_label = "exact (uncapped)"
+
+    def constrained_reference(self, deltas, eta_max, progress: Progress = quiet):
+        """The LP's optimum over randomised policies (as ``riskrl solve --delta``)."""
         rw = self.exp.rewards
-        sol = solve_constrained(self.model, rw.step_cost, rw.goal_reward, float(delta))
-        return float(sol.eta_dual) if sol.feasible else float("nan")
+        out = {}
+        for d in deltas:
+            sol = solve_constrained(self.model, rw.step_cost, rw.goal_reward, float(d))
+            out[d] = ConstrainedReference(
+                float(d), sol.feasible, sol.travel_return if sol.feasible else float("nan"),
+                float(sol.eta_dual) if sol.feasible else float("nan"), sol.min_p_fail,
+            )  # fmt: skip
+        return out
+
+    def judge(self, policy, streams, episodes, mixture=False):
+        ex = self.exact_values(policy, travel=True)
+        travel, p = ex["travel_return_exact"], ex["p_fail_exact_uncapped"]
+        if mixture:  # exact values are linear in the mixture
+            travel, p = np.array([travel.mean()]), np.array([p.mean()])
+        return {"travel_return": travel, "p_fail": p, "p_fail_low": p, "p_fail_high": p}
 
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:
         return greedy_policy(params)

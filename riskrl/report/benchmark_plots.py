@@ -26,6 +26,8 @@ def _colours(methods) -> dict[str, str]:
 
 def write_benchmark_figures(frame: pd.DataFrame, out: Path) -> list[Path]:
     rows = frame[np.isfinite(frame["regret"])]
+    exact = "reference" not in frame or (frame["reference"] == "exact").all()
+    how = "exact" if exact else "MC vs DP reference where not exact"
     methods = list(dict.fromkeys(frame["method"]))
     colours = _colours(methods)
     paths = []
@@ -49,8 +51,8 @@ def write_benchmark_figures(frame: pd.DataFrame, out: Path) -> list[Path]:
         ax.grid(alpha=0.3)
     for ax in axes[n:]:
         ax.set_visible(False)
-    fig.supxlabel("violation max(0, P_fail - Delta) (exact)", fontsize=9)
-    fig.supylabel("regret J*(Delta) - J(pi) (exact, symlog)", fontsize=9)
+    fig.supxlabel(f"violation max(0, P_fail - Delta) ({how})", fontsize=9)
+    fig.supylabel(f"regret J*(Delta) - J(pi) ({how}, symlog)", fontsize=9)
     fig.suptitle(
         "every (world, Delta, seed) by method: regret against violation; large marker: median "
         "with 95% bootstrap intervals over all of them",
@@ -67,7 +69,7 @@ def write_benchmark_figures(frame: pd.DataFrame, out: Path) -> list[Path]:
     ax.set_xscale("log")
     ax.set_yscale("symlog", linthresh=1.0)
     ax.set_xlabel("env steps used (training + rollouts)")
-    ax.set_ylabel("regret J*(Delta) - J(pi) (exact)")
+    ax.set_ylabel(f"regret J*(Delta) - J(pi) ({how})")
     ax.set_title("what each method spent, and how close it came", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

@@ -398,7 +398,11 @@ def evaluate(
         ),
     ] = None,
     delta: Annotated[
-        float | None, typer.Option(help="Pick the policy of this Delta (constrained_policy.csv).")
+        float | None,
+        typer.Option(
+            help="Pick the policy of this Delta (constrained_policy.csv of solve, or policy.csv of "
+            "a run with eta learned online)."
+        ),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
     threads: ThreadsOpt = None,

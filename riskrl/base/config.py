@@ -295,7 +295,7 @@ class Experiment(_Model):
             if self.rewards.eta is not None:
                 raise ValueError(
                     "rewards.eta: give either fixed etas or a constraint section (eta learned "
-                    "online), not both"
+                    "online), not both (drop one, e.g. --set rewards.eta=null)"
                 )
             every = self.constraint.update_every
             if every % self.train.log_every:

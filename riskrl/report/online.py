@@ -12,6 +12,8 @@ Both read ``multiplier.csv`` / ``multiplier_summary.csv`` (written by ``riskrl t
 
 from __future__ import annotations
 
+import textwrap
+
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -51,12 +53,16 @@ def fig_multiplier_eta(data: RunData) -> Figure:
     gains = (
         f"lr = {con.lr:g}" if con.method == "dual" else f"kp = {con.kp:g}, ki = {con.ki:g}, kd = {con.kd:g}"
     )
-    ax.set_title(
-        f"{data.exp.name}: eta learned online ({con.method}, {gains}, an update every "
-        f"{con.update_every:,} episodes)\ndashed: the constrained optimum's multiplier (LP dual)"
-        + ("" if data.world.has_exact else " -- not known for this world"),
-        fontsize=10,
+    ref = (
+        "dashed: the constrained optimum's multiplier eta* (the LP's dual)"
+        if data.world.has_exact
+        else "no eta* line: the optimum's multiplier is not known exactly in this world"
     )
+    head = (
+        f"{data.exp.name}: eta learned online ({con.method}, {gains}, an update every "
+        f"{con.update_every:,} episodes)"
+    )
+    ax.set_title(textwrap.fill(head, 95) + "\n" + ref, fontsize=10)
     return fig
 
 

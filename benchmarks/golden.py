@@ -3,7 +3,9 @@ it changed nothing.
 
 Runs, through the installed ``riskrl`` console script, at 1 Numba thread and at all threads:
 quick and paper grid ``run`` + ``report``, a small continuous ``run`` + ``report``, ``solve`` of
-both worlds, ``frontier``, and ``tune-eta`` with and without ``--mixture``. Every CSV, YAML, JSON,
+both worlds, ``frontier``, and ``tune-eta`` with and without ``--mixture``; and with eta learned
+online (``constraint:``): the paper grid by dual ascent and a small continuous run by PID
+(``run`` + ``report``), and ``frontier --delta``. Every CSV, YAML, JSON,
 Markdown and PNG file is hashed by its bytes; NPZ files by their arrays (the zip container
 stores write times); manifest.json and certificate.json without the fields that record
 timings, versions and threads. Both thread counts must give the same hashes (riskrl is
@@ -53,6 +55,15 @@ SMALL_CONTINUOUS = [
 ]
 
 
+ONLINE_CONTINUOUS = [
+    "rewards.eta=null",
+    "constraint.delta=[0.3, 0.5]",
+    "constraint.method=pid",
+    "constraint.update_every=500",
+    "constraint.eval_episodes=200",
+]
+
+
 def commands(out: Path) -> list[list[str]]:
     """The fixed command set (output directories under ``out``)."""
     qg, pg, qc = (
@@ -73,6 +84,27 @@ def commands(out: Path) -> list[list[str]]:
         ["frontier", qg, "--eta", "0:60:7", "--out", f"{out}/frontier-grid"],
         ["tune-eta", qg, "--delta", "0.40", "--out", f"{out}/tune"],
         ["tune-eta", qg, "--delta", "0.40", "--mixture", "--out", f"{out}/tune-mixture"],
+        ["run", "experiments/paper-grid-dual.yaml", "--out", f"{out}/paper-grid-dual"],
+        ["report", f"{out}/paper-grid-dual"],
+        [
+            "run",
+            qc,
+            "--out",
+            f"{out}/continuous-pid",
+            *sc,
+            *[a for kv in ONLINE_CONTINUOUS for a in ("--set", kv)],
+        ],
+        ["report", f"{out}/continuous-pid"],
+        [
+            "frontier",
+            qg,
+            "--delta",
+            "0.35,0.5",
+            "--set",
+            "constraint.method=pid",
+            "--out",
+            f"{out}/frontier-delta",
+        ],
     ]
 
 

@@ -17,6 +17,7 @@ SECTIONS = [
     "benchmarks.probe",
     "benchmarks.continuous",
     "benchmarks.chunking",
+    "benchmarks.online",
     "benchmarks.gym",
     "benchmarks.sweep",
     "benchmarks.solve_large",

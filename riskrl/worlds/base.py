@@ -215,10 +215,12 @@ class World(ABC):
         n_updates = -(-tr.episodes // con.update_every)
         ticker = progress_display.ticker("train", runs.n)
 
+        memo: dict = {}  # the world's, across updates (e.g. exact values of policies seen before)
+
         def track(policy: np.ndarray, k: int) -> np.ndarray:
             if ticker is not None:
                 ticker.next(min((k + 1) * con.update_every, tr.episodes), tr.episodes)
-            return self.track_p_fail(policy, runs, k)
+            return self.track_p_fail(policy, runs, k, memo)
 
         t0 = time.perf_counter()
         res = self.learn_online(runs.group, rewards, settings, values, streams, spec, track)
@@ -247,8 +249,9 @@ class World(ABC):
         """The learner with an online multiplier (``algorithms.multipliers``)."""
         raise BadInput(f"the {self.name} world has no learner with an online multiplier")
 
-    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int) -> np.ndarray:
-        """(R,) P_fail of the greedy policies after update ``k`` (``track_label`` says how)."""
+    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int, memo: dict) -> np.ndarray:
+        """(R,) P_fail of the greedy policies after update ``k`` (``track_label`` says how);
+        ``memo``: a dict kept across the updates of one training, for the world's use."""
         return np.full(runs.n, np.nan)
 
     def mixture_values(self, snapshots: np.ndarray, runs: Runs) -> dict[str, np.ndarray]:

@@ -93,7 +93,7 @@ class ContinuousWorld(World):
         mc = self.mc(policy, streams, n, group=runs.group)
         return mc.counts[:, 1] / n, mc.travel[:, 0] / n
 
-    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int) -> np.ndarray:
+    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int, memo: dict) -> np.ndarray:
         """Monte Carlo P(fail within risk.max_steps) (a capped rollout is not a failure), from
         the PHASE_TRACK stream (0, k) of update k (the mixture's members use (1, j))."""
         return self._mc_p_fail(policy, runs, (0, k))[0]

@@ -78,8 +78,16 @@ class GridWorld(World):
 
     track_label = "exact, uncapped (the LP's constraint)"
 
-    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int) -> np.ndarray:
-        return self.exact_values(policy)["p_fail_exact_uncapped"]
+    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int, memo: dict) -> np.ndarray:
+        """Exact uncapped P_fail from I (``exact_values``' p_fail_exact_uncapped), each distinct
+        policy evaluated once per training: the greedy policy changes rarely late in training."""
+        out = np.empty(len(policy))
+        for r, pol in enumerate(policy):
+            key = pol.tobytes()
+            if key not in memo:
+                memo[key] = float(evaluate_policy(self.model, pol).p_fail[self.model.start])
+            out[r] = memo[key]
+        return out
 
     def mixture_values(self, snapshots: np.ndarray, runs: Runs) -> dict[str, np.ndarray]:
         """Exact: a mixture's values are the mean of its members' (linearity in the policy

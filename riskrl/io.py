@@ -285,14 +285,15 @@ def write_train(run: Path, world: World, result: TrainResult, wall_seconds: floa
     if result.online is not None:
         for name, frame in multiplier_frames(result).items():
             frame.to_csv(run / name, index=False)
-        arrays |= {"eta": result.online.final_eta, "snapshots": result.online.snapshots}
+        arrays |= {"eta": result.online.last_eta, "snapshots": result.online.snapshots}
     np.savez_compressed(run / world.params_file, **{world.params_key: result.params}, **arrays)
 
 
 def multiplier_frames(result: TrainResult) -> dict[str, pd.DataFrame]:
     """multiplier.csv (per update: the eta of the chunk, its failure fraction, the greedy
-    policy's P_fail after it) and multiplier_summary.csv (per run: final eta, eta* of the
-    constrained optimum, the last snapshot's and the snapshot mixture's values)."""
+    policy's P_fail after it) and multiplier_summary.csv (per run: eta_last, the eta of the last
+    chunk, which the final policy was trained at; eta_final, after the last update; eta* of the
+    constrained optimum; the last snapshot's and the snapshot mixture's values)."""
     runs, on = result.runs, result.online
     n_up = len(on.episode)
     per_update = pd.DataFrame(
@@ -311,6 +312,7 @@ def multiplier_frames(result: TrainResult) -> dict[str, pd.DataFrame]:
         {
             "delta": runs.group,
             "seed": runs.seed,
+            "eta_last": on.last_eta,
             "eta_final": on.final_eta,
             "eta_star": eta_star,
             "snapshots": on.snapshots.shape[1],
@@ -414,7 +416,7 @@ def write_risk(run: Path, world: World, res: RiskResult, wall_seconds: float) ->
     if world.can_diverge and res.diverged is None:
         res.diverged = read_diverged(run, world)
     trace, summary = risk_frames(exp, res)
-    if exp.constraint is not None:  # the eta each policy was learned with, at the end
+    if exp.constraint is not None:  # the eta each policy was trained at in its last chunk
         summary.insert(2, "eta", read_final_eta(run, world))
     kept, notes = _keep_previous(run, exp, res.methods, summary)
     manifest = read_manifest(run)
@@ -493,7 +495,8 @@ def read_runs(run: Path, world: World) -> Runs:
 
 
 def read_final_eta(run: Path, world: World) -> np.ndarray:
-    """(R,) the eta of each run at the end of training (learned online, or the fixed one)."""
+    """(R,) the eta each run's final policy was trained at (the last chunk's when learned
+    online, else the fixed one)."""
     with np.load(_params_file(run, world)) as z:
         return np.asarray(z["eta"], dtype=float)
 

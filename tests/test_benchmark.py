@@ -187,7 +187,7 @@ def test_continuous_worlds_are_judged_by_monte_carlo_against_the_dp_reference(tm
     row = f[f["method"] == "fixed-eta"].iloc[0]
     runs = B.fixed_eta_runs(exp, B.load_suite(path), int(row["seed"]))
     policy = runs.policies[list(runs.etas).index(row["eta"])]
-    streams = rng.stream_states(int(row["seed"]), np.arange(1), rng.PHASE_VALIDATE)
+    streams = rng.stream_states(int(row["seed"]), np.arange(1), rng.PHASE_JUDGE)
     mc = world.mc(policy[None], streams, 2000)
     assert mc.counts[0, 1] / 2000 == row["p_fail"] and mc.travel[0, 0] / 2000 == pytest.approx(
         row["travel_return"]

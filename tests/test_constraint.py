@@ -161,12 +161,11 @@ def test_train_writes_the_multiplier_log_consistent_with_the_saved_policies(grid
             used.append(eta)
             eta = min(1000.0, max(0.0, eta + 5.0 * (c - d)))
         np.testing.assert_allclose(run["eta"], used, rtol=0, atol=1e-12)
-        assert summary.set_index(["delta", "seed"]).loc[key, "eta_final"] == pytest.approx(
-            eta, abs=1e-12
-        )
+        assert summary.set_index(["delta", "seed"]).loc[key, "eta_last"] == used[-1]
+        assert summary.set_index(["delta", "seed"]).loc[key, "eta_final"] == pytest.approx(eta, abs=1e-12)
     with np.load(out / world.params_file) as z:
-        q, snapshots, final_eta = z["q"], z["snapshots"], z["eta"]
-    np.testing.assert_allclose(final_eta, summary["eta_final"])
+        q, snapshots, last_eta = z["q"], z["snapshots"], z["eta"]
+    np.testing.assert_allclose(last_eta, summary["eta_last"])
     policy = world.policy_from_params(q)
     np.testing.assert_array_equal(snapshots[:, -1], policy)  # the last snapshot is the final policy
     exact = world.exact_values(policy)["p_fail_exact_uncapped"]
@@ -204,7 +203,7 @@ def test_estimate_risk_and_report_work_on_constrained_runs(grid_file, tmp_path):
     rs = pd.read_csv(out / io.RISK_SUMMARY_CSV)
     assert list(rs.columns[:3]) == ["delta", "seed", "eta"]
     summary = pd.read_csv(out / io.MULTIPLIER_SUMMARY_CSV)
-    np.testing.assert_allclose(rs["eta"], summary["eta_final"])
+    np.testing.assert_allclose(rs["eta"], summary["eta_last"])
     np.testing.assert_allclose(rs["p_fail_exact_uncapped"], summary["p_fail_last"], atol=1e-12)
     # A second estimate of one method keeps the other methods' columns (runs keyed by delta).
     res = invoke("estimate-risk", out, "--method", "mc", "--set", "risk.mc_episodes=1000")
@@ -220,7 +219,19 @@ def test_estimate_risk_and_report_work_on_constrained_runs(grid_file, tmp_path):
     assert "| Delta |" in md and "## Online multiplier: dual" in md
     table = pd.read_csv(out / "summary.csv")
     assert list(table["delta"]) == [0.35, 0.5]
-    np.testing.assert_allclose(table["eta_final_mean"], summary.groupby("delta")["eta_final"].mean())
+    # riskrl evaluate picks one run's policy from policy.csv by Delta and seed, and says so.
+    res = invoke(
+        "evaluate", grid_file, out / "policy.csv", "--delta", "0.5", "--seed", "1", "--method", "exact",
+        "--out", tmp_path / "ev",
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    ev = pd.read_csv(tmp_path / "ev" / "evaluation.csv")
+    mine = rs[(rs["delta"] == 0.5) & (rs["seed"] == 1)]
+    assert ev["delta"].iloc[0] == 0.5 and ev["seed"].iloc[0] == 1
+    assert ev["p_fail_exact_uncapped"].iloc[0] == pytest.approx(
+        mine["p_fail_exact_uncapped"].iloc[0], abs=1e-12
+    )
+    np.testing.assert_allclose(table["eta_last_mean"], summary.groupby("delta")["eta_last"].mean())
 
 
 def test_continuous_constrained_run_tracks_the_greedy_policy_by_monte_carlo(tmp_path, write_yaml):
@@ -301,7 +312,7 @@ def test_online_multiplier_on_the_paper_grid_meets_delta_via_train(tmp_path):
         s = pd.read_csv(out / io.MULTIPLIER_SUMMARY_CSV)
         star = s["eta_star"].iloc[0]
         assert star == pytest.approx(26.51, abs=0.01)
-        assert s["eta_final"].between(star / 2, 2 * star).sum() >= 7, s["eta_final"].tolist()
+        assert s["eta_last"].between(star / 2, 2 * star).sum() >= 7, s["eta_last"].tolist()
         assert ((s["p_fail_mixture"] - 0.4).abs() <= 0.07).sum() >= 7, s["p_fail_mixture"].tolist()
 
 
@@ -310,3 +321,27 @@ def test_paper_grid_dual_file_is_the_paper_grid(tmp_path):
     b = load_experiment(ROOT / "experiments" / "paper-grid-dual.yaml").model_dump()
     for section in ("env", "train", "risk"):
         assert a[section] == b[section], section
+
+
+def test_pid_holds_the_multiplier_of_a_run_that_diverged():
+    """PID (whose P term would otherwise keep decaying): after a SARSA run diverges its eta, and
+    the eta it reports, stay where they were. Under PID eta, and with it |w|, grows: max_weight
+    33 stops some of these 8 seeds late in training and not the others."""
+    exp = load_experiment(QUICK_CONTINUOUS, ["train.episodes=3000"])
+    world = world_of(exp)
+    values = schedule_values(exp.train.schedule, 3000)
+    streams = rng.stream_states(0, np.arange(8), rng.PHASE_TRAIN)
+    spec = MultiplierSpec(method="pid", update_every=100)
+    rewards = RewardSpec.from_config(exp.rewards)
+    settings = TrainSpec(1.0, 1000, 100, 33.0)
+    delta = np.full(8, 0.3)
+    on = sarsa_online(world.model, world.spec, rewards, delta, values, values, settings, spec, streams)
+    assert 0 < on.diverged.sum() < 8, on.diverged
+    stopped = np.flatnonzero(np.isnan(on.fail_frac).any(axis=1))  # chunks left without episodes
+    assert stopped.size and set(stopped) <= set(np.flatnonzero(on.diverged))
+    for r in stopped:
+        stop = int(np.flatnonzero(np.isnan(on.fail_frac[r]))[0])  # the first chunk without episodes
+        held = on.eta[r, stop]
+        assert (on.eta[r, stop:] == held).all() and on.final_eta[r] == held, on.eta[r]
+    live = np.flatnonzero(~on.diverged)
+    assert (np.diff(on.eta[live], axis=1) != 0).any()  # the others go on learning

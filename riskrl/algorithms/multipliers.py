@@ -105,6 +105,16 @@ def update(
     return MultiplierState(eta, integral, p_error, cost_ema, history)
 
 
+def hold(new: MultiplierState, old: MultiplierState, mask: np.ndarray) -> MultiplierState:
+    """``new`` with the runs of ``mask`` kept at ``old`` (eta, I, P and the cost EMA)."""
+    return new._replace(
+        eta=np.where(mask, old.eta, new.eta),
+        integral=np.where(mask, old.integral, new.integral),
+        p_error=np.where(mask, old.p_error, new.p_error),
+        cost_ema=np.where(mask, old.cost_ema, new.cost_ema),
+    )
+
+
 class OnlineResult(NamedTuple):
     params: np.ndarray  # (R, ...) final Q tables (R, S, A) or weights (R, A, F)
     log: EpisodeLog  # as the learner's, over all episodes
@@ -157,7 +167,9 @@ def learn_online(
         policy = learner.greedy()
         snaps = [*snaps, policy][-spec.snapshots :]
         tracked.append(track(policy, len(etas) - 1) if track else np.full(len(delta), np.nan))
-        state = update(spec, state, np.where(np.isnan(cost), delta, cost), delta)
+        stopped = np.isnan(cost)  # diverged: no episode, no cost; the multiplier is held
+        new = update(spec, state, np.where(stopped, delta, cost), delta)
+        state = hold(new, state, stopped) if stopped.any() else new
     params, log, diverged = learner.result()
     return OnlineResult(
         params, log, np.stack(etas, axis=1), np.stack(fails, axis=1), np.stack(snaps, axis=1),

@@ -25,6 +25,7 @@ PHASE_MC = 2
 PHASE_VALIDATE = 3
 PHASE_SEARCH = 4  # tune-eta: search-time rollouts (never used to certify)
 PHASE_TRACK = 5  # online multipliers: rollouts of each update's greedy policy (one stream per update)
+PHASE_JUDGE = 6  # riskrl benchmark: Monte Carlo judging of a returned policy (never seen by a method)
 
 _U11 = np.uint64(11)
 _U3 = np.uint64(3)

@@ -149,9 +149,10 @@ def _replica(exp: Experiment, seed: int, episodes: int | None = None) -> Experim
 def _judge(world: World, policy: np.ndarray, seed: int, episodes: int, mixture: bool = False) -> dict:
     """The values of one policy (mixture: of the uniform mixture of the K given) by the world's
     judge (``World.judge``: exact and uncapped on grids, Monte Carlo elsewhere, from seed
-    ``seed``'s validation streams, independent of its training)."""
+    ``seed``'s judging streams, which no method draws from: not its training, selection or
+    certificate rollouts)."""
     policy = policy if mixture else policy[None]
-    streams = rngmod.stream_states(seed, np.arange(len(policy)), rngmod.PHASE_VALIDATE)
+    streams = rngmod.stream_states(seed, np.arange(len(policy)), rngmod.PHASE_JUDGE)
     v = world.judge(policy, streams, episodes, mixture=mixture)
     return {k: float(a[0]) for k, a in v.items()}
 

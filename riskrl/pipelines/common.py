@@ -20,7 +20,11 @@ def default_out(name: str) -> Path:
     return Path("results") / name
 
 
-TRAIN_KEYS = ["train.seeds", "the number of rewards.eta values", "train.episodes / train.log_every"]
+TRAIN_KEYS = [
+    "train.seeds",
+    "the number of rewards.eta (or constraint.delta) values",
+    "train.episodes / train.log_every",
+]
 RISK_KEYS = ["train.seeds", "risk.episodes / risk.log_every"]
 
 

@@ -71,6 +71,8 @@ def evaluate(
 
 def evaluation_frame(pol, methods: list[str], row: dict[str, Any]) -> pd.DataFrame:
     first = {"eta": pol.eta, "seed": pol.seed, "policy": pol.name, "policy_kind": pol.kind}
+    if math.isfinite(pol.delta):  # picked from a constrained table: say which Delta
+        first = {"delta": pol.delta, **first}
     first |= {"methods": ",".join(methods), "start_action": row.pop("start_action")}
     ordered = {k: row.pop(k) for k in RISK_COLUMNS if k in row}
     frame = pd.DataFrame([first | ordered | row])

@@ -74,7 +74,7 @@ def run_frontier(exp: Experiment, progress: Progress = quiet, reference: bool = 
     runs = trained.runs
     risk = world.estimate_risk(runs, trained.policy, ["mc"], progress=progress)
     mc = risk.mc_table()
-    learned = {} if trained.online is None else {"eta": trained.online.final_eta}  # eta at the end
+    learned = {} if trained.online is None else {"eta": trained.online.last_eta}  # trained at, at the end
     frame = pd.DataFrame(
         {
             runs.key: runs.group,
@@ -98,7 +98,12 @@ def run_frontier(exp: Experiment, progress: Progress = quiet, reference: bool = 
             if k in exact
         }
     )
-    top = max(exp.rewards.eta) if trained.online is None else 2.0 * float(np.max(trained.online.final_eta))
+    if trained.online is None:
+        top = max(exp.rewards.eta)
+    else:  # the learned etas, the optima's multipliers (where known) and the default range
+        stars = trained.online.eta_star[np.isfinite(trained.online.eta_star)]
+        top = max(2.0 * float(np.max(trained.online.last_eta)), 1.5 * float(np.max(stars, initial=0.0)),
+                  world.default_eta_max())  # fmt: skip
     ref = world.reference_breakpoints(top, progress) if reference else None
     steps = trained.env_steps + risk.env_steps
     return FrontierResult(frame, ref, steps, trained.kernel_seconds + risk.kernel_seconds)

@@ -117,8 +117,8 @@ def summary_table(data: RunData) -> pd.DataFrame:
 def _multiplier_columns(mine: pd.DataFrame) -> dict[str, object]:
     """The online multiplier's columns of one Delta (multiplier_summary.csv rows)."""
     row: dict[str, object] = {
-        "eta_final_mean": mine["eta_final"].mean(),
-        "eta_final_sd": mine["eta_final"].std(ddof=1),
+        "eta_last_mean": mine["eta_last"].mean(),
+        "eta_last_sd": mine["eta_last"].std(ddof=1),
         "eta_star": mine["eta_star"].iloc[0] if len(mine) else math.nan,
     }
     for which in ("last", "mixture"):
@@ -248,7 +248,7 @@ def multiplier_markdown(data: RunData, table: pd.DataFrame) -> list[str]:
         "",
         f"## Online multiplier: {con.method}, an update every {con.update_every:,} episodes",
         "",
-        "| Delta | final eta (mean ± sd) | eta* (LP dual) | P_fail last iterate | P_fail mixture "
+        "| Delta | eta at the end (mean ± sd) | eta* (LP dual) | P_fail last iterate | P_fail mixture "
         "| return last | return mixture | feasible last / mixture |",
         "|---|---|---|---|---|---|---|---|",
     ]
@@ -262,7 +262,7 @@ def multiplier_markdown(data: RunData, table: pd.DataFrame) -> list[str]:
             + " | ".join(
                 [
                     f"{r['delta']:g}",
-                    _pm(col("eta_final_mean"), col("eta_final_sd"), 2),
+                    _pm(col("eta_last_mean"), col("eta_last_sd"), 2),
                     _num(col("eta_star"), 2),
                     _num(col("p_fail_last_mean")),
                     _num(col("p_fail_mixture_mean")),
@@ -280,7 +280,8 @@ def multiplier_markdown(data: RunData, table: pd.DataFrame) -> list[str]:
     )
     lines += [
         "",
-        f"Means over seeds. 'Last iterate' is the greedy policy at the end of training, 'mixture' "
+        f"Means over seeds. 'eta at the end' is the eta of the last update interval, which the last "
+        "iterate was trained at. 'Last iterate' is the greedy policy at the end of training, 'mixture' "
         f"the uniform mixture of the greedy policies after the last {k} updates (one drawn at the "
         f"start of each episode); their P_fail and travel return are {how}. Feasible: P_fail <= "
         "Delta, counted over seeds. eta* is the constrained optimum's multiplier (the dual of the "

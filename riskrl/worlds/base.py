@@ -184,16 +184,20 @@ class World(ABC):
         seconds = time.perf_counter() - t0
         steps = int(log.steps.sum())
         progress(f"train: {steps:,} env steps in {seconds:.2f} s ({steps / seconds / 1e6:.1f} M steps/s)")
-        if diverged.any():
-            progress(
-                f"WARNING: {int(diverged.sum())} of {runs.n} runs diverged (a weight non-finite or "
-                f"|w| > train.max_weight = {tr.max_weight:g}) and stopped early: "
-                f"{runs.describe(diverged)}; they are flagged diverged in train.csv and "
-                "risk_summary.csv"
-            )
+        self._warn_diverged(runs, diverged, progress)
         policy = self.policy_from_params(params)
         start = self.start_actions(policy)
         return TrainResult(runs, params, policy, start, log, diverged, steps, seconds, load)
+
+    def _warn_diverged(self, runs: Runs, diverged: np.ndarray, progress: Progress) -> None:
+        if diverged.any():
+            progress(
+                f"WARNING: {int(diverged.sum())} of {runs.n} runs diverged (a weight non-finite or "
+                f"|w| > train.max_weight = {self.exp.train.max_weight:g}) and stopped early: "
+                f"{runs.describe(diverged)}; they are flagged diverged in train.csv and "
+                "risk_summary.csv"
+                + ("" if self.exp.constraint is None else " (their eta is held from then on)")
+            )
 
     def train_online(self, runs: Runs, progress: Progress = quiet) -> TrainResult:
         """Train every (Delta, seed) run with eta learned online (``exp.constraint``): the
@@ -222,14 +226,22 @@ class World(ABC):
                 ticker.next(min((k + 1) * con.update_every, tr.episodes), tr.episodes)
             return self.track_p_fail(policy, runs, k, memo)
 
+        # One episode of one run first (as ``train``): loads the kernel from the JIT cache.
+        t0 = time.perf_counter()
+        one = settings._replace(log_every=1)
+        self.learn_online(
+            runs.group[:1], rewards, one, values[:1], streams[:1], spec._replace(update_every=1)
+        )
+        load = time.perf_counter() - t0
         t0 = time.perf_counter()
         res = self.learn_online(runs.group, rewards, settings, values, streams, spec, track)
-        seconds = time.perf_counter() - t0
+        seconds = time.perf_counter() - t0  # the kernel's execution and the tracking
         steps = int(res.log.steps.sum())
         progress(
             f"train: {steps:,} env steps in {seconds:.2f} s, with the P_fail of {n_updates} "
             "greedy policies per run"
         )
+        self._warn_diverged(runs, res.diverged, progress)
         episode = np.minimum((np.arange(n_updates) + 1) * con.update_every, tr.episodes)
         mixture = self.mixture_values(res.snapshots, runs)
         eta_star = np.array([self.optimum_eta(d) for d in runs.groups])
@@ -240,7 +252,7 @@ class World(ABC):
         policy = self.policy_from_params(res.params)
         start = self.start_actions(policy)
         return TrainResult(
-            runs, res.params, policy, start, res.log, res.diverged, steps, seconds, 0.0, online
+            runs, res.params, policy, start, res.log, res.diverged, steps, seconds, load, online
         )
 
     track_label: ClassVar[str] = "exact"
@@ -464,6 +476,8 @@ class World(ABC):
             needs["training log"] = 2 * runs * blocks * (5 + n_actions) * 8
             needs["train.csv frame"] = 2 * runs * blocks * (10 + n_actions) * 8
             needs["schedules"] = 4 * tr.episodes * 8
+            if self.exp.constraint is not None:  # the last K greedy policies (at most a param's size)
+                needs["policy snapshots"] = runs * self.exp.constraint.snapshots * per_run
         if risk and rk.episodes:
             blocks = -(-rk.episodes // rk.log_every)
             needs["TD(0) values and trace"] = runs * (per_run // n_actions + blocks * 8)

@@ -38,6 +38,7 @@ from riskrl.worlds.foreign import (
     load_callable,
     read_csv,
     select,
+    selected_delta,
     source_of,
     start_text,
 )
@@ -61,7 +62,7 @@ def read_continuous_policy(world, text: str, sel: Selection) -> ForeignPolicy:
         )
     frame, eta, seed = select(read_csv(source), sel, source)
     table, lattice = _lattice(world, frame, source)
-    return ForeignPolicy("lattice", (table, lattice), str(source), eta, seed)
+    return ForeignPolicy("lattice", (table, lattice), str(source), eta, seed, delta=selected_delta(frame))
 
 
 def actions_of(pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:

@@ -44,7 +44,7 @@ class ForeignPolicy:
 
     kind: ``deterministic`` / ``stochastic`` (grids), ``callable`` / ``lattice`` (continuous);
     data: what the world's evaluation reads (see the world); name: how to report it;
-    eta, seed: the chosen (or the file's) values, NaN / 0 when not given.
+    eta, seed, delta: the chosen (or the file's) values, NaN / 0 / NaN when not given.
     """
 
     kind: str
@@ -53,6 +53,7 @@ class ForeignPolicy:
     eta: float = float("nan")
     seed: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
+    delta: float = float("nan")  # the Delta of the rows chosen (constrained tables), NaN if none
 
 
 def source_of(text: str, callables: bool) -> Path | tuple[str, str]:
@@ -106,7 +107,7 @@ def read_csv(path: Path) -> pd.DataFrame:
 
 def select(frame: pd.DataFrame, sel: Selection, path: Path) -> tuple[pd.DataFrame, float, int]:
     """The rows of one policy; returns (rows, eta, seed) -- NaN / ``sel.seed or 0`` where the
-    file has no such column."""
+    file has no such column (``selected_delta(rows)`` gives their Delta)."""
     chosen = {"eta": sel.eta, "seed": sel.seed, "delta": sel.delta}
     for col in SELECT_COLUMNS:
         value = chosen[col]
@@ -131,6 +132,12 @@ def select(frame: pd.DataFrame, sel: Selection, path: Path) -> tuple[pd.DataFram
     eta = float(frame["eta"].iloc[0]) if "eta" in frame and len(frame) else float("nan")
     seed = int(frame["seed"].iloc[0]) if "seed" in frame and len(frame) else int(sel.seed or 0)
     return frame, eta, seed
+
+
+def selected_delta(frame: pd.DataFrame) -> float:
+    """The Delta of a policy's rows (a constrained table: solve's or a run's with eta learned
+    online), NaN for a table without one."""
+    return float(frame["delta"].iloc[0]) if "delta" in frame and len(frame) else float("nan")
 
 
 def action_indices(values: np.ndarray, what: str) -> np.ndarray:

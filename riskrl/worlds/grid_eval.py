@@ -32,6 +32,7 @@ from riskrl.worlds.foreign import (
     probabilities,
     read_csv,
     select,
+    selected_delta,
     source_of,
     start_text,
 )
@@ -47,16 +48,18 @@ def read_grid_policy(world, text: str, sel: Selection) -> ForeignPolicy:
             raise BadInput(f"policy {path}: --delta picks rows of a CSV; a .npy holds one policy")
         table, kind = _from_npy(world, path)
         eta, seed = float("nan") if sel.eta is None else float(sel.eta), int(sel.seed or 0)
+        delta = float("nan")
     elif path.suffix.lower() == ".csv":
         frame, eta, seed = select(read_csv(path), sel, path)
         table, kind = _from_csv(world, frame, path)
+        delta = selected_delta(frame)
     else:
         raise BadInput(f"policy {path}: expected a .csv or .npy file")
     if kind == "stochastic":
         safe = world.model.kind == CELL_SAFE
         if np.all(np.isclose(table[safe].max(axis=1), 1.0, rtol=0, atol=1e-12)):
             table, kind = np.argmax(table, axis=1).astype(np.int64), "deterministic"
-    return ForeignPolicy(kind, table, str(path), eta, seed)
+    return ForeignPolicy(kind, table, str(path), eta, seed, delta=delta)
 
 
 def _from_npy(world, path: Path) -> tuple[np.ndarray, str]:

@@ -80,11 +80,16 @@ class OnlineLog:
     eta: np.ndarray  # (R, U) eta used in each chunk
     fail_frac: np.ndarray  # (R, U) the chunk's failure fraction (the cost signal)
     p_fail: np.ndarray  # (R, U) P_fail of the greedy policy after each chunk (``track_label``)
-    final_eta: np.ndarray  # (R,) eta after the last update
+    final_eta: np.ndarray  # (R,) eta after the last update (where the multiplier would go on)
     snapshots: np.ndarray  # (R, K, ...) policies after the last K chunks
     mixture: dict[str, np.ndarray]  # World.mixture_values of the snapshots: name -> (R,)
     eta_star: np.ndarray  # (E,) the constrained optimum's multiplier per Delta (NaN: unknown)
     track_label: str = ""  # how ``p_fail`` was computed
+
+    @property
+    def last_eta(self) -> np.ndarray:
+        """(R,) the eta of the last chunk: the one the final policy was trained at."""
+        return self.eta[:, -1]
 
 
 @dataclass

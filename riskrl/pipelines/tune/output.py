@@ -240,12 +240,13 @@ def write_policy(run: Path, world: World, res: TuneResult, c: Candidate) -> None
     (run / io.MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
 
 
-def write_tune(out: Path, world: World, res: TuneResult) -> None:
-    """config.yaml, tune.csv, certificate.json, tune.png and the chosen policy's run directory."""
+def write_tune(out: Path, world: World, res: TuneResult, record: Experiment | None = None) -> None:
+    """config.yaml (``record``: the experiment as given, default the world's), tune.csv,
+    certificate.json, tune.png and the chosen policy's run directory."""
     exp = world.exp
     frame = trace_frame(exp, res)
     tables = {TUNE_CSV: frame}
-    io.write_tables(out, exp, tables)
+    io.write_tables(out, record or exp, tables)
     cert = certificate_dict(exp, res)
     (Path(out) / CERTIFICATE_JSON).write_text(json.dumps(cert, indent=2, default=_json_default) + "\n")
     write_tune_figure(Path(out) / TUNE_PNG, frame, res.reference, cert, res.reference_kind)

@@ -159,7 +159,7 @@ def tune_eta(
         settings.check()
     except TuneError as e:
         raise BadInput(str(e)) from None
-    exp = load_experiment(experiment, list(overrides))
+    exp = given = load_experiment(experiment, list(overrides))
     if exp.constraint is not None:
         progress("tune-eta: the experiment's constraint section is not used: tune-eta searches one fixed eta")
         exp = exp.model_copy(update={"constraint": None})
@@ -167,7 +167,7 @@ def tune_eta(
     out = out or default_out(f"{exp.name}-tune-{settings.delta:g}")
     with io.staged_dir(out, force) as tmp:
         res = tune(exp, settings, progress=progress)
-        write_tune(tmp, world_of(exp), res)
+        write_tune(tmp, world_of(exp), res, record=given)  # config.yaml: loadable as given
     for line in summary_lines(res):
         progress(line)
     progress(f"wrote {out}")

@@ -345,3 +345,25 @@ def test_pid_holds_the_multiplier_of_a_run_that_diverged():
         assert (on.eta[r, stop:] == held).all() and on.final_eta[r] == held, on.eta[r]
     live = np.flatnonzero(~on.diverged)
     assert (np.diff(on.eta[live], axis=1) != 0).any()  # the others go on learning
+
+
+def test_a_frontier_sweep_over_multiplier_settings_validates_with_its_delta_option(tmp_path):
+    """options.delta makes every cell constrained: a swept constraint.* key is valid there (the
+    cells are checked as the command loads them, with --delta applied)."""
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text(
+        yaml.safe_dump(
+            {
+                "name": "f",
+                "experiment": str(QUICK_GRID),
+                "command": "frontier",
+                "options": {"delta": "0.35,0.5"},
+                "grid": {"constraint.method": ["dual", "pid"]},
+                "set": ["train.seeds=1", "train.episodes=5000", "risk.mc_episodes=1000"],
+            }  # fmt: skip
+        )
+    )
+    res = invoke("sweep", sweep, "--out", tmp_path / "sw")
+    assert res.exit_code == 0, res.output
+    table = pd.read_csv(tmp_path / "sw" / "sweep.csv")
+    assert set(table["constraint.method"]) == {"dual", "pid"} and set(table["delta"]) == {0.35, 0.5}

@@ -41,7 +41,7 @@ from riskrl.algorithms.mc import MCCounts
 from riskrl.base.config import ConfigError, dump_yaml, load_experiment, load_model
 from riskrl.base.errors import BadInput, RiskrlError
 from riskrl.pipelines.common import Progress, default_out, quiet
-from riskrl.pipelines.frontier import frontier
+from riskrl.pipelines.frontier import frontier, frontier_overrides
 from riskrl.pipelines.train import run
 from riskrl.pipelines.tune import TuneSettings, tune_eta
 from riskrl.worlds import OnlineLog, RiskResult, Runs, TrainResult, world_of
@@ -176,9 +176,15 @@ def plan(spec: SweepSpec, spec_path: Path, out: Path) -> tuple[list[Cell], list[
     cells, tasks = cells_of(spec), []
     options = tuple(sorted(spec.options.items()))
     for cell in cells:
+        checked = cell.overrides(spec)
+        if spec.command == "frontier":  # as the command will load it: --eta or --delta applied
+            eta, delta = spec.options.get("eta"), spec.options.get("delta")
+            checked += frontier_overrides(
+                None if eta is None else str(eta), None if delta is None else str(delta)
+            )
         try:
-            exp = load_experiment(base, cell.overrides(spec))
-        except ConfigError as e:
+            exp = load_experiment(base, checked)
+        except (ConfigError, BadInput) as e:
             raise ConfigError(f"{spec_path}: cell {cell.name} {cell.values}: {e}") from None
         config = dump_yaml(exp)
         n = exp.train.seeds

@@ -455,18 +455,25 @@ def report(
 @handle_errors
 def benchmark(
     suite_file: Annotated[
-        Path, typer.Argument(metavar="SUITE", help="Suite YAML file (see experiments/benchmark-grids.yaml).")
+        Path,
+        typer.Argument(
+            metavar="SUITE",
+            help="Suite YAML file (experiments/benchmark-grids.yaml, benchmark-continuous.yaml).",
+        ),
     ],
     out: Annotated[Path | None, typer.Option(help="Output directory [default: results/<name>].")] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
     threads: ThreadsOpt = None,
 ) -> None:
-    """Every Delta-targeting method of SUITE on every world and Delta, against the exact optimum.
+    """Every Delta-targeting method of SUITE on every world and Delta, against the optimum.
 
-    For each (world, Delta, method, seed): the policy's exact travel return and P_fail, regret
-    J*(Delta) - J(pi) (the LP optimum, as `riskrl solve --delta`), violation, feasible, the
-    episodes and env steps used. Writes benchmark.csv, benchmark.md (medians, IQR, bootstrap 95%
-    intervals over seeds, feasible fractions), regret_violation.png and regret_steps.png.
+    For each (world, Delta, method, seed): the policy's travel return and P_fail (exact on
+    grids; Monte Carlo with a 95% Wilson interval in continuous worlds), regret J*(Delta) - J(pi)
+    (grids: the LP optimum, as `riskrl solve --delta`; continuous: the best mixture of the DP
+    reference's policies), violation, feasible, the episodes and env steps used. Methods:
+    fixed-eta, tune-eta, tune-eta-mixture, dual, pid (the last two also as their snapshot
+    mixture). Writes benchmark.csv, benchmark.md (medians, IQR, bootstrap 95% intervals over
+    seeds, feasible fractions), regret_violation.png and regret_steps.png.
     """
     from riskrl.pipelines import benchmark as benchmark_pipeline
 

@@ -299,9 +299,10 @@ def test_a_sweep_cell_of_a_constrained_experiment_is_one_train(grid_file, tmp_pa
 
 def test_online_multiplier_on_the_paper_grid_meets_delta_via_train(tmp_path):
     """The issue's acceptance check through `riskrl train` (10 seeds x 100,000 episodes, the
-    paper grid, Delta = 0.40, both methods; sizes and tolerances as tests/test_multipliers.py:
-    final eta within [eta*/2, 2 eta*] and the mixture's exact P_fail within 0.07 of Delta in at
-    least 7 of 10 seeds; eta* = 26.51)."""
+    paper grid, Delta = 0.40, both methods; sizes and tolerances as tests/test_multipliers.py,
+    which says what they do and do not show): final eta within [eta*/2, 2 eta*] (eta* = 26.51)
+    and the mixture's exact P_fail no higher than the optimum's riskier route (0.4608, +0.005),
+    so within 0.065 of Delta, in at least 7 of 10 seeds."""
     for method in ("dual", "pid"):
         out = tmp_path / method
         res = invoke(
@@ -313,7 +314,8 @@ def test_online_multiplier_on_the_paper_grid_meets_delta_via_train(tmp_path):
         star = s["eta_star"].iloc[0]
         assert star == pytest.approx(26.51, abs=0.01)
         assert s["eta_last"].between(star / 2, 2 * star).sum() >= 7, s["eta_last"].tolist()
-        assert ((s["p_fail_mixture"] - 0.4).abs() <= 0.07).sum() >= 7, s["p_fail_mixture"].tolist()
+        assert (s["p_fail_mixture"] <= 0.4608 + 0.005).sum() >= 7, s["p_fail_mixture"].tolist()
+        assert (s["p_fail_mixture"] >= 0.3364 - 1e-9).all()  # the world's smallest P_fail
 
 
 def test_paper_grid_dual_file_is_the_paper_grid(tmp_path):

@@ -13,6 +13,7 @@ from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng
 from riskrl.base.config import load_experiment
 from riskrl.exact.constrained import solve_constrained
+from riskrl.exact.grid import evaluate_policy
 from riskrl.worlds import world_of
 from tests.conftest import PAPER_GRID
 
@@ -61,18 +62,43 @@ def test_updates_follow_the_published_rules():
         assert state.eta[0] == pytest.approx(expected, abs=1e-12)
 
 
+def _optimum_routes(world, delta: float) -> tuple[float, float]:
+    """The exact P_fail of the two deterministic policies the LP optimum mixes (its one
+    randomised state set to each of its actions), safer first."""
+    sol = solve_constrained(world.model, 1.0, 5.0, delta)
+    assert len(sol.randomized_states) == 1
+    (s,) = sol.randomized_states
+    base = np.argmax(sol.policy, axis=1)
+    p = []
+    for a in np.flatnonzero(sol.policy[s] > 0):
+        pure = base.copy()
+        pure[s] = a
+        p.append(float(evaluate_policy(world.model, pure).p_fail[world.model.start]))
+    return min(p), max(p)
+
+
 @pytest.mark.parametrize("method", ["dual", "pid"])
 def test_eta_converges_near_the_lp_multiplier(method):
     """Paper grid, Delta = 0.40, 10 seeds (master seed 0) x 100,000 episodes, the defaults.
 
-    The LP's eta* is 26.51. Sized from the observed spread: final eta within [eta*/2, 2 eta*] in
-    at least 7 of 10 seeds, and the exact P_fail of the uniform mixture of the last 20 greedy
-    policies within 0.07 of Delta in at least 7 of 10 (the last iterate is deterministic and
-    sits on one side of the breakpoint: P_fail 0.337 or 0.461).
+    The LP's eta* is 26.51 and its optimum mixes two routes, exact P_fail 0.342 and 0.461
+    (computed here from the LP's policy); the world's smallest P_fail is 0.336. Sized from the
+    observed spread: final eta within [eta*/2, 2 eta*] in at least 7 of 10 seeds, and the exact
+    P_fail of the uniform mixture of the last 20 greedy policies between the smallest P_fail and
+    the optimum's risky route (+0.005) in at least 7 of 10: within 0.065 of Delta, never riskier
+    than the optimum's riskier route. That is all the test claims. The mixture does not recover
+    the optimum's mix: measured, dual ascent's last 20 greedy policies are a safe route in all
+    10 seeds (mixture 0.337-0.340: once safe, the cost is just below Delta, eta falls ~0.2 per
+    update and the risky route's Q values, seen only by exploration at epsilon 0.01, lag behind);
+    PID's mixture mixes the routes in 3 of 10 seeds (0.383-0.437).
     """
     exp, world, values, rewards, settings, streams = _setup(100_000, 10)
     star = solve_constrained(world.model, 1.0, 5.0, 0.40).eta_dual
     assert star == pytest.approx(26.51, abs=0.01)
+    safe, risky = _optimum_routes(world, 0.40)
+    assert safe == pytest.approx(0.3416, abs=1e-4) and risky == pytest.approx(0.4608, abs=1e-4)
+    lowest = solve_constrained(world.model, 1.0, 5.0, 0.0).min_p_fail
+    assert lowest == pytest.approx(0.3364, abs=1e-4)
     res = q_learning_online(
         world.model,
         rewards,
@@ -86,4 +112,4 @@ def test_eta_converges_near_the_lp_multiplier(method):
     final = res.eta[:, -1]
     assert ((final >= star / 2) & (final <= 2 * star)).sum() >= 7, final
     mix = np.array([world.exact_values(res.snapshots[r])["p_fail_exact_uncapped"].mean() for r in range(10)])
-    assert (np.abs(mix - 0.4) <= 0.07).sum() >= 7, mix
+    assert ((mix >= lowest - 1e-9) & (mix <= risky + 0.005)).sum() >= 7, mix

@@ -50,3 +50,67 @@ def test_the_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
     exact = world_of(load_experiment(PAPER_GRID)).exact_values(actions[None], travel=True)
     assert row.p_fail_exact == exact["p_fail_exact"][0]
     assert row.p_fail_mc_low <= row.p_fail_mc <= row.p_fail_mc_high
+
+
+PID_EXAMPLE = ROOT / "examples" / "pid_lagrangian_gym.py"
+
+
+def _load_example(path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_pid_example_uses_only_the_gymnasium_api():
+    tree = ast.parse(PID_EXAMPLE.read_text())
+    used = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            used |= {a.name for a in node.names if a.name.startswith("riskrl")}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("riskrl"):
+            used.add(node.module)
+    assert used == {"riskrl.gym", "riskrl.gym.safety"}
+
+
+def test_the_pid_example_multiplier_is_riskrls_pid():
+    """Two implementations of Stooke et al.'s PID Lagrangian written apart (the example's, in
+    plain Python as a user would, and algorithms.multipliers.update): the same eta after each
+    of 200 random batch costs (seed 3), gains chosen so that every term matters."""
+    pytest.importorskip("gymnasium")
+    from riskrl.algorithms.multipliers import MultiplierSpec, initial_state, update
+
+    example = _load_example(PID_EXAMPLE)
+    gains = {"kp": 7.0, "ki": 1.5, "kd": 30.0, "ema": 0.8, "d_delay": 4, "eta_max": 60.0}
+    mine = example.PIDLagrangian(0.3, **gains)
+    spec = MultiplierSpec(method="pid", **gains)
+    state = initial_state(spec, 1)
+    costs = np.random.default_rng(3).uniform(0.0, 0.8, size=200)
+    etas = []
+    for c in costs:
+        state = update(spec, state, np.array([c]), np.array([0.3]))
+        assert mine.update(float(c)) == pytest.approx(float(state.eta[0]), abs=1e-12)
+        etas.append(mine.eta)
+    assert 0.0 < max(etas) <= 60.0 and min(etas) < max(etas)
+
+
+def test_the_pid_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
+    pytest.importorskip("gymnasium")
+    policy = tmp_path / "pid_policy.npy"
+    res = subprocess.run(
+        [sys.executable, PID_EXAMPLE, "--episodes", "3000", "--out", policy],
+        capture_output=True, text=True, cwd=ROOT, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "eta after 3 updates" in res.stdout
+    actions = np.load(policy)
+    out = tmp_path / "eval"
+    res = CliRunner().invoke(
+        app, ["evaluate", str(PAPER_GRID), str(policy), "--method", "exact", "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    row = pd.read_csv(out / "evaluation.csv").iloc[0]
+    exact = world_of(load_experiment(PAPER_GRID)).exact_values(actions[None], travel=True)
+    assert row.p_fail_exact_uncapped == exact["p_fail_exact_uncapped"][0]

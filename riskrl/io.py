@@ -308,6 +308,9 @@ def multiplier_frames(result: TrainResult) -> dict[str, pd.DataFrame]:
         }
     )
     eta_star = np.repeat(on.eta_star, len(runs.seeds))
+    j_star = np.repeat(
+        on.j_star if on.j_star is not None else np.full(len(runs.groups), np.nan), len(runs.seeds)
+    )
     summary = pd.DataFrame(
         {
             "delta": runs.group,
@@ -315,6 +318,7 @@ def multiplier_frames(result: TrainResult) -> dict[str, pd.DataFrame]:
             "eta_last": on.last_eta,
             "eta_final": on.final_eta,
             "eta_star": eta_star,
+            "j_star": j_star,
             "snapshots": on.snapshots.shape[1],
             **on.mixture,
             "diverged": result.diverged,

@@ -22,6 +22,7 @@ from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng
 from riskrl.base.config import ConfigError, dump_yaml, load_experiment, validate
 from riskrl.cli import app
+from riskrl.exact.constrained import solve_constrained
 from riskrl.worlds import world_of
 from tests.conftest import PAPER_GRID, ROOT
 
@@ -178,6 +179,11 @@ def test_train_writes_the_multiplier_log_consistent_with_the_saved_policies(grid
         summary["eta_star"], [26.513504851998047] * 2 + [3.3041616599851826] * 2, atol=1e-6
     )
     assert (summary["feasible_mixture"] == (summary["p_fail_mixture"] <= summary["delta"])).all()
+    for d in (0.35, 0.5):  # J*: the LP's optimum, as riskrl solve --delta
+        sol = solve_constrained(world.model, 1.0, 5.0, d)
+        np.testing.assert_allclose(
+            summary.loc[summary["delta"] == d, "j_star"], sol.travel_return, atol=1e-12
+        )
 
 
 def test_a_held_multiplier_trains_exactly_the_fixed_eta_run(tmp_path, write_yaml):

@@ -245,8 +245,9 @@ def _run_block(task: Task) -> None:
     on = trained.online
     if on is not None:  # eta learned online: the multiplier's log per run
         arrays.update(
-            online_episode=on.episode, online_eta_star=on.eta_star, online_eta=on.eta,
-            online_fail_frac=on.fail_frac, online_p_fail=on.p_fail, online_final_eta=on.final_eta,
+            online_episode=on.episode, online_eta_star=on.eta_star, online_j_star=on.j_star,
+            online_eta=on.eta, online_fail_frac=on.fail_frac, online_p_fail=on.p_fail,
+            online_final_eta=on.final_eta,
             online_snapshots=on.snapshots, **{f"mixture_{k}": v for k, v in on.mixture.items()},
         )  # fmt: skip
     path = task.result_path()
@@ -313,7 +314,7 @@ def merge_cell(tasks: list[Task], out: Path) -> Path:
             first_block["online_episode"], cat("online_eta"), cat("online_fail_frac"), cat("online_p_fail"),
             cat("online_final_eta"), cat("online_snapshots"),
             {k.removeprefix("mixture_"): cat(k) for k in first_block if k.startswith("mixture_")},
-            first_block["online_eta_star"], world.track_label,
+            first_block["online_eta_star"], world.track_label, first_block["online_j_star"],
         )  # fmt: skip
     risk = RiskResult(runs, trained.start_action, methods=list(world.risk_methods))
     risk.env_steps, risk.kernel_seconds = int(steps[1]), float(secs[1])

@@ -120,6 +120,7 @@ def _multiplier_columns(mine: pd.DataFrame) -> dict[str, object]:
         "eta_last_mean": mine["eta_last"].mean(),
         "eta_last_sd": mine["eta_last"].std(ddof=1),
         "eta_star": mine["eta_star"].iloc[0] if len(mine) else math.nan,
+        "j_star": mine["j_star"].iloc[0] if len(mine) and "j_star" in mine else math.nan,
     }
     for which in ("last", "mixture"):
         for name in (f"p_fail_{which}", f"travel_return_{which}"):
@@ -249,8 +250,8 @@ def multiplier_markdown(data: RunData, table: pd.DataFrame) -> list[str]:
         f"## Online multiplier: {con.method}, an update every {con.update_every:,} episodes",
         "",
         "| Delta | eta at the end (mean ± sd) | eta* (LP dual) | P_fail last iterate | P_fail mixture "
-        "| return last | return mixture | feasible last / mixture |",
-        "|---|---|---|---|---|---|---|---|",
+        "| return last | return mixture | J* (LP) | feasible last / mixture |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for _, r in table.iterrows():
 
@@ -268,6 +269,7 @@ def multiplier_markdown(data: RunData, table: pd.DataFrame) -> list[str]:
                     _num(col("p_fail_mixture_mean")),
                     _num(col("travel_return_last_mean"), 3),
                     _num(col("travel_return_mixture_mean"), 3),
+                    _num(col("j_star"), 3),
                     f"{int(col('feasible_last'))} / {int(col('feasible_mixture'))} of {int(r['seeds'])}",
                 ]
             )
@@ -284,8 +286,10 @@ def multiplier_markdown(data: RunData, table: pd.DataFrame) -> list[str]:
         "iterate was trained at. 'Last iterate' is the greedy policy at the end of training, 'mixture' "
         f"the uniform mixture of the greedy policies after the last {k} updates (one drawn at the "
         f"start of each episode); their P_fail and travel return are {how}. Feasible: P_fail <= "
-        "Delta, counted over seeds. eta* is the constrained optimum's multiplier (the dual of the "
-        "occupancy-measure LP; -- where the Delta is infeasible or the model is not known exactly).",
+        "Delta, counted over seeds. eta* and J* are the constrained optimum's multiplier and travel "
+        "return (the occupancy-measure LP over randomised policies, as `riskrl solve --delta`; the "
+        "regret of a policy is J* - its return; -- where the Delta is infeasible or the model is not "
+        "known exactly).",
     ]
     return lines
 

@@ -244,10 +244,12 @@ class World(ABC):
         self._warn_diverged(runs, res.diverged, progress)
         episode = np.minimum((np.arange(n_updates) + 1) * con.update_every, tr.episodes)
         mixture = self.mixture_values(res.snapshots, runs)
-        eta_star = np.array([self.optimum_eta(d) for d in runs.groups])
+        ref = self.online_reference([float(d) for d in runs.groups])
+        eta_star = np.array([r.eta for r in ref.values()])
+        j_star = np.array([r.travel_return for r in ref.values()])
         online = OnlineLog(
             episode, res.eta, res.fail_frac, res.tracked, res.final_eta, res.snapshots, mixture, eta_star,
-            self.track_label,
+            self.track_label, j_star,
         )  # fmt: skip
         policy = self.policy_from_params(res.params)
         start = self.start_actions(policy)
@@ -271,9 +273,12 @@ class World(ABC):
         (name -> (R,)): p_fail_last / p_fail_mixture, travel_return_last / _mixture."""
         return {}
 
-    def optimum_eta(self, delta: float) -> float:
-        """The constrained optimum's multiplier eta*(Delta) (the LP's dual); NaN if unknown."""
-        return float("nan")
+    def online_reference(self, deltas: list[float]) -> dict[float, ConstrainedReference]:
+        """The optimum of every Delta a constrained training reports beside its runs (J* and
+        eta*): the exact one where it is cheap (grids: the LP), else NaN (the continuous DP sweep
+        runs in ``benchmark`` and ``solve``, not at train time)."""
+        nan = float("nan")
+        return {d: ConstrainedReference(float(d), False, nan, nan, nan) for d in deltas}
 
     # ----------------------------------------------------------------------------------------
     # Judging a returned policy (`riskrl benchmark`)

@@ -103,8 +103,8 @@ class GridWorld(World):
             "travel_return_mixture": travel.mean(axis=1),
         }
 
-    def optimum_eta(self, delta: float) -> float:
-        return self.constrained_reference([delta], 0.0)[delta].eta
+    def online_reference(self, deltas):
+        return self.constrained_reference(deltas, 0.0)
 
     judge_label = "exact (uncapped)"
 

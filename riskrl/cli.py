@@ -304,9 +304,10 @@ def frontier(
 
     Give --eta (the paper's fixed prices) or --delta (eta learned online by dual ascent / PID).
     Writes frontier.csv (eta or delta, seed, p_fail_mc, p_fail_mc_low, p_fail_mc_high,
-    travel_return_mc, steps_mc, ...; with --delta also each policy's final eta), the exact (grid)
-    or DP (continuous) reference as breakpoints.csv, and frontier.png: the picture for choosing
-    eta, or for seeing where each Delta's learned policies land against the optimum.
+    travel_return_mc, steps_mc, ...; with --delta also the eta each policy was last trained
+    at), the exact (grid) or DP (continuous) reference as breakpoints.csv, and frontier.png: the
+    picture for choosing eta, or for seeing where each Delta's learned policies land against
+    the optimum.
     """
     from riskrl.pipelines import frontier as frontier_pipeline
 

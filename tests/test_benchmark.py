@@ -193,3 +193,15 @@ def test_continuous_worlds_are_judged_by_monte_carlo_against_the_dp_reference(tm
         row["travel_return"]
     )
     assert "DP reference" in (out / "benchmark.md").read_text()
+
+
+def test_a_suite_whose_deltas_are_all_infeasible_is_reported_not_a_crash(tmp_path):
+    path = _suite(
+        tmp_path, seeds=1, budget=3000, methods=["fixed-eta", "dual"],
+        worlds=[{"name": "paper", "experiment": str(PAPER_GRID), "deltas": [0.2]}],
+    )  # fmt: skip
+    out, res = B.benchmark(path, tmp_path / "out")
+    assert res.frame["j_star"].isna().all() and not res.frame["feasible"].any()
+    assert [(w, d) for w, d, _ in res.infeasible] == [("paper", 0.2)]
+    for name in ("regret_violation.png", "regret_steps.png", "benchmark.md"):
+        assert (out / name).stat().st_size > 1000, name

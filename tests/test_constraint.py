@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from riskrl import io
 from riskrl.algorithms.common import RewardSpec, TrainSpec
-from riskrl.algorithms.multipliers import MultiplierSpec, sarsa_online
+from riskrl.algorithms.multipliers import MultiplierSpec, last_trained_eta, sarsa_online
 from riskrl.algorithms.sarsa import sarsa
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng
@@ -306,9 +306,9 @@ def test_a_sweep_cell_of_a_constrained_experiment_is_one_train(grid_file, tmp_pa
 def test_online_multiplier_on_the_paper_grid_meets_delta_via_train(tmp_path):
     """The issue's acceptance check through `riskrl train` (10 seeds x 100,000 episodes, the
     paper grid, Delta = 0.40, both methods; sizes and tolerances as tests/test_multipliers.py,
-    which says what they do and do not show): final eta within [eta*/2, 2 eta*] (eta* = 26.51)
-    and the mixture's exact P_fail no higher than the optimum's riskier route (0.4608, +0.005),
-    so within 0.065 of Delta, in at least 7 of 10 seeds."""
+    which says what they do and do not show), in at least 7 of 10 seeds each: eta at the end
+    within [eta*/2, 2 eta*] (eta* = 26.51); the mixture's exact P_fail no higher than the
+    optimum's riskier route (0.4608, +0.005), so within 0.066 of Delta; the mixture feasible."""
     for method in ("dual", "pid"):
         out = tmp_path / method
         res = invoke(
@@ -321,7 +321,7 @@ def test_online_multiplier_on_the_paper_grid_meets_delta_via_train(tmp_path):
         assert star == pytest.approx(26.51, abs=0.01)
         assert s["eta_last"].between(star / 2, 2 * star).sum() >= 7, s["eta_last"].tolist()
         assert (s["p_fail_mixture"] <= 0.4608 + 0.005).sum() >= 7, s["p_fail_mixture"].tolist()
-        assert (s["p_fail_mixture"] >= 0.3364 - 1e-9).all()  # the world's smallest P_fail
+        assert s["feasible_mixture"].sum() >= 7, s["p_fail_mixture"].tolist()
 
 
 def test_paper_grid_dual_file_is_the_paper_grid(tmp_path):
@@ -353,6 +353,13 @@ def test_pid_holds_the_multiplier_of_a_run_that_diverged():
         assert (on.eta[r, stop:] == held).all() and on.final_eta[r] == held, on.eta[r]
     live = np.flatnonzero(~on.diverged)
     assert (np.diff(on.eta[live], axis=1) != 0).any()  # the others go on learning
+    # The eta a run's final weights were trained at: its last chunk with episodes, not the
+    # multiplier after that chunk's update (which the held runs report as eta_final).
+    trained_at = last_trained_eta(on.eta, on.fail_frac)
+    for r in stopped:
+        stop = int(np.flatnonzero(np.isnan(on.fail_frac[r]))[0])
+        assert trained_at[r] == on.eta[r, stop - 1]
+    np.testing.assert_array_equal(trained_at[live], on.eta[live, -1])
 
 
 def test_a_frontier_sweep_over_multiplier_settings_validates_with_its_delta_option(tmp_path):
@@ -375,3 +382,24 @@ def test_a_frontier_sweep_over_multiplier_settings_validates_with_its_delta_opti
     assert res.exit_code == 0, res.output
     table = pd.read_csv(tmp_path / "sw" / "sweep.csv")
     assert set(table["constraint.method"]) == {"dual", "pid"} and set(table["delta"]) == {0.35, 0.5}
+
+
+def test_a_frontier_sweep_refuses_keys_its_eta_or_delta_option_overwrites(tmp_path):
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text(
+        yaml.safe_dump(
+            {
+                "name": "f",
+                "experiment": str(QUICK_GRID),
+                "command": "frontier",
+                "options": {"eta": "5,30"},
+                "grid": {"constraint.method": ["dual", "pid"]},
+            }  # fmt: skip
+        )
+    )
+    res = invoke("sweep", sweep, "--out", tmp_path / "sw")
+    assert (
+        res.exit_code == 2
+        and "constraint.method has no effect in a frontier sweep with options.eta" in res.output
+    )
+    assert not (tmp_path / "sw").exists()

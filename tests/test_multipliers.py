@@ -83,10 +83,10 @@ def test_eta_converges_near_the_lp_multiplier(method):
 
     The LP's eta* is 26.51 and its optimum mixes two routes, exact P_fail 0.342 and 0.461
     (computed here from the LP's policy); the world's smallest P_fail is 0.336. Sized from the
-    observed spread: final eta within [eta*/2, 2 eta*] in at least 7 of 10 seeds, and the exact
-    P_fail of the uniform mixture of the last 20 greedy policies between the smallest P_fail and
-    the optimum's risky route (+0.005) in at least 7 of 10: within 0.065 of Delta, never riskier
-    than the optimum's riskier route. That is all the test claims. The mixture does not recover
+    observed spread, in at least 7 of 10 seeds each: the eta of the last update within
+    [eta*/2, 2 eta*]; the exact P_fail of the uniform mixture of the last 20 greedy policies no
+    riskier than the optimum's riskier route (+0.005), so within 0.066 of Delta; and that
+    mixture feasible (P_fail <= Delta). That is all the test claims. The mixture does not recover
     the optimum's mix: measured, dual ascent's last 20 greedy policies are a safe route in all
     10 seeds (mixture 0.337-0.340: once safe, the cost is just below Delta, eta falls ~0.2 per
     update and the risky route's Q values, seen only by exploration at epsilon 0.01, lag behind);
@@ -97,8 +97,6 @@ def test_eta_converges_near_the_lp_multiplier(method):
     assert star == pytest.approx(26.51, abs=0.01)
     safe, risky = _optimum_routes(world, 0.40)
     assert safe == pytest.approx(0.3416, abs=1e-4) and risky == pytest.approx(0.4608, abs=1e-4)
-    lowest = solve_constrained(world.model, 1.0, 5.0, 0.0).min_p_fail
-    assert lowest == pytest.approx(0.3364, abs=1e-4)
     res = q_learning_online(
         world.model,
         rewards,
@@ -112,4 +110,5 @@ def test_eta_converges_near_the_lp_multiplier(method):
     final = res.eta[:, -1]
     assert ((final >= star / 2) & (final <= 2 * star)).sum() >= 7, final
     mix = np.array([world.exact_values(res.snapshots[r])["p_fail_exact_uncapped"].mean() for r in range(10)])
-    assert ((mix >= lowest - 1e-9) & (mix <= risky + 0.005)).sum() >= 7, mix
+    assert (mix <= risky + 0.005).sum() >= 7, mix
+    assert (mix <= 0.4).sum() >= 7, mix

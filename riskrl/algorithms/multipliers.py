@@ -105,6 +105,14 @@ def update(
     return MultiplierState(eta, integral, p_error, cost_ema, history)
 
 
+def last_trained_eta(eta: np.ndarray, fail_frac: np.ndarray) -> np.ndarray:
+    """(R,) the eta of each run's last chunk with episodes (``fail_frac`` finite): what its final
+    policy was trained at. A run that diverged stopped in an earlier chunk than the others."""
+    trained = np.isfinite(fail_frac)
+    last = np.where(trained.any(axis=1), trained.shape[1] - 1 - np.argmax(trained[:, ::-1], axis=1), -1)
+    return eta[np.arange(len(eta)), last]
+
+
 def hold(new: MultiplierState, old: MultiplierState, mask: np.ndarray) -> MultiplierState:
     """``new`` with the runs of ``mask`` kept at ``old`` (eta, I, P and the cost EMA)."""
     return new._replace(

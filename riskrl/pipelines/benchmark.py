@@ -25,7 +25,10 @@ Methods:
   ascent and the PID Lagrangian on the training episodes' failure fraction), the whole budget
   in one training run; each gives two rows: the last iterate (``dual``, ``pid``) and the uniform
   mixture of the greedy policies after the last ``snapshots`` updates (``dual-mix``,
-  ``pid-mix``). The ``eta`` column holds the final eta, ``eta_star`` the LP's dual multiplier.
+  ``pid-mix``). The ``eta`` column holds the eta the policy was last trained at, ``eta_star``
+  the reference's multiplier (grids: the LP's dual; continuous: the slope of the DP mixture hull).
+  A ``tune-eta-mixture`` row's ``p_fail_low`` / ``p_fail_high`` are the mix of its two parts'
+  Wilson bounds (both hold together with probability >= 90%).
 
 An infeasible Delta (below the world's smallest P_fail) is reported as such per world (J*
 blank, every policy infeasible), not a crash.
@@ -45,7 +48,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from riskrl import io
 from riskrl.algorithms.common import RewardSpec, TrainSpec
-from riskrl.algorithms.multipliers import MultiplierSpec
+from riskrl.algorithms.multipliers import MultiplierSpec, last_trained_eta
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
 from riskrl.base.config import ConfigError, Experiment, Multiplier, load_experiment, load_model
@@ -261,12 +264,13 @@ def online(exp: Experiment, suite: Suite, deltas: list[float], method: str) -> d
     res = world.learn_online(delta, RewardSpec.from_config(exp.rewards), settings, values, streams, spec)
     seconds = (time.perf_counter() - t0) / len(keys)
     steps = res.log.steps.sum(axis=1)
+    trained_at = last_trained_eta(res.eta, res.fail_frac)
     out = {}
     for r, (d, s) in enumerate(keys):
         last = _judge(world, res.snapshots[r, -1], s, suite.mc_episodes)
         mix = _judge(world, res.snapshots[r], s, suite.mc_episodes, mixture=True)
         common = {"train_episodes": suite.budget, "env_steps": int(steps[r]), "seconds": seconds}
-        eta = float(res.eta[r, -1])
+        eta = float(trained_at[r])
         note = f"mixture of the last {res.snapshots.shape[1]} greedy policies"
         out[(d, s)] = (_outcome(last, eta=eta, **common), _outcome(mix, eta=eta, note=note, **common))
     return out

@@ -27,7 +27,6 @@ from riskrl.worlds.foreign import Selection
 
 EVALUATION_CSV = "evaluation.csv"
 # evaluation.csv: the identification, then risk_summary.csv's columns, then the extras.
-FIRST = ["eta", "seed", "policy", "policy_kind", "methods", "start_action"]
 RISK_COLUMNS = ["p_fail_td", *io.METHOD_COLUMNS["mc"], *io.METHOD_COLUMNS["exact"]]
 
 

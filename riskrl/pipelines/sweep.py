@@ -97,6 +97,19 @@ class SweepSpec(BaseModel):
             )
         if self.command == "tune-eta" and "delta" not in self.options:
             raise ValueError("options.delta: tune-eta needs a delta")
+        if self.command == "frontier":  # keys the frontier's --eta / --delta would overwrite
+            dropped, which, does = (
+                ("constraint", "eta", "sets fixed etas, dropping the constraint section")
+                if "eta" in self.options
+                else ("rewards.eta", "delta", "sets the Deltas, dropping rewards.eta")
+            )
+            set_keys = [item.partition("=")[0].strip() for item in self.set]
+            for key in [*self.keys, *set_keys]:
+                if key == dropped or key.startswith(dropped + "."):
+                    raise ValueError(
+                        f"grid / zip / set: {key} has no effect in a frontier sweep with "
+                        f"options.{which} (it {does})"
+                    )
         return self
 
     @property
@@ -314,7 +327,7 @@ def merge_cell(tasks: list[Task], out: Path) -> Path:
             first_block["online_episode"], cat("online_eta"), cat("online_fail_frac"), cat("online_p_fail"),
             cat("online_final_eta"), cat("online_snapshots"),
             {k.removeprefix("mixture_"): cat(k) for k in first_block if k.startswith("mixture_")},
-            first_block["online_eta_star"], world.track_label, first_block["online_j_star"],
+            first_block["online_eta_star"], world.track_label, first_block.get("online_j_star"),
         )  # fmt: skip
     risk = RiskResult(runs, trained.start_action, methods=list(world.risk_methods))
     risk.env_steps, risk.kernel_seconds = int(steps[1]), float(secs[1])

@@ -25,6 +25,7 @@ def _colours(methods) -> dict[str, str]:
 
 
 def write_benchmark_figures(frame: pd.DataFrame, out: Path) -> list[Path]:
+    """Both figures; methods without a feasible Delta's row (no J*, no regret) get a note."""
     rows = frame[np.isfinite(frame["regret"])]
     exact = "reference" not in frame or (frame["reference"] == "exact").all()
     how = "exact" if exact else "MC vs DP reference where not exact"
@@ -38,6 +39,17 @@ def write_benchmark_figures(frame: pd.DataFrame, out: Path) -> list[Path]:
     axes = np.asarray(fig.subplots(nrows, cols, squeeze=False, sharex=True, sharey=True)).ravel()
     for ax, m in zip(axes, methods, strict=False):
         g = rows[rows["method"] == m]
+        if g.empty:
+            ax.text(
+                0.5,
+                0.5,
+                f"{m}:\nno feasible Delta,\nno regret",
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+            )
+            ax.set_title(m, fontsize=9)
+            continue
         ax.scatter(g["violation"], g["regret"], s=12, alpha=0.4, color=colours[m], lw=0)
         rx, vx = np.median(g["regret"]), np.median(g["violation"])
         rlo, rhi = bootstrap_interval(g["regret"])
@@ -66,13 +78,19 @@ def write_benchmark_figures(frame: pd.DataFrame, out: Path) -> list[Path]:
     for m in methods:
         g = rows[rows["method"] == m]
         ax.scatter(g["env_steps"], g["regret"], s=14, alpha=0.5, color=colours[m], lw=0, label=m)
-    ax.set_xscale("log")
-    ax.set_yscale("symlog", linthresh=1.0)
+    if rows.empty:
+        ax.text(
+            0.5, 0.5, "no feasible Delta: no J*, no regret", ha="center", va="center", transform=ax.transAxes
+        )
+    else:
+        ax.set_xscale("log")
+        ax.set_yscale("symlog", linthresh=1.0)
     ax.set_xlabel("env steps used (training + rollouts)")
     ax.set_ylabel(f"regret J*(Delta) - J(pi) ({how})")
     ax.set_title("what each method spent, and how close it came", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if not rows.empty:
+        ax.legend(fontsize=8)
     paths.append(out / REGRET_STEPS_PNG)
     fig.savefig(paths[-1], dpi=130)
     return paths

@@ -115,10 +115,12 @@ def summary_table(data: RunData) -> pd.DataFrame:
 
 
 def _multiplier_columns(mine: pd.DataFrame) -> dict[str, object]:
-    """The online multiplier's columns of one Delta (multiplier_summary.csv rows)."""
+    """The online multiplier's columns of one Delta (multiplier_summary.csv rows; a file of an
+    older riskrl without eta_last gives its eta_final)."""
+    last = "eta_last" if "eta_last" in mine else "eta_final"
     row: dict[str, object] = {
-        "eta_last_mean": mine["eta_last"].mean(),
-        "eta_last_sd": mine["eta_last"].std(ddof=1),
+        "eta_last_mean": mine[last].mean(),
+        "eta_last_sd": mine[last].std(ddof=1),
         "eta_star": mine["eta_star"].iloc[0] if len(mine) else math.nan,
         "j_star": mine["j_star"].iloc[0] if len(mine) and "j_star" in mine else math.nan,
     }

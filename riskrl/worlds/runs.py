@@ -11,6 +11,7 @@ import numpy as np
 
 from riskrl.algorithms.common import OUTCOMES, EpisodeLog
 from riskrl.algorithms.mc import MCCounts
+from riskrl.algorithms.multipliers import last_trained_eta
 from riskrl.base import rng as rngmod
 from riskrl.base.stats import wilson_interval
 
@@ -89,8 +90,9 @@ class OnlineLog:
 
     @property
     def last_eta(self) -> np.ndarray:
-        """(R,) the eta of the last chunk: the one the final policy was trained at."""
-        return self.eta[:, -1]
+        """(R,) the eta of each run's last chunk with episodes: the one its final policy was
+        trained at (a run that diverged stopped in an earlier chunk than the others)."""
+        return last_trained_eta(self.eta, self.fail_frac)
 
 
 @dataclass

@@ -286,6 +286,20 @@ class BenchmarkResult:
     infeasible: list[tuple[str, float, float]] = field(default_factory=list)  # world, delta, min P_fail
 
 
+def _warm_up(exp: Experiment, suite: Suite) -> None:
+    """One episode of the learner, of Monte Carlo and of the online learner, so that the first
+    method timed does not pay for loading (or compiling) the kernels."""
+    e = _replica(exp, 0, 1)
+    world = world_of(e.model_copy(update={"rewards": e.rewards.model_copy(update={"eta": [0.0]})}))
+    trained = world.train()
+    world.mc(trained.policy, trained.runs.streams(0, rngmod.PHASE_MC), 1)
+    spec = multiplier_spec(suite.dual, "dual", True)._replace(update_every=1)
+    settings = TrainSpec(e.train.gamma, e.train.max_steps, 1, e.train.max_weight)
+    values = schedule_values(e.train.schedule, 1)
+    streams = rngmod.stream_states(0, np.array([0]), rngmod.PHASE_TRAIN)
+    world.learn_online(np.array([0.5]), RewardSpec.from_config(e.rewards), settings, values, streams, spec)
+
+
 def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> BenchmarkResult:
     rows, infeasible = [], []
     for w in suite.worlds:
@@ -304,6 +318,7 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                 progress(
                     f"benchmark: {w.name}: Delta {d:g} is infeasible (smallest P_fail {sol.min_p_fail:.4f})"
                 )
+        _warm_up(exp, suite)  # load the kernels from the JIT cache before any method is timed
         fixed = {}
         if "fixed-eta" in suite.methods:
             progress(f"benchmark: {w.name}: fixed-eta grid, {suite.seeds} seeds")

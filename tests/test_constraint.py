@@ -281,18 +281,16 @@ def test_solve_of_a_constrained_grid_experiment_solves_its_deltas(grid_file, tmp
     assert not (tmp_path / "s" / "optimal.csv").exists()  # no fixed eta to solve for
 
 
-def test_a_sweep_cell_of_a_constrained_experiment_is_one_train(grid_file, tmp_path):
-    sweep = tmp_path / "sweep.yaml"
-    sweep.write_text(
-        yaml.safe_dump(
-            {
-                "name": "s",
-                "experiment": str(grid_file),
-                "command": "run",
-                "grid": {"constraint.method": ["pid"]},
-                "seeds_per_task": 1,
-            }  # fmt: skip
-        )
+def test_a_sweep_cell_of_a_constrained_experiment_is_one_train(grid_file, tmp_path, write_yaml):
+    sweep = write_yaml(
+        {
+            "name": "s",
+            "experiment": str(grid_file),
+            "command": "run",
+            "grid": {"constraint.method": ["pid"]},
+            "seeds_per_task": 1,
+        },
+        "sweep.yaml",
     )
     assert invoke("sweep", sweep, "--out", tmp_path / "sw").exit_code == 0
     assert (
@@ -362,21 +360,19 @@ def test_pid_holds_the_multiplier_of_a_run_that_diverged():
     np.testing.assert_array_equal(trained_at[live], on.eta[live, -1])
 
 
-def test_a_frontier_sweep_over_multiplier_settings_validates_with_its_delta_option(tmp_path):
+def test_a_frontier_sweep_over_multiplier_settings_validates_with_its_delta_option(tmp_path, write_yaml):
     """options.delta makes every cell constrained: a swept constraint.* key is valid there (the
     cells are checked as the command loads them, with --delta applied)."""
-    sweep = tmp_path / "sweep.yaml"
-    sweep.write_text(
-        yaml.safe_dump(
-            {
-                "name": "f",
-                "experiment": str(QUICK_GRID),
-                "command": "frontier",
-                "options": {"delta": "0.35,0.5"},
-                "grid": {"constraint.method": ["dual", "pid"]},
-                "set": ["train.seeds=1", "train.episodes=5000", "risk.mc_episodes=1000"],
-            }  # fmt: skip
-        )
+    sweep = write_yaml(
+        {
+            "name": "f",
+            "experiment": str(QUICK_GRID),
+            "command": "frontier",
+            "options": {"delta": "0.35,0.5"},
+            "grid": {"constraint.method": ["dual", "pid"]},
+            "set": ["train.seeds=1", "train.episodes=5000", "risk.mc_episodes=1000"],
+        },
+        "sweep.yaml",
     )
     res = invoke("sweep", sweep, "--out", tmp_path / "sw")
     assert res.exit_code == 0, res.output
@@ -384,18 +380,16 @@ def test_a_frontier_sweep_over_multiplier_settings_validates_with_its_delta_opti
     assert set(table["constraint.method"]) == {"dual", "pid"} and set(table["delta"]) == {0.35, 0.5}
 
 
-def test_a_frontier_sweep_refuses_keys_its_eta_or_delta_option_overwrites(tmp_path):
-    sweep = tmp_path / "sweep.yaml"
-    sweep.write_text(
-        yaml.safe_dump(
-            {
-                "name": "f",
-                "experiment": str(QUICK_GRID),
-                "command": "frontier",
-                "options": {"eta": "5,30"},
-                "grid": {"constraint.method": ["dual", "pid"]},
-            }  # fmt: skip
-        )
+def test_a_frontier_sweep_refuses_keys_its_eta_or_delta_option_overwrites(tmp_path, write_yaml):
+    sweep = write_yaml(
+        {
+            "name": "f",
+            "experiment": str(QUICK_GRID),
+            "command": "frontier",
+            "options": {"eta": "5,30"},
+            "grid": {"constraint.method": ["dual", "pid"]},
+        },
+        "sweep.yaml",
     )
     res = invoke("sweep", sweep, "--out", tmp_path / "sw")
     assert (

@@ -19,15 +19,19 @@ from tests.conftest import PAPER_GRID, ROOT
 EXAMPLE = ROOT / "examples" / "q_learning_gym.py"
 
 
-def test_the_example_uses_only_the_gymnasium_api():
-    tree = ast.parse(EXAMPLE.read_text())
-    riskrl_imports = set()
-    for node in ast.walk(tree):
+def _riskrl_imports(path) -> set[str]:
+    """The riskrl modules a script imports."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
-            riskrl_imports |= {a.name for a in node.names if a.name.startswith("riskrl")}
+            found |= {a.name for a in node.names if a.name.startswith("riskrl")}
         elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("riskrl"):
-            riskrl_imports.add(node.module)
-    assert riskrl_imports == {"riskrl.gym"}
+            found.add(node.module)
+    return found
+
+
+def test_the_example_uses_only_the_gymnasium_api():
+    assert _riskrl_imports(EXAMPLE) == {"riskrl.gym"}
 
 
 def test_the_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
@@ -65,14 +69,7 @@ def _load_example(path):
 
 
 def test_the_pid_example_uses_only_the_gymnasium_api():
-    tree = ast.parse(PID_EXAMPLE.read_text())
-    used = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            used |= {a.name for a in node.names if a.name.startswith("riskrl")}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("riskrl"):
-            used.add(node.module)
-    assert used == {"riskrl.gym", "riskrl.gym.safety"}
+    assert _riskrl_imports(PID_EXAMPLE) == {"riskrl.gym", "riskrl.gym.safety"}
 
 
 def test_the_pid_example_multiplier_is_riskrls_pid():

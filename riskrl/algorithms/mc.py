@@ -361,17 +361,18 @@ def _mc_grid_stochastic(model, action_cdf, rewards, episodes, max_steps, rng, ou
     last = action_cdf.shape[2] - 1
     for r in prange(action_cdf.shape[0]):
         pr = action_cdf[r]
-        state = rng[r]
+        rs = load(rng, r)  # the run's SFC64 state, kept in registers (as _mc_grid)
         for _ in range(episodes):
             s = start
             t = 0
             outcome = OUTCOME_TIMEOUT
             while t < max_steps:
-                u = uniform(state)
+                rs, u = draw(rs)
                 a = 0
                 while a < last and u >= pr[s, a]:
                     a += 1
-                s2 = grid_step(next_state, cdf, s, a, uniform(state))
+                rs, u = draw(rs)
+                s2 = grid_step(next_state, cdf, s, a, u)
                 t += 1
                 kind = kinds[s2]
                 if kind != CELL_SAFE:
@@ -383,6 +384,7 @@ def _mc_grid_stochastic(model, action_cdf, rewards, episodes, max_steps, rng, ou
             steps[r] += t
             travel_sums[r, 0] += travel
             travel_sums[r, 1] += travel * travel
+        store(rng, r, rs)
 
 
 def mc_grid_stochastic(
@@ -395,6 +397,7 @@ def mc_grid_stochastic(
 ) -> MCCounts:
     """Monte Carlo of randomised grid policies: policy (R, S, A) action probabilities (rows
     summing to 1), rng (R, 4) (copied). Counts as ``mc_grid``."""
+    model = kernel_model(model)  # the shape the grid kernels are compiled for
     action_cdf = np.cumsum(np.asarray(policy, dtype=np.float64), axis=2)
     action_cdf[:, :, -1] = 1.0  # the last action catches every u < 1
     out = empty_counts(action_cdf.shape[0])

@@ -69,6 +69,13 @@ class MultiplierSpec(NamedTuple):
     timeout_fails: bool = True  # a capped episode counts as a failure (risk.timeout: fail)
     snapshots: int = 20  # greedy policies kept from the last updates
 
+    @classmethod
+    def from_config(cls, gains, method: str, timeout_fails: bool) -> MultiplierSpec:
+        """From a validated gains section (``base.config.Multiplier``, or an experiment's
+        ``Constraint``, whose other keys are not the kernel's)."""
+        own = {k: getattr(gains, k) for k in cls._fields if k not in ("method", "timeout_fails")}
+        return cls(method=method, timeout_fails=timeout_fails, **own)
+
 
 class MultiplierState(NamedTuple):
     eta: np.ndarray  # (R,)
@@ -137,6 +144,9 @@ class OnlineResult(NamedTuple):
 class ChunkLearner(Protocol):
     """A learner whose runs stay in place between chunks (``QLearner``, ``SarsaLearner``)."""
 
+    episodes: int  # the length of its schedule
+    settings: TrainSpec
+
     def run(self, eta: np.ndarray, first: int, last: int) -> EpisodeLog: ...
 
     def greedy(self) -> np.ndarray: ...
@@ -147,14 +157,13 @@ class ChunkLearner(Protocol):
 def learn_online(
     learner: ChunkLearner,
     delta: np.ndarray,
-    episodes: int,
-    log_every: int,
     spec: MultiplierSpec,
     track: Callable[[np.ndarray, int], np.ndarray] | None = None,
 ) -> OnlineResult:
     """Run ``learner`` in chunks of ``spec.update_every`` episodes, updating each run's eta
     against its ``delta`` after every chunk. ``track(policy, k)`` (optional) gives a value per
     run, e.g. the exact P_fail, of the greedy policies after chunk k."""
+    episodes, log_every = learner.episodes, learner.settings.log_every
     chunk = int(spec.update_every)
     if chunk < 1 or chunk % log_every:
         raise ValueError(f"update_every {chunk} must be a positive multiple of log_every {log_every}")
@@ -199,7 +208,7 @@ def q_learning_online(
     """Q-learning of ``len(delta)`` runs, each with its eta learned online against its Delta;
     snapshots are greedy actions (R, K, S). ``rng`` (R, 4) is copied, not advanced."""
     learner = QLearner(model, rewards, epsilon, alpha, settings, rng, np.asarray(delta, float))
-    return learn_online(learner, delta, len(epsilon), learner.settings.log_every, spec, track)
+    return learn_online(learner, delta, spec, track)
 
 
 def sarsa_online(
@@ -218,4 +227,4 @@ def sarsa_online(
     weights (R, K, A, F). A run that diverges keeps its eta from then on (no episodes, no cost)."""
     group = np.asarray(delta, float)
     learner = SarsaLearner(model, features, rewards, epsilon, alpha, settings, rng, group)
-    return learn_online(learner, delta, len(epsilon), learner.settings.log_every, spec, track)
+    return learn_online(learner, delta, spec, track)

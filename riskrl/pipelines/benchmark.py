@@ -89,12 +89,6 @@ class TuneOptions(BaseModel):
     eta_max: Annotated[float, Field(gt=0.0)] = 1000.0
 
 
-def multiplier_spec(opts: Multiplier, method: str, timeout_fails: bool) -> MultiplierSpec:
-    """The kernel settings of a suite's ``dual:`` / ``pid:`` section (``base.config.Multiplier``,
-    the gains of an experiment's ``constraint:`` section)."""
-    return MultiplierSpec(method=method, timeout_fails=timeout_fails, **opts.model_dump())
-
-
 class Suite(BaseModel):
     """The suite file; see ``experiments/benchmark-grids.yaml``."""
 
@@ -250,7 +244,7 @@ def online(exp: Experiment, suite: Suite, deltas: list[float], method: str) -> d
     """
     t0 = time.perf_counter()
     world = world_of(exp)
-    spec = multiplier_spec(getattr(suite, method), method, exp.risk.timeout == "fail")
+    spec = MultiplierSpec.from_config(getattr(suite, method), method, exp.risk.timeout == "fail")
     tr = exp.train
     log_every = min(tr.log_every, spec.update_every)
     if spec.update_every % log_every:
@@ -293,11 +287,11 @@ def _warm_up(exp: Experiment, suite: Suite) -> None:
     world = world_of(e.model_copy(update={"rewards": e.rewards.model_copy(update={"eta": [0.0]})}))
     trained = world.train()
     world.mc(trained.policy, trained.runs.streams(0, rngmod.PHASE_MC), 1)
-    spec = multiplier_spec(suite.dual, "dual", True)._replace(update_every=1)
-    settings = TrainSpec(e.train.gamma, e.train.max_steps, 1, e.train.max_weight)
-    values = schedule_values(e.train.schedule, 1)
-    streams = rngmod.stream_states(0, np.array([0]), rngmod.PHASE_TRAIN)
-    world.learn_online(np.array([0.5]), RewardSpec.from_config(e.rewards), settings, values, streams, spec)
+    world.load_online(
+        np.array([0.5]), RewardSpec.from_config(e.rewards), TrainSpec.from_config(e.train),
+        schedule_values(e.train.schedule, 1), rngmod.stream_states(0, np.array([0]), rngmod.PHASE_TRAIN),
+        MultiplierSpec.from_config(suite.dual, "dual", True),
+    )  # fmt: skip
 
 
 def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> BenchmarkResult:

@@ -182,6 +182,12 @@ def _key(*parts: Any) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+def _frontier_specs(options: dict[str, Any]) -> tuple[str | None, str | None]:
+    """The --eta and --delta specs of a frontier cell (YAML may have made them numbers)."""
+    eta, delta = options.get("eta"), options.get("delta")
+    return (None if eta is None else str(eta)), (None if delta is None else str(delta))
+
+
 def plan(spec: SweepSpec, spec_path: Path, out: Path) -> tuple[list[Cell], list[Task]]:
     """Cells and their tasks; every cell's experiment is loaded and validated here (ConfigError
     names the sweep file and the cell)."""
@@ -191,10 +197,7 @@ def plan(spec: SweepSpec, spec_path: Path, out: Path) -> tuple[list[Cell], list[
     for cell in cells:
         checked = cell.overrides(spec)
         if spec.command == "frontier":  # as the command will load it: --eta or --delta applied
-            eta, delta = spec.options.get("eta"), spec.options.get("delta")
-            checked += frontier_overrides(
-                None if eta is None else str(eta), None if delta is None else str(delta)
-            )
+            checked += frontier_overrides(*_frontier_specs(spec.options))
         try:
             exp = load_experiment(base, checked)
         except (ConfigError, BadInput) as e:
@@ -274,11 +277,8 @@ def _run_cell(task: Task) -> None:
     opts = dict(task.options)
     out = task.result_path()
     if task.command == "frontier":
-        eta, delta = opts.get("eta"), opts.get("delta")
-        frontier(
-            Path(task.experiment), None if eta is None else str(eta), out, list(task.overrides), force=True,
-            delta=None if delta is None else str(delta),
-        )  # fmt: skip
+        eta, delta = _frontier_specs(opts)
+        frontier(Path(task.experiment), eta, out, list(task.overrides), force=True, delta=delta)
     elif task.command == "tune-eta":
         tune_eta(Path(task.experiment), TuneSettings(**opts), out, list(task.overrides), force=True)
     else:  # a run cell without seeds_per_task

@@ -203,11 +203,7 @@ class World(ABC):
         """Train every (Delta, seed) run with eta learned online (``exp.constraint``): the
         multiplier's log, each update's greedy P_fail (``track``) and the last snapshots."""
         tr, con = self.exp.train, self.exp.constraint
-        spec = MultiplierSpec(
-            method=con.method, update_every=con.update_every, eta_init=con.eta_init, eta_max=con.eta_max,
-            lr=con.lr, kp=con.kp, ki=con.ki, kd=con.kd, ema=con.ema, d_delay=con.d_delay,
-            timeout_fails=self.exp.risk.timeout == "fail", snapshots=con.snapshots,
-        )  # fmt: skip
+        spec = MultiplierSpec.from_config(con, con.method, self.exp.risk.timeout == "fail")
         progress(
             f"train: {self.learner_text()} with eta learned online ({con.method}, an update every "
             f"{con.update_every:,} episodes), {len(runs.groups)} Delta x {len(runs.seeds)} seeds x "
@@ -228,10 +224,7 @@ class World(ABC):
 
         # One episode of one run first (as ``train``): loads the kernel from the JIT cache.
         t0 = time.perf_counter()
-        one = settings._replace(log_every=1)
-        self.learn_online(
-            runs.group[:1], rewards, one, values[:1], streams[:1], spec._replace(update_every=1)
-        )
+        self.load_online(runs.group[:1], rewards, settings, values, streams, spec)
         load = time.perf_counter() - t0
         t0 = time.perf_counter()
         res = self.learn_online(runs.group, rewards, settings, values, streams, spec, track)
@@ -262,6 +255,12 @@ class World(ABC):
     def learn_online(self, delta, rewards, settings, values, streams, spec, track=None) -> OnlineResult:
         """The learner with an online multiplier (``algorithms.multipliers``)."""
         raise BadInput(f"the {self.name} world has no learner with an online multiplier")
+
+    def load_online(self, delta, rewards, settings, values, streams, spec) -> None:
+        """One episode of the first run with an online multiplier: loads (or compiles) the
+        kernels from the JIT cache, so that what is timed next is their execution."""
+        one = settings._replace(log_every=1)
+        self.learn_online(delta[:1], rewards, one, values[:1], streams[:1], spec._replace(update_every=1))
 
     def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int, memo: dict) -> np.ndarray:
         """(R,) P_fail of the greedy policies after update ``k`` (``track_label`` says how);

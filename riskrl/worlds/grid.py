@@ -111,9 +111,10 @@ class GridWorld(World):
     def constrained_reference(self, deltas, eta_max, progress: Progress = quiet):
         """The LP's optimum over randomised policies (as ``riskrl solve --delta``)."""
         rw = self.exp.rewards
+        lp = occupancy_lp(self.model)  # built once, shared by the Deltas (as solve does)
         out = {}
         for d in deltas:
-            sol = solve_constrained(self.model, rw.step_cost, rw.goal_reward, float(d))
+            sol = solve_constrained(self.model, rw.step_cost, rw.goal_reward, float(d), lp=lp)
             out[d] = ConstrainedReference(
                 float(d), sol.feasible, sol.travel_return if sol.feasible else float("nan"),
                 float(sol.eta_dual) if sol.feasible else float("nan"), sol.min_p_fail,

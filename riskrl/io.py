@@ -308,9 +308,7 @@ def multiplier_frames(result: TrainResult) -> dict[str, pd.DataFrame]:
         }
     )
     eta_star = np.repeat(on.eta_star, len(runs.seeds))
-    j_star = np.repeat(
-        on.j_star if on.j_star is not None else np.full(len(runs.groups), np.nan), len(runs.seeds)
-    )
+    j_star = np.repeat(on.j_star, len(runs.seeds))
     summary = pd.DataFrame(
         {
             "delta": runs.group,
@@ -492,10 +490,8 @@ def read_manifest(run: Path) -> dict[str, Any]:
 
 def read_runs(run: Path, world: World) -> Runs:
     """The (eta or Delta, seed) pairs recorded in the run's params file."""
-    exp = world.exp
     with np.load(_params_file(run, world)) as z:
-        seeds = np.unique(z["seed"])
-    return Runs(np.asarray(exp.run_groups, dtype=float), seeds, exp.run_key)
+        return world.runs(np.unique(z["seed"]))
 
 
 def read_final_eta(run: Path, world: World) -> np.ndarray:

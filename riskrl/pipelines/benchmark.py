@@ -55,6 +55,7 @@ from riskrl.base.config import ConfigError, Experiment, Multiplier, load_experim
 from riskrl.base.stats import bootstrap_interval
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.tune import TuneSettings, tune
+from riskrl.pipelines.tune.search import eta_experiment
 from riskrl.report.benchmark_plots import write_benchmark_figures
 from riskrl.worlds import ReferenceKind, World, mc_table, world_of
 
@@ -178,8 +179,7 @@ def fixed_eta_runs(exp: Experiment, suite: Suite, seed: int) -> FixedEtaRuns:
     etas = np.asarray(suite.fixed_eta.etas, dtype=float)
     per_eta = suite.budget // len(etas)
     e = _replica(exp, seed, per_eta)
-    e = e.model_copy(update={"rewards": e.rewards.model_copy(update={"eta": [float(x) for x in etas]})})
-    world = world_of(e)
+    world = world_of(eta_experiment(e, list(etas)))
     trained = world.train()
     streams = trained.runs.streams(e.train.seed, rngmod.PHASE_MC)
     mc = world.mc(trained.policy, streams, suite.mc_episodes)
@@ -190,10 +190,10 @@ def fixed_eta_runs(exp: Experiment, suite: Suite, seed: int) -> FixedEtaRuns:
     )
 
 
-def fixed_eta(exp: Experiment, runs: FixedEtaRuns, delta: float, suite: Suite, seed: int) -> Outcome:
+def fixed_eta(world: World, runs: FixedEtaRuns, delta: float, suite: Suite, seed: int) -> Outcome:
     ok = np.flatnonzero(runs.p_fail_mc <= delta)
     k = int(ok[np.argmax(runs.travel_mc[ok])]) if ok.size else int(np.argmin(runs.p_fail_mc))
-    judged = _judge(world_of(exp), runs.policies[k], seed, suite.mc_episodes)
+    judged = _judge(world, runs.policies[k], seed, suite.mc_episodes)
     note = "" if ok.size else "no eta met Delta by MC: the safest kept"
     per_eta = suite.budget // len(runs.etas)
     return _outcome(
@@ -202,7 +202,10 @@ def fixed_eta(exp: Experiment, runs: FixedEtaRuns, delta: float, suite: Suite, s
     )  # fmt: skip
 
 
-def tuned(exp: Experiment, suite: Suite, delta: float, seed: int, mixture: bool) -> Outcome:
+def tuned(world: World, suite: Suite, delta: float, seed: int, mixture: bool) -> Outcome:
+    """tune-eta (``mixture``: with --mixture) on seed ``seed``'s replica of ``world``'s experiment;
+    the returned policy judged by ``world``."""
+    exp = world.exp
     t0 = time.perf_counter()
     opts = suite.tune
     per_trial = suite.budget // opts.trials
@@ -219,7 +222,6 @@ def tuned(exp: Experiment, suite: Suite, delta: float, seed: int, mixture: bool)
     res = tune(e, settings)
     steps = sum(t.trained.env_steps + int(t.search.steps.sum()) for t in res.trials)
     used = {"train_episodes": res.usage.training_episodes, "env_steps": steps}
-    world = world_of(e)
 
     def judged(c) -> dict:
         return _judge(world, res.trials[c.trial].trained.policy[c.row], seed, suite.mc_episodes)
@@ -237,19 +239,19 @@ def tuned(exp: Experiment, suite: Suite, delta: float, seed: int, mixture: bool)
     return _outcome(judged(c), seconds=time.perf_counter() - t0, eta=c.eta, **used)
 
 
-def online(exp: Experiment, suite: Suite, deltas: list[float], method: str) -> dict:
+def online(world: World, suite: Suite, deltas: list[float], method: str) -> dict:
     """Every (Delta, seed) of one world with an online multiplier, in one parallel kernel call.
 
     Returns (delta, seed) -> (last-iterate Outcome, snapshot-mixture Outcome).
     """
     t0 = time.perf_counter()
-    world = world_of(exp)
+    exp = world.exp
     spec = MultiplierSpec.from_config(getattr(suite, method), method, exp.risk.timeout == "fail")
     tr = exp.train
     log_every = min(tr.log_every, spec.update_every)
     if spec.update_every % log_every:
         log_every = spec.update_every
-    settings = TrainSpec(tr.gamma, tr.max_steps, log_every, tr.max_weight)
+    settings = TrainSpec.from_config(tr)._replace(log_every=log_every)
     values = schedule_values(tr.schedule, suite.budget)
     keys = [(d, s) for d in deltas for s in range(suite.seeds)]
     # Seed s is the replica with master seed s (as the other methods), seed index 0.
@@ -284,7 +286,7 @@ def _warm_up(exp: Experiment, suite: Suite) -> None:
     """One episode of the learner, of Monte Carlo and of the online learner, so that the first
     method timed does not pay for loading (or compiling) the kernels."""
     e = _replica(exp, 0, 1)
-    world = world_of(e.model_copy(update={"rewards": e.rewards.model_copy(update={"eta": [0.0]})}))
+    world = world_of(eta_experiment(e, 0.0))
     trained = world.train()
     world.mc(trained.policy, trained.runs.streams(0, rngmod.PHASE_MC), 1)
     world.load_online(
@@ -323,7 +325,7 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                 progress(
                     f"benchmark: {w.name}: {method} multiplier, {len(w.deltas)} Deltas x {suite.seeds} seeds"
                 )
-                learned[method] = online(exp, suite, list(w.deltas), method)
+                learned[method] = online(world, suite, list(w.deltas), method)
         for d in w.deltas:
             sol = optimum[d]
             j_star = sol.travel_return
@@ -331,11 +333,11 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                 progress(f"benchmark: {w.name}: Delta {d:g}: {method}, {suite.seeds} seeds")
                 for s in range(suite.seeds):
                     if method == "fixed-eta":
-                        results = [(method, fixed_eta(exp, fixed[s], d, suite, s))]
+                        results = [(method, fixed_eta(world, fixed[s], d, suite, s))]
                     elif method in ONLINE:
                         results = list(zip(ONLINE[method], learned[method][(d, s)], strict=True))
                     else:
-                        results = [(method, tuned(exp, suite, d, s, mixture=method == "tune-eta-mixture"))]
+                        results = [(method, tuned(world, suite, d, s, mixture=method == "tune-eta-mixture"))]
                     for name, out in results:
                         rows.append(
                             {

@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 from riskrl.base.resources import check_memory
 from riskrl.worlds import World
+from riskrl.worlds.base import Progress, quiet
 
-Progress = Callable[[str], None]
-
-
-def quiet(_: str) -> None:
-    pass
+__all__ = ["Progress", "default_out", "guard_memory", "quiet"]
 
 
 def default_out(name: str) -> Path:

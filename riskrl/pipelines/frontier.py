@@ -23,6 +23,7 @@ from riskrl.envs.grid import ACTIONS
 from riskrl.pipelines.common import Progress, default_out, guard_memory, quiet
 from riskrl.report.exact_plots import write_frontier_figure
 from riskrl.worlds import world_of
+from riskrl.worlds.base import BREAKPOINTS_CSV
 
 FRONTIER_CSV = "frontier.csv"
 
@@ -148,7 +149,7 @@ def frontier(
         res = run_frontier(exp, progress=progress)
         tables = {FRONTIER_CSV: res.frame}
         if res.reference is not None:
-            tables["breakpoints.csv"] = res.reference
+            tables[BREAKPOINTS_CSV] = res.reference
         io.write_tables(tmp, exp, tables)
         write_frontier_figure(tmp, res.frame, res.reference, world.reference_kind, exp.run_key)
     progress(f"wrote {out}")

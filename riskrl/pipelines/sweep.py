@@ -41,10 +41,10 @@ from riskrl.algorithms.mc import MCCounts
 from riskrl.base.config import ConfigError, dump_yaml, load_experiment, load_model
 from riskrl.base.errors import BadInput, RiskrlError
 from riskrl.pipelines.common import Progress, default_out, quiet
-from riskrl.pipelines.frontier import frontier, frontier_overrides
+from riskrl.pipelines.frontier import FRONTIER_CSV, frontier, frontier_overrides
 from riskrl.pipelines.train import run
-from riskrl.pipelines.tune import TuneSettings, tune_eta
-from riskrl.worlds import OnlineLog, RiskResult, Runs, TrainResult, world_of
+from riskrl.pipelines.tune import TUNE_CSV, TuneSettings, tune_eta
+from riskrl.worlds import OnlineLog, RiskResult, TrainResult, world_of
 
 SWEEP_YAML = "sweep.yaml"
 SWEEP_CSV = "sweep.csv"
@@ -80,7 +80,7 @@ class SweepSpec(BaseModel):
                 raise ValueError(f"zip[{i}]: the lists of one group must have equal lengths")
             if not group or lengths == {0}:
                 raise ValueError(f"zip[{i}]: give at least one key with values")
-        keys = list(self.grid) + [k for g in self.zip for k in g]
+        keys = self.keys
         if len(set(keys)) != len(keys):
             raise ValueError("grid / zip: a key is swept twice")
         allowed = {
@@ -306,9 +306,8 @@ def merge_cell(tasks: list[Task], out: Path) -> Path:
     for t in sorted(tasks, key=lambda t: t.seeds[0]):
         with np.load(t.result_path()) as z:
             loaded.append({k: z[k] for k in z.files})
-    groups = np.asarray(exp.run_groups, dtype=float)
-    n_e = len(groups)
-    runs = Runs(groups, np.concatenate([b["seeds"] for b in loaded]), exp.run_key)
+    runs = world.runs(np.concatenate([b["seeds"] for b in loaded]))
+    n_e = len(runs.groups)
 
     def cat(name: str) -> np.ndarray:
         return _cat([b[name] for b in loaded], n_e)
@@ -327,7 +326,9 @@ def merge_cell(tasks: list[Task], out: Path) -> Path:
             first_block["online_episode"], cat("online_eta"), cat("online_fail_frac"), cat("online_p_fail"),
             cat("online_final_eta"), cat("online_snapshots"),
             {k.removeprefix("mixture_"): cat(k) for k in first_block if k.startswith("mixture_")},
-            first_block["online_eta_star"], world.track_label, first_block.get("online_j_star"),
+            first_block["online_eta_star"],
+            first_block.get("online_j_star", np.full(len(runs.groups), np.nan)),  # older blocks: none
+            world.track_label,
         )  # fmt: skip
     risk = RiskResult(runs, trained.start_action, methods=list(world.risk_methods))
     risk.env_steps, risk.kernel_seconds = int(steps[1]), float(secs[1])
@@ -468,14 +469,14 @@ def _write_status(out: Path, tasks: list[Task], outcome: SweepOutcome) -> None:
     rows = []
     for t in tasks:
         s = by_key.get(t.key) or old_by_key.get(t.key) or {}
-        state = s.get("status", "done" if t.done() else "missing")
+        done = t.done()  # the task's stored result decides, whatever was reported
         rows.append(
             {
                 "key": t.key,
                 "cell": f"c{t.cell:03d}",
                 "seeds": "all" if t.seeds is None else f"{t.seeds[0]}-{t.seeds[1] - 1}",
-                "status": "done" if t.done() else state,
-                "error": s.get("error", "") if not t.done() else "",
+                "status": "done" if done else s.get("status", "missing"),
+                "error": "" if done else s.get("error", ""),
             }
         )
     tmp = out / f".{STATUS_CSV}.tmp-{os.getpid()}"
@@ -483,7 +484,7 @@ def _write_status(out: Path, tasks: list[Task], outcome: SweepOutcome) -> None:
     os.replace(tmp, out / STATUS_CSV)
 
 
-MAIN_TABLE = {"run": io.RISK_SUMMARY_CSV, "frontier": "frontier.csv", "tune-eta": "tune.csv"}
+MAIN_TABLE = {"run": io.RISK_SUMMARY_CSV, "frontier": FRONTIER_CSV, "tune-eta": TUNE_CSV}
 
 
 def _write_sweep_csv(out: Path, spec: SweepSpec, cells: list[Cell], failed: set[int]) -> None:

@@ -25,7 +25,7 @@ import enum
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -95,13 +95,9 @@ class OptimalAtStart:
 
 @dataclass
 class SolveResult:
-    """Tables of ``riskrl solve`` (file name -> frame), the step function behind them (exact
-    worlds) and the seconds per part."""
+    """Tables of ``riskrl solve`` (file name -> frame)."""
 
     tables: dict[str, pd.DataFrame]
-    step_function: Any = None
-    solutions: list = field(default_factory=list)
-    seconds: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -215,12 +211,10 @@ class World(ABC):
         n_updates = -(-tr.episodes // con.update_every)
         ticker = progress_display.ticker("train", runs.n)
 
-        memo: dict = {}  # the world's, across updates (e.g. exact values of policies seen before)
-
         def track(policy: np.ndarray, k: int) -> np.ndarray:
             if ticker is not None:
                 ticker.next(min((k + 1) * con.update_every, tr.episodes), tr.episodes)
-            return self.track_p_fail(policy, runs, k, memo)
+            return self.track_p_fail(policy, runs, k)
 
         # One episode of one run first (as ``train``): loads the kernel from the JIT cache.
         t0 = time.perf_counter()
@@ -242,7 +236,7 @@ class World(ABC):
         j_star = np.array([r.travel_return for r in ref.values()])
         online = OnlineLog(
             episode, res.eta, res.fail_frac, res.tracked, res.final_eta, res.snapshots, mixture, eta_star,
-            self.track_label, j_star,
+            j_star, self.track_label,
         )  # fmt: skip
         policy = self.policy_from_params(res.params)
         start = self.start_actions(policy)
@@ -262,9 +256,8 @@ class World(ABC):
         one = settings._replace(log_every=1)
         self.learn_online(delta[:1], rewards, one, values[:1], streams[:1], spec._replace(update_every=1))
 
-    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int, memo: dict) -> np.ndarray:
-        """(R,) P_fail of the greedy policies after update ``k`` (``track_label`` says how);
-        ``memo``: a dict kept across the updates of one training, for the world's use."""
+    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int) -> np.ndarray:
+        """(R,) P_fail of the greedy policies after update ``k`` (``track_label`` says how)."""
         return np.full(runs.n, np.nan)
 
     def mixture_values(self, snapshots: np.ndarray, runs: Runs) -> dict[str, np.ndarray]:
@@ -281,8 +274,6 @@ class World(ABC):
 
     # ----------------------------------------------------------------------------------------
     # Judging a returned policy (`riskrl benchmark`)
-
-    judge_label: ClassVar[str] = ""  # how ``judge`` values a policy
 
     def constrained_reference(
         self, deltas: list[float], eta_max: float, progress: Progress = quiet

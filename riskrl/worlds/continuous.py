@@ -93,7 +93,7 @@ class ContinuousWorld(World):
         mc = self.mc(policy, streams, n, group=runs.group)
         return mc.counts[:, 1] / n, mc.travel[:, 0] / n
 
-    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int, memo: dict) -> np.ndarray:
+    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int) -> np.ndarray:
         """Monte Carlo P(fail within risk.max_steps) (a capped rollout is not a failure), from
         the PHASE_TRACK stream (0, k) of update k (the mixture's members use (1, j))."""
         return self._mc_p_fail(policy, runs, (0, k))[0]
@@ -196,9 +196,13 @@ class ContinuousWorld(World):
             ]
         )
 
+    def dp_sweep(self, eta_max: float, progress: Progress = quiet) -> pd.DataFrame:
+        """breakpoints.csv of the DP eta sweep on [0, eta_max] at the sweep resolution."""
+        return self.dp_breakpoints(float(eta_max), self.dp_reference(SWEEP_RESOLUTION), progress)
+
     def reference_breakpoints(self, eta_max: float, progress: Progress = quiet) -> pd.DataFrame:
         """The DP eta sweep at the sweep resolution on [0, max(1, eta_max)]."""
-        return self.dp_breakpoints(max(1.0, float(eta_max)), self.dp_reference(SWEEP_RESOLUTION), progress)
+        return self.dp_sweep(max(1.0, float(eta_max)), progress)
 
     def optimal_row(
         self, ref: ContinuousReference, sol: DPSolution, mc: bool = True
@@ -280,16 +284,14 @@ class ContinuousWorld(World):
         )
         tables[BREAKPOINTS_CSV] = bp
         progress("solve: " + ", ".join(f"{k} {v:.2f} s" for k, v in secs.items()))
-        return SolveResult(tables, None, [], secs)
-
-    judge_label = "Monte Carlo (95% Wilson interval)"
+        return SolveResult(tables)
 
     def constrained_reference(self, deltas, eta_max, progress: Progress = quiet):
         """The best mixture of the DP reference's policies over its eta sweep on [0, eta_max]
         (``exact.constrained.mixture_optimum`` on their DP-model values, uncapped): an
         approximation of Problem 1's optimum (the DP's cell grid), so a learned policy may beat it."""
         progress(f"DP reference sweep on [0, {eta_max:g}] (resolution {SWEEP_RESOLUTION})")
-        bp = self.dp_breakpoints(float(eta_max), self.dp_reference(SWEEP_RESOLUTION), progress)
+        bp = self.dp_sweep(eta_max, progress)
         out = {}
         for d in deltas:
             m = mixture_optimum(bp["p_fail"].to_numpy(), bp["travel_return"].to_numpy(), float(d))
@@ -300,7 +302,7 @@ class ContinuousWorld(World):
         """The DP reference's eta sweep (sweep resolution) and its best row meeting Delta: what an
         optimal policy could reach (model values, not a certificate)."""
         progress(f"tune: DP reference sweep on [0, {eta_top:g}] (resolution {SWEEP_RESOLUTION})")
-        bp = self.dp_breakpoints(eta_top, self.dp_reference(SWEEP_RESOLUTION))
+        bp = self.dp_sweep(eta_top)
         ok = bp[bp["p_fail"] <= delta]
         best = ok.loc[ok["travel_return"].idxmax()] if len(ok) else None
         summary = {

@@ -14,7 +14,7 @@ import importlib.util
 import re
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +52,6 @@ class ForeignPolicy:
     name: str
     eta: float = float("nan")
     seed: int = 0
-    extra: dict[str, Any] = field(default_factory=dict)
     delta: float = float("nan")  # the Delta of the rows chosen (constrained tables), NaN if none
 
 

@@ -65,6 +65,7 @@ class GridWorld(World):
         self.model: GridModel
         self.shape: GridShape
         self.model, self.shape = build_grid(exp.env)
+        self._uncapped: dict[bytes, tuple[float, float]] = {}  # see uncapped_values
 
     # ----------------------------------------------------------------------------------------
     # Learning
@@ -78,24 +79,33 @@ class GridWorld(World):
 
     track_label = "exact, uncapped (the LP's constraint)"
 
-    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int, memo: dict) -> np.ndarray:
-        """Exact uncapped P_fail from I (``exact_values``' p_fail_exact_uncapped), each distinct
-        policy evaluated once per training: the greedy policy changes rarely late in training."""
-        out = np.empty(len(policy))
+    def uncapped_values(self, policy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K,) exact uncapped P_fail and travel return from I of K policies (one absorbing-chain
+        solve per distinct policy over the world's life: a constrained training, its mixture and
+        the benchmark's judge see the same greedy policies again and again)."""
+        p_fail, travel = np.empty(len(policy)), np.empty(len(policy))
+        rw = self.exp.rewards
         for r, pol in enumerate(policy):
             key = pol.tobytes()
-            if key not in memo:
-                memo[key] = float(evaluate_policy(self.model, pol).p_fail[self.model.start])
-            out[r] = memo[key]
-        return out
+            if key not in self._uncapped:
+                ev = evaluate_policy(self.model, pol)
+                start = self.model.start
+                self._uncapped[key] = (
+                    float(ev.p_fail[start]),
+                    float(ev.travel_return(rw.step_cost, rw.goal_reward)[start]),
+                )
+            p_fail[r], travel[r] = self._uncapped[key]
+        return p_fail, travel
+
+    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int) -> np.ndarray:
+        """Exact uncapped P_fail from I (``exact_values``' p_fail_exact_uncapped)."""
+        return self.uncapped_values(policy)[0]
 
     def mixture_values(self, snapshots: np.ndarray, runs: Runs) -> dict[str, np.ndarray]:
         """Exact: a mixture's values are the mean of its members' (linearity in the policy
         chosen at the start of each episode)."""
         n, k = snapshots.shape[:2]
-        ex = self.exact_values(snapshots.reshape(n * k, -1), travel=True)
-        p_fail = ex["p_fail_exact_uncapped"].reshape(n, k)
-        travel = ex["travel_return_exact"].reshape(n, k)
+        p_fail, travel = (v.reshape(n, k) for v in self.uncapped_values(snapshots.reshape(n * k, -1)))
         return {
             "p_fail_last": p_fail[:, -1],
             "p_fail_mixture": p_fail.mean(axis=1),
@@ -105,8 +115,6 @@ class GridWorld(World):
 
     def online_reference(self, deltas):
         return self.constrained_reference(deltas, 0.0)
-
-    judge_label = "exact (uncapped)"
 
     def constrained_reference(self, deltas, eta_max, progress: Progress = quiet):
         """The LP's optimum over randomised policies (as ``riskrl solve --delta``)."""
@@ -122,8 +130,7 @@ class GridWorld(World):
         return out
 
     def judge(self, policy, streams, episodes, mixture=False):
-        ex = self.exact_values(policy, travel=True)
-        travel, p = ex["travel_return_exact"], ex["p_fail_exact_uncapped"]
+        p, travel = self.uncapped_values(policy)
         if mixture:  # exact values are linear in the mixture
             travel, p = np.array([travel.mean()]), np.array([p.mean()])
         return {"travel_return": travel, "p_fail": p, "p_fail_low": p, "p_fail_high": p}
@@ -165,15 +172,14 @@ class GridWorld(World):
             names.append("travel_return_exact")
         out = {k: np.empty(len(policy)) for k in names}
         cache: dict[bytes, tuple[float, ...]] = {}
-        rw = self.exp.rewards
         for r, pol in enumerate(policy):
             key = pol.tobytes()
             if key not in cache:
                 p_fail, _, p_run = evaluate_policy_horizon(model, pol, self.exp.risk.max_steps)
-                ev = evaluate_policy(model, pol)
-                values: tuple[float, ...] = (p_fail, p_run, float(ev.p_fail[model.start]))
+                uncapped, travel_return = (v[0] for v in self.uncapped_values(pol[None]))
+                values: tuple[float, ...] = (p_fail, p_run, uncapped)
                 if travel:
-                    values += (float(ev.travel_return(rw.step_cost, rw.goal_reward)[model.start]),)
+                    values += (travel_return,)
                 cache[key] = values
             for name, value in zip(names, cache[key], strict=True):
                 out[name][r] = value
@@ -262,7 +268,7 @@ class GridWorld(World):
         timing = ", ".join(f"{k} {v:.2f} s" for k, v in secs.items())
         n = len(sf.vertices)
         progress(f"solve: {n} optimal polic{'y' if n == 1 else 'ies'} on [0, {sf.eta_high[-1]:g}]; {timing}")
-        return SolveResult(tables, sf, sols, secs)
+        return SolveResult(tables)
 
     def tune_reference(self, delta: float, eta_top: float, progress: Progress = quiet) -> TuneReference:
         """The exact step function on [0, eta_top], the LP optimum J*(Delta) and the best

@@ -85,8 +85,8 @@ class OnlineLog:
     snapshots: np.ndarray  # (R, K, ...) policies after the last K chunks
     mixture: dict[str, np.ndarray]  # World.mixture_values of the snapshots: name -> (R,)
     eta_star: np.ndarray  # (E,) the constrained optimum's multiplier per Delta (NaN: unknown)
+    j_star: np.ndarray  # (E,) the constrained optimum's travel return per Delta (NaN: unknown)
     track_label: str = ""  # how ``p_fail`` was computed
-    j_star: np.ndarray | None = None  # (E,) the constrained optimum's travel return per Delta (NaN: unknown)
 
     @property
     def last_eta(self) -> np.ndarray:

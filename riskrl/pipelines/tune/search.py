@@ -7,7 +7,6 @@ See ``riskrl.pipelines.tune`` for the method. Decisions use only training (strea
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,8 +20,7 @@ from riskrl.base.errors import RiskrlError
 from riskrl.base.stats import clopper_pearson_upper
 from riskrl.envs.grid import ACTIONS
 from riskrl.worlds import TrainResult, World, world_of
-
-Progress = Callable[[str], None]
+from riskrl.worlds.base import Progress
 
 
 class TuneError(RiskrlError, ValueError):
@@ -126,9 +124,10 @@ def failures(mc: MCCounts) -> np.ndarray:
     return mc.counts[:, OUTCOME_FAIL] + mc.counts[:, OUTCOME_TIMEOUT]
 
 
-def eta_experiment(exp: Experiment, eta: float, seeds: int | None = None) -> Experiment:
-    """The experiment with the single eta (and optionally ``train.seeds``) replaced."""
-    update: dict[str, Any] = {"rewards": exp.rewards.model_copy(update={"eta": [float(eta)]})}
+def eta_experiment(exp: Experiment, eta: float | list[float], seeds: int | None = None) -> Experiment:
+    """The experiment with its eta (one, or a list) and optionally ``train.seeds`` replaced."""
+    etas = [float(e) for e in np.atleast_1d(eta)]
+    update: dict[str, Any] = {"rewards": exp.rewards.model_copy(update={"eta": etas})}
     if seeds is not None:
         update["train"] = exp.train.model_copy(update={"seeds": int(seeds)})
     return exp.model_copy(update=update)

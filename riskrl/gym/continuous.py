@@ -44,13 +44,6 @@ def observation_bounds(model: ContinuousModel) -> tuple[np.ndarray, np.ndarray]:
     return model.box[:2] - margin, model.box[2:] + margin
 
 
-def continuous_world(exp: Experiment):
-    world = world_of(exp)
-    if not isinstance(world.model, ContinuousModel):
-        raise TypeError(f"experiment {exp.name}: not a continuous world")
-    return world
-
-
 class ContinuousEnv(gymnasium.Env):
     """A riskrl continuous world; see the module docstring.
 
@@ -73,7 +66,7 @@ class ContinuousEnv(gymnasium.Env):
         **kwargs: Any,
     ):
         self.experiment = experiment_from("continuous", experiment, config, **kwargs)
-        self.world = continuous_world(self.experiment)
+        self.world = world_of(self.experiment)
         self.model: ContinuousModel = self.world.model
         rw = self.experiment.rewards
         self.step_cost, self.goal_reward, self.eta = float(rw.step_cost), float(rw.goal_reward), float(eta)
@@ -119,7 +112,9 @@ class ContinuousEnv(gymnasium.Env):
         x, y = self.x
         x2, y2 = move(m.step, m.noise_std, x, y, a, n1, n2)
         kind = classify(m.box, m.obstacles, m.goals, m.segment, x, y, x2, y2)
-        self.x = np.clip(np.array([x2, y2]), self.low, self.high)
+        self.x = np.array([x2, y2])
+        if kind == CELL_UNSAFE:  # a safe or goal point lies inside the open box already
+            self.x = np.clip(self.x, self.low, self.high)
         self.path.append(self.x.copy())
         self.t += 1
         terminated = bool(kind != CELL_SAFE)

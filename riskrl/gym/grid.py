@@ -21,6 +21,7 @@ terminal cells loop on themselves with reward 0), and ``model`` holds the arrays
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any
 
@@ -53,13 +54,6 @@ def step_cap(exp: Experiment, max_steps: int | None) -> int:
     if cap < 0:
         raise ValueError(f"max_steps must be >= 0 (0: no cap), got {max_steps}")
     return cap
-
-
-def grid_world(exp: Experiment):
-    world = world_of(exp)
-    if not isinstance(world.model, GridModel):
-        raise TypeError(f"experiment {exp.name}: not a grid world")
-    return world
 
 
 def transition_lists(model: GridModel, rewards: np.ndarray) -> dict[int, dict[int, list[tuple]]]:
@@ -104,7 +98,7 @@ class GridEnv(gymnasium.Env):
         **kwargs: Any,
     ):
         self.experiment = experiment_from("grid", experiment, config, **kwargs)
-        self.world = grid_world(self.experiment)
+        self.world = world_of(self.experiment)
         self.model: GridModel = self.world.model
         self.shape = self.world.shape
         rw = self.experiment.rewards
@@ -114,7 +108,6 @@ class GridEnv(gymnasium.Env):
         self.observation_space = spaces.Discrete(self.n_states)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.rewards = terminal_rewards(self.model, self.step_cost, self.goal_reward, self.eta)
-        self.P = transition_lists(self.model, self.rewards)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}: choose from {self.metadata['render_modes']}")
         self.render_mode = render_mode
@@ -123,6 +116,12 @@ class GridEnv(gymnasium.Env):
         self.t = 0
         self.outcome = "running"
         self.last_action: int | None = None
+
+    @functools.cached_property
+    def P(self) -> dict[int, dict[int, list[tuple]]]:  # noqa: N802 (FrozenLake's name)
+        """FrozenLake-style ``P[s][a]`` = [(prob, next state, reward, terminated)], built on first
+        use: a Python loop over every (s, a, successor), 0.4 s on a 128 x 128 map."""
+        return transition_lists(self.model, self.rewards)
 
     def transition_matrix(self) -> np.ndarray:
         """Dense P[s, a, s'] of the model (``envs.grid.transition_matrix``)."""

@@ -7,8 +7,6 @@ import numpy as np
 
 from riskrl.envs.continuous import ContinuousModel
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel, GridShape
-from riskrl.report.figures import agg_figure
-from riskrl.report.maps import plot_continuous_world, plot_grid_map
 
 AGENT_COLOR = "#1f3fbf"
 FIGSIZE = (4.0, 4.0)
@@ -20,6 +18,10 @@ class GridCanvas:
     """rgb_array frames of a grid world: cell (row, col) of the agent as a dot."""
 
     def __init__(self, model: GridModel, shape: GridShape):
+        # Imported here: matplotlib costs ~0.3 s, and only an env that renders needs it.
+        from riskrl.report.figures import agg_figure
+        from riskrl.report.maps import plot_grid_map
+
         self.fig = agg_figure(FIGSIZE, "constrained")
         ax = self.fig.add_subplot()
         kind = model.kind.reshape(shape.n_rows, shape.n_cols)
@@ -35,6 +37,9 @@ class ContinuousCanvas:
     """rgb_array frames of the continuous world: the agent and its path this episode."""
 
     def __init__(self, model: ContinuousModel):
+        from riskrl.report.figures import agg_figure  # see GridCanvas
+        from riskrl.report.maps import plot_continuous_world
+
         self.fig = agg_figure(FIGSIZE, "constrained")
         ax = self.fig.add_subplot()
         plot_continuous_world(model.box, model.obstacles, model.goals, model.start, ax)

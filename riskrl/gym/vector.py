@@ -27,8 +27,9 @@ from riskrl.envs.continuous import classify, move
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, N_ACTIONS, grid_step
 from riskrl.exact.grid import terminal_rewards
 from riskrl.gym.build import experiment_from
-from riskrl.gym.continuous import continuous_world, observation_bounds
-from riskrl.gym.grid import OUTCOMES, grid_world, step_cap
+from riskrl.gym.continuous import observation_bounds
+from riskrl.gym.grid import OUTCOMES, step_cap
+from riskrl.worlds import world_of
 
 RUNNING, GOAL_OUT, FAIL_OUT, TRUNCATED = range(4)  # indices of OUTCOMES
 _OUTCOMES = np.asarray(OUTCOMES)
@@ -184,7 +185,7 @@ class GridVectorEnv(_WorldVectorEnv):
         **kwargs: Any,
     ):
         exp = experiment_from("grid", experiment, config, **kwargs)
-        world = grid_world(exp)
+        world = world_of(exp)  # experiment_from checked its type
         self._setup(num_envs, exp, eta, max_steps)
         self.model, self.shape = world.model, world.shape
         self.rewards = terminal_rewards(self.model, self.step_cost, self.goal_reward, self.eta)
@@ -223,7 +224,7 @@ class ContinuousVectorEnv(_WorldVectorEnv):
         **kwargs: Any,
     ):
         exp = experiment_from("continuous", experiment, config, **kwargs)
-        world = continuous_world(exp)
+        world = world_of(exp)
         self._setup(num_envs, exp, eta, max_steps)
         self.model = world.model
         self.reward = StepReward(float(self.step_cost), float(self.goal_reward), float(self.eta))

@@ -250,3 +250,18 @@ def test_safety_gymnasium_wrappers_both_ways():
         assert "cost" not in info and cost == (1.0 if info["outcome"] == "fail" else 0.0)
         five.reset(seed=seed)
         assert five.step(E) == (obs, reward, terminated, truncated, {**info, "cost": cost})
+
+
+def test_an_experiment_with_eta_learned_online_makes_the_same_env():
+    """A constraint section is a training matter: the env of paper-grid-dual.yaml is the paper
+    grid's (same model arrays, same first steps from the same seed)."""
+    gym = pytest.importorskip("gymnasium")
+    import riskrl.gym  # noqa: F401
+
+    envs = [gym.make("riskrl/Grid-v0", experiment=str(ROOT / "experiments" / name)) for name in
+            ("paper-grid-dual.yaml", "paper-grid.yaml")]  # fmt: skip
+    a, b = (e.unwrapped for e in envs)
+    np.testing.assert_array_equal(a.model.next_state, b.model.next_state)
+    obs = [e.reset(seed=3)[0] for e in envs]
+    steps = [[e.step(1)[:4] for _ in range(5)] for e in envs]
+    assert obs[0] == obs[1] and steps[0] == steps[1]

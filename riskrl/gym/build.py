@@ -65,6 +65,7 @@ def experiment_from(
     env.setdefault("type", kind)
     env.update({k: v for k, v in kwargs.items() if k in ENV_FIELDS[kind]})
     raw["env"] = env
+    raw.pop("constraint", None)  # eta learned online is a training matter: the env takes its eta=
     rewards = dict(raw.get("rewards") or {})
     rewards.setdefault("eta", [0.0])  # required by the schema; the env takes its own eta
     rewards.update({k: v for k, v in kwargs.items() if k in REWARD_FIELDS})

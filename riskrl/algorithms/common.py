@@ -187,7 +187,7 @@ def episode_chunks(total: int, chunker: Chunker | None, align: int = 1) -> Itera
     done = 0
     while done < total:
         n = max(1, int(chunker.next(done, total)))
-        n = max(align, -(-n // align) * align)
+        n = -(-n // align) * align  # n >= 1: at least one interval
         yield done, min(done + n, total)
         done = min(done + n, total)
     chunker.next(total, total)  # the last report: all done

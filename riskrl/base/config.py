@@ -149,6 +149,20 @@ class Features(_Model):
         return self
 
 
+def _as_list(v: Any) -> Any:
+    """A number given where a list of run groups is expected: a list of one."""
+    return [v] if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+
+
+def _run_groups(v: list[float], one: str, key: str) -> list[float]:
+    """The values of a run-group list (``rewards.eta``, ``constraint.delta``): some, distinct."""
+    if not v:
+        raise ValueError(f"give at least one {one}")
+    if len(set(v)) != len(v):
+        raise ValueError(f"{key} values must be distinct")
+    return v
+
+
 class Rewards(_Model):
     """-lambda every step, +R^G on reaching a goal, -eta on entering an unsafe state (eq. 10).
 
@@ -163,18 +177,12 @@ class Rewards(_Model):
     @field_validator("eta", mode="before")
     @classmethod
     def _scalar_to_list(cls, v: Any) -> Any:
-        return [v] if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+        return _as_list(v)
 
     @field_validator("eta")
     @classmethod
     def _non_empty(cls, v: list[float] | None) -> list[float] | None:
-        if v is None:
-            return v
-        if not v:
-            raise ValueError("give at least one eta")
-        if len(set(v)) != len(v):
-            raise ValueError("eta values must be distinct")
-        return v
+        return v if v is None else _run_groups(v, "eta", "eta")
 
 
 class Multiplier(_Model):
@@ -216,16 +224,12 @@ class Constraint(Multiplier):
     @field_validator("delta", mode="before")
     @classmethod
     def _scalar_to_list(cls, v: Any) -> Any:
-        return [v] if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+        return _as_list(v)
 
     @field_validator("delta")
     @classmethod
     def _distinct(cls, v: list[float]) -> list[float]:
-        if not v:
-            raise ValueError("give at least one Delta")
-        if len(set(v)) != len(v):
-            raise ValueError("delta values must be distinct")
-        return v
+        return _run_groups(v, "Delta", "delta")
 
 
 class Schedule(_Model):

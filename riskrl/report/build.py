@@ -76,7 +76,7 @@ def _drop_runs(df, runs: set[tuple[float, int]], key: str):
 
 def fig_q_convergence(data: RunData) -> Figure:
     train = data.need("train")
-    exact = data.world.optimal_at_start()
+    exact = data.optimal
     diverged = _diverged_runs(train, data.key)  # their weights ran away: left out of the bands
     fig, axes = panels(len(data.groups), CURVE_PANEL)
     for ax, eta in zip(axes, data.groups, strict=True):

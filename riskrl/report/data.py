@@ -7,6 +7,7 @@ Runs are flattened eta-major as everywhere in riskrl: run ``r = e * N + i``.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,6 +85,12 @@ class RunData:
     @property
     def n_seeds(self) -> int:
         return len(self.runs.seeds) if self.runs is not None else self.exp.train.seeds
+
+    @functools.cached_property
+    def optimal(self) -> dict:
+        """``World.optimal_at_start()`` (per eta: Q*(I, .) and the optimal P_fail), computed once
+        for every figure and table of the report."""
+        return self.world.optimal_at_start()
 
     def need(self, name: str):
         """The attribute ``name``, or raise MissingInput naming the file and command."""

@@ -41,6 +41,11 @@ def new_axes(figsize: tuple[float, float] = (6.0, 4.5)) -> Axes:
     return agg_figure(figsize, "constrained").add_subplot()
 
 
+def eta_color(i: int) -> str:
+    """The colour of the i-th eta (or Delta) group."""
+    return ETA_COLORS[i % len(ETA_COLORS)]
+
+
 def eta_label(eta: float) -> str:
     return f"η = {eta:g}"
 
@@ -161,7 +166,7 @@ def plot_p_fail_td(
     seed_traces = seed_traces or {}
     route_labels = []
     for i, (eta, band) in enumerate(bands.items()):
-        color = ETA_COLORS[i % len(ETA_COLORS)]
+        color = eta_color(i)
         if eta in seed_traces:
             route_labels += _route_lines(ax, seed_traces[eta], color, label(eta))
         plot_band(

@@ -22,10 +22,6 @@ from riskrl.report.data import RunData, seed_band
 from riskrl.report.panels import panels, seeds_text, suptitle
 
 
-def _color(e: int) -> str:
-    return F.ETA_COLORS[e % len(F.ETA_COLORS)]
-
-
 def fig_multiplier_eta(data: RunData) -> Figure:
     log = data.need("multiplier")
     summary = data.multiplier_summary
@@ -34,13 +30,13 @@ def fig_multiplier_eta(data: RunData) -> Figure:
     top = []
     for e, delta in enumerate(data.groups):
         band = seed_band(data.frame(log, delta), "eta", "delta")
-        F.plot_band(ax, band, _color(e), f"{data.label(delta)}: eta, mean ± 1 sd of {seeds_text(data)}")
+        F.plot_band(ax, band, F.eta_color(e), f"{data.label(delta)}: eta, mean ± 1 sd of {seeds_text(data)}")
         top.append(float((band["mean"] + band["sd"]).max()))
         star = float(data.frame(summary, delta)["eta_star"].iloc[0]) if summary is not None else np.nan
         if np.isfinite(star):
             ax.axhline(
                 star,
-                color=_color(e),
+                color=F.eta_color(e),
                 linestyle="--",
                 linewidth=1.3,
                 label=f"{data.label(delta)}: LP eta* = {star:.2f}",
@@ -74,13 +70,13 @@ def fig_multiplier_p_fail(data: RunData) -> Figure:
     last_episode = float(log["episode"].max())
     for e, (ax, delta) in enumerate(zip(axes, data.groups, strict=True)):
         mine = data.frame(log, delta)
-        color = _color(e)
+        color = F.eta_color(e)
         greedy = seed_band(mine, "p_fail_greedy", "delta")
         F.plot_band(ax, greedy, color, "greedy policy after each update, mean ± 1 sd", clip=(0.0, 1.0))
         cost = seed_band(mine, "fail_frac", "delta")
         ax.plot(cost["episode"], cost["mean"], color="0.45", linewidth=0.8, linestyle="-.",
                 label="training episodes' failure fraction (the cost signal), mean")  # fmt: skip
-        ax.axhline(delta, color="k", linestyle=":", linewidth=1.4, label=f"Δ = {delta:g}")
+        ax.axhline(delta, color="k", linestyle=":", linewidth=1.4, label=data.label(delta))
         if summary is not None and "p_fail_mixture" in summary:
             k = int(summary["snapshots"].iloc[0])
             mix = data.frame(summary, delta)["p_fail_mixture"]

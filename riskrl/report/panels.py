@@ -59,7 +59,7 @@ def path_entries(data: RunData, e: int, eta: float, found: list[NoiseFreePath]) 
             path_label(data.label(eta), len(p.seeds), data.n_seeds, p.outcome, len(p.cells) - 1),
             p.cells,
             p.outcome,
-            F.ETA_COLORS[e % len(F.ETA_COLORS)],
+            F.eta_color(e),
             PATH_STYLES[k % len(PATH_STYLES)],
         )
         for k, p in enumerate(found)

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from riskrl.base.stats import wilson_interval
-from riskrl.report.figures import ETA_COLORS, agg_figure
+from riskrl.report.figures import agg_figure, eta_color, group_label
 
 SWEEP_PNG = "sweep.png"
 
@@ -43,13 +43,13 @@ def write_sweep_figure(sweep: pd.DataFrame, keys: list[str], path: Path, name: s
         xs, labels = _numeric(sweep[key].astype(str))
         for e, eta in enumerate(etas):
             mine = sweep if eta is None else sweep[sweep[group] == eta]
-            colour = ETA_COLORS[e % len(ETA_COLORS)]
+            colour = eta_color(e)
             for row, column in enumerate(("p_fail_mc", "travel_return_mc")):
                 g = mine.groupby(mine[key].astype(str))[column]
                 mean = np.array([g.mean().get(lab, np.nan) for lab in labels])
                 sd = np.array([g.std(ddof=1).get(lab, np.nan) for lab in labels])
                 ax = axes[row, j]
-                label = f"{'η' if group == 'eta' else 'Δ'} = {eta:g}" if eta is not None else None
+                label = group_label(group, eta) if eta is not None else None
                 ax.plot(xs, mean, "o-", color=colour, label=label)
                 ax.fill_between(
                     xs, mean - np.nan_to_num(sd), mean + np.nan_to_num(sd), color=colour, alpha=0.2

@@ -54,7 +54,7 @@ def summary_table(data: RunData) -> pd.DataFrame:
     key = data.key
     div = _diverged_by_run(data)
     ok = None if div is None else div[~div["diverged"].astype(bool)][[key, "seed"]]
-    exact = data.world.optimal_at_start()
+    exact = data.optimal
     starts = start_actions(data)
     rows = []
     for e, eta in enumerate(data.groups):

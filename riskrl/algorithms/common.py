@@ -197,3 +197,36 @@ def copy_blocks(whole: EpisodeLog, part: EpisodeLog, first_block: int) -> None:
     """Write a chunk's log into the run's log from block ``first_block`` on."""
     for w, p in zip(whole, part, strict=True):
         w[:, first_block : first_block + p.shape[1]] = p
+
+
+class ChunkedRuns:
+    """What the in-place learners (``q_learning.QLearner``, ``sarsa.SarsaLearner``) share: runs
+    dealt out over threads by ``interleaved(group)`` (``order`` / ``inverse``; the results do not
+    depend on it), the typed settings, the schedule (2, episodes) of epsilon and alpha, the
+    whole EpisodeLog and the random streams (``rng`` (R, 4) copied, not advanced), kept in
+    thread order between ``run`` calls. A subclass adds its params and its ``run``."""
+
+    def __init__(self, rewards, epsilon, alpha, settings, rng, group, n_actions: int):
+        n_runs = len(group)
+        if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
+            raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
+        self.settings = settings.typed()
+        self.rewards = rewards.typed()
+        self.episodes = len(epsilon)
+        self.n_actions = n_actions
+        self.log = empty_log(n_runs, self.episodes, self.settings.log_every, n_actions)
+        self.schedule = np.ascontiguousarray(np.stack([epsilon, alpha]), dtype=np.float64)
+        self.order = interleaved(np.asarray(group))
+        self.inverse = np.argsort(self.order)
+        self.rng = np.ascontiguousarray(rng[self.order])
+
+    def run(self, eta: np.ndarray, first: int, last: int) -> EpisodeLog:
+        raise NotImplementedError
+
+    def run_all(self, eta: np.ndarray, chunker: Chunker | None = None) -> None:
+        """Every episode at the fixed prices ``eta`` (R,), in the chunks ``chunker`` asks for."""
+        for first, last in episode_chunks(self.episodes, chunker, self.settings.log_every):
+            self.run(eta, first, last)
+
+    def in_run_order(self, log: EpisodeLog) -> EpisodeLog:
+        return EpisodeLog(*(a[self.inverse] for a in log))

@@ -9,14 +9,13 @@ from riskrl.algorithms.common import (
     OUTCOME_FAIL,
     OUTCOME_GOAL,
     OUTCOME_TIMEOUT,
+    ChunkedRuns,
     Chunker,
     EpisodeLog,
     RewardSpec,
     TrainSpec,
     copy_blocks,
     empty_log,
-    episode_chunks,
-    interleaved,
 )
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import draw, load, store
@@ -129,7 +128,7 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
         store(rng, r, rs)
 
 
-class QLearner:
+class QLearner(ChunkedRuns):
     """Q-learning runs kept in place between chunks of episodes: every run's Q table, random
     stream and schedule position survive from one ``run`` call to the next, so any chunking
     gives the same results as one call. Used by ``q_learning`` (progress display) and by the
@@ -140,20 +139,10 @@ class QLearner:
     """
 
     def __init__(self, model, rewards, epsilon, alpha, settings, rng, group):
-        n_runs = len(group)
-        if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
-            raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
         self.model = kernel_model(model)
-        n_states, self.n_actions = self.model.next_state.shape[:2]
-        self.q = np.zeros((n_runs, n_states, self.n_actions))
-        self.settings = settings.typed()
-        self.rewards = rewards.typed()
-        self.episodes = len(epsilon)
-        self.log = empty_log(n_runs, self.episodes, self.settings.log_every, self.n_actions)
-        self.schedule = np.ascontiguousarray(np.stack([epsilon, alpha]))
-        self.order = interleaved(np.asarray(group))
-        self.inverse = np.argsort(self.order)
-        self.rng = np.ascontiguousarray(rng[self.order])
+        n_states, n_actions = self.model.next_state.shape[:2]
+        super().__init__(rewards, epsilon, alpha, settings, rng, group, n_actions)
+        self.q = np.zeros((len(group), n_states, n_actions))
 
     def run(self, eta: np.ndarray, first: int, last: int) -> EpisodeLog:
         """Episodes [first, last) of every run at prices ``eta`` (R,); returns their log
@@ -163,12 +152,12 @@ class QLearner:
             _q_learning(
                 self.model, self.rewards, eta, self.schedule, self.settings, self.rng, self.q, self.log
             )
-            return EpisodeLog(*(a[self.inverse] for a in self.log))
+            return self.in_run_order(self.log)
         part = empty_log(len(eta), last - first, self.settings.log_every, self.n_actions)
         chunk = np.ascontiguousarray(self.schedule[:, first:last])  # C layout: one specialisation
         _q_learning(self.model, self.rewards, eta, chunk, self.settings, self.rng, self.q, part)
         copy_blocks(self.log, part, first // self.settings.log_every)
-        return EpisodeLog(*(a[self.inverse] for a in part))
+        return self.in_run_order(part)
 
     def greedy(self) -> np.ndarray:
         """(R, S) the greedy policy of each run now."""
@@ -177,7 +166,7 @@ class QLearner:
     def result(self) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
         """Q tables (R, S, A), the whole EpisodeLog, diverged (R,) (never: Q-learning is bounded)."""
         inv = self.inverse
-        return self.q[inv], EpisodeLog(*(a[inv] for a in self.log)), np.zeros(len(inv), dtype=bool)
+        return self.q[inv], self.in_run_order(self.log), np.zeros(len(inv), dtype=bool)
 
 
 def q_learning(
@@ -198,8 +187,7 @@ def q_learning(
     """
     eta = np.asarray(eta, float)
     learner = QLearner(model, rewards, epsilon, alpha, settings, rng, eta)
-    for first, last in episode_chunks(len(epsilon), chunker, learner.settings.log_every):
-        learner.run(eta, first, last)
+    learner.run_all(eta, chunker)
     q, log, _ = learner.result()
     return q, log
 

@@ -23,14 +23,13 @@ from riskrl.algorithms.common import (
     OUTCOME_FAIL,
     OUTCOME_GOAL,
     OUTCOME_TIMEOUT,
+    ChunkedRuns,
     Chunker,
     EpisodeLog,
     RewardSpec,
     TrainSpec,
     argmax_first,
     empty_log,
-    episode_chunks,
-    interleaved,
 )
 from riskrl.algorithms.features import (
     FeatureSpec,
@@ -190,28 +189,17 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
         store(rng, r, rs)
 
 
-class SarsaLearner:
-    """SARSA runs kept in place between chunks of episodes (as ``q_learning.QLearner``): weights,
-    random streams and divergence flags survive between ``run`` calls, and a run that diverged
-    in one chunk is not resumed in the next. ``rng`` (R, 4) is copied, not advanced; runs are
-    dealt out over threads by ``interleaved(group)``. Arrays in and out are in run order.
+class SarsaLearner(ChunkedRuns):
+    """SARSA runs kept in place between chunks of episodes (as ``q_learning.QLearner``, the
+    shared parts in ``common.ChunkedRuns``): weights and divergence flags survive between
+    ``run`` calls, and a run that diverged in one chunk is not resumed in the next.
     """
 
     def __init__(self, model, spec, rewards, epsilon, alpha, settings, rng, group):
-        n_runs = len(group)
-        if rng.shape != (n_runs, 4) or epsilon.shape != alpha.shape:
-            raise ValueError("rng must be (R, 4) and epsilon, alpha of equal length")
+        super().__init__(rewards, epsilon, alpha, settings, rng, group, N_ACTIONS)
         self.model, self.spec = model, spec
-        self.w = np.zeros((n_runs, N_ACTIONS, spec.n_features))
-        self.settings = settings.typed()
-        self.rewards = rewards.typed()
-        self.episodes = len(epsilon)
-        self.log = empty_log(n_runs, self.episodes, self.settings.log_every, N_ACTIONS)
-        self.diverged = np.zeros(n_runs, dtype=np.bool_)
-        self.schedule = np.ascontiguousarray(np.stack([epsilon, alpha]), dtype=np.float64)
-        self.order = interleaved(np.asarray(group))  # deal each group evenly over the threads
-        self.inverse = np.argsort(self.order)
-        self.rng = rng[self.order]
+        self.w = np.zeros((len(group), N_ACTIONS, spec.n_features))
+        self.diverged = np.zeros(len(group), dtype=np.bool_)
 
     def run(self, eta: np.ndarray, first: int, last: int) -> EpisodeLog:
         """Episodes [first, last) of every run at prices ``eta`` (R,); returns their log blocks
@@ -223,7 +211,7 @@ class SarsaLearner:
                 self.model, self.spec, self.rewards, eta, self.schedule, settings, self.rng, self.w,
                 self.log, self.diverged,
             )  # fmt: skip
-            return EpisodeLog(*(a[self.inverse] for a in self.log))
+            return self.in_run_order(self.log)
         alive = np.flatnonzero(~self.diverged)  # a diverged run stopped for good
         part = empty_log(alive.size, last - first, settings.log_every, n_actions)
         chunk = np.ascontiguousarray(self.schedule[:, first:last])
@@ -237,7 +225,7 @@ class SarsaLearner:
         for all_runs, piece, log in zip(whole, part, self.log, strict=True):
             all_runs[alive] = piece
             log[alive, b0 : b0 + piece.shape[1]] = piece
-        return EpisodeLog(*(a[self.inverse] for a in whole))
+        return self.in_run_order(whole)
 
     def greedy(self) -> np.ndarray:
         """(R, A, F) a copy of each run's weights now (the greedy policy they define)."""
@@ -246,7 +234,7 @@ class SarsaLearner:
     def result(self) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
         """Weights (R, A, F), the whole EpisodeLog, diverged (R,) bool."""
         inv = self.inverse
-        return self.w[inv], EpisodeLog(*(a[inv] for a in self.log)), self.diverged[inv]
+        return self.w[inv], self.in_run_order(self.log), self.diverged[inv]
 
 
 def sarsa(
@@ -268,8 +256,7 @@ def sarsa(
     """
     eta = np.asarray(eta, float)
     learner = SarsaLearner(model, spec, rewards, epsilon, alpha, settings, rng, eta)
-    for first, last in episode_chunks(len(epsilon), chunker, learner.settings.log_every):
-        learner.run(eta, first, last)
+    learner.run_all(eta, chunker)
     return learner.result()
 
 

@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 
 from riskrl.algorithms.features import greedy_lattice
 from riskrl.algorithms.mc import trajectories_continuous
-from riskrl.envs.continuous import CELL_SAFE, classify
+from riskrl.envs.continuous import CELL_SAFE, classify_many
 from riskrl.report import maps as M
 from riskrl.report.data import (
     N_TRAJECTORIES,
@@ -37,11 +37,9 @@ def lattice(box: np.ndarray, spacing: float = LATTICE) -> tuple[np.ndarray, np.n
 def safe_mask(data: RunData, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     """(ny, nx) True where a lattice point is a safe (non-terminal) state."""
     m = data.world.model
-    out = np.empty((ys.size, xs.size), dtype=bool)
-    for j, y in enumerate(ys):
-        for i, x in enumerate(xs):
-            out[j, i] = classify(m.box, m.obstacles, m.goals, False, x, y, x, y) == CELL_SAFE
-    return out
+    x, y = (np.ascontiguousarray(a.ravel()) for a in np.meshgrid(xs, ys))  # row j: ys[j]
+    kinds = classify_many(m.box, m.obstacles, m.goals, False, x, y, x, y)  # one kernel call
+    return (kinds == CELL_SAFE).reshape(ys.size, xs.size)
 
 
 def action_field(

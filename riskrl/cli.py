@@ -1,9 +1,11 @@
 """The ``riskrl`` command line (Typer only): parse options, call one pipeline, map errors.
 
 Each command calls one function of ``riskrl.pipelines``. A ``RiskrlError`` (bad input: config,
-override, path, option) prints one line ``riskrl: error: ...`` and exits with its code (2);
-Ctrl-C exits with 130; any other exception is a bug: one line ``riskrl: internal error: ...``
-and exit code 1 (``--debug`` or ``RISKRL_DEBUG=1`` shows the traceback).
+override, path, option) prints one line ``riskrl: error: ...`` and exits with its code (2); an
+error of the operating system (permissions, read-only or full disk, a path below a file) prints
+the path and the cause and exits with 2; Ctrl-C exits with 130, SIGTERM with 143 and SIGHUP with
+129 (each after the same cleanup); any other exception is a bug: one line ``riskrl: internal
+error: ...`` and exit code 1 (``--debug`` or ``RISKRL_DEBUG=1`` shows the traceback).
 """
 
 from __future__ import annotations
@@ -18,7 +20,15 @@ import typer
 
 import riskrl
 from riskrl.base import progress
-from riskrl.base.errors import BadInput, RiskInterrupted, RiskrlError
+from riskrl.base.errors import (
+    BadInput,
+    RiskInterrupted,
+    RiskrlError,
+    install_signal_handlers,
+    interrupt_code,
+    interrupt_name,
+    os_error_line,
+)
 
 # The pipelines are imported inside each command, not here: they pull in numba, scipy, pandas
 # and matplotlib, ~1.2 s measured with `python -X importtime -c "import riskrl.pipelines.frontier"`,
@@ -37,7 +47,8 @@ app = typer.Typer(
 EXIT_BAD_INPUT = 2
 EXIT_INTERNAL = 1
 EXIT_INFEASIBLE = 3
-EXIT_INTERRUPTED = 130
+EXIT_INTERRUPTED = 130  # Ctrl-C; SIGTERM 143, SIGHUP 129 (128 + the signal)
+EXIT_OS_ERROR = 2  # permissions, read-only or full disk, a path below a file: the path and cause
 
 
 def _err(msg: str) -> None:
@@ -74,13 +85,18 @@ def handle_errors(fn):
             raise typer.Exit(e.exit_code) from None
         except RiskInterrupted as e:
             _err(
-                f"interrupted during risk estimation; training is complete in {e.path}: "
+                f"{e.name} during risk estimation; training is complete in {e.path}: "
                 f"finish with `riskrl estimate-risk {e.path}`"
             )
-            raise typer.Exit(EXIT_INTERRUPTED) from None
-        except KeyboardInterrupt:
-            _err("interrupted; nothing was left half-written")
-            raise typer.Exit(EXIT_INTERRUPTED) from None
+            raise typer.Exit(e.exit_code) from None
+        except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM / SIGHUP (Terminated)
+            _err(f"{interrupt_name(e)}; nothing was left half-written")
+            raise typer.Exit(interrupt_code(e)) from None
+        except OSError as e:
+            if _debug():
+                raise
+            _err(os_error_line(e))
+            raise typer.Exit(EXIT_OS_ERROR) from None
         except Exception as e:
             if _debug():
                 raise
@@ -540,6 +556,7 @@ ClickException = _base(typer.BadParameter, "ClickException")
 def entry() -> int:
     """Console script: like ``app()``, but a usage error is one line and exit code 2, and an
     unexpected exception one line and exit code 1 (``--debug``: the traceback)."""
+    install_signal_handlers()
     try:
         rc = app(prog_name="riskrl", standalone_mode=False)
     except UsageError as e:
@@ -553,9 +570,9 @@ def entry() -> int:
     except ClickException as e:
         _err(" ".join(e.format_message().split()))
         return e.exit_code
-    except (typer.Abort, KeyboardInterrupt):
-        _err("interrupted")
-        return EXIT_INTERRUPTED
+    except (typer.Abort, KeyboardInterrupt) as e:
+        _err(interrupt_name(e))
+        return interrupt_code(e)
     except Exception as e:  # raised outside a command (option parsing, the callback)
         if _debug():
             raise

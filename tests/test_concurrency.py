@@ -87,7 +87,7 @@ def test_writers_of_one_run_are_refused_while_it_is_locked(tmp_path):
                 [sys.executable, "-m", "riskrl", *map(str, cmd)], cwd=ROOT, capture_output=True, text=True
             )
             assert other.returncode == 2, other.stderr
-            assert f"riskrl pid {os.getpid()} is writing to this run directory" in other.stderr
+            assert f"riskrl pid {os.getpid()} is writing to this directory" in other.stderr
             assert other.stderr.count("\n") == 1
     assert not (run / "risk_summary.csv").exists()
     with io.locked(run, "x"):  # released: it can be taken again

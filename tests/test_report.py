@@ -115,7 +115,8 @@ def test_several_runs_go_to_out_by_name(grid_run, train_only_run, tmp_path, monk
     monkeypatch.setattr(build_mod, "build_report", fake)
     res = invoke("report", grid_run, train_only_run, "--out", tmp_path / "many", "--format", "pdf")
     assert res.exit_code == 0, res.output
-    assert [c[1] for c in calls] == [tmp_path / "many" / "grid", tmp_path / "many" / "train-only"]
+    # each drawn in a staging directory inside its destination, then moved into place
+    assert [c[1].parent for c in calls] == [tmp_path / "many" / "grid", tmp_path / "many" / "train-only"]
     assert calls[0][2] == ("pdf",)
 
 

@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+import errno
+import signal
 from pathlib import Path
 
 
@@ -19,9 +21,75 @@ class BadInput(RiskrlError, ValueError):
     """A bad command-line value or input file (other than the experiment file itself)."""
 
 
-class RiskInterrupted(KeyboardInterrupt):
-    """Ctrl-C during `riskrl run`'s risk phase: training is complete in ``path``."""
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised in the main thread like Ctrl-C's KeyboardInterrupt so every
+    cleanup path runs; the CLI exits with ``exit_code`` (128 + the signal number)."""
 
-    def __init__(self, path: Path):
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+        self.exit_code = 128 + signum
+
+
+_signalled = False
+
+
+def _on_signal(signum: int, frame) -> None:
+    """SIGTERM / SIGHUP: raised as ``Terminated`` (a KeyboardInterrupt) so the cleanup of Ctrl-C
+    runs; a second signal during that cleanup is ignored so it can finish."""
+    global _signalled
+    if _signalled:
+        return
+    _signalled = True
+    raise Terminated(signum)
+
+
+def install_signal_handlers() -> None:
+    """The command line's: SIGTERM and SIGHUP end a command as Ctrl-C does (exit 143 / 129)."""
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _on_signal)
+
+
+def interrupt_code(e: BaseException) -> int:
+    """The exit code of an interrupt: 130 for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP."""
+    return getattr(e, "exit_code", 128 + signal.SIGINT)
+
+
+def interrupt_name(e: BaseException) -> str:
+    signum = getattr(e, "signum", None)
+    return "interrupted" if signum is None else f"terminated ({signal.Signals(signum).name})"
+
+
+class RiskInterrupted(KeyboardInterrupt):
+    """An interrupt during `riskrl run`'s risk phase: training is complete in ``path``."""
+
+    def __init__(self, path: Path, exit_code: int = 130, name: str = "interrupted"):
         super().__init__(str(path))
         self.path = path
+        self.exit_code = exit_code
+        self.name = name
+
+
+_CAUSES = {
+    errno.ENOSPC: "no space left on device",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+    errno.ENOTDIR: "a path component is a file, not a directory",
+    errno.ENOENT: "no such file or directory",
+    errno.EISDIR: "is a directory",
+    errno.ELOOP: "too many levels of symbolic links",
+    errno.ENAMETOOLONG: "file name too long",
+    errno.EMFILE: "too many open files",
+    errno.EIO: "input/output error",
+}
+
+
+def os_error_line(e: OSError) -> str:
+    """One line for an error of the operating system: the path and the cause."""
+    cause = _CAUSES.get(e.errno or -1) or (e.strerror or type(e).__name__).lower()
+    where = e.filename if e.filename is not None else None
+    if where is not None and e.filename2 is not None:
+        where = f"{where} -> {e.filename2}"
+    return f"{where}: {cause}" if where is not None else f"{cause} ({type(e).__name__}: {e})"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -11,7 +12,7 @@ from riskrl import io
 from riskrl.base.errors import BadInput
 from riskrl.pipelines.common import Progress, quiet
 from riskrl.pipelines.sweep import SWEEP_CSV, SWEEP_YAML, is_sweep_dir
-from riskrl.report.build import build_report, parse_formats
+from riskrl.report.build import Report, build_report, parse_formats
 from riskrl.report.sweep_plots import SWEEP_PNG, write_sweep_figure
 
 
@@ -50,8 +51,7 @@ def report(
         outcome.outs.append(_sweep_report(Path(run), progress))
     for run in (r for r in run_dirs if r not in sweeps):
         dest = None if out is None else (out if len(run_dirs) == 1 else out / Path(run).resolve().name)
-        with io.locked(run, "run report"):
-            rep = build_report(run, dest, fmts)
+        rep = report_run(Path(run), dest, fmts)
         for line in rep.missing_lines():
             progress(line)
         for name, err in rep.errors.items():
@@ -62,15 +62,51 @@ def report(
     return outcome
 
 
+def _place(dest: Path, staging: Path, written: list[Path]) -> list[Path]:
+    """Move the report's files from ``staging`` into ``dest`` (recorded as riskrl's); a file of
+    the same name that riskrl did not write is never overwritten."""
+    names = [p.relative_to(staging).as_posix() for p in written]
+    clash = io.foreign_among(dest, names)
+    if clash:
+        raise io.RunDirError(
+            f"{dest}: {clash[0]} exists and was not written by riskrl; not overwritten, choose another --out"
+        )
+    io.commit(dest, staging, names)
+    return [dest / n for n in names]
+
+
+def report_run(run: Path, dest: Path | None = None, fmts: tuple[str, ...] = ("png",)) -> Report:
+    """The figures and tables of one run into ``dest`` (default: the run directory), drawn in a
+    staging directory and moved into place complete. The destination is locked for writing, a
+    separate run directory for reading (it may be read-only)."""
+    dest = run if dest is None else io.check_out_path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    same = dest.resolve() == run.resolve()
+    reading = contextlib.nullcontext() if same else io.locked(run, "run report", shared=True)
+    with io.locked(dest, "run report"), reading, io.staged_files(dest) as staging:
+        io.check_writable(dest)
+        rep = build_report(run, staging, fmts)
+        rep.written = _place(dest, staging, rep.written)
+        rep.out = dest
+    return rep
+
+
 def _sweep_report(path: Path, progress: Progress) -> Path:
     """figures/sweep.png of a sweep directory (its cells are ordinary run directories)."""
-    spec = yaml.safe_load((path / SWEEP_YAML).read_text())
-    table = io.read_csv(path, SWEEP_CSV)
-    if table is None:
-        raise io.RunDirError(f"{path}: no {SWEEP_CSV}; finish the sweep with `riskrl sweep ... --resume`")
-    keys = list(spec.get("grid", {})) + [k for g in spec.get("zip", []) for k in g]
-    (path / "figures").mkdir(exist_ok=True)
-    with io.locked(path, "run report"):
-        fig = write_sweep_figure(table, keys, path / "figures" / SWEEP_PNG, spec["name"])
+    with io.locked(path, "run report"), io.staged_files(path) as staging:
+        io.check_writable(path)
+        table = io.read_csv(path, SWEEP_CSV)
+        if table is None:
+            raise io.RunDirError(f"{path}: no {SWEEP_CSV}; finish the sweep with `riskrl sweep ... --resume`")
+        try:
+            spec = yaml.safe_load((path / SWEEP_YAML).read_text())
+            keys = list(spec.get("grid", {})) + [k for g in spec.get("zip", []) for k in g]
+            name = spec["name"]
+        except (yaml.YAMLError, UnicodeDecodeError, AttributeError, KeyError, TypeError):
+            raise io.RunDirError(f"{path / SWEEP_YAML}: not a sweep file riskrl wrote") from None
+        (staging / "figures").mkdir()
+        fig = write_sweep_figure(table, keys, staging / "figures" / SWEEP_PNG, name)
+        if fig:
+            fig = _place(path, staging, [fig])[0]
     progress(f"wrote {fig}" if fig else f"{path}: no Monte Carlo columns in {SWEEP_CSV}; no figure")
     return path

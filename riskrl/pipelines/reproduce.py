@@ -14,8 +14,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from riskrl.pipelines.report import report_run
 from riskrl.pipelines.train import estimate_risk, train
-from riskrl.report.build import build_report
 
 EXPERIMENTS = [Path("experiments/paper-grid.yaml"), Path("experiments/paper-continuous.yaml")]
 STAGES = ("train", "estimate risk", "report")
@@ -63,7 +63,7 @@ def reproduce(experiments: list[Path], results: Path = Path("results")) -> list[
         with stage(label(1, "estimate risk (TD, MC, exact where it applies)"), t_start):
             estimate_risk(out, None, [], progress=_say)
         with stage(label(2, "report"), t_start):
-            rep = build_report(out)
+            rep = report_run(out)
         for line in rep.missing_lines():
             _print(f"riskrl: {line}")
         for name, err in rep.errors.items():

@@ -22,8 +22,6 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import os
-import shutil
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -154,9 +152,12 @@ class Task:
     def done(self) -> bool:
         path = self.result_path()
         if self.seeds is not None:
-            return path.exists()
+            return io.checked_npz_problem(path) is None
         stamp = path / ".sweep-task"
-        return stamp.exists() and stamp.read_text().strip() == self.key
+        try:
+            return stamp.is_file() and stamp.read_text().strip() == self.key
+        except (OSError, UnicodeDecodeError):
+            return False
 
 
 def load_spec(path: Path) -> SweepSpec:
@@ -266,11 +267,7 @@ def _run_block(task: Task) -> None:
             online_final_eta=on.final_eta,
             online_snapshots=on.snapshots, **{f"mixture_{k}": v for k, v in on.mixture.items()},
         )  # fmt: skip
-    path = task.result_path()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    io.save_checked_npz(task.result_path(), arrays)
 
 
 def _run_cell(task: Task) -> None:
@@ -284,6 +281,7 @@ def _run_cell(task: Task) -> None:
     else:  # a run cell without seeds_per_task
         run(Path(task.experiment), out, list(task.overrides), force=True)
     (out / ".sweep-task").write_text(task.key + "\n")
+    io.record(out, [".sweep-task"])
 
 
 # --------------------------------------------------------------------------------------------
@@ -414,21 +412,71 @@ def sweep(
     if workers is not None and workers < 1:
         raise BadInput(f"--workers {workers}: must be >= 1")
     spec = load_spec(spec_path)
-    out = Path(out or default_out(spec.name))
+    out = io.check_out_path(Path(out or default_out(spec.name)))
     text = yaml.safe_dump(spec.model_dump(mode="json"), sort_keys=False)
+    cells, tasks = plan(spec, Path(spec_path), out)
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    with io.locked(out, "run the sweep"):  # one sweep per directory
+        io.check_writable(out)
+        try:
+            _claim(out, text, resume, force, progress)
+        except io.RunDirError:
+            if created:
+                io.remove_owned(out)
+            raise
+        return _run(out, spec, text, cells, tasks, workers, scheduler, progress)
+
+
+# What a sweep writes in its directory (the cells are run directories with their own markers).
+SWEEP_FILES = [
+    SWEEP_YAML,
+    CELLS_CSV,
+    STATUS_CSV,
+    SWEEP_CSV,
+    f"{TASKS}/",
+    f"{TASKS}/{'?' * 16}.npz",
+    f"{CELLS}/",
+]
+
+
+def _claim(out: Path, text: str, resume: bool, force: bool, progress: Progress) -> None:
+    """Make ``out`` this sweep's directory: a new or empty one, the same sweep's (resumed), or,
+    with ``force``, another sweep's, of which only what riskrl wrote is removed."""
     previous = out / SWEEP_YAML
-    if out.exists() and not previous.exists() and any(out.iterdir()):
-        raise io.RunDirError(f"{out}: exists and is not a sweep directory; choose another --out")
-    if previous.exists() and previous.read_text() != text:
+    if not previous.exists():
+        foreign = io.foreign_entries(out)
+        if foreign:
+            raise io.RunDirError(
+                f"{out}: exists and is not a sweep directory (holds {foreign[0]}); choose another --out"
+            )
+        if resume:
+            raise io.RunDirError(f"{out}: no sweep to resume")
+    elif io.read_marker(out) is None:  # a sweep of an older version: its names are riskrl's
+        io.record(out, SWEEP_FILES)
+    try:
+        same = previous.exists() and previous.read_text() == text
+    except (OSError, UnicodeDecodeError):
+        same = False
+    if previous.exists() and not same:
         if not force:
             raise io.RunDirError(f"{out}: holds another sweep; pass --force to start over or --out DIR")
-        shutil.rmtree(out)
-    if resume and not previous.exists():
-        raise io.RunDirError(f"{out}: no sweep to resume")
-    cells, tasks = plan(spec, Path(spec_path), out)
-    out.mkdir(parents=True, exist_ok=True)
-    previous.write_text(text)
-    pd.DataFrame([{"cell": c.name, **c.values} for c in cells]).to_csv(out / CELLS_CSV, index=False)
+        kept = io.remove_owned(out, keep_dir=True)
+        if kept:
+            shown = ", ".join(kept[:3]) + (f" and {len(kept) - 3} more" if len(kept) > 3 else "")
+            progress(f"sweep: --force removed the previous sweep; kept what riskrl did not write: {shown}")
+    io.record(out, SWEEP_FILES)
+
+
+def _run(out, spec, text, cells, tasks, workers, scheduler, progress) -> SweepOutcome:
+    io.write_file(out / SWEEP_YAML, lambda p: p.write_text(text))
+    _write_frame(out, CELLS_CSV, pd.DataFrame([{"cell": c.name, **c.values} for c in cells]))
+    for t in tasks:  # a corrupt or partial result is recomputed, said in one line
+        if t.seeds is not None and t.result_path().exists():
+            problem = io.checked_npz_problem(t.result_path())
+            if problem is not None:
+                progress(f"sweep: {t.result_path()}: {problem}; recomputing task {t.label}")
+                t.result_path().unlink()
     todo = [t for t in tasks if not t.done()]
     outcome = SweepOutcome(out, skipped=len(tasks) - len(todo))
     progress(
@@ -464,7 +512,10 @@ def sweep(
 
 def _write_status(out: Path, tasks: list[Task], outcome: SweepOutcome) -> None:
     by_key = {s["key"]: s for s in outcome.statuses}
-    old = io.read_csv(out, STATUS_CSV)
+    try:
+        old = io.read_csv(out, STATUS_CSV, ("key",))
+    except io.RunDirError:  # unreadable: the task files decide, as they always do
+        old = None
     old_by_key = {} if old is None else {r["key"]: r for r in old.to_dict("records")}
     rows = []
     for t in tasks:
@@ -479,9 +530,7 @@ def _write_status(out: Path, tasks: list[Task], outcome: SweepOutcome) -> None:
                 "error": "" if done else s.get("error", ""),
             }
         )
-    tmp = out / f".{STATUS_CSV}.tmp-{os.getpid()}"
-    pd.DataFrame(rows).to_csv(tmp, index=False)
-    os.replace(tmp, out / STATUS_CSV)
+    _write_frame(out, STATUS_CSV, pd.DataFrame(rows))
 
 
 MAIN_TABLE = {"run": io.RISK_SUMMARY_CSV, "frontier": FRONTIER_CSV, "tune-eta": TUNE_CSV}
@@ -500,9 +549,11 @@ def _write_sweep_csv(out: Path, spec: SweepSpec, cells: list[Cell], failed: set[
         }
         frames.append(table.assign(**swept)[[*swept, *table.columns]])
     if frames:
-        tmp = out / f".{SWEEP_CSV}.tmp-{os.getpid()}"
-        pd.concat(frames, ignore_index=True).to_csv(tmp, index=False)
-        os.replace(tmp, out / SWEEP_CSV)
+        _write_frame(out, SWEEP_CSV, pd.concat(frames, ignore_index=True))
+
+
+def _write_frame(out: Path, name: str, frame: pd.DataFrame) -> None:
+    io.write_file(out / name, lambda p: frame.to_csv(p, index=False))
 
 
 def is_sweep_dir(path: Path) -> bool:

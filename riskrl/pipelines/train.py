@@ -7,7 +7,7 @@ from pathlib import Path
 
 from riskrl import io
 from riskrl.base.config import load_experiment
-from riskrl.base.errors import BadInput, RiskInterrupted
+from riskrl.base.errors import BadInput, RiskInterrupted, interrupt_code, interrupt_name
 from riskrl.pipelines.common import Progress, default_out, guard_memory, quiet
 from riskrl.worlds import world_of
 
@@ -43,12 +43,16 @@ def estimate_risk(
     for item in overrides:
         if not item.startswith("risk."):
             raise BadInput(f"--set {item}: estimate-risk only overrides risk.* keys")
-    exp = io.read_config(run, list(overrides))
-    world = world_of(exp)
-    chosen = world.parse_methods(methods)
-    guard_memory(world, train=False, risk=True, check=memory_check)
-    with io.locked(run, "run estimate-risk"):
+    io.check_run_dir(run)
+    with io.locked(run, "run estimate-risk"):  # from the first read to the last write
+        io.check_writable(run)
+        exp = io.read_config(run, list(overrides))
+        world = world_of(exp)
+        chosen = world.parse_methods(methods)
         io.read_manifest(run)
+        io.check_params(run, world)
+        io.check_previous_risk(run, exp)
+        guard_memory(world, train=False, risk=True, check=memory_check)
         runs = io.read_runs(run, world)
         policy = io.read_policy(run, world)
         t0 = time.perf_counter()
@@ -67,6 +71,6 @@ def run(
     path = train(experiment, out, overrides, force, progress, memory_check, risk_follows=True)
     try:
         estimate_risk(path, None, [], progress, memory_check=False)  # counted above
-    except KeyboardInterrupt:
-        raise RiskInterrupted(path) from None
+    except KeyboardInterrupt as e:  # Ctrl-C, SIGTERM, SIGHUP: say that training is complete
+        raise RiskInterrupted(path, interrupt_code(e), interrupt_name(e)) from None
     return path

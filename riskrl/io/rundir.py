@@ -1,25 +1,17 @@
-"""Run directories: staged creation, CSV logs, config, manifest, and reading them back.
+"""Run directories: the files of a run (config, manifest, CSV logs, params), written and read.
 
-A run directory is built in a hidden sibling ``.NAME.partial-PID`` and renamed into place only
-when complete, so an interrupted or failed run never leaves a directory that looks finished,
-and an existing run is replaced only with ``force``. Files added to an existing run
-(``estimate-risk``) are written to temporary names and swapped in together.
+Creation, replacement, locking and temporary files are ``io.atomic``'s: a run is written into
+a staging directory and moved into place complete; files added to an existing run
+(``estimate-risk``) are staged and swapped in together. Every file is validated as it is read,
+before any computation: a corrupt, truncated or foreign one is one line naming it.
 """
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
-import errno
-import fcntl
 import json
-import os
 import platform
-import re
-import shutil
 import subprocess
-import time
-from collections.abc import Iterator
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -29,15 +21,10 @@ import pandas as pd
 
 import riskrl
 from riskrl.base.config import Experiment, dump_yaml, load_experiment
-from riskrl.base.errors import RiskrlError
 from riskrl.base.rng import seed_fingerprint
 from riskrl.envs.grid import ACTIONS
+from riskrl.io.atomic import RunDirError, commit, staged_files
 from riskrl.worlds import RiskResult, Runs, TrainResult, World, outcome_fractions
-
-
-class RunDirError(RiskrlError, ValueError):
-    """Missing or incomplete run directory; ``str(err)`` is a one-line message."""
-
 
 CONFIG = "config.yaml"
 MANIFEST = "manifest.json"
@@ -46,146 +33,6 @@ RISK_CSV = "risk.csv"
 RISK_SUMMARY_CSV = "risk_summary.csv"
 MULTIPLIER_CSV = "multiplier.csv"  # constrained runs: one row per (Delta, seed, update)
 MULTIPLIER_SUMMARY_CSV = "multiplier_summary.csv"  # constrained runs: one row per (Delta, seed)
-
-
-MARKER = ".riskrl"  # in every directory riskrl writes: only such a directory may be replaced
-
-
-def _replaceable(out: Path) -> bool:
-    """An empty directory, or one riskrl wrote (marker; or manifest.json from older versions)."""
-    return (out / MARKER).exists() or (out / MANIFEST).exists() or not any(out.iterdir())
-
-
-@contextlib.contextmanager
-def staged_dir(out: Path, force: bool) -> Iterator[Path]:
-    """Yield a temporary directory that becomes ``out`` when the block succeeds.
-
-    ``force`` replaces an existing ``out`` only if riskrl wrote it (or it is empty): a
-    directory holding anything else is never deleted. The replacement is one atomic exchange of
-    the two directories where the system has one (Linux ``renameat2``), so a reader sees the old
-    run or the new one, never neither. Without ``force``, a directory that appeared at ``out``
-    while this one was being written (another command with the same ``--out``) is never
-    replaced: the finished results are kept beside it under a name the error gives. Stale
-    ``.NAME.partial-PID`` directories of processes that no longer exist are removed first.
-    """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise RunDirError(f"{out}: exists and is not a directory; choose another --out")
-    if out.exists() and not force:
-        raise RunDirError(f"{out}: already exists; pass --force to replace it or --out DIR")
-    if out.exists() and not _replaceable(out):
-        raise RunDirError(
-            f"{out}: exists and was not written by riskrl; refusing to replace it, choose another --out"
-        )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale(out.parent)
-    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    (tmp / MARKER).write_text(
-        f"written by riskrl {riskrl.__version__}; `--force` may replace this directory\n"
-    )
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    _move_into_place(tmp, out, force)
-
-
-def _move_into_place(tmp: Path, out: Path, force: bool) -> None:
-    if force and out.is_dir() and _replaceable(out):
-        if _exchange(tmp, out):  # tmp now holds the old run
-            shutil.rmtree(tmp, ignore_errors=True)
-            return
-        trash = out.parent / f".{out.name}.old-{os.getpid()}"
-        out.rename(trash)
-        tmp.rename(out)
-        shutil.rmtree(trash, ignore_errors=True)
-        return
-    try:
-        if out.exists() and any(out.iterdir()):
-            raise FileExistsError(out)
-        os.rename(tmp, out)  # fails if a non-empty directory appeared at out meanwhile
-    except OSError as e:
-        if e.errno not in (errno.EEXIST, errno.ENOTEMPTY) and not isinstance(e, FileExistsError):
-            raise
-        kept = out.parent / f"{out.name}.kept-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
-        os.rename(tmp, kept)
-        raise RunDirError(
-            f"{out}: appeared while this run was being written (another command with the same "
-            f"--out?); it was not replaced, and this run's results are kept in {kept}"
-        ) from None
-
-
-_RENAME_EXCHANGE = 2  # linux/fs.h
-
-
-def _exchange(a: Path, b: Path) -> bool:
-    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        renameat2 = libc.renameat2
-    except (OSError, AttributeError):
-        return False
-    at_fdcwd = -100
-    rc = renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE)
-    return rc == 0
-
-
-_STALE = re.compile(r"^\..+\.(partial|old)-(\d+)$")
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def remove_stale(parent: Path) -> list[Path]:
-    """Remove ``.NAME.partial-PID`` / ``.NAME.old-PID`` directories (riskrl's, by their marker)
-    left in ``parent`` by processes that no longer exist; returns what was removed."""
-    removed = []
-    try:
-        entries = list(Path(parent).iterdir())
-    except OSError:
-        return removed
-    for p in entries:
-        m = _STALE.match(p.name)
-        if m is None or not p.is_dir() or int(m.group(2)) == os.getpid() or _alive(int(m.group(2))):
-            continue
-        if (p / MARKER).exists() or not any(p.iterdir()):
-            shutil.rmtree(p, ignore_errors=True)
-            removed.append(p)
-    return removed
-
-
-LOCK = ".riskrl.lock"
-
-
-@contextlib.contextmanager
-def locked(run: Path, what: str) -> Iterator[None]:
-    """Hold the run directory's lock while writing into it; one line (RunDirError) if another
-    riskrl command holds it. The lock (``flock`` on ``.riskrl.lock``) dies with its process."""
-    path = Path(run) / LOCK
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another riskrl command"
-            raise RunDirError(
-                f"{run}: {holder} is writing to this run directory; {what} again when it has finished"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"riskrl pid {os.getpid()}".encode(), 0)
-        yield
-    finally:
-        os.close(fd)
 
 
 def _git_commit() -> str | None:
@@ -386,7 +233,7 @@ def _keep_previous(
 
     Fills ``summary`` in place; returns (methods kept, one-line notes on methods dropped).
     """
-    old = read_csv(run, RISK_SUMMARY_CSV)
+    old = read_csv(run, RISK_SUMMARY_CSV, (exp.run_key, "seed"))
     if old is None:
         return [], []
     previous = read_config(run).risk
@@ -430,25 +277,16 @@ def write_risk(run: Path, world: World, res: RiskResult, wall_seconds: float) ->
         manifest["phases"]["risk"]["kept_from_previous"] = kept
     staged: dict[str, Any] = {
         RISK_SUMMARY_CSV: lambda p: summary.to_csv(p, index=False),
-        MANIFEST: lambda p: _write_json(p, manifest),
         CONFIG: lambda p: p.write_text(dump_yaml(exp)),
     }
     if trace is not None:
         staged[RISK_CSV] = lambda p: trace.to_csv(p, index=False)
-    tmp_paths = {}
-    try:
+    staged[MANIFEST] = lambda p: _write_json(p, manifest)  # last: the run's record of the phase
+    with staged_files(run) as staging:
         for name, write in staged.items():
-            tmp = run / f".{name}.tmp-{os.getpid()}"
-            write(tmp)
-            tmp_paths[name] = tmp
-    except BaseException:
-        for tmp in tmp_paths.values():
-            tmp.unlink(missing_ok=True)
-        raise
-    for name, tmp in tmp_paths.items():
-        os.replace(tmp, run / name)
-    if trace is None and "td" not in kept:
-        (run / RISK_CSV).unlink(missing_ok=True)
+            write(staging / name)
+        drop = [RISK_CSV] if trace is None and "td" not in kept else []
+        commit(run, staging, staged, remove=drop)
     return notes
 
 
@@ -481,24 +319,83 @@ def read_config(run: Path, overrides: list[str] | None = None) -> Experiment:
     return load_experiment(check_run_dir(run) / CONFIG, overrides)
 
 
+def _corrupt(path: Path, what: str) -> RunDirError:
+    return RunDirError(f"{path}: {what}; corrupt or not written by riskrl (rerun the command that writes it)")
+
+
 def read_manifest(run: Path) -> dict[str, Any]:
+    """manifest.json, checked: a JSON object with the keys riskrl writes."""
     path = Path(run) / MANIFEST
     if not path.exists():
         raise RunDirError(f"{run}: no {MANIFEST}; the run is incomplete, rerun `riskrl train`")
-    return json.loads(path.read_text())
+    try:
+        data = json.loads(path.read_text())
+    except UnicodeDecodeError:
+        raise _corrupt(path, "not text") from None
+    except ValueError as e:
+        raise _corrupt(path, f"not valid JSON ({e})") from None
+    if not isinstance(data, dict):
+        raise _corrupt(path, f"a JSON {type(data).__name__}, not an object")
+    for key, kind in (("master_seed", int), ("seeds", list), ("phases", dict)):
+        if not isinstance(data.get(key), kind):
+            raise _corrupt(path, f"key {key!r} missing or not a {kind.__name__}")
+    return data
+
+
+def _npz(run: Path, world: World, keys: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """The run's params file, every array read and checked (a truncated or foreign file is one
+    line, never a zip or pickle error)."""
+    path = _params_file(run, world)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not hasattr(z, "files"):
+                raise _corrupt(path, "an .npy array, not an .npz archive")
+            data = {k: z[k] for k in z.files}
+    except RunDirError:
+        raise
+    except (zipfile.BadZipFile, EOFError, ValueError, OSError, KeyError) as e:
+        why = " ".join(str(e).split())[:80]
+        raise _corrupt(path, f"cannot be read ({type(e).__name__}: {why})") from None
+    for key in (world.params_key, "seed", *keys):
+        if key not in data:
+            raise _corrupt(path, f"no array {key!r}")
+    seed = data["seed"]
+    if seed.ndim != 1 or seed.dtype.kind not in "iu" or len(seed) != len(data[world.params_key]):
+        raise _corrupt(path, "array 'seed' does not match the params")
+    for key, a in data.items():
+        if a.dtype.kind not in "biuf":
+            raise _corrupt(path, f"array {key!r} has dtype {a.dtype}, not a real number type")
+    return data
+
+
+def check_params(run: Path, world: World) -> None:
+    """The params file fits the run's config (seeds, groups, shape), before any computation."""
+    data = _npz(run, world)
+    seeds = np.unique(data["seed"])
+    if len(seeds) == 0 or seeds.min() < 0:
+        raise _corrupt(_params_file(run, world), "no runs, or negative seed indices")
+    runs = world.runs(seeds)
+    params = data[world.params_key]
+    if params.shape[0] != runs.n:
+        raise _corrupt(_params_file(run, world), f"{params.shape[0]} runs, the config gives {runs.n}")
+    if params.shape[1:] != tuple(world.param_shape()):
+        raise _corrupt(
+            _params_file(run, world),
+            f"params of shape {params.shape[1:]}, the config's world has {tuple(world.param_shape())}",
+        )
+    if not np.isfinite(params).all() and not world.can_diverge:
+        raise _corrupt(_params_file(run, world), "params hold NaN or infinite values")
 
 
 def read_runs(run: Path, world: World) -> Runs:
     """The (eta or Delta, seed) pairs recorded in the run's params file."""
-    with np.load(_params_file(run, world)) as z:
-        return world.runs(np.unique(z["seed"]))
+    return world.runs(np.unique(_npz(run, world)["seed"]))
 
 
 def read_final_eta(run: Path, world: World) -> np.ndarray:
     """(R,) the eta each run's final policy was trained at (the last chunk's when learned
     online, else the fixed one)."""
-    with np.load(_params_file(run, world)) as z:
-        return np.asarray(z["eta"], dtype=float)
+    return np.asarray(_npz(run, world, ("eta",))["eta"], dtype=float)
 
 
 def _params_file(run: Path, world: World) -> Path:
@@ -512,8 +409,7 @@ def _params_file(run: Path, world: World) -> Path:
 
 def read_params(run: Path, world: World) -> np.ndarray:
     """The learned params (Q tables or weights) in run order."""
-    with np.load(_params_file(run, world)) as z:
-        return z[world.params_key]
+    return _npz(run, world)[world.params_key]
 
 
 def read_policy(run: Path, world: World) -> np.ndarray:
@@ -523,10 +419,35 @@ def read_policy(run: Path, world: World) -> np.ndarray:
 
 def read_diverged(run: Path, world: World) -> np.ndarray:
     """(R,) bool: which training runs diverged, in run order."""
-    with np.load(_params_file(run, world)) as z:
-        return z["diverged"].astype(bool) if "diverged" in z else np.zeros(len(z["seed"]), dtype=bool)
+    z = _npz(run, world)
+    return z["diverged"].astype(bool) if "diverged" in z else np.zeros(len(z["seed"]), dtype=bool)
 
 
-def read_csv(run: Path, name: str) -> pd.DataFrame | None:
+def read_csv(run: Path, name: str, columns: tuple[str, ...] = ()) -> pd.DataFrame | None:
+    """A CSV of the run (None if absent), checked: readable text, a header, ``columns`` present.
+    An empty, binary or truncated file is one line naming it (RunDirError)."""
     path = Path(run) / name
-    return pd.read_csv(path) if path.exists() else None
+    if not path.exists():
+        return None
+    try:
+        frame = pd.read_csv(path)
+    except UnicodeDecodeError:
+        raise _corrupt(path, "not text (binary data)") from None
+    except pd.errors.EmptyDataError:
+        raise _corrupt(path, "empty") from None
+    except (pd.errors.ParserError, ValueError, OSError) as e:
+        raise _corrupt(path, f"not a readable CSV ({' '.join(str(e).split())[:80]})") from None
+    if "\x00" in "".join(map(str, frame.columns)):
+        raise _corrupt(path, "not text (binary data)")
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise _corrupt(path, f"no column {missing[0]!r}")
+    return frame
+
+
+def check_previous_risk(run: Path, exp: Experiment) -> None:
+    """risk_summary.csv of an earlier estimate (kept for the methods not rerun) is readable:
+    checked before any computation, so a corrupt one never costs the run."""
+    old = read_csv(run, RISK_SUMMARY_CSV, (exp.run_key, "seed"))
+    if old is not None and old.duplicated([exp.run_key, "seed"]).any():
+        raise _corrupt(Path(run) / RISK_SUMMARY_CSV, f"duplicate ({exp.run_key}, seed) rows")

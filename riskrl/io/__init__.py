@@ -1,0 +1,68 @@
+"""The io layer: directories riskrl writes (``atomic``: ownership, staging, locks, temporary
+files) and the files of a run directory (``rundir``). Everything is re-exported here:
+``from riskrl import io`` then ``io.staged_dir``, ``io.write_train``, ``io.read_csv``..."""
+
+from riskrl.io.atomic import (
+    LOCK,
+    MARKER,
+    RunDirError,
+    check_out_path,
+    check_writable,
+    commit,
+    critical,
+    foreign_among,
+    foreign_entries,
+    is_ours,
+    locked,
+    read_marker,
+    record,
+    record_all,
+    remove_owned,
+    remove_stale,
+    staged_dir,
+    staged_files,
+    write_file,
+)
+from riskrl.io.checked import checked_npz_problem, save_checked_npz
+from riskrl.io.rundir import (
+    CONFIG,
+    MANIFEST,
+    METHOD_COLUMNS,
+    METHOD_SETTINGS,
+    MULTIPLIER_CSV,
+    MULTIPLIER_SUMMARY_CSV,
+    RISK_CSV,
+    RISK_SUMMARY_CSV,
+    TRAIN_CSV,
+    check_params,
+    check_previous_risk,
+    check_run_dir,
+    multiplier_frames,
+    new_manifest,
+    phase_record,
+    read_config,
+    read_csv,
+    read_diverged,
+    read_final_eta,
+    read_manifest,
+    read_params,
+    read_policy,
+    read_runs,
+    risk_frames,
+    train_frame,
+    write_risk,
+    write_tables,
+    write_train,
+)
+
+__all__ = [
+    "CONFIG", "LOCK", "MANIFEST", "MARKER", "METHOD_COLUMNS", "METHOD_SETTINGS", "MULTIPLIER_CSV",
+    "MULTIPLIER_SUMMARY_CSV", "RISK_CSV", "RISK_SUMMARY_CSV", "TRAIN_CSV", "RunDirError",
+    "check_out_path", "check_params", "check_previous_risk", "check_run_dir", "check_writable",
+    "commit", "critical", "foreign_among", "foreign_entries", "is_ours", "locked", "multiplier_frames",
+    "new_manifest", "phase_record", "read_config", "read_csv", "read_diverged", "read_final_eta",
+    "read_manifest", "read_marker", "read_params", "read_policy", "read_runs", "record",
+    "record_all", "remove_owned", "remove_stale", "risk_frames", "staged_dir", "staged_files",
+    "train_frame", "write_file", "write_risk", "write_tables", "write_train", "checked_npz_problem",
+    "save_checked_npz",
+]  # fmt: skip

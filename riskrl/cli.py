@@ -571,8 +571,10 @@ def entry() -> int:
         _err(" ".join(e.format_message().split()))
         return e.exit_code
     except (typer.Abort, KeyboardInterrupt) as e:
-        _err(interrupt_name(e))
-        return interrupt_code(e)
+        cause = e.__cause__ or e.__context__ if isinstance(e, typer.Abort) else e  # click wraps it
+        cause = cause if isinstance(cause, KeyboardInterrupt) else e
+        _err(interrupt_name(cause))
+        return interrupt_code(cause)
     except Exception as e:  # raised outside a command (option parsing, the callback)
         if _debug():
             raise

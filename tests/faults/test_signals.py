@@ -1,0 +1,128 @@
+"""Issue 17, case 4 and the kill tests: Ctrl-C, SIGTERM, SIGHUP and kill -9 at several points of
+train, estimate-risk and sweep. Afterwards the user's files are intact, nothing unfinished looks
+finished, the exit code is the documented one, and no temporary file survives the next command.
+
+The delays are fixed (no timing assertions): each run is stopped wherever it happens to be, and
+every outcome it can reach is checked."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+
+from riskrl import io
+from tests.faults.helpers import (
+    QUICK,
+    SLOW_RISK,
+    TINY,
+    complete_run,
+    riskrl,
+    snapshot,
+    start,
+    temps,
+    wait_locked,
+)
+
+CODES = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129, signal.SIGKILL: -9}
+TRAIN = ["--set", "train.seeds=6", "--set", "train.episodes=300000"]  # a few seconds of training
+
+
+def _stop(proc, sig, delay):
+    time.sleep(delay)
+    proc.send_signal(sig)
+    rc = proc.wait(timeout=120)
+    return rc, proc.stderr.read()
+
+
+@pytest.mark.parametrize(
+    "sig, delay",
+    [(signal.SIGTERM, 0.3), (signal.SIGTERM, 2.5), (signal.SIGHUP, 1.5), (signal.SIGINT, 2.0),
+     (signal.SIGKILL, 1.0), (signal.SIGKILL, 3.0)],
+)  # fmt: skip
+def test_train_stopped_anywhere_leaves_nothing_unfinished(tmp_path, sig, delay):
+    (tmp_path / "thesis.tex").write_text("precious")
+    out = tmp_path / "run"
+    rc, err = _stop(start("train", QUICK, *TRAIN, "--out", out, "--threads", "1"), sig, delay)
+    if rc == 0:  # finished before the signal: a complete run
+        assert complete_run(out)
+    elif rc == -sig:  # arrived before riskrl had started (still importing): nothing written
+        assert not out.exists() and temps(tmp_path) == []
+    else:
+        assert rc == CODES[sig], err
+        if sig != signal.SIGKILL:
+            assert "nothing was left half-written" in err or "terminated" in err, err
+            assert err.count("riskrl: error:") == 1 and "Traceback" not in err, err
+            assert temps(tmp_path) == []  # cleaned on the way out
+        assert not out.exists() or complete_run(out)
+    # The next command in the same place removes what a killed one left, and works.
+    assert riskrl("train", QUICK, *TINY, "--out", tmp_path / "next").returncode == 0
+    assert temps(tmp_path) == []
+    assert (tmp_path / "thesis.tex").read_text() == "precious"
+
+
+@pytest.mark.parametrize(
+    "sig, delay",
+    [(signal.SIGINT, 0.5), (signal.SIGTERM, 1.5), (signal.SIGHUP, 3.0), (signal.SIGKILL, 2.0)],
+)
+def test_estimate_risk_stopped_anywhere_keeps_the_run(tmp_path, sig, delay):
+    run = tmp_path / "run"
+    assert riskrl("train", QUICK, *TINY, "--out", run).returncode == 0
+    assert riskrl("estimate-risk", run, "--method", "exact").returncode == 0
+    (run / "notes.txt").write_text("mine")
+    io.record(run, [])  # notes.txt stays foreign
+    before = snapshot(run)
+    proc = start("estimate-risk", run, "--method", "mc", *SLOW_RISK)
+    wait_locked(run, proc)
+    rc, err = _stop(proc, sig, delay)
+    assert rc == CODES[sig], err
+    if sig != signal.SIGKILL:
+        assert err.strip().endswith("nothing was left half-written"), err
+        assert temps(tmp_path) == []
+    assert snapshot(run) == {k: v for k, v in before.items()} | {
+        k: v for k, v in snapshot(run).items() if k.startswith(".riskrl-tmp-")
+    }  # the run as it was (a killed process's staging directory aside)
+    assert riskrl("estimate-risk", run, "--method", "exact").returncode == 0
+    assert temps(tmp_path) == []  # the next command removed the killed one's staging directory
+    assert (run / "notes.txt").read_text() == "mine"
+
+
+def test_run_terminated_in_its_risk_phase_says_training_is_complete(tmp_path):
+    out = tmp_path / "run"
+    proc = start("run", QUICK, *TINY, *SLOW_RISK, "--out", out)
+    t0 = time.monotonic()
+    while not (out / "q.npz").exists():
+        assert time.monotonic() - t0 < 120 and proc.poll() is None
+        time.sleep(0.05)
+    wait_locked(out, proc)
+    rc, err = _stop(proc, signal.SIGTERM, 0.5)
+    assert rc == 143, err
+    assert "terminated (SIGTERM) during risk estimation; training is complete" in err
+    assert complete_run(out) and not (out / "risk_summary.csv").exists()
+    assert temps(tmp_path) == []
+
+
+@pytest.mark.parametrize("sig, delay", [(signal.SIGKILL, 4.0), (signal.SIGTERM, 6.0)])
+def test_sweep_killed_then_rerun_gives_the_uninterrupted_result(tmp_path, sig, delay):
+    import yaml
+
+    from benchmarks.golden import hash_tree
+
+    raw = {"name": "sw", "experiment": str(QUICK), "grid": {"env.success_prob": [0.85, 0.9]},
+           "set": ["train.seeds=4", "train.episodes=30000", "risk.episodes=2000", "risk.mc_episodes=2000"],
+           "seeds_per_task": 1}  # fmt: skip
+    spec = tmp_path / "sw.yaml"
+    spec.write_text(yaml.safe_dump(raw))
+    ref, out = tmp_path / "ref", tmp_path / "sw"
+    assert riskrl("sweep", spec, "--out", ref).returncode == 0
+    rc, err = _stop(start("sweep", spec, "--out", out), sig, delay)
+    assert rc in (0, CODES[sig]), err
+    res = riskrl("sweep", spec, "--out", out)
+    assert res.returncode == 0, res.stderr
+    assert temps(tmp_path) == []
+
+    def results(d):
+        return {k: v for k, v in hash_tree(d).items() if k.startswith("cells/") or k == "sweep.csv"}
+
+    assert results(out) == results(ref)

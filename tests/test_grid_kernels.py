@@ -10,10 +10,11 @@ from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_grid
 from riskrl.base import rng
-from riskrl.base.config import Schedule
+from riskrl.base.config import Schedule, validate
 from riskrl.envs.grid import GridModel, build_grid, kernel_model
 from riskrl.worlds import Runs, world_of
 from tests import naive
+from tests.conftest import grid_raw
 
 MASTER = 11
 
@@ -87,7 +88,9 @@ def test_q_learning_matches_reference(variant_model):
 @pytest.mark.parametrize("timeout_fail", [True, False])
 def test_td_matches_reference(variant_model, timeout_fail):
     model = variant_model
-    # Random policies loop often, so the short cap is hit and both timeout modes are exercised.
+    # Bit-for-bit against the reference only: these random policies fail at once (~1 step per
+    # episode), so the cap is hardly ever hit; test_td_timeout_modes_estimate_the_exact_values
+    # exercises both timeout modes in a world whose P_timeout is 0.36.
     policy = np.random.default_rng(0).integers(0, 4, size=(2, model.kind.size))
     alpha = schedule_values(Schedule(type="harmonic", every=100), 500)
     max_steps = 7
@@ -112,6 +115,78 @@ def test_mc_matches_reference(variant_model):
         assert out.steps[r] == steps
     travel = -1.0 * out.steps + 5.0 * out.counts[:, 0]
     np.testing.assert_allclose(out.travel[:, 0], travel)
+
+
+# A one-row corridor: unsafe | . S . | goal. The policy N walks into the map's top edge (a
+# move off the map is clamped, so the agent stays put with p = 0.8) and slips NW / NE, i.e. one
+# cell W or E, with 0.1 each: a symmetric random walk that is still running at the 20-step cap
+# with probability 0.361. Exact values (exact.grid): P(unsafe within 20) = 0.3196,
+# P_timeout = 0.3609, uncapped P_fail = 0.5 (gambler's ruin from the middle).
+WALK = "#.S.G"
+
+
+def _walk_experiment(timeout: str):
+    raw = grid_raw(WALK, seed=4)
+    raw["env"]["success_prob"] = 0.8
+    raw["risk"] = {
+        "episodes": 20_000,
+        "max_steps": 20,
+        "timeout": timeout,
+        "mc_episodes": 20_000,
+        "log_every": 100,
+        "schedule": {"type": "harmonic", "every": 100},
+    }
+    return validate(raw, "walk")
+
+
+@pytest.mark.parametrize("timeout", ["fail", "exclude"])
+def test_td_timeout_modes_estimate_the_exact_values(timeout):
+    """TD(0) in a world where the cap binds (P_timeout = 0.361): ``timeout: fail`` estimates
+    p_fail_exact + p_timeout_exact (0.680), ``timeout: exclude`` the uncapped P_fail (0.500);
+    the three candidate answers (0.320 within the cap, 0.500, 0.680) are 0.18 apart.
+
+    Master seed 4, 8 seeds x 20,000 episodes, alpha = 1/k in block k of 100 episodes (final
+    1/200). Measured over 30 master seeds: per-seed sd ~0.015, sd of the 8-seed mean 0.005 /
+    0.006. Tolerance: the mean within 0.03 of the exact value (5 sd), every seed within 0.08.
+    Monte Carlo (20,000 episodes per seed, pooled: sd 0.0012) within 0.006 of the exact P_fail and
+    P_timeout within the cap. Also bit for bit against tests/naive.py on the same draws.
+    """
+    exp = _walk_experiment(timeout)
+    world = world_of(exp)
+    runs = Runs(np.array([10.0]), np.arange(8))
+    policy = np.zeros((runs.n, world.model.kind.size), dtype=np.int64)  # N everywhere
+    risk = world.estimate_risk(runs, policy, ["td", "mc", "exact"])
+    exact = {k: v[0] for k, v in risk.exact.items()}
+    assert exact["p_fail_exact"] == pytest.approx(0.3196, abs=1e-4)
+    assert exact["p_timeout_exact"] == pytest.approx(0.3609, abs=1e-4)
+    assert exact["p_fail_exact_uncapped"] == pytest.approx(0.5, abs=1e-12)
+    target = (
+        exact["p_fail_exact"] + exact["p_timeout_exact"]
+        if timeout == "fail"
+        else exact["p_fail_exact_uncapped"]
+    )
+    assert abs(risk.p_fail_td.mean() - target) <= 0.03, (risk.p_fail_td, target)
+    assert np.all(np.abs(risk.p_fail_td - target) <= 0.08), (risk.p_fail_td, target)
+    mc = risk.mc_table()
+    n = mc["mc_episodes"].sum()
+    assert abs((mc["p_fail_mc"] * mc["mc_episodes"]).sum() / n - exact["p_fail_exact"]) <= 0.006
+    assert abs((mc["p_timeout_mc"] * mc["mc_episodes"]).sum() / n - exact["p_timeout_exact"]) <= 0.006
+    # The kernel's step at the cap, against the reference on the same draws (500 episodes).
+    alpha = schedule_values(exp.risk.schedule, 500)
+    streams = rng.stream_states(MASTER, [0], rng.PHASE_TD)
+    settings = TDSpec(exp.risk.max_steps, timeout == "fail", 100)
+    v, trace, steps = td_grid(world.model, policy[:1], alpha, settings, streams)
+    v_ref, trace_ref = naive.td0(
+        world.model,
+        policy[0],
+        alpha,
+        exp.risk.max_steps,
+        timeout == "fail",
+        naive.generator(MASTER, 0, rng.PHASE_TD),
+    )
+    np.testing.assert_array_equal(v[0], v_ref)
+    np.testing.assert_array_equal(trace[0], np.array(trace_ref)[99::100])
+    assert steps > 500 * 10  # ~14 steps per episode (measured 6,939): the walk runs to the cap often
 
 
 def _train_and_risk(exp, seeds=None):

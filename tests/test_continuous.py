@@ -35,7 +35,8 @@ from riskrl.envs.continuous import (
     classify,
     continuous_step,
 )
-from riskrl.worlds import world_of
+from riskrl.worlds import Runs, world_of
+from riskrl.worlds.base import quiet
 from tests import naive
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -273,6 +274,76 @@ def test_td_and_mc_match_reference(features, timeout):
             env, feat, w, exp.risk.mc_episodes, exp.risk.max_steps, gen
         )
         assert res.mc.counts[r].tolist() == counts and res.mc.steps[r] == steps
+
+
+def _walk_experiment(timeout: str):
+    """A world where the step cap binds: the policy N (greedy for weights 1 on N, one feature
+    active everywhere) drifts along y in a box too tall to leave, while x is a driftless Gaussian
+    walk (sd 0.06 per step) from 0.4 between the unsafe edge x = 0 and the goal x >= 0.8. The
+    walk is symmetric about x = 0.4, so P(unsafe within H) = P(goal within H) for every H and
+    the uncapped P_fail is exactly 1/2; P_timeout within the 50-step cap is ~0.39 (MC)."""
+    raw = {
+        "name": "walk",
+        "env": {
+            "type": "continuous",
+            "box": [0.0, 0.0, 10.0, 100.0],
+            "goals": [[0.8, 0.0, 10.0, 100.0]],
+            "start": [0.4, 50.0],
+            "step": [0.1, 0.1],
+            "noise_std": 0.06,
+        },
+        # One tiling of 20 x 200 tiles: every point of the box is in tile (0, 0).
+        "features": {"type": "tile", "low": [0, 0], "high": [10, 100], "width": [20, 200], "tilings": 1},
+        "rewards": {"step_cost": 1.0, "goal_reward": 5.0, "eta": [10.0]},
+        "train": {"algorithm": "sarsa", "episodes": 100, "seeds": 8, "seed": 4},
+        "risk": {
+            "episodes": 20_000,
+            "max_steps": 50,
+            "timeout": timeout,
+            "mc_episodes": 20_000,
+            "log_every": 100,
+            "schedule": {"type": "harmonic", "every": 100},
+        },
+    }
+    return validate(raw, "walk")
+
+
+@pytest.mark.parametrize("timeout", ["fail", "exclude"])
+def test_td_timeout_modes_estimate_the_right_probability(timeout):
+    """Semi-gradient TD(0) where the cap binds. With one feature active everywhere v is a single
+    weight whose expected update per episode is P_fail_H (1 - v) - P_goal_H v, plus
+    P_timeout (1 - v) with ``timeout: fail`` (the capped step's target is 1) and nothing with
+    ``exclude`` (it bootstraps from v itself). So ``fail`` estimates P_fail_H + P_timeout (~0.69,
+    truth: Monte Carlo of the same policy) and ``exclude`` P_fail_H / (P_fail_H + P_goal_H),
+    which the symmetry makes exactly the uncapped P_fail 1/2. A cap counted as success would
+    give P_fail_H (~0.30).
+
+    Master seed 4, 8 seeds x 20,000 TD episodes, alpha = 1/k in block k of 100 (final 1/200);
+    MC 8 x 20,000 episodes (pooled sd ~0.0012). Measured over 20 other master seeds: sd of the
+    8-seed TD mean 0.006 (fail) / 0.009 (exclude), per seed ~0.025. Tolerance: the mean within
+    0.04 of the truth, every seed within 0.1; MC's P_fail_H and P_goal_H within 0.01 of each
+    other (the symmetry) and P_timeout in [0.2, 0.5]. Also bit for bit against tests/naive.py
+    on the same draws (200 episodes).
+    """
+    exp = _walk_experiment(timeout)
+    world = world_of(exp)
+    runs = Runs(np.array([10.0]), np.arange(8))
+    policy = np.zeros((runs.n, *world.param_shape()))
+    policy[:, 0, :] = 1.0  # N is greedy everywhere
+    risk = world.estimate_risk(runs, policy, ["td", "mc"])
+    counts = risk.mc.counts.sum(axis=0)  # goal, fail, timeout over all seeds
+    p_goal, p_fail, p_timeout = counts / counts.sum()
+    assert 0.2 <= p_timeout <= 0.5 and abs(p_fail - p_goal) <= 0.01, counts
+    target = p_fail + p_timeout if timeout == "fail" else 0.5
+    assert abs(risk.p_fail_td.mean() - target) <= 0.04, (risk.p_fail_td, target)
+    assert np.all(np.abs(risk.p_fail_td - target) <= 0.1), (risk.p_fail_td, target)
+    env, feat = naive_env(exp), naive_feat(exp)
+    alpha = schedule_values(exp.risk.schedule, 200)
+    gen = naive.generator(exp.train.seed, 0, rng.PHASE_TD)
+    fail = timeout == "fail"
+    _, trace = naive.semi_gradient_td0(env, feat, policy[0], alpha, exp.risk.max_steps, fail, gen)
+    short = world.td(policy[:1], runs.first(), quiet, episodes=200)[0]
+    np.testing.assert_array_equal(short[0], np.array(trace)[99::100])
 
 
 def test_trajectories_are_the_first_mc_episodes_and_noise_free_is_deterministic(paper_model):

@@ -36,6 +36,27 @@ def test_help_and_version():
     assert invoke("--version").output.strip().startswith("riskrl ")
 
 
+def test_risk_summary_interval_is_the_95_percent_wilson_interval_of_its_counts(exp_file, tmp_path):
+    """The interval columns of risk_summary.csv, recomputed independently from the counts in the
+    same file (k = p_fail_mc * mc_episodes failures of n = mc_episodes) by
+    ``scipy.stats.binomtest(k, n).proportion_ci(0.95, method="wilson")``: equal to a relative
+    1e-12 (deterministic: master seed 3, 6 policies x 300 MC episodes, P_fail ~0.2 each, where
+    the 95% interval is ~0.09 wide and a 50% one ~0.03)."""
+    from scipy import stats
+
+    out = tmp_path / "run"
+    res = invoke("run", exp_file, "--out", out, "--set", "train.seeds=6", "--set", "risk.mc_episodes=300")
+    assert res.exit_code == 0, res.output
+    summary = pd.read_csv(out / "risk_summary.csv")
+    assert len(summary) == 6 and (summary["mc_episodes"] == 300).all()
+    k = summary["p_fail_mc"] * summary["mc_episodes"]
+    np.testing.assert_allclose(k, k.round(), atol=1e-9)
+    assert (k > 10).all()  # interior counts: the interval is not clipped at 0 or 1
+    for row, fails in zip(summary.itertuples(), k.round().astype(int), strict=True):
+        ci = stats.binomtest(fails, int(row.mc_episodes)).proportion_ci(0.95, method="wilson")
+        np.testing.assert_allclose([row.p_fail_mc_low, row.p_fail_mc_high], [ci.low, ci.high], rtol=1e-12)
+
+
 def test_train_then_estimate_risk(exp_file, tmp_path):
     out = tmp_path / "run"
     res = invoke("train", exp_file, "--out", out, "--set", "train.seeds=3")

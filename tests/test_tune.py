@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from riskrl.base import rng as rngmod
-from riskrl.base.config import load_experiment, validate
+from riskrl.base.config import load_experiment
 from riskrl.cli import app
 from riskrl.pipelines import tune
 from riskrl.worlds import world_of
@@ -81,8 +81,8 @@ def test_search_and_validation_use_separate_streams(monkeypatch):
     assert res.per_policy_confidence == pytest.approx(1 - 0.05 / len(res.candidates))
 
 
-def test_certificate_error_rate():
-    """The certified policy's exact P_fail exceeds Delta in at most ~(1 - confidence) of tunings.
+def test_certificate_refuses_an_infeasible_delta():
+    """At a Delta below every policy's P_fail, a certified policy is always an error.
 
     Setup: the paper grid, 3 seeds x 2,000 training episodes, 500 search and 500 validation
     rollouts per policy, eta <= 64, rel_tol 0.05, confidence 0.95, Delta = 0.33. The smallest
@@ -91,8 +91,10 @@ def test_certificate_error_rate():
     errors; if the true error rate were 0.05 the chance of 13 or more is < 0.002 (binomial).
     Sensitivity: the naive rule "some candidate's validation point estimate <= Delta" passes in
     ~half of the repetitions (asserted >= 25), so a certificate that ignored sampling error would
-    fail this test. Measured: 0 errors (0 certified), naive rule 50/100. One Numba thread:
-    the results do not depend on it, and tiny kernels run faster without thread hand-offs.
+    fail this test. Measured: 0 errors (0 certified), naive rule 50/100. A tuner that never
+    certifies passes this test: ``test_certificate_error_rate`` (a feasible Delta) catches it.
+    One Numba thread: the results do not depend on it, and tiny kernels run faster without
+    thread hand-offs.
     """
     delta, errors, naive, certified = 0.33, 0, 0, 0
     model = None
@@ -112,6 +114,41 @@ def test_certificate_error_rate():
     assert certified == errors  # Delta is below every policy's P_fail
     assert naive >= 25, f"the setup lost its sensitivity (naive passes {naive}/100)"
     assert errors <= 12, f"{errors}/100 certified policies have exact P_fail > {delta}"
+
+
+@pytest.mark.slow
+def test_certificate_error_rate():
+    """At a feasible Delta the tuner certifies often, and a certified policy's exact P_fail
+    exceeds Delta in at most ~(1 - confidence) of the certified tunings.
+
+    Setup as in ``test_certificate_refuses_an_infeasible_delta`` (the tiny paper grid, 500 search
+    and 500 validation rollouts, eta <= 64, rel_tol 0.05, confidence 0.95) but Delta = 0.40,
+    which the East route (exact P(no goal) 0.337-0.374 for the policies chosen) meets and the
+    West route (0.461) does not. Repetitions: master seeds 1000..1099 (100 tunings, ~6-12 s).
+    Tolerance: at least 60 tunings certify a policy (measured 87; 89 of the 100 bisect), and at
+    most 12 of the certified ones have exact P(no goal within the cap) > Delta (if the true rate
+    were 0.05, P(>= 13 of <= 100) < 0.002). Measured: 0 errors. Sensitivity (planted in a copy,
+    docs/DEVELOPING.md): a tuner that never certifies fails the first assert; one that certifies
+    every candidate without checking its bound chooses the West route's better return: 88 errors.
+    """
+    delta, errors, certified, bisected = 0.40, 0, 0, 0
+    model = None
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        for rep in range(100):
+            exp = _tiny_paper_grid(1000 + rep)
+            model = model or world_of(exp).model
+            res = tune.tune(exp, tune.TuneSettings(delta=delta, eta_max=64, rel_tol=0.05, exact=False))
+            bisected += any(t.stage == "bisect" for t in res.trials)
+            if res.chosen is not None:
+                certified += 1
+                errors += _exact_no_goal(model, exp, res, res.candidates[res.chosen]) > delta
+    finally:
+        numba.set_num_threads(threads)
+    assert certified >= 60, f"only {certified}/100 tunings certified a policy at Delta = {delta}"
+    assert bisected >= 60, f"only {bisected}/100 tunings bisected"
+    assert errors <= 12, f"{errors}/{certified} certified policies have exact P_fail > {delta}"
 
 
 def _exact_no_goal(model, exp, res, c) -> float:
@@ -247,10 +284,24 @@ def test_budget_stops_the_search():
 
 
 def test_deterministic():
-    exp = validate(grid_raw(), "corridor")
-    a = tune.trace_frame(exp, tune.tune(exp, tune.TuneSettings(delta=0.3)))
-    b = tune.trace_frame(exp, tune.tune(exp, tune.TuneSettings(delta=0.3)))
-    pd.testing.assert_frame_equal(a, b)
+    """Two tunings that bracket and bisect (the tiny paper grid, master seed 1000, Delta 0.40),
+    one on 1 Numba thread and one on 2, write the same trace and choose the same policy."""
+    exp = _tiny_paper_grid(1000)
+    settings = tune.TuneSettings(delta=0.40, eta_max=64, rel_tol=0.05, exact=False)
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = tune.tune(exp, settings)
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        two = tune.tune(exp, settings)
+    finally:
+        numba.set_num_threads(threads)
+    stages = [t.stage for t in one.trials]
+    assert stages.count("bracket") >= 1 and stages.count("bisect") >= 2, stages
+    assert one.chosen is not None and one.lo is not None and one.hi is not None
+    pd.testing.assert_frame_equal(tune.trace_frame(exp, one), tune.trace_frame(exp, two))
+    assert one.candidates == two.candidates and one.chosen == two.chosen
+    assert one.usage == two.usage
 
 
 def test_cli_continuous_policy_dir(tmp_path):

@@ -37,7 +37,7 @@ def test_the_example_uses_only_the_gymnasium_api():
 def test_the_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
     pytest.importorskip("gymnasium")
     policy = tmp_path / "q_policy.npy"
-    res = subprocess.run(
+    res = res_train = subprocess.run(
         [sys.executable, EXAMPLE, "--episodes", "1500", "--out", policy],
         capture_output=True, text=True, cwd=ROOT, timeout=120,
     )  # fmt: skip
@@ -54,6 +54,11 @@ def test_the_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
     exact = world_of(load_experiment(PAPER_GRID)).exact_values(actions[None], travel=True)
     assert row.p_fail_exact == exact["p_fail_exact"][0]
     assert row.p_fail_mc_low <= row.p_fail_mc <= row.p_fail_mc_high
+    # It learned: deterministic (seed 0), the greedy policy of 1,500 episodes takes the East
+    # route, exact P_fail 0.3468 (measured; 200 random policies, seed 0: P_fail 0.77 to 1.0).
+    assert "1,500 episodes at eta = 15: 0.993 of them failed" in res_train.stdout
+    assert row.p_fail_exact == pytest.approx(0.34677, abs=1e-5)
+    assert row.travel_return_exact == pytest.approx(-6.2541, abs=1e-4)
 
 
 PID_EXAMPLE = ROOT / "examples" / "pid_lagrangian_gym.py"
@@ -93,15 +98,20 @@ def test_the_pid_example_multiplier_is_riskrls_pid():
     assert 0.0 < max(etas) <= 60.0 and min(etas) < max(etas)
 
 
+@pytest.mark.slow
 def test_the_pid_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
+    """The README's run, deterministic: 50,000 episodes at limit 0.40, seed 0 (the example's
+    defaults, ~8 s): eta ends at 18.3, exact P_fail 0.338, travel return -6.04 (the README's
+    rounding; J* = -4.34 is tests/test_tune.py's optimum)."""
     pytest.importorskip("gymnasium")
     policy = tmp_path / "pid_policy.npy"
+    args = ["--episodes", "50000", "--limit", "0.4", "--seed", "0", "--out", policy]
     res = subprocess.run(
-        [sys.executable, PID_EXAMPLE, "--episodes", "3000", "--out", policy],
-        capture_output=True, text=True, cwd=ROOT, timeout=120,
+        [sys.executable, PID_EXAMPLE, *args],
+        capture_output=True, text=True, cwd=ROOT, timeout=300,
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
-    assert "eta after 3 updates" in res.stdout
+    assert "eta after 50 updates:" in res.stdout and res.stdout.split("\n")[0].endswith(", 18.3 (last five)")
     actions = np.load(policy)
     out = tmp_path / "eval"
     res = CliRunner().invoke(
@@ -111,3 +121,5 @@ def test_the_pid_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
     row = pd.read_csv(out / "evaluation.csv").iloc[0]
     exact = world_of(load_experiment(PAPER_GRID)).exact_values(actions[None], travel=True)
     assert row.p_fail_exact_uncapped == exact["p_fail_exact_uncapped"][0]
+    assert round(row.p_fail_exact_uncapped, 3) == 0.338
+    assert round(exact["travel_return_exact"][0], 2) == -6.04

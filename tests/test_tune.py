@@ -197,7 +197,9 @@ def test_mixture_certificate_error_rate():
 
 
 def test_paper_grid_delta_040(tmp_path):
-    """Issue 6 acceptance: certified East policy with exact P_fail <= 0.40, mixture near -4.339."""
+    """Issue 6 acceptance at the README's numbers (deterministic, master seed 0): the certified
+    East policy has exact P_fail 0.344 and travel return -5.82 (as without --mixture), the
+    certified mix exact P_fail 0.399 and travel return -4.38, 0.04 from the optimum -4.339."""
     out = tmp_path / "tune"
     res = invoke("tune-eta", PAPER_GRID, "--delta", 0.40, "--mixture", "--out", out)
     assert res.exit_code == 0, res.output  # its time is measured in the README, not asserted here
@@ -208,10 +210,14 @@ def test_paper_grid_delta_040(tmp_path):
     ex = cert["exact"]
     assert ex["chosen"]["p_fail_exact_uncapped"] <= 0.40
     assert ex["chosen"]["p_no_goal_exact"] <= 0.40
-    assert ex["chosen"]["travel_return_exact"] == pytest.approx(-5.9, abs=0.2)
+    assert round(ex["chosen"]["p_no_goal_exact"], 3) == 0.344
+    assert round(ex["chosen"]["travel_return_exact"], 2) == -5.82
     assert ex["optimum_travel_return"] == pytest.approx(-4.3388, abs=1e-4)
     assert ex["mixture"]["p_no_goal_exact"] <= 0.40
-    assert abs(ex["mixture"]["travel_return_exact"] - ex["optimum_travel_return"]) <= 0.3
+    assert round(ex["mixture"]["p_no_goal_exact"], 3) == 0.399
+    assert round(ex["mixture"]["travel_return_exact"], 2) == -4.38
+    gap = ex["optimum_travel_return"] - ex["mixture"]["travel_return_exact"]
+    assert gap == pytest.approx(ex["mixture"]["gap_to_optimum"]) and round(abs(gap), 2) == 0.04
     assert cert["mixture"]["upper_bound"] <= 0.40 + 1e-9
     trace = pd.read_csv(out / "tune.csv")
     assert trace["eta"].iloc[0] == 0.0 and trace["chosen"].sum() == 1

@@ -233,6 +233,32 @@ def test_seed_alone_equals_seed_inside_a_larger_run(paper_grid):
     np.testing.assert_array_equal(rfull.mc.counts[idx], rpart.mc.counts)
 
 
+def test_seed_alone_equals_seed_among_1000_seeds(paper_grid):
+    """The README's "alone or among 1,000 seeds": the paper grid, both etas, 1,000 seeds x 200
+    training episodes, 100 TD(0) and 100 MC episodes (cheap: ~1 s); seeds 0, 1, 537 and 999 run
+    alone give bit-identical Q tables, logs, TD traces and MC counts."""
+    exp = paper_grid.model_copy(
+        update={
+            "train": paper_grid.train.model_copy(
+                update={"episodes": 200, "seeds": 1000, "schedule": Schedule(type="harmonic", every=20)}
+            ),
+            "risk": paper_grid.risk.model_copy(update={"episodes": 100, "mc_episodes": 100}),
+        }
+    )
+    full, rfull = _train_and_risk(exp)
+    assert full.runs.n == 2000
+    n = len(exp.rewards.eta)
+    for seed in (0, 1, 537, 999):
+        alone, ralone = _train_and_risk(exp, seeds=np.array([seed]))
+        idx = seed + 1000 * np.arange(n)
+        np.testing.assert_array_equal(full.params[idx], alone.params)
+        np.testing.assert_array_equal(full.log.counts[idx], alone.log.counts)
+        np.testing.assert_array_equal(full.log.q_start[idx], alone.log.q_start)
+        np.testing.assert_array_equal(rfull.td_trace[idx], ralone.td_trace)
+        np.testing.assert_array_equal(rfull.mc.counts[idx], ralone.mc.counts)
+    assert len({full.params[r].tobytes() for r in range(0, 1000, 100)}) == 10  # seeds differ
+
+
 def test_logs_are_written_inside_parallel_kernels(model):
     """Guards the Numba NamedTuple-in-prange pitfall (docs/DEVELOPING.md): logs must not be 0."""
     values = schedule_values(Schedule(type="constant", value=0.5), 100)

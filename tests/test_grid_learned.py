@@ -25,11 +25,12 @@ def learned(request):
 
 @pytest.mark.slow
 def test_greedy_start_action_matches_the_paper(learned):
-    """Most seeds (>= 7 of 10) learn W at eta = 15 and E at eta = 50."""
+    """The README's numbers (deterministic, master seed 0): 9 of 10 seeds learn W at eta = 15
+    and E at eta = 50 (seed 7 the other way round at both)."""
     _, res, _ = learned
     start = np.asarray(ACTIONS)[res.start_action].reshape(2, 10)
-    assert (start[0] == "W").sum() >= 7, start[0]
-    assert (start[1] == "E").sum() >= 7, start[1]
+    assert (start[0] == "W").sum() == 9, start[0]
+    assert (start[1] == "E").sum() == 9, start[1]
 
 
 @pytest.mark.slow

@@ -566,25 +566,42 @@ def test_td_divergence_stops_the_run_and_blanks_its_p_fail():
 # Acceptance (issue 3), full size: 10 seeds x 100,000 episodes, 100,000 MC episodes per policy
 
 
+# The README's results table (master seed 0, deterministic): eta -> greedy start actions, Monte
+# Carlo P_fail and travel return as median [min, max] over the 10 seeds, at its rounding.
+README_CONTINUOUS = {
+    "paper": {
+        15.0: ({"W": 7, "S": 2, "N": 1}, (0.608, 0.605, 1.000), (-3.37, -3.38, -1.01)),
+        70.0: ({"E": 7, "W": 3}, (0.490, 0.485, 0.609), (-7.42, -7.87, -3.37)),
+    },
+    "tiles8": {
+        15.0: ({"W": 10}, (0.599, 0.595, 0.606), (-3.38, -3.41, -3.36)),
+        70.0: ({"E": 10}, (0.292, 0.279, 0.297), (-9.60, -10.54, -9.28)),
+    },
+}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "path, east_at_least, median_range",
-    [
-        (PAPER, 6, (0.46, 0.52)),  # measured (master seed 0): E 7 of 10, median 0.490
-        (ROOT / "experiments" / "continuous-tiles8.yaml", 9, (0.27, 0.31)),  # E 10, 0.292
-    ],
+    "name, path",
+    [("paper", PAPER), ("tiles8", ROOT / "experiments" / "continuous-tiles8.yaml")],
     ids=["paper", "tiles8"],
 )
-def test_continuous_acceptance_at_eta_70(path, east_at_least, median_range):
-    """Monte Carlo P_fail has a 95% half-width ~0.003 per seed; the ranges allow for seed-to-seed
-    variation of the median well beyond that (measured over master seeds 0-2: 0.488-0.490 and
-    0.286-0.292)."""
+def test_continuous_acceptance_matches_the_readme_table(name, path):
+    """The README's continuous results table, exactly at its rounding (the run is deterministic:
+    10 seeds x 100,000 episodes, 100,000 MC episodes per policy, master seed 0; ~4 s / ~10 s).
+    The West policies at eta = 15 fail with ~0.6 (the paper)."""
+    from riskrl.envs.grid import ACTIONS
+
     exp = load_experiment(path)
     trained = world_of(exp).train()
     res = world_of(exp).estimate_risk(trained.runs, trained.policy, methods=["mc"])
-    at70 = trained.runs.eta == 70.0
-    assert (trained.start_action[at70] == 3).sum() >= east_at_least
-    p_fail = res.mc_table()["p_fail_mc"][at70]
-    assert median_range[0] <= np.median(p_fail) <= median_range[1]
+    table = res.mc_table()
+    for eta, (starts, p_fail, travel) in README_CONTINUOUS[name].items():
+        mine = trained.runs.eta == eta
+        names, counts = np.unique(np.asarray(ACTIONS)[trained.start_action[mine]], return_counts=True)
+        assert dict(zip(names.tolist(), counts.tolist(), strict=True)) == starts, (eta, names, counts)
+        p, j = table["p_fail_mc"][mine], table["travel_return_mc"][mine]
+        assert [round(float(x), 3) for x in (np.median(p), p.min(), p.max())] == list(p_fail), eta
+        assert [round(float(x), 2) for x in (np.median(j), j.min(), j.max())] == list(travel), eta
     west15 = (trained.runs.eta == 15.0) & (trained.start_action == 1)
-    assert west15.any() and np.all(np.abs(res.mc_table()["p_fail_mc"][west15] - 0.6) < 0.02)
+    assert west15.any() and np.all(np.abs(table["p_fail_mc"][west15] - 0.6) < 0.02)

@@ -301,25 +301,46 @@ def test_a_sweep_cell_of_a_constrained_experiment_is_one_train(grid_file, tmp_pa
         assert a == (tmp_path / "one" / name).read_bytes(), name
 
 
+# The README's online-multiplier table (experiments/paper-grid-dual.yaml, master seed 0,
+# deterministic), at its rounding: (Delta, method) -> eta at the end "mean ± sd", P_fail last /
+# mixture, travel return last / mixture, feasible last / mixture (of 10).
+README_ONLINE = {
+    (0.35, "dual"): ("44.59 ± 2.66", "0.349 / 0.341", "-5.81 / -6.10", "9 / 8"),
+    (0.40, "dual"): ("21.02 ± 4.04", "0.338 / 0.338", "-6.11 / -6.11", "10 / 10"),
+    (0.50, "dual"): ("10.69 ± 6.78", "0.425 / 0.445", "-3.70 / -3.64", "10 / 9"),
+    (0.35, "pid"): ("26.80 ± 2.27", "0.339 / 0.344", "-6.06 / -5.92", "10 / 9"),
+    (0.40, "pid"): ("18.06 ± 5.21", "0.353 / 0.364", "-5.64 / -5.34", "9 / 8"),
+    (0.50, "pid"): ("7.71 ± 0.32", "0.461 / 0.461", "-2.73 / -2.73", "10 / 10"),
+}
+
+
 def test_online_multiplier_on_the_paper_grid_meets_delta_via_train(tmp_path):
     """The issue's acceptance check through `riskrl train` (10 seeds x 100,000 episodes, the
-    paper grid, Delta = 0.40, both methods; sizes and tolerances as tests/test_multipliers.py,
-    which says what they do and do not show), in at least 7 of 10 seeds each: eta at the end
-    within [eta*/2, 2 eta*] (eta* = 26.51); the mixture's exact P_fail no higher than the
-    optimum's riskier route (0.4608, +0.005), so within 0.066 of Delta; the mixture feasible."""
+    paper grid, all three Deltas, both methods; ~3 s + ~2 s): multiplier_summary.csv gives the
+    README's table exactly at its rounding (eta's sd with ddof 1, as summary.md), and at Delta
+    0.40 in at least 7 of 10 seeds eta at the end is within [eta*/2, 2 eta*] (eta* = 26.51).
+    (The README's other acceptance bound, the mixture no riskier than the optimum's riskier route
+    0.4608 + 0.005, is implied by feasibility, which the table pins down.)"""
     for method in ("dual", "pid"):
         out = tmp_path / method
         res = invoke(
             "train", ROOT / "experiments" / "paper-grid-dual.yaml", "--out", out,
-            "--set", "constraint.delta=[0.4]", "--set", f"constraint.method={method}",
+            "--set", f"constraint.method={method}",
         )  # fmt: skip
         assert res.exit_code == 0, res.output
-        s = pd.read_csv(out / io.MULTIPLIER_SUMMARY_CSV)
+        summary = pd.read_csv(out / io.MULTIPLIER_SUMMARY_CSV)
+        for delta, s in summary.groupby("delta"):
+            got = (
+                f"{s['eta_last'].mean():.2f} ± {s['eta_last'].std(ddof=1):.2f}",
+                f"{s['p_fail_last'].mean():.3f} / {s['p_fail_mixture'].mean():.3f}",
+                f"{s['travel_return_last'].mean():.2f} / {s['travel_return_mixture'].mean():.2f}",
+                f"{int(s['feasible_last'].sum())} / {int(s['feasible_mixture'].sum())}",
+            )
+            assert got == README_ONLINE[(round(delta, 2), method)], (delta, method, got)
+        s = summary[summary["delta"] == 0.4]
         star = s["eta_star"].iloc[0]
         assert star == pytest.approx(26.51, abs=0.01)
         assert s["eta_last"].between(star / 2, 2 * star).sum() >= 7, s["eta_last"].tolist()
-        assert (s["p_fail_mixture"] <= 0.4608 + 0.005).sum() >= 7, s["p_fail_mixture"].tolist()
-        assert s["feasible_mixture"].sum() >= 7, s["p_fail_mixture"].tolist()
 
 
 def test_paper_grid_dual_file_is_the_paper_grid(tmp_path):

@@ -77,6 +77,10 @@ def _optimum_routes(world, delta: float) -> tuple[float, float]:
     return min(p), max(p)
 
 
+# The README's online table at Delta 0.40: eta at the end (mean, sd), mixture P_fail, feasible.
+README_ONLINE_040 = {"dual": (21.02, 4.04, 0.338, 10), "pid": (18.06, 5.21, 0.364, 8)}
+
+
 @pytest.mark.parametrize("method", ["dual", "pid"])
 def test_eta_converges_near_the_lp_multiplier(method):
     """Paper grid, Delta = 0.40, 10 seeds (master seed 0) x 100,000 episodes, the defaults.
@@ -110,5 +114,11 @@ def test_eta_converges_near_the_lp_multiplier(method):
     final = res.eta[:, -1]
     assert ((final >= star / 2) & (final <= 2 * star)).sum() >= 7, final
     mix = np.array([world.exact_values(res.snapshots[r])["p_fail_exact_uncapped"].mean() for r in range(10)])
-    assert (mix <= risky + 0.005).sum() >= 7, mix
-    assert (mix <= 0.4).sum() >= 7, mix
+    # Feasible (mix <= Delta) implies "no riskier than the risky route + 0.005" (0.466), so that
+    # bound is not asserted on its own; instead the README table's numbers (deterministic, master
+    # seed 0, at its rounding): dual 21.02 +- 4.04, mixture 0.338, 10 of 10 feasible; pid
+    # 18.06 +- 5.21, mixture 0.364, 8 of 10.
+    eta_mean, eta_sd, p_mix, feasible = README_ONLINE_040[method]
+    assert (round(float(final.mean()), 2), round(float(final.std(ddof=1)), 2)) == (eta_mean, eta_sd), final
+    assert round(float(mix.mean()), 3) == p_mix, mix
+    assert (mix <= 0.4).sum() == feasible, mix

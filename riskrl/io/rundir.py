@@ -8,7 +8,9 @@ before any computation: a corrupt, truncated or foreign one is one line naming i
 
 from __future__ import annotations
 
+import csv
 import json
+import os
 import platform
 import subprocess
 import zipfile
@@ -347,9 +349,10 @@ def _npz(run: Path, world: World, keys: tuple[str, ...] = ()) -> dict[str, np.nd
     line, never a zip or pickle error)."""
     path = _params_file(run, world)
     try:
-        with np.load(path, allow_pickle=False) as z:
-            if not hasattr(z, "files"):
-                raise _corrupt(path, "an .npy array, not an .npz archive")
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise _corrupt(path, "an .npy array, not an .npz archive")
+        with z:
             data = {k: z[k] for k in z.files}
     except RunDirError:
         raise
@@ -439,10 +442,34 @@ def read_csv(run: Path, name: str, columns: tuple[str, ...] = ()) -> pd.DataFram
         raise _corrupt(path, f"not a readable CSV ({' '.join(str(e).split())[:80]})") from None
     if "\x00" in "".join(map(str, frame.columns)):
         raise _corrupt(path, "not text (binary data)")
+    if _cut_short(path):
+        raise _corrupt(path, "truncated (its last line is cut short)")
     missing = [c for c in columns if c not in frame.columns]
     if missing:
         raise _corrupt(path, f"no column {missing[0]!r}")
     return frame
+
+
+def _cut_short(path: Path) -> bool:
+    """The file does not end in a newline, or its last line has fewer fields than its header
+    (riskrl's CSVs always end in a complete line)."""
+    with open(path, "rb") as f:
+        header = f.readline()
+        f.seek(0, os.SEEK_END)
+        size = f.tell()
+        f.seek(max(0, size - 65536))
+        tail = f.read()
+    if not tail.endswith(b"\n"):
+        return True
+    lines = tail.rstrip(b"\r\n").rsplit(b"\n", 1)
+    last = lines[-1]
+    if last == header.rstrip(b"\r\n"):
+        return False
+    try:
+        fields = lambda b: len(next(csv.reader([b.decode()])))  # noqa: E731
+        return fields(last) < fields(header)
+    except (UnicodeDecodeError, csv.Error, StopIteration):
+        return False
 
 
 def check_previous_risk(run: Path, exp: Experiment) -> None:

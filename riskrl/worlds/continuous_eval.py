@@ -35,12 +35,17 @@ from riskrl.worlds.foreign import (
     ForeignPolicy,
     Selection,
     action_indices,
+    call_foreign,
+    column,
+    describe_exception,
     load_callable,
+    plain,
     read_csv,
     select,
     selected_delta,
     source_of,
     start_text,
+    where,
 )
 from riskrl.worlds.runs import Runs, mc_table
 
@@ -73,19 +78,43 @@ def actions_of(pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:
         i = np.clip(np.floor((states[:, 0] - lat[0]) / lat[2]).astype(np.int64), 0, table.shape[0] - 1)
         j = np.clip(np.floor((states[:, 1] - lat[1]) / lat[3]).astype(np.int64), 0, table.shape[1] - 1)
         return table[i, j]
-    n = states.shape[0]
-    what = f"policy {pol.name}"
+    n, what = states.shape[0], f"policy {pol.name}"
+    call = states.copy()
+    out = call_foreign(
+        what, lambda: pol.data(call), lambda e: f"raised {e} (called with {n} states of shape ({n}, 2))"
+    )
+    # Reading what it returned runs the user's code too (__array__, __len__, __str__...).
+    return call_foreign(
+        what,
+        lambda: policy_actions(out, n, what),
+        lambda e: f"returned something that is not {n} actions ({e})",
+    )
+
+
+def policy_actions(out: object, n: int, what: str) -> np.ndarray:
+    """(n,) int64 actions 0..3 from what a policy returned for n states; BadInput if it is not
+    n actions. A tuple (actions, state), as Stable-Baselines3's ``model.predict`` returns, is
+    refused with the fix rather than unpacked: riskrl does not guess what a tuple means."""
+    if isinstance(out, tuple) and len(out) == 2:
+        if np.shape(out[0]) in ((n,), (n, 1)):  # not a scalar action: not a tuple of 2 actions
+            raise BadInput(
+                f"{what}: returned a tuple (actions, {type(out[1]).__name__}), as Stable-Baselines3's "
+                "model.predict does; return only the actions, e.g. model.predict(states)[0]"
+            )
     try:
-        out = pol.data(states.copy())
-    except Exception as e:  # the user's code: its error, in one line
-        msg = " ".join(str(e).split())
+        a = np.asarray(out)
+    except Exception as e:  # a ragged sequence, an object whose __array__ raises
         raise BadInput(
-            f"{what}: raised {type(e).__name__}: {msg} (called with {n} states of shape ({n}, 2))"
+            f"{what}: returned a {type(out).__name__} that is not an array of {n} actions "
+            f"({describe_exception(e)})"
         ) from None
-    a = np.asarray(out)
     if a.shape != (n,):
         raise BadInput(f"{what}: returned shape {a.shape} for {n} states; expected ({n},) actions 0..3")
-    if a.dtype.kind == "f" and np.all(np.isfinite(a)) and np.all(a == np.round(a)):
+    if a.dtype.kind == "f":
+        bad = ~np.isfinite(a) | (a != np.round(a))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise BadInput(f"{what}: returned action {plain(a[i])} for state {i}; expected integers 0..3")
         a = a.astype(np.int64)
     if a.dtype.kind not in "iuUSO":
         raise BadInput(f"{what}: returned dtype {a.dtype}; expected actions 0..3 (N, W, S, E)")
@@ -98,12 +127,13 @@ def _lattice(world, frame, path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise BadInput(
             f"{what}: columns {list(frame.columns)}; expected x, y, action (a lattice of cell centres)"
         )
-    try:
-        x = frame["x"].to_numpy(dtype=float)
-        y = frame["y"].to_numpy(dtype=float)
-    except ValueError:
-        raise BadInput(f"{what}: x and y must be numbers") from None
-    actions = action_indices(frame["action"].to_numpy(), what)
+    x = column(frame, "x", what)
+    y = column(frame, "y", what)
+    missing = frame["action"].isna().to_numpy()
+    if missing.any():
+        i = int(np.flatnonzero(missing)[0])
+        raise BadInput(f"{what}: {where(frame, i)} has no action value (is the file truncated?)")
+    actions = action_indices(frame["action"].to_numpy(), what, frame.index)
     axes = []
     for name, v in (("x", x), ("y", y)):
         u = np.unique(v)

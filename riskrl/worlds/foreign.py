@@ -5,15 +5,29 @@ A policy is named by a file (``.csv`` / ``.npy``) or, in worlds that take one, a
 A file with several policies (``eta`` / ``seed`` / ``delta`` columns, like a run's
 ``policy.csv`` or ``riskrl solve``'s ``constrained_policy.csv``) is narrowed by a ``Selection``.
 Every problem is a ``BadInput`` naming the policy and what is wrong (the CLI: one line, exit 2).
+
+Foreign code is contained: whatever importing or calling a user's callable raises -- any
+exception, ``SystemExit`` (``sys.exit(0)`` would end riskrl with "success" and nothing written),
+a ``KeyboardInterrupt`` it raises itself -- and whatever it returns that is not n actions is a
+``BadInput`` naming the policy (``call_foreign``). A real interrupt is not the policy's: a Ctrl-C
+(or SIGTERM / SIGHUP, where riskrl handles them) that arrives during the call ends riskrl as an
+interrupt does anywhere else. The two are told apart by watching the signals during the call,
+not by the exception's type, since a policy can raise ``KeyboardInterrupt`` too.
+
+CSV cells are checked one by one (``column``): a missing cell (a truncated file), text where a
+number belongs, a fractional row / col or seed are refused naming the line of the file.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.util
 import re
+import signal
 import sys
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -71,13 +85,15 @@ def source_of(text: str, callables: bool) -> Path | tuple[str, str]:
 
 def load_callable(module: str, name: str) -> Callable:
     """Import ``module:function`` (a dotted module from the current directory or sys.path, or
-    a ``.py`` file)."""
+    a ``.py`` file); the import runs the user's code and is contained as a call is."""
     spec = f"{module}:{name}"
-    try:
+    if module.endswith(".py") or "/" in module:
+        if not Path(module).is_file():
+            raise BadInput(f"policy {spec}: no such file {module}")
+
+    def load() -> object:
         if module.endswith(".py") or "/" in module:
             path = Path(module)
-            if not path.is_file():
-                raise BadInput(f"policy {spec}: no such file {module}")
             loader = importlib.util.spec_from_file_location(path.stem, path)
             mod = importlib.util.module_from_spec(loader)
             loader.loader.exec_module(mod)
@@ -85,23 +101,134 @@ def load_callable(module: str, name: str) -> Callable:
             if "" not in sys.path and str(Path.cwd()) not in sys.path:
                 sys.path.insert(0, str(Path.cwd()))
             mod = importlib.import_module(module)
-    except BadInput:
-        raise
-    except Exception as e:  # the user's module: any error is theirs, said in one line
-        raise BadInput(f"policy {spec}: importing {module} failed: {type(e).__name__}: {e}") from None
-    fn = getattr(mod, name, None)
+        return getattr(mod, name, None)
+
+    fn = call_foreign(f"policy {spec}", load, lambda e: f"importing {module} failed: {e}")
     if not callable(fn):
         raise BadInput(f"policy {spec}: {module} has no function {name}")
     return fn
 
 
+WATCHED_SIGNALS = tuple(getattr(signal, s) for s in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, s))
+
+
+@contextlib.contextmanager
+def _signals_watched() -> Iterator[list[int]]:
+    """Yield a list that records the signals (Ctrl-C, and SIGTERM / SIGHUP where a Python
+    handler is installed) that arrive inside the block; each is still handled by its handler.
+
+    Only the main thread runs signal handlers, so elsewhere nothing can arrive (and nothing is
+    installed)."""
+    arrived: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield arrived
+        return
+    previous = {}
+    for sig in WATCHED_SIGNALS:
+        handler = signal.getsignal(sig)
+        if callable(handler):  # SIG_DFL / SIG_IGN are not Python code: they raise nothing
+
+            def note(signum, frame, handler=handler):
+                arrived.append(signum)
+                return handler(signum, frame)
+
+            previous[sig] = handler
+            signal.signal(sig, note)
+    try:
+        yield arrived
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def describe_exception(e: BaseException, limit: int = 300) -> str:
+    """``ValueError: no idea``, ``SystemExit(3)``: an exception in one line (of at most about
+    ``limit`` characters; an exception that cannot even be printed is named by its type)."""
+    try:
+        msg = repr(e.code) if isinstance(e, SystemExit) else " ".join(str(e).split())
+    except Exception:
+        msg = "(its message cannot be printed)"
+    if len(msg) > limit:
+        msg = msg[:limit] + "..."
+    if isinstance(e, SystemExit):
+        return f"SystemExit({msg})"
+    return f"{type(e).__name__}: {msg}" if msg else type(e).__name__
+
+
+def call_foreign(what: str, fn: Callable[[], Any], raised: Callable[[str], str]) -> Any:
+    """``fn()``, running the user's code, contained: whatever it raises (any exception,
+    ``SystemExit``, a ``KeyboardInterrupt`` of its own) becomes ``BadInput("<what>:
+    <raised(description)>")``. What a signal's handler raises during the call (a real Ctrl-C) is
+    an interrupt and goes on as it came; so does a ``BadInput`` (``fn`` may check what the user's
+    code returned)."""
+    with _signals_watched() as arrived:
+        try:
+            return fn()
+        except BadInput:
+            raise
+        except BaseException as e:
+            if arrived:
+                raise
+            if isinstance(e, KeyboardInterrupt):
+                detail = "KeyboardInterrupt (not a Ctrl-C: none arrived)"
+            else:
+                detail = describe_exception(e)
+            raise BadInput(f"{what}: {raised(detail)}") from None
+
+
+def plain(value: Any) -> str:
+    """A value as a message shows it: ``1.0``, ``'X'`` (not ``np.float64(1.0)``)."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    return repr(value) if isinstance(value, (str, bytes)) else str(value)
+
+
 def read_csv(path: Path) -> pd.DataFrame:
+    """The table of a policy CSV, indexed by the line number of each row in the file (index
+    name ``line``; ``row`` counting data rows from 1 where quoted line breaks hide the lines)."""
     try:
         frame = pd.read_csv(path)
-    except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as e:
+        text = path.read_bytes().decode("utf-8", errors="replace")
+    except (OSError, UnicodeDecodeError, ValueError, pd.errors.EmptyDataError) as e:
         raise BadInput(f"policy {path}: not a readable CSV ({type(e).__name__})") from None
     frame.columns = [str(c).strip() for c in frame.columns]
+    # pandas skips blank (empty or whitespace-only) lines; the header is the first other one.
+    lines = [i + 1 for i, line in enumerate(re.split(r"\r\n|\r|\n", text)) if line.strip(" \t")]
+    if len(lines) == len(frame) + 1:
+        frame.index = pd.Index(lines[1:], name="line")
+    else:
+        frame.index = pd.Index(np.arange(1, len(frame) + 1), name="row")
     return frame
+
+
+def where(frame: pd.DataFrame, i: int) -> str:
+    """Where the i-th row of ``frame`` is: ``line 7`` of its file (``read_csv``), ``state 3``."""
+    return f"{frame.index.name or 'row'} {plain(frame.index[i])}"
+
+
+def column(frame: pd.DataFrame, col: str, what: str, integer: bool = False) -> np.ndarray:
+    """The cells of a column as finite float64 numbers (int64 with ``integer``); BadInput naming
+    the line of the first missing cell (a truncated file), text, non-finite or fractional value."""
+    values = frame[col]
+    missing = values.isna().to_numpy()
+    if missing.any():
+        i = int(np.flatnonzero(missing)[0])
+        raise BadInput(f"{what}: {where(frame, i)} has no {col} value (is the file truncated?)")
+    if values.dtype.kind == "b":
+        raise BadInput(f"{what}: {where(frame, 0)}: {col} {plain(values.iloc[0])} is not a number")
+    nums = pd.to_numeric(values, errors="coerce").to_numpy(dtype=float)
+    bad = ~np.isfinite(nums)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        kind = "a finite number" if not np.isnan(nums[i]) else "a number"
+        raise BadInput(f"{what}: {where(frame, i)}: {col} {plain(values.iloc[i])} is not {kind}")
+    if not integer:
+        return nums
+    bad = (nums != np.round(nums)) | (np.abs(nums) > 2.0**53)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise BadInput(f"{what}: {where(frame, i)}: {col} {plain(values.iloc[i])} is not an integer")
+    return nums.astype(np.int64)
 
 
 def select(frame: pd.DataFrame, sel: Selection, path: Path) -> tuple[pd.DataFrame, float, int]:
@@ -112,7 +239,9 @@ def select(frame: pd.DataFrame, sel: Selection, path: Path) -> tuple[pd.DataFram
         value = chosen[col]
         if col not in frame:
             continue
-        present = np.unique(frame[col].to_numpy())
+        numbers = column(frame, col, f"policy {path}", integer=col == "seed")
+        frame = frame.assign(**{col: numbers})
+        present = np.unique(numbers)
         if value is None:
             if len(present) > 1:
                 shown = ", ".join(f"{v:g}" for v in present[:8]) + (", ..." if len(present) > 8 else "")
@@ -139,36 +268,43 @@ def selected_delta(frame: pd.DataFrame) -> float:
     return float(frame["delta"].iloc[0]) if "delta" in frame and len(frame) else float("nan")
 
 
-def action_indices(values: np.ndarray, what: str) -> np.ndarray:
-    """Action letters N/W/S/E (or indices 0..3) -> int64 indices; BadInput naming the first bad one."""
+def action_indices(values: np.ndarray, what: str, lines: pd.Index | None = None) -> np.ndarray:
+    """Action letters N/W/S/E (or indices 0..3, also as whole floats: pandas reads a column with
+    one ``2.0`` as floats) -> int64 indices; BadInput naming the first bad one (and its line:
+    ``lines``, the index of the rows read by ``read_csv``)."""
     values = np.asarray(values)
-    if values.dtype.kind in "iu":
-        bad = (values < 0) | (values >= len(ACTIONS))
+
+    def at(bad: np.ndarray) -> str:
+        if lines is None:
+            return what
+        return f"{what}: {lines.name or 'row'} {plain(lines[int(np.flatnonzero(bad)[0])])}"
+
+    if values.dtype.kind == "f" and np.all(values == np.round(values)):
+        values = values.astype(np.int64)  # whole numbers (a CSV column pandas read as floats)
+    if values.dtype.kind in "iuf":
+        bad = (values < 0) | (values >= len(ACTIONS)) | (values != np.round(values))
         if bad.any():
-            raise BadInput(f"{what}: action {values[bad][0]} is not one of 0..3 (N, W, S, E)")
+            raise BadInput(f"{at(bad)}: action {plain(values[bad][0])} is not one of 0..3 (N, W, S, E)")
         return values.astype(np.int64)
     text = np.char.upper(np.char.strip(values.astype(str)))
     lookup = {a: i for i, a in enumerate(ACTIONS)} | {str(i): i for i in range(len(ACTIONS))}
     bad = ~np.isin(text, list(lookup))
     if bad.any():
-        raise BadInput(f"{what}: action {values[bad][0]!r} is not one of N, W, S, E")
+        raise BadInput(f"{at(bad)}: action {plain(values[bad][0])} is not one of N, W, S, E")
     return np.array([lookup[t] for t in text], dtype=np.int64)
 
 
 def probabilities(frame: pd.DataFrame, what: str) -> np.ndarray:
     """(n, 4) the p_N .. p_E columns, checked: numbers, >= 0, each row summing to 1 (1e-6)."""
-    cols = [f"p_{a}" for a in ACTIONS]
-    try:
-        p = frame[cols].to_numpy(dtype=float)
-    except ValueError:
-        raise BadInput(f"{what}: p_N, p_W, p_S, p_E must be numbers") from None
-    if not np.isfinite(p).all() or (p < 0).any():
-        raise BadInput(f"{what}: action probabilities must be finite and >= 0")
+    p = np.column_stack([column(frame, f"p_{a}", what) for a in ACTIONS]) if len(frame) else np.zeros((0, 4))
+    if (p < 0).any():
+        i = int(np.flatnonzero((p < 0).any(axis=1))[0])
+        raise BadInput(f"{what}: action probabilities must be >= 0 ({where(frame, i)})")
     sums = p.sum(axis=1)
     bad = np.abs(sums - 1.0) > 1e-6
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise BadInput(f"{what}: action probabilities of row {i} sum to {sums[i]:g}, not 1")
+        raise BadInput(f"{what}: action probabilities of {where(frame, i)} sum to {sums[i]:g}, not 1")
     return p / sums[:, None]
 
 

@@ -29,12 +29,14 @@ from riskrl.worlds.foreign import (
     ForeignPolicy,
     Selection,
     action_indices,
+    column,
     probabilities,
     read_csv,
     select,
     selected_delta,
     source_of,
     start_text,
+    where,
 )
 from riskrl.worlds.runs import Runs, mc_table
 
@@ -65,8 +67,20 @@ def read_grid_policy(world, text: str, sel: Selection) -> ForeignPolicy:
 def _from_npy(world, path: Path) -> tuple[np.ndarray, str]:
     try:
         arr = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, EOFError) as e:
         raise BadInput(f"policy {path}: not a readable .npy array ({type(e).__name__})") from None
+    if not isinstance(arr, np.ndarray):  # np.load reads an .npz archive whatever the name
+        names = ", ".join(getattr(arr, "files", []))
+        if hasattr(arr, "close"):
+            arr.close()
+        raise BadInput(
+            f"policy {path}: is an .npz archive (arrays {names or 'none'}), not a .npy array; "
+            "save one array with numpy.save"
+        )
+    if arr.dtype.kind not in "biuf":
+        raise BadInput(
+            f"policy {path}: dtype {arr.dtype}; expected real numbers (actions 0..3 or probabilities)"
+        )
     n_rows, n_cols = world.shape
     n_states = n_rows * n_cols
     safe = world.model.kind == CELL_SAFE
@@ -98,7 +112,8 @@ def _from_npy(world, path: Path) -> tuple[np.ndarray, str]:
     import pandas as pd  # a frame only to share the checks with the CSV reader
 
     cols = {f"p_{a}": flat[safe, i] for i, a in enumerate(ACTIONS)}
-    probs[safe] = probabilities(pd.DataFrame(cols), f"policy {path}")
+    index = pd.Index(np.flatnonzero(safe), name="state")
+    probs[safe] = probabilities(pd.DataFrame(cols, index=index), f"policy {path}")
     return probs, kind
 
 
@@ -113,15 +128,14 @@ def _from_csv(world, frame, path: Path) -> tuple[np.ndarray, str]:
             f"{what}: columns {list(frame.columns)}; expected row, col and action (N/W/S/E) or "
             "row, col and p_N, p_W, p_S, p_E"
         )
-    try:
-        rows = frame["row"].to_numpy(dtype=np.int64)
-        cols = frame["col"].to_numpy(dtype=np.int64)
-    except (ValueError, TypeError):
-        raise BadInput(f"{what}: row and col must be integers") from None
+    rows = column(frame, "row", what, integer=True)
+    cols = column(frame, "col", what, integer=True)
     outside = (rows < 0) | (rows >= n_rows) | (cols < 0) | (cols >= n_cols)
     if outside.any():
         i = int(np.flatnonzero(outside)[0])
-        raise BadInput(f"{what}: cell ({rows[i]}, {cols[i]}) is outside the {n_rows}x{n_cols} map")
+        raise BadInput(
+            f"{what}: {where(frame, i)}: cell ({rows[i]}, {cols[i]}) is outside the {n_rows}x{n_cols} map"
+        )
     states = rows * n_cols + cols
     uniq, counts = np.unique(states, return_counts=True)
     if (counts > 1).any():
@@ -137,8 +151,13 @@ def _from_csv(world, frame, path: Path) -> tuple[np.ndarray, str]:
         raise BadInput(f"{what}: no action for safe cell(s) {cells}{more}")
     keep = safe[states]
     if "action" in frame:
+        used = frame[keep]
+        missing = used["action"].isna().to_numpy()
+        if missing.any():
+            i = int(np.flatnonzero(missing)[0])
+            raise BadInput(f"{what}: {where(used, i)} has no action value (is the file truncated?)")
         actions = np.zeros(n_rows * n_cols, dtype=np.int64)
-        actions[states[keep]] = action_indices(frame["action"].to_numpy()[keep], what)
+        actions[states[keep]] = action_indices(used["action"].to_numpy(), what, used.index)
         return actions, "deterministic"
     probs = np.tile(np.eye(N_ACTIONS)[0], (n_rows * n_cols, 1))
     probs[states[keep]] = probabilities(frame[keep], what)

@@ -3,17 +3,31 @@
 Validation is one pass with pydantic (extra keys forbidden); every problem is reported with its
 dotted path, e.g. ``experiments/x.yaml: train.episodes: must be > 0``. The CLI prints the
 message on one line and exits with code 2.
+
+Types are strict where YAML makes mistakes easy: a number is a number (``true`` is not 1, the
+quoted ``"2"`` is not 2; an integer is a fine float, ``eta: 15``), a key appears once in a
+mapping, and a file is UTF-8 text nested at most ``MAX_DEPTH`` levels. PyYAML reads YAML 1.1,
+where an exponent without a point (``1e6``) is text: such text is taken as the number it spells.
 """
 
 from __future__ import annotations
 
 import copy
+import math
 import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from riskrl.base.errors import RiskrlError
 
@@ -28,8 +42,33 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
-Probability = Annotated[float, Field(ge=0.0, le=1.0)]
-PositiveInt = Annotated[int, Field(gt=0)]
+# A number as YAML 1.1 leaves it as text: an exponent without a point or a signed exponent.
+_EXPONENT = re.compile(r"[-+]?(\d[\d_]*(\.[\d_]*)?|\.\d[\d_]*)[eE][-+]?\d+")
+
+
+def _number(v: Any) -> Any:
+    """Refuse booleans and text where a number belongs (pydantic would read ``true`` as 1 and
+    ``"2"`` as 2); ``1e6``, text to PyYAML, is the number it spells."""
+    if isinstance(v, bool):
+        raise ValueError(f"expected a number, got {str(v).lower()}")
+    if isinstance(v, str):
+        text = v.strip()
+        if _EXPONENT.fullmatch(text):
+            return float(text)
+        try:
+            x = float(text)
+        except ValueError:
+            raise ValueError(f"expected a number, got the text {v!r}") from None
+        if not math.isfinite(x):
+            raise ValueError(f"{text} is not a finite number")
+        raise ValueError(f"expected a number, got the text {v!r} (a quoted number; drop the quotes)")
+    return v
+
+
+Float = Annotated[float, BeforeValidator(_number)]
+Int = Annotated[int, BeforeValidator(_number)]
+Probability = Annotated[Float, Field(ge=0.0, le=1.0)]
+PositiveInt = Annotated[Int, Field(gt=0)]
 
 
 class GridEnv(_Model):
@@ -38,7 +77,7 @@ class GridEnv(_Model):
     type: Literal["grid"]
     layout: str
     success_prob: Probability = 0.9
-    start: tuple[int, int] | None = Field(
+    start: tuple[Int, Int] | None = Field(
         default=None, description="(row, col) of the start; alternative to an S in the layout"
     )
 
@@ -85,7 +124,7 @@ class GridEnv(_Model):
         return self.layout.split("\n")
 
 
-Rect = tuple[float, float, float, float]
+Rect = tuple[Float, Float, Float, Float]
 
 
 def _check_rect(rect: Rect, what: str) -> None:
@@ -101,9 +140,9 @@ class ContinuousEnv(_Model):
     box: Rect
     obstacles: list[Rect] = []
     goals: list[Rect]
-    start: tuple[float, float]
-    step: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (0.1, 0.1)
-    noise_std: Annotated[float, Field(ge=0.0)] = 0.0223606797749979
+    start: tuple[Float, Float]
+    step: tuple[Annotated[Float, Field(gt=0)], Annotated[Float, Field(gt=0)]] = (0.1, 0.1)
+    noise_std: Annotated[Float, Field(ge=0.0)] = 0.0223606797749979
     collision: Literal["endpoint", "segment"] = "endpoint"
 
     @model_validator(mode="after")
@@ -137,9 +176,9 @@ class Features(_Model):
     """Linear features for the continuous world: tile coding or polynomial [1, x1, x2, x1*x2]."""
 
     type: Literal["tile", "poly"] = "tile"
-    low: tuple[float, float] = (0.0, 0.0)
-    high: tuple[float, float] = (0.7, 0.7)
-    width: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = (0.1, 0.1)
+    low: tuple[Float, Float] = (0.0, 0.0)
+    high: tuple[Float, Float] = (0.7, 0.7)
+    width: tuple[Annotated[Float, Field(gt=0)], Annotated[Float, Field(gt=0)]] = (0.1, 0.1)
     tilings: PositiveInt = 1
 
     @model_validator(mode="after")
@@ -150,8 +189,9 @@ class Features(_Model):
 
 
 def _as_list(v: Any) -> Any:
-    """A number given where a list of run groups is expected: a list of one."""
-    return [v] if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+    """A number given where a list of run groups is expected: a list of one (text and booleans
+    too, so the message says what is wrong with the value, not that it is not a list)."""
+    return [v] if isinstance(v, (int, float, str)) else v
 
 
 def _run_groups(v: list[float], one: str, key: str) -> list[float]:
@@ -170,9 +210,9 @@ class Rewards(_Model):
     learns eta instead and gives no ``eta`` here.
     """
 
-    step_cost: Annotated[float, Field(ge=0.0)] = 1.0
-    goal_reward: float = 5.0
-    eta: list[Annotated[float, Field(ge=0.0)]] | None = None
+    step_cost: Annotated[Float, Field(ge=0.0)] = 1.0
+    goal_reward: Float = 5.0
+    eta: list[Annotated[Float, Field(ge=0.0)]] | None = None
 
     @field_validator("eta", mode="before")
     @classmethod
@@ -190,13 +230,13 @@ class Multiplier(_Model):
     defaults and where they come from)."""
 
     update_every: PositiveInt = 1000
-    eta_init: Annotated[float, Field(ge=0.0)] = 0.0
-    eta_max: Annotated[float, Field(gt=0.0)] = 1000.0
-    lr: Annotated[float, Field(ge=0.0)] = 5.0
-    kp: Annotated[float, Field(ge=0.0)] = 20.0
-    ki: Annotated[float, Field(ge=0.0)] = 2.0
-    kd: Annotated[float, Field(ge=0.0)] = 0.0
-    ema: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.95
+    eta_init: Annotated[Float, Field(ge=0.0)] = 0.0
+    eta_max: Annotated[Float, Field(gt=0.0)] = 1000.0
+    lr: Annotated[Float, Field(ge=0.0)] = 5.0
+    kp: Annotated[Float, Field(ge=0.0)] = 20.0
+    ki: Annotated[Float, Field(ge=0.0)] = 2.0
+    kd: Annotated[Float, Field(ge=0.0)] = 0.0
+    ema: Annotated[Float, Field(ge=0.0, lt=1.0)] = 0.95
     d_delay: PositiveInt = 10
     snapshots: PositiveInt = 20
 
@@ -217,7 +257,7 @@ class Constraint(Multiplier):
     model is not known exactly (continuous worlds); grids evaluate them exactly.
     """
 
-    delta: list[Annotated[float, Field(gt=0.0, lt=1.0)]]
+    delta: list[Annotated[Float, Field(gt=0.0, lt=1.0)]]
     method: Literal["dual", "pid"] = "dual"
     eval_episodes: PositiveInt = 1000
 
@@ -241,20 +281,20 @@ class Schedule(_Model):
 
     type: Literal["harmonic", "constant"] = "harmonic"
     every: PositiveInt = 1000
-    offset: Annotated[float, Field(ge=0.0)] = 0.0
-    value: Annotated[float, Field(gt=0.0, le=1.0)] = 0.1
+    offset: Annotated[Float, Field(ge=0.0)] = 0.0
+    value: Annotated[Float, Field(gt=0.0, le=1.0)] = 0.1
 
 
 class Train(_Model):
     algorithm: Literal["q_learning", "sarsa"]
     episodes: PositiveInt = 100_000
     seeds: PositiveInt = 10
-    seed: Annotated[int, Field(ge=0)] = 0
+    seed: Annotated[Int, Field(ge=0)] = 0
     gamma: Probability = 1.0
     schedule: Schedule = Schedule()
     max_steps: PositiveInt = 1000
     log_every: PositiveInt = 100
-    max_weight: Annotated[float, Field(gt=0)] = 1e6
+    max_weight: Annotated[Float, Field(gt=0)] = 1e6
 
 
 class Risk(_Model):
@@ -264,10 +304,10 @@ class Risk(_Model):
     ``timeout: exclude`` treats it as a truncation (bootstrap, no failure).
     """
 
-    episodes: Annotated[int, Field(ge=0)] = 100_000
+    episodes: Annotated[Int, Field(ge=0)] = 100_000
     max_steps: PositiveInt = 100
     timeout: Literal["fail", "exclude"] = "fail"
-    mc_episodes: Annotated[int, Field(ge=0)] = 100_000
+    mc_episodes: Annotated[Int, Field(ge=0)] = 100_000
     log_every: PositiveInt = 100
     schedule: Schedule | None = None  # default: the training schedule
 
@@ -382,13 +422,74 @@ def _format_errors(source: str, err: ValidationError, overrides: list[str] | Non
     return f"{source}: " + "; ".join(msgs)
 
 
+MAX_DEPTH = 100  # nesting levels of a YAML file; an experiment has 4
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a key given twice in one mapping (PyYAML keeps the last)
+    and nesting deeper than ``MAX_DEPTH`` (PyYAML recurses per level: 10,000 levels end in a
+    RecursionError), each a ``yaml.MarkedYAMLError`` with the line."""
+
+    def __init__(self, stream: str):
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                mark = self.peek_event().start_mark
+                raise yaml.composer.ComposerError(
+                    None, None, f"nested more than {MAX_DEPTH} levels deep", mark
+                )
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        first: dict[Any, yaml.Node] = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":  # "<<: *base" may be overridden
+                continue
+            key = self.construct_object(key_node, deep=True)
+            try:
+                seen = first.setdefault(key, key_node)
+            except TypeError:  # an unhashable key: PyYAML's own error follows
+                continue
+            if seen is not key_node:
+                raise yaml.constructor.ConstructorError(
+                    None,
+                    None,
+                    f"duplicate key {key!r} (first given at line {seen.start_mark.line + 1})",
+                    key_node.start_mark,
+                )
+        return super().construct_mapping(node, deep=deep)
+
+
+def _load_yaml(text: str) -> Any:
+    return yaml.load(text, Loader=_Loader)  # a SafeLoader: no arbitrary objects
+
+
+def _yaml_problem(e: yaml.YAMLError) -> str:
+    """``malformed YAML at line 3, column 1: duplicate key 'name' ...``: one line."""
+    if isinstance(e, yaml.reader.ReaderError):  # a character YAML does not allow: binary data
+        code = ord(e.character) if isinstance(e.character, str) else e.character
+        return f"not a YAML text file: character #x{code:04x} at position {e.position} is not allowed"
+    where = getattr(e, "problem_mark", None)
+    pos = f" at line {where.line + 1}, column {where.column + 1}" if where else ""
+    problem = getattr(e, "problem", None) or e.__class__.__name__
+    return f"malformed YAML{pos}: {problem}"
+
+
 def parse_override(item: str) -> tuple[list[str], Any]:
     """``"risk.episodes=2000"`` -> (["risk", "episodes"], 2000); the value is YAML."""
     key, sep, value = item.partition("=")
     if not sep or not key.strip():
         raise ConfigError(f"--set {item}: expected KEY=VALUE, e.g. risk.episodes=2000")
     try:
-        parsed = yaml.safe_load(value) if value.strip() else None
+        parsed = _load_yaml(value) if value.strip() else None
+    except (yaml.composer.ComposerError, yaml.constructor.ConstructorError) as e:  # depth, duplicates
+        raise ConfigError(f"--set {key.strip()}: {_yaml_problem(e)}") from None
     except yaml.YAMLError as e:
         raise ConfigError(f"--set {item}: value is not valid YAML ({e.__class__.__name__})") from None
     return key.strip().split("."), parsed
@@ -419,14 +520,19 @@ def load_raw(path: Path, what: str = "experiment") -> dict[str, Any]:
             f"{path}: is a directory, expected a{'n' if what[0] in 'aeiou' else ''} {what} YAML file"
         )
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = _load_yaml(path.read_text())
     except yaml.YAMLError as e:
-        where = getattr(e, "problem_mark", None)
-        pos = f" at line {where.line + 1}, column {where.column + 1}" if where else ""
-        problem = getattr(e, "problem", None) or e.__class__.__name__
-        raise ConfigError(f"{path}: malformed YAML{pos}: {problem}") from None
-    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: {_yaml_problem(e)}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(
+            f"{path}: not a YAML text file: byte 0x{e.object[e.start]:02x} at position {e.start} is not UTF-8"
+        ) from None
+    except OSError as e:
         raise ConfigError(f"{path}: cannot read ({e})") from None
+    if raw is None:
+        raise ConfigError(
+            f"{path}: is empty; expected a{'n' if what[0] in 'aeiou' else ''} {what} file (a YAML mapping)"
+        )
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping of keys (name, env, rewards, train, risk)")
     return raw

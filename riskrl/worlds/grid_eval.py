@@ -67,7 +67,7 @@ def read_grid_policy(world, text: str, sel: Selection) -> ForeignPolicy:
 def _from_npy(world, path: Path) -> tuple[np.ndarray, str]:
     try:
         arr = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as e:
+    except Exception as e:  # numpy's parsers raise OSError, ValueError, EOFError, BadZipFile, TokenError...
         raise BadInput(f"policy {path}: not a readable .npy array ({type(e).__name__})") from None
     if not isinstance(arr, np.ndarray):  # np.load reads an .npz archive whatever the name
         names = ", ".join(getattr(arr, "files", []))

@@ -51,7 +51,7 @@ from riskrl.algorithms.common import RewardSpec, TrainSpec
 from riskrl.algorithms.multipliers import MultiplierSpec, last_trained_eta
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
-from riskrl.base.config import ConfigError, Experiment, Multiplier, load_experiment, load_model
+from riskrl.base.config import ConfigError, Experiment, Float, Int, Multiplier, load_experiment, load_model
 from riskrl.base.stats import bootstrap_interval
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.tune import TuneSettings, tune
@@ -66,7 +66,7 @@ METHODS = ("fixed-eta", "tune-eta", "tune-eta-mixture", "dual", "pid")
 # ``snapshots`` greedy policies (exact values by linearity).
 ONLINE = {"dual": ("dual", "dual-mix"), "pid": ("pid", "pid-mix")}
 
-Probability = Annotated[float, Field(gt=0.0, lt=1.0)]
+Probability = Annotated[Float, Field(gt=0.0, lt=1.0)]  # strict: no bool, no string
 
 
 class SuiteWorld(BaseModel):
@@ -80,14 +80,14 @@ class SuiteWorld(BaseModel):
 
 class FixedEta(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-    etas: list[Annotated[float, Field(ge=0.0)]] = [0.0, 2.0, 5.0, 10.0, 20.0, 35.0, 50.0, 100.0]
+    etas: list[Annotated[Float, Field(ge=0.0)]] = [0.0, 2.0, 5.0, 10.0, 20.0, 35.0, 50.0, 100.0]
 
 
 class TuneOptions(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-    trials: Annotated[int, Field(gt=1)] = 10
+    trials: Annotated[Int, Field(gt=1)] = 10
     confidence: Probability = 0.95
-    eta_max: Annotated[float, Field(gt=0.0)] = 1000.0
+    eta_max: Annotated[Float, Field(gt=0.0)] = 1000.0
 
 
 class Suite(BaseModel):
@@ -98,9 +98,9 @@ class Suite(BaseModel):
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
     worlds: Annotated[list[SuiteWorld], Field(min_length=1)]
     methods: list[Literal["fixed-eta", "tune-eta", "tune-eta-mixture", "dual", "pid"]] = list(METHODS)
-    seeds: Annotated[int, Field(gt=0)] = 10
-    budget: Annotated[int, Field(gt=0)] = 100_000
-    mc_episodes: Annotated[int, Field(gt=0)] = 20_000
+    seeds: Annotated[Int, Field(gt=0)] = 10
+    budget: Annotated[Int, Field(gt=0)] = 100_000
+    mc_episodes: Annotated[Int, Field(gt=0)] = 20_000
     fixed_eta: FixedEta = FixedEta()
     tune: TuneOptions = TuneOptions()
     dual: Multiplier = Multiplier()

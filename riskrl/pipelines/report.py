@@ -6,9 +6,8 @@ import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from riskrl import io
+from riskrl.base.config import load_raw
 from riskrl.base.errors import BadInput
 from riskrl.pipelines.common import Progress, quiet
 from riskrl.pipelines.sweep import SWEEP_CSV, SWEEP_YAML, is_sweep_dir
@@ -99,10 +98,10 @@ def _sweep_report(path: Path, progress: Progress) -> Path:
         if table is None:
             raise io.RunDirError(f"{path}: no {SWEEP_CSV}; finish the sweep with `riskrl sweep ... --resume`")
         try:
-            spec = yaml.safe_load((path / SWEEP_YAML).read_text())
+            spec = load_raw(path / SWEEP_YAML, "sweep")
             keys = list(spec.get("grid", {})) + [k for g in spec.get("zip", []) for k in g]
             name = spec["name"]
-        except (yaml.YAMLError, UnicodeDecodeError, AttributeError, KeyError, TypeError):
+        except (AttributeError, KeyError, TypeError):
             raise io.RunDirError(f"{path / SWEEP_YAML}: not a sweep file riskrl wrote") from None
         (staging / "figures").mkdir()
         fig = write_sweep_figure(table, keys, staging / "figures" / SWEEP_PNG, name)

@@ -36,7 +36,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from riskrl import io
 from riskrl.algorithms.common import EpisodeLog
 from riskrl.algorithms.mc import MCCounts
-from riskrl.base.config import ConfigError, dump_yaml, load_experiment, load_model
+from riskrl.base.config import ConfigError, Int, dump_yaml, load_experiment, load_model
 from riskrl.base.errors import BadInput, RiskrlError
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.frontier import FRONTIER_CSV, frontier, frontier_overrides
@@ -64,7 +64,7 @@ class SweepSpec(BaseModel):
     grid: dict[str, list[Any]] = {}
     zip: list[dict[str, list[Any]]] = []
     set: list[str] = []
-    seeds_per_task: Annotated[int, Field(gt=0)] | None = None
+    seeds_per_task: Annotated[Int, Field(gt=0)] | None = None
     options: dict[str, Any] = {}
 
     @model_validator(mode="after")

@@ -257,6 +257,10 @@ def test_cli_feasible_at_eta_zero(tmp_path, write_yaml):
     assert cert["chosen"]["eta"] == 0.0 and cert["usage"]["trainings"] == 1
     assert cert["exact"]["chosen"]["p_no_goal_exact"] == pytest.approx(0.19)
     assert invoke("estimate-risk", out / "policy").exit_code == 0
+    # policy/ is a run directory of its own (its marker lists what estimate-risk added), so the
+    # whole tuning is still riskrl's and --force may replace it
+    assert invoke("tune-eta", path, "--delta", 0.4, "--out", out, "--force").exit_code == 0
+    assert not (out / "policy" / "risk_summary.csv").exists()
 
 
 @pytest.mark.parametrize(

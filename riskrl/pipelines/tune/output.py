@@ -238,6 +238,7 @@ def write_policy(run: Path, world: World, res: TuneResult, c: Candidate) -> None
         "delta": res.settings.delta,
     }
     (run / io.MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+    io.record_all(run)  # a run directory of its own: estimate-risk and report may write into it
 
 
 def write_tune(out: Path, world: World, res: TuneResult, record: Experiment | None = None) -> None:

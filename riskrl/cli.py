@@ -24,10 +24,12 @@ from riskrl.base.errors import (
     BadInput,
     RiskInterrupted,
     RiskrlError,
+    Terminated,
     install_signal_handlers,
     interrupt_code,
     interrupt_name,
     os_error_line,
+    signal_received,
 )
 
 # The pipelines are imported inside each command, not here: they pull in numba, scipy, pandas
@@ -580,6 +582,10 @@ def entry() -> int:
             raise
         _err_internal(e)
         return EXIT_INTERNAL
+    sig = signal_received()
+    if sig is not None and rc == EXIT_INTERRUPTED:  # Typer turned it into a silent Exit(130)
+        _err(interrupt_name(Terminated(sig)))
+        return 128 + sig
     return rc if isinstance(rc, int) else 0
 
 

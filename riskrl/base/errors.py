@@ -31,17 +31,22 @@ class Terminated(KeyboardInterrupt):
         self.exit_code = 128 + signum
 
 
-_signalled = False
+_signalled: int | None = None
 
 
 def _on_signal(signum: int, frame) -> None:
     """SIGTERM / SIGHUP: raised as ``Terminated`` (a KeyboardInterrupt) so the cleanup of Ctrl-C
     runs; a second signal during that cleanup is ignored so it can finish."""
     global _signalled
-    if _signalled:
+    if _signalled is not None:
         return
-    _signalled = True
+    _signalled = signum
     raise Terminated(signum)
+
+
+def signal_received() -> int | None:
+    """The SIGTERM / SIGHUP that ended this process's command, if one did."""
+    return _signalled
 
 
 def install_signal_handlers() -> None:

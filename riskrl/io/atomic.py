@@ -130,16 +130,24 @@ def foreign_entries(d: Path) -> list[str]:
     return sorted(out)
 
 
+def _is_staging(d: Path) -> bool:
+    try:
+        return json.loads((Path(d) / MARKER).read_text()).get("staging") is True
+    except (OSError, ValueError, UnicodeDecodeError, AttributeError):
+        return False
+
+
 def is_ours(d: Path) -> bool:
     """``d`` is a directory riskrl wrote and holds nothing else."""
     return Path(d).is_dir() and read_marker(d) is not None and not foreign_entries(d)
 
 
-def _write_marker(d: Path, files: Iterable[str]) -> None:
-    text = json.dumps(
-        {"written_by": f"riskrl {riskrl.__version__}", "files": sorted(set(files) - _ALWAYS_OURS)},
-        indent=1,
-    )
+def _write_marker(d: Path, files: Iterable[str], staging: bool = False) -> None:
+    """``staging``: ``d`` is a staging directory being written (removed whole if its process dies)."""
+    data = {"written_by": f"riskrl {riskrl.__version__}", "files": sorted(set(files) - _ALWAYS_OURS)}
+    if staging:
+        data["staging"] = True
+    text = json.dumps(data, indent=1)
     tmp = Path(d) / f".{MARKER}.tmp-{os.getpid()}"
     try:
         tmp.write_text(text + "\n")
@@ -365,8 +373,8 @@ def remove_stale(parent: Path) -> list[Path]:
         if pid == os.getpid() or _alive(pid):
             continue
         try:
-            if _STALE_TEMP.match(p.name):
-                shutil.rmtree(p)  # riskrl's own staging name: only riskrl's temporaries
+            if _STALE_TEMP.match(p.name) or _is_staging(p):
+                shutil.rmtree(p)  # riskrl's own staging directory: only riskrl's temporaries
             elif (p / MARKER).exists():
                 if remove_owned(p):
                     continue  # foreign files in it: kept
@@ -470,11 +478,11 @@ def staged_dir(out: Path, force: bool, what: str = "rerun") -> Iterator[Path]:
         out.parent.mkdir(parents=True, exist_ok=True)
         remove_stale(out.parent)
         tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-        if tmp.exists():
-            remove_owned(tmp)
+        if tmp.exists():  # this process's own leftover (an earlier command in the same process)
+            shutil.rmtree(tmp) if _is_staging(tmp) else remove_owned(tmp)
         tmp.mkdir()
         try:
-            _write_marker(tmp, [])
+            _write_marker(tmp, [], staging=True)
             yield tmp
             record_all(tmp)
         except BaseException:

@@ -37,7 +37,7 @@ from riskrl import io
 from riskrl.algorithms.common import EpisodeLog
 from riskrl.algorithms.mc import MCCounts
 from riskrl.base.config import ConfigError, Int, dump_yaml, load_experiment, load_model
-from riskrl.base.errors import BadInput, RiskrlError
+from riskrl.base.errors import BadInput, RiskrlError, os_error_line
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.frontier import FRONTIER_CSV, frontier, frontier_overrides
 from riskrl.pipelines.train import run
@@ -232,6 +232,8 @@ def run_task(task: Task) -> dict[str, Any]:
             _run_cell(task)
     except RiskrlError as e:
         status.update(status="failed", error=str(e))
+    except OSError as e:  # a full disk, permissions: the path and the cause
+        status.update(status="failed", error=os_error_line(e))
     except Exception as e:  # a bug: recorded in one line, the other tasks go on
         last = traceback.extract_tb(e.__traceback__)[-1]
         where = f" ({Path(last.filename).name}:{last.lineno})"

@@ -126,3 +126,24 @@ def test_sweep_killed_then_rerun_gives_the_uninterrupted_result(tmp_path, sig, d
         return {k: v for k, v in hash_tree(d).items() if k.startswith("cells/") or k == "sweep.csv"}
 
     assert results(out) == results(ref)
+
+
+def test_the_staging_directory_of_a_killed_command_is_removed_by_the_next(tmp_path):
+    """Whatever a killed command had staged (here files no riskrl table is named like) goes;
+    a directory merely named like a staging one, without riskrl's staging marker, stays."""
+    import json
+    import subprocess
+    import sys
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    staged = tmp_path / f".tune.partial-{dead.pid}"
+    (staged / "policy").mkdir(parents=True)
+    (staged / "policy" / "weights.bin").write_bytes(b"x" * 1000)
+    (staged / io.MARKER).write_text(json.dumps({"written_by": "riskrl", "files": [], "staging": True}))
+    mine = tmp_path / f".mine.partial-{dead.pid}"
+    mine.mkdir()
+    (mine / "data.bin").write_bytes(b"mine")
+    assert riskrl("train", QUICK, *TINY, "--out", tmp_path / "run").returncode == 0
+    assert not staged.exists()
+    assert (mine / "data.bin").read_bytes() == b"mine"

@@ -133,7 +133,7 @@ def main(
     """riskrl: learn policies whose failure probability stays below a threshold."""
     if debug:
         os.environ["RISKRL_DEBUG"] = "1"
-    progress.configure(enabled=not quiet)
+    progress.configure(enabled=not quiet, chunked=True)  # chunked: signals handled within ~2 s
 
 
 SetOpt = Annotated[

@@ -5,7 +5,8 @@ the results never depend on the chunking. A ticker sizes the chunks from the mea
 about ``TARGET`` seconds each (the first one is a short probe), so a run of a few seconds is at
 most two kernel calls and the chunking costs well under 1% at the paper's sizes (``make
 bench``). Off unless ``configure`` turned it on (the CLI does, ``--quiet`` turns it off), so
-library calls and tests print nothing.
+library calls and tests print nothing. The CLI chunks even when quiet (``chunked``): a signal
+(Ctrl-C, SIGTERM) is handled between two chunks, within ~2 s, not at the end of a long kernel.
 """
 
 from __future__ import annotations
@@ -19,30 +20,33 @@ PROBE = 50  # the first chunk is 1/PROBE of the episodes
 LINE_EVERY = 5.0  # seconds between plain lines (no terminal)
 
 _enabled = False
+_chunked = False  # chunk the kernels even with the display off (the CLI: signals are handled)
 _stream: TextIO | None = None  # None: whatever sys.stderr is when a kernel starts
 
 
-def configure(enabled: bool, stream: TextIO | None = None) -> None:
-    """Turn progress display on (the CLI) or off (``--quiet``, the default for library use)."""
-    global _enabled, _stream
+def configure(enabled: bool, stream: TextIO | None = None, chunked: bool = False) -> None:
+    """Turn progress display on (the CLI) or off (``--quiet``, the default for library use);
+    ``chunked``: run the kernels in ~1 s chunks even with the display off."""
+    global _enabled, _stream, _chunked
     _enabled = bool(enabled)
     _stream = stream
+    _chunked = bool(chunked)
 
 
 def ticker(label: str, runs: int) -> Ticker | None:
-    """A ticker for a kernel of ``runs`` parallel runs, or None when progress is off."""
-    if not _enabled:
-        return None
+    """A ticker for a kernel of ``runs`` parallel runs, or None when progress and chunking
+    are off."""
     stream = _stream or sys.stderr
-    if getattr(stream, "closed", False):
-        return None
+    if not _enabled or getattr(stream, "closed", False):
+        return Ticker(label, runs, None) if _chunked else None
     return Ticker(label, runs, stream)
 
 
 class Ticker:
     """Chunk sizes from the measured speed, and the display (see the module docstring)."""
 
-    def __init__(self, label: str, runs: int, stream: TextIO):
+    def __init__(self, label: str, runs: int, stream: TextIO | None):
+        """``stream`` None: chunk sizes only, nothing shown."""
         self.label, self.runs, self.stream = label, runs, stream
         try:
             self.tty = bool(stream.isatty())
@@ -74,6 +78,8 @@ class Ticker:
         )
 
     def _show(self, done: int, total: int, rate: float, eta: float, now: float) -> None:
+        if self.stream is None:
+            return
         if self.tty:
             if self.bar is None:
                 # Imported here: rich (Typer's dependency) costs ~40 ms and only a terminal needs it.

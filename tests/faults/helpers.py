@@ -29,6 +29,26 @@ def riskrl(*args, cwd=ROOT, timeout=300, env=None) -> subprocess.CompletedProces
     )  # fmt: skip
 
 
+def inproc(*args) -> subprocess.CompletedProcess:
+    """The command in this process (Typer's runner: the same error handling, no start-up cost):
+    for the checks of what a command says and writes that need no process of their own."""
+    from typer.testing import CliRunner
+
+    from riskrl.cli import app
+
+    res = CliRunner().invoke(app, ["-q", *map(str, args)])
+    err = getattr(res, "stderr", None) or res.output
+    return subprocess.CompletedProcess(args, res.exit_code, res.stdout, err)
+
+
+def train_here(out: Path, *overrides: str, experiment: Path = QUICK) -> Path:
+    """A small trained run (in this process: the set-up of a test, not what it checks)."""
+    from riskrl.pipelines.train import train
+
+    sets = ["train.seeds=2", "train.episodes=2000", *overrides]
+    return train(experiment, out, sets)
+
+
 def start(*args, cwd=ROOT, env=None) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "riskrl", "-q", *map(str, args)],

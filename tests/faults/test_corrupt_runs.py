@@ -1,5 +1,6 @@
 """Issue 17, case 8 (run directories): a corrupt, truncated or foreign file of a run is one line
-naming it, exit 2, found before any computation, with the run left as it was."""
+naming it, exit 2, found before any computation, with the run left as it was. The commands run
+in this process (Typer's runner, the CLI's own error handling): what they read is the point."""
 
 from __future__ import annotations
 
@@ -8,14 +9,13 @@ import json
 import numpy as np
 import pytest
 
-from tests.faults.helpers import QUICK, SLOW_RISK, TINY, one_error_line, riskrl, snapshot, temps
+from tests.faults.helpers import SLOW_RISK, inproc, one_error_line, snapshot, temps, train_here
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    run = tmp_path_factory.mktemp("corrupt") / "run"
-    assert riskrl("train", QUICK, *TINY, "--out", run).returncode == 0
-    assert riskrl("estimate-risk", run, "--method", "exact,td", "--set", "risk.episodes=2000").returncode == 0
+    run = train_here(tmp_path_factory.mktemp("corrupt") / "run")
+    assert inproc("estimate-risk", run, "--method", "exact,td", "--set", "risk.episodes=2000").returncode == 0
     return run
 
 
@@ -72,7 +72,7 @@ def test_estimate_risk_refuses_a_corrupt_run_before_computing(trained, tmp_path,
     name, spoil = CASES[case]
     spoil(run / name)
     before = snapshot(run)
-    res = riskrl("estimate-risk", run, "--method", "mc", *SLOW_RISK)  # minutes if it computed
+    res = inproc("estimate-risk", run, "--method", "mc", *SLOW_RISK)  # minutes if it computed
     line = one_error_line(res)
     assert name in line, line
     assert "risk:" not in res.stderr  # no estimation began
@@ -88,7 +88,7 @@ def test_report_names_the_corrupt_table(trained, tmp_path, name, content):
     run = _copy(trained, tmp_path)
     (run / name).write_bytes(content)
     before = snapshot(run)
-    line = one_error_line(riskrl("report", run))
+    line = one_error_line(inproc("report", run))
     assert name in line, line
     assert snapshot(run) == before and temps(tmp_path) == []
 
@@ -97,7 +97,7 @@ def test_a_truncated_train_csv_is_not_called_another_configuration(trained, tmp_
     run = _copy(trained, tmp_path)
     text = (run / "train.csv").read_text()
     (run / "train.csv").write_text(text[: len(text) // 2].rsplit("\n", 1)[0][:-7] + "\n")
-    line = one_error_line(riskrl("report", run))
+    line = one_error_line(inproc("report", run))
     assert "train.csv" in line and "truncated" in line and "another configuration" not in line
 
 
@@ -105,4 +105,4 @@ def test_the_manifest_of_a_good_run_still_reads(trained):
     """The checks accept what riskrl writes (the other half of every test above)."""
     data = json.loads((trained / "manifest.json").read_text())
     assert {"master_seed", "seeds", "phases"} <= set(data)
-    assert riskrl("report", trained).returncode == 0
+    assert inproc("report", trained).returncode == 0

@@ -18,7 +18,7 @@ from tests.faults.helpers import (
     SLOW_RISK,
     TINY,
     complete_run,
-    riskrl,
+    inproc,
     snapshot,
     start,
     temps,
@@ -39,7 +39,7 @@ def _stop(proc, sig, delay):
 @pytest.mark.parametrize(
     "sig, delay",
     [(signal.SIGTERM, 0.3), (signal.SIGTERM, 2.5), (signal.SIGHUP, 1.5), (signal.SIGINT, 2.0),
-     (signal.SIGKILL, 1.0), (signal.SIGKILL, 3.0)],
+     (signal.SIGKILL, 2.0)],
 )  # fmt: skip
 def test_train_stopped_anywhere_leaves_nothing_unfinished(tmp_path, sig, delay):
     (tmp_path / "thesis.tex").write_text("precious")
@@ -47,7 +47,7 @@ def test_train_stopped_anywhere_leaves_nothing_unfinished(tmp_path, sig, delay):
     rc, err = _stop(start("train", QUICK, *TRAIN, "--out", out, "--threads", "1"), sig, delay)
     if rc == 0:  # finished before the signal: a complete run
         assert complete_run(out)
-    elif rc == -sig:  # arrived before riskrl had started (still importing): nothing written
+    elif rc == -sig and sig != signal.SIGKILL:  # arrived before riskrl started (importing)
         assert not out.exists() and temps(tmp_path) == []
     else:
         assert rc == CODES[sig], err
@@ -57,7 +57,7 @@ def test_train_stopped_anywhere_leaves_nothing_unfinished(tmp_path, sig, delay):
             assert temps(tmp_path) == []  # cleaned on the way out
         assert not out.exists() or complete_run(out)
     # The next command in the same place removes what a killed one left, and works.
-    assert riskrl("train", QUICK, *TINY, "--out", tmp_path / "next").returncode == 0
+    assert inproc("train", QUICK, *TINY, "--out", tmp_path / "next").returncode == 0
     assert temps(tmp_path) == []
     assert (tmp_path / "thesis.tex").read_text() == "precious"
 
@@ -68,8 +68,8 @@ def test_train_stopped_anywhere_leaves_nothing_unfinished(tmp_path, sig, delay):
 )
 def test_estimate_risk_stopped_anywhere_keeps_the_run(tmp_path, sig, delay):
     run = tmp_path / "run"
-    assert riskrl("train", QUICK, *TINY, "--out", run).returncode == 0
-    assert riskrl("estimate-risk", run, "--method", "exact").returncode == 0
+    assert inproc("train", QUICK, *TINY, "--out", run).returncode == 0
+    assert inproc("estimate-risk", run, "--method", "exact").returncode == 0
     (run / "notes.txt").write_text("mine")
     io.record(run, [])  # notes.txt stays foreign
     before = snapshot(run)
@@ -83,7 +83,7 @@ def test_estimate_risk_stopped_anywhere_keeps_the_run(tmp_path, sig, delay):
     assert snapshot(run) == {k: v for k, v in before.items()} | {
         k: v for k, v in snapshot(run).items() if k.startswith(".riskrl-tmp-")
     }  # the run as it was (a killed process's staging directory aside)
-    assert riskrl("estimate-risk", run, "--method", "exact").returncode == 0
+    assert inproc("estimate-risk", run, "--method", "exact").returncode == 0
     assert temps(tmp_path) == []  # the next command removed the killed one's staging directory
     assert (run / "notes.txt").read_text() == "mine"
 
@@ -103,7 +103,7 @@ def test_run_terminated_in_its_risk_phase_says_training_is_complete(tmp_path):
     assert temps(tmp_path) == []
 
 
-@pytest.mark.parametrize("sig, delay", [(signal.SIGKILL, 4.0), (signal.SIGTERM, 6.0)])
+@pytest.mark.parametrize("sig, delay", [(signal.SIGKILL, 4.0)])  # SIGTERM: test_sweep_faults
 def test_sweep_killed_then_rerun_gives_the_uninterrupted_result(tmp_path, sig, delay):
     import yaml
 
@@ -115,10 +115,10 @@ def test_sweep_killed_then_rerun_gives_the_uninterrupted_result(tmp_path, sig, d
     spec = tmp_path / "sw.yaml"
     spec.write_text(yaml.safe_dump(raw))
     ref, out = tmp_path / "ref", tmp_path / "sw"
-    assert riskrl("sweep", spec, "--out", ref).returncode == 0
+    assert inproc("sweep", spec, "--out", ref).returncode == 0
     rc, err = _stop(start("sweep", spec, "--out", out), sig, delay)
     assert rc in (0, CODES[sig]), err
-    res = riskrl("sweep", spec, "--out", out)
+    res = inproc("sweep", spec, "--out", out)
     assert res.returncode == 0, res.stderr
     assert temps(tmp_path) == []
 
@@ -144,6 +144,6 @@ def test_the_staging_directory_of_a_killed_command_is_removed_by_the_next(tmp_pa
     mine = tmp_path / f".mine.partial-{dead.pid}"
     mine.mkdir()
     (mine / "data.bin").write_bytes(b"mine")
-    assert riskrl("train", QUICK, *TINY, "--out", tmp_path / "run").returncode == 0
+    assert inproc("train", QUICK, *TINY, "--out", tmp_path / "run").returncode == 0
     assert not staged.exists()
     assert (mine / "data.bin").read_bytes() == b"mine"

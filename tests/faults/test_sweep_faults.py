@@ -9,7 +9,7 @@ import yaml
 
 from benchmarks.golden import hash_tree
 from riskrl import io
-from tests.faults.helpers import QUICK, one_error_line, riskrl, start, temps, wait_locked
+from tests.faults.helpers import QUICK, inproc, one_error_line, start, temps, wait_locked
 
 SET = ["train.seeds=2", "train.episodes=2000", "risk.episodes=1000", "risk.mc_episodes=1000"]
 
@@ -29,15 +29,15 @@ def _cell_files(out: Path) -> dict[str, str]:
 
 def test_force_keeps_what_the_user_put_in_a_sweep_directory(tmp_path):
     out = tmp_path / "sw"
-    assert riskrl("sweep", _spec(tmp_path), "--out", out).returncode == 0
+    assert inproc("sweep", _spec(tmp_path), "--out", out).returncode == 0
     (out / "NOTES.txt").write_text("my notes")
     (out / "mydata").mkdir()
     (out / "mydata" / "x.csv").write_text("1,2\n")
     (out / "cells" / "c000" / "mine.txt").write_text("inside a cell")
     other = _spec(tmp_path, probs=(0.8,))
-    res = riskrl("sweep", other, "--out", out)
+    res = inproc("sweep", other, "--out", out)
     assert "holds another sweep" in one_error_line(res)
-    res = riskrl("sweep", other, "--out", out, "--force")
+    res = inproc("sweep", other, "--out", out, "--force")
     # The old sweep's files go, the user's stay; the cell holding the user's file is not replaced.
     assert "kept what riskrl did not write" in res.stderr and "NOTES.txt" in res.stderr
     assert "cells/c000" in one_error_line(res)
@@ -45,7 +45,7 @@ def test_force_keeps_what_the_user_put_in_a_sweep_directory(tmp_path):
     assert (out / "mydata" / "x.csv").read_text() == "1,2\n"
     assert (out / "cells" / "c000" / "mine.txt").read_text() == "inside a cell"
     (out / "cells" / "c000" / "mine.txt").unlink()
-    res = riskrl("sweep", other, "--out", out)  # the new sweep, finished
+    res = inproc("sweep", other, "--out", out)  # the new sweep, finished
     assert res.returncode == 0, res.stderr
     assert (out / "NOTES.txt").read_text() == "my notes" and (out / "mydata" / "x.csv").exists()
     assert sorted(p.name for p in (out / "cells").iterdir()) == ["c000"]  # the new sweep's one cell
@@ -54,7 +54,7 @@ def test_force_keeps_what_the_user_put_in_a_sweep_directory(tmp_path):
 
 def test_a_truncated_or_empty_task_result_is_recomputed(tmp_path):
     spec, out = _spec(tmp_path), tmp_path / "sw"
-    assert riskrl("sweep", spec, "--out", out).returncode == 0
+    assert inproc("sweep", spec, "--out", out).returncode == 0
     good = _cell_files(out)
     tasks = sorted((out / "tasks").iterdir())
     assert len(tasks) == 4
@@ -63,19 +63,19 @@ def test_a_truncated_or_empty_task_result_is_recomputed(tmp_path):
     data = bytearray(tasks[2].read_bytes())
     data[len(data) // 2] ^= 0xFF  # one flipped byte
     tasks[2].write_bytes(bytes(data))
-    res = riskrl("sweep", spec, "--out", out)
+    res = inproc("sweep", spec, "--out", out)
     assert res.returncode == 0, res.stderr
     assert res.stderr.count("recomputing task") == 3, res.stderr
     assert _cell_files(out) == good  # merged from recomputed results, byte-identical
-    assert riskrl("sweep", spec, "--out", out, "--resume").returncode == 0
+    assert inproc("sweep", spec, "--out", out, "--resume").returncode == 0
     assert temps(tmp_path) == []
 
 
 def test_a_binary_status_file_does_not_stop_the_sweep(tmp_path):
     spec, out = _spec(tmp_path), tmp_path / "sw"
-    assert riskrl("sweep", spec, "--out", out).returncode == 0
+    assert inproc("sweep", spec, "--out", out).returncode == 0
     (out / "sweep_status.csv").write_bytes(bytes(range(256)) * 4)
-    res = riskrl("sweep", spec, "--out", out)
+    res = inproc("sweep", spec, "--out", out)
     assert res.returncode == 0, res.stderr
     assert (out / "sweep_status.csv").read_text().startswith("key,cell,seeds,status")
 
@@ -84,19 +84,19 @@ def test_two_sweeps_on_one_out_cannot_both_run(tmp_path):
     spec, out = _spec(tmp_path, extra=("train.episodes=20000000",)), tmp_path / "sw"
     first = start("sweep", spec, "--out", out)
     wait_locked(out, first)
-    line = one_error_line(riskrl("sweep", spec, "--out", out))
+    line = one_error_line(inproc("sweep", spec, "--out", out))
     assert "is writing to this directory" in line
     first.terminate()
     assert first.wait(timeout=60) == 143, first.stderr.read()
-    assert riskrl("sweep", _spec(tmp_path), "--out", out, "--force").returncode == 0
+    assert inproc("sweep", _spec(tmp_path), "--out", out, "--force").returncode == 0
     assert temps(tmp_path) == []
 
 
 def test_sweep_out_naming_a_file_is_one_line(tmp_path):
     f = tmp_path / "afile"
     f.write_text("x")
-    assert "not a directory" in one_error_line(riskrl("sweep", _spec(tmp_path), "--out", f))
-    below = one_error_line(riskrl("sweep", _spec(tmp_path), "--out", f / "sub"))
+    assert "not a directory" in one_error_line(inproc("sweep", _spec(tmp_path), "--out", f))
+    below = one_error_line(inproc("sweep", _spec(tmp_path), "--out", f / "sub"))
     assert "is a file" in below
     assert f.read_text() == "x"
 
@@ -105,5 +105,5 @@ def test_a_directory_of_other_files_is_not_taken_over(tmp_path):
     out = tmp_path / "mine"
     out.mkdir()
     (out / "paper.tex").write_text("x")
-    assert "not a sweep directory" in one_error_line(riskrl("sweep", _spec(tmp_path), "--out", out))
+    assert "not a sweep directory" in one_error_line(inproc("sweep", _spec(tmp_path), "--out", out))
     assert sorted(p.name for p in out.iterdir() if p.name != io.LOCK) == ["paper.tex"]

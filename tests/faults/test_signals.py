@@ -22,6 +22,7 @@ from tests.faults.helpers import (
     snapshot,
     start,
     temps,
+    wait_for,
     wait_locked,
 )
 
@@ -38,17 +39,18 @@ def _stop(proc, sig, delay):
 
 @pytest.mark.parametrize(
     "sig, delay",
-    [(signal.SIGTERM, 0.3), (signal.SIGTERM, 2.5), (signal.SIGHUP, 1.5), (signal.SIGINT, 2.0),
-     (signal.SIGKILL, 2.0)],
+    [(signal.SIGTERM, 0.0), (signal.SIGTERM, 1.5), (signal.SIGHUP, 0.5), (signal.SIGINT, 1.0),
+     (signal.SIGKILL, 0.5)],
 )  # fmt: skip
 def test_train_stopped_anywhere_leaves_nothing_unfinished(tmp_path, sig, delay):
+    """The signal arrives ``delay`` s after training began (its staging directory exists)."""
     (tmp_path / "thesis.tex").write_text("precious")
     out = tmp_path / "run"
-    rc, err = _stop(start("train", QUICK, *TRAIN, "--out", out, "--threads", "1"), sig, delay)
+    proc = start("train", QUICK, *TRAIN, "--out", out, "--threads", "1")
+    wait_for(tmp_path / f".run.partial-{proc.pid}")
+    rc, err = _stop(proc, sig, delay)
     if rc == 0:  # finished before the signal: a complete run
         assert complete_run(out)
-    elif rc == -sig and sig != signal.SIGKILL:  # arrived before riskrl started (importing)
-        assert not out.exists() and temps(tmp_path) == []
     else:
         assert rc == CODES[sig], err
         if sig != signal.SIGKILL:

@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from riskrl.envs.grid import GridModel, GridShape
+
 CELL_SAFE, CELL_UNSAFE, CELL_GOAL = 0, 1, 2  # cell kinds
 OUTCOME_GOAL, OUTCOME_FAIL, OUTCOME_TIMEOUT = 0, 1, 2  # episode outcomes
 
@@ -117,6 +119,54 @@ def monte_carlo(model, policy, episodes, max_steps, gen):
         counts[outcome] += 1
         steps += t
     return counts, steps
+
+
+# --------------------------------------------------------------------------------------------
+# The grid model, cell by cell (eq. 3: the intended move and the two diagonal slips beside it,
+# clamped at the map edge).
+
+_MOVES = {"N": (-1, 0), "W": (0, -1), "S": (1, 0), "E": (0, 1)}
+_SLIPS = {
+    "N": ((-1, -1), (-1, 1)),
+    "W": ((-1, -1), (1, -1)),
+    "S": ((1, -1), (1, 1)),
+    "E": ((-1, 1), (1, 1)),
+}
+ACTIONS = ("N", "W", "S", "E")
+
+
+def build_grid(env):
+    """The grid model of a validated grid config, cell by cell (``riskrl.envs.grid.build_grid``
+    before it was vectorised): (GridModel, GridShape)."""
+    rows = env.rows
+    n_rows, n_cols = len(rows), len(rows[0])
+    n_states = n_rows * n_cols
+    kind = np.zeros(n_states, dtype=np.int64)
+    start = -1
+    for r, row in enumerate(rows):
+        for c, ch in enumerate(row):
+            s = r * n_cols + c
+            kind[s] = {"#": CELL_UNSAFE, "G": CELL_GOAL}.get(ch, CELL_SAFE)
+            if ch == "S":
+                start = s
+    if env.start is not None:
+        start = env.start[0] * n_cols + env.start[1]
+
+    p = env.success_prob
+    probs = np.array([p, (1.0 - p) / 2.0, (1.0 - p) / 2.0])
+    next_state = np.empty((n_states, len(ACTIONS), 3), dtype=np.int64)
+    for r in range(n_rows):
+        for c in range(n_cols):
+            s = r * n_cols + c
+            for a, name in enumerate(ACTIONS):
+                for k, (dr, dc) in enumerate((_MOVES[name], *_SLIPS[name])):
+                    r2 = min(max(r + dr, 0), n_rows - 1)
+                    c2 = min(max(c + dc, 0), n_cols - 1)
+                    next_state[s, a, k] = r2 * n_cols + c2
+    prob = np.broadcast_to(probs, next_state.shape).copy()
+    cdf = np.cumsum(prob, axis=2)
+    cdf[:, :, -1] = 1.0  # guard against rounding: the last outcome catches every u < 1
+    return GridModel(next_state, cdf, prob, kind, int(start)), GridShape(n_rows, n_cols)
 
 
 # --------------------------------------------------------------------------------------------

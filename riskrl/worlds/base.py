@@ -455,15 +455,23 @@ class World(ABC):
     def param_shape(self) -> tuple[int, ...]:
         """The shape of one run's params (Q table (S, A) or weights (A, F))."""
 
+    def model_bytes(self) -> int:
+        """Bytes of the model's arrays where they grow with the world (a grid's, per cell);
+        counted before the model is built. 0: negligible."""
+        return 0
+
     def memory_needs(
         self, train: bool = True, risk: bool = True, n_etas: int | None = None
     ) -> dict[str, int]:
         """Bytes the arrays of a command hold at once (``base.resources.check_memory``): the
-        params with the wrapper's reordered copy, the logs and the CSV frames made from them."""
+        model, the params with the wrapper's reordered copy, the logs and the CSV frames made
+        from them. Computed from the config alone (nothing is built or allocated)."""
         tr, rk = self.exp.train, self.exp.risk
         runs = (len(self.exp.run_groups) if n_etas is None else n_etas) * tr.seeds
         per_run = int(np.prod(self.param_shape())) * 8
         needs: dict[str, int] = {"params": 2 * runs * per_run}
+        if self.model_bytes():
+            needs["model"] = self.model_bytes()
         n_actions = 4
         if train:
             blocks = -(-tr.episodes // tr.log_every)

@@ -8,6 +8,7 @@ Problem 1).
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -21,7 +22,7 @@ from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_grid
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
-from riskrl.envs.grid import ACTIONS, CELL_SAFE, GridModel, GridShape, build_grid
+from riskrl.envs.grid import ACTIONS, CELL_SAFE, N_SUCCESSORS, GridModel, GridShape, build_grid
 from riskrl.exact.breakpoints import StepFunction, Vertex, grid_breakpoints, grid_vertex, optimal_policy
 from riskrl.exact.constrained import ConstrainedSolution, min_p_fail, occupancy_lp, solve_constrained
 from riskrl.exact.grid import evaluate_policy, evaluate_policy_horizon, value_iteration
@@ -62,10 +63,22 @@ class GridWorld(World):
 
     def __init__(self, exp):
         super().__init__(exp)
-        self.model: GridModel
-        self.shape: GridShape
-        self.model, self.shape = build_grid(exp.env)
+        rows = exp.env.rows
+        self.shape = GridShape(len(rows), len(rows[0]))
         self._uncapped: dict[bytes, tuple[float, float]] = {}  # see uncapped_values
+
+    @functools.cached_property
+    def model(self) -> GridModel:
+        """The model arrays, built on first use: a command's memory guard (``model_bytes``)
+        sees their size before they are allocated."""
+        model, shape = build_grid(self.exp.env)
+        assert shape == self.shape
+        return model
+
+    def model_bytes(self) -> int:
+        """next_state, cdf and prob (S, A, 3) and kind (S,), 8 bytes an entry."""
+        n_states = self.shape.n_rows * self.shape.n_cols
+        return n_states * (len(ACTIONS) * N_SUCCESSORS * 3 + 1) * 8
 
     # ----------------------------------------------------------------------------------------
     # Learning
@@ -139,7 +152,7 @@ class GridWorld(World):
         return greedy_policy(params)
 
     def param_shape(self) -> tuple[int, ...]:
-        return self.model.next_state.shape[:2]
+        return (self.shape.n_rows * self.shape.n_cols, len(ACTIONS))
 
     def start_actions(self, policy: np.ndarray) -> np.ndarray:
         return policy[:, self.model.start]

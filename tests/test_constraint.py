@@ -8,6 +8,10 @@ must equal one `riskrl train`.
 
 from __future__ import annotations
 
+import hashlib
+import subprocess
+import sys
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -23,6 +27,7 @@ from riskrl.base import rng
 from riskrl.base.config import ConfigError, dump_yaml, load_experiment, validate
 from riskrl.cli import app
 from riskrl.exact.constrained import solve_constrained
+from riskrl.pipelines import train as train_pipeline
 from riskrl.worlds import world_of
 from tests.conftest import PAPER_GRID, ROOT
 
@@ -397,3 +402,79 @@ def test_a_frontier_sweep_refuses_keys_its_eta_or_delta_option_overwrites(tmp_pa
         and "constraint.method has no effect in a frontier sweep with options.eta" in res.output
     )
     assert not (tmp_path / "sw").exists()
+
+
+# --------------------------------------------------------------------------------------------
+# config.yaml reproduces the training (estimate-risk rewrites it with its overrides)
+
+
+def riskrl(*args) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "riskrl", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+
+
+def hashes(run) -> dict[str, str]:
+    files = [p for p in sorted(run.rglob("*")) if p.is_file()]
+    return {str(p.relative_to(run)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+
+
+def test_estimate_risk_keeps_config_yaml_reproducing_a_constrained_training(tmp_path, write_yaml):
+    """train (constrained grid; train.max_steps = 4, so training episodes are capped and
+    risk.timeout decides their cost), estimate-risk --set of keys training did not read,
+    retrain from the run's config.yaml: the same files. An override of risk.timeout, which
+    training read, is refused in one line (exit 2) and leaves the run as it was."""
+    raw = constrained(QUICK_GRID)
+    raw["train"].update(episodes=4000, seeds=2, max_steps=4)
+    raw["risk"].update(episodes=1000, mc_episodes=1000, log_every=100)
+    run, again = tmp_path / "run", tmp_path / "again"
+    assert riskrl("train", write_yaml(raw), "--out", run).returncode == 0
+    res = riskrl("estimate-risk", run, "--set", "risk.max_steps=7", "--set", "risk.mc_episodes=500")
+    assert res.returncode == 0, res.stderr
+    assert yaml.safe_load((run / io.CONFIG).read_text())["risk"]["max_steps"] == 7  # rewritten
+    assert riskrl("train", run / io.CONFIG, "--out", again).returncode == 0
+    for name in (io.MULTIPLIER_CSV, io.MULTIPLIER_SUMMARY_CSV, "train.csv", "policy.csv"):
+        assert (run / name).read_bytes() == (again / name).read_bytes(), name
+    with np.load(run / "q.npz") as a, np.load(again / "q.npz") as b:
+        assert sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k]) for k in a)
+
+    before = hashes(run)
+    res = riskrl("estimate-risk", run, "--set", "risk.episodes=500", "--set", "risk.timeout=exclude")
+    assert res.returncode == 2 and res.stdout == ""
+    assert (
+        res.stderr.startswith(
+            "riskrl: error: --set risk.timeout=exclude: training of this constrained run read risk.timeout "
+            "(the multiplier's cost rule)"
+        )
+        and f"{run / io.CONFIG}" in res.stderr
+        and res.stderr.count("\n") == 1
+    )
+    assert hashes(run) == before and sorted(p.name for p in run.iterdir()) == sorted(before)
+    # Overriding it with the value training read changes nothing: allowed.
+    exp = io.read_config(run, ["risk.timeout=fail"])
+    train_pipeline.refuse_trained_overrides(run, world_of(exp), ["risk.timeout=fail"])
+
+
+def test_estimate_risk_refuses_the_rollout_cap_a_continuous_constrained_training_read(tmp_path, write_yaml):
+    """The continuous world tracks each update's P_fail by rollouts capped at risk.max_steps:
+    estimate-risk may not change it (a grid tracks exactly, uncapped: it may)."""
+    raw = constrained(QUICK_CONTINUOUS, method="pid", eval_episodes=100, update_every=500)
+    raw["train"].update(episodes=1000, seeds=1)
+    raw["risk"].update(episodes=500, mc_episodes=500)
+    run = tmp_path / "run"
+    assert riskrl("train", write_yaml(raw), "--out", run).returncode == 0
+    before = hashes(run)
+    res = riskrl("estimate-risk", run, "--set", "risk.max_steps=7")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert res.stderr.startswith(
+        "riskrl: error: --set risk.max_steps=7: training of this constrained run read"
+    )
+    assert hashes(run) == before
+    world = world_of(io.read_config(run))
+    assert set(world.risk_keys_trained()) == {"risk.timeout", "risk.max_steps"}
+    unconstrained = world_of(load_experiment(QUICK_CONTINUOUS))
+    assert unconstrained.risk_keys_trained() == {}

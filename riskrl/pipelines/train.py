@@ -9,7 +9,7 @@ from riskrl import io
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput, RiskInterrupted
 from riskrl.pipelines.common import Progress, default_out, guard_memory, quiet
-from riskrl.worlds import world_of
+from riskrl.worlds import World, world_of
 
 
 def train(
@@ -45,6 +45,7 @@ def estimate_risk(
             raise BadInput(f"--set {item}: estimate-risk only overrides risk.* keys")
     exp = io.read_config(run, list(overrides))
     world = world_of(exp)
+    refuse_trained_overrides(run, world, list(overrides))
     chosen = world.parse_methods(methods)
     guard_memory(world, train=False, risk=True, check=memory_check)
     with io.locked(run, "run estimate-risk"):
@@ -56,6 +57,25 @@ def estimate_risk(
         for note in io.write_risk(run, world, res, time.perf_counter() - t0):
             progress(note)
     progress(f"wrote {run / io.RISK_SUMMARY_CSV}")
+
+
+def refuse_trained_overrides(run: Path, world: World, overrides: list[str]) -> None:
+    """BadInput for a --set item that changes a risk key the run's training read
+    (``World.risk_keys_trained``): config.yaml, which estimate-risk rewrites with its overrides,
+    must go on reproducing the training. An item that leaves the value as trained passes."""
+    read = world.risk_keys_trained()
+    if not overrides or not read:
+        return
+    trained = io.read_config(run).risk
+    for key, why in read.items():
+        name = key.removeprefix("risk.")
+        if getattr(world.exp.risk, name) == getattr(trained, name):
+            continue
+        item = next((i for i in reversed(overrides) if i.partition("=")[0].strip() in (key, "risk")), key)
+        raise BadInput(
+            f"--set {item}: training of this constrained run read {key} ({why}) and "
+            f"{run / io.CONFIG} must keep it to reproduce the run; retrain with it instead"
+        )
 
 
 def run(

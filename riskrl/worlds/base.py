@@ -245,6 +245,16 @@ class World(ABC):
         )
 
     track_label: ClassVar[str] = "exact"
+    # The risk.* keys that the training of a constrained run reads, and what for (the
+    # multiplier's cost rule, its tracking): config.yaml must keep them as trained.
+    online_risk_keys: ClassVar[dict[str, str]] = {"timeout": "the multiplier's cost rule"}
+
+    def risk_keys_trained(self) -> dict[str, str]:
+        """``risk.KEY`` -> what for, of the risk keys this experiment's training reads
+        (``online_risk_keys`` with a constraint section; none with fixed etas)."""
+        if self.exp.constraint is None:
+            return {}
+        return {f"risk.{k}": why for k, why in self.online_risk_keys.items()}
 
     def learn_online(self, delta, rewards, settings, values, streams, spec, track=None) -> OnlineResult:
         """The learner with an online multiplier (``algorithms.multipliers``)."""

@@ -61,6 +61,10 @@ class ContinuousWorld(World):
     can_diverge = True
     evaluate_methods = ("mc", "dp")
     evaluate_defaults = ("mc", "dp")
+    online_risk_keys = {
+        **World.online_risk_keys,
+        "max_steps": "the cap of the Monte Carlo rollouts that track each update's P_fail",
+    }
 
     def __init__(self, exp):
         super().__init__(exp)

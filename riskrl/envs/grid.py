@@ -63,8 +63,8 @@ class GridShape(NamedTuple):
 def build_grid(env: GridEnv) -> tuple[GridModel, GridShape]:
     """Model arrays of a validated grid config.
 
-    Vectorised over cells (a 2000 x 2000 map in about a second; the per-cell loop it replaced,
-    kept as ``tests/naive.py::build_grid``, took 95 s) and bit-identical to that loop.
+    Vectorised over cells (a 2000 x 2000 map: ~2 s, measured; the per-cell loop it replaced,
+    kept as ``tests/naive.py::build_grid``, took 75-95 s) and bit-identical to that loop.
     """
     rows = env.rows
     n_rows, n_cols = len(rows), len(rows[0])

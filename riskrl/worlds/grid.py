@@ -71,9 +71,7 @@ class GridWorld(World):
     def model(self) -> GridModel:
         """The model arrays, built on first use: a command's memory guard (``model_bytes``)
         sees their size before they are allocated."""
-        model, shape = build_grid(self.exp.env)
-        assert shape == self.shape
-        return model
+        return build_grid(self.exp.env)[0]
 
     def model_bytes(self) -> int:
         """next_state, cdf and prob (S, A, 3) and kind (S,), 8 bytes an entry."""

@@ -9,7 +9,7 @@ from riskrl import io
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput, RiskInterrupted, interrupt_code, interrupt_name
 from riskrl.pipelines.common import Progress, default_out, guard_memory, quiet
-from riskrl.worlds import world_of
+from riskrl.worlds import World, world_of
 
 
 def train(
@@ -48,6 +48,7 @@ def estimate_risk(
         io.check_writable(run)
         exp = io.read_config(run, list(overrides))
         world = world_of(exp)
+        refuse_trained_overrides(run, world, list(overrides))
         chosen = world.parse_methods(methods)
         io.read_manifest(run)
         io.check_params(run, world)
@@ -60,6 +61,25 @@ def estimate_risk(
         for note in io.write_risk(run, world, res, time.perf_counter() - t0):
             progress(note)
     progress(f"wrote {run / io.RISK_SUMMARY_CSV}")
+
+
+def refuse_trained_overrides(run: Path, world: World, overrides: list[str]) -> None:
+    """BadInput for a --set item that changes a risk key the run's training read
+    (``World.risk_keys_trained``): config.yaml, which estimate-risk rewrites with its overrides,
+    must go on reproducing the training. An item that leaves the value as trained passes."""
+    read = world.risk_keys_trained()
+    if not overrides or not read:
+        return
+    trained = io.read_config(run).risk
+    for key, why in read.items():
+        name = key.removeprefix("risk.")
+        if getattr(world.exp.risk, name) == getattr(trained, name):
+            continue
+        item = next((i for i in reversed(overrides) if i.partition("=")[0].strip() in (key, "risk")), key)
+        raise BadInput(
+            f"--set {item}: training of this constrained run read {key} ({why}) and "
+            f"{run / io.CONFIG} must keep it to reproduce the run; retrain with it instead"
+        )
 
 
 def run(

@@ -39,7 +39,7 @@ from riskrl.algorithms.mc import MCCounts
 from riskrl.base.config import ConfigError, Int, dump_yaml, load_experiment, load_model
 from riskrl.base.errors import BadInput, RiskrlError, os_error_line
 from riskrl.pipelines.common import Progress, default_out, quiet
-from riskrl.pipelines.frontier import FRONTIER_CSV, frontier, frontier_overrides
+from riskrl.pipelines.frontier import FRONTIER_CSV, frontier, frontier_experiment, frontier_spec
 from riskrl.pipelines.train import run
 from riskrl.pipelines.tune import TUNE_CSV, TuneSettings, tune_eta
 from riskrl.worlds import OnlineLog, RiskResult, TrainResult, world_of
@@ -197,10 +197,11 @@ def plan(spec: SweepSpec, spec_path: Path, out: Path) -> tuple[list[Cell], list[
     options = tuple(sorted(spec.options.items()))
     for cell in cells:
         checked = cell.overrides(spec)
-        if spec.command == "frontier":  # as the command will load it: --eta or --delta applied
-            checked += frontier_overrides(*_frontier_specs(spec.options))
         try:
-            exp = load_experiment(base, checked)
+            if spec.command == "frontier":  # as the command will load it: --eta or --delta applied
+                exp = frontier_experiment(base, checked, frontier_spec(*_frontier_specs(spec.options)))
+            else:
+                exp = load_experiment(base, checked)
         except (ConfigError, BadInput) as e:
             raise ConfigError(f"{spec_path}: cell {cell.name} {cell.values}: {e}") from None
         config = dump_yaml(exp)

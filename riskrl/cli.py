@@ -24,9 +24,9 @@ from riskrl.base.errors import (
     BadInput,
     RiskInterrupted,
     RiskrlError,
-    Terminated,
     install_signal_handlers,
     interrupt_code,
+    interrupt_for,
     interrupt_name,
     os_error_line,
     signal_received,
@@ -73,6 +73,9 @@ def _debug() -> bool:
     return os.environ.get("RISKRL_DEBUG", "") not in ("", "0")
 
 
+_reported: list[BaseException] = []  # interrupts a command has already said one line about
+
+
 def handle_errors(fn):
     """One-line messages: RiskrlError -> its exit code (2), Ctrl-C -> 130, a bug -> 1."""
 
@@ -86,12 +89,14 @@ def handle_errors(fn):
             _err(str(e))
             raise typer.Exit(e.exit_code) from None
         except RiskInterrupted as e:
+            _reported.append(e)
             _err(
                 f"{e.name} during risk estimation; training is complete in {e.path}: "
                 f"finish with `riskrl estimate-risk {e.path}`"
             )
             raise typer.Exit(e.exit_code) from None
         except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM / SIGHUP (Terminated)
+            _reported.append(e)
             _err(f"{interrupt_name(e)}; nothing was left half-written")
             raise typer.Exit(interrupt_code(e)) from None
         except OSError as e:
@@ -583,8 +588,8 @@ def entry() -> int:
         _err_internal(e)
         return EXIT_INTERNAL
     sig = signal_received()
-    if sig is not None and rc == EXIT_INTERRUPTED:  # Typer turned it into a silent Exit(130)
-        _err(interrupt_name(Terminated(sig)))
+    if sig is not None and rc == EXIT_INTERRUPTED and not _reported:  # Typer's silent Exit(130)
+        _err(interrupt_name(interrupt_for(sig)))
         return 128 + sig
     return rc if isinstance(rc, int) else 0
 

@@ -34,25 +34,40 @@ class Terminated(KeyboardInterrupt):
 _signalled: int | None = None
 
 
+def interrupt_for(signum: int) -> KeyboardInterrupt:
+    """The exception a signal is raised as: KeyboardInterrupt for Ctrl-C, else Terminated."""
+    return KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum)
+
+
 def _on_signal(signum: int, frame) -> None:
-    """SIGTERM / SIGHUP: raised as ``Terminated`` (a KeyboardInterrupt) so the cleanup of Ctrl-C
-    runs; a second signal during that cleanup is ignored so it can finish."""
+    """Ctrl-C, SIGTERM, SIGHUP: raised as a KeyboardInterrupt (``Terminated`` for the last two)
+    so every cleanup path runs; a second signal during that cleanup is ignored so it can finish."""
     global _signalled
     if _signalled is not None:
         return
     _signalled = signum
-    raise Terminated(signum)
+    raise interrupt_for(signum)
 
 
 def signal_received() -> int | None:
-    """The SIGTERM / SIGHUP that ended this process's command, if one did."""
+    """The Ctrl-C / SIGTERM / SIGHUP that ended this process's command, if one did."""
     return _signalled
+
+
+def check_signal() -> None:
+    """Raise the interrupt again if a signal arrived but its exception was swallowed (Python
+    ignores exceptions raised in a ctypes callback, e.g. Numba loading its cache): called between
+    kernel chunks and before finished files are moved into place, so a signalled command never
+    goes on to finish as if nothing happened."""
+    if _signalled is not None:
+        raise interrupt_for(_signalled)
 
 
 def install_signal_handlers() -> None:
     """The command line's: SIGTERM and SIGHUP end a command as Ctrl-C does (exit 143 / 129)."""
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, _on_signal)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        if signal.getsignal(sig) is not signal.SIG_IGN:  # a job started with Ctrl-C ignored
+            signal.signal(sig, _on_signal)
 
 
 def interrupt_code(e: BaseException) -> int:

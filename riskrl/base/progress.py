@@ -15,6 +15,8 @@ import sys
 import time
 from typing import TextIO
 
+from riskrl.base.errors import check_signal
+
 TARGET = 1.0  # seconds per chunk
 PROBE = 50  # the first chunk is 1/PROBE of the episodes
 LINE_EVERY = 5.0  # seconds between plain lines (no terminal)
@@ -57,6 +59,7 @@ class Ticker:
         self.bar = None
 
     def next(self, done: int, total: int) -> int:
+        check_signal()  # a signal whose exception was swallowed ends the kernel here
         now = time.perf_counter()
         elapsed = now - self.t0
         if done >= total:

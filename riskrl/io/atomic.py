@@ -36,7 +36,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import riskrl
-from riskrl.base.errors import RiskrlError
+from riskrl.base.errors import RiskrlError, check_signal
 
 
 class RunDirError(RiskrlError, ValueError):
@@ -259,6 +259,7 @@ def critical() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    check_signal()  # never move results into place after a signal (its exception swallowed)
     held = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
     old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
     try:

@@ -44,9 +44,10 @@ def estimate_risk(
         if not item.startswith("risk."):
             raise BadInput(f"--set {item}: estimate-risk only overrides risk.* keys")
     io.check_run_dir(run)
+    refuse_trained_overrides(run, world_of(io.read_config(run, list(overrides))), list(overrides))
     with io.locked(run, "run estimate-risk"):  # from the first read to the last write
         io.check_writable(run)
-        exp = io.read_config(run, list(overrides))
+        exp = io.read_config(run, list(overrides))  # again: another command may have replaced it
         world = world_of(exp)
         refuse_trained_overrides(run, world, list(overrides))
         chosen = world.parse_methods(methods)

@@ -49,7 +49,7 @@ def test_train_stopped_anywhere_leaves_nothing_unfinished(tmp_path, sig, delay):
     proc = start("train", QUICK, *TRAIN, "--out", out, "--threads", "1")
     wait_for(tmp_path / f".run.partial-{proc.pid}")
     rc, err = _stop(proc, sig, delay)
-    if rc == 0:  # finished before the signal: a complete run
+    if rc == 0 or (rc == -sig and "wrote" in err):  # done before the signal (or in Python's exit)
         assert complete_run(out)
     else:
         assert rc == CODES[sig], err
@@ -149,3 +149,22 @@ def test_the_staging_directory_of_a_killed_command_is_removed_by_the_next(tmp_pa
     assert inproc("train", QUICK, *TINY, "--out", tmp_path / "run").returncode == 0
     assert not staged.exists()
     assert (mine / "data.bin").read_bytes() == b"mine"
+
+
+def test_a_signal_whose_exception_was_swallowed_is_raised_again(monkeypatch):
+    """Python drops an exception raised in a ctypes callback (Numba loading its cache): the
+    signal is then raised again between kernel chunks and before any result is moved in."""
+    from riskrl.base import errors, progress
+
+    monkeypatch.setattr(errors, "_signalled", None)
+    try:
+        errors._on_signal(signal.SIGTERM, None)
+    except errors.Terminated:
+        pass  # swallowed, as in a callback
+    ticker = progress.Ticker("x", 1, None)
+    with pytest.raises(errors.Terminated):
+        ticker.next(10, 100)
+    with pytest.raises(errors.Terminated), io.critical():
+        raise AssertionError("critical() must not be entered after a signal")
+    monkeypatch.setattr(errors, "_signalled", None)
+    assert ticker.next(10, 100) > 0  # no signal: chunks as before

@@ -21,6 +21,7 @@ import argparse
 import hashlib
 import json
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -160,6 +161,33 @@ def run_all(threads: int | None, riskrl: str) -> tuple[dict[str, str], float]:
     return hash_tree(out), time.perf_counter() - t0
 
 
+ENVIRONMENT = REFERENCE.with_name("golden-env.txt")  # the packages golden.txt was recorded with
+PACKAGES = ("numpy", "numba", "llvmlite", "scipy", "pandas", "matplotlib", "pyyaml", "pydantic")
+
+
+def environment() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    lines = [f"python {platform.python_version()}", f"machine {platform.machine()}"]
+    for name in PACKAGES:
+        try:
+            lines.append(f"{name} {version(name)}")
+        except PackageNotFoundError:
+            lines.append(f"{name} absent")
+    return "\n".join(lines) + "\n"
+
+
+def _environment_note() -> str | None:
+    """What differs between the recorded environment and this one (floats of the exact solvers
+    and PNG bytes change with scipy / matplotlib versions), or None."""
+    if not ENVIRONMENT.exists():
+        return None
+    old = set(ENVIRONMENT.read_text().splitlines())
+    new = environment().splitlines()
+    changed = [line for line in new if line not in old]
+    return ", ".join(changed) if changed else None
+
+
 def combined(hashes: dict[str, str]) -> str:
     return hashlib.sha256("".join(f"{k} {v}\n" for k, v in hashes.items()).encode()).hexdigest()[:16]
 
@@ -184,7 +212,8 @@ def main() -> int:
     text = "".join(f"{v}  {k}\n" for k, v in hashes.items())
     if args.update:
         REFERENCE.write_text(text)
-        print(f"golden: wrote {REFERENCE.relative_to(ROOT)} (set {combined(hashes)})")
+        ENVIRONMENT.write_text(environment())
+        print(f"golden: wrote {REFERENCE.relative_to(ROOT)} (set {combined(hashes)}) and {ENVIRONMENT.name}")
         return 0
     if not REFERENCE.exists():
         print(f"golden: no {REFERENCE.relative_to(ROOT)} to compare with; run with --update")
@@ -200,6 +229,12 @@ def main() -> int:
     print(f"golden: {len(diff)} files differ from {REFERENCE.relative_to(ROOT)}:")
     for k in diff:
         print(f"  {k}: {ref.get(k, 'absent')} -> {hashes.get(k, 'absent')}")
+    note = _environment_note()
+    if note:
+        print(
+            f"golden: the packages differ from {ENVIRONMENT.name} ({note}): compare the commit you "
+            "started from on this machine before blaming the change"
+        )
     return 1
 
 

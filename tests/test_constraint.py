@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
@@ -430,13 +429,10 @@ def test_a_frontier_sweep_refuses_keys_its_eta_or_delta_option_overwrites(tmp_pa
 
 
 def riskrl(*args) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "riskrl", *map(str, args)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    """The command in this process (Typer's runner: the CLI's own messages and exit codes, no
+    start-up of a process for each)."""
+    res = CliRunner().invoke(app, [str(a) for a in args])
+    return subprocess.CompletedProcess(args, res.exit_code, res.stdout, res.stderr)
 
 
 def hashes(run) -> dict[str, str]:

@@ -3,9 +3,10 @@
 The rules (README, "Reliability"), each backed by a test in ``tests/faults/``:
 
 - **Ownership.** Every directory riskrl writes holds a marker ``.riskrl`` listing every file it
-  wrote there (``record``). ``--force`` replaces a directory only if each of its entries is
-  listed (``foreign_entries``); anything else is refused, naming the foreign entries. Nothing is
-  ever deleted that is not listed: the old run is removed file by file (``remove_owned``).
+  wrote there with the SHA-256 of what it wrote (``record``). ``--force`` replaces a directory
+  only if each of its entries is listed, unchanged (``foreign_entries``): a file the user added,
+  or a riskrl file the user edited since, is refused by name. Nothing is ever deleted that is not
+  so listed: the old run is removed file by file (``remove_owned``).
 - **Staged creation.** A new directory is built in a hidden sibling ``.NAME.partial-PID`` and
   moved into place only when complete (Linux ``renameat2`` exchange for a replacement), so an
   interrupted command leaves nothing that looks finished.
@@ -25,6 +26,7 @@ import ctypes
 import errno
 import fcntl
 import fnmatch
+import hashlib
 import json
 import os
 import re
@@ -88,20 +90,34 @@ def _entries(d: Path, top: Path | None = None) -> Iterator[tuple[str, Path]]:
             yield rel, p
 
 
-def read_marker(d: Path) -> set[str] | None:
-    """The files riskrl recorded in ``d``; None without a marker. A marker of an older version
-    (plain text) lists nothing: its directory's riskrl files are recognised by name."""
+def digest(p: Path) -> str:
+    """What riskrl wrote at ``p``: the SHA-256 of a file's bytes, a link's target."""
+    if p.is_symlink():
+        return "link:" + os.readlink(p)
+    h = hashlib.sha256()
+    with open(p, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_marker(d: Path) -> dict[str, str | None] | None:
+    """The entries riskrl recorded in ``d`` -> the digest of what it wrote (None: any content,
+    a directory or a pattern); None without a marker. A marker of an older version (plain text)
+    lists nothing: its directory's riskrl files are recognised by name."""
     path = Path(d) / MARKER
     if not path.is_file():
         return None
     try:
         data = json.loads(path.read_text())
     except (ValueError, UnicodeDecodeError, OSError):
-        return set()  # an older marker (plain text): the legacy names apply
+        return {}  # an older marker (plain text): the legacy names apply
     files = data.get("files") if isinstance(data, dict) else None
-    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
-        return set()
-    return set(files)
+    if isinstance(files, list) and all(isinstance(f, str) for f in files):
+        return dict.fromkeys(files)  # a list without digests
+    if isinstance(files, dict) and all(isinstance(v, str | None) for v in files.values()):
+        return files
+    return {}
 
 
 def foreign_entries(d: Path) -> list[str]:
@@ -117,7 +133,12 @@ def foreign_entries(d: Path) -> list[str]:
     patterns = [f for f in listed if "*" in f or "?" in f]  # e.g. a sweep's tasks/*.npz
     out = []
     for rel, p in _entries(d):
-        if rel in listed or rel.startswith(".riskrl"):  # marker, lock, staging, their temps
+        if rel.startswith(".riskrl"):  # marker, lock, staging, their temps
+            continue
+        if rel in listed:
+            if listed[rel] is None or rel.endswith("/") or listed[rel] == digest(p):
+                continue
+            out.append(rel)  # riskrl wrote it, but it was changed since: the user's now
             continue
         if any(fnmatch.fnmatchcase(rel, pat) for pat in patterns):
             continue
@@ -142,9 +163,10 @@ def is_ours(d: Path) -> bool:
     return Path(d).is_dir() and read_marker(d) is not None and not foreign_entries(d)
 
 
-def _write_marker(d: Path, files: Iterable[str], staging: bool = False) -> None:
+def _write_marker(d: Path, files: dict[str, str | None], staging: bool = False) -> None:
     """``staging``: ``d`` is a staging directory being written (removed whole if its process dies)."""
-    data = {"written_by": f"riskrl {riskrl.__version__}", "files": sorted(set(files) - _ALWAYS_OURS)}
+    kept = {k: files[k] for k in sorted(files) if k not in _ALWAYS_OURS}
+    data = {"written_by": f"riskrl {riskrl.__version__}", "files": kept}
     if staging:
         data["staging"] = True
     text = json.dumps(data, indent=1)
@@ -156,15 +178,25 @@ def _write_marker(d: Path, files: Iterable[str], staging: bool = False) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def record(d: Path, names: Iterable[str]) -> None:
-    """Add ``names`` (paths relative to ``d``; a directory with a trailing slash) to what riskrl
-    wrote in ``d``."""
-    _write_marker(d, (read_marker(d) or set()) | set(names))
+def _digests(root: Path, names: Iterable[str]) -> dict[str, str | None]:
+    out: dict[str, str | None] = {}
+    for n in names:
+        p = Path(root) / n
+        patterned = "*" in n or "?" in n
+        out[n] = None if patterned or n.endswith("/") or not (p.is_file() or p.is_symlink()) else digest(p)
+    return out
+
+
+def record(d: Path, names: Iterable[str], src: Path | None = None) -> None:
+    """Add ``names`` (paths relative to ``d``; a directory with a trailing slash, or a pattern
+    such as ``tasks/*.npz``) to what riskrl wrote in ``d``, with the digest of each file as it
+    is now in ``d`` (or in ``src``, where it is staged)."""
+    _write_marker(d, (read_marker(d) or {}) | _digests(src or d, names))
 
 
 def record_all(d: Path) -> None:
     """Record every entry now below ``d`` as riskrl's (``d`` is a staging directory riskrl made)."""
-    _write_marker(d, (rel for rel, _ in _entries(d)))
+    _write_marker(d, _digests(d, (rel for rel, _ in _entries(d))))
 
 
 def remove_owned(d: Path, keep_dir: bool = False) -> list[str]:
@@ -211,7 +243,7 @@ def remove_owned(d: Path, keep_dir: bool = False) -> list[str]:
 
 def _foreign_line(d: Path, foreign: list[str]) -> str:
     shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
-    return f"{d}: holds entries riskrl did not write ({shown})"
+    return f"{d}: holds entries riskrl did not write, or that were edited since ({shown})"
 
 
 # --------------------------------------------------------------------------------------------
@@ -419,15 +451,16 @@ def commit(d: Path, staging: Path, names: Iterable[str], remove: Iterable[str] =
     names, remove = list(names), list(remove)
     clash = foreign_among(d, names)
     if clash:
-        raise RunDirError(f"{d}: {clash[0]} exists and was not written by riskrl; not overwritten")
+        raise RunDirError(
+            f"{d}: {clash[0]} exists and is not as riskrl wrote it (added or edited since); not overwritten"
+        )
     with critical():
-        record(d, names)
+        record(d, names, src=staging)
         for name in names:
             (Path(d) / name).parent.mkdir(parents=True, exist_ok=True)
             os.replace(staging / name, Path(d) / name)
-        owned = read_marker(d) or set()
-        for name in remove:
-            if name in owned or _LEGACY.match(name):
+        for name in remove:  # only riskrl's, as riskrl wrote it
+            if (Path(d) / name).exists() and not foreign_among(d, [name]):
                 (Path(d) / name).unlink(missing_ok=True)
 
 
@@ -483,7 +516,7 @@ def staged_dir(out: Path, force: bool, what: str = "rerun") -> Iterator[Path]:
             shutil.rmtree(tmp) if _is_staging(tmp) else remove_owned(tmp)
         tmp.mkdir()
         try:
-            _write_marker(tmp, [], staging=True)
+            _write_marker(tmp, {}, staging=True)
             yield tmp
             record_all(tmp)
         except BaseException:

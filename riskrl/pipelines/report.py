@@ -68,7 +68,8 @@ def _place(dest: Path, staging: Path, written: list[Path]) -> list[Path]:
     clash = io.foreign_among(dest, names)
     if clash:
         raise io.RunDirError(
-            f"{dest}: {clash[0]} exists and was not written by riskrl; not overwritten, choose another --out"
+            f"{dest}: {clash[0]} exists and is not as riskrl wrote it (added or edited since); not "
+            "overwritten, move it or choose another --out"
         )
     io.commit(dest, staging, names)
     return [dest / n for n in names]

@@ -473,6 +473,7 @@ def _claim(out: Path, text: str, resume: bool, force: bool, progress: Progress) 
 
 def _run(out, spec, text, cells, tasks, workers, scheduler, progress) -> SweepOutcome:
     io.write_file(out / SWEEP_YAML, lambda p: p.write_text(text))
+    io.record(out, [SWEEP_YAML])
     _write_frame(out, CELLS_CSV, pd.DataFrame([{"cell": c.name, **c.values} for c in cells]))
     for t in tasks:  # a corrupt or partial result is recomputed, said in one line
         if t.seeds is not None and t.result_path().exists():
@@ -557,6 +558,7 @@ def _write_sweep_csv(out: Path, spec: SweepSpec, cells: list[Cell], failed: set[
 
 def _write_frame(out: Path, name: str, frame: pd.DataFrame) -> None:
     io.write_file(out / name, lambda p: frame.to_csv(p, index=False))
+    io.record(out, [name])
 
 
 def is_sweep_dir(path: Path) -> bool:

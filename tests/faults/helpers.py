@@ -124,5 +124,5 @@ def complete_run(d: Path) -> bool:
     from riskrl import io
 
     names = {"config.yaml", "manifest.json", "train.csv", "q.npz", "policy.csv"}
-    listed = io.read_marker(d) or set()
+    listed = set(io.read_marker(d) or {})
     return all((d / n).is_file() for n in names) and names <= listed

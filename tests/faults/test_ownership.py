@@ -18,6 +18,7 @@ from tests.faults.helpers import (
     snapshot,
     start,
     temps,
+    train_here,
     wait_locked,
 )  # fmt: skip
 
@@ -131,3 +132,20 @@ def test_a_dangling_symlink_out_is_refused_before_training(tmp_path):
     assert "does not exist" in line and "dangling" in line or "nowhere" in line
     assert "train:" not in res.stderr  # refused before any training began
     assert link.is_symlink() and sorted(p.name for p in tmp_path.iterdir()) == ["dangling"]
+
+
+def test_a_riskrl_file_the_user_edited_is_theirs(tmp_path):
+    """The marker holds the digest of what riskrl wrote: an edited summary.md is not overwritten
+    by the next report, an edited config.yaml stops --force from replacing the run."""
+    run = train_here(tmp_path / "run")
+    assert inproc("report", run, "--out", tmp_path / "rep").returncode == 0
+    (tmp_path / "rep" / "summary.md").write_text("my edited summary")
+    line = one_error_line(inproc("report", run, "--out", tmp_path / "rep"))
+    assert "summary.md" in line and "edited" in line
+    assert (tmp_path / "rep" / "summary.md").read_text() == "my edited summary"
+    (run / "config.yaml").write_text((run / "config.yaml").read_text() + "# my note\n")
+    before = snapshot(run)
+    line = one_error_line(inproc("train", QUICK, *TINY, "--out", run, "--force"))
+    assert "config.yaml" in line
+    assert snapshot(run) == before
+    assert temps(tmp_path) == []

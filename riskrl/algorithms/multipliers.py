@@ -37,6 +37,7 @@ theirs) is reported beside the last iterate.
 
 from __future__ import annotations
 
+from collections import namedtuple
 from collections.abc import Callable
 from typing import NamedTuple, Protocol
 
@@ -46,28 +47,29 @@ from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_TIMEOUT, EpisodeLog, 
 from riskrl.algorithms.features import FeatureSpec
 from riskrl.algorithms.q_learning import QLearner
 from riskrl.algorithms.sarsa import SarsaLearner
+from riskrl.base import multiplier_methods
+from riskrl.base.multiplier_methods import MultiplierState, method_of
 from riskrl.envs.continuous import ContinuousModel
 from riskrl.envs.grid import GridModel
 
-DUAL = "dual"
-PID = "pid"
+
+def _spec_class():
+    """The NamedTuple of every setting of ``base.multiplier_methods`` (the registry, where the
+    defaults are declared), with ``method`` first and ``timeout_fails`` after the gains."""
+    gains = multiplier_methods.all_gains()
+    names = ["method", *(g.name for g in gains[:-1]), "timeout_fails", gains[-1].name]
+    defaults = [multiplier_methods.DEFAULT, *(g.default for g in gains[:-1]), True, gains[-1].default]
+    return namedtuple("MultiplierSpec", names, defaults=defaults)
 
 
-class MultiplierSpec(NamedTuple):
-    """How eta is learned (see the module docstring for the update rules and defaults)."""
+class MultiplierSpec(_spec_class()):
+    """How eta is learned (see the module docstring for the update rules and defaults): the
+    ``method`` (a name of ``base.multiplier_methods.METHODS``), every method's gains,
+    ``update_every`` (episodes per update, a multiple of train.log_every), ``timeout_fails`` (a
+    capped episode counts as a failure: risk.timeout: fail) and ``snapshots`` (greedy policies
+    kept from the last updates)."""
 
-    method: str = DUAL  # "dual" or "pid"
-    update_every: int = 1000  # episodes per update (a multiple of train.log_every)
-    eta_init: float = 0.0
-    eta_max: float = 1000.0
-    lr: float = 5.0  # dual ascent step
-    kp: float = 20.0  # PID gains
-    ki: float = 2.0
-    kd: float = 0.0
-    ema: float = 0.95  # weight of the old value in the PID's EMAs
-    d_delay: int = 10  # updates back for the derivative
-    timeout_fails: bool = True  # a capped episode counts as a failure (risk.timeout: fail)
-    snapshots: int = 20  # greedy policies kept from the last updates
+    __slots__ = ()
 
     @classmethod
     def from_config(cls, gains, method: str, timeout_fails: bool) -> MultiplierSpec:
@@ -77,39 +79,15 @@ class MultiplierSpec(NamedTuple):
         return cls(method=method, timeout_fails=timeout_fails, **own)
 
 
-class MultiplierState(NamedTuple):
-    eta: np.ndarray  # (R,)
-    integral: np.ndarray  # (R,) PID I
-    p_error: np.ndarray  # (R,) PID EMA of the error
-    cost_ema: np.ndarray  # (R,) PID EMA of the cost
-    history: list  # the cost EMAs of the last d_delay updates (each (R,))
-
-
 def initial_state(spec: MultiplierSpec, n_runs: int) -> MultiplierState:
-    eta = np.full(n_runs, float(spec.eta_init))
-    zeros = np.zeros(n_runs)
-    return MultiplierState(
-        eta, eta.copy() if spec.method == PID else zeros.copy(), zeros.copy(), zeros.copy(), []
-    )
+    return method_of(spec.method).initial(spec, n_runs)
 
 
 def update(
     spec: MultiplierSpec, state: MultiplierState, cost: np.ndarray, delta: np.ndarray
 ) -> MultiplierState:
     """One multiplier update from the chunk's failure fractions ``cost`` (R,) against ``delta``."""
-    error = cost - delta
-    if spec.method == DUAL:
-        eta = np.clip(state.eta + spec.lr * error, 0.0, spec.eta_max)
-        return state._replace(eta=eta)
-    if spec.method != PID:
-        raise ValueError(f"unknown multiplier method {spec.method!r}; choose dual or pid")
-    integral = np.maximum(0.0, state.integral + spec.ki * error)
-    p_error = spec.ema * state.p_error + (1.0 - spec.ema) * error
-    cost_ema = spec.ema * state.cost_ema + (1.0 - spec.ema) * cost
-    history = [*state.history, cost_ema][-(spec.d_delay + 1) :]
-    derivative = np.maximum(0.0, cost_ema - history[0])
-    eta = np.clip(spec.kp * p_error + integral + spec.kd * derivative, 0.0, spec.eta_max)
-    return MultiplierState(eta, integral, p_error, cost_ema, history)
+    return method_of(spec.method).update(spec, state, cost, delta)
 
 
 def last_trained_eta(eta: np.ndarray, fail_frac: np.ndarray) -> np.ndarray:
@@ -121,12 +99,14 @@ def last_trained_eta(eta: np.ndarray, fail_frac: np.ndarray) -> np.ndarray:
 
 
 def hold(new: MultiplierState, old: MultiplierState, mask: np.ndarray) -> MultiplierState:
-    """``new`` with the runs of ``mask`` kept at ``old`` (eta, I, P and the cost EMA)."""
+    """``new`` with the runs of ``mask`` kept at ``old`` (every (R,) array of the state: eta, I,
+    P and the cost EMA; the history of cost EMAs goes on)."""
     return new._replace(
-        eta=np.where(mask, old.eta, new.eta),
-        integral=np.where(mask, old.integral, new.integral),
-        p_error=np.where(mask, old.p_error, new.p_error),
-        cost_ema=np.where(mask, old.cost_ema, new.cost_ema),
+        **{
+            f: np.where(mask, getattr(old, f), getattr(new, f))
+            for f in new._fields
+            if isinstance(getattr(new, f), np.ndarray)
+        }
     )
 
 

@@ -25,11 +25,14 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    create_model,
     field_validator,
     model_validator,
 )
 
+from riskrl.base import multiplier_methods
 from riskrl.base.errors import RiskrlError
+from riskrl.base.multiplier_methods import Gain
 
 GRID_CHARS = {"#", ".", "S", "G"}
 
@@ -225,26 +228,28 @@ class Rewards(_Model):
         return v if v is None else _run_groups(v, "eta", "eta")
 
 
-class Multiplier(_Model):
-    """Gains of an online Lagrange multiplier (``algorithms.multipliers``: the update rules, the
-    defaults and where they come from)."""
+def _gain_field(g: Gain) -> tuple[Any, Any]:
+    bounds = {k: v for k, v in (("ge", g.ge), ("gt", g.gt), ("lt", g.lt)) if v is not None}
+    return Annotated[Int if g.integer else Float, Field(**bounds)], g.default
 
-    update_every: PositiveInt = 1000
-    eta_init: Annotated[Float, Field(ge=0.0)] = 0.0
-    eta_max: Annotated[Float, Field(gt=0.0)] = 1000.0
-    lr: Annotated[Float, Field(ge=0.0)] = 5.0
-    kp: Annotated[Float, Field(ge=0.0)] = 20.0
-    ki: Annotated[Float, Field(ge=0.0)] = 2.0
-    kd: Annotated[Float, Field(ge=0.0)] = 0.0
-    ema: Annotated[Float, Field(ge=0.0, lt=1.0)] = 0.95
-    d_delay: PositiveInt = 10
-    snapshots: PositiveInt = 20
 
+class _MultiplierBase(_Model):
     @model_validator(mode="after")
-    def _check_init(self) -> Multiplier:
+    def _check_init(self) -> _MultiplierBase:
         if self.eta_init > self.eta_max:
             raise ValueError(f"eta_init: {self.eta_init:g} is above eta_max {self.eta_max:g}")
         return self
+
+
+# The gains of every method of ``base.multiplier_methods.METHODS``, declared there once.
+Multiplier = create_model(
+    "Multiplier",
+    __base__=_MultiplierBase,
+    __doc__="""Gains of an online Lagrange multiplier (``algorithms.multipliers``: the update rules,
+    the defaults and where they come from; ``base.multiplier_methods``: the registry).""",
+    __module__=__name__,
+    **{g.name: _gain_field(g) for g in multiplier_methods.all_gains()},
+)
 
 
 class Constraint(Multiplier):
@@ -258,7 +263,7 @@ class Constraint(Multiplier):
     """
 
     delta: list[Annotated[Float, Field(gt=0.0, lt=1.0)]]
-    method: Literal["dual", "pid"] = "dual"
+    method: Literal[multiplier_methods.NAMES] = multiplier_methods.DEFAULT  # type: ignore[valid-type]
     eval_episodes: PositiveInt = 1000
 
     @field_validator("delta", mode="before")

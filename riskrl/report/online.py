@@ -17,6 +17,7 @@ import textwrap
 import numpy as np
 from matplotlib.figure import Figure
 
+from riskrl.base.multiplier_methods import method_of
 from riskrl.report import figures as F
 from riskrl.report.data import RunData, seed_band
 from riskrl.report.panels import panels, seeds_text, suptitle
@@ -46,9 +47,7 @@ def fig_multiplier_eta(data: RunData) -> Figure:
     F.episode_axis(ax)
     ax.set_ylabel("eta (the price of failure)")
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
-    gains = (
-        f"lr = {con.lr:g}" if con.method == "dual" else f"kp = {con.kp:g}, ki = {con.ki:g}, kd = {con.kd:g}"
-    )
+    gains = method_of(con.method).gains_text(con)
     ref = (
         "dashed: the constrained optimum's multiplier eta* (the LP's dual)"
         if data.world.has_exact

@@ -44,7 +44,7 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import pandas as pd
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
 from riskrl import io
 from riskrl.algorithms.common import RewardSpec, TrainSpec
@@ -52,6 +52,8 @@ from riskrl.algorithms.multipliers import MultiplierSpec, last_trained_eta
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
 from riskrl.base.config import ConfigError, Experiment, Float, Int, Multiplier, load_experiment, load_model
+from riskrl.base.multiplier_methods import DEFAULT as DEFAULT_MULTIPLIER
+from riskrl.base.multiplier_methods import METHODS as MULTIPLIER_METHODS
 from riskrl.base.stats import bootstrap_interval
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.tune import TuneSettings, tune
@@ -61,10 +63,12 @@ from riskrl.worlds import ReferenceKind, World, mc_table, world_of
 
 BENCHMARK_CSV = "benchmark.csv"
 BENCHMARK_MD = "benchmark.md"
-METHODS = ("fixed-eta", "tune-eta", "tune-eta-mixture", "dual", "pid")
-# Online multipliers give two rows each: the last iterate, and the uniform mixture of the last
-# ``snapshots`` greedy policies (exact values by linearity).
-ONLINE = {"dual": ("dual", "dual-mix"), "pid": ("pid", "pid-mix")}
+FIXED_ETA, TUNE_ETA, TUNE_ETA_MIXTURE = "fixed-eta", "tune-eta", "tune-eta-mixture"
+# Online multipliers (every method of the registry ``base.multiplier_methods.METHODS``) give two
+# rows each: the last iterate, and the uniform mixture of the last ``snapshots`` greedy policies
+# (exact values by linearity).
+ONLINE = {name: m.rows for name, m in MULTIPLIER_METHODS.items()}
+METHODS = (FIXED_ETA, TUNE_ETA, TUNE_ETA_MIXTURE, *ONLINE)
 
 Probability = Annotated[Float, Field(gt=0.0, lt=1.0)]  # strict: no bool, no string
 
@@ -90,30 +94,40 @@ class TuneOptions(BaseModel):
     eta_max: Annotated[Float, Field(gt=0.0)] = 1000.0
 
 
-class Suite(BaseModel):
-    """The suite file; see ``experiments/benchmark-grids.yaml``."""
-
+class _SuiteBase(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
     worlds: Annotated[list[SuiteWorld], Field(min_length=1)]
-    methods: list[Literal["fixed-eta", "tune-eta", "tune-eta-mixture", "dual", "pid"]] = list(METHODS)
+    methods: list[Literal[METHODS]] = list(METHODS)  # type: ignore[valid-type]
     seeds: Annotated[Int, Field(gt=0)] = 10
     budget: Annotated[Int, Field(gt=0)] = 100_000
     mc_episodes: Annotated[Int, Field(gt=0)] = 20_000
     fixed_eta: FixedEta = FixedEta()
     tune: TuneOptions = TuneOptions()
-    dual: Multiplier = Multiplier()
-    pid: Multiplier = Multiplier()
+
+    def gains(self, method: str) -> Multiplier:
+        """The gains section of an online ``method`` (``dual:``, ``pid:``, ...)."""
+        return getattr(self, method)
 
     @model_validator(mode="after")
-    def _check(self) -> Suite:
+    def _check(self) -> _SuiteBase:
         names = [w.name for w in self.worlds]
         if len(set(names)) != len(names):
             raise ValueError("worlds: names must be distinct")
         if self.budget < len(self.fixed_eta.etas) or self.budget < self.tune.trials:
             raise ValueError("budget: must give every eta / trial at least one episode")
         return self
+
+
+# The suite file; see ``experiments/benchmark-grids.yaml``. A gains section per online method.
+Suite = create_model(
+    "Suite",
+    __base__=_SuiteBase,
+    __doc__="The suite file; see ``experiments/benchmark-grids.yaml``.",
+    __module__=__name__,
+    **{name: (Multiplier, Multiplier()) for name in ONLINE},
+)
 
 
 def load_suite(path: Path) -> Suite:
@@ -246,7 +260,7 @@ def online(world: World, suite: Suite, deltas: list[float], method: str) -> dict
     """
     t0 = time.perf_counter()
     exp = world.exp
-    spec = MultiplierSpec.from_config(getattr(suite, method), method, exp.risk.timeout == "fail")
+    spec = MultiplierSpec.from_config(suite.gains(method), method, exp.risk.timeout == "fail")
     tr = exp.train
     log_every = min(tr.log_every, spec.update_every)
     if spec.update_every % log_every:
@@ -292,7 +306,7 @@ def _warm_up(exp: Experiment, suite: Suite) -> None:
     world.load_online(
         np.array([0.5]), RewardSpec.from_config(e.rewards), TrainSpec.from_config(e.train),
         schedule_values(e.train.schedule, 1), rngmod.stream_states(0, np.array([0]), rngmod.PHASE_TRAIN),
-        MultiplierSpec.from_config(suite.dual, "dual", True),
+        MultiplierSpec.from_config(suite.gains(DEFAULT_MULTIPLIER), DEFAULT_MULTIPLIER, True),
     )  # fmt: skip
 
 
@@ -316,7 +330,7 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                 )
         _warm_up(exp, suite)  # load the kernels from the JIT cache before any method is timed
         fixed = {}
-        if "fixed-eta" in suite.methods:
+        if FIXED_ETA in suite.methods:
             progress(f"benchmark: {w.name}: fixed-eta grid, {suite.seeds} seeds")
             fixed = {s: fixed_eta_runs(exp, suite, s) for s in range(suite.seeds)}
         learned = {}
@@ -332,12 +346,12 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
             for method in suite.methods:
                 progress(f"benchmark: {w.name}: Delta {d:g}: {method}, {suite.seeds} seeds")
                 for s in range(suite.seeds):
-                    if method == "fixed-eta":
+                    if method == FIXED_ETA:
                         results = [(method, fixed_eta(world, fixed[s], d, suite, s))]
                     elif method in ONLINE:
                         results = list(zip(ONLINE[method], learned[method][(d, s)], strict=True))
                     else:
-                        results = [(method, tuned(world, suite, d, s, mixture=method == "tune-eta-mixture"))]
+                        results = [(method, tuned(world, suite, d, s, mixture=method == TUNE_ETA_MIXTURE))]
                     for name, out in results:
                         rows.append(
                             {

@@ -130,3 +130,71 @@ def test_benchmark_sections_import():
 
     for name in SECTIONS:
         importlib.import_module(name)
+
+
+def _method_literal_uses(source: str, names: tuple[str, ...]) -> list[int]:
+    """Lines where a multiplier method's name is dispatched on as a string literal: compared
+    (``==``, ``!=``, ``in`` a literal tuple / list / set), matched (``case "dual":``), used as a
+    dict key, or bound to a constant (``DUAL = "dual"``, then compared)."""
+
+    def named(node: ast.AST | None) -> bool:
+        if isinstance(node, ast.Constant):
+            return node.value in names
+        if isinstance(node, ast.Tuple | ast.List | ast.Set):
+            return any(named(e) for e in node.elts)
+        return False
+
+    lines = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Compare) and any(named(n) for n in (node.left, *node.comparators)):
+            lines.append(node.lineno)
+        elif isinstance(node, ast.MatchValue) and named(node.value):
+            lines.append(node.lineno)
+        elif isinstance(node, ast.Dict) and any(named(k) for k in node.keys):
+            lines.append(node.lineno)
+        elif isinstance(node, ast.Assign | ast.AnnAssign) and isinstance(node.value, ast.Constant):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            if named(node.value) and all(isinstance(t, ast.Name) and t.id.isupper() for t in targets):
+                lines.append(node.lineno)
+    return sorted(set(lines))
+
+
+REGISTRY = "riskrl.base.multiplier_methods"
+
+
+def test_multiplier_methods_are_dispatched_through_the_registry_only():
+    """No module but the registry compares a multiplier method's name as a string literal:
+    a method's behaviour is asked of its ``MultiplierMethod`` entry."""
+    from riskrl.base.multiplier_methods import NAMES
+
+    offenders = []
+    for module, path in MODULES.items():
+        if module == REGISTRY:
+            continue
+        text = path.read_text()
+        for i in _method_literal_uses(text, NAMES):
+            offenders.append(f"{module}:{i}: {text.splitlines()[i - 1].strip()}")
+    assert not offenders, "\n".join(offenders)
+
+
+def test_the_method_literal_check_catches_a_comparison():
+    """The check above is not vacuous: each way of dispatching on a literal name is caught (the
+    code this registry replaced among them), and asking the registry is not."""
+    names = ("dual", "pid")
+    caught = [
+        'gains = f"lr" if con.method == "dual" else "kp"',
+        'if spec.method != "pid":\n    raise ValueError',
+        'ok = method in ("fixed-eta", "dual")',
+        'match method:\n    case "pid":\n        pass',
+        'ONLINE = {"dual": ("dual", "dual-mix")}',
+        'DUAL = "dual"',
+    ]
+    for source in caught:
+        assert _method_literal_uses(source, names), source
+    for source in [
+        "gains = method_of(con.method).gains_text(con)",
+        'text = "dual ascent and the PID Lagrangian"',
+        'ok = method == "fixed-eta"',
+    ]:
+        assert not _method_literal_uses(source, names), source
+    assert (ROOT / "base" / "multiplier_methods.py").exists()  # the exemption names a real module

@@ -14,7 +14,9 @@ failure fraction ``c`` (the per-episode cost 1{entered an unsafe state}; with
   oldest kept while fewer updates have been made; it reacts to rising cost only),
   ``eta = clip(kp * P + I + kd * D, 0, eta_max)``.
 
-Defaults and where they come from: ``update_every = 1000`` episodes (the paper's schedule block:
+The methods, their gains with defaults and bounds, and these rules are declared once, in the
+registry ``base.multiplier_methods.METHODS`` (config validation, ``MultiplierSpec`` and ``update``
+read it). Defaults and where they come from: ``update_every = 1000`` episodes (the paper's schedule block:
 epsilon = alpha is constant within it, and each update sees 1,000 episodes, a P_fail error of
 ~0.015); dual ``lr = 5``, ``eta_init = 0``; PID ``kp = 20, ki = 2, kd = 0, ema = 0.95,
 d_delay = 10``: the rlpyt structure with its EMA and delay defaults, the gains scaled up because

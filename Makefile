@@ -18,9 +18,11 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 test: $(STAMP)
+	$(BIN)/python -m tests.warm_jit  # compile the kernels once, not in every worker
 	$(BIN)/pytest -q -n $(TEST_WORKERS)
 
 test-fast: $(STAMP)
+	$(BIN)/python -m tests.warm_jit
 	$(BIN)/pytest -q -n $(TEST_WORKERS) -m "not slow"
 
 lint: $(STAMP)

@@ -2,16 +2,23 @@
 PY      ?= python3.11
 VENV    := .venv
 BIN     := $(VENV)/bin
+CORE    := $(VENV)/.installed-core
 STAMP   := $(VENV)/.installed
 # pytest-xdist processes for `make test`: both cores, and one more to fill the fault tests' waits
 TEST_WORKERS ?= 3
 
 .PHONY: install test test-fast lint format bench golden golden-update reproduce-figures clean
 
-$(STAMP): pyproject.toml
+# riskrl and its core dependencies: all that `make reproduce-figures` needs.
+$(CORE): pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "need $(PY) (set PY=python3)"; exit 1; }
 	test -d $(VENV) || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e .
+	@touch $(CORE)
+
+# The test, lint and optional extras (gym, dist) on top, for `make test` and the rest.
+$(STAMP): $(CORE)
 	$(BIN)/pip install -q -e '.[dev,gym,dist]'
 	@touch $(STAMP)
 
@@ -42,7 +49,7 @@ golden: $(STAMP)
 golden-update: $(STAMP)
 	$(BIN)/python -m benchmarks.golden --update
 
-reproduce-figures: $(STAMP)
+reproduce-figures: $(CORE)
 	$(BIN)/python -m riskrl.pipelines.reproduce
 
 clean:

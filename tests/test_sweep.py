@@ -208,3 +208,29 @@ def test_killing_the_sweep_and_rerunning_finishes_only_the_missing_tasks(tmp_pat
     assert res.returncode == 0, res.stderr
     assert f"{done} already done, {6 - done} to run" in res.stderr
     assert len(pd.read_csv(out / "sweep.csv")) == 3 * 2 * 4
+
+
+@pytest.mark.parametrize(
+    "command, options, table",
+    [("frontier", {"eta": "0:50:3"}, "frontier.csv"), ("tune-eta", {"delta": 0.45}, "tune.csv")],
+)
+def test_frontier_and_tune_cells_equal_the_command(tmp_path, command, options, table):
+    """Every entry of the cell-command registry: a cell's directory holds the table the command
+    itself writes for that cell's experiment, byte for byte, and sweep.csv gathers it."""
+    from riskrl.pipelines.frontier import frontier
+    from riskrl.pipelines.tune import TuneSettings, tune_eta
+
+    sets = ["train.seeds=2", "train.episodes=2000", "risk.episodes=500", "risk.mc_episodes=500"]
+    spec = _spec(tmp_path, command=command, options=options, set=sets, seeds_per_task=None,
+                 grid={"env.success_prob": [0.9]})  # fmt: skip
+    outcome = S.sweep(spec, tmp_path / "sw")
+    assert not outcome.failed, outcome.failed
+    over = [*sets, "env.success_prob=0.9"]
+    direct = tmp_path / "direct"
+    if command == "frontier":
+        frontier(QUICK, options["eta"], direct, over)
+    else:
+        tune_eta(QUICK, TuneSettings(**options), direct, over)
+    assert (tmp_path / "sw" / "cells" / "c000" / table).read_bytes() == (direct / table).read_bytes()
+    swept = pd.read_csv(tmp_path / "sw" / "sweep.csv")
+    assert len(swept) == len(pd.read_csv(direct / table)) and (swept["cell"] == "c000").all()

@@ -39,9 +39,7 @@ from riskrl.algorithms.mc import MCCounts
 from riskrl.base.config import ConfigError, Int, dump_yaml, load_experiment, load_model
 from riskrl.base.errors import BadInput, RiskrlError, os_error_line
 from riskrl.pipelines.common import Progress, default_out, quiet
-from riskrl.pipelines.frontier import FRONTIER_CSV, frontier, frontier_experiment, frontier_spec
-from riskrl.pipelines.train import run
-from riskrl.pipelines.tune import TUNE_CSV, TuneSettings, tune_eta
+from riskrl.pipelines.sweep_commands import CELL_COMMANDS
 from riskrl.worlds import OnlineLog, RiskResult, TrainResult, world_of
 
 SWEEP_YAML = "sweep.yaml"
@@ -60,7 +58,7 @@ class SweepSpec(BaseModel):
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
     experiment: str
-    command: Literal["run", "frontier", "tune-eta"] = "run"
+    command: Literal[tuple(CELL_COMMANDS)] = "run"  # type: ignore[valid-type]
     grid: dict[str, list[Any]] = {}
     zip: list[dict[str, list[Any]]] = []
     set: list[str] = []
@@ -81,33 +79,8 @@ class SweepSpec(BaseModel):
         keys = self.keys
         if len(set(keys)) != len(keys):
             raise ValueError("grid / zip: a key is swept twice")
-        allowed = {
-            "run": set(),
-            "frontier": {"eta", "delta"},
-            "tune-eta": {"delta", "confidence", "eta_max", "mixture"},
-        }
-        bad = set(self.options) - allowed[self.command]
-        if bad:
-            raise ValueError(f"options: {sorted(bad)[0]} does not apply to {self.command}")
-        if self.command == "frontier" and ("eta" in self.options) == ("delta" in self.options):
-            raise ValueError(
-                "options.eta: frontier needs an eta spec, e.g. 0:60:7, or a delta spec (not both)"
-            )
-        if self.command == "tune-eta" and "delta" not in self.options:
-            raise ValueError("options.delta: tune-eta needs a delta")
-        if self.command == "frontier":  # keys the frontier's --eta / --delta would overwrite
-            dropped, which, does = (
-                ("constraint", "eta", "sets fixed etas, dropping the constraint section")
-                if "eta" in self.options
-                else ("rewards.eta", "delta", "sets the Deltas, dropping rewards.eta")
-            )
-            set_keys = [item.partition("=")[0].strip() for item in self.set]
-            for key in [*self.keys, *set_keys]:
-                if key == dropped or key.startswith(dropped + "."):
-                    raise ValueError(
-                        f"grid / zip / set: {key} has no effect in a frontier sweep with "
-                        f"options.{which} (it {does})"
-                    )
+        set_keys = [item.partition("=")[0].strip() for item in self.set]
+        CELL_COMMANDS[self.command].check_options(self.options, [*keys, *set_keys])
         return self
 
     @property
@@ -183,30 +156,22 @@ def _key(*parts: Any) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def _frontier_specs(options: dict[str, Any]) -> tuple[str | None, str | None]:
-    """The --eta and --delta specs of a frontier cell (YAML may have made them numbers)."""
-    eta, delta = options.get("eta"), options.get("delta")
-    return (None if eta is None else str(eta)), (None if delta is None else str(delta))
-
-
 def plan(spec: SweepSpec, spec_path: Path, out: Path) -> tuple[list[Cell], list[Task]]:
     """Cells and their tasks; every cell's experiment is loaded and validated here (ConfigError
     names the sweep file and the cell)."""
     base = (Path(spec_path).parent / spec.experiment).resolve()
     cells, tasks = cells_of(spec), []
     options = tuple(sorted(spec.options.items()))
+    command = CELL_COMMANDS[spec.command]
     for cell in cells:
         checked = cell.overrides(spec)
-        try:
-            if spec.command == "frontier":  # as the command will load it: --eta or --delta applied
-                exp = frontier_experiment(base, checked, frontier_spec(*_frontier_specs(spec.options)))
-            else:
-                exp = load_experiment(base, checked)
+        try:  # as the command will load it (a frontier: --eta or --delta applied)
+            exp = command.load(base, checked, dict(spec.options))
         except (ConfigError, BadInput) as e:
             raise ConfigError(f"{spec_path}: cell {cell.name} {cell.values}: {e}") from None
         config = dump_yaml(exp)
         n = exp.train.seeds
-        if spec.command == "run" and spec.seeds_per_task:
+        if command.splits and spec.seeds_per_task:
             blocks = [(a, min(a + spec.seeds_per_task, n)) for a in range(0, n, spec.seeds_per_task)]
         else:
             blocks = [None]
@@ -274,15 +239,8 @@ def _run_block(task: Task) -> None:
 
 
 def _run_cell(task: Task) -> None:
-    opts = dict(task.options)
     out = task.result_path()
-    if task.command == "frontier":
-        eta, delta = _frontier_specs(opts)
-        frontier(Path(task.experiment), eta, out, list(task.overrides), force=True, delta=delta)
-    elif task.command == "tune-eta":
-        tune_eta(Path(task.experiment), TuneSettings(**opts), out, list(task.overrides), force=True)
-    else:  # a run cell without seeds_per_task
-        run(Path(task.experiment), out, list(task.overrides), force=True)
+    CELL_COMMANDS[task.command].run_cell(Path(task.experiment), list(task.overrides), dict(task.options), out)
     (out / ".sweep-task").write_text(task.key + "\n")
     io.record(out, [".sweep-task"])
 
@@ -537,14 +495,11 @@ def _write_status(out: Path, tasks: list[Task], outcome: SweepOutcome) -> None:
     _write_frame(out, STATUS_CSV, pd.DataFrame(rows))
 
 
-MAIN_TABLE = {"run": io.RISK_SUMMARY_CSV, "frontier": FRONTIER_CSV, "tune-eta": TUNE_CSV}
-
-
 def _write_sweep_csv(out: Path, spec: SweepSpec, cells: list[Cell], failed: set[int]) -> None:
     """sweep.csv: the swept keys as columns beside every column of each cell's main table."""
     frames = []
     for cell in cells:
-        table = io.read_csv(out / CELLS / cell.name, MAIN_TABLE[spec.command])
+        table = io.read_csv(out / CELLS / cell.name, CELL_COMMANDS[spec.command].table)
         if table is None or cell.index in failed:
             continue
         swept = {

@@ -52,7 +52,13 @@ _STAGING = ".riskrl-tmp-"  # + PID: a command's temporary files inside a directo
 _STALE = re.compile(r"^\..+\.(partial|old)-(\d+)$")
 _STALE_TEMP = re.compile(r"^" + re.escape(_STAGING) + r"(\d+)$")
 # Temporary files of older versions (``.risk.csv.tmp-PID``, ``.KEY.tmp-PID.npz``) and of the marker.
-_STALE_FILE = re.compile(r"^\..+\.tmp-(\d+)(\.npz)?$")
+# Only names riskrl writes: its marker, its tables and files (``write_file``, older versions'
+# ``.risk.csv.tmp-PID``) and a sweep's task results (``.KEY.tmp-PID.npz``).
+_STALE_FILE = re.compile(
+    r"^\.(riskrl|config\.yaml|manifest\.json|[a-z_]+\.(csv|md|npz|json|yaml)|[0-9a-f]{16})\.tmp-(?P<pid>\d+)(\.npz)?$"
+)
+# The entries of riskrl's own bookkeeping in a directory: marker, lock, staging, their temps.
+_BOOKKEEPING = re.compile(r"^(\.riskrl|\.riskrl\.lock|\.riskrl-tmp-\d+(/.*)?|\.riskrl\.tmp-\d+)$")
 
 # Directories written before markers listed their files (a marker with plain text): the names
 # riskrl writes there. Anything else in such a directory is foreign.
@@ -127,13 +133,13 @@ def foreign_entries(d: Path) -> list[str]:
     listed = read_marker(d)
     if listed is None:
         return sorted(
-            p.name + ("/" if p.is_dir() else "") for p in d.iterdir() if not p.name.startswith(".riskrl")
+            p.name + ("/" if p.is_dir() else "") for p in d.iterdir() if not _BOOKKEEPING.match(p.name)
         )
     legacy = not listed
     patterns = [f for f in listed if "*" in f or "?" in f]  # e.g. a sweep's tasks/*.npz
     out = []
     for rel, p in _entries(d):
-        if rel.startswith(".riskrl"):  # marker, lock, staging, their temps
+        if _BOOKKEEPING.match(rel):
             continue
         if rel in listed:
             if listed[rel] is None or rel.endswith("/") or listed[rel] == digest(p):
@@ -382,24 +388,26 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def remove_stale(parent: Path) -> list[Path]:
+def remove_stale(parent: Path, ours: bool | None = None) -> list[Path]:
     """Remove what dead riskrl processes left in ``parent``: ``.NAME.partial-PID`` /
-    ``.NAME.old-PID`` directories (only riskrl's files in them) and ``.riskrl-tmp-PID`` staging
-    directories; returns what was removed."""
+    ``.NAME.old-PID`` directories (only riskrl's files in them) and, where ``parent`` is riskrl's
+    (its marker; ``ours``: the caller knows, e.g. a sweep's tasks/), ``.riskrl-tmp-PID`` staging
+    directories and temporary files of riskrl's names; returns what was removed."""
     removed = []
     try:
         entries = list(Path(parent).iterdir())
     except OSError:
         return removed
-    ours = (Path(parent) / MARKER).is_file()
+    ours = (Path(parent) / MARKER).is_file() if ours is None else ours
     for p in entries:
         if ours and p.is_file() and not p.is_symlink():
             m = _STALE_FILE.match(p.name)
-            if m is not None and int(m.group(1)) != os.getpid() and not _alive(int(m.group(1))):
+            pid = int(m.group("pid")) if m is not None else 0
+            if m is not None and pid != os.getpid() and not _alive(pid):
                 p.unlink(missing_ok=True)
                 removed.append(p)
             continue
-        m = _STALE.match(p.name) or _STALE_TEMP.match(p.name)
+        m = _STALE.match(p.name) or (_STALE_TEMP.match(p.name) if ours else None)
         if m is None or not p.is_dir() or p.is_symlink():
             continue
         pid = int(m.group(m.lastindex))

@@ -419,6 +419,8 @@ def _claim(out: Path, text: str, resume: bool, force: bool, progress: Progress) 
         same = previous.exists() and previous.read_text() == text
     except (OSError, UnicodeDecodeError):
         same = False
+    if previous.exists():  # a killed worker's temporary task file (tasks/ has no marker of its own)
+        io.remove_stale(out / TASKS, ours=True)
     if previous.exists() and not same:
         if not force:
             raise io.RunDirError(f"{out}: holds another sweep; pass --force to start over or --out DIR")

@@ -3,13 +3,14 @@ recomputes a corrupt task result, runs alone in its directory. Real processes.""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import yaml
 
 from benchmarks.golden import hash_tree
 from riskrl import io
-from tests.faults.helpers import QUICK, inproc, one_error_line, start, temps, wait_locked
+from tests.faults.helpers import QUICK, inproc, one_error_line, riskrl, start, temps, wait_locked
 
 SET = ["train.seeds=2", "train.episodes=2000", "risk.episodes=1000", "risk.mc_episodes=1000"]
 
@@ -107,3 +108,32 @@ def test_a_directory_of_other_files_is_not_taken_over(tmp_path):
     (out / "paper.tex").write_text("x")
     assert "not a sweep directory" in one_error_line(inproc("sweep", _spec(tmp_path), "--out", out))
     assert sorted(p.name for p in out.iterdir() if p.name != io.LOCK) == ["paper.tex"]
+
+
+def test_temporaries_of_killed_workers_go_and_look_alikes_stay(tmp_path):
+    """A worker killed while saving leaves tasks/.KEY.tmp-PID.npz, a killed command a marker
+    temporary: the next sweep removes them. Files of the user that merely look similar (another
+    name, a live process's number) are kept."""
+    import json
+    import subprocess
+    import sys
+
+    spec, out = _spec(tmp_path), tmp_path / "sw"
+    assert riskrl("sweep", spec, "--out", out).returncode == 0
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = [out / "tasks" / f".0123456789abcdef.tmp-{dead.pid}.npz", out / f".riskrl.tmp-{dead.pid}",
+             out / f".sweep_status.csv.tmp-{dead.pid}"]  # fmt: skip
+    kept = [out / f".thesis.tex.tmp-{dead.pid}", out / "tasks" / f".0123456789abcdef.tmp-{os.getpid()}.npz",
+            out / ".riskrl-mine.txt"]  # fmt: skip
+    for p in stale + kept:
+        p.write_bytes(b"x")
+    (out / f".riskrl-tmp-{dead.pid}").mkdir()  # a killed command's staging directory
+    res = riskrl("sweep", spec, "--out", out)  # a real process
+    assert res.returncode == 0, res.stderr
+    assert not any(p.exists() for p in stale) and not (out / f".riskrl-tmp-{dead.pid}").exists()
+    assert all(p.read_bytes() == b"x" for p in kept)
+    assert json.loads((out / io.MARKER).read_text())["files"]  # the sweep's marker is intact
+    res = riskrl("sweep", _spec(tmp_path, probs=(0.8,)), "--out", out, "--force")
+    assert ".thesis.tex.tmp" in res.stderr and ".riskrl-mine.txt" in res.stderr  # kept, and said
+    assert all(p.read_bytes() == b"x" for p in kept)

@@ -26,6 +26,7 @@ import ctypes
 import errno
 import fcntl
 import fnmatch
+import functools
 import hashlib
 import json
 import os
@@ -100,8 +101,16 @@ def digest(p: Path) -> str:
     """What riskrl wrote at ``p``: the SHA-256 of a file's bytes, a link's target."""
     if p.is_symlink():
         return "link:" + os.readlink(p)
+    st = p.stat()
+    return _file_digest(str(p), st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=1024)
+def _file_digest(path: str, ino: int, size: int, mtime_ns: int) -> str:
+    """Once per file version and process: ``--force`` checks the old run, re-checks it before
+    the exchange and removes it file by file, each time by its digests."""
     h = hashlib.sha256()
-    with open(p, "rb") as f:
+    with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
@@ -126,34 +135,34 @@ def read_marker(d: Path) -> dict[str, str | None] | None:
     return {}
 
 
+def _owned(d: Path, listed: dict[str, str | None], rel: str) -> bool:
+    """``rel`` (not below a nested riskrl directory) is riskrl's in ``d``, as riskrl wrote it."""
+    if _BOOKKEEPING.match(rel):
+        return True
+    if rel in listed:
+        want = listed[rel]
+        return want is None or rel.endswith("/") or want == digest(d / rel)
+    if any(fnmatch.fnmatchcase(rel, pat) for pat in listed if "*" in pat or "?" in pat):
+        return True  # e.g. a sweep's tasks/*.npz
+    return not listed and bool(_LEGACY.match(rel))  # a marker of an older version: by name
+
+
 def foreign_entries(d: Path) -> list[str]:
-    """Entries of ``d`` that riskrl did not write (empty list: every entry is riskrl's). A
-    subdirectory with its own marker (a tune's policy/, a sweep's cells) is checked by it."""
+    """Entries of ``d`` that riskrl did not write, or that changed since (empty list: every
+    entry is riskrl's). A subdirectory with its own marker (a tune's policy/, a sweep's cells)
+    is checked by it."""
     d = Path(d)
     listed = read_marker(d)
     if listed is None:
         return sorted(
             p.name + ("/" if p.is_dir() else "") for p in d.iterdir() if not _BOOKKEEPING.match(p.name)
         )
-    legacy = not listed
-    patterns = [f for f in listed if "*" in f or "?" in f]  # e.g. a sweep's tasks/*.npz
     out = []
     for rel, p in _entries(d):
-        if _BOOKKEEPING.match(rel):
-            continue
-        if rel in listed:
-            if listed[rel] is None or rel.endswith("/") or listed[rel] == digest(p):
-                continue
-            out.append(rel)  # riskrl wrote it, but it was changed since: the user's now
-            continue
-        if any(fnmatch.fnmatchcase(rel, pat) for pat in patterns):
-            continue
-        if legacy and _LEGACY.match(rel):
-            continue
-        if rel.endswith("/") and (p / MARKER).is_file():
+        if rel.endswith("/") and (p / MARKER).is_file():  # judged by its own marker, always
             out += [f"{rel}{f}" for f in foreign_entries(p)]
-            continue
-        out.append(rel)
+        elif not _owned(d, listed, rel):
+            out.append(rel)
     return sorted(out)
 
 
@@ -445,11 +454,19 @@ def staged_files(d: Path) -> Iterator[Path]:
 
 def foreign_among(d: Path, names: Iterable[str]) -> list[str]:
     """Those of ``names`` (relative paths) that exist in ``d`` and riskrl did not write there."""
-    present = [n for n in names if (Path(d) / n).exists() or (Path(d) / n).is_symlink()]
-    if not present or read_marker(d) is None:
+    d = Path(d)
+    present = [n for n in names if (d / n).exists() or (d / n).is_symlink()]
+    listed = read_marker(d)
+    if not present or listed is None:
         return present  # nothing in a directory without a marker is riskrl's
-    foreign = set(foreign_entries(d))
-    return [n for n in present if n in foreign]
+    out = []
+    for n in present:  # only the named files are checked, not the whole directory
+        head, _, rest = n.partition("/")
+        if rest and (d / head / MARKER).is_file():  # judged by its own marker
+            out += [n for _ in foreign_among(d / head, [rest])]
+        elif not _owned(d, listed, n):
+            out.append(n)
+    return out
 
 
 def commit(d: Path, staging: Path, names: Iterable[str], remove: Iterable[str] = ()) -> None:

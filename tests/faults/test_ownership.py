@@ -149,3 +149,21 @@ def test_a_riskrl_file_the_user_edited_is_theirs(tmp_path):
     assert "config.yaml" in line
     assert snapshot(run) == before
     assert temps(tmp_path) == []
+
+
+def test_a_user_file_inside_a_nested_run_directory_is_found(tmp_path):
+    """tune-eta's policy/ is a run directory of its own (its own marker) inside the tuning: a
+    file the user put there stops tune-eta --force, as one at the top would."""
+    import yaml
+
+    from tests.conftest import grid_raw
+
+    exp = tmp_path / "exp.yaml"
+    exp.write_text(yaml.safe_dump(grid_raw()))
+    out = tmp_path / "tune"
+    assert inproc("tune-eta", exp, "--delta", 0.4, "--out", out).returncode == 0
+    (out / "policy" / "notes.txt").write_text("mine")
+    before = snapshot(out)
+    line = one_error_line(inproc("tune-eta", exp, "--delta", 0.4, "--out", out, "--force"))
+    assert "policy/notes.txt" in line
+    assert snapshot(out) == before and temps(tmp_path) == []

@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import math
 import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -500,19 +501,25 @@ def parse_override(item: str) -> tuple[list[str], Any]:
     return key.strip().split("."), parsed
 
 
+def set_path(raw: dict[str, Any], path: list[str], value: Any, item: Callable[[], str]) -> None:
+    """``raw[path[0]]...[path[-1]] = value``, missing or null sections made mappings;
+    ConfigError naming the --set ``item()`` where a section is not a mapping."""
+    node = raw
+    for key in path[:-1]:
+        child = node.get(key)
+        if child is None:
+            child = node[key] = {}
+        elif not isinstance(child, dict):
+            raise ConfigError(f"--set {item()}: {key} is not a mapping")
+        node = child
+    node[path[-1]] = value
+
+
 def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     out = copy.deepcopy(raw)
     for item in overrides:
         path, value = parse_override(item)
-        node = out
-        for key in path[:-1]:
-            child = node.get(key)
-            if child is None:
-                child = node[key] = {}
-            elif not isinstance(child, dict):
-                raise ConfigError(f"--set {item}: {key} is not a mapping")
-            node = child
-        node[path[-1]] = value
+        set_path(out, path, value, lambda item=item: item)
     return out
 
 

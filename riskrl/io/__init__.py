@@ -1,15 +1,12 @@
 """The io layer: directories riskrl writes (``atomic``: ownership, staging, locks, temporary
-files) and the files of a run directory (``rundir``). Everything is re-exported here:
+files; ``guards``: path checks, signals held off) and the files of a run directory (``rundir``).
+Everything is re-exported here:
 ``from riskrl import io`` then ``io.staged_dir``, ``io.write_train``, ``io.read_csv``..."""
 
 from riskrl.io.atomic import (
     LOCK,
     MARKER,
-    RunDirError,
-    check_out_path,
-    check_writable,
     commit,
-    critical,
     foreign_among,
     foreign_entries,
     is_ours,
@@ -24,6 +21,7 @@ from riskrl.io.atomic import (
     write_file,
 )
 from riskrl.io.checked import checked_npz_problem, save_checked_npz
+from riskrl.io.guards import RunDirError, check_out_path, check_writable, critical
 from riskrl.io.rundir import (
     CONFIG,
     MANIFEST,

@@ -9,6 +9,7 @@ before any computation: a corrupt, truncated or foreign one is one line naming i
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import os
 import platform
@@ -25,7 +26,8 @@ import riskrl
 from riskrl.base.config import Experiment, dump_yaml, load_experiment
 from riskrl.base.rng import seed_fingerprint
 from riskrl.envs.grid import ACTIONS
-from riskrl.io.atomic import RunDirError, commit, staged_files
+from riskrl.io.atomic import commit, staged_files
+from riskrl.io.guards import RunDirError
 from riskrl.worlds import RiskResult, Runs, TrainResult, World, outcome_fractions
 
 CONFIG = "config.yaml"
@@ -344,21 +346,29 @@ def read_manifest(run: Path) -> dict[str, Any]:
     return data
 
 
-def _npz(run: Path, world: World, keys: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
-    """The run's params file, every array read and checked (a truncated or foreign file is one
-    line, never a zip or pickle error)."""
-    path = _params_file(run, world)
+@functools.lru_cache(maxsize=1)
+def _load_npz(path: str, ino: int, size: int, mtime_ns: int) -> dict[str, np.ndarray]:
+    """Every array of an .npz, read once per file version (estimate-risk asks for the seeds, the
+    params, the diverged flags and the etas of one file: one decompression, not four)."""
     try:
         z = np.load(path, allow_pickle=False)
         if not isinstance(z, np.lib.npyio.NpzFile):
-            raise _corrupt(path, "an .npy array, not an .npz archive")
+            raise _corrupt(Path(path), "an .npy array, not an .npz archive")
         with z:
-            data = {k: z[k] for k in z.files}
+            return {k: z[k] for k in z.files}
     except RunDirError:
         raise
     except (zipfile.BadZipFile, EOFError, ValueError, OSError, KeyError) as e:
         why = " ".join(str(e).split())[:80]
-        raise _corrupt(path, f"cannot be read ({type(e).__name__}: {why})") from None
+        raise _corrupt(Path(path), f"cannot be read ({type(e).__name__}: {why})") from None
+
+
+def _npz(run: Path, world: World, keys: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """The run's params file, every array read and checked (a truncated or foreign file is one
+    line, never a zip or pickle error)."""
+    path = _params_file(run, world)
+    st = path.stat()
+    data = {k: a.copy() for k, a in _load_npz(str(path), st.st_ino, st.st_size, st.st_mtime_ns).items()}
     for key in (world.params_key, "seed", *keys):
         if key not in data:
             raise _corrupt(path, f"no array {key!r}")

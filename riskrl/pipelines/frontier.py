@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from riskrl import io
-from riskrl.base.config import ConfigError, Experiment, apply_overrides, load_raw, validate
+from riskrl.base.config import Experiment, apply_overrides, load_raw, set_path, validate
 from riskrl.base.errors import BadInput
 from riskrl.envs.grid import ACTIONS
 from riskrl.pipelines.common import Progress, default_out, guard_memory, quiet
@@ -196,16 +196,8 @@ def _listed(values: list[float] | None) -> str:
 
 def _set(raw: dict[str, Any], path: list[str], value: Any, shown: Callable[[], str]) -> dict[str, Any]:
     """``raw`` with ``path`` set to ``value`` as ``config.apply_overrides`` sets the --set item
-    ``path=shown()`` (missing or null sections become mappings; the same message otherwise)."""
-    node = raw
-    for key in path[:-1]:
-        child = node.get(key)
-        if child is None:
-            child = node[key] = {}
-        elif not isinstance(child, dict):
-            raise ConfigError(f"--set {'.'.join(path)}={shown()}: {key} is not a mapping")
-        node = child
-    node[path[-1]] = value
+    ``path=shown()`` (the same message where a section is not a mapping)."""
+    set_path(raw, path, value, lambda: f"{'.'.join(path)}={shown()}")
     return raw
 
 

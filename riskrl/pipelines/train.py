@@ -44,12 +44,16 @@ def estimate_risk(
         if not item.startswith("risk."):
             raise BadInput(f"--set {item}: estimate-risk only overrides risk.* keys")
     io.check_run_dir(run)
-    refuse_trained_overrides(run, world_of(io.read_config(run, list(overrides))), list(overrides))
+    config = (Path(run) / io.CONFIG).read_bytes()
+    exp = io.read_config(run, list(overrides))
+    world = world_of(exp)
+    refuse_trained_overrides(run, world, list(overrides))  # before the run is touched (its lock)
     with io.locked(run, "run estimate-risk"):  # from the first read to the last write
         io.check_writable(run)
-        exp = io.read_config(run, list(overrides))  # again: another command may have replaced it
-        world = world_of(exp)
-        refuse_trained_overrides(run, world, list(overrides))
+        if (Path(run) / io.CONFIG).read_bytes() != config:  # replaced meanwhile: read it again
+            exp = io.read_config(run, list(overrides))
+            world = world_of(exp)
+            refuse_trained_overrides(run, world, list(overrides))
         chosen = world.parse_methods(methods)
         io.read_manifest(run)
         io.check_params(run, world)

@@ -1,0 +1,168 @@
+"""Any finite MDP as arrays: the model every tabular kernel and exact solver reads.
+
+A ``FiniteModel`` is the grid's ``GridModel`` with a start *distribution*: ``start_states``
+(n,) with probabilities ``start_prob`` (n,) and their cumulative sum ``start_cdf`` (last 1).
+``start`` is the first start state (the one a single-start model starts from; where one state
+must stand for the start, e.g. a figure's label, it is this one). A model with one start state
+draws no random number for it, so a grid converted by ``as_finite`` gives the grid kernels'
+results draw for draw.
+
+Arrays: ``next_state`` (S, A, K) int64, ``prob`` (S, A, K) float64 (each (s, a) row sums to 1),
+``cdf`` its cumulative sum (last entry of each row exactly 1), ``kind`` (S,) int64 with the cell
+codes of ``envs.grid`` (0 safe, 1 unsafe, 2 goal). Unsafe and goal states are terminal: what
+their rows say is never used. Rewards are the experiment's: -lambda per step, +R^G on entering
+a goal, -eta on entering an unsafe state.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel
+
+KINDS = (CELL_SAFE, CELL_UNSAFE, CELL_GOAL)
+# Tolerance of a row of probabilities summing to 1 (and of a start distribution).
+PROB_TOL = 1e-9
+
+
+class FiniteModel(NamedTuple):
+    """Model arrays of a finite MDP (see the module docstring)."""
+
+    next_state: np.ndarray
+    cdf: np.ndarray
+    prob: np.ndarray
+    kind: np.ndarray
+    start: int
+    start_states: np.ndarray
+    start_prob: np.ndarray
+    start_cdf: np.ndarray
+
+
+def cumulative(prob: np.ndarray) -> np.ndarray:
+    """The cdf of probability rows along the last axis, its last entry exactly 1 (a draw
+    u in [0, 1) always finds a successor)."""
+    cdf = np.cumsum(prob, axis=-1)
+    cdf[..., -1] = 1.0
+    return cdf
+
+
+def finite_model(
+    next_state: np.ndarray, prob: np.ndarray, kind: np.ndarray, start: int | np.ndarray
+) -> FiniteModel:
+    """A ``FiniteModel`` from arrays; ``start``: a state index or an (S,) start distribution.
+
+    ValueError (one line, naming the array) for shapes, indices or probabilities that do not fit.
+    """
+    next_state = np.ascontiguousarray(next_state)
+    prob = np.ascontiguousarray(prob, dtype=np.float64)
+    kind = np.ascontiguousarray(kind)
+    if next_state.ndim != 3:
+        raise ValueError(f"next_state: must have shape (S, A, K), got {next_state.shape}")
+    if not np.issubdtype(next_state.dtype, np.integer):
+        raise ValueError(f"next_state: must hold integers, got {next_state.dtype}")
+    next_state = next_state.astype(np.int64)
+    n_states = next_state.shape[0]
+    if n_states == 0 or next_state.shape[1] == 0 or next_state.shape[2] == 0:
+        raise ValueError(f"next_state: every dimension must be >= 1, got {next_state.shape}")
+    if prob.shape != next_state.shape:
+        raise ValueError(f"prob: shape {prob.shape} differs from next_state's {next_state.shape}")
+    if kind.shape != (n_states,) or not np.issubdtype(kind.dtype, np.integer):
+        raise ValueError(f"kind: must be ({n_states},) integers, got {kind.shape} {kind.dtype}")
+    kind = kind.astype(np.int64)
+    bad = ~np.isin(kind, KINDS)
+    if bad.any():
+        s = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"kind[{s}]: {int(kind[s])} is not 0 (safe), 1 (unsafe) or 2 (goal)")
+    if next_state.min() < 0 or next_state.max() >= n_states:
+        s, a, k = np.argwhere((next_state < 0) | (next_state >= n_states))[0]
+        bad_state = next_state[s, a, k]
+        raise ValueError(f"next_state[{s}, {a}, {k}]: {bad_state} is not a state (0..{n_states - 1})")
+    if not np.all(np.isfinite(prob)) or prob.min() < 0:
+        s, a, k = np.argwhere(~(prob >= 0) | ~np.isfinite(prob))[0]
+        raise ValueError(f"prob[{s}, {a}, {k}]: {prob[s, a, k]} is not a probability")
+    sums = prob.sum(axis=2)
+    safe = kind == CELL_SAFE
+    off = safe[:, None] & (np.abs(sums - 1.0) > PROB_TOL)
+    if off.any():
+        s, a = np.argwhere(off)[0]
+        raise ValueError(f"prob[{s}, {a}]: sums to {sums[s, a]!r}, not 1")
+    if not safe.any():
+        raise ValueError("kind: no safe state")
+    if not (kind == CELL_GOAL).any():
+        raise ValueError("kind: no goal state (2)")
+    states, probs = _start_distribution(start, n_states)
+    if (kind[states] != CELL_SAFE).any():
+        s = int(states[kind[states] != CELL_SAFE][0])
+        raise ValueError(f"start: state {s} is terminal (kind {int(kind[s])}); starts must be safe")
+    # Terminal rows are never read; give them well-formed cdf rows all the same.
+    return FiniteModel(
+        next_state, cumulative(prob), prob, kind, int(states[0]), states, probs, cumulative(probs)
+    )
+
+
+def _start_distribution(start: int | np.ndarray, n_states: int) -> tuple[np.ndarray, np.ndarray]:
+    arr = np.asarray(start)
+    if arr.ndim == 0:
+        if not np.issubdtype(arr.dtype, np.integer):
+            raise ValueError(f"start: a state index or an ({n_states},) distribution, got {start!r}")
+        s = int(arr)
+        if not 0 <= s < n_states:
+            raise ValueError(f"start: {s} is not a state (0..{n_states - 1})")
+        return np.array([s], dtype=np.int64), np.array([1.0])
+    if arr.shape != (n_states,):
+        raise ValueError(f"start: a state index or an ({n_states},) distribution, got shape {arr.shape}")
+    dist = arr.astype(np.float64)
+    if not np.all(np.isfinite(dist)) or dist.min() < 0 or abs(dist.sum() - 1.0) > PROB_TOL:
+        raise ValueError("start: a distribution must be >= 0 and sum to 1")
+    states = np.flatnonzero(dist > 0).astype(np.int64)
+    return states, dist[states]
+
+
+def as_finite(model: GridModel | FiniteModel) -> FiniteModel:
+    """A grid's model as a ``FiniteModel`` (one start state); a ``FiniteModel`` unchanged."""
+    if isinstance(model, FiniteModel):
+        return model
+    return FiniteModel(
+        model.next_state, model.cdf, model.prob, model.kind, int(model.start),
+        np.array([model.start], dtype=np.int64), np.array([1.0]), np.array([1.0]),
+    )  # fmt: skip
+
+
+def start_probs(model: GridModel | FiniteModel) -> tuple[np.ndarray, np.ndarray]:
+    """(states, probabilities) of the start distribution (one state with probability 1 for a
+    grid)."""
+    m = as_finite(model)
+    return m.start_states, m.start_prob
+
+
+def start_value(model: GridModel | FiniteModel, values: np.ndarray) -> float:
+    """The expectation of per-state ``values`` (S,) over the start distribution; for one start
+    state exactly ``values[start]``."""
+    states, probs = start_probs(model)
+    if states.size == 1:
+        return float(values[states[0]])
+    return float(probs @ values[states])
+
+
+def start_vector(model: GridModel | FiniteModel) -> np.ndarray:
+    """(S,) the start distribution as a dense vector."""
+    states, probs = start_probs(model)
+    out = np.zeros(model.kind.shape[0])
+    out[states] = probs
+    return out
+
+
+__all__ = [
+    "CELL_GOAL",
+    "CELL_SAFE",
+    "CELL_UNSAFE",
+    "FiniteModel",
+    "as_finite",
+    "cumulative",
+    "finite_model",
+    "start_probs",
+    "start_value",
+    "start_vector",
+]

@@ -21,7 +21,8 @@ from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_v
 from riskrl.base.jit import jit, jit_parallel
 from riskrl.base.rng import ZIG, advance, draw, load, normal, normal_slow, store, uniform, zig_split
 from riskrl.envs.continuous import ContinuousModel, classify, move
-from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel, grid_step, kernel_model
+from riskrl.envs.finite import FiniteModel, kernel_form, model_step, n_starts, start_from
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel
 
 
 class MCCounts(NamedTuple):
@@ -52,7 +53,7 @@ def empty_counts(n_runs: int) -> MCCounts:
 def _mc_grid(model, policy, rewards, episodes, max_steps, rng, out):
     """Roll out policy[r] ``episodes`` times from I for every run r in parallel.
 
-    model: GridModel in ``kernel_model`` shape. rewards: RewardSpec (for the travel return).
+    model: GridModel or FiniteModel in ``kernel_form``. rewards: RewardSpec (for the travel return).
     rng: (R, 4) uint64, advanced in place. out: MCCounts, zero, written in place. One uniform
     per step; the RNG state and the run's totals stay in registers (as in ``_q_learning``).
     """
@@ -61,7 +62,7 @@ def _mc_grid(model, policy, rewards, episodes, max_steps, rng, out):
     # Bind the output arrays to locals: Numba (0.68) loses writes made through a NamedTuple
     # attribute inside a prange body (tests/test_grid_kernels.py guards this).
     counts, steps, travel_sums = out.counts, out.steps, out.travel
-    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
+    kinds = model.kind
     start = model.start
     for r in prange(policy.shape[0]):
         pr = policy[r]
@@ -76,11 +77,14 @@ def _mc_grid(model, policy, rewards, episodes, max_steps, rng, out):
         travel_sq = travel_sums[r, 1]
         for _ in range(episodes):
             s = start
+            if n_starts(model) > 1:  # a start distribution: one draw (a grid has one start)
+                rs, u = draw(rs)
+                s = start_from(model, u)
             t = 0
             outcome = OUTCOME_TIMEOUT
             while t < max_steps:
                 rs, u = draw(rs)
-                s2 = grid_step(next_state, cdf, s, pr[s], u)
+                s2 = model_step(model, s, pr[s], u)
                 t += 1
                 kind = kinds[s2]
                 if kind != CELL_SAFE:
@@ -107,7 +111,7 @@ def _mc_grid(model, policy, rewards, episodes, max_steps, rng, out):
 
 
 def mc_grid(
-    model: GridModel,
+    model: GridModel | FiniteModel,
     policy: np.ndarray,
     rewards: RewardSpec,
     episodes: int,
@@ -121,7 +125,7 @@ def mc_grid(
     group: e.g. each run's eta; runs are dealt out over threads by ``interleaved(group)`` (speed
     only: results do not depend on it). ``chunker``: as ``q_learning``'s.
     """
-    model = kernel_model(model)
+    model = kernel_form(model)
     policy = np.ascontiguousarray(policy, dtype=np.int64)
     order = np.arange(len(policy)) if group is None else interleaved(group)
     out = empty_counts(policy.shape[0])
@@ -139,13 +143,15 @@ def _trajectories_grid(model, policy, max_steps, state, states, outcomes):
     policy: (S,) int64. state: (4,) uint64 SFC64, advanced in place.
     states: (n, max_steps + 1) int64 filled with -1, written in place. outcomes: (n,) int64.
     """
-    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
+    kinds = model.kind
     for i in range(states.shape[0]):
         s = model.start
+        if n_starts(model) > 1:  # a start distribution: one draw (a grid has one start)
+            s = start_from(model, uniform(state))
         states[i, 0] = s
         outcome = OUTCOME_TIMEOUT
         for t in range(max_steps):
-            s2 = grid_step(next_state, cdf, s, policy[s], uniform(state))
+            s2 = model_step(model, s, policy[s], uniform(state))
             states[i, t + 1] = s2
             kind = kinds[s2]
             if kind != CELL_SAFE:
@@ -165,7 +171,7 @@ def trajectories_grid(
     ends, and outcomes (n,) int64 OUTCOME_GOAL / OUTCOME_FAIL / OUTCOME_TIMEOUT. With the PHASE_MC
     stream the episodes are the first ``n`` episodes of ``mc_grid`` for that run.
     """
-    model = kernel_model(model)
+    model = kernel_form(model)
     policy = np.ascontiguousarray(policy, dtype=np.int64)
     if policy.ndim != 1 or np.asarray(rng).shape != (4,):
         raise ValueError("trajectories_grid takes one policy (S,) and one (4,) rng state")
@@ -356,7 +362,7 @@ def _mc_grid_stochastic(model, action_cdf, rewards, episodes, max_steps, rng, ou
     probabilities per state (last = 1); each step draws one uniform for the action, then one
     for the move."""
     counts, steps, travel_sums = out.counts, out.steps, out.travel
-    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
+    kinds = model.kind
     start = model.start
     last = action_cdf.shape[2] - 1
     for r in prange(action_cdf.shape[0]):
@@ -364,6 +370,9 @@ def _mc_grid_stochastic(model, action_cdf, rewards, episodes, max_steps, rng, ou
         rs = load(rng, r)  # the run's SFC64 state, kept in registers (as _mc_grid)
         for _ in range(episodes):
             s = start
+            if n_starts(model) > 1:  # a start distribution: one draw (a grid has one start)
+                rs, u = draw(rs)
+                s = start_from(model, u)
             t = 0
             outcome = OUTCOME_TIMEOUT
             while t < max_steps:
@@ -372,7 +381,7 @@ def _mc_grid_stochastic(model, action_cdf, rewards, episodes, max_steps, rng, ou
                 while a < last and u >= pr[s, a]:
                     a += 1
                 rs, u = draw(rs)
-                s2 = grid_step(next_state, cdf, s, a, u)
+                s2 = model_step(model, s, a, u)
                 t += 1
                 kind = kinds[s2]
                 if kind != CELL_SAFE:
@@ -388,7 +397,7 @@ def _mc_grid_stochastic(model, action_cdf, rewards, episodes, max_steps, rng, ou
 
 
 def mc_grid_stochastic(
-    model: GridModel,
+    model: GridModel | FiniteModel,
     policy: np.ndarray,
     rewards: RewardSpec,
     episodes: int,
@@ -397,7 +406,7 @@ def mc_grid_stochastic(
 ) -> MCCounts:
     """Monte Carlo of randomised grid policies: policy (R, S, A) action probabilities (rows
     summing to 1), rng (R, 4) (copied). Counts as ``mc_grid``."""
-    model = kernel_model(model)  # the shape the grid kernels are compiled for
+    model = kernel_form(model)  # the shape the grid kernels are compiled for
     action_cdf = np.cumsum(np.asarray(policy, dtype=np.float64), axis=2)
     action_cdf[:, :, -1] = 1.0  # the last action catches every u < 1
     out = empty_counts(action_cdf.shape[0])

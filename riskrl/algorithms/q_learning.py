@@ -19,20 +19,22 @@ from riskrl.algorithms.common import (
 )
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import draw, load, store
-from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, N_ACTIONS, GridModel, grid_step, kernel_model
+from riskrl.envs.finite import FiniteModel, kernel_form, model_step, n_actions, n_starts, start_from
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel
 
 
 @jit_parallel
 def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
     """Algorithm 1 for every run r (one eta, one seed) in parallel.
 
-    model: GridModel in ``kernel_model`` shape. rewards: RewardSpec. eta: (R,) per run.
+    model: GridModel or FiniteModel in ``envs.finite.kernel_form``. rewards: RewardSpec. eta: (R,) per run.
     schedule: (2, episodes) epsilon and alpha per episode. settings: TrainSpec (max_weight
-    unused). rng: (R, 4) uint64 SFC64 states, advanced in place. q: (R, S, N_ACTIONS) initial
+    unused). rng: (R, 4) uint64 SFC64 states, advanced in place. q: (R, S, A) initial
     Q (zero at terminal states), updated in place. log: EpisodeLog written in place.
 
     Speed (episodes average ~5 steps, so per-episode work counts as much as per-step work):
-    the action count is the constant N_ACTIONS and grid_step inlined for 3 successors; the
+    for a grid the action count is the constant 4 and the successor draw is written out for 3
+    successors (``envs.finite``'s helpers, compiled per model type); the
     RNG state and the current log block's totals stay in registers, written once per block.
     """
     step_cost = rewards.step_cost
@@ -45,7 +47,8 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
     # inside a prange body (tests/test_grid_kernels.py guards this).
     counts, steps_log, ret_log, q_start = log.counts, log.steps, log.ret, log.q_start
     start = model.start
-    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
+    kinds = model.kind
+    n_act = n_actions(model)  # a constant for a grid: the argmax below is unrolled
     for r in prange(q.shape[0]):
         qr = q[r]
         rs = load(rng, r)
@@ -61,6 +64,9 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
             epsilon = schedule[0, ep]
             alpha = schedule[1, ep]
             s = start
+            if n_starts(model) > 1:  # a start distribution: one draw (a grid has one start)
+                rs, u = draw(rs)
+                s = start_from(model, u)
             t = 0
             ret = 0.0
             outcome = OUTCOME_TIMEOUT
@@ -70,22 +76,22 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
                 rs, u = draw(rs)
                 if u < epsilon:
                     rs, u = draw(rs)
-                    a = int(u * N_ACTIONS)
+                    a = int(u * n_act)
                 else:
                     a = 0
                     best = qr[s, 0]
-                    for b in range(1, N_ACTIONS):
+                    for b in range(1, n_act):
                         if qr[s, b] > best:
                             a = b
                             best = qr[s, b]
                 rs, u = draw(rs)
-                s2 = grid_step(next_state, cdf, s, a, u)  # line 6
+                s2 = model_step(model, s, a, u)  # line 6
                 t += 1
                 kind = kinds[s2]
                 if kind == CELL_SAFE:  # line 16
                     step_reward = -step_cost
                     best = qr[s2, 0]
-                    for b in range(1, N_ACTIONS):
+                    for b in range(1, n_act):
                         best = max(best, qr[s2, b])
                     target = step_reward + gamma * best
                 elif kind == CELL_GOAL:  # line 8
@@ -116,7 +122,7 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
                 counts[r, block, OUTCOME_TIMEOUT] = n_timeout
                 steps_log[r, block] = block_steps
                 ret_log[r, block] = block_ret
-                for b in range(N_ACTIONS):
+                for b in range(n_act):
                     q_start[r, block, b] = qr[start, b]
                 block += 1
                 in_block = 0
@@ -139,7 +145,7 @@ class QLearner(ChunkedRuns):
     """
 
     def __init__(self, model, rewards, epsilon, alpha, settings, rng, group):
-        self.model = kernel_model(model)
+        self.model = kernel_form(model)
         n_states, n_actions = self.model.next_state.shape[:2]
         super().__init__(rewards, epsilon, alpha, settings, rng, group, n_actions)
         self.q = np.zeros((len(group), n_states, n_actions))
@@ -170,7 +176,7 @@ class QLearner(ChunkedRuns):
 
 
 def q_learning(
-    model: GridModel,
+    model: GridModel | FiniteModel,
     rewards: RewardSpec,
     eta: np.ndarray,
     epsilon: np.ndarray,

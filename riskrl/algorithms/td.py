@@ -20,14 +20,15 @@ from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_v
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, advance, draw, load, normal_slow, store, zig_split
 from riskrl.envs.continuous import ContinuousModel, classify, move
-from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel, grid_step, kernel_model
+from riskrl.envs.finite import FiniteModel, kernel_form, model_step, n_starts, start_from, start_mean
+from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel
 
 
 @jit_parallel
 def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
     """Algorithm 2 for every run r in parallel.
 
-    model: GridModel in ``kernel_model`` shape. policy: (R, S) int64 actions. alpha:
+    model: GridModel or FiniteModel in ``kernel_form``. policy: (R, S) int64 actions. alpha:
     (episodes,) step sizes. settings: TDSpec (max_weight unused). rng: (R, 4) uint64, advanced
     in place. v: (R, S) initial V (zero at terminals), updated in place. log_v: (R, L) V(I) at
     the end of each block of ``log_every`` episodes. steps: (R,) int64 total env steps taken,
@@ -38,7 +39,7 @@ def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
     timeout_fail = settings.timeout_fail
     log_every = settings.log_every
     episodes = alpha.shape[0]
-    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
+    kinds = model.kind
     start = model.start
     for r in prange(v.shape[0]):
         vr = v[r]
@@ -50,10 +51,13 @@ def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
         for ep in range(episodes):
             a_ep = alpha[ep]
             s = start
+            if n_starts(model) > 1:  # a start distribution: one draw (a grid has one start)
+                rs, u = draw(rs)
+                s = start_from(model, u)
             t = 0
             while True:
                 rs, u = draw(rs)
-                s2 = grid_step(next_state, cdf, s, pr[s], u)
+                s2 = model_step(model, s, pr[s], u)
                 t += 1
                 kind = kinds[s2]
                 if kind == CELL_GOAL:  # line 8
@@ -71,7 +75,7 @@ def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
             run_steps += t
             in_block += 1
             if in_block == log_every or ep == episodes - 1:
-                log_v[r, block] = vr[start]
+                log_v[r, block] = start_mean(model, vr)
                 block += 1
                 in_block = 0
         steps[r] = run_steps
@@ -79,7 +83,7 @@ def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
 
 
 def td_grid(
-    model: GridModel,
+    model: GridModel | FiniteModel,
     policy: np.ndarray,
     alpha: np.ndarray,
     settings: TDSpec,
@@ -94,7 +98,7 @@ def td_grid(
     ``q_learning``'s.
     """
     settings = settings.typed()
-    model = kernel_model(model)
+    model = kernel_form(model)
     policy = np.ascontiguousarray(policy, dtype=np.int64)
     n_runs = policy.shape[0]
     if rng.shape != (n_runs, 4):

@@ -19,8 +19,19 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba.core import types
 
-from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel
+from riskrl.base.jit import overload_inline
+from riskrl.envs.grid import (
+    CELL_GOAL,
+    CELL_SAFE,
+    CELL_UNSAFE,
+    N_ACTIONS,
+    GridModel,
+    grid_step,
+    kernel_model,
+    slip_cdf,
+)
 
 KINDS = (CELL_SAFE, CELL_UNSAFE, CELL_GOAL)
 # Tolerance of a row of probabilities summing to 1 (and of a start distribution).
@@ -154,6 +165,125 @@ def start_vector(model: GridModel | FiniteModel) -> np.ndarray:
     return out
 
 
+# --------------------------------------------------------------------------------------------
+# What the tabular kernels call: one kernel body, compiled per model type. For a grid's
+# ``GridModel`` they give the constants its kernels were written for (4 actions, one start,
+# three successors written out), so its machine code is what it was; for a ``FiniteModel``
+# they read the counts from the arrays.
+
+
+def _is_finite(t) -> bool:
+    return isinstance(t, types.BaseNamedTuple) and getattr(t, "instance_class", None) is FiniteModel
+
+
+def kernel_form(model: GridModel | FiniteModel) -> GridModel | FiniteModel:
+    """The model as the kernels take it: a grid's ``kernel_model``; a ``FiniteModel`` with its
+    cdf made the one row (K,) that every (s, a) shares, where they all share one (a racetrack's
+    single slip probability), so the successor draw does not load a row per step."""
+    if not isinstance(model, FiniteModel):
+        return kernel_model(model)
+    if model.cdf.ndim == 3:
+        row = model.cdf[0, 0]
+        if np.array_equal(model.cdf, np.broadcast_to(row, model.cdf.shape)):
+            return model._replace(cdf=np.ascontiguousarray(row))
+    return model
+
+
+def n_actions(model) -> int:
+    """The number of actions (a compile-time constant for a grid)."""
+    return int(model.next_state.shape[1])
+
+
+@overload_inline(n_actions)
+def _n_actions(model):
+    if _is_finite(model):
+        return lambda model: model.next_state.shape[1]
+    return lambda model: N_ACTIONS
+
+
+def n_starts(model) -> int:
+    """The number of start states (1, a compile-time constant, for a grid)."""
+    return int(as_finite(model).start_states.size)
+
+
+@overload_inline(n_starts)
+def _n_starts(model):
+    if _is_finite(model):
+        return lambda model: model.start_states.size
+    return lambda model: 1
+
+
+def start_from(model, u: float) -> int:
+    """The start state for a uniform draw ``u`` in [0, 1): the first with u < start_cdf."""
+    m = as_finite(model)
+    return int(
+        m.start_states[min(int(np.searchsorted(m.start_cdf, u, side="right")), m.start_states.size - 1)]
+    )
+
+
+@overload_inline(start_from)
+def _start_from(model, u):
+    if _is_finite(model):
+
+        def impl(model, u):
+            cdf = model.start_cdf
+            last = cdf.size - 1
+            i = 0
+            while i < last and u >= cdf[i]:
+                i += 1
+            return model.start_states[i]
+
+        return impl
+    return lambda model, u: model.start
+
+
+def model_step(model, s: int, a: int, u: float) -> int:
+    """Successor of (s, a) for a uniform draw ``u`` in [0, 1): the first k with u < cdf[k]
+    (the grid's ``grid_step``, written out for its three successors)."""
+    if not isinstance(model, FiniteModel):
+        return int(grid_step(model.next_state, model.cdf, s, a, u))
+    cdf = model.cdf if model.cdf.ndim == 1 else model.cdf[s, a]
+    k = min(int(np.searchsorted(cdf[:-1], u, side="right")), cdf.size - 1)
+    return int(model.next_state[s, a, k])
+
+
+@overload_inline(model_step)
+def _model_step(model, s, a, u):
+    if _is_finite(model):
+
+        def impl(model, s, a, u):
+            next_state, cdf = model.next_state, model.cdf
+            last = next_state.shape[2] - 1
+            k = 0
+            while k < last and u >= slip_cdf(cdf, s, a, k):
+                k += 1
+            return next_state[s, a, k]
+
+        return impl
+    return lambda model, s, a, u: grid_step(model.next_state, model.cdf, s, a, u)
+
+
+def start_mean(model, v: np.ndarray) -> float:
+    """``v`` (S,) at the start: its mean over the start distribution (``v[start]`` for one)."""
+    return start_value(model, v)
+
+
+@overload_inline(start_mean)
+def _start_mean(model, v):
+    if _is_finite(model):
+
+        def impl(model, v):
+            if model.start_states.size == 1:
+                return v[model.start]
+            acc = 0.0
+            for i in range(model.start_states.size):
+                acc += model.start_prob[i] * v[model.start_states[i]]
+            return acc
+
+        return impl
+    return lambda model, v: v[model.start]
+
+
 __all__ = [
     "CELL_GOAL",
     "CELL_SAFE",
@@ -162,6 +292,12 @@ __all__ = [
     "as_finite",
     "cumulative",
     "finite_model",
+    "kernel_form",
+    "model_step",
+    "n_actions",
+    "n_starts",
+    "start_from",
+    "start_mean",
     "start_probs",
     "start_value",
     "start_vector",

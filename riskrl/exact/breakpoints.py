@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from riskrl.envs.finite import start_value
 from riskrl.envs.grid import CELL_SAFE, GridModel
 from riskrl.exact.grid import PolicyEval, evaluate_policy, policy_iteration, value_iteration
 from riskrl.exact.lp import solve_lagrangian
@@ -184,15 +185,16 @@ def trace_breakpoints(
 def grid_vertex(model: GridModel, policy: np.ndarray, step_cost: float, goal_reward: float) -> Vertex:
     """Exact values of a deterministic grid policy from the start (absorbing-chain solve)."""
 
-    return _vertex(evaluate_policy(model, policy), model.start, policy, step_cost, goal_reward)
+    return _vertex(evaluate_policy(model, policy), model, policy, step_cost, goal_reward)
 
 
-def _vertex(ev, start: int, policy: np.ndarray, step_cost: float, goal_reward: float) -> Vertex:
+def _vertex(ev, model: GridModel, policy: np.ndarray, step_cost: float, goal_reward: float) -> Vertex:
+    """The values of ``ev`` from the start (their mean over a start distribution)."""
     return Vertex(
-        float(ev.p_fail[start]),
-        float(ev.p_goal[start]),
-        float(ev.steps[start]),
-        float(ev.travel_return(step_cost, goal_reward)[start]),
+        start_value(model, ev.p_fail),
+        start_value(model, ev.p_goal),
+        start_value(model, ev.steps),
+        start_value(model, ev.travel_return(step_cost, goal_reward)),
         np.asarray(policy).copy(),
     )
 
@@ -290,7 +292,7 @@ class GridSolver:
         P_fail for ``between`` (16 bytes a state) when it terminates from everywhere; ev: its
         evaluation if known."""
         ev = self.evaluation(policy) if ev is None else ev
-        v = _vertex(ev, self.model.start, policy, self.step_cost, self.goal_reward)
+        v = _vertex(ev, self.model, policy, self.step_cost, self.goal_reward)
         if self.step_cost > 0.0 and np.all(np.isfinite(ev.steps)):
             v.warm = (ev.travel_return(self.step_cost, self.goal_reward), ev.p_fail)
         return v

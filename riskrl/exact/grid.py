@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from riskrl.base.jit import jit
+from riskrl.envs.finite import start_probs, start_vector
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel
 
 # evaluate_policy: SuperLU's COLAMD column order up to this many states, the natural order above.
@@ -501,8 +502,7 @@ def visits(model: GridModel, policy: np.ndarray) -> np.ndarray:
     keep = safe[succ]
     rows = np.broadcast_to(np.arange(states.size)[:, None], succ.shape)[keep]
     p_tt = sp.csc_matrix((weight[keep], (rows, index[succ[keep]])), shape=(states.size, states.size))
-    e_start = np.zeros(states.size)
-    e_start[index[model.start]] = 1.0
+    e_start = start_vector(model)[states]
     x = np.zeros(safe.size)
     a = sp.identity(states.size, format="csc") - p_tt
     x[states] = spla.splu(a, permc_spec="NATURAL").solve(e_start, trans="T")
@@ -517,20 +517,23 @@ def reachable(model: GridModel, policy: np.ndarray) -> np.ndarray:
         model.prob,
         np.asarray(policy, dtype=np.int64),
         model.kind == CELL_SAFE,
-        model.start,
+        start_probs(model)[0],
         out,
     )
     return out
 
 
 @jit
-def _reachable(next_state, prob, policy, safe, start, out):
-    """Forward depth-first search from the start along the policy's transitions."""
+def _reachable(next_state, prob, policy, safe, starts, out):
+    """Forward depth-first search from the start states along the policy's transitions."""
     n_out = next_state.shape[2]
     stack = np.empty(safe.size, dtype=np.int64)
-    out[start] = True
-    stack[0] = start
-    top = 1
+    top = 0
+    for s in starts:
+        if not out[s]:
+            out[s] = True
+            stack[top] = s
+            top += 1
     while top > 0:
         top -= 1
         s = stack[top]
@@ -546,8 +549,7 @@ def _reachable(next_state, prob, policy, safe, start, out):
 def evaluate_policy_horizon(model: GridModel, policy: np.ndarray, horizon: int) -> tuple[float, float, float]:
     """From the start: P(unsafe within horizon), P(goal within horizon), P(still running)."""
     P = chain(model, policy).T.tocsr()
-    dist = np.zeros(model.kind.shape)
-    dist[model.start] = 1.0
+    dist = start_vector(model)
     unsafe = model.kind == CELL_UNSAFE
     goal = model.kind == CELL_GOAL
     p_fail = p_goal = 0.0

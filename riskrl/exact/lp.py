@@ -55,6 +55,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
+from riskrl.envs.finite import start_probs
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel
 
 # x(s, a) below this fraction of the state's total visits is solver noise, not randomisation.
@@ -94,7 +95,8 @@ class OccupancyLP:
 def occupancy_lp(model: GridModel) -> OccupancyLP:
     """Flow equations and per-(s, a) failure / goal probabilities of a grid model."""
     n_states, n_actions, n_out = model.next_state.shape
-    if model.kind[model.start] != CELL_SAFE:
+    starts, start_prob = start_probs(model)
+    if (model.kind[starts] != CELL_SAFE).any():
         raise LPError("the start state is terminal")
     safe = np.flatnonzero(model.kind == CELL_SAFE)
     index = np.full(n_states, -1)
@@ -111,7 +113,7 @@ def occupancy_lp(model: GridModel) -> OccupancyLP:
     vals = np.concatenate([np.ones(safe.size * n_actions), -prob[keep]])
     a_eq = sp.csr_matrix((vals, (rows, cols)), shape=(safe.size, safe.size * n_actions))
     b_eq = np.zeros(safe.size)
-    b_eq[index[model.start]] = 1.0
+    b_eq[index[starts]] = start_prob
     return OccupancyLP(n_states, n_actions, safe, a_eq, b_eq, p_fail, p_goal, model)
 
 

@@ -13,6 +13,8 @@ where an exponent without a point (``1e6``) is text: such text is taken as the n
 from __future__ import annotations
 
 import copy
+import functools
+import hashlib
 import math
 import re
 from collections.abc import Callable
@@ -36,6 +38,7 @@ from riskrl.base.errors import RiskrlError
 from riskrl.base.multiplier_methods import Gain
 
 GRID_CHARS = {"#", ".", "S", "G"}
+RACETRACK_CHARS = {"#", ".", "S", "F"}
 
 
 class ConfigError(RiskrlError, ValueError):
@@ -174,6 +177,109 @@ class ContinuousEnv(_Model):
             if g[0] <= x <= g[2] and g[1] <= y <= g[3]:
                 raise ValueError(f"start: {list(self.start)} is inside goals[{i}]")
         return self
+
+
+@functools.lru_cache(maxsize=32)
+def _digest_of(path: str, size: int, mtime_ns: int) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def file_digest(path: Path) -> str:
+    """SHA-256 of a file (hex), computed once per file version (path, size, mtime)."""
+    st = path.stat()
+    return _digest_of(str(path), st.st_size, st.st_mtime_ns)
+
+
+def _ascii_map(text: str, chars: set[str], hint: str) -> list[str]:
+    """The rows of an ASCII map (blank lines and surrounding spaces dropped); ValueError for an
+    empty or ragged one or unknown characters."""
+    rows = [r.strip() for r in text.strip("\n").splitlines() if r.strip()]
+    if not rows:
+        raise ValueError("is empty")
+    width = len(rows[0])
+    for i, row in enumerate(rows):
+        if len(row) != width:
+            raise ValueError(f"ragged: row {i} has {len(row)} columns, row 0 has {width}")
+        bad = set(row) - chars
+        if bad:
+            raise ValueError(f"row {i} has unknown character(s) {sorted(bad)}; use {hint}")
+    return rows
+
+
+class FiniteEnv(_Model):
+    """Any finite MDP given as arrays (``envs.finite``): an ``.npz`` file (``model``, a path
+    relative to the experiment file) or, for small models, the arrays inline (``arrays``).
+
+    Arrays: ``next_state`` (S, A, K) int, ``prob`` (S, A, K) (rows sum to 1), ``kind`` (S,)
+    (0 safe, 1 unsafe, 2 goal), ``start`` (a state index or an (S,) distribution), optional
+    ``state_names`` (S,) and ``action_names`` (A,). ``sha256`` is the model file's digest, filled
+    in when the experiment is loaded and checked whenever it is loaded again (a run directory's
+    config.yaml keeps the absolute path and the digest: a changed file is refused).
+    """
+
+    type: Literal["finite"]
+    model: str | None = None
+    sha256: str | None = None
+    arrays: dict[str, Any] | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _digest(cls, data: Any) -> Any:
+        if not (isinstance(data, dict) and isinstance(data.get("model"), str)):
+            return data
+        path = Path(data["model"])
+        if not path.is_file():
+            raise ValueError(f"model: {path}: no such file")
+        digest = file_digest(path)
+        given = data.get("sha256")
+        if given is not None and given != digest:
+            raise ValueError(
+                f"model: {path} has changed since this experiment was recorded (sha256 {digest[:12]}..., "
+                f"recorded {str(given)[:12]}...); train anew, or restore the file"
+            )
+        return {**data, "sha256": digest}
+
+    @model_validator(mode="after")
+    def _check_source(self) -> FiniteEnv:
+        if (self.model is None) == (self.arrays is None):
+            raise ValueError("model: give either model (an .npz file) or arrays (inline lists), not both")
+        if self.arrays is not None:
+            need = {"next_state", "prob", "kind", "start"}
+            missing = sorted(need - set(self.arrays))
+            if missing:
+                raise ValueError(f"arrays: missing {', '.join(missing)}")
+            extra = sorted(set(self.arrays) - need - {"state_names", "action_names"})
+            if extra:
+                raise ValueError(f"arrays: unknown key(s) {', '.join(extra)}")
+            if self.sha256 is not None:
+                raise ValueError("sha256: applies to a model file only")
+        return self
+
+
+class RacetrackEnv(_Model):
+    """A racetrack (Barto, Bradtke & Singh 1995; Sutton & Barto, exercise 5.12): ``#`` wall,
+    ``.`` track, ``S`` start cells, ``F`` finish cells; accelerations in {-1, 0, 1}^2, ignored
+    with probability ``slip``; |velocity| <= ``max_speed`` per component (``envs.racetrack``)."""
+
+    type: Literal["racetrack"]
+    track: str
+    max_speed: Annotated[Int, Field(ge=1, le=20)] = 4
+    slip: Probability = 0.1
+
+    @field_validator("track")
+    @classmethod
+    def _check_track(cls, track: str) -> str:
+        rows = _ascii_map(track, RACETRACK_CHARS, "# . S F")
+        text = "".join(rows)
+        if "S" not in text:
+            raise ValueError("has no start cell S")
+        if "F" not in text:
+            raise ValueError("has no finish cell F")
+        return "\n".join(rows)
 
 
 class Features(_Model):
@@ -318,9 +424,20 @@ class Risk(_Model):
     schedule: Schedule | None = None  # default: the training schedule
 
 
+# The learners (``train.algorithm``) of each world (``env.type``) and the worlds that take
+# ``features``: the one table config checks experiments against (``worlds`` implements them).
+LEARNERS: dict[str, tuple[str, ...]] = {
+    "grid": ("q_learning",),
+    "continuous": ("sarsa",),
+    "finite": ("q_learning",),
+    "racetrack": ("q_learning",),
+}
+FEATURE_WORLDS = ("continuous",)
+
+
 class Experiment(_Model):
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
-    env: Annotated[GridEnv | ContinuousEnv, Field(discriminator="type")]
+    env: Annotated[GridEnv | ContinuousEnv | FiniteEnv | RacetrackEnv, Field(discriminator="type")]
     features: Features | None = None
     rewards: Rewards
     train: Train
@@ -355,14 +472,13 @@ class Experiment(_Model):
                 )
             if every > self.train.episodes:
                 raise ValueError(f"constraint.update_every: {every} must be <= train.episodes")
-        if self.env.type == "grid":
-            if self.train.algorithm != "q_learning":
-                raise ValueError("train.algorithm: the grid world learns with q_learning")
-            if self.features is not None:
-                raise ValueError("features: only continuous worlds take features")
-        else:
-            if self.train.algorithm != "sarsa":
-                raise ValueError("train.algorithm: the continuous world learns with sarsa")
+        learners = LEARNERS[self.env.type]
+        if self.train.algorithm not in learners:
+            raise ValueError(
+                f"train.algorithm: the {self.env.type} world learns with {' or '.join(learners)}"
+            )
+        if self.features is not None and self.env.type not in FEATURE_WORLDS:
+            raise ValueError("features: only continuous worlds take features")
         if self.train.log_every > self.train.episodes:
             raise ValueError("train.log_every: must be <= train.episodes")
         if self.risk.episodes and self.risk.log_every > self.risk.episodes:
@@ -397,7 +513,7 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
     parts: list[str] = []
     for i, p in enumerate(loc):
         # Drop the discriminator tag pydantic inserts ("env.grid.layout" -> "env.layout").
-        if i == 1 and loc[0] == "env" and p in ("grid", "continuous"):
+        if i == 1 and loc[0] == "env" and p in LEARNERS:
             continue
         if isinstance(p, int):
             parts[-1:] = [f"{parts[-1]}[{p}]"] if parts else [f"[{p}]"]
@@ -572,8 +688,19 @@ def load_model(path: Path | str, model: type[BaseModel], what: str) -> BaseModel
 def load_experiment(path: Path | str, overrides: list[str] | None = None) -> Experiment:
     """Read, override (``--set``) and validate an experiment file."""
     path = Path(path)
-    raw = apply_overrides(load_raw(path), overrides or [])
+    raw = apply_overrides(resolve_files(load_raw(path), path.parent), overrides or [])
     return validate(raw, str(path), overrides)
+
+
+def resolve_files(raw: dict[str, Any], base: Path) -> dict[str, Any]:
+    """The files an experiment names (a finite world's ``env.model``) made absolute, relative to
+    ``base`` (the experiment file's folder), so that config.yaml records where they are."""
+    env = raw.get("env")
+    if isinstance(env, dict) and env.get("type") == "finite" and isinstance(env.get("model"), str):
+        model = Path(env["model"]).expanduser()
+        if not model.is_absolute():
+            raw = {**raw, "env": {**env, "model": str((base / model).resolve())}}
+    return raw
 
 
 class _Dumper(yaml.SafeDumper):

@@ -19,7 +19,7 @@ import copy
 from pathlib import Path
 from typing import Any
 
-from riskrl.base.config import ContinuousEnv, Experiment, GridEnv, load_raw, validate
+from riskrl.base.config import ContinuousEnv, Experiment, GridEnv, load_raw, resolve_files, validate
 from riskrl.worlds import WORLDS
 
 ENV_MODELS = {"grid": GridEnv, "continuous": ContinuousEnv}
@@ -52,7 +52,7 @@ def experiment_from(
         raw = experiment.to_dict()
         source = f"experiment {experiment.name}"
     elif experiment is not None:
-        raw = load_raw(Path(experiment))
+        raw = resolve_files(load_raw(Path(experiment)), Path(experiment).parent)
         source = str(experiment)
     elif config is not None:
         raw = copy.deepcopy(dict(config))

@@ -20,9 +20,8 @@ import numpy as np
 import pandas as pd
 
 from riskrl import io
-from riskrl.base.config import Experiment, apply_overrides, load_raw, set_path, validate
+from riskrl.base.config import Experiment, apply_overrides, load_raw, resolve_files, set_path, validate
 from riskrl.base.errors import BadInput
-from riskrl.envs.grid import ACTIONS
 from riskrl.pipelines.common import Progress, default_out, guard_memory, quiet
 from riskrl.report.exact_plots import write_frontier_figure
 from riskrl.worlds import world_of
@@ -129,7 +128,7 @@ def run_frontier(exp: Experiment, progress: Progress = quiet, reference: bool = 
             runs.key: runs.group,
             "seed": runs.seed,
             **learned,
-            "start_action": np.asarray(ACTIONS)[trained.start_action],
+            "start_action": np.asarray(world.action_names)[trained.start_action],
             "p_fail_mc": mc["p_fail_mc"],
             "p_fail_mc_low": mc["p_fail_mc_low"],
             "p_fail_mc_high": mc["p_fail_mc_high"],
@@ -211,7 +210,7 @@ def frontier_experiment(
     guard sees the run (``memory_check=False``: skipped) before the values are expanded: an
     experiment with the first value is validated and guarded for ``spec.count`` of them."""
     experiment = Path(experiment)
-    raw = apply_overrides(load_raw(experiment), list(overrides))
+    raw = apply_overrides(resolve_files(load_raw(experiment), experiment.parent), list(overrides))
     drop, key = (
         (["constraint"], ["rewards", "eta"])
         if spec.option == "--eta"

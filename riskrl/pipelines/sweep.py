@@ -276,9 +276,11 @@ def merge_cell(tasks: list[Task], out: Path) -> Path:
     log = EpisodeLog(*(cat(f"log_{name}") for name in EpisodeLog._fields))
     steps = np.sum([b["env_steps"] for b in loaded], axis=0)
     secs = np.sum([b["kernel_seconds"] for b in loaded], axis=0)
+    start = world.start_actions(policy)
     trained = TrainResult(
-        runs, params, policy, world.start_actions(policy), log, cat("diverged"), int(steps[0]), float(secs[0])
-    )
+        runs, params, policy, start, log, cat("diverged"), int(steps[0]), float(secs[0]),
+        action_names=world.action_names,
+    )  # fmt: skip
     if "online_eta" in loaded[0]:
         first_block = loaded[0]
         trained.online = OnlineLog(

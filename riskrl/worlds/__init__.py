@@ -12,10 +12,11 @@ from __future__ import annotations
 from riskrl.base.config import Experiment
 from riskrl.worlds.base import OptimalAtStart, Progress, ReferenceKind, SolveResult, TuneReference, World
 from riskrl.worlds.continuous import ContinuousWorld
+from riskrl.worlds.finite import FiniteWorld
 from riskrl.worlds.grid import GridWorld
 from riskrl.worlds.runs import OnlineLog, RiskResult, Runs, TrainResult, mc_table, outcome_fractions
 
-WORLDS: dict[str, type[World]] = {GridWorld.name: GridWorld, ContinuousWorld.name: ContinuousWorld}
+WORLDS: dict[str, type[World]] = {w.name: w for w in (GridWorld, ContinuousWorld, FiniteWorld)}
 
 
 def world_of(exp: Experiment) -> World:
@@ -26,6 +27,7 @@ def world_of(exp: Experiment) -> World:
 __all__ = [
     "WORLDS",
     "ContinuousWorld",
+    "FiniteWorld",
     "GridWorld",
     "OnlineLog",
     "OptimalAtStart",

@@ -132,6 +132,7 @@ class World(ABC):
 
     name: ClassVar[str]  # the experiment's env.type
     learner: ClassVar[str]  # the experiment's train.algorithm
+    action_names: tuple[str, ...]  # how tables and figures name the actions (class attribute or property)
     reference_kind: ClassVar[ReferenceKind]
     risk_methods: ClassVar[tuple[str, ...]]  # the estimate-risk methods that apply
     td_label: ClassVar[str]  # how progress lines name the TD estimator
@@ -183,7 +184,9 @@ class World(ABC):
         self._warn_diverged(runs, diverged, progress)
         policy = self.policy_from_params(params)
         start = self.start_actions(policy)
-        return TrainResult(runs, params, policy, start, log, diverged, steps, seconds, load)
+        return TrainResult(
+            runs, params, policy, start, log, diverged, steps, seconds, load, action_names=self.action_names
+        )
 
     def _warn_diverged(self, runs: Runs, diverged: np.ndarray, progress: Progress) -> None:
         if diverged.any():
@@ -241,8 +244,9 @@ class World(ABC):
         policy = self.policy_from_params(res.params)
         start = self.start_actions(policy)
         return TrainResult(
-            runs, res.params, policy, start, res.log, res.diverged, steps, seconds, load, online
-        )
+            runs, res.params, policy, start, res.log, res.diverged, steps, seconds, load, online,
+            self.action_names,
+        )  # fmt: skip
 
     track_label: ClassVar[str] = "exact"
     # The risk.* keys that the training of a constrained run reads, and what for (the

@@ -52,6 +52,7 @@ from riskrl.worlds.continuous_eval import evaluate_continuous, read_continuous_p
 
 class ContinuousWorld(World):
     name = "continuous"
+    action_names = ACTIONS
     learner = "sarsa"
     reference_kind = ReferenceKind.DP
     risk_methods = ("td", "mc")

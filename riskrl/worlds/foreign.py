@@ -268,7 +268,9 @@ def selected_delta(frame: pd.DataFrame) -> float:
     return float(frame["delta"].iloc[0]) if "delta" in frame and len(frame) else float("nan")
 
 
-def action_indices(values: np.ndarray, what: str, lines: pd.Index | None = None) -> np.ndarray:
+def action_indices(
+    values: np.ndarray, what: str, lines: pd.Index | None = None, names: tuple[str, ...] = ACTIONS
+) -> np.ndarray:
     """Action letters N/W/S/E (or indices 0..3, also as whole floats: pandas reads a column with
     one ``2.0`` as floats) -> int64 indices; BadInput naming the first bad one (and its line:
     ``lines``, the index of the rows read by ``read_csv``)."""
@@ -282,21 +284,33 @@ def action_indices(values: np.ndarray, what: str, lines: pd.Index | None = None)
     if values.dtype.kind == "f" and np.all(values == np.round(values)):
         values = values.astype(np.int64)  # whole numbers (a CSV column pandas read as floats)
     if values.dtype.kind in "iuf":
-        bad = (values < 0) | (values >= len(ACTIONS)) | (values != np.round(values))
+        bad = (values < 0) | (values >= len(names)) | (values != np.round(values))
         if bad.any():
-            raise BadInput(f"{at(bad)}: action {plain(values[bad][0])} is not one of 0..3 (N, W, S, E)")
+            top, listed = len(names) - 1, _listed(names)
+            raise BadInput(f"{at(bad)}: action {plain(values[bad][0])} is not one of 0..{top} ({listed})")
         return values.astype(np.int64)
-    text = np.char.upper(np.char.strip(values.astype(str)))
-    lookup = {a: i for i, a in enumerate(ACTIONS)} | {str(i): i for i in range(len(ACTIONS))}
+    upper = names == ACTIONS  # the grid's letters are read in either case
+    text = np.char.strip(values.astype(str))
+    text = np.char.upper(text) if upper else text
+    lookup = {a: i for i, a in enumerate(names)} | {str(i): i for i in range(len(names))}
     bad = ~np.isin(text, list(lookup))
     if bad.any():
-        raise BadInput(f"{at(bad)}: action {plain(values[bad][0])} is not one of N, W, S, E")
+        raise BadInput(f"{at(bad)}: action {plain(values[bad][0])} is not one of {_listed(names)}")
     return np.array([lookup[t] for t in text], dtype=np.int64)
 
 
-def probabilities(frame: pd.DataFrame, what: str) -> np.ndarray:
-    """(n, 4) the p_N .. p_E columns, checked: numbers, >= 0, each row summing to 1 (1e-6)."""
-    p = np.column_stack([column(frame, f"p_{a}", what) for a in ACTIONS]) if len(frame) else np.zeros((0, 4))
+def _listed(names: tuple[str, ...]) -> str:
+    return ", ".join(names) if len(names) <= 12 else f"{', '.join(names[:12])}, ..."
+
+
+def probabilities(frame: pd.DataFrame, what: str, names: tuple[str, ...] = ACTIONS) -> np.ndarray:
+    """(n, A) the p_<action> columns (p_N .. p_E on a grid), checked: numbers, >= 0, each row
+    summing to 1 (1e-6)."""
+    p = (
+        np.column_stack([column(frame, f"p_{a}", what) for a in names])
+        if len(frame)
+        else np.zeros((0, len(names)))
+    )
     if (p < 0).any():
         i = int(np.flatnonzero((p < 0).any(axis=1))[0])
         raise BadInput(f"{what}: action probabilities must be >= 0 ({where(frame, i)})")
@@ -308,10 +322,10 @@ def probabilities(frame: pd.DataFrame, what: str) -> np.ndarray:
     return p / sums[:, None]
 
 
-def start_text(probs: np.ndarray) -> str:
+def start_text(probs: np.ndarray, names: tuple[str, ...] = ACTIONS) -> str:
     """The start action as risk_summary.csv writes it; a randomised one as ``N 0.25 / E 0.75``."""
     probs = np.asarray(probs, dtype=float)
     nz = np.flatnonzero(probs > 0)
     if nz.size == 1:
-        return ACTIONS[int(nz[0])]
-    return " / ".join(f"{ACTIONS[i]} {probs[i]:.6g}" for i in nz)
+        return names[int(nz[0])]
+    return " / ".join(f"{names[i]} {probs[i]:.6g}" for i in nz)

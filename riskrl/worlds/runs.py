@@ -107,6 +107,7 @@ class TrainResult:
     kernel_seconds: float  # the kernel's execution only
     load_seconds: float = 0.0  # loading (or compiling) the kernel from the JIT cache
     online: OnlineLog | None = None  # constrained experiments: the multiplier's log
+    action_names: tuple[str, ...] = ()  # the world's, to name start_action
 
     def single(self, row: int) -> TrainResult:
         """The TrainResult of one run (one eta, one seed)."""
@@ -121,6 +122,7 @@ class TrainResult:
             diverged=self.diverged[sl],
             env_steps=int(self.log.steps[row].sum()) if self.log.steps.size else self.env_steps // n,
             kernel_seconds=self.kernel_seconds / n,
+            action_names=self.action_names,
         )
 
 

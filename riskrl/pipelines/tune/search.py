@@ -18,7 +18,6 @@ from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
 from riskrl.base.errors import RiskrlError
 from riskrl.base.stats import clopper_pearson_upper
-from riskrl.envs.grid import ACTIONS
 from riskrl.worlds import TrainResult, World, world_of
 from riskrl.worlds.base import Progress
 
@@ -159,8 +158,8 @@ def exact_values(world: World, policy: np.ndarray) -> dict[str, np.ndarray] | No
 
 
 def start_action_names(trained: TrainResult) -> np.ndarray:
-    """(N,) names of each seed's greedy action at I (every world uses N, W, S, E)."""
-    return np.asarray(ACTIONS)[trained.start_action]
+    """(N,) names of each seed's greedy action at I."""
+    return np.asarray(trained.action_names)[trained.start_action]
 
 
 # --------------------------------------------------------------------------------------------

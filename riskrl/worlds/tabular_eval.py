@@ -1,13 +1,16 @@
-"""``riskrl evaluate`` on a grid world: reading a policy file and its exact and estimated risk.
+"""``riskrl evaluate`` on a tabular world: reading a policy file and its exact and estimated risk.
 
-Policy files (one policy; a file with several is narrowed by ``foreign.Selection``):
+Policy files (one policy; a file with several is narrowed by ``foreign.Selection``). The state
+columns are the world's (``TabularWorld.state_columns``: ``row, col`` on a grid, ``state`` on a
+finite model or racetrack), the actions its ``action_names`` (N/W/S/E on a grid) or indices:
 
-* a CSV with ``row, col, action`` (N/W/S/E or 0..3) -- the ``policy.csv`` of a riskrl run, its
-  ``eta`` / ``seed`` columns picking one run -- or with ``row, col, p_N, p_W, p_S, p_E`` action
-  probabilities (``riskrl solve``'s ``constrained_policy.csv``, ``delta`` picking one). Every
-  safe (non-terminal) cell must appear exactly once; rows of terminal cells are ignored.
-* a ``.npy``: one action per state, shape (S,) or (n_rows, n_cols), or action probabilities
-  (S, 4) / (n_rows, n_cols, 4). Entries of terminal cells are not read.
+* a CSV with the state columns and ``action`` -- the ``policy.csv`` of a riskrl run, its
+  ``eta`` / ``seed`` columns picking one run -- or with ``p_<action>`` action probabilities
+  (``riskrl solve``'s ``constrained_policy.csv``, ``delta`` picking one). Every safe
+  (non-terminal) state must appear exactly once; rows of terminal states are ignored.
+* a ``.npy``: one action per state, shape (S,) or the world's state shape (a grid's
+  (n_rows, n_cols)), or action probabilities (S, A) / (*state shape, A). Entries of terminal
+  states are not read.
 
 A probability table that puts all mass on one action in every safe cell is the deterministic
 policy it describes (so TD(0) applies to it).
@@ -23,13 +26,12 @@ from riskrl.algorithms.common import RewardSpec
 from riskrl.algorithms.mc import mc_grid_stochastic
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
-from riskrl.envs.grid import ACTIONS, CELL_SAFE, N_ACTIONS
+from riskrl.envs.grid import CELL_SAFE
 from riskrl.worlds.base import Progress
 from riskrl.worlds.foreign import (
     ForeignPolicy,
     Selection,
     action_indices,
-    column,
     probabilities,
     read_csv,
     select,
@@ -41,7 +43,7 @@ from riskrl.worlds.foreign import (
 from riskrl.worlds.runs import Runs, mc_table
 
 
-def read_grid_policy(world, text: str, sel: Selection) -> ForeignPolicy:
+def read_tabular_policy(world, text: str, sel: Selection) -> ForeignPolicy:
     """The policy of a file (see the module docstring); BadInput naming what is wrong."""
     path = source_of(text, callables=False)
     assert isinstance(path, Path)
@@ -77,20 +79,26 @@ def _from_npy(world, path: Path) -> tuple[np.ndarray, str]:
             f"policy {path}: is an .npz archive (arrays {names or 'none'}), not a .npy array; "
             "save one array with numpy.save"
         )
+    names = world.action_names
+    n_actions = len(names)
+    listed = ", ".join(names) if n_actions <= 12 else f"{n_actions} actions"
     if arr.dtype.kind not in "biuf":
         raise BadInput(
-            f"policy {path}: dtype {arr.dtype}; expected real numbers (actions 0..3 or probabilities)"
+            f"policy {path}: dtype {arr.dtype}; expected real numbers "
+            f"(actions 0..{n_actions - 1} or probabilities)"
         )
-    n_rows, n_cols = world.shape
-    n_states = n_rows * n_cols
+    n_states = world.n_states
+    grid = world.state_shape
     safe = world.model.kind == CELL_SAFE
-    shapes = {(n_states,): "deterministic", (n_rows, n_cols): "deterministic"}
-    shapes |= {(n_states, N_ACTIONS): "stochastic", (n_rows, n_cols, N_ACTIONS): "stochastic"}
+    shapes = {(n_states,): "deterministic", grid: "deterministic"}
+    shapes |= {(n_states, n_actions): "stochastic", (*grid, n_actions): "stochastic"}
     kind = shapes.get(arr.shape)
     if kind is None:
+        alt = "" if len(grid) == 1 else f" or {grid}"
+        alt_p = "" if len(grid) == 1 else f" / {(*grid, n_actions)}"
         raise BadInput(
-            f"policy {path}: shape {arr.shape}; expected one action per state ({n_states},) or "
-            f"({n_rows}, {n_cols}), or action probabilities ({n_states}, 4) / ({n_rows}, {n_cols}, 4)"
+            f"policy {path}: shape {arr.shape}; expected one action per state ({n_states},){alt}, "
+            f"or action probabilities ({n_states}, {n_actions}){alt_p}"
         )
     if kind == "deterministic":
         flat = arr.reshape(n_states)
@@ -102,53 +110,50 @@ def _from_npy(world, path: Path) -> tuple[np.ndarray, str]:
             flat = flat.astype(np.int64)
         if flat.dtype.kind not in "iu":
             raise BadInput(
-                f"policy {path}: actions must be integers 0..3 (N, W, S, E), got dtype {arr.dtype}"
+                f"policy {path}: actions must be integers 0..{n_actions - 1} ({listed}), "
+                f"got dtype {arr.dtype}"
             )
         actions = np.zeros(n_states, dtype=np.int64)
-        actions[safe] = action_indices(flat[safe], f"policy {path}")
+        actions[safe] = action_indices(flat[safe], f"policy {path}", names=names)
         return actions, kind
-    flat = arr.reshape(n_states, N_ACTIONS).astype(float)
-    probs = np.tile(np.eye(N_ACTIONS)[0], (n_states, 1))
+    flat = arr.reshape(n_states, n_actions).astype(float)
+    probs = np.tile(np.eye(n_actions)[0], (n_states, 1))
     import pandas as pd  # a frame only to share the checks with the CSV reader
 
-    cols = {f"p_{a}": flat[safe, i] for i, a in enumerate(ACTIONS)}
+    cols = {f"p_{a}": flat[safe, i] for i, a in enumerate(names)}
     index = pd.Index(np.flatnonzero(safe), name="state")
-    probs[safe] = probabilities(pd.DataFrame(cols, index=index), f"policy {path}")
+    probs[safe] = probabilities(pd.DataFrame(cols, index=index), f"policy {path}", names)
     return probs, kind
 
 
 def _from_csv(world, frame, path: Path) -> tuple[np.ndarray, str]:
-    n_rows, n_cols = world.shape
     what = f"policy {path}"
-    missing = [c for c in ("row", "col") if c not in frame]
-    prob_cols = [f"p_{a}" for a in ACTIONS]
+    names = world.action_names
+    n_states = world.n_states
+    prob_cols = [f"p_{a}" for a in names]
     has_probs = all(c in frame for c in prob_cols)
+    key = list(world.state_columns(np.zeros(0, dtype=np.int64)))[: len(world.state_shape)]
+    missing = [c for c in key if c not in frame]
     if missing or ("action" not in frame and not has_probs):
+        if len(names) <= 12:
+            acts, probs = f"action ({'/'.join(names)})", ", ".join(prob_cols)
+        else:
+            acts, probs = f"action (0..{len(names) - 1})", f"p_{names[0]} .. p_{names[-1]}"
         raise BadInput(
-            f"{what}: columns {list(frame.columns)}; expected row, col and action (N/W/S/E) or "
-            "row, col and p_N, p_W, p_S, p_E"
+            f"{what}: columns {list(frame.columns)}; expected {', '.join(key)} and {acts} or "
+            f"{', '.join(key)} and {probs}"
         )
-    rows = column(frame, "row", what, integer=True)
-    cols = column(frame, "col", what, integer=True)
-    outside = (rows < 0) | (rows >= n_rows) | (cols < 0) | (cols >= n_cols)
-    if outside.any():
-        i = int(np.flatnonzero(outside)[0])
-        raise BadInput(
-            f"{what}: {where(frame, i)}: cell ({rows[i]}, {cols[i]}) is outside the {n_rows}x{n_cols} map"
-        )
-    states = rows * n_cols + cols
+    states = world.states_of(frame, what)
     uniq, counts = np.unique(states, return_counts=True)
     if (counts > 1).any():
         s = int(uniq[counts > 1][0])
-        raise BadInput(
-            f"{what}: cell ({s // n_cols}, {s % n_cols}) appears {int(counts[counts > 1][0])} times"
-        )
+        raise BadInput(f"{what}: {world.state_text(s)} appears {int(counts[counts > 1][0])} times")
     safe = world.model.kind == CELL_SAFE
-    absent = np.flatnonzero(safe & ~np.isin(np.arange(n_rows * n_cols), states))
+    absent = np.flatnonzero(safe & ~np.isin(np.arange(n_states), states))
     if absent.size:
-        cells = ", ".join(f"({s // n_cols}, {s % n_cols})" for s in absent[:5])
+        cells = ", ".join(world.state_text(int(s)).removeprefix(world.state_word + " ") for s in absent[:5])
         more = f" and {absent.size - 5} more" if absent.size > 5 else ""
-        raise BadInput(f"{what}: no action for safe cell(s) {cells}{more}")
+        raise BadInput(f"{what}: no action for safe {world.state_word}(s) {cells}{more}")
     keep = safe[states]
     if "action" in frame:
         used = frame[keep]
@@ -156,15 +161,15 @@ def _from_csv(world, frame, path: Path) -> tuple[np.ndarray, str]:
         if missing.any():
             i = int(np.flatnonzero(missing)[0])
             raise BadInput(f"{what}: {where(used, i)} has no action value (is the file truncated?)")
-        actions = np.zeros(n_rows * n_cols, dtype=np.int64)
-        actions[states[keep]] = action_indices(used["action"].to_numpy(), what, used.index)
+        actions = np.zeros(n_states, dtype=np.int64)
+        actions[states[keep]] = action_indices(used["action"].to_numpy(), what, used.index, names=names)
         return actions, "deterministic"
-    probs = np.tile(np.eye(N_ACTIONS)[0], (n_rows * n_cols, 1))
-    probs[states[keep]] = probabilities(frame[keep], what)
+    probs = np.tile(np.eye(len(names))[0], (n_states, 1))
+    probs[states[keep]] = probabilities(frame[keep], what, names)
     return probs, "stochastic"
 
 
-def evaluate_grid(world, pol: ForeignPolicy, methods: list[str], progress: Progress) -> dict[str, object]:
+def evaluate_tabular(world, pol: ForeignPolicy, methods: list[str], progress: Progress) -> dict[str, object]:
     """One evaluation.csv row: exact values (capped and uncapped P_fail, P_timeout, travel
     return), Monte Carlo with its Wilson interval, TD(0); the random streams of ``pol.seed``
     (so a run's own policy gets the numbers ``estimate-risk`` wrote for that seed)."""
@@ -174,8 +179,9 @@ def evaluate_grid(world, pol: ForeignPolicy, methods: list[str], progress: Progr
     runs = Runs(np.array([pol.eta]), np.array([pol.seed]))
     policy = pol.data[None]
     start = model.start
-    probs = np.eye(N_ACTIONS)[policy[0, start]] if pol.kind == "deterministic" else policy[0, start]
-    row: dict[str, object] = {"start_action": start_text(probs)}
+    names = world.action_names
+    probs = np.eye(len(names))[policy[0, start]] if pol.kind == "deterministic" else policy[0, start]
+    row: dict[str, object] = {"start_action": start_text(probs, names)}
     estimated = [m for m in methods if m in ("td", "mc")]
     if pol.kind == "deterministic" and estimated:
         res = world.estimate_risk(runs, policy, estimated, progress=progress)

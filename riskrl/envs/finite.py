@@ -183,8 +183,9 @@ def kernel_form(model: GridModel | FiniteModel) -> GridModel | FiniteModel:
     if not isinstance(model, FiniteModel):
         return kernel_model(model)
     if model.cdf.ndim == 3:
-        row = model.cdf[0, 0]
-        if np.array_equal(model.cdf, np.broadcast_to(row, model.cdf.shape)):
+        live = model.cdf[model.kind == CELL_SAFE]  # terminal rows are never read
+        row = live[0, 0]
+        if np.array_equal(live, np.broadcast_to(row, live.shape)):
             return model._replace(cdf=np.ascontiguousarray(row))
     return model
 

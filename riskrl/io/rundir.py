@@ -25,7 +25,6 @@ import pandas as pd
 import riskrl
 from riskrl.base.config import Experiment, dump_yaml, load_experiment
 from riskrl.base.rng import seed_fingerprint
-from riskrl.envs.grid import ACTIONS
 from riskrl.io.atomic import commit, staged_files
 from riskrl.io.guards import RunDirError
 from riskrl.worlds import RiskResult, Runs, TrainResult, World, outcome_fractions
@@ -108,13 +107,14 @@ def train_frame(result: TrainResult, log_every: int, episodes: int) -> pd.DataFr
     with np.errstate(invalid="ignore", divide="ignore"):
         cols["mean_steps"] = (log.steps / n_ep).ravel()
         cols["mean_return"] = (log.ret / n_ep).ravel()
-    for a, name in enumerate(ACTIONS):
+    names = result.action_names
+    for a, name in enumerate(names):
         cols[f"q_start_{name}"] = log.q_start[:, :, a].ravel()
     df = pd.DataFrame(cols)
     # A diverged run stops early: its later blocks hold no episodes (NaN, never zeros).
     empty = (n_ep == 0).ravel()
     if empty.any():
-        df.loc[empty, [f"q_start_{name}" for name in ACTIONS]] = np.nan
+        df.loc[empty, [f"q_start_{name}" for name in names]] = np.nan
     df["diverged"] = np.repeat(result.diverged, n_blocks)
     return df
 
@@ -193,7 +193,9 @@ METHOD_SETTINGS = {
 }
 
 
-def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, pd.DataFrame]:
+def risk_frames(
+    exp: Experiment, res: RiskResult, action_names: tuple[str, ...]
+) -> tuple[pd.DataFrame | None, pd.DataFrame]:
     runs = res.runs
     trace = None
     if res.td_trace is not None:
@@ -211,7 +213,7 @@ def risk_frames(exp: Experiment, res: RiskResult) -> tuple[pd.DataFrame | None, 
     summary: dict[str, Any] = {
         runs.key: runs.group,
         "seed": runs.seed,
-        "start_action": np.asarray(ACTIONS)[res.start_action],
+        "start_action": np.asarray(action_names)[res.start_action],
         "p_fail_td": res.p_fail_td if res.p_fail_td is not None else blank,
     }
     mc = res.mc_table() if res.mc is not None else {}
@@ -268,7 +270,7 @@ def write_risk(run: Path, world: World, res: RiskResult, wall_seconds: float) ->
     exp = world.exp
     if world.can_diverge and res.diverged is None:
         res.diverged = read_diverged(run, world)
-    trace, summary = risk_frames(exp, res)
+    trace, summary = risk_frames(exp, res, world.action_names)
     if exp.constraint is not None:  # the eta each policy was trained at in its last chunk
         summary.insert(2, "eta", read_final_eta(run, world))
     kept, notes = _keep_previous(run, exp, res.methods, summary)

@@ -14,9 +14,12 @@ from riskrl.worlds.base import OptimalAtStart, Progress, ReferenceKind, SolveRes
 from riskrl.worlds.continuous import ContinuousWorld
 from riskrl.worlds.finite import FiniteWorld
 from riskrl.worlds.grid import GridWorld
+from riskrl.worlds.racetrack import RacetrackWorld
 from riskrl.worlds.runs import OnlineLog, RiskResult, Runs, TrainResult, mc_table, outcome_fractions
 
-WORLDS: dict[str, type[World]] = {w.name: w for w in (GridWorld, ContinuousWorld, FiniteWorld)}
+WORLDS: dict[str, type[World]] = {
+    w.name: w for w in (GridWorld, ContinuousWorld, FiniteWorld, RacetrackWorld)
+}
 
 
 def world_of(exp: Experiment) -> World:
@@ -29,6 +32,7 @@ __all__ = [
     "ContinuousWorld",
     "FiniteWorld",
     "GridWorld",
+    "RacetrackWorld",
     "OnlineLog",
     "OptimalAtStart",
     "Progress",

@@ -88,17 +88,17 @@ def finite_model(
         raise ValueError(f"kind[{s}]: {int(kind[s])} is not 0 (safe), 1 (unsafe) or 2 (goal)")
     if next_state.min() < 0 or next_state.max() >= n_states:
         s, a, k = np.argwhere((next_state < 0) | (next_state >= n_states))[0]
-        bad_state = next_state[s, a, k]
+        bad_state = int(next_state[s, a, k])
         raise ValueError(f"next_state[{s}, {a}, {k}]: {bad_state} is not a state (0..{n_states - 1})")
     if not np.all(np.isfinite(prob)) or prob.min() < 0:
         s, a, k = np.argwhere(~(prob >= 0) | ~np.isfinite(prob))[0]
-        raise ValueError(f"prob[{s}, {a}, {k}]: {prob[s, a, k]} is not a probability")
+        raise ValueError(f"prob[{s}, {a}, {k}]: {float(prob[s, a, k])!r} is not a probability")
     sums = prob.sum(axis=2)
     safe = kind == CELL_SAFE
     off = safe[:, None] & (np.abs(sums - 1.0) > PROB_TOL)
     if off.any():
         s, a = np.argwhere(off)[0]
-        raise ValueError(f"prob[{s}, {a}]: sums to {sums[s, a]!r}, not 1")
+        raise ValueError(f"prob[{s}, {a}]: sums to {float(sums[s, a])!r}, not 1")
     if not safe.any():
         raise ValueError("kind: no safe state")
     if not (kind == CELL_GOAL).any():

@@ -1,0 +1,269 @@
+"""env.type finite: a model written by hand, solved by riskrl, against values computed here.
+
+The hand model: from the start 0, three actions lead into three routes.
+
+* action 0 "dash": one step, to the goal with 0.7, to the unsafe state with 0.3;
+* action 1 "lane": five steps down a chain, the last one to the goal with 0.95, unsafe 0.05;
+* action 2 "detour": ten steps down a longer chain, always to the goal.
+
+With lambda = 1 and R^G = 10 the three deterministic policies have (P_fail, J) = (0.3, 6),
+(0.05, 4.5) and (0, 0); every other policy is a mixture of them. The optimum of Problem 1 is
+the upper concave hull of these points, whose slopes 6 and 90 are the breakpoints and the
+multipliers eta*. These numbers are computed in this file from the routes above, not by riskrl.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from riskrl.base.config import load_experiment
+from riskrl.envs.finite import as_finite, finite_model
+from riskrl.worlds import world_of
+
+REPO = Path(__file__).resolve().parents[1]
+SAFE, UNSAFE, GOAL = 0, 1, 2
+LANE, DETOUR = 5, 10  # steps of the two long routes
+ROUTES = {"dash": (1, 0.3), "lane": (LANE, 0.05), "detour": (DETOUR, 0.0)}  # steps, P_fail
+STEP_COST, GOAL_REWARD = 1.0, 10.0
+
+
+def hand_model() -> dict[str, np.ndarray]:
+    """The arrays of the module docstring's model (K = 2; a single successor padded with 0)."""
+    lane = list(range(1, LANE))  # lane states 1..4 (step 1 enters state 1)
+    detour = list(range(LANE, LANE + DETOUR - 1))  # detour states 5..13
+    unsafe, goal = LANE + DETOUR - 1, LANE + DETOUR
+    n = goal + 1
+    nxt = np.zeros((n, 3, 2), dtype=np.int64)
+    prob = np.zeros((n, 3, 2))
+    kind = np.zeros(n, dtype=np.int64)
+    kind[unsafe], kind[goal] = UNSAFE, GOAL
+
+    def always(s: int, succ: list[int], p: list[float]) -> None:
+        for a in range(3):
+            nxt[s, a, : len(succ)], prob[s, a, : len(p)] = succ, p
+
+    nxt[0, 0], prob[0, 0] = (goal, unsafe), (0.7, 0.3)
+    nxt[0, 1], prob[0, 1] = (lane[0], lane[0]), (1.0, 0.0)
+    nxt[0, 2], prob[0, 2] = (detour[0], detour[0]), (1.0, 0.0)
+    for i, s in enumerate(lane):
+        always(
+            s,
+            [lane[i + 1]] if i + 1 < len(lane) else [goal, unsafe],
+            [1.0] if i + 1 < len(lane) else [0.95, 0.05],
+        )
+    for i, s in enumerate(detour):
+        always(s, [detour[i + 1] if i + 1 < len(detour) else goal], [1.0])
+    for s in (unsafe, goal):
+        always(s, [s], [1.0])
+    return {
+        "next_state": nxt, "prob": prob, "kind": kind, "start": np.int64(0),
+        "action_names": np.array(["dash", "lane", "detour"]),
+    }  # fmt: skip
+
+
+def hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The upper concave hull of (P_fail, J) points, by P_fail ascending."""
+    pts = sorted(points)
+    out: list[tuple[float, float]] = []
+    for p in pts:
+        while len(out) >= 2:
+            (x1, y1), (x2, y2) = out[-2], out[-1]
+            if (y2 - y1) * (p[0] - x1) <= (p[1] - y1) * (x2 - x1):
+                out.pop()
+            else:
+                break
+        out.append(p)
+    return out
+
+
+def optimum(delta: float) -> tuple[float, float]:
+    """J*(Delta) and eta* (the hull's slope at Delta) of the hand model, from ROUTES."""
+    pts = [(p, -STEP_COST * steps + GOAL_REWARD * (1 - p)) for steps, p in ROUTES.values()]
+    h = hull(pts)
+    if delta >= h[-1][0]:
+        return h[-1][1], 0.0
+    for (x1, y1), (x2, y2) in zip(h, h[1:], strict=False):
+        if x1 <= delta <= x2:
+            slope = (y2 - y1) / (x2 - x1)
+            return y1 + slope * (delta - x1), slope
+    raise AssertionError("infeasible")
+
+
+def experiment(tmp_path: Path, arrays: dict | None = None, **extra) -> Path:
+    np.savez(tmp_path / "model.npz", **(arrays or hand_model()))
+    cfg = {
+        "name": "hand",
+        "env": {"type": "finite", "model": "model.npz"},
+        "rewards": {"step_cost": STEP_COST, "goal_reward": GOAL_REWARD, "eta": [5.0, 40.0, 300.0]},
+        "train": {
+            "algorithm": "q_learning", "episodes": 10000, "seeds": 2, "log_every": 100,
+            "schedule": {"type": "constant", "value": 0.1},
+        },  # fmt: skip
+        "risk": {
+            "episodes": 20000, "mc_episodes": 20000, "log_every": 100, "max_steps": 100,
+            "schedule": {"type": "constant", "value": 0.01},
+        },  # fmt: skip
+        **extra,
+    }
+    path = tmp_path / "hand.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def riskrl(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "riskrl", "-q", *args], cwd=cwd, capture_output=True, text=True, timeout=600
+    )
+
+
+def test_hull_of_the_hand_model():
+    # The numbers the docstring states, from the routes (guards this file's own arithmetic).
+    assert optimum(0.1) == pytest.approx((4.5 + 6 * 0.05, 6.0))
+    assert optimum(0.02) == pytest.approx((90 * 0.02, 90.0))
+
+
+def test_solve_gives_the_hand_optimum(tmp_path):
+    exp = experiment(tmp_path)
+    deltas = [0.02, 0.05, 0.1, 0.2]
+    out = tmp_path / "solved"
+    res = riskrl("solve", str(exp), "--delta", *map(str, deltas), "--out", str(out), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    con = pd.read_csv(out / "constrained.csv")
+    for d, row in zip(deltas, con.itertuples(), strict=True):
+        j, eta = optimum(d)
+        assert row.feasible
+        assert row.travel_return == pytest.approx(j, abs=1e-9)
+        assert row.p_fail == pytest.approx(d, abs=1e-9)
+        if d not in (0.05,):  # at a vertex the dual is any slope between its two edges
+            assert row.eta_dual == pytest.approx(eta, abs=1e-6)
+    bp = pd.read_csv(out / "breakpoints.csv")
+    assert bp["eta_low"].tolist() == pytest.approx([0.0, 6.0, 90.0], abs=1e-6)
+    assert bp["p_fail"].tolist() == pytest.approx([0.3, 0.05, 0.0], abs=1e-12)
+    assert bp["start_action"].tolist() == ["dash", "lane", "detour"]
+    opt = pd.read_csv(out / "optimal.csv")
+    assert opt["start_action"].tolist() == ["dash", "lane", "detour"]  # eta 5, 40, 300
+
+
+def test_inline_arrays_equal_the_file(tmp_path):
+    arrays = hand_model()
+    inline = {k: (v.tolist() if k != "start" else int(v)) for k, v in arrays.items()}
+    path = tmp_path / "inline.yaml"
+    cfg = yaml.safe_load(experiment(tmp_path).read_text())
+    cfg["env"] = {"type": "finite", "arrays": inline}
+    path.write_text(yaml.safe_dump(cfg))
+    a = world_of(load_experiment(path)).model
+    b = world_of(load_experiment(tmp_path / "hand.yaml")).model
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_run_learns_and_estimates_against_exact(tmp_path):
+    # Seeds 0, 1; 10,000 training episodes at epsilon = alpha = 0.1; MC 20,000 episodes: the
+    # exact value inside MC's 95% Wilson interval widened by 1e-3; TD(0) 20,000 episodes at
+    # step size 0.01: within 0.03 (its stationary noise, sd ~ sqrt(0.01 / 2 * p(1-p)) ~ 0.015).
+    exp = experiment(tmp_path)
+    res = riskrl("run", str(exp), "--out", str(tmp_path / "run"), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    s = pd.read_csv(tmp_path / "run" / "risk_summary.csv")
+    assert set(s["start_action"]) <= {"dash", "lane", "detour"}
+    assert (s["p_fail_mc_low"] - 1e-3 <= s["p_fail_exact"]).all()
+    assert (s["p_fail_exact"] <= s["p_fail_mc_high"] + 1e-3).all()
+    assert np.abs(s["p_fail_td"] - s["p_fail_exact"]).max() < 0.03
+    # At eta 300 the lane loses 10.5 to the detour: Q-learning finds the detour.
+    assert (s.loc[s["eta"] == 300.0, "start_action"] == "detour").all()
+    pol = pd.read_csv(tmp_path / "run" / "policy.csv")
+    assert list(pol.columns) == ["eta", "seed", "state", "action"]
+
+
+def test_changed_model_file_is_refused(tmp_path):
+    exp = experiment(tmp_path)
+    res = riskrl("train", str(exp), "--out", str(tmp_path / "run"), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    arrays = hand_model()
+    arrays["prob"][0, 0] = (0.6, 0.4)
+    np.savez(tmp_path / "model.npz", **arrays)
+    res = riskrl("estimate-risk", str(tmp_path / "run"), cwd=tmp_path)
+    assert res.returncode == 2
+    assert "model.npz has changed since this experiment was recorded" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "run" / "risk_summary.csv").exists()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda a: a["prob"].__setitem__((0, 1, 1), 0.5), "prob[0, 1]: sums to 1.5, not 1"),
+        (lambda a: a["next_state"].__setitem__((2, 0, 0), 99), "next_state[2, 0, 0]: 99 is not a state"),
+        (lambda a: a["kind"].__setitem__(3, 7), "kind[3]: 7 is not 0 (safe), 1 (unsafe) or 2 (goal)"),
+        (lambda a: a.__setitem__("start", np.int64(15)), "start: state 15 is terminal"),
+        (lambda a: a.pop("kind"), "missing array(s) kind"),
+        (
+            lambda a: a.__setitem__("action_names", np.array(["x", "x", "y"])),
+            "action_names: names must be distinct",
+        ),
+    ],
+)
+def test_bad_model_one_line_exit_2(tmp_path, change, message):
+    arrays = hand_model()
+    change(arrays)
+    exp = experiment(tmp_path, arrays)
+    res = riskrl("train", str(exp), "--out", str(tmp_path / "run"), cwd=tmp_path)
+    assert res.returncode == 2, res.stderr
+    line = res.stderr.strip()
+    assert len(line.splitlines()) == 1 and "model.npz" in line and message in line, line
+    assert not (tmp_path / "run").exists()
+
+
+def test_start_distribution_kernels_against_exact():
+    # A two-start model: start 0 (the dash, P_fail 0.3) with 0.25, start 1 (safe to the goal)
+    # with 0.75: exact P_fail 0.075. MC of 200,000 episodes (seed stream of riskrl.base.rng,
+    # index 0) within 4 standard errors; TD(0) of V(I) = the start-weighted mean within 0.02.
+    from riskrl.algorithms.common import RewardSpec, TDSpec
+    from riskrl.algorithms.mc import mc_grid
+    from riskrl.algorithms.td import td_grid
+    from riskrl.base import rng as rngmod
+    from riskrl.envs.finite import start_value
+    from riskrl.exact.grid import evaluate_policy
+
+    nxt = np.array([[[3, 2]], [[3, 3]], [[2, 2]], [[3, 3]]], dtype=np.int64)
+    prob = np.array([[[0.7, 0.3]], [[1.0, 0.0]], [[1.0, 0.0]], [[1.0, 0.0]]])
+    kind = np.array([SAFE, SAFE, UNSAFE, GOAL])
+    model = finite_model(nxt, prob, kind, np.array([0.25, 0.75, 0.0, 0.0]))
+    policy = np.zeros((1, 4), dtype=np.int64)
+    assert start_value(model, evaluate_policy(model, policy[0]).p_fail) == pytest.approx(0.075)
+    streams = rngmod.stream_states(0, [0], rngmod.PHASE_MC)
+    n = 200_000
+    mc = mc_grid(model, policy, RewardSpec(1.0, 10.0), n, 100, streams)
+    p = mc.counts[0, 1] / n
+    assert abs(p - 0.075) < 4 * np.sqrt(0.075 * 0.925 / n)
+    alpha = np.full(20000, 0.01)
+    spec = TDSpec(max_steps=100, timeout_fail=True, log_every=100)
+    v, trace, _ = td_grid(model, policy, alpha, spec, rngmod.stream_states(0, [0], rngmod.PHASE_TD))
+    assert abs(trace[0, -1] - (0.25 * v[0, 0] + 0.75 * v[0, 1])) < 1e-12
+    assert abs(trace[0, -1] - 0.075) < 0.02
+
+
+def test_grid_as_finite_model_trains_byte_identical(tmp_path):
+    # The fast grid path and the general finite path share one kernel source: the paper grid's
+    # arrays as an env.type finite model give the same Q tables and train.csv.
+    grid = REPO / "experiments" / "quick-grid.yaml"
+    m = world_of(load_experiment(grid)).model
+    f = as_finite(m)
+    np.savez(tmp_path / "g.npz", next_state=f.next_state, prob=f.prob, kind=f.kind, start=np.int64(f.start),
+             action_names=np.array(["N", "W", "S", "E"]))  # fmt: skip
+    cfg = yaml.safe_load(grid.read_text())
+    cfg["env"] = {"type": "finite", "model": "g.npz"}
+    (tmp_path / "g.yaml").write_text(yaml.safe_dump(cfg))
+    small = ["--set", "train.episodes=3000", "--set", "train.seeds=2"]
+    for exp, out in ((grid, "a"), (tmp_path / "g.yaml", "b")):
+        res = riskrl("train", str(exp), *small, "--out", str(tmp_path / out), cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+    for name in ("q.npz", "train.csv"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name

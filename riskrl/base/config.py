@@ -13,9 +13,6 @@ where an exponent without a point (``1e6``) is text: such text is taken as the n
 from __future__ import annotations
 
 import copy
-import functools
-import hashlib
-import math
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -24,8 +21,6 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import (
     BaseModel,
-    BeforeValidator,
-    ConfigDict,
     Field,
     ValidationError,
     create_model,
@@ -34,252 +29,19 @@ from pydantic import (
 )
 
 from riskrl.base import multiplier_methods
+from riskrl.base.config_envs import (
+    ContinuousEnv,
+    FiniteEnv,
+    GridEnv,
+    RacetrackEnv,
+)
+from riskrl.base.config_types import Float, Int, PositiveInt, Probability, _Model
 from riskrl.base.errors import RiskrlError
 from riskrl.base.multiplier_methods import Gain
-
-GRID_CHARS = {"#", ".", "S", "G"}
-RACETRACK_CHARS = {"#", ".", "S", "F"}
 
 
 class ConfigError(RiskrlError, ValueError):
     """Invalid experiment file or override; ``str(err)`` is a one-line message."""
-
-
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-
-# A number as YAML 1.1 leaves it as text: an exponent without a point or a signed exponent.
-_EXPONENT = re.compile(r"[-+]?(\d[\d_]*(\.[\d_]*)?|\.\d[\d_]*)[eE][-+]?\d+")
-
-
-def _number(v: Any) -> Any:
-    """Refuse booleans and text where a number belongs (pydantic would read ``true`` as 1 and
-    ``"2"`` as 2); ``1e6``, text to PyYAML, is the number it spells."""
-    if isinstance(v, bool):
-        raise ValueError(f"expected a number, got {str(v).lower()}")
-    if isinstance(v, str):
-        text = v.strip()
-        if _EXPONENT.fullmatch(text):
-            return float(text)
-        try:
-            x = float(text)
-        except ValueError:
-            raise ValueError(f"expected a number, got the text {v!r}") from None
-        if not math.isfinite(x):
-            raise ValueError(f"{text} is not a finite number")
-        raise ValueError(f"expected a number, got the text {v!r} (a quoted number; drop the quotes)")
-    return v
-
-
-Float = Annotated[float, BeforeValidator(_number)]
-Int = Annotated[int, BeforeValidator(_number)]
-Probability = Annotated[Float, Field(ge=0.0, le=1.0)]
-PositiveInt = Annotated[Int, Field(gt=0)]
-
-
-class GridEnv(_Model):
-    """ASCII grid: ``#`` unsafe, ``.`` free, ``S`` start, ``G`` goal (eq. 3 slip model)."""
-
-    type: Literal["grid"]
-    layout: str
-    success_prob: Probability = 0.9
-    start: tuple[Int, Int] | None = Field(
-        default=None, description="(row, col) of the start; alternative to an S in the layout"
-    )
-
-    @field_validator("layout")
-    @classmethod
-    def _check_layout(cls, layout: str) -> str:
-        rows = [r.strip() for r in layout.strip("\n").splitlines() if r.strip()]
-        if not rows:
-            raise ValueError("layout is empty")
-        width = len(rows[0])
-        for i, row in enumerate(rows):
-            if len(row) != width:
-                raise ValueError(f"ragged layout: row {i} has {len(row)} columns, row 0 has {width}")
-            bad = set(row) - GRID_CHARS
-            if bad:
-                raise ValueError(f"row {i} has unknown character(s) {sorted(bad)}; use # . S G")
-        text = "".join(rows)
-        if text.count("S") > 1:
-            raise ValueError(f"layout has {text.count('S')} starts S; exactly one is allowed")
-        if "G" not in text:
-            raise ValueError("layout has no goal G")
-        return "\n".join(rows)
-
-    @model_validator(mode="after")
-    def _check_start(self) -> GridEnv:
-        rows = self.rows
-        n_s = "".join(rows).count("S")
-        if self.start is None and n_s == 0:
-            raise ValueError("layout: has no start S (or give env.start: [row, col])")
-        if self.start is not None:
-            if n_s:
-                raise ValueError("start: give the start either as S in the layout or as env.start, not both")
-            r, c = self.start
-            if not (0 <= r < len(rows) and 0 <= c < len(rows[0])):
-                raise ValueError(f"start: {list(self.start)} is outside the {len(rows)}x{len(rows[0])} map")
-            if rows[r][c] == "#":
-                raise ValueError(f"start: {list(self.start)} is an unsafe cell")
-            if rows[r][c] == "G":
-                raise ValueError(f"start: {list(self.start)} is a goal cell")
-        return self
-
-    @property
-    def rows(self) -> list[str]:
-        return self.layout.split("\n")
-
-
-Rect = tuple[Float, Float, Float, Float]
-
-
-def _check_rect(rect: Rect, what: str) -> None:
-    x0, y0, x1, y1 = rect
-    if not (x0 < x1 and y0 < y1):
-        raise ValueError(f"{what}: {list(rect)} must have x_min < x_max and y_min < y_max")
-
-
-class ContinuousEnv(_Model):
-    """Open safe box, closed rectangular obstacles and goals, Gaussian step noise (eqs. 17, 18)."""
-
-    type: Literal["continuous"]
-    box: Rect
-    obstacles: list[Rect] = []
-    goals: list[Rect]
-    start: tuple[Float, Float]
-    step: tuple[Annotated[Float, Field(gt=0)], Annotated[Float, Field(gt=0)]] = (0.1, 0.1)
-    noise_std: Annotated[Float, Field(ge=0.0)] = 0.0223606797749979
-    collision: Literal["endpoint", "segment"] = "endpoint"
-
-    @model_validator(mode="after")
-    def _check_geometry(self) -> ContinuousEnv:
-        _check_rect(self.box, "box")
-        bx0, by0, bx1, by1 = self.box
-        for i, ob in enumerate(self.obstacles):
-            _check_rect(ob, f"obstacles[{i}]")
-            if ob[2] < bx0 or ob[0] > bx1 or ob[3] < by0 or ob[1] > by1:
-                raise ValueError(f"obstacles[{i}]: {list(ob)} lies outside the box {list(self.box)}")
-        if not self.goals:
-            raise ValueError("goals: at least one goal rectangle is required")
-        for i, g in enumerate(self.goals):
-            _check_rect(g, f"goals[{i}]")
-            # The box is open: a goal is reachable only if it meets the box interior.
-            if not (g[0] < bx1 and g[2] > bx0 and g[1] < by1 and g[3] > by0):
-                raise ValueError(f"goals[{i}]: {list(g)} lies outside the box {list(self.box)}: unreachable")
-        x, y = self.start
-        if not (bx0 < x < bx1 and by0 < y < by1):
-            raise ValueError(f"start: {list(self.start)} is not inside the open box {list(self.box)}")
-        for i, ob in enumerate(self.obstacles):
-            if ob[0] <= x <= ob[2] and ob[1] <= y <= ob[3]:
-                raise ValueError(f"start: {list(self.start)} is inside obstacles[{i}] {list(ob)}")
-        for i, g in enumerate(self.goals):
-            if g[0] <= x <= g[2] and g[1] <= y <= g[3]:
-                raise ValueError(f"start: {list(self.start)} is inside goals[{i}]")
-        return self
-
-
-@functools.lru_cache(maxsize=32)
-def _digest_of(path: str, size: int, mtime_ns: int) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def file_digest(path: Path) -> str:
-    """SHA-256 of a file (hex), computed once per file version (path, size, mtime)."""
-    st = path.stat()
-    return _digest_of(str(path), st.st_size, st.st_mtime_ns)
-
-
-def _ascii_map(text: str, chars: set[str], hint: str) -> list[str]:
-    """The rows of an ASCII map (blank lines and surrounding spaces dropped); ValueError for an
-    empty or ragged one or unknown characters."""
-    rows = [r.strip() for r in text.strip("\n").splitlines() if r.strip()]
-    if not rows:
-        raise ValueError("is empty")
-    width = len(rows[0])
-    for i, row in enumerate(rows):
-        if len(row) != width:
-            raise ValueError(f"ragged: row {i} has {len(row)} columns, row 0 has {width}")
-        bad = set(row) - chars
-        if bad:
-            raise ValueError(f"row {i} has unknown character(s) {sorted(bad)}; use {hint}")
-    return rows
-
-
-class FiniteEnv(_Model):
-    """Any finite MDP given as arrays (``envs.finite``): an ``.npz`` file (``model``, a path
-    relative to the experiment file) or, for small models, the arrays inline (``arrays``).
-
-    Arrays: ``next_state`` (S, A, K) int, ``prob`` (S, A, K) (rows sum to 1), ``kind`` (S,)
-    (0 safe, 1 unsafe, 2 goal), ``start`` (a state index or an (S,) distribution), optional
-    ``state_names`` (S,) and ``action_names`` (A,). ``sha256`` is the model file's digest, filled
-    in when the experiment is loaded and checked whenever it is loaded again (a run directory's
-    config.yaml keeps the absolute path and the digest: a changed file is refused).
-    """
-
-    type: Literal["finite"]
-    model: str | None = None
-    sha256: str | None = None
-    arrays: dict[str, Any] | None = None
-
-    @model_validator(mode="before")
-    @classmethod
-    def _digest(cls, data: Any) -> Any:
-        if not (isinstance(data, dict) and isinstance(data.get("model"), str)):
-            return data
-        path = Path(data["model"])
-        if not path.is_file():
-            raise ValueError(f"model: {path}: no such file")
-        digest = file_digest(path)
-        given = data.get("sha256")
-        if given is not None and given != digest:
-            raise ValueError(
-                f"model: {path} has changed since this experiment was recorded (sha256 {digest[:12]}..., "
-                f"recorded {str(given)[:12]}...); train anew, or restore the file"
-            )
-        return {**data, "sha256": digest}
-
-    @model_validator(mode="after")
-    def _check_source(self) -> FiniteEnv:
-        if (self.model is None) == (self.arrays is None):
-            raise ValueError("model: give either model (an .npz file) or arrays (inline lists), not both")
-        if self.arrays is not None:
-            need = {"next_state", "prob", "kind", "start"}
-            missing = sorted(need - set(self.arrays))
-            if missing:
-                raise ValueError(f"arrays: missing {', '.join(missing)}")
-            extra = sorted(set(self.arrays) - need - {"state_names", "action_names"})
-            if extra:
-                raise ValueError(f"arrays: unknown key(s) {', '.join(extra)}")
-            if self.sha256 is not None:
-                raise ValueError("sha256: applies to a model file only")
-        return self
-
-
-class RacetrackEnv(_Model):
-    """A racetrack (Barto, Bradtke & Singh 1995; Sutton & Barto, exercise 5.12): ``#`` wall,
-    ``.`` track, ``S`` start cells, ``F`` finish cells; accelerations in {-1, 0, 1}^2, ignored
-    with probability ``slip``; |velocity| <= ``max_speed`` per component (``envs.racetrack``)."""
-
-    type: Literal["racetrack"]
-    track: str
-    max_speed: Annotated[Int, Field(ge=1, le=20)] = 4
-    slip: Probability = 0.1
-
-    @field_validator("track")
-    @classmethod
-    def _check_track(cls, track: str) -> str:
-        rows = _ascii_map(track, RACETRACK_CHARS, "# . S F")
-        text = "".join(rows)
-        if "S" not in text:
-            raise ValueError("has no start cell S")
-        if "F" not in text:
-            raise ValueError("has no finish cell F")
-        return "\n".join(rows)
 
 
 class Features(_Model):

@@ -16,7 +16,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, OUTCOMES
-from riskrl.report import continuous, grid, online
+from riskrl.report import continuous, grid, online, racetrack
 from riskrl.report import figures as F
 from riskrl.report.data import Missing, MissingInput, RunData, load_run, seed_band
 from riskrl.report.panels import CURVE_PANEL, DPI, panels, seeds_text, suptitle
@@ -27,9 +27,20 @@ OUTCOME_NAMES = {"goal": OUTCOME_GOAL, "fail": OUTCOME_FAIL, "timeout": OUTCOME_
 
 FigureMaker = Callable[[RunData], Figure]
 
+
 # The world-specific figures of each world (by World.name): world, policy, paths_noise_free,
 # trajectories_noisy. A new world adds its report module here.
-WORLD_FIGURES: dict[str, dict[str, FigureMaker]] = {"grid": grid.FIGURES, "continuous": continuous.FIGURES}
+def _no_map(data: RunData) -> Figure:
+    raise MissingInput(Missing("map", f"a world with a map (a {data.world.name} model has none)"))
+
+
+# The figures each world (env.type) draws in the slots of ``figure_makers``.
+WORLD_FIGURES: dict[str, dict[str, FigureMaker]] = {
+    "grid": grid.FIGURES,
+    "continuous": continuous.FIGURES,
+    "racetrack": racetrack.FIGURES,
+    "finite": dict.fromkeys(grid.FIGURES, _no_map),
+}
 
 
 @dataclass
@@ -78,12 +89,13 @@ def fig_q_convergence(data: RunData) -> Figure:
     train = data.need("train")
     exact = data.optimal
     diverged = _diverged_runs(train, data.key)  # their weights ran away: left out of the bands
+    followed = data.world.report_actions
     fig, axes = panels(len(data.groups), CURVE_PANEL)
     for ax, eta in zip(axes, data.groups, strict=True):
         mine = _drop_runs(data.frame(train, eta), diverged, data.key)
         n_bad = sum(1 for e, _ in diverged if e == eta)
-        bands = {a: seed_band(mine, f"q_start_{a}", data.key) for a in ("W", "E")}
-        ref = {a: exact[eta].q_start[a] for a in ("W", "E")} if eta in exact else None
+        bands = {a: seed_band(mine, f"q_start_{a}", data.key) for a in followed}
+        ref = {a: exact[eta].q_start[a] for a in followed} if eta in exact else None
         title = data.label(eta) + (
             f" ({n_bad} diverged seed{'s' if n_bad != 1 else ''} left out)" if n_bad else ""
         )
@@ -105,7 +117,7 @@ def fig_q_convergence(data: RunData) -> Figure:
     ref_text = "; exact Q* dashed (value iteration)" if exact else ""
     suptitle(
         fig,
-        f"{data.exp.name}: Q(I, W) and Q(I, E) while learning, mean ± 1 sd over "
+        f"{data.exp.name}: {' and '.join(f'Q(I, {a})' for a in followed)} while learning, mean ± 1 sd over "
         f"{seeds_text(data)} (band){ref_text}",
         fontsize=10,
     )

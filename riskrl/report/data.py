@@ -19,7 +19,6 @@ from riskrl import io
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, OUTCOMES
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
-from riskrl.envs.grid import ACTIONS
 from riskrl.report import figures as F
 from riskrl.worlds import Runs, World, world_of
 
@@ -198,13 +197,13 @@ def final_values(train: pd.DataFrame, column: str, key: str = "eta") -> pd.DataF
 # Grid geometry and policies
 
 
-def policy_agreement(policy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def policy_agreement(policy: np.ndarray, n_actions: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """Majority action per state over seeds and how many seeds choose it.
 
     policy: (N, S) actions of one eta's seeds. Returns (S,) majority action (ties to the lowest
     index) and (S,) count.
     """
-    counts = np.stack([(policy == a).sum(axis=0) for a in range(len(ACTIONS))], axis=1)
+    counts = np.stack([(policy == a).sum(axis=0) for a in range(n_actions)], axis=1)
     majority = counts.argmax(axis=1)
     return majority, counts[np.arange(counts.shape[0]), majority]
 
@@ -281,7 +280,7 @@ def start_actions(data: RunData) -> np.ndarray | None:
             [key[(float(e), int(s))] for e, s in zip(data.runs.group, data.runs.seed, strict=True)]
         )
     if data.policy is not None:
-        return np.asarray(ACTIONS)[data.world.start_actions(data.policy)]
+        return np.asarray(data.world.action_names)[data.world.start_actions(data.policy)]
     return None
 
 

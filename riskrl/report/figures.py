@@ -126,14 +126,13 @@ def plot_q_convergence(
     bands: action name -> DataFrame (episode, mean, sd) from ``data.seed_band``.
     """
     ax = ax or new_axes()
+    colors = {a: ACTION_COLORS.get(a, f"C{i}") for i, a in enumerate(bands)}  # N/W/S/E keep theirs
     for a, band in bands.items():
-        plot_band(ax, band, ACTION_COLORS[a], f"Q(I, {a}), mean ± 1 sd of {seeds_text(_n(band, n_seeds))}")
+        plot_band(ax, band, colors[a], f"Q(I, {a}), mean ± 1 sd of {seeds_text(_n(band, n_seeds))}")
     refs = []
     for a, q in (exact or {}).items():
         if a in bands and np.isfinite(q):
-            ax.axhline(
-                q, color=ACTION_COLORS[a], linestyle="--", linewidth=1.3, label=f"Q*(I, {a}) exact = {q:.2f}"
-            )
+            ax.axhline(q, color=colors[a], linestyle="--", linewidth=1.3, label=f"Q*(I, {a}) exact = {q:.2f}")
             refs.append(q)
     _robust_ylim(ax, list(bands.values()), refs)
     episode_axis(ax)

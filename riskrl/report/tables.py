@@ -33,7 +33,6 @@ import numpy as np
 import pandas as pd
 
 from riskrl.base.stats import wilson_interval
-from riskrl.envs.grid import ACTIONS
 from riskrl.report.data import RunData, final_values, start_actions
 
 CONFIDENCE = 0.95
@@ -56,6 +55,7 @@ def summary_table(data: RunData) -> pd.DataFrame:
     ok = None if div is None else div[~div["diverged"].astype(bool)][[key, "seed"]]
     exact = data.optimal
     starts = start_actions(data)
+    names, followed = data.world.action_names, data.world.report_actions
     rows = []
     for e, eta in enumerate(data.groups):
         row: dict[str, object] = {key: eta, "seeds": data.n_seeds}
@@ -64,13 +64,13 @@ def summary_table(data: RunData) -> pd.DataFrame:
         )
         if starts is not None:
             mine = starts[data.rows(e)] if data.runs is not None else starts
-            counts = {a: int((mine == a).sum()) for a in ACTIONS}
-            row.update({f"start_{a}": counts[a] for a in ACTIONS})
+            counts = {a: int((mine == a).sum()) for a in names}
+            row.update({f"start_{a}": counts[a] for a in names})
             row["start_actions"] = ", ".join(
                 f"{a} {n}" for a, n in sorted(counts.items(), key=lambda kv: -kv[1]) if n
             )
         if data.train is not None:
-            for a in ("W", "E"):
+            for a in followed:
                 col = f"q_start_{a}"
                 vals = _keep(final_values(data.train, col, key), ok, key)
                 vals = vals.loc[vals[key] == eta, col]
@@ -92,8 +92,8 @@ def summary_table(data: RunData) -> pd.DataFrame:
                 # Seeds that split between routes: the mean lies between them, so say per route.
                 by = mine.groupby("start_action")["p_fail_mc"]
                 means, sizes = by.mean(), by.size()
-                row.update({f"p_fail_mc_start_{a}": means.get(a, math.nan) for a in ACTIONS})
-                order = sorted(sizes.index, key=lambda a: (-sizes[a], ACTIONS.index(a)))
+                row.update({f"p_fail_mc_start_{a}": means.get(a, math.nan) for a in names})
+                order = sorted(sizes.index, key=lambda a: (-sizes[a], names.index(a)))
                 row["p_fail_mc_by_start"] = "; ".join(f"{a} {sizes[a]}: {means[a]:.3f}" for a in order)
             mc = mine.dropna(subset=["p_fail_mc", "mc_episodes"])
             if len(mc):
@@ -174,8 +174,7 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
     header = [
         "eta" if data.key == "eta" else "Delta",
         "greedy action at I (seeds): mean P_fail MC" if by_action else "greedy action at I (seeds)",
-        "Q(I,W) end",
-        "Q(I,E) end",
+        *(f"Q(I,{a}) end" for a in data.world.report_actions),
         "P_fail TD(0)",
         "P_fail MC mean [95% Wilson, pooled]",
         "P_fail MC median",
@@ -190,7 +189,7 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
             return r[name] if name in r.index else math.nan
 
         q = []
-        for a in ("W", "E"):
+        for a in data.world.report_actions:
             text = _pm(col(f"q_I_{a}_mean"), col(f"q_I_{a}_sd"), 3)
             if math.isfinite(float(col(f"q_I_{a}_exact"))):
                 text += f" (exact {col(f'q_I_{a}_exact'):.3f})"

@@ -133,6 +133,8 @@ class World(ABC):
     name: ClassVar[str]  # the experiment's env.type
     learner: ClassVar[str]  # the experiment's train.algorithm
     action_names: tuple[str, ...]  # how tables and figures name the actions (class attribute or property)
+    # The actions whose Q(I, a) the report follows while learning (the routes worth comparing).
+    report_actions: tuple[str, ...]
     reference_kind: ClassVar[ReferenceKind]
     risk_methods: ClassVar[tuple[str, ...]]  # the estimate-risk methods that apply
     td_label: ClassVar[str]  # how progress lines name the TD estimator

@@ -53,6 +53,7 @@ from riskrl.worlds.continuous_eval import evaluate_continuous, read_continuous_p
 class ContinuousWorld(World):
     name = "continuous"
     action_names = ACTIONS
+    report_actions = ("W", "E")  # the two ways around the obstacle of the paper's world
     learner = "sarsa"
     reference_kind = ReferenceKind.DP
     risk_methods = ("td", "mc")

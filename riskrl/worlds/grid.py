@@ -25,6 +25,7 @@ from riskrl.worlds.tabular import (
 class GridWorld(TabularWorld):
     name = "grid"
     action_names = ACTIONS
+    report_actions = ("W", "E")  # the two routes of the paper's grid (Fig. 2)
     state_word = "cell"
 
     def __init__(self, exp):

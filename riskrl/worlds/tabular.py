@@ -118,6 +118,22 @@ class TabularWorld(World):
     def n_states(self) -> int:
         return int(self.model.kind.size)
 
+    @functools.cached_property
+    def report_actions(self) -> tuple[str, ...]:
+        """The start actions of the exact optimal policies at the experiment's etas (at most
+        three, at least two: padded with the best others by Q*(I, a) at the first eta)."""
+        opt = self.optimal_at_start()
+        if not opt:
+            return tuple(self.action_names[:2])
+        ranked = [sorted(o.q_start, key=o.q_start.get, reverse=True) for o in opt.values()]
+        chosen = list(dict.fromkeys(r[0] for r in ranked))[:3]
+        for a in ranked[0]:
+            if len(chosen) >= 2:
+                break
+            if a not in chosen:
+                chosen.append(a)
+        return tuple(chosen)
+
     @property
     def state_shape(self) -> tuple[int, ...]:
         """The array shape of a per-state table (a grid's (n_rows, n_cols))."""

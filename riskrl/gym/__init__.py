@@ -5,8 +5,9 @@
 * ``riskrl/PaperGrid-v0``, ``riskrl/PaperContinuous-v0``: the paper's two worlds;
 * ``riskrl/Grid-v0``, ``riskrl/Continuous-v0``: any world, from ``experiment=`` (a YAML file),
   ``config=`` (a mapping) or keyword arguments (``layout=...``);
+* ``riskrl/Finite-v0``: any finite model (``env.type: finite``) or racetrack (``racetrack``);
 
-each with a native vector env (``gymnasium.make_vec(id, num_envs, vectorization_mode=
+the first four with a native vector env (``gymnasium.make_vec(id, num_envs, vectorization_mode=
 "vector_entry_point")``). The envs step the world's model arrays with the step functions of
 riskrl's kernels; the cost signal is ``info["cost"]`` (``Gymnasium2SafetyGymnasium`` gives
 Safety-Gymnasium's 6-tuple). Judge a policy learned on them with ``riskrl evaluate``.
@@ -20,6 +21,7 @@ import gymnasium
 
 from riskrl.gym.build import experiment_from
 from riskrl.gym.continuous import ContinuousEnv
+from riskrl.gym.finite import FiniteEnv
 from riskrl.gym.grid import OUTCOMES, GridEnv
 from riskrl.gym.paper import PAPER_CONTINUOUS, PAPER_GRID
 from riskrl.gym.safety import Gymnasium2SafetyGymnasium, SafetyGymnasium2Gymnasium
@@ -30,10 +32,12 @@ IDS = {
     "riskrl/Grid-v0": ("grid", {}),
     "riskrl/PaperContinuous-v0": ("continuous", {"config": PAPER_CONTINUOUS}),
     "riskrl/Continuous-v0": ("continuous", {}),
+    "riskrl/Finite-v0": ("finite", {}),
 }
 _ENTRY = {
     "grid": ("riskrl.gym.grid:GridEnv", "riskrl.gym.vector:GridVectorEnv"),
     "continuous": ("riskrl.gym.continuous:ContinuousEnv", "riskrl.gym.vector:ContinuousVectorEnv"),
+    "finite": ("riskrl.gym.finite:FiniteEnv", None),  # no native vector env: use SyncVectorEnv
 }
 
 for _id, (_kind, _kwargs) in IDS.items():
@@ -51,6 +55,7 @@ __all__ = [
     "PAPER_GRID",
     "ContinuousEnv",
     "ContinuousVectorEnv",
+    "FiniteEnv",
     "GridEnv",
     "GridVectorEnv",
     "Gymnasium2SafetyGymnasium",

@@ -19,10 +19,11 @@ import copy
 from pathlib import Path
 from typing import Any
 
-from riskrl.base.config import ContinuousEnv, Experiment, GridEnv, load_raw, resolve_files, validate
+from riskrl.base.config import Experiment, load_raw, resolve_files, validate
+from riskrl.base.config_envs import ContinuousEnv, FiniteEnv, GridEnv, RacetrackEnv
 from riskrl.worlds import WORLDS
 
-ENV_MODELS = {"grid": GridEnv, "continuous": ContinuousEnv}
+ENV_MODELS = {"grid": GridEnv, "continuous": ContinuousEnv, "finite": FiniteEnv, "racetrack": RacetrackEnv}
 ENV_FIELDS = {kind: sorted(set(model.model_fields) - {"type"}) for kind, model in ENV_MODELS.items()}
 REWARD_FIELDS = ("step_cost", "goal_reward")
 

@@ -62,16 +62,17 @@ def transition_lists(model: GridModel, rewards: np.ndarray) -> dict[int, dict[in
     rewards: (S,) the reward for entering each cell (``exact.grid.terminal_rewards``).
     """
     P: dict[int, dict[int, list[tuple]]] = {}
+    n_actions = model.next_state.shape[1]
     for s in range(model.kind.size):
         if model.kind[s] != CELL_SAFE:
-            P[s] = {a: [(1.0, s, 0.0, True)] for a in range(N_ACTIONS)}
+            P[s] = {a: [(1.0, s, 0.0, True)] for a in range(n_actions)}
             continue
         P[s] = {
             a: [
                 (float(p), int(s2), float(rewards[s2]), bool(model.kind[s2] != CELL_SAFE))
                 for p, s2 in zip(model.prob[s, a], model.next_state[s, a], strict=True)
             ]
-            for a in range(N_ACTIONS)
+            for a in range(n_actions)
         }
     return P
 

@@ -267,3 +267,35 @@ def test_grid_as_finite_model_trains_byte_identical(tmp_path):
         assert res.returncode == 0, res.stderr
     for name in ("q.npz", "train.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_topological_solve_equals_superlu(seed):
+    # Random models (seeded) with cycles, self-loops, states that never terminate under the policy
+    # and a start distribution: a FiniteModel's evaluation (Tarjan order, block solves) equals
+    # the SuperLU path that grids take, to 1e-10, with the same infinite expected steps.
+    from riskrl.envs.grid import GridModel
+    from riskrl.exact.grid import evaluate_policy
+
+    rng = np.random.default_rng(seed)
+    n, a, k = 300, 3, 3
+    kind = np.zeros(n, dtype=np.int64)
+    kind[rng.choice(n, 20, replace=False)] = UNSAFE
+    kind[rng.choice(np.flatnonzero(kind == SAFE), 10, replace=False)] = GOAL
+    nxt = rng.integers(0, n, size=(n, a, k))
+    local = np.clip(np.arange(n)[:, None, None] + rng.integers(-3, 4, size=(n, a, k)), 0, n - 1)
+    nxt = np.where(rng.random((n, a, k)) < 0.8, local, nxt)  # mostly local moves: long cycles
+    trap = rng.choice(np.flatnonzero(kind == SAFE), 5, replace=False)
+    nxt[trap] = trap[:, None, None]  # self-loops that never terminate
+    prob = rng.dirichlet(np.ones(k), size=(n, a))
+    safe = np.flatnonzero(kind == SAFE)
+    start = np.zeros(n)
+    start[safe[:4]] = 0.25
+    fm = finite_model(nxt, prob, kind, start)
+    gm = GridModel(fm.next_state, fm.cdf, fm.prob, fm.kind, fm.start)
+    policy = rng.integers(0, a, size=n)
+    x, y = evaluate_policy(fm, policy), evaluate_policy(gm, policy)
+    for u, v in zip(x, y, strict=True):
+        np.testing.assert_array_equal(np.isinf(u), np.isinf(v))
+        np.testing.assert_allclose(np.where(np.isinf(u), 0, u), np.where(np.isinf(v), 0, v), atol=1e-10)
+    assert np.isinf(x.steps[trap]).all()

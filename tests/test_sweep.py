@@ -167,9 +167,15 @@ def _start_sweep(spec: Path, out: Path, *extra: str) -> subprocess.Popen:
     )  # fmt: skip
 
 
+def _finished(out: Path) -> list[Path]:
+    """The finished task files (``KEY.npz``; a worker's temporary ``.KEY.tmp-PID.npz`` is not
+    one: pathlib's glob matches dot-files)."""
+    return sorted(p for p in (out / "tasks").glob("*.npz") if not p.name.startswith("."))
+
+
 def _wait_for_tasks(out: Path, n: int, timeout: float = 120) -> None:
     t0 = time.time()
-    while len(list((out / "tasks").glob("*.npz"))) < n if (out / "tasks").exists() else True:
+    while len(_finished(out)) < n if (out / "tasks").exists() else True:
         assert time.time() - t0 < timeout, "no task finished in time"
         time.sleep(0.05)
 
@@ -199,7 +205,7 @@ def test_killing_the_sweep_and_rerunning_finishes_only_the_missing_tasks(tmp_pat
     _wait_for_tasks(out, 2)
     proc.kill()
     proc.wait()
-    done = len(list((out / "tasks").glob("*.npz")))
+    done = len(_finished(out))
     assert 2 <= done < 6
     res = subprocess.run(
         [sys.executable, "-m", "riskrl", "sweep", str(spec), "--out", str(out), "--resume"],

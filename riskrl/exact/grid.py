@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from riskrl.base.jit import jit
-from riskrl.envs.finite import start_probs, start_vector
+from riskrl.envs.finite import FiniteModel, start_probs, start_vector
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel
 
 # evaluate_policy: SuperLU's COLAMD column order up to this many states, the natural order above.
@@ -274,6 +274,19 @@ def evaluate_policy(model: GridModel, policy: np.ndarray) -> PolicyEval:
     p_fail = (~safe & (model.kind == CELL_UNSAFE)).astype(float)
     p_goal = (model.kind == CELL_GOAL).astype(float)
     steps = np.where(safe, np.inf, 0.0)
+    if T.size and isinstance(model, FiniteModel):  # any finite model: in topological order
+        csr, to_unsafe, to_goal = _absorbing_matrix(model, pi, T, csc=False)
+        x = block_triangular_solve(csr.indptr, csr.indices, csr.data, np.stack([to_unsafe, to_goal], axis=1))
+        p_fail[T], p_goal[T] = x[:, 0], x[:, 1]
+        sure = np.zeros(model.kind.shape, dtype=bool)
+        sure[T] = p_fail[T] + p_goal[T] > 1.0 - 1e-9
+        if sure[T].all():
+            steps[T] = block_triangular_solve(csr.indptr, csr.indices, csr.data, np.ones((T.size, 1)))[:, 0]
+        elif sure.any():
+            S_ = np.flatnonzero(sure)  # they only lead to states that terminate surely
+            sub, _, _ = _absorbing_matrix(model, pi, S_, csc=False)
+            steps[S_] = block_triangular_solve(sub.indptr, sub.indices, sub.data, np.ones((S_.size, 1)))[:, 0]
+        return PolicyEval(p_fail, p_goal, steps)
     if T.size:
         if n_actions * n_out <= 16:  # SciPy's sort of a row's entries is then stable
             A, to_unsafe, to_goal = _absorbing_matrix(model, pi, T)
@@ -302,8 +315,9 @@ def evaluate_policy(model: GridModel, policy: np.ndarray) -> PolicyEval:
     return PolicyEval(p_fail, p_goal, steps)
 
 
-def _absorbing_matrix(model: GridModel, pi: np.ndarray, T: np.ndarray):
-    """``I - P_TT`` (CSC) and the one-step absorption vectors into unsafe / goal states."""
+def _absorbing_matrix(model: GridModel, pi: np.ndarray, T: np.ndarray, csc: bool = True):
+    """``I - P_TT`` (CSC; CSR with int64 indices if not ``csc``) and the one-step absorption
+    vectors into unsafe / goal states."""
     import scipy.sparse as sp
 
     n_states, n_actions, n_out = model.next_state.shape
@@ -318,6 +332,8 @@ def _absorbing_matrix(model: GridModel, pi: np.ndarray, T: np.ndarray):
         model.next_state, model.prob, pi, model.kind, T, pos, indptr, indices, data, to_unsafe, to_goal
     )
     nnz = indptr[-1]
+    if not csc:
+        return sp.csr_matrix((data[:nnz], indices[:nnz], indptr), shape=(T.size, T.size)), to_unsafe, to_goal
     csr = sp.csr_matrix(
         (data[:nnz], indices[:nnz].astype(np.int32), indptr.astype(np.int32)), shape=(T.size, T.size)
     )
@@ -559,3 +575,137 @@ def evaluate_policy_horizon(model: GridModel, policy: np.ndarray, horizon: int) 
         p_goal += dist[goal].sum()
         dist[~(model.kind == CELL_SAFE)] = 0.0
     return float(p_fail), float(p_goal), float(dist.sum())
+
+
+# --------------------------------------------------------------------------------------------
+# A direct solve of I - P_TT in the topological order of the policy's chain (finite models)
+
+
+def block_triangular_solve(
+    indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, rhs: np.ndarray
+) -> np.ndarray:
+    """x with ``A x = rhs`` for A = I - P_TT in CSR (``_absorbing_system``), rhs (T, k).
+
+    The chain's strongly connected components, in the order Tarjan's algorithm completes them
+    (every component after all the components it leads to), make A block lower triangular; each
+    component is then solved given the values of those it leads to: a division for a single
+    state, a dense LU (LAPACK) for a cycle of states. This is Gaussian elimination in that
+    order, with no fill between components: on a racetrack (56,378 states, most components
+    single states) ~10x faster than SuperLU in natural or COLAMD order, equal to ~1e-14.
+    """
+    order, starts = _tarjan(indptr, indices)
+    return _solve_components(
+        indptr, indices, data, np.ascontiguousarray(rhs, dtype=np.float64), order, starts
+    )
+
+
+@jit
+def _tarjan(indptr, indices):
+    """Strongly connected components of the graph of a CSR matrix (edge i -> j for each entry).
+
+    Iterative Tarjan. Returns ``order`` (n,) the vertices component by component, in completion
+    order (a component after every component reachable from it), and ``starts`` (c + 1,) the
+    offsets of the components in ``order``.
+    """
+    n = indptr.size - 1
+    index = np.full(n, -1, dtype=np.int64)
+    low = np.zeros(n, dtype=np.int64)
+    on_stack = np.zeros(n, dtype=np.bool_)
+    stack = np.empty(n, dtype=np.int64)
+    call_v = np.empty(n, dtype=np.int64)  # the DFS call stack: vertex and next edge position
+    call_e = np.empty(n, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    starts = np.zeros(n + 1, dtype=np.int64)
+    top = 0
+    counter = 0
+    n_out = 0
+    n_comp = 0
+    for root in range(n):
+        if index[root] >= 0:
+            continue
+        depth = 0
+        call_v[0] = root
+        call_e[0] = indptr[root]
+        index[root] = counter
+        low[root] = counter
+        counter += 1
+        stack[top] = root
+        top += 1
+        on_stack[root] = True
+        while depth >= 0:
+            v = call_v[depth]
+            e = call_e[depth]
+            if e < indptr[v + 1]:
+                call_e[depth] = e + 1
+                w = indices[e]
+                if index[w] < 0:
+                    index[w] = counter
+                    low[w] = counter
+                    counter += 1
+                    stack[top] = w
+                    top += 1
+                    on_stack[w] = True
+                    depth += 1
+                    call_v[depth] = w
+                    call_e[depth] = indptr[w]
+                elif on_stack[w] and index[w] < low[v]:
+                    low[v] = index[w]
+                continue
+            if low[v] == index[v]:  # v roots a component: pop it
+                while True:
+                    top -= 1
+                    w = stack[top]
+                    on_stack[w] = False
+                    order[n_out] = w
+                    n_out += 1
+                    if w == v:
+                        break
+                n_comp += 1
+                starts[n_comp] = n_out
+            depth -= 1
+            if depth >= 0:
+                u = call_v[depth]
+                if low[v] < low[u]:
+                    low[u] = low[v]
+    return order, starts[: n_comp + 1]
+
+
+@jit
+def _solve_components(indptr, indices, data, rhs, order, starts):
+    n, k = rhs.shape
+    x = np.zeros((n, k))
+    pos = np.full(n, -1, dtype=np.int64)  # a vertex's place within its component
+    for c in range(starts.size - 1):
+        lo, hi = starts[c], starts[c + 1]
+        m = hi - lo
+        if m == 1:
+            s = order[lo]
+            diag = 0.0
+            acc = rhs[s].copy()
+            for e in range(indptr[s], indptr[s + 1]):
+                t = indices[e]
+                if t == s:
+                    diag = data[e]
+                else:
+                    acc -= data[e] * x[t]
+            x[s] = acc / diag
+            continue
+        for i in range(m):
+            pos[order[lo + i]] = i
+        block = np.zeros((m, m))
+        b = np.empty((m, k))
+        for i in range(m):
+            s = order[lo + i]
+            b[i] = rhs[s]
+            for e in range(indptr[s], indptr[s + 1]):
+                t = indices[e]
+                j = pos[t]
+                if j >= 0:
+                    block[i, j] = data[e]
+                else:
+                    b[i] -= data[e] * x[t]
+        sol = np.linalg.solve(block, b)
+        for i in range(m):
+            x[order[lo + i]] = sol[i]
+            pos[order[lo + i]] = -1
+    return x

@@ -103,11 +103,17 @@ def experiment(tmp_path: Path, arrays: dict | None = None, **extra) -> Path:
         "env": {"type": "finite", "model": "model.npz"},
         "rewards": {"step_cost": STEP_COST, "goal_reward": GOAL_REWARD, "eta": [5.0, 40.0, 300.0]},
         "train": {
-            "algorithm": "q_learning", "episodes": 10000, "seeds": 2, "log_every": 100,
+            "algorithm": "q_learning",
+            "episodes": 10000,
+            "seeds": 2,
+            "log_every": 100,
             "schedule": {"type": "constant", "value": 0.1},
         },  # fmt: skip
         "risk": {
-            "episodes": 20000, "mc_episodes": 20000, "log_every": 100, "max_steps": 100,
+            "episodes": 20000,
+            "mc_episodes": 20000,
+            "log_every": 100,
+            "max_steps": 100,
             "schedule": {"type": "constant", "value": 0.01},
         },  # fmt: skip
         **extra,

@@ -262,6 +262,12 @@ def evaluate_policy(model: GridModel, policy: np.ndarray) -> PolicyEval:
     a grid policy's ``I - P_pi`` is nearly banded and factors in half the time (values then
     differ from COLAMD's in the last bits, ~1e-14).
     """
+    if isinstance(model, FiniteModel) and np.ndim(policy) == 1:  # one pass in topological order
+        p_fail, p_goal, steps = _evaluate_deterministic(
+            model.next_state, model.prob, np.asarray(policy, dtype=np.int64), model.kind
+        )
+        return PolicyEval(p_fail, p_goal, steps)
+
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
@@ -709,3 +715,101 @@ def _solve_components(indptr, indices, data, rhs, order, starts):
             x[order[lo + i]] = sol[i]
             pos[order[lo + i]] = -1
     return x
+
+
+@jit
+def _evaluate_deterministic(next_state, prob, policy, kind):
+    """``evaluate_policy`` of a deterministic policy on a finite model, in one pass.
+
+    The policy's chain (edge s -> next_state[s, policy[s], k] where prob > 0, terminal states
+    without edges) is split into strongly connected components (``_tarjan``); in completion
+    order (a component after those it leads to) each is solved given its successors: P_fail
+    and P_goal from ``(I - P_BB) x = P_B,out x_out``, a division for a single state, a dense LU
+    for a cycle; a component with no edge out never terminates (0, 0, inf steps). Expected
+    steps where P_fail + P_goal > 1 - 1e-9 ("surely terminates"; edges to other states are
+    dropped, as ``evaluate_policy``'s SuperLU path does), else inf.
+    """
+    n, _, n_out = next_state.shape
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for s in range(n):
+        deg = 0
+        if kind[s] == 0:
+            for k in range(n_out):
+                if prob[s, policy[s], k] > 0.0:
+                    deg += 1
+        indptr[s + 1] = indptr[s] + deg
+    indices = np.empty(indptr[n], dtype=np.int64)
+    weights = np.empty(indptr[n])
+    for s in range(n):
+        e = indptr[s]
+        if kind[s] == 0:
+            for k in range(n_out):
+                p = prob[s, policy[s], k]
+                if p > 0.0:
+                    indices[e] = next_state[s, policy[s], k]
+                    weights[e] = p
+                    e += 1
+    order, starts = _tarjan(indptr, indices)
+    p_fail = np.zeros(n)
+    p_goal = np.zeros(n)
+    steps = np.full(n, np.inf)
+    pos = np.full(n, -1, dtype=np.int64)
+    for c in range(starts.size - 1):
+        lo, hi = starts[c], starts[c + 1]
+        m = hi - lo
+        if m == 1 and kind[order[lo]] != 0:
+            s = order[lo]
+            p_fail[s] = 1.0 if kind[s] == 1 else 0.0
+            p_goal[s] = 1.0 if kind[s] == 2 else 0.0
+            steps[s] = 0.0
+            continue
+        for i in range(m):
+            pos[order[lo + i]] = i
+        block = np.zeros((m, m))
+        b = np.zeros((m, 2))
+        leaks = False
+        for i in range(m):
+            s = order[lo + i]
+            block[i, i] = 1.0
+            for e in range(indptr[s], indptr[s + 1]):
+                t = indices[e]
+                j = pos[t]
+                if j >= 0:
+                    block[i, j] -= weights[e]
+                else:
+                    leaks = True
+                    b[i, 0] += weights[e] * p_fail[t]
+                    b[i, 1] += weights[e] * p_goal[t]
+        if leaks:
+            if m == 1:
+                x0 = b[0, 0] / block[0, 0]
+                x1 = b[0, 1] / block[0, 0]
+                p_fail[order[lo]] = x0
+                p_goal[order[lo]] = x1
+            else:
+                sol = np.linalg.solve(block, b)
+                for i in range(m):
+                    p_fail[order[lo + i]] = sol[i, 0]
+                    p_goal[order[lo + i]] = sol[i, 1]
+            sure = True
+            for i in range(m):
+                s = order[lo + i]
+                if not p_fail[s] + p_goal[s] > 1.0 - 1e-9:
+                    sure = False
+            if sure:
+                bs = np.ones((m, 1))
+                for i in range(m):
+                    s = order[lo + i]
+                    for e in range(indptr[s], indptr[s + 1]):
+                        t = indices[e]
+                        if pos[t] < 0 and np.isfinite(steps[t]):
+                            bs[i, 0] += weights[e] * steps[t]
+                if m == 1:
+                    steps[order[lo]] = bs[0, 0] / block[0, 0]
+                else:
+                    sol = np.linalg.solve(block, bs)
+                    for i in range(m):
+                        steps[order[lo + i]] = sol[i, 0]
+        for i in range(m):
+            pos[order[lo + i]] = -1
+    return p_fail, p_goal, steps

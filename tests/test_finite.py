@@ -275,14 +275,18 @@ def test_grid_as_finite_model_trains_byte_identical(tmp_path):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
 
 
+@pytest.mark.parametrize("max_block", [400, 2])
 @pytest.mark.parametrize("seed", range(5))
-def test_topological_solve_equals_superlu(seed):
+def test_topological_solve_equals_superlu(seed, max_block, monkeypatch):
     # Random models (seeded) with cycles, self-loops, states that never terminate under the policy
     # and a start distribution: a FiniteModel's evaluation (Tarjan order, block solves) equals
-    # the SuperLU path that grids take, to 1e-10, with the same infinite expected steps.
+    # the SuperLU path that grids take, to 1e-10, with the same infinite expected steps; with
+    # max_block 2 the policies with a longer cycle fall back to SuperLU.
     from riskrl.envs.grid import GridModel
+    from riskrl.exact import grid as exact_grid
     from riskrl.exact.grid import evaluate_policy
 
+    monkeypatch.setattr(exact_grid, "MAX_BLOCK", max_block)
     rng = np.random.default_rng(seed)
     n, a, k = 300, 3, 3
     kind = np.zeros(n, dtype=np.int64)

@@ -32,6 +32,9 @@ from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel
 
 # evaluate_policy: SuperLU's COLAMD column order up to this many states, the natural order above.
 COLAMD_MAX_STATES = 2000
+# Finite models: the largest cycle of states (strongly connected component) solved as a dense
+# block in topological order; a policy with a longer one is solved by SuperLU.
+MAX_BLOCK = 400
 
 
 def terminal_rewards(model: GridModel, step_cost: float, goal_reward: float, eta: float) -> np.ndarray:
@@ -263,10 +266,11 @@ def evaluate_policy(model: GridModel, policy: np.ndarray) -> PolicyEval:
     differ from COLAMD's in the last bits, ~1e-14).
     """
     if isinstance(model, FiniteModel) and np.ndim(policy) == 1:  # one pass in topological order
-        p_fail, p_goal, steps = _evaluate_deterministic(
-            model.next_state, model.prob, np.asarray(policy, dtype=np.int64), model.kind
+        p_fail, p_goal, steps, solved = _evaluate_deterministic(
+            model.next_state, model.prob, np.asarray(policy, dtype=np.int64), model.kind, MAX_BLOCK
         )
-        return PolicyEval(p_fail, p_goal, steps)
+        if solved:
+            return PolicyEval(p_fail, p_goal, steps)
 
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
@@ -280,19 +284,6 @@ def evaluate_policy(model: GridModel, policy: np.ndarray) -> PolicyEval:
     p_fail = (~safe & (model.kind == CELL_UNSAFE)).astype(float)
     p_goal = (model.kind == CELL_GOAL).astype(float)
     steps = np.where(safe, np.inf, 0.0)
-    if T.size and isinstance(model, FiniteModel):  # any finite model: in topological order
-        csr, to_unsafe, to_goal = _absorbing_matrix(model, pi, T, csc=False)
-        x = block_triangular_solve(csr.indptr, csr.indices, csr.data, np.stack([to_unsafe, to_goal], axis=1))
-        p_fail[T], p_goal[T] = x[:, 0], x[:, 1]
-        sure = np.zeros(model.kind.shape, dtype=bool)
-        sure[T] = p_fail[T] + p_goal[T] > 1.0 - 1e-9
-        if sure[T].all():
-            steps[T] = block_triangular_solve(csr.indptr, csr.indices, csr.data, np.ones((T.size, 1)))[:, 0]
-        elif sure.any():
-            S_ = np.flatnonzero(sure)  # they only lead to states that terminate surely
-            sub, _, _ = _absorbing_matrix(model, pi, S_, csc=False)
-            steps[S_] = block_triangular_solve(sub.indptr, sub.indices, sub.data, np.ones((S_.size, 1)))[:, 0]
-        return PolicyEval(p_fail, p_goal, steps)
     if T.size:
         if n_actions * n_out <= 16:  # SciPy's sort of a row's entries is then stable
             A, to_unsafe, to_goal = _absorbing_matrix(model, pi, T)
@@ -321,9 +312,8 @@ def evaluate_policy(model: GridModel, policy: np.ndarray) -> PolicyEval:
     return PolicyEval(p_fail, p_goal, steps)
 
 
-def _absorbing_matrix(model: GridModel, pi: np.ndarray, T: np.ndarray, csc: bool = True):
-    """``I - P_TT`` (CSC; CSR with int64 indices if not ``csc``) and the one-step absorption
-    vectors into unsafe / goal states."""
+def _absorbing_matrix(model: GridModel, pi: np.ndarray, T: np.ndarray):
+    """``I - P_TT`` (CSC) and the one-step absorption vectors into unsafe / goal states."""
     import scipy.sparse as sp
 
     n_states, n_actions, n_out = model.next_state.shape
@@ -338,8 +328,6 @@ def _absorbing_matrix(model: GridModel, pi: np.ndarray, T: np.ndarray, csc: bool
         model.next_state, model.prob, pi, model.kind, T, pos, indptr, indices, data, to_unsafe, to_goal
     )
     nnz = indptr[-1]
-    if not csc:
-        return sp.csr_matrix((data[:nnz], indices[:nnz], indptr), shape=(T.size, T.size)), to_unsafe, to_goal
     csr = sp.csr_matrix(
         (data[:nnz], indices[:nnz].astype(np.int32), indptr.astype(np.int32)), shape=(T.size, T.size)
     )
@@ -584,25 +572,7 @@ def evaluate_policy_horizon(model: GridModel, policy: np.ndarray, horizon: int) 
 
 
 # --------------------------------------------------------------------------------------------
-# A direct solve of I - P_TT in the topological order of the policy's chain (finite models)
-
-
-def block_triangular_solve(
-    indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, rhs: np.ndarray
-) -> np.ndarray:
-    """x with ``A x = rhs`` for A = I - P_TT in CSR (``_absorbing_system``), rhs (T, k).
-
-    The chain's strongly connected components, in the order Tarjan's algorithm completes them
-    (every component after all the components it leads to), make A block lower triangular; each
-    component is then solved given the values of those it leads to: a division for a single
-    state, a dense LU (LAPACK) for a cycle of states. This is Gaussian elimination in that
-    order, with no fill between components: on a racetrack (56,378 states, most components
-    single states) ~10x faster than SuperLU in natural or COLAMD order, equal to ~1e-14.
-    """
-    order, starts = _tarjan(indptr, indices)
-    return _solve_components(
-        indptr, indices, data, np.ascontiguousarray(rhs, dtype=np.float64), order, starts
-    )
+# A deterministic policy on a finite model: a direct solve in the topological order of its chain
 
 
 @jit
@@ -677,48 +647,7 @@ def _tarjan(indptr, indices):
 
 
 @jit
-def _solve_components(indptr, indices, data, rhs, order, starts):
-    n, k = rhs.shape
-    x = np.zeros((n, k))
-    pos = np.full(n, -1, dtype=np.int64)  # a vertex's place within its component
-    for c in range(starts.size - 1):
-        lo, hi = starts[c], starts[c + 1]
-        m = hi - lo
-        if m == 1:
-            s = order[lo]
-            diag = 0.0
-            acc = rhs[s].copy()
-            for e in range(indptr[s], indptr[s + 1]):
-                t = indices[e]
-                if t == s:
-                    diag = data[e]
-                else:
-                    acc -= data[e] * x[t]
-            x[s] = acc / diag
-            continue
-        for i in range(m):
-            pos[order[lo + i]] = i
-        block = np.zeros((m, m))
-        b = np.empty((m, k))
-        for i in range(m):
-            s = order[lo + i]
-            b[i] = rhs[s]
-            for e in range(indptr[s], indptr[s + 1]):
-                t = indices[e]
-                j = pos[t]
-                if j >= 0:
-                    block[i, j] = data[e]
-                else:
-                    b[i] -= data[e] * x[t]
-        sol = np.linalg.solve(block, b)
-        for i in range(m):
-            x[order[lo + i]] = sol[i]
-            pos[order[lo + i]] = -1
-    return x
-
-
-@jit
-def _evaluate_deterministic(next_state, prob, policy, kind):
+def _evaluate_deterministic(next_state, prob, policy, kind, max_block):
     """``evaluate_policy`` of a deterministic policy on a finite model, in one pass.
 
     The policy's chain (edge s -> next_state[s, policy[s], k] where prob > 0, terminal states
@@ -727,7 +656,9 @@ def _evaluate_deterministic(next_state, prob, policy, kind):
     and P_goal from ``(I - P_BB) x = P_B,out x_out``, a division for a single state, a dense LU
     for a cycle; a component with no edge out never terminates (0, 0, inf steps). Expected
     steps where P_fail + P_goal > 1 - 1e-9 ("surely terminates"; edges to other states are
-    dropped, as ``evaluate_policy``'s SuperLU path does), else inf.
+    dropped, as ``evaluate_policy``'s SuperLU path does), else inf. Returns the three (S,)
+    arrays and True, or False (nothing solved) when a component has more than ``max_block``
+    states.
     """
     n, _, n_out = next_state.shape
     indptr = np.zeros(n + 1, dtype=np.int64)
@@ -753,6 +684,8 @@ def _evaluate_deterministic(next_state, prob, policy, kind):
     p_fail = np.zeros(n)
     p_goal = np.zeros(n)
     steps = np.full(n, np.inf)
+    if np.max(np.diff(starts)) > max_block:  # a long cycle: a dense block would not pay
+        return p_fail, p_goal, steps, False
     pos = np.full(n, -1, dtype=np.int64)
     for c in range(starts.size - 1):
         lo, hi = starts[c], starts[c + 1]
@@ -812,4 +745,4 @@ def _evaluate_deterministic(next_state, prob, policy, kind):
                         steps[order[lo + i]] = sol[i, 0]
         for i in range(m):
             pos[order[lo + i]] = -1
-    return p_fail, p_goal, steps
+    return p_fail, p_goal, steps, True

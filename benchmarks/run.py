@@ -21,6 +21,7 @@ SECTIONS = [
     "benchmarks.gym",
     "benchmarks.sweep",
     "benchmarks.solve_large",
+    "benchmarks.finite",
 ]
 
 

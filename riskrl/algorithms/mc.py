@@ -21,7 +21,7 @@ from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_v
 from riskrl.base.jit import jit, jit_parallel
 from riskrl.base.rng import ZIG, advance, draw, load, normal, normal_slow, store, uniform, zig_split
 from riskrl.envs.continuous import ContinuousModel, classify, move
-from riskrl.envs.finite import FiniteModel, kernel_form, model_step, n_starts, start_from
+from riskrl.envs.finite import FiniteModel, kernel_form, model_step, n_starts, start_arrays, start_from
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel
 
 
@@ -62,8 +62,9 @@ def _mc_grid(model, policy, rewards, episodes, max_steps, rng, out):
     # Bind the output arrays to locals: Numba (0.68) loses writes made through a NamedTuple
     # attribute inside a prange body (tests/test_grid_kernels.py guards this).
     counts, steps, travel_sums = out.counts, out.steps, out.travel
-    kinds = model.kind
+    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
     start = model.start
+    starts, start_cdf, _ = start_arrays(model)
     for r in prange(policy.shape[0]):
         pr = policy[r]
         rs = load(rng, r)
@@ -77,14 +78,14 @@ def _mc_grid(model, policy, rewards, episodes, max_steps, rng, out):
         travel_sq = travel_sums[r, 1]
         for _ in range(episodes):
             s = start
-            if n_starts(model) > 1:  # a start distribution: one draw (a grid has one start)
+            if n_starts(model, starts) > 1:  # a start distribution: one draw (a grid has one start)
                 rs, u = draw(rs)
-                s = start_from(model, u)
+                s = start_from(model, starts, start_cdf, u)
             t = 0
             outcome = OUTCOME_TIMEOUT
             while t < max_steps:
                 rs, u = draw(rs)
-                s2 = model_step(model, s, pr[s], u)
+                s2 = model_step(model, next_state, cdf, s, pr[s], u)
                 t += 1
                 kind = kinds[s2]
                 if kind != CELL_SAFE:
@@ -143,15 +144,16 @@ def _trajectories_grid(model, policy, max_steps, state, states, outcomes):
     policy: (S,) int64. state: (4,) uint64 SFC64, advanced in place.
     states: (n, max_steps + 1) int64 filled with -1, written in place. outcomes: (n,) int64.
     """
-    kinds = model.kind
+    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
+    starts, start_cdf, _ = start_arrays(model)
     for i in range(states.shape[0]):
         s = model.start
-        if n_starts(model) > 1:  # a start distribution: one draw (a grid has one start)
-            s = start_from(model, uniform(state))
+        if n_starts(model, starts) > 1:  # a start distribution: one draw (a grid has one start)
+            s = start_from(model, starts, start_cdf, uniform(state))
         states[i, 0] = s
         outcome = OUTCOME_TIMEOUT
         for t in range(max_steps):
-            s2 = model_step(model, s, policy[s], uniform(state))
+            s2 = model_step(model, next_state, cdf, s, policy[s], uniform(state))
             states[i, t + 1] = s2
             kind = kinds[s2]
             if kind != CELL_SAFE:
@@ -362,17 +364,18 @@ def _mc_grid_stochastic(model, action_cdf, rewards, episodes, max_steps, rng, ou
     probabilities per state (last = 1); each step draws one uniform for the action, then one
     for the move."""
     counts, steps, travel_sums = out.counts, out.steps, out.travel
-    kinds = model.kind
+    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
     start = model.start
+    starts, start_cdf, _ = start_arrays(model)
     last = action_cdf.shape[2] - 1
     for r in prange(action_cdf.shape[0]):
         pr = action_cdf[r]
         rs = load(rng, r)  # the run's SFC64 state, kept in registers (as _mc_grid)
         for _ in range(episodes):
             s = start
-            if n_starts(model) > 1:  # a start distribution: one draw (a grid has one start)
+            if n_starts(model, starts) > 1:  # a start distribution: one draw (a grid has one start)
                 rs, u = draw(rs)
-                s = start_from(model, u)
+                s = start_from(model, starts, start_cdf, u)
             t = 0
             outcome = OUTCOME_TIMEOUT
             while t < max_steps:
@@ -381,7 +384,7 @@ def _mc_grid_stochastic(model, action_cdf, rewards, episodes, max_steps, rng, ou
                 while a < last and u >= pr[s, a]:
                     a += 1
                 rs, u = draw(rs)
-                s2 = model_step(model, s, a, u)
+                s2 = model_step(model, next_state, cdf, s, a, u)
                 t += 1
                 kind = kinds[s2]
                 if kind != CELL_SAFE:

@@ -19,7 +19,15 @@ from riskrl.algorithms.common import (
 )
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import draw, load, store
-from riskrl.envs.finite import FiniteModel, kernel_form, model_step, n_actions, n_starts, start_from
+from riskrl.envs.finite import (
+    FiniteModel,
+    kernel_form,
+    model_step,
+    n_actions,
+    n_starts,
+    start_arrays,
+    start_from,
+)
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel
 
 
@@ -47,9 +55,10 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
     # inside a prange body (tests/test_grid_kernels.py guards this).
     counts, steps_log, ret_log, q_start = log.counts, log.steps, log.ret, log.q_start
     start = model.start
-    kinds = model.kind
-    n_act = n_actions(model)  # a constant for a grid: the argmax below is unrolled
+    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
+    starts, start_cdf, _ = start_arrays(model)
     for r in prange(q.shape[0]):
+        n_act = n_actions(model, next_state)  # in the loop: a constant for a grid (unrolled argmax)
         qr = q[r]
         rs = load(rng, r)
         eta_r = eta[r]
@@ -64,9 +73,9 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
             epsilon = schedule[0, ep]
             alpha = schedule[1, ep]
             s = start
-            if n_starts(model) > 1:  # a start distribution: one draw (a grid has one start)
+            if n_starts(model, starts) > 1:  # a start distribution: one draw (a grid has one start)
                 rs, u = draw(rs)
-                s = start_from(model, u)
+                s = start_from(model, starts, start_cdf, u)
             t = 0
             ret = 0.0
             outcome = OUTCOME_TIMEOUT
@@ -85,7 +94,7 @@ def _q_learning(model, rewards, eta, schedule, settings, rng, q, log):
                             a = b
                             best = qr[s, b]
                 rs, u = draw(rs)
-                s2 = model_step(model, s, a, u)  # line 6
+                s2 = model_step(model, next_state, cdf, s, a, u)  # line 6
                 t += 1
                 kind = kinds[s2]
                 if kind == CELL_SAFE:  # line 16

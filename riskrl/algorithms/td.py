@@ -20,7 +20,15 @@ from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_v
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, advance, draw, load, normal_slow, store, zig_split
 from riskrl.envs.continuous import ContinuousModel, classify, move
-from riskrl.envs.finite import FiniteModel, kernel_form, model_step, n_starts, start_from, start_mean
+from riskrl.envs.finite import (
+    FiniteModel,
+    kernel_form,
+    model_step,
+    n_starts,
+    start_arrays,
+    start_from,
+    start_mean,
+)
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel
 
 
@@ -39,8 +47,9 @@ def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
     timeout_fail = settings.timeout_fail
     log_every = settings.log_every
     episodes = alpha.shape[0]
-    kinds = model.kind
+    next_state, cdf, kinds = model.next_state, model.cdf, model.kind
     start = model.start
+    starts, start_cdf, start_prob = start_arrays(model)
     for r in prange(v.shape[0]):
         vr = v[r]
         pr = policy[r]
@@ -51,13 +60,13 @@ def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
         for ep in range(episodes):
             a_ep = alpha[ep]
             s = start
-            if n_starts(model) > 1:  # a start distribution: one draw (a grid has one start)
+            if n_starts(model, starts) > 1:  # a start distribution: one draw (a grid has one start)
                 rs, u = draw(rs)
-                s = start_from(model, u)
+                s = start_from(model, starts, start_cdf, u)
             t = 0
             while True:
                 rs, u = draw(rs)
-                s2 = model_step(model, s, pr[s], u)
+                s2 = model_step(model, next_state, cdf, s, pr[s], u)
                 t += 1
                 kind = kinds[s2]
                 if kind == CELL_GOAL:  # line 8
@@ -75,7 +84,7 @@ def _td_grid(model, policy, alpha, settings, rng, v, log_v, steps):
             run_steps += t
             in_block += 1
             if in_block == log_every or ep == episodes - 1:
-                log_v[r, block] = start_mean(model, vr)
+                log_v[r, block] = start_mean(model, starts, start_prob, vr, start)
                 block += 1
                 in_block = 0
         steps[r] = run_steps

@@ -166,10 +166,13 @@ def start_vector(model: GridModel | FiniteModel) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------
-# What the tabular kernels call: one kernel body, compiled per model type. For a grid's
-# ``GridModel`` they give the constants its kernels were written for (4 actions, one start,
-# three successors written out), so its machine code is what it was; for a ``FiniteModel``
-# they read the counts from the arrays.
+# What the tabular kernels call: one kernel body, compiled per model type. The kernels bind the
+# arrays (``next_state``, ``cdf``, ``kind``; ``start_arrays``) before their parallel loop and
+# pass the model itself only as a type tag: for a grid's ``GridModel`` the helpers below
+# become the constants its kernels were written for (4 actions, one start, three successors
+# written out) and never touch the tuple; for a ``FiniteModel`` they read the counts from the
+# arrays. (Reading arrays out of the model inside a prange loop costs a reference count per
+# access: 2x on a grid's TD(0), measured.)
 
 
 def _is_finite(t) -> bool:
@@ -190,70 +193,76 @@ def kernel_form(model: GridModel | FiniteModel) -> GridModel | FiniteModel:
     return model
 
 
-def n_actions(model) -> int:
-    """The number of actions (a compile-time constant for a grid)."""
-    return int(model.next_state.shape[1])
+def start_arrays(model):
+    """(states, cdf, probabilities) of the start distribution (a grid: its one start, 1)."""
+    m = as_finite(model)
+    return m.start_states, m.start_cdf, m.start_prob
+
+
+@overload_inline(start_arrays)
+def _start_arrays(model):
+    if _is_finite(model):
+        return lambda model: (model.start_states, model.start_cdf, model.start_prob)
+    return lambda model: (np.full(1, model.start, dtype=np.int64), np.ones(1), np.ones(1))
+
+
+def n_actions(model, next_state) -> int:
+    """The number of actions (the constant 4 for a grid)."""
+    return int(next_state.shape[1])
 
 
 @overload_inline(n_actions)
-def _n_actions(model):
+def _n_actions(model, next_state):
     if _is_finite(model):
-        return lambda model: model.next_state.shape[1]
-    return lambda model: N_ACTIONS
+        return lambda model, next_state: next_state.shape[1]
+    return lambda model, next_state: N_ACTIONS
 
 
-def n_starts(model) -> int:
-    """The number of start states (1, a compile-time constant, for a grid)."""
-    return int(as_finite(model).start_states.size)
+def n_starts(model, starts) -> int:
+    """The number of start states (the constant 1 for a grid)."""
+    return int(starts.size)
 
 
 @overload_inline(n_starts)
-def _n_starts(model):
+def _n_starts(model, starts):
     if _is_finite(model):
-        return lambda model: model.start_states.size
-    return lambda model: 1
+        return lambda model, starts: starts.size
+    return lambda model, starts: 1
 
 
-def start_from(model, u: float) -> int:
+def start_from(model, starts, start_cdf, u: float) -> int:
     """The start state for a uniform draw ``u`` in [0, 1): the first with u < start_cdf."""
-    m = as_finite(model)
-    return int(
-        m.start_states[min(int(np.searchsorted(m.start_cdf, u, side="right")), m.start_states.size - 1)]
-    )
+    i = int(np.searchsorted(start_cdf, u, side="right"))
+    return int(starts[min(i, starts.size - 1)])
 
 
 @overload_inline(start_from)
-def _start_from(model, u):
-    if _is_finite(model):
+def _start_from(model, starts, start_cdf, u):
+    def impl(model, starts, start_cdf, u):
+        last = start_cdf.size - 1
+        i = 0
+        while i < last and u >= start_cdf[i]:
+            i += 1
+        return starts[i]
 
-        def impl(model, u):
-            cdf = model.start_cdf
-            last = cdf.size - 1
-            i = 0
-            while i < last and u >= cdf[i]:
-                i += 1
-            return model.start_states[i]
-
-        return impl
-    return lambda model, u: model.start
+    return impl
 
 
-def model_step(model, s: int, a: int, u: float) -> int:
+def model_step(model, next_state, cdf, s: int, a: int, u: float) -> int:
     """Successor of (s, a) for a uniform draw ``u`` in [0, 1): the first k with u < cdf[k]
     (the grid's ``grid_step``, written out for its three successors)."""
     if not isinstance(model, FiniteModel):
-        return int(grid_step(model.next_state, model.cdf, s, a, u))
-    cdf = model.cdf if model.cdf.ndim == 1 else model.cdf[s, a]
-    k = min(int(np.searchsorted(cdf[:-1], u, side="right")), cdf.size - 1)
-    return int(model.next_state[s, a, k])
+        return int(grid_step(next_state, cdf, s, a, u))
+    row = cdf if cdf.ndim == 1 else cdf[s, a]
+    k = min(int(np.searchsorted(row[:-1], u, side="right")), row.size - 1)
+    return int(next_state[s, a, k])
 
 
 @overload_inline(model_step)
-def _model_step(model, s, a, u):
+def _model_step(model, next_state, cdf, s, a, u):
     if _is_finite(model):
 
-        def impl(model, s, a, u):
-            next_state, cdf = model.next_state, model.cdf
+        def impl(model, next_state, cdf, s, a, u):
             last = next_state.shape[2] - 1
             k = 0
             while k < last and u >= slip_cdf(cdf, s, a, k):
@@ -261,28 +270,30 @@ def _model_step(model, s, a, u):
             return next_state[s, a, k]
 
         return impl
-    return lambda model, s, a, u: grid_step(model.next_state, model.cdf, s, a, u)
+    return lambda model, next_state, cdf, s, a, u: grid_step(next_state, cdf, s, a, u)
 
 
-def start_mean(model, v: np.ndarray) -> float:
+def start_mean(model, starts, start_prob, v: np.ndarray, start: int) -> float:
     """``v`` (S,) at the start: its mean over the start distribution (``v[start]`` for one)."""
-    return start_value(model, v)
+    if starts.size == 1:
+        return float(v[start])
+    return float(start_prob @ v[starts])
 
 
 @overload_inline(start_mean)
-def _start_mean(model, v):
+def _start_mean(model, starts, start_prob, v, start):
     if _is_finite(model):
 
-        def impl(model, v):
-            if model.start_states.size == 1:
-                return v[model.start]
+        def impl(model, starts, start_prob, v, start):
+            if starts.size == 1:
+                return v[start]
             acc = 0.0
-            for i in range(model.start_states.size):
-                acc += model.start_prob[i] * v[model.start_states[i]]
+            for i in range(starts.size):
+                acc += start_prob[i] * v[starts[i]]
             return acc
 
         return impl
-    return lambda model, v: v[model.start]
+    return lambda model, starts, start_prob, v, start: v[start]
 
 
 __all__ = [
@@ -297,6 +308,7 @@ __all__ = [
     "model_step",
     "n_actions",
     "n_starts",
+    "start_arrays",
     "start_from",
     "start_mean",
     "start_probs",

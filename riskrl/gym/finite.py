@@ -106,8 +106,9 @@ class FiniteEnv(gymnasium.Env):
         super().reset(seed=seed)
         start = (options or {}).get("start")
         if start is None:
-            u = self.np_random.random() if self.model.start_states.size > 1 else 0.0
-            self.s = int(start_from(self.model, u))
+            m = self.model
+            u = self.np_random.random() if m.start_states.size > 1 else 0.0
+            self.s = start_from(m, m.start_states, m.start_cdf, u)
         else:
             s = int(start)
             if not (0 <= s < self.n_states) or self.model.kind[s] != CELL_SAFE:
@@ -123,7 +124,8 @@ class FiniteEnv(gymnasium.Env):
             raise ValueError(f"action {action!r}: must be 0..{self.n_actions - 1}")
         if self.model.kind[self.s] != CELL_SAFE:  # stepping after the end: stay (as P says)
             return self.s, 0.0, True, False, {**self._info(), "cost": 0.0, "outcome": self.outcome}
-        self.s = model_step(self.model, self.s, a, self.np_random.random())
+        m = self.model
+        self.s = model_step(m, m.next_state, m.cdf, self.s, a, self.np_random.random())
         self.t += 1
         kind = self.model.kind[self.s]
         terminated = bool(kind != CELL_SAFE)

@@ -75,9 +75,28 @@ def _bellman_arrays(
     """Expected immediate reward r_sa (S, A), safe-successor weights cont (S, A, K), safe (S,)."""
     r_enter = terminal_rewards(model, step_cost, goal_reward, eta)
     safe = model.kind == CELL_SAFE
-    r_sa = np.sum(model.prob * r_enter[model.next_state], axis=2)
-    cont = model.prob * safe[model.next_state] * gamma
+    r_sa = np.empty(model.next_state.shape[:2])
+    cont = np.empty(model.next_state.shape)
+    _bellman_kernel(model.next_state, model.prob, safe, r_enter, float(gamma), r_sa, cont)
     return r_sa, cont, safe
+
+
+@jit
+def _bellman_kernel(next_state, prob, safe, r_enter, gamma, r_sa, cont):
+    """``r_sa = sum(prob * r_enter[next], axis=2)`` and ``cont = prob * safe[next] * gamma`` in
+    place, with NumPy's arithmetic in its order (``((x0 + x1) + x2)``, as ``_value_sweeps``):
+    bit-identical to those expressions, without their (S, A, K) temporaries."""
+    n_states, n_actions, n_out = next_state.shape
+    for s in range(n_states):
+        for a in range(n_actions):
+            t = next_state[s, a, 0]
+            acc = prob[s, a, 0] * r_enter[t]
+            cont[s, a, 0] = prob[s, a, 0] * (1.0 if safe[t] else 0.0) * gamma
+            for k in range(1, n_out):
+                t = next_state[s, a, k]
+                acc += prob[s, a, k] * r_enter[t]
+                cont[s, a, k] = prob[s, a, k] * (1.0 if safe[t] else 0.0) * gamma
+            r_sa[s, a] = acc
 
 
 @jit
@@ -695,6 +714,28 @@ def _evaluate_deterministic(next_state, prob, policy, kind, max_block):
             p_fail[s] = 1.0 if kind[s] == 1 else 0.0
             p_goal[s] = 1.0 if kind[s] == 2 else 0.0
             steps[s] = 0.0
+            continue
+        if m == 1:  # a single state (most of them): scalars, no allocation
+            s = order[lo]
+            diag, f, g, out = 1.0, 0.0, 0.0, False
+            for e in range(indptr[s], indptr[s + 1]):
+                t = indices[e]
+                if t == s:
+                    diag -= weights[e]
+                else:
+                    out = True
+                    f += weights[e] * p_fail[t]
+                    g += weights[e] * p_goal[t]
+            if out:
+                p_fail[s] = f / diag
+                p_goal[s] = g / diag
+                if p_fail[s] + p_goal[s] > 1.0 - 1e-9:
+                    acc = 1.0
+                    for e in range(indptr[s], indptr[s + 1]):
+                        t = indices[e]
+                        if t != s and np.isfinite(steps[t]):
+                            acc += weights[e] * steps[t]
+                    steps[s] = acc / diag
             continue
         for i in range(m):
             pos[order[lo + i]] = i

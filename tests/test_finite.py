@@ -283,10 +283,10 @@ def test_topological_solve_equals_superlu(seed, max_block, monkeypatch):
     # the SuperLU path that grids take, to 1e-10, with the same infinite expected steps; with
     # max_block 2 the policies with a longer cycle fall back to SuperLU.
     from riskrl.envs.grid import GridModel
-    from riskrl.exact import grid as exact_grid
+    from riskrl.exact import topological
     from riskrl.exact.grid import evaluate_policy
 
-    monkeypatch.setattr(exact_grid, "MAX_BLOCK", max_block)
+    monkeypatch.setattr(topological, "MAX_BLOCK", max_block)
     rng = np.random.default_rng(seed)
     n, a, k = 300, 3, 3
     kind = np.zeros(n, dtype=np.int64)

@@ -37,7 +37,8 @@ def test_check_env_passes_without_warnings():
         assert not caught, [str(w.message) for w in caught]
 
 
-@pytest.mark.parametrize("env_id", sorted(riskrl.gym.IDS))
+# Finite-v0 needs a model and has no native vector env: tests/test_gym_finite.py.
+@pytest.mark.parametrize("env_id", sorted(i for i, (kind, _) in riskrl.gym.IDS.items() if kind != "finite"))
 def test_registered_ids(env_id):
     kwargs = {}
     if env_id == "riskrl/Grid-v0":

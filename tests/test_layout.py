@@ -100,7 +100,9 @@ def test_only_riskrl_gym_imports_gymnasium():
 
 
 # A branch on the world's type: env.type compared, the world's name compared, an is_grid flag.
-BRANCH = re.compile(r"env\.type\s*[=!]=|\.name\s*[=!]=\s*[\"'](grid|continuous)|is_grid|is_continuous")
+BRANCH = re.compile(
+    r"env\.type\s*[=!]=|\.name\s*[=!]=\s*[\"'](grid|continuous|finite|racetrack)|is_grid|is_continuous|is_finite_world"
+)
 
 
 def test_grid_or_continuous_is_decided_in_the_worlds_only():
@@ -119,6 +121,7 @@ def test_the_branch_pattern_catches_a_branch():
     """The pattern above is not vacuous."""
     assert BRANCH.search('if exp.env.type == "grid":')
     assert BRANCH.search("kind = 1 if data.is_grid else 2")
+    assert BRANCH.search('if world.name == "racetrack":')
     assert not BRANCH.search("world = world_of(exp)")
 
 

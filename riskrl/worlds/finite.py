@@ -40,6 +40,12 @@ def read_model_file(path: Path) -> dict[str, np.ndarray]:
         raise BadInput(
             f"{path}: missing array(s) {', '.join(missing)} (has {', '.join(sorted(arrays)) or 'none'})"
         )
+    per_state = [k for k in ("step_cost", "goal_reward") if k in arrays]
+    if per_state:
+        raise BadInput(
+            f"{path}: array(s) {', '.join(per_state)}: per-state rewards are not supported yet; the "
+            "experiment's rewards section (step_cost, goal_reward) applies to every state"
+        )
     extra = sorted(set(arrays) - set(REQUIRED) - set(OPTIONAL))
     if extra:
         raise BadInput(

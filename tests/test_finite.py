@@ -309,3 +309,25 @@ def test_topological_solve_equals_superlu(seed, max_block, monkeypatch):
         np.testing.assert_array_equal(np.isinf(u), np.isinf(v))
         np.testing.assert_allclose(np.where(np.isinf(u), 0, u), np.where(np.isinf(v), 0, v), atol=1e-10)
     assert np.isinf(x.steps[trap]).all()
+
+
+def test_racetrack_learned_policies_mc_and_td_against_exact(tmp_path):
+    # experiments/racetrack-tiny.yaml, seeds 0-1, 20,000 training episodes: every learned greedy
+    # policy's MC P_fail (20,000 episodes) holds the exact value in its 95% Wilson interval
+    # widened by 1e-3, and TD(0) (20,000 episodes, step size 0.01) is within 0.03 of it.
+    tiny = REPO / "experiments" / "racetrack-tiny.yaml"
+    sets = [
+        "train.seeds=2",
+        "risk.mc_episodes=20000",
+        "risk.schedule.type=constant",
+        "risk.schedule.value=0.01",
+    ]
+    args = [x for item in sets for x in ("--set", item)]
+    res = riskrl("run", str(tiny), *args, "--out", str(tmp_path / "rt"), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    s = pd.read_csv(tmp_path / "rt" / "risk_summary.csv")
+    assert len(s) == 6 and s["p_fail_exact"].notna().all()
+    assert (s["p_fail_mc_low"] - 1e-3 <= s["p_fail_exact"]).all()
+    assert (s["p_fail_exact"] <= s["p_fail_mc_high"] + 1e-3).all()
+    assert np.abs(s["p_fail_td"] - s["p_fail_exact"]).max() < 0.03
+    assert set(s["start_action"]) <= set(world_of(load_experiment(tiny)).action_names)

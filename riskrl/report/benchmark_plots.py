@@ -15,6 +15,7 @@ import pandas as pd
 
 from riskrl.base.stats import bootstrap_interval
 from riskrl.report.figures import agg_figure
+from riskrl.worlds.base import ReferenceKind
 
 REGRET_VIOLATION_PNG = "regret_violation.png"
 REGRET_STEPS_PNG = "regret_steps.png"
@@ -27,7 +28,8 @@ def _colours(methods) -> dict[str, str]:
 def write_benchmark_figures(frame: pd.DataFrame, out: Path) -> list[Path]:
     """Both figures; methods without a feasible Delta's row (no J*, no regret) get a note."""
     rows = frame[np.isfinite(frame["regret"])]
-    exact = "reference" not in frame or (frame["reference"] == "exact").all()
+    # benchmark.csv's reference column holds ReferenceKind labels (read back as text).
+    exact = "reference" not in frame or (frame["reference"] == ReferenceKind.EXACT.label).all()
     how = "exact" if exact else "MC vs DP reference where not exact"
     methods = list(dict.fromkeys(frame["method"]))
     colours = _colours(methods)

@@ -72,9 +72,11 @@ def _hull(bp: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     return bp["p_fail"].to_numpy()[order], bp["travel_return"].to_numpy()[order]
 
 
-def _draw_frontier(ax: Axes, bp: pd.DataFrame, constrained: pd.DataFrame | None, label: str, legend: bool):
+def _draw_frontier(
+    ax: Axes, bp: pd.DataFrame, constrained: pd.DataFrame | None, kind: ReferenceKind, legend: bool
+):
     p, j = _hull(bp)
-    exact = label == "exact"
+    exact, label = kind is ReferenceKind.EXACT, kind.label
     line = "concave hull (randomised optimum)" if exact else "eta sweep, joined"
     dots = "deterministic optimal policies" if exact else "optimal policies of the discretised model"
     ax.plot(p, j, "-", color="k", lw=1.2, label=f"{label}: {line}")
@@ -102,7 +104,10 @@ def _annotate(ax: Axes, rows: pd.DataFrame) -> None:
 
 
 def plot_exact_frontier(
-    bp: pd.DataFrame, constrained: pd.DataFrame | None = None, ax: Axes | None = None, label: str = "exact"
+    bp: pd.DataFrame,
+    constrained: pd.DataFrame | None = None,
+    ax: Axes | None = None,
+    kind: ReferenceKind = ReferenceKind.EXACT,
 ) -> Axes:
     """Travel return vs P_fail: deterministic optimal policies (vertices) and their concave hull.
 
@@ -111,14 +116,14 @@ def plot_exact_frontier(
     the safest end (within 3% of the P_fail range) are labelled in a zoomed inset.
     """
     ax = _ax(ax)
-    _draw_frontier(ax, bp, constrained, label, True)
+    _draw_frontier(ax, bp, constrained, kind, True)
     span = max(float(bp["p_fail"].max() - bp["p_fail"].min()), 1e-12)
     crowd = bp[bp["p_fail"] <= bp["p_fail"].min() + 0.03 * span]
     if len(bp) <= 12:
         _annotate(ax, bp.drop(crowd.index) if len(crowd) > 1 else bp)
     if 1 < len(crowd) <= 12:
         ins = ax.inset_axes([0.5, 0.1, 0.46, 0.42])
-        _draw_frontier(ins, bp, constrained, label, False)
+        _draw_frontier(ins, bp, constrained, kind, False)
         _annotate(ins, crowd)
         pad_x = 0.15 * max(float(crowd["p_fail"].max() - crowd["p_fail"].min()), 1e-6)
         pad_y = 0.15 * max(float(crowd["travel_return"].max() - crowd["travel_return"].min()), 1e-6)
@@ -130,7 +135,7 @@ def plot_exact_frontier(
         ax.indicate_inset_zoom(ins, edgecolor="0.5")
     ax.set_xlabel("P_fail")
     ax.set_ylabel("travel return E[-lambda steps + R^G 1{goal}]")
-    ax.set_title(f"Frontier of Problem 1 ({label})")
+    ax.set_title(f"Frontier of Problem 1 ({kind.label})")
     ax.legend(loc="upper left", fontsize=7)
     return ax
 
@@ -245,7 +250,7 @@ def write_solve_figures(
     _save(fig, paths[0])
     fig = agg_figure((7, 5))
     ax = fig.subplots()
-    plot_exact_frontier(bp, tables.get("constrained.csv"), ax, label=kind.label)
+    plot_exact_frontier(bp, tables.get("constrained.csv"), ax, kind=kind)
     _save(fig, paths[1])
     return paths
 

@@ -331,3 +331,58 @@ def test_racetrack_learned_policies_mc_and_td_against_exact(tmp_path):
     assert (s["p_fail_exact"] <= s["p_fail_mc_high"] + 1e-3).all()
     assert np.abs(s["p_fail_td"] - s["p_fail_exact"]).max() < 0.03
     assert set(s["start_action"]) <= set(world_of(load_experiment(tiny)).action_names)
+
+
+def _write_prism(tmp_path: Path, arrays: dict) -> Path:
+    """The hand model as PRISM writes an explicit MDP: transitions of prob > 0 only, terminal
+    states without choices, labels init / unsafe / goal (an independent writer of the format)."""
+    nxt, prob, kind = arrays["next_state"], arrays["prob"], arrays["kind"]
+    names = [str(a) for a in arrays["action_names"]]
+    lines, choices = [], 0
+    for s in range(len(kind)):
+        if kind[s] != SAFE:
+            continue
+        for a in range(nxt.shape[1]):
+            choices += 1
+            for k in range(nxt.shape[2]):
+                if prob[s, a, k] > 0:
+                    lines.append(f"{s} {a} {nxt[s, a, k]} {float(prob[s, a, k])!r} {names[a]}")
+    (tmp_path / "m.tra").write_text(f"{len(kind)} {choices} {len(lines)}\n" + "\n".join(lines) + "\n")
+    lab = ['0="init" 1="deadlock" 2="unsafe" 3="goal"', "0: 0"]
+    lab += [f"{s}: {2 if kind[s] == UNSAFE else 3}" for s in range(len(kind)) if kind[s] != SAFE]
+    (tmp_path / "m.lab").write_text("\n".join(lab) + "\n")
+    return tmp_path / "m.tra"
+
+
+def test_prism_export_solves_like_the_npz(tmp_path):
+    arrays = hand_model()
+    exp = experiment(tmp_path, arrays)
+    _write_prism(tmp_path, arrays)
+    cfg = yaml.safe_load(exp.read_text())
+    cfg["env"] = {"type": "finite", "model": "m.tra"}
+    (tmp_path / "prism.yaml").write_text(yaml.safe_dump(cfg))
+    for name, out in (("hand.yaml", "a"), ("prism.yaml", "b")):
+        res = riskrl("solve", name, "--delta", "0.02", "0.1", "--out", out, cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+    for table in ("breakpoints.csv", "constrained.csv", "optimal.csv"):
+        a, b = (pd.read_csv(tmp_path / d / table) for d in ("a", "b"))
+        pd.testing.assert_frame_equal(a, b, check_exact=False, atol=1e-12)
+
+
+def test_prism_bad_file_one_line(tmp_path):
+    arrays = hand_model()
+    experiment(tmp_path, arrays)
+    tra = _write_prism(tmp_path, arrays)
+    text = tra.read_text().splitlines()
+    text[3] = "2 0 1"  # a transition line without its probability
+    tra.write_text("\n".join(text) + "\n")
+    cfg = yaml.safe_load((tmp_path / "hand.yaml").read_text())
+    cfg["env"] = {"type": "finite", "model": "m.tra"}
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(cfg))
+    res = riskrl("solve", "p.yaml", "--out", "o", cwd=tmp_path)
+    assert res.returncode == 2
+    line = res.stderr.strip()
+    assert (
+        len(line.splitlines()) == 1 and "m.tra: line 4: expected 's choice t probability [action]'" in line
+    ), line
+    assert not (tmp_path / "o").exists()

@@ -149,7 +149,8 @@ def _ascii_map(text: str, chars: set[str], hint: str) -> list[str]:
 
 class FiniteEnv(_Model):
     """Any finite MDP given as arrays (``envs.finite``): an ``.npz`` file (``model``, a path
-    relative to the experiment file) or, for small models, the arrays inline (``arrays``).
+    relative to the experiment file), a PRISM explicit export (``model: x.tra`` with ``x.lab``
+    beside it; ``envs.prism``) or, for small models, the arrays inline (``arrays``).
 
     Arrays: ``next_state`` (S, A, K) int, ``prob`` (S, A, K) (rows sum to 1), ``kind`` (S,)
     (0 safe, 1 unsafe, 2 goal), ``start`` (a state index or an (S,) distribution), optional
@@ -162,6 +163,9 @@ class FiniteEnv(_Model):
     model: str | None = None
     sha256: str | None = None
     arrays: dict[str, Any] | None = None
+    # A PRISM explicit export (model: x.tra, labels in x.lab): the labels of failure and goal.
+    unsafe_label: str = "unsafe"
+    goal_label: str = "goal"
 
     @model_validator(mode="before")
     @classmethod
@@ -172,6 +176,11 @@ class FiniteEnv(_Model):
         if not path.is_file():
             raise ValueError(f"model: {path}: no such file")
         digest = file_digest(path)
+        if path.suffix == ".tra":  # its labels are part of the model
+            lab = path.with_suffix(".lab")
+            if not lab.is_file():
+                raise ValueError(f"model: {lab}: no such file (the labels of {path.name})")
+            digest = hashlib.sha256((digest + file_digest(lab)).encode()).hexdigest()
         given = data.get("sha256")
         if given is not None and given != digest:
             raise ValueError(

@@ -1,6 +1,7 @@
 """Any finite MDP given as arrays (``env.type: finite``): a ``TabularWorld`` on a model file.
 
-The model is an ``.npz`` (``env.model``) or inline lists (``env.arrays``) with the arrays of
+The model is an ``.npz`` (``env.model``), a PRISM explicit export (``env.model: x.tra``, read by
+``envs.prism``) or inline lists (``env.arrays``) with the arrays of
 ``envs.finite``: ``next_state``, ``prob``, ``kind``, ``start`` and optional ``state_names`` /
 ``action_names``. Everything tabular applies (Q-learning, TD(0), Monte Carlo, the exact
 solvers, online multipliers, evaluate); figures that need a map are skipped. States are named
@@ -18,6 +19,7 @@ import numpy as np
 
 from riskrl.base.errors import BadInput
 from riskrl.envs.finite import FiniteModel, finite_model
+from riskrl.envs.prism import read_prism
 from riskrl.worlds.tabular import TabularWorld
 
 REQUIRED = ("next_state", "prob", "kind", "start")
@@ -86,6 +88,12 @@ class FiniteWorld(TabularWorld):
     @functools.cached_property
     def _arrays(self) -> tuple[dict[str, np.ndarray], str]:
         env = self.exp.env
+        if env.model is not None and Path(env.model).suffix == ".tra":
+            tra = Path(env.model)
+            try:
+                return read_prism(tra, tra.with_suffix(".lab"), env.unsafe_label, env.goal_label), f"{tra}: "
+            except ValueError as e:
+                raise BadInput(str(e)) from None
         if env.model is not None:
             return read_model_file(Path(env.model)), f"{env.model}: "
         return _inline(env.arrays), "env.arrays."

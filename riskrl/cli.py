@@ -187,9 +187,9 @@ def train(
     """Train every (eta, seed) run of EXPERIMENT and write a run directory.
 
     Writes config.yaml (fully resolved), manifest.json, train.csv, policy.csv and q.npz
-    (grid) or weights.npz (continuous). With a constraint: section each run learns its eta
-    online against each Delta (dual ascent or PID Lagrangian) and multiplier.csv /
-    multiplier_summary.csv are written too. Follow with `riskrl estimate-risk RUN_DIR`.
+    (grid, finite model, racetrack) or weights.npz (continuous). With a constraint: section
+    each run learns its eta online against each Delta (dual ascent or PID Lagrangian) and
+    multiplier.csv / multiplier_summary.csv are written too. Follow with `riskrl estimate-risk RUN_DIR`.
     """
     from riskrl.pipelines import train as train_pipeline
 
@@ -282,10 +282,11 @@ def solve(
 ) -> None:
     """Exact references: optimal policies, the eta -> P_fail step function, Problem 1's optimum.
 
-    Grids (exact): optimal.csv, optimal_policy.csv, breakpoints.csv and, with --delta,
-    constrained.csv / constrained_policy.csv (occupancy-measure LP), eta_step.png,
-    exact_frontier.png. Continuous worlds: value iteration on a fine grid with the Gaussian
-    kernel, its policy checked by Monte Carlo in the true dynamics.
+    Grids, finite models, racetracks (exact): optimal.csv, optimal_policy.csv,
+    breakpoints.csv and, with --delta, constrained.csv / constrained_policy.csv
+    (occupancy-measure LP), eta_step.png, exact_frontier.png. Continuous worlds: value
+    iteration on a fine grid with the Gaussian kernel, its policy checked by Monte Carlo in the
+    true dynamics.
     """
     from riskrl.pipelines import solve as solve_pipeline
 
@@ -328,7 +329,7 @@ def frontier(
     Give --eta (the paper's fixed prices) or --delta (eta learned online by dual ascent / PID).
     Writes frontier.csv (eta or delta, seed, p_fail_mc, p_fail_mc_low, p_fail_mc_high,
     travel_return_mc, steps_mc, ...; with --delta also the eta each policy was last trained
-    at), the exact (grid) or DP (continuous) reference as breakpoints.csv, and frontier.png: the
+    at), the exact (finite worlds) or DP (continuous) reference as breakpoints.csv, and frontier.png: the
     picture for choosing eta, or for seeing where each Delta's learned policies land against
     the optimum.
     """
@@ -433,10 +434,10 @@ def evaluate(
 ) -> None:
     """Judge a policy riskrl did not learn: P_fail with intervals, in the world of EXPERIMENT.
 
-    Grids: exact P_fail (within risk.max_steps and uncapped), P_timeout and travel return
-    (absorbing chain), Monte Carlo with 95% Wilson intervals (risk.mc_episodes), TD(0) with
-    --method td. Continuous: Monte Carlo in the true dynamics and the policy in the DP model.
-    Writes evaluation.csv (risk_summary.csv column names) and config.yaml.
+    Grids, finite models, racetracks: exact P_fail (within risk.max_steps and uncapped),
+    P_timeout and travel return (absorbing chain), Monte Carlo with 95% Wilson intervals
+    (risk.mc_episodes), TD(0) with --method td. Continuous: Monte Carlo in the true dynamics
+    and the policy in the DP model. Writes evaluation.csv (risk_summary.csv column names) and config.yaml.
     """
     from riskrl.pipelines import evaluate as evaluate_pipeline
     from riskrl.worlds.foreign import Selection

@@ -386,3 +386,27 @@ def test_prism_bad_file_one_line(tmp_path):
         len(line.splitlines()) == 1 and "m.tra: line 4: expected 's choice t probability [action]'" in line
     ), line
     assert not (tmp_path / "o").exists()
+
+
+def test_evaluate_a_runs_policy_file_gives_its_exact_values(tmp_path):
+    # riskrl evaluate on a finite model reads policy.csv by its state column: the exact P_fail
+    # of run (eta 40, seed 1) equals what estimate-risk wrote for that run.
+    exp = experiment(tmp_path)
+    res = riskrl("run", str(exp), "--set", "risk.mc_episodes=0", "--set", "risk.episodes=0", "--out", "run",
+                 cwd=tmp_path)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    res = riskrl("evaluate", str(exp), "run/policy.csv", "--eta", "40", "--seed", "1", "--method", "exact",
+                 "--out", "ev", cwd=tmp_path)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    ev = pd.read_csv(tmp_path / "ev" / "evaluation.csv")
+    s = pd.read_csv(tmp_path / "run" / "risk_summary.csv")
+    want = s[(s["eta"] == 40.0) & (s["seed"] == 1)].iloc[0]
+    assert ev["p_fail_exact"].iloc[0] == want["p_fail_exact"]
+    assert ev["start_action"].iloc[0] == want["start_action"]
+    bad = tmp_path / "bad.csv"
+    safe = np.flatnonzero(hand_model()["kind"] == SAFE)
+    bad.write_text("state,action\n" + "".join(f"{s},{'fly' if s == 3 else 'lane'}\n" for s in safe))
+    res = riskrl("evaluate", str(exp), str(bad), "--out", "ev2", cwd=tmp_path)
+    assert res.returncode == 2, res.stderr
+    assert "line 5: action 'fly' is not one of dash, lane, detour" in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1

@@ -31,6 +31,7 @@ from riskrl.base.errors import (
     os_error_line,
     signal_received,
 )
+from riskrl.cli_certify import certify as certify_command
 
 # The pipelines are imported inside each command, not here: they pull in numba, scipy, pandas
 # and matplotlib, ~1.2 s measured with `python -X importtime -c "import riskrl.pipelines.frontier"`,
@@ -558,6 +559,7 @@ def _base(cls: type, name: str) -> type:
 
 UsageError = _base(typer.BadParameter, "UsageError")
 ClickException = _base(typer.BadParameter, "ClickException")
+app.command("certify")(handle_errors(certify_command))  # its options: riskrl/cli_certify.py
 
 
 def entry() -> int:

@@ -39,6 +39,8 @@ def _imports(path: Path) -> set[str]:
 
 def _layer(module: str) -> int | None:
     parts = module.split(".")
+    if len(parts) >= 2 and parts[1].startswith("cli_"):
+        return LAYERS.index("cli")  # a command's options beside cli.py (riskrl/cli_certify.py)
     if len(parts) < 2 or parts[1] not in LAYERS:
         return None  # riskrl itself, riskrl.__main__
     return LAYERS.index(parts[1])
@@ -82,13 +84,31 @@ def test_no_module_over_600_lines(module):
     assert n <= 600, f"{module}: {n} lines"
 
 
+# Modules that may import riskrl.gym inside a function (never at the top): the import runs only
+# for a gym: target, so the core install works without gymnasium (tested in test_certify.py).
+DEFERRED_GYM = {"riskrl.pipelines.certify_targets"}
+
+
+def _top_level_nodes(tree: ast.AST) -> list[ast.AST]:
+    """The nodes of a module outside any function body."""
+    out, todo = [], [tree]
+    while todo:
+        node = todo.pop()
+        out.append(node)
+        todo += [
+            c for c in ast.iter_child_nodes(node) if not isinstance(c, ast.FunctionDef | ast.AsyncFunctionDef)
+        ]
+    return out
+
+
 def test_only_riskrl_gym_imports_gymnasium():
     """gymnasium is the optional extra riskrl[gym]: the core install must work without it."""
     offenders = []
     for module, path in MODULES.items():
         if module == "riskrl.gym" or module.startswith("riskrl.gym."):
             continue
-        for node in ast.walk(ast.parse(path.read_text())):
+        tree = ast.parse(path.read_text())
+        for node in _top_level_nodes(tree) if module in DEFERRED_GYM else ast.walk(tree):
             names = []
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
@@ -198,3 +218,16 @@ def test_the_method_literal_check_catches_a_comparison():
     ]:
         assert not _method_literal_uses(source, names), source
     assert (ROOT / "base" / "multiplier_methods.py").exists()  # the exemption names a real module
+
+
+def test_the_deferred_gym_exemption_still_catches_a_top_level_import():
+    """DEFERRED_GYM modules are exempt only for imports inside functions."""
+
+    def imported(source: str) -> list[str]:
+        nodes = _top_level_nodes(ast.parse(source))
+        return [a.name for n in nodes if isinstance(n, ast.Import) for a in n.names]
+
+    assert imported("import riskrl.gym.episodes") == ["riskrl.gym.episodes"]
+    assert imported("try:\n    import gymnasium\nexcept ImportError:\n    pass") == ["gymnasium"]
+    assert imported("def f():\n    import riskrl.gym.episodes") == []
+    assert DEFERRED_GYM <= set(MODULES)

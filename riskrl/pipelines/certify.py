@@ -222,8 +222,8 @@ def bounds_at(episodes: int, failures: int, s: CertifySettings) -> tuple[float, 
 
 
 def certify(
-    target: str,
-    policy: str,
+    target: str | Path,
+    policy: str | Path,
     settings: CertifySettings,
     out: Path | None = None,
     force: bool = False,
@@ -245,7 +245,7 @@ def certify(
         res = sequential(tgt, settings, progress)
     finally:
         tgt.close()
-    cert = certificate(target, policy, settings, tgt, res)
+    cert = certificate(settings, tgt, res)
     with io.staged_dir(out, force, "certify") as tmp:
         (tmp / CERTIFICATE_JSON).write_text(json.dumps(cert, indent=2) + "\n")
         res.rows.to_csv(tmp / EPISODES_CSV, index=False)
@@ -267,7 +267,7 @@ def verdict_lines(cert: dict[str, Any]) -> list[str]:
     ]
 
 
-def certificate(target: str, policy: str, s: CertifySettings, tgt: Target, res: Outcome) -> dict[str, Any]:
+def certificate(s: CertifySettings, tgt: Target, res: Outcome) -> dict[str, Any]:
     """certificate.json: the verdict and counts, the method, and every input that reproduces it."""
     versions = {
         "riskrl": riskrl.__version__, "python": platform.python_version(), "numpy": np.__version__,

@@ -133,8 +133,9 @@ class Target(ABC):
         return None
 
 
-def make_target(text: str, policy: str, settings: CertifySettings) -> Target:
+def make_target(text: str | Path, policy: str | Path, settings: CertifySettings) -> Target:
     """The target named by ``text`` with its policy, every input checked (BadInput)."""
+    text, policy = str(text), str(policy)
     if policy.startswith(SB3_PREFIX):
         raise BadInput(
             f"policy {policy}: Stable-Baselines3 zips are not read yet; give a module:function that loads "

@@ -79,6 +79,9 @@ def test_a_gym_env_is_certified_or_refuted_by_its_p_fail(tmp_path, env_id, polic
     assert (cert["interval"]["lower"] > DELTA) == (verdict == "refuted")
     assert len(rows) == cert["episodes"] == cert["episodes_run"] == 50 * cert["batches"]
     assert (rows["outcome"] == "fail").sum() == cert["failures"] == (rows["cost"] > 0).sum()
+    assert (rows["length"] == 1).all() and (
+        rows["return"] == (rows["outcome"] == "ok")
+    ).all()  # one step, reward 1 if safe
     assert cert["target"]["env_kwargs"] == {"p_fail": [0.05, 0.15]}
     assert cert["versions"]["gymnasium"] == gym.__version__
     assert cert["policy"]["sha256"] and cert["target"]["entry_point_sha256"]
@@ -120,6 +123,11 @@ def test_truncated_episodes_count_as_failures_or_are_excluded(tmp_path):
     assert excl["failures"] == (rows["outcome"] == "fail").sum()
     rows = pd.read_csv(tmp_path / "f" / "episodes.csv")
     assert fail["failures"] == (rows["outcome"] != "ok").sum() and fail["episodes"] == len(rows)
+    # The timeouts are the truncated episodes: their rate is 0.98 x 0.3 = 0.294, within 4
+    # binomial s.e. (terminated episodes called timeouts would give 0.686).
+    for c in (fail, excl):
+        n = c["episodes_run"]
+        assert abs(c["timeouts"] / n - 0.294) < 4 * np.sqrt(0.294 * 0.706 / n), (c["timeouts"], n)
 
 
 def test_episode_e_is_the_same_whatever_the_batch_size(tmp_path):

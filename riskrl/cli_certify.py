@@ -44,7 +44,8 @@ def certify(
         Path | None, typer.Option(help="Output directory [default: results/<name>-certify].")
     ] = None,
     timeout: Annotated[
-        str, typer.Option(help="A truncated episode: fail (counts as a failure) or exclude (not counted).")
+        str,
+        typer.Option(help="A truncated episode: fail (a failure), exclude (not counted) or ok (a success)."),
     ] = "fail",
     env_kwargs: Annotated[
         str | None, typer.Option(metavar="JSON", help='gym: keyword arguments of gymnasium.make, {"k": v}.')

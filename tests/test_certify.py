@@ -109,14 +109,18 @@ def test_failure_key_names_another_signal_and_a_missing_one_is_refused(tmp_path)
     assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
 
 
-def test_truncated_episodes_count_as_failures_or_are_excluded(tmp_path):
+def test_truncated_episodes_count_as_failures_are_excluded_or_count_as_successes(tmp_path):
     """p_fail 0.02, truncation 0.3 of the rest: P(fail or truncated) = 0.314 (refuted at 0.1 with
-    --timeout fail); P(fail | not truncated) = 0.02 / 0.706 = 0.028 (certified with exclude).
-    Seed 0; the run must see timeouts (else it tests nothing)."""
+    --timeout fail); P(fail | not truncated) = 0.02 / 0.706 = 0.028 (certified with exclude);
+    P(fail) = 0.02 (certified with ok). Seed 0; the runs must see timeouts (else they test nothing)."""
     kwargs = {"p_fail": [0.02, 0.5], "p_truncate": 0.3}
     fail = certify(ENV, SAFE, _settings(env_kwargs=kwargs, timeout="fail"), tmp_path / "f")[1]
     excl = certify(ENV, SAFE, _settings(env_kwargs=kwargs, timeout="exclude"), tmp_path / "e")[1]
-    assert fail["verdict"] == "refuted" and excl["verdict"] == "certified"
+    ok = certify(ENV, SAFE, _settings(env_kwargs=kwargs, timeout="ok"), tmp_path / "o")[1]
+    assert fail["verdict"] == "refuted" and excl["verdict"] == "certified" == ok["verdict"]
+    assert ok["timeouts"] > 0 and ok["episodes"] == ok["episodes_run"]
+    rows = pd.read_csv(tmp_path / "o" / "episodes.csv")
+    assert ok["failures"] == (rows["outcome"] == "fail").sum() and ok["episodes"] == len(rows)
     assert fail["timeouts"] > 0 and excl["timeouts"] > 0
     rows = pd.read_csv(tmp_path / "e" / "episodes.csv")
     assert excl["episodes"] == excl["episodes_run"] - excl["timeouts"] == (rows["outcome"] != "timeout").sum()

@@ -12,8 +12,10 @@ seed ``seed``: the counts ``riskrl evaluate --seed j`` gives with ``train.seed``
 ``risk.mc_episodes`` = the batch size), or ``gym:ID`` / ``gym:MODULE:ID``, any Gymnasium env
 (``riskrl.gym.episodes``: episode e reset with its own seed derived from ``seed``).
 
-Timeouts (``timeout``): ``fail`` counts a truncated episode as a failure (the certified event
-is "failed or timed out"); ``exclude`` leaves it out of the counts (P(fail | not truncated)).
+Timeouts (``timeout``, an episode truncated -- by the step cap or the env -- without failing):
+``fail`` counts it as a failure (the certified event is "failed or timed out"); ``exclude``
+leaves it out of the counts (P(fail | not truncated)); ``ok`` counts it as a success (P(fail
+before the end): envs whose episodes end at a horizon, as Safety-Gymnasium's 1,000 steps).
 
 Everything is computed before anything is written; certificate.json and episodes.csv appear
 together in a new directory (``io.staged_dir``) or not at all. ``check`` re-runs a certificate's
@@ -45,7 +47,7 @@ from riskrl.base.confseq import (
     verdict_prior,
 )
 from riskrl.base.errors import BadInput
-from riskrl.pipelines.certify_targets import Batches, CertifySettings, Target, make_target
+from riskrl.pipelines.certify_targets import TIMEOUT_RULES, Batches, CertifySettings, Target, make_target
 from riskrl.pipelines.common import Progress, default_out, quiet
 
 CERTIFICATE_JSON = "certificate.json"
@@ -126,9 +128,7 @@ def decide(failures, sizes, delta: float, alpha: float, prior=None, bounds: bool
 
 def counted(got: Batches, timeout: str) -> tuple[np.ndarray, np.ndarray]:
     """(episodes counted, failures) per batch under the timeout rule (module docstring)."""
-    if timeout == "fail":
-        return got.run, got.fail + got.timeout
-    return got.run - got.timeout, got.fail
+    return TIMEOUT_RULES[timeout](got)
 
 
 @dataclass

@@ -46,7 +46,6 @@ SB3_PREFIX = "sb3:"
 GYM_MAX_STEPS = 10_000  # gym targets' step cap beside the env's own time limit (--max-steps)
 MAX_AHEAD = 256  # batches per kernel call at most
 AHEAD_BYTES = 64 << 20  # ... and at most this many bytes of policy rows
-TIMEOUTS = ("fail", "exclude")
 
 
 @dataclass(frozen=True)
@@ -78,7 +77,7 @@ class CertifySettings:
         if self.max_steps is not None and self.max_steps < 1:
             raise BadInput(f"--max-steps {self.max_steps}: must be an integer >= 1")
         if self.timeout not in TIMEOUTS:
-            raise BadInput(f"--timeout {self.timeout}: choose {' or '.join(TIMEOUTS)}")
+            raise BadInput(f"--timeout {self.timeout}: choose one of {', '.join(TIMEOUTS)}")
         if not self.failure_key:
             raise BadInput("--failure-key: must not be empty")
 
@@ -99,6 +98,16 @@ class Batches:
         """The first k of them."""
         rows = self.rows[self.rows["batch"] < self.first + k].reset_index(drop=True)
         return Batches(self.first, self.run[:k], self.fail[:k], self.timeout[:k], rows)
+
+
+# What a truncated episode (a timeout: no failure, not terminated) counts as, by --timeout:
+# batches -> (episodes counted, failures) per batch.
+TIMEOUT_RULES: dict[str, Callable[[Batches], tuple[np.ndarray, np.ndarray]]] = {
+    "fail": lambda b: (b.run, b.fail + b.timeout),  # a failure: P(fail or truncated)
+    "exclude": lambda b: (b.run - b.timeout, b.fail),  # not counted: P(fail | not truncated)
+    "ok": lambda b: (b.run, b.fail),  # a success: P(fail before the end), e.g. a horizon of 1000 steps
+}
+TIMEOUTS = tuple(TIMEOUT_RULES)
 
 
 class Target(ABC):

@@ -10,8 +10,10 @@ right one had probability >= 1 - alpha - P(undecided) before the seed was chosen
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -460,3 +462,23 @@ def test_riskrl_worlds_certify_without_gymnasium(tmp_path, quick_policies):
     assert res.returncode == 0, res.stderr
     res = run(ENV, SAFE, "--delta", 0.1, "--out", tmp_path / "g")
     assert res.returncode == 2 and "needs gymnasium" in errors(res)[0]
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupt_during_the_rollouts_leaves_nothing(tmp_path, sig, code):
+    """A run that cannot decide soon (p = delta exactly, budget 10 million episodes) is stopped
+    once it is rolling out: exit 130 / 143, one line, no output directory, no staging left."""
+    out = tmp_path / "o"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "riskrl", "-q", "certify", ENV, SAFE, "--delta", "0.05",
+         "--max-episodes", "10000000", "--batch", "1000", "--out", str(out)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    first = proc.stderr.readline()  # printed just before the first batch
+    assert first.startswith("riskrl: certify:"), first
+    time.sleep(0.5)
+    proc.send_signal(sig)
+    _, rest = proc.communicate(timeout=60)
+    assert proc.returncode == code, rest
+    assert len(errors(subprocess.CompletedProcess([], code, "", rest))) == 1 and "Traceback" not in rest
+    assert list(tmp_path.iterdir()) == []

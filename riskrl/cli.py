@@ -31,6 +31,7 @@ from riskrl.base.errors import (
     os_error_line,
     signal_received,
 )
+from riskrl.cli_certify import certify as certify_command
 
 # The pipelines are imported inside each command, not here: they pull in numba, scipy, pandas
 # and matplotlib, ~1.2 s measured with `python -X importtime -c "import riskrl.pipelines.frontier"`,
@@ -186,10 +187,9 @@ def train(
 ) -> None:
     """Train every (eta, seed) run of EXPERIMENT and write a run directory.
 
-    Writes config.yaml (fully resolved), manifest.json, train.csv, policy.csv and q.npz
-    (grid, finite model, racetrack) or weights.npz (continuous). With a constraint: section
-    each run learns its eta online against each Delta (dual ascent or PID Lagrangian) and
-    multiplier.csv / multiplier_summary.csv are written too. Follow with `riskrl estimate-risk RUN_DIR`.
+    Writes config.yaml (resolved), manifest.json, train.csv, policy.csv, q.npz (finite worlds)
+    or weights.npz (continuous); with a constraint: section (eta learned online against each
+    Delta) multiplier.csv / multiplier_summary.csv too. Then `riskrl estimate-risk RUN_DIR`.
     """
     from riskrl.pipelines import train as train_pipeline
 
@@ -559,6 +559,7 @@ def _base(cls: type, name: str) -> type:
 
 UsageError = _base(typer.BadParameter, "UsageError")
 ClickException = _base(typer.BadParameter, "ClickException")
+app.command("certify")(handle_errors(certify_command))  # its options: riskrl/cli_certify.py
 
 
 def entry() -> int:

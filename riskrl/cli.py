@@ -384,6 +384,12 @@ def tune_eta(
         raise typer.Exit(EXIT_INFEASIBLE)
 
 
+ROBUST_HELP = "Finite worlds: also the worst / best P_fail with the intended move's probability in [LO, HI]."
+PICK_DELTA = (
+    "Pick the policy of this Delta (solve's constrained_policy.csv, or a constrained run's policy.csv)."
+)
+
+
 @app.command()
 @handle_errors
 def evaluate(
@@ -422,30 +428,23 @@ def evaluate(
             "streams [default: the file's seed, else 0]."
         ),
     ] = None,
-    delta: Annotated[
-        float | None,
-        typer.Option(
-            help="Pick the policy of this Delta (constrained_policy.csv of solve, or policy.csv of "
-            "a run with eta learned online)."
-        ),
-    ] = None,
+    delta: Annotated[float | None, typer.Option(help=PICK_DELTA)] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
     threads: ThreadsOpt = None,
+    robust: Annotated[str | None, typer.Option(metavar="success_prob=LO:HI", help=ROBUST_HELP)] = None,
 ) -> None:
     """Judge a policy riskrl did not learn: P_fail with intervals, in the world of EXPERIMENT.
 
     Grids, finite models, racetracks: exact P_fail (within risk.max_steps and uncapped),
     P_timeout and travel return (absorbing chain), Monte Carlo with 95% Wilson intervals
     (risk.mc_episodes), TD(0) with --method td. Continuous: Monte Carlo in the true dynamics
-    and the policy in the DP model. Writes evaluation.csv (risk_summary.csv column names) and config.yaml.
-    """
+    and the policy in the DP model. Writes evaluation.csv (risk_summary.csv column names) and config.yaml."""
     from riskrl.pipelines import evaluate as evaluate_pipeline
     from riskrl.worlds.foreign import Selection
 
     _set_threads(threads)
-    evaluate_pipeline.evaluate(
-        experiment, policy, method, out, set_ or [], Selection(eta, seed, delta), force, progress=_say
-    )
+    sel = Selection(eta, seed, delta)
+    evaluate_pipeline.evaluate(experiment, policy, method, out, set_ or [], sel, force, _say, robust)
 
 
 @app.command()

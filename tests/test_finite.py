@@ -410,3 +410,38 @@ def test_evaluate_a_runs_policy_file_gives_its_exact_values(tmp_path):
     assert res.returncode == 2, res.stderr
     assert "line 5: action 'fly' is not one of dash, lane, detour" in res.stderr, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_evaluate_robust_brackets_the_exact_p_fail(tmp_path):
+    # The paper grid's layout (quick-grid), solve's optimal policy at eta 15: the interval model's
+    # worst / best P_fail over success_prob in [0.85, 0.95] bracket the exact P_fail of the same
+    # policy at success_prob 0.85, 0.9 and 0.95 (each its own evaluate run). Also the racetrack
+    # (success = 1 - slip) and the refusals.
+    grid = REPO / "experiments" / "quick-grid.yaml"
+    assert riskrl("solve", str(grid), "--out", "s", cwd=tmp_path).returncode == 0
+    res = riskrl("evaluate", str(grid), "s/optimal_policy.csv", "--eta", "15", "--method", "exact",
+                 "--robust", "success_prob=0.85:0.95", "--out", "r", cwd=tmp_path)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    r = pd.read_csv(tmp_path / "r" / "evaluation.csv").iloc[0]
+    assert r["robust_success_prob"] == "0.85:0.95"
+    for p in (0.85, 0.9, 0.95):
+        res = riskrl("evaluate", str(grid), "s/optimal_policy.csv", "--eta", "15", "--method", "exact",
+                     "--set", f"env.success_prob={p}", "--out", f"e{p}", cwd=tmp_path)  # fmt: skip
+        exact = pd.read_csv(tmp_path / f"e{p}" / "evaluation.csv")["p_fail_exact_uncapped"].iloc[0]
+        assert r["p_fail_robust_best"] - 1e-12 <= exact <= r["p_fail_robust_worst"] + 1e-12
+    assert r["p_fail_robust_worst"] > r["p_fail_exact_uncapped"] > r["p_fail_robust_best"]
+    tiny = REPO / "experiments" / "racetrack-tiny.yaml"
+    assert riskrl("solve", str(tiny), "--out", "ts", cwd=tmp_path).returncode == 0
+    res = riskrl("evaluate", str(tiny), "ts/optimal_policy.csv", "--eta", "10", "--method", "exact",
+                 "--robust", "success_prob=0.85:0.95", "--out", "tr", cwd=tmp_path)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    t = pd.read_csv(tmp_path / "tr" / "evaluation.csv").iloc[0]
+    assert t["p_fail_robust_best"] <= t["p_fail_exact_uncapped"] <= t["p_fail_robust_worst"]  # slip 0.1
+    for bad, says in (
+        ("slip=0.1:0.2", "expected success_prob=LO:HI"),
+        ("success_prob=0.9:0.8", "0 <= LO <= HI <= 1"),
+    ):
+        args = ["s/optimal_policy.csv", "--eta", "15", "--robust", bad, "--out", "x"]
+        res = riskrl("evaluate", str(grid), *args, cwd=tmp_path)
+        assert res.returncode == 2 and says in res.stderr and len(res.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "x").exists()

@@ -39,9 +39,11 @@ def evaluate(
     selection: Selection = Selection(),
     force: bool = False,
     progress: Progress = quiet,
+    robust: str | None = None,
 ) -> tuple[Path, pd.DataFrame]:
     """Evaluate ``policy`` in the world of ``experiment`` (a YAML file or a run directory);
-    returns the output directory and the evaluation.csv frame (one row)."""
+    returns the output directory and the evaluation.csv frame (one row). ``robust``:
+    ``success_prob=LO:HI``, adding the worst- and best-case P_fail over that interval."""
     experiment = Path(experiment)
     overrides = list(overrides)
     exp = (
@@ -56,9 +58,12 @@ def evaluate(
     out = Path(out or default_out(f"{exp.name}-evaluate"))
     if out.exists() and not force:
         raise BadInput(f"{out}: already exists; pass --force to replace it or --out DIR")
+    interval = parse_robust(robust)
     pol = world.read_foreign_policy(policy, selection)
     t0 = time.perf_counter()
     row = world.evaluate_foreign(pol, chosen, progress)
+    if interval is not None:
+        row |= world.robust_values(pol, *interval) | {"robust_success_prob": robust.partition("=")[2]}
     frame = evaluation_frame(pol, chosen, row)
     with io.staged_dir(out, force) as tmp:
         io.write_tables(tmp, exp, {EVALUATION_CSV: frame})
@@ -66,6 +71,28 @@ def evaluate(
         progress(line)
     progress(f"evaluated in {time.perf_counter() - t0:.2f} s; wrote {out / EVALUATION_CSV}")
     return out, frame
+
+
+ROBUST_KEYS = ("success_prob",)
+
+
+def parse_robust(text: str | None) -> tuple[float, float] | None:
+    """``success_prob=0.85:0.95`` -> (0.85, 0.95); BadInput naming what is wrong."""
+    if text is None:
+        return None
+    key, sep, value = text.partition("=")
+    lo, sep2, hi = value.partition(":")
+    if not sep or key.strip() not in ROBUST_KEYS or not sep2:
+        raise BadInput(
+            f"--robust {text}: expected {'|'.join(ROBUST_KEYS)}=LO:HI, e.g. success_prob=0.85:0.95"
+        )
+    try:
+        low, high = float(lo), float(hi)
+    except ValueError:
+        raise BadInput(f"--robust {text}: LO and HI must be numbers") from None
+    if not 0.0 <= low <= high <= 1.0:
+        raise BadInput(f"--robust {text}: need 0 <= LO <= HI <= 1")
+    return low, high
 
 
 def evaluation_frame(pol, methods: list[str], row: dict[str, Any]) -> pd.DataFrame:
@@ -97,6 +124,11 @@ def summary_lines(r: pd.Series, max_steps: int) -> list[str]:
         )
     if "p_fail_td" in r and not (isinstance(r.p_fail_td, float) and math.isnan(r.p_fail_td)):
         lines.append(f"TD(0): P_fail {r.p_fail_td:.4f}")
+    if "p_fail_robust_worst" in r:
+        lines.append(
+            f"robust, success_prob in [{r.robust_success_prob.replace(':', ', ')}] (interval model, "
+            f"uncapped): P_fail between {r.p_fail_robust_best:.6f} and {r.p_fail_robust_worst:.6f}"
+        )
     if "p_fail_dp" in r:
         lines.append(
             f"DP model ({int(r.resolution)} cells per axis, uncapped): P_fail {r.p_fail_dp:.4f}, "

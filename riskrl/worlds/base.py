@@ -464,6 +464,11 @@ class World(ABC):
         """One row of evaluation.csv for a ``ForeignPolicy`` (risk_summary.csv column names)."""
         raise BadInput(f"evaluate: the {self.name} world does not evaluate foreign policies")
 
+    def robust_values(self, policy: Any, low: float, high: float) -> dict[str, Any]:
+        """Worst- and best-case P_fail of a ``ForeignPolicy`` when the success probability (the
+        intended move's) is only known to lie in [low, high] (``evaluate --robust``)."""
+        raise BadInput(f"--robust: applies to worlds with a known finite model, not the {self.name} world")
+
     # ----------------------------------------------------------------------------------------
     # Memory
 

@@ -262,6 +262,21 @@ class TabularWorld(World):
     def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
         return evaluate_tabular(self, policy, methods, progress)
 
+    def robust_values(self, policy, low: float, high: float) -> dict:
+        """Interval-model worst / best P_fail from I (``exact.robust``: the relaxation of a slip
+        model, slot 0 the intended successor at probability in [low, high], the others sharing
+        the rest -- an upper / lower bound on the one-parameter family's)."""
+        from riskrl.exact.robust import robust_evaluate, slip_intervals
+
+        if policy.kind != "deterministic":
+            raise BadInput("--robust: evaluates deterministic policies")
+        try:
+            imodel = slip_intervals(self.model, low, high)
+        except ValueError as e:
+            raise BadInput(f"--robust: {e}") from None
+        res = robust_evaluate(imodel, policy.data)
+        return {"p_fail_robust_worst": res.start_worst, "p_fail_robust_best": res.start_best}
+
     # ----------------------------------------------------------------------------------------
     # Run directory
 

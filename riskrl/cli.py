@@ -255,6 +255,14 @@ def _extra_deltas(ctx: typer.Context, delta: list[float] | None) -> list[float]:
     return values
 
 
+RESOLUTION_HELP = "Continuous worlds: DP cells per axis of the box."
+ROBUST_SOLVE_HELP = (
+    "Finite worlds: each eta's robust-optimal policy (intended move's probability in [LO, HI])."
+)
+ROBUST_HELP = "Finite worlds: also the worst / best P_fail with the intended move's probability in [LO, HI]."
+PICK_DELTA = "Pick the policy of this Delta (solve's constrained_policy.csv, a constrained run's policy.csv)."
+
+
 @app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
 @handle_errors
 def solve(
@@ -274,9 +282,8 @@ def solve(
     out: Annotated[
         Path | None, typer.Option(help="Output directory [default: results/<name>-solve].")
     ] = None,
-    resolution: Annotated[
-        int | None, typer.Option(metavar="N", help="Continuous worlds: DP cells per axis of the box.", min=4)
-    ] = None,
+    resolution: Annotated[int | None, typer.Option(metavar="N", help=RESOLUTION_HELP, min=4)] = None,
+    robust: Annotated[str | None, typer.Option(metavar="success_prob=LO:HI", help=ROBUST_SOLVE_HELP)] = None,
     set_: SetOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
 ) -> None:
@@ -290,9 +297,8 @@ def solve(
     """
     from riskrl.pipelines import solve as solve_pipeline
 
-    solve_pipeline.solve(
-        experiment, _extra_deltas(ctx, delta), eta_max, out, resolution, set_ or [], force, progress=_say
-    )
+    deltas = _extra_deltas(ctx, delta)
+    solve_pipeline.solve(experiment, deltas, eta_max, out, resolution, set_ or [], force, _say, robust)
 
 
 @app.command()
@@ -382,12 +388,6 @@ def tune_eta(
     if not res.feasible:
         typer.echo(f"riskrl: {infeasible_line(res)}; trace in {path / 'tune.csv'}", err=True)
         raise typer.Exit(EXIT_INFEASIBLE)
-
-
-ROBUST_HELP = "Finite worlds: also the worst / best P_fail with the intended move's probability in [LO, HI]."
-PICK_DELTA = (
-    "Pick the policy of this Delta (solve's constrained_policy.csv, or a constrained run's policy.csv)."
-)
 
 
 @app.command()

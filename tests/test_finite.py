@@ -445,3 +445,25 @@ def test_evaluate_robust_brackets_the_exact_p_fail(tmp_path):
         res = riskrl("evaluate", str(grid), *args, cwd=tmp_path)
         assert res.returncode == 2 and says in res.stderr and len(res.stderr.strip().splitlines()) == 1
         assert not (tmp_path / "x").exists()
+
+
+def test_solve_robust_tables_read_back(tmp_path):
+    # solve --robust on racetrack-tiny, success_prob in [0.8, 0.95]: robust_policy.csv read back
+    # has, by exact.robust.robust_evaluate, the worst-case P_fail robust_optimal.csv reports (to
+    # 1e-12), and each nominal optimal policy's P_fail is at most its own worst case.
+    from riskrl.exact.robust import robust_evaluate, slip_intervals
+
+    tiny = REPO / "experiments" / "racetrack-tiny.yaml"
+    res = riskrl("solve", str(tiny), "--robust", "success_prob=0.8:0.95", "--out", "s", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    rob = pd.read_csv(tmp_path / "s" / "robust_optimal.csv")
+    pol = pd.read_csv(tmp_path / "s" / "robust_policy.csv")
+    world = world_of(load_experiment(tiny))
+    imodel = slip_intervals(world.model, 0.8, 0.95)
+    for eta, row in zip(world.exp.rewards.eta, rob.itertuples(), strict=True):
+        mine = pol[pol["eta"] == eta]
+        policy = np.zeros(world.n_states, dtype=np.int64)
+        policy[mine["state"].to_numpy()] = [world.action_names.index(a) for a in mine["action"]]
+        assert robust_evaluate(imodel, policy).start_worst == pytest.approx(row.p_fail_worst, abs=1e-12)
+        assert row.nominal_p_fail <= row.nominal_p_fail_worst + 1e-12
+    assert list(rob["eta"]) == list(world.exp.rewards.eta)

@@ -21,7 +21,7 @@ import pandas as pd
 from riskrl import io
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput
-from riskrl.pipelines.common import Progress, default_out, quiet
+from riskrl.pipelines.common import Progress, default_out, parse_robust, quiet
 from riskrl.worlds import world_of
 from riskrl.worlds.foreign import Selection
 
@@ -71,28 +71,6 @@ def evaluate(
         progress(line)
     progress(f"evaluated in {time.perf_counter() - t0:.2f} s; wrote {out / EVALUATION_CSV}")
     return out, frame
-
-
-ROBUST_KEYS = ("success_prob",)
-
-
-def parse_robust(text: str | None) -> tuple[float, float] | None:
-    """``success_prob=0.85:0.95`` -> (0.85, 0.95); BadInput naming what is wrong."""
-    if text is None:
-        return None
-    key, sep, value = text.partition("=")
-    lo, sep2, hi = value.partition(":")
-    if not sep or key.strip() not in ROBUST_KEYS or not sep2:
-        raise BadInput(
-            f"--robust {text}: expected {'|'.join(ROBUST_KEYS)}=LO:HI, e.g. success_prob=0.85:0.95"
-        )
-    try:
-        low, high = float(lo), float(hi)
-    except ValueError:
-        raise BadInput(f"--robust {text}: LO and HI must be numbers") from None
-    if not 0.0 <= low <= high <= 1.0:
-        raise BadInput(f"--robust {text}: need 0 <= LO <= HI <= 1")
-    return low, high
 
 
 def evaluation_frame(pol, methods: list[str], row: dict[str, Any]) -> pd.DataFrame:

@@ -9,7 +9,7 @@ from pathlib import Path
 from riskrl import io
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput
-from riskrl.pipelines.common import Progress, default_out, quiet
+from riskrl.pipelines.common import Progress, default_out, parse_robust, quiet
 from riskrl.report.exact_plots import write_solve_figures
 from riskrl.worlds import SolveResult, world_of
 from riskrl.worlds.base import BREAKPOINTS_CSV, CONSTRAINED_CSV
@@ -24,8 +24,11 @@ def solve(
     overrides: list[str] = (),
     force: bool = False,
     progress: Progress = quiet,
+    robust: str | None = None,
 ) -> Path:
-    """Solve the experiment's world, write the tables and figures; returns the directory."""
+    """Solve the experiment's world, write the tables and figures; returns the directory.
+    ``robust``: ``success_prob=LO:HI``, adding the robust-optimal policy of each eta
+    (robust_optimal.csv, robust_policy.csv)."""
     exp = load_experiment(experiment, list(overrides))
     world = world_of(exp)
     deltas = list(deltas)
@@ -37,9 +40,16 @@ def solve(
     if eta_max is not None and not eta_max > 0:
         raise BadInput(f"--eta-max {eta_max}: must be > 0")
     world.check_solve(deltas, resolution)
+    interval = parse_robust(robust)
+    if interval is not None:
+        if not exp.rewards.eta:
+            raise BadInput("--robust: needs the experiment's rewards.eta (the robust optimum is per eta)")
+        world.robust_tables([], *interval)  # refuses a world or model it does not fit, before solving
     out = out or default_out(f"{exp.name}-solve")
     with io.staged_dir(out, force) as tmp:
         res = world.solve(deltas, eta_max, resolution, progress=progress)
+        if interval is not None:
+            res.tables |= world.robust_tables(list(exp.rewards.eta), *interval)
         io.write_tables(tmp, exp, res.tables)
         write_solve_figures(tmp, res.tables, exp.rewards.eta or None, world.reference_kind)
     for line in summary_lines(res):

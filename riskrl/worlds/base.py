@@ -464,6 +464,10 @@ class World(ABC):
         """One row of evaluation.csv for a ``ForeignPolicy`` (risk_summary.csv column names)."""
         raise BadInput(f"evaluate: the {self.name} world does not evaluate foreign policies")
 
+    def robust_tables(self, etas: list[float], low: float, high: float) -> dict[str, pd.DataFrame]:
+        """robust_optimal.csv and robust_policy.csv of ``solve --robust`` (as ``robust_values``)."""
+        raise BadInput(f"--robust: applies to worlds with a known finite model, not the {self.name} world")
+
     def robust_values(self, policy: Any, low: float, high: float) -> dict[str, Any]:
         """Worst- and best-case P_fail of a ``ForeignPolicy`` when the success probability (the
         intended move's) is only known to lie in [low, high] (``evaluate --robust``)."""

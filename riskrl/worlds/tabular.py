@@ -56,6 +56,8 @@ from riskrl.worlds.foreign import column, where
 from riskrl.worlds.tabular_eval import evaluate_tabular, read_tabular_policy
 
 POLICY_CSV = "policy.csv"
+ROBUST_CSV = "robust_optimal.csv"
+ROBUST_POLICY_CSV = "robust_policy.csv"
 Model = GridModel | FiniteModel
 
 
@@ -261,6 +263,38 @@ class TabularWorld(World):
 
     def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
         return evaluate_tabular(self, policy, methods, progress)
+
+    def robust_tables(self, etas: list[float], low: float, high: float) -> dict[str, pd.DataFrame]:
+        """Per eta, the robust-optimal policy (``exact.robust.robust_value_iteration``: the best
+        worst case of the Lagrangian reward when the intended move's probability lies in [low,
+        high]) beside the nominal optimal policy: their start actions, worst-case P_fail from I
+        and the nominal policy's P_fail; and the robust policies (policy.csv columns)."""
+        from riskrl.exact.robust import robust_evaluate, robust_value_iteration, slip_intervals
+
+        try:
+            imodel = slip_intervals(self.model, low, high)
+        except ValueError as e:
+            raise BadInput(f"--robust: {e}") from None
+        rw, model, names = self.exp.rewards, self.model, self.action_names
+        safe = np.flatnonzero(model.kind == CELL_SAFE)
+        rows, pols = [], []
+        for eta in etas:
+            sol = robust_value_iteration(imodel, rw.step_cost, rw.goal_reward, float(eta))
+            nominal, _ = optimal_policy(model, rw.step_cost, rw.goal_reward, float(eta))
+            rows.append({
+                "eta": float(eta), "success_prob": f"{low:g}:{high:g}",
+                "start_action": names[sol.policy[model.start]],
+                "v_start_worst": start_value(model, sol.v),
+                "p_fail_worst": start_value(model, sol.p_fail_worst),
+                "nominal_start_action": names[nominal[model.start]],
+                "nominal_p_fail": start_value(model, evaluate_policy(model, nominal).p_fail),
+                "nominal_p_fail_worst": robust_evaluate(imodel, nominal).start_worst,
+            })  # fmt: skip
+            frame = {"eta": float(eta), "seed": 0, **self.state_columns(safe)}
+            frame["action"] = np.asarray(names)[sol.policy[safe]]
+            pols.append(pd.DataFrame(frame))
+        policies = pd.concat(pols, ignore_index=True) if pols else pd.DataFrame()
+        return {ROBUST_CSV: pd.DataFrame(rows), ROBUST_POLICY_CSV: policies}
 
     def robust_values(self, policy, low: float, high: float) -> dict:
         """Interval-model worst / best P_fail from I (``exact.robust``: the relaxation of a slip

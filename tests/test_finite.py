@@ -467,3 +467,41 @@ def test_solve_robust_tables_read_back(tmp_path):
         assert robust_evaluate(imodel, policy).start_worst == pytest.approx(row.p_fail_worst, abs=1e-12)
         assert row.nominal_p_fail <= row.nominal_p_fail_worst + 1e-12
     assert list(rob["eta"]) == list(world.exp.rewards.eta)
+
+
+def test_every_command_runs_on_a_finite_model(tmp_path):
+    # The hand model through frontier, tune-eta, a sweep (in-process), the benchmark and report,
+    # with small budgets: each exits 0 and writes its main table, judged against the exact optimum
+    # where the command has one (benchmark: J* of the hand hull at Delta 0.1).
+    experiment(tmp_path)
+    small = ["--set", "train.episodes=2000", "--set", "risk.mc_episodes=2000", "--set", "risk.episodes=2000"]
+    cmds = {
+        "frontier": ["frontier", "hand.yaml", "--eta", "5,40", *small, "--out", "fr"],
+        "tune-eta": ["tune-eta", "hand.yaml", "--delta", "0.1", *small, "--out", "tu"],
+        "report": ["report", "run"],
+    }
+    assert riskrl("run", "hand.yaml", *small, "--out", "run", cwd=tmp_path).returncode == 0
+    for name, args in cmds.items():
+        res = riskrl(*args, cwd=tmp_path)
+        assert res.returncode in (0, 3), (name, res.stderr)  # tune-eta: 3 if nothing certified
+    assert (tmp_path / "fr" / "frontier.csv").exists() and (tmp_path / "tu" / "tune.csv").exists()
+    assert (tmp_path / "run" / "summary.md").exists()
+    sweep = {
+        "name": "sw", "experiment": "hand.yaml", "command": "run", "grid": {"rewards.step_cost": [1.0, 2.0]},
+        "set": ["train.episodes=1000", "risk.mc_episodes=1000", "risk.episodes=1000"],
+    }  # fmt: skip
+    (tmp_path / "sw.yaml").write_text(yaml.safe_dump(sweep))
+    res = riskrl("sweep", "sw.yaml", "--out", "sw", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert len(pd.read_csv(tmp_path / "sw" / "sweep.csv")) > 0
+    suite = {
+        "name": "b", "seeds": 1, "budget": 2000, "mc_episodes": 1000, "methods": ["fixed-eta", "dual"],
+        "fixed_eta": {"etas": [5, 40]},
+        "dual": {"update_every": 500, "lr": 5, "eta_max": 500, "snapshots": 2},
+        "worlds": [{"name": "hand", "experiment": "hand.yaml", "deltas": [0.1]}],
+    }  # fmt: skip
+    (tmp_path / "b.yaml").write_text(yaml.safe_dump(suite))
+    res = riskrl("benchmark", "b.yaml", "--out", "bm", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    bench = pd.read_csv(tmp_path / "bm" / "benchmark.csv")
+    assert np.allclose(bench["j_star"], optimum(0.1)[0])

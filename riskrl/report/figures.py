@@ -323,7 +323,8 @@ def plot_p_fail_methods(
         ax.errorbar(
             xa + 0.18,
             g["mc_mean"],
-            yerr=[[g["mc_mean"] - g["mc_low"]], [g["mc_high"] - g["mc_mean"]]],
+            # Wilson's bound at 0 failures can come out 1e-20 above 0: never a negative bar.
+            yerr=[[max(g["mc_mean"] - g["mc_low"], 0.0)], [max(g["mc_high"] - g["mc_mean"], 0.0)]],
             fmt="D",
             color="C1",
             markersize=6,

@@ -26,27 +26,35 @@ from riskrl.worlds import WORLDS
 ENV_MODELS = {"grid": GridEnv, "continuous": ContinuousEnv, "finite": FiniteEnv, "racetrack": RacetrackEnv}
 ENV_FIELDS = {kind: sorted(set(model.model_fields) - {"type"}) for kind, model in ENV_MODELS.items()}
 REWARD_FIELDS = ("step_cost", "goal_reward")
+# The keywords of every env's constructor beside the env and reward keys (the vector envs take
+# num_envs and no render_mode): an unknown keyword's TypeError lists them all.
+ENV_KEYWORDS = ("experiment", "config", "eta", "max_steps", "render_mode")
+VECTOR_KEYWORDS = ("num_envs", "experiment", "config", "eta", "max_steps")
 
 
 def experiment_from(
     kind: str,
     experiment: str | Path | Experiment | None = None,
     config: dict[str, Any] | None = None,
+    *,
+    keywords: tuple[str, ...] = ENV_KEYWORDS,
     **kwargs: Any,
 ) -> Experiment:
     """The validated experiment of a ``kind`` ("grid" / "continuous") env.
 
     experiment: an experiment YAML file (or an ``Experiment``); config: a mapping (see the module
-    docstring); kwargs: env and reward keys that override them. TypeError for an unknown keyword
-    (as for any constructor), ``ConfigError`` for an invalid value.
+    docstring); kwargs: env and reward keys that override them; keywords: the constructor's own
+    keywords, named with the others in the TypeError for an unknown keyword (as for any
+    constructor). ``ConfigError`` for an invalid value.
     """
     if experiment is not None and config is not None:
         raise TypeError("give experiment= (a file) or config= (a mapping), not both")
     unknown = sorted(set(kwargs) - set(ENV_FIELDS[kind]) - set(REWARD_FIELDS))
     if unknown:
         raise TypeError(
-            f"unexpected keyword argument(s) {', '.join(unknown)} for a {kind} env; env keys: "
-            f"{', '.join(ENV_FIELDS[kind])}; rewards: {', '.join(REWARD_FIELDS)}"
+            f"unexpected keyword argument(s) {', '.join(unknown)} for a {kind} env; valid keywords: "
+            f"{', '.join(keywords)}; env keys: {', '.join(ENV_FIELDS[kind])}; rewards: "
+            f"{', '.join(REWARD_FIELDS)}"
         )
     source = "keyword arguments"
     if isinstance(experiment, Experiment):

@@ -26,7 +26,7 @@ from riskrl.base.jit import jit
 from riskrl.envs.continuous import classify, move
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, N_ACTIONS, grid_step
 from riskrl.exact.grid import terminal_rewards
-from riskrl.gym.build import experiment_from
+from riskrl.gym.build import VECTOR_KEYWORDS, experiment_from
 from riskrl.gym.continuous import observation_bounds
 from riskrl.gym.grid import OUTCOMES, step_cap
 from riskrl.worlds import world_of
@@ -184,7 +184,7 @@ class GridVectorEnv(_WorldVectorEnv):
         max_steps: int | None = None,
         **kwargs: Any,
     ):
-        exp = experiment_from("grid", experiment, config, **kwargs)
+        exp = experiment_from("grid", experiment, config, keywords=VECTOR_KEYWORDS, **kwargs)
         world = world_of(exp)  # experiment_from checked its type
         self._setup(num_envs, exp, eta, max_steps)
         self.model, self.shape = world.model, world.shape
@@ -223,7 +223,7 @@ class ContinuousVectorEnv(_WorldVectorEnv):
         max_steps: int | None = None,
         **kwargs: Any,
     ):
-        exp = experiment_from("continuous", experiment, config, **kwargs)
+        exp = experiment_from("continuous", experiment, config, keywords=VECTOR_KEYWORDS, **kwargs)
         world = world_of(exp)
         self._setup(num_envs, exp, eta, max_steps)
         self.model = world.model

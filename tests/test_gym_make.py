@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import re
 
+import numpy as np
 import pytest
 
 gymnasium = pytest.importorskip("gymnasium")
 
-import riskrl.gym  # noqa: E402, F401
-from riskrl.gym import ContinuousEnv, GridEnv, GridVectorEnv  # noqa: E402
+import riskrl.gym  # noqa: E402
+from riskrl.gym import ContinuousEnv, FiniteEnv, GridEnv, GridVectorEnv  # noqa: E402
 from tests.conftest import CORRIDOR  # noqa: E402
 
 BOX = {"box": [0, 0, 1, 1], "goals": [[0.8, 0.8, 1, 1]], "start": [0.5, 0.5]}
@@ -35,3 +36,105 @@ def test_a_mistyped_keyword_lists_every_valid_one(make, names):
         make()
     message = str(err.value).split(" was raised from")[0]  # gymnasium.make appends the kwargs
     assert set(names) <= set(re.findall(r"\w+", message)), message
+
+
+OPEN = "....\n.S..\n...G"  # bumping N into the edge is safe: an episode only ends by truncation
+
+
+def _uniform_over(draws, support):
+    """Every draw in support, each of its k values within 5 binomial sd of 1/k."""
+    values, counts = np.unique(np.asarray(draws), return_counts=True)
+    np.testing.assert_array_equal(values, support)
+    p, n = 1 / len(support), len(draws)
+    assert np.all(np.abs(counts / n - p) <= 5 * np.sqrt(p * (1 - p) / n)), counts
+
+
+def _state(env):
+    return (env.s, env.t, env.outcome, env.np_random.bit_generator.state)
+
+
+def test_a_bad_start_is_refused_before_any_state_change():
+    env = GridEnv(layout=OPEN + "\n.##.")  # 4 x 4, two unsafe cells
+    env.reset(seed=5)
+    env.step(2)
+    before = _state(env)
+    for bad in (12 + 1, (3, 1), (0, 4), (9, 0), -1, 99, "randm", (1,), "S"):
+        with pytest.raises(ValueError, match=r"not a safe cell.*env\.safe_states.*'random'"):
+            env.reset(seed=123, options={"start": bad})
+        assert _state(env) == before, bad  # not even the seed was applied
+    env.step(2)  # still usable, from where it was
+    assert env.t == 2
+    assert env.reset(options={"start": (1, 2)})[0] == 6 and env.reset(options={"start": 6})[0] == 6
+
+
+def test_grid_safe_states_and_a_random_start():
+    """seed 0, 6000 resets of the paper grid: uniform over env.safe_states (5 sd per cell), and
+    the same seed draws the same starts."""
+    env = GridEnv(config=riskrl.gym.PAPER_GRID)
+    safe = env.safe_states
+    assert np.all(env.model.kind[safe] == 0) and np.sum(env.model.kind == 0) == safe.size
+    starts = [env.reset(seed=0 if i == 0 else None, options={"start": "random"})[0] for i in range(6000)]
+    _uniform_over(starts, safe)
+    again = [env.reset(seed=0 if i == 0 else None, options={"start": "random"})[0] for i in range(50)]
+    assert again == starts[:50]
+    assert env.reset(seed=0)[0] == env.model.start  # no option: the map's S, as before
+
+
+def test_finite_random_start(tmp_path):
+    from tests.test_finite import hand_model
+
+    np.savez(tmp_path / "m.npz", **hand_model())
+    env = FiniteEnv(model=str(tmp_path / "m.npz"), step_cost=1.0, goal_reward=10.0)
+    safe = env.safe_states
+    starts = [env.reset(seed=0 if i == 0 else None, options={"start": "random"})[0] for i in range(4000)]
+    _uniform_over(starts, safe)
+    env.reset(seed=1)
+    before = (env.s, env.np_random.bit_generator.state)
+    unsafe = int(np.flatnonzero(env.model.kind != 0)[0])
+    for bad in (unsafe, "randm", (0, 1)):
+        with pytest.raises(ValueError, match=r"not a safe state.*env\.safe_states"):
+            env.reset(seed=9, options={"start": bad})
+        assert (env.s, env.np_random.bit_generator.state) == before
+
+
+def test_continuous_random_start_and_a_bad_start():
+    """The paper world's random starts: all safe, and uniform over the safe region (each quarter
+    of the box gets its share of the safe area, estimated from a 400 x 400 grid of points)."""
+    from riskrl.envs.continuous import classify
+
+    env = ContinuousEnv(config=riskrl.gym.PAPER_CONTINUOUS)
+    m = env.model
+    starts = np.array(
+        [env.reset(seed=0 if i == 0 else None, options={"start": "random"})[0] for i in range(4000)]
+    )
+    assert all(classify(m.box, m.obstacles, m.goals, False, x, y, x, y) == 0 for x, y in starts)
+    mid = (m.box[:2] + m.box[2:]) / 2
+    g = np.linspace(0, 1, 400, endpoint=False) + 1 / 800
+    pts = m.box[:2] + np.stack(np.meshgrid(g, g), -1).reshape(-1, 2) * (m.box[2:] - m.box[:2])
+    pts = pts[[classify(m.box, m.obstacles, m.goals, False, x, y, x, y) == 0 for x, y in pts]]
+    for sx in (False, True):
+        for sy in (False, True):
+            p = np.mean(((pts[:, 0] > mid[0]) == sx) & ((pts[:, 1] > mid[1]) == sy))
+            got = np.mean(((starts[:, 0] > mid[0]) == sx) & ((starts[:, 1] > mid[1]) == sy))
+            assert abs(got - p) <= 5 * np.sqrt(p * (1 - p) / len(starts)) + 0.01, (sx, sy, got, p)
+    env.reset(seed=2)
+    before = (env.x.copy(), env.np_random.bit_generator.state)
+    for bad in ((-1.0, 0.5), "randm", (np.nan, 0.5), (1, 2, 3)):
+        with pytest.raises(ValueError, match="not a safe point"):
+            env.reset(seed=3, options={"start": bad})
+        assert np.array_equal(env.x, before[0]) and env.np_random.bit_generator.state == before[1]
+
+
+def test_a_bad_start_through_make_is_a_clear_error():
+    """A clear ValueError; the env stays usable. (gymnasium 1.4's PassiveEnvChecker alone breaks
+    if the very first reset raises: its next step fails unpacking the reset it never saw.)"""
+    env = gymnasium.make("riskrl/Grid-v0", layout=CORRIDOR)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"options\['start'\] = 0: not a safe cell"):
+        env.reset(options={"start": 0})
+    assert env.step(3)[0] in (2, 5, 7, 12)  # from S at (1, 1): a neighbour
+    env = gymnasium.make("riskrl/Grid-v0", layout=CORRIDOR, disable_env_checker=True)
+    with pytest.raises(ValueError, match="not a safe cell"):
+        env.reset(options={"start": 0})
+    env.reset(seed=0, options={"start": "random"})
+    assert env.step(3)[4]["outcome"] in ("running", "goal", "fail")

@@ -36,6 +36,7 @@ from riskrl.gym.render import ContinuousCanvas
 from riskrl.worlds import world_of
 
 MARGIN_SIGMAS = 8.0
+MAX_START_DRAWS = 10_000  # reset(options={"start": "random"}) by rejection
 
 
 def observation_bounds(model: ContinuousModel) -> tuple[np.ndarray, np.ndarray]:
@@ -50,7 +51,8 @@ class ContinuousEnv(gymnasium.Env):
     Built from ``experiment`` (a YAML file), ``config`` (a mapping) or keyword arguments
     (``box=``, ``obstacles=``, ``goals=``, ``start=``, ``step=``, ``noise_std=``, ``collision=``,
     ``step_cost=``, ``goal_reward=``). ``eta``: the penalty on failure added to the reward.
-    ``reset(options={"start": (x1, x2)})`` starts at another safe point.
+    ``reset(options={"start": (x1, x2)})`` starts at another safe point (``"random"``: uniform
+    over the safe region from ``np_random``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -83,19 +85,41 @@ class ContinuousEnv(gymnasium.Env):
         self.outcome = "running"
         self.path = [self.x.copy()]
 
-    def _start(self, options: dict[str, Any] | None) -> np.ndarray:
+    def start_of(self, options: dict[str, Any] | None) -> np.ndarray | str | None:
+        """The start ``reset(options=options)`` asks for: a safe point (2,), "random" or None (the
+        world's start). ValueError for anything else, before any state change."""
         start = (options or {}).get("start")
-        if start is None:
-            return self.model.start.copy()
-        x = np.asarray(start, dtype=np.float64).reshape(2)
+        if start is None or (isinstance(start, str) and start == "random"):
+            return start
+        try:
+            x = np.asarray(start, dtype=np.float64).reshape(2)
+        except (TypeError, ValueError):
+            x = np.full(2, np.nan)
         m = self.model
-        if classify(m.box, m.obstacles, m.goals, False, x[0], x[1], x[0], x[1]) != CELL_SAFE:
-            raise ValueError(f"options['start'] = {start!r}: not a safe point of the world")
+        if not np.all(np.isfinite(x)) or classify(m.box, m.obstacles, m.goals, False, *x, *x) != CELL_SAFE:
+            raise ValueError(
+                f"options['start'] = {start!r}: not a safe point of the world (inside the box, "
+                "outside every obstacle and goal); give (x1, x2) or 'random'"
+            )
         return x
 
+    def random_start(self) -> np.ndarray:
+        """(2,) a point uniform over the safe region, by rejection from the box (``np_random``)."""
+        m = self.model
+        for _ in range(MAX_START_DRAWS):
+            x = self.np_random.uniform(m.box[:2], m.box[2:])
+            if classify(m.box, m.obstacles, m.goals, False, *x, *x) == CELL_SAFE:
+                return x
+        raise ValueError(f"no safe point in {MAX_START_DRAWS} uniform draws from the box")
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        start = self.start_of(options)  # first: a bad start changes nothing
         super().reset(seed=seed)
-        self.x = self._start(options)
+        if start is None:
+            start = self.model.start.copy()
+        elif isinstance(start, str):  # "random"
+            start = self.random_start()
+        self.x = start
         self.t = 0
         self.outcome = "running"
         self.path = [self.x.copy()]

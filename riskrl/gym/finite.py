@@ -52,7 +52,8 @@ class FiniteEnv(gymnasium.Env):
 
     Built from ``experiment`` (a YAML file), ``config`` (a mapping) or keyword arguments (a finite
     model's ``model=`` / ``arrays=``, a racetrack's ``track=``, ``max_speed=``, ``slip=``;
-    ``step_cost=``, ``goal_reward=``). ``reset(options={"start": s})`` starts in safe state s.
+    ``step_cost=``, ``goal_reward=``). ``reset(options={"start": s})`` starts in safe state s
+    (``"random"``: uniform over ``safe_states`` from ``np_random``).
     """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}
@@ -102,18 +103,34 @@ class FiniteEnv(gymnasium.Env):
         info = {k: v[0].item() if hasattr(v[0], "item") else v[0] for k, v in cols.items()}
         return info | {"state": self.s}
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
+    def start_of(self, options: dict[str, Any] | None) -> int | str | None:
+        """The start ``reset(options=options)`` asks for: a safe state, "random" or None (drawn
+        from the start distribution). ValueError for anything else, before any state change."""
         start = (options or {}).get("start")
+        if start is None or (isinstance(start, str) and start == "random"):
+            return start
+        try:
+            s = int(start) if np.ndim(start) == 0 and not isinstance(start, str) else -1
+        except (TypeError, ValueError):
+            s = -1
+        if not (0 <= s < self.n_states) or self.model.kind[s] != CELL_SAFE:
+            raise ValueError(
+                f"options['start'] = {start!r}: not a safe state; give one of env.safe_states "
+                f"({self.safe_states.size} of them) or 'random'"
+            )
+        return s
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        start = self.start_of(options)  # first: a bad start changes nothing
+        super().reset(seed=seed)
+        m = self.model
         if start is None:
-            m = self.model
             u = self.np_random.random() if m.start_states.size > 1 else 0.0
-            self.s = start_from(m, m.start_states, m.start_cdf, u)
-        else:
-            s = int(start)
-            if not (0 <= s < self.n_states) or self.model.kind[s] != CELL_SAFE:
-                raise ValueError(f"options['start'] = {start!r}: not a safe state (see env.safe_states)")
-            self.s = s
+            start = start_from(m, m.start_states, m.start_cdf, u)
+        elif start == "random":  # uniform over the safe states
+            safe = self.safe_states
+            start = int(safe[self.np_random.integers(safe.size)])
+        self.s = int(start)
         self.t = 0
         self.outcome = "running"
         return self.s, self._info()

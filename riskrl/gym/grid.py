@@ -83,7 +83,8 @@ class GridEnv(gymnasium.Env):
     Built from ``experiment`` (a YAML file), ``config`` (a mapping) or keyword arguments
     (``layout=``, ``success_prob=``, ``start=``, ``step_cost=``, ``goal_reward=``; they also
     override a file or mapping). ``eta``: the penalty on failure added to the reward (default 0).
-    ``reset(options={"start": (row, col)})`` starts elsewhere (a state index also works).
+    ``reset(options={"start": (row, col)})`` starts elsewhere (a state index also works;
+    ``"random"``: uniform over ``safe_states`` from ``np_random``).
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -132,18 +133,43 @@ class GridEnv(gymnasium.Env):
         row, col = divmod(self.s, self.shape.n_cols)
         return {"row": row, "col": col}
 
-    def _start(self, options: dict[str, Any] | None) -> int:
+    @property
+    def safe_states(self) -> np.ndarray:
+        """(n,) the states an episode may start in (``reset(options={"start": s})``), ascending."""
+        return np.flatnonzero(self.model.kind == CELL_SAFE)
+
+    def start_of(self, options: dict[str, Any] | None) -> int | str | None:
+        """The start ``reset(options=options)`` asks for: a safe state, "random" or None (the
+        map's S). ValueError for anything else, raised before ``reset`` changes any state."""
         start = (options or {}).get("start")
-        if start is None:
-            return int(self.model.start)
-        s = int(start) if np.ndim(start) == 0 else int(start[0]) * self.shape.n_cols + int(start[1])
+        if start is None or (isinstance(start, str) and start == "random"):
+            return start
+        try:
+            if np.ndim(start) == 0 and not isinstance(start, str):
+                s = int(start)
+            elif np.shape(start) == (2,):
+                row, col = (int(v) for v in start)
+                s = row * self.shape.n_cols + col if 0 <= col < self.shape.n_cols else -1
+            else:
+                s = -1
+        except (TypeError, ValueError):
+            s = -1
         if not (0 <= s < self.n_states) or self.model.kind[s] != CELL_SAFE:
-            raise ValueError(f"options['start'] = {start!r}: not a safe cell of the map")
+            raise ValueError(
+                f"options['start'] = {start!r}: not a safe cell of the map; give a state of "
+                f"env.safe_states ({self.safe_states.size} of them), its (row, col), or 'random'"
+            )
         return s
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        start = self.start_of(options)  # first: a bad start changes nothing
         super().reset(seed=seed)
-        self.s = self._start(options)
+        if start is None:
+            start = int(self.model.start)
+        elif start == "random":  # uniform over the safe cells
+            safe = self.safe_states
+            start = int(safe[self.np_random.integers(safe.size)])
+        self.s = start
         self.t = 0
         self.outcome = "running"
         self.last_action = None

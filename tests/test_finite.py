@@ -14,6 +14,7 @@ multipliers eta*. These numbers are computed in this file from the routes above,
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -124,9 +125,20 @@ def experiment(tmp_path: Path, arrays: dict | None = None, **extra) -> Path:
 
 
 def riskrl(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "riskrl", "-q", *args], cwd=cwd, capture_output=True, text=True, timeout=600
-    )
+    """The command run in ``cwd`` in this process (Typer's runner: the CLI's error handling and
+    exit codes, without a process start-up of a few seconds each); ``RISKRL_SUBPROCESS=1`` runs
+    it as ``python -m riskrl`` instead."""
+    if os.environ.get("RISKRL_SUBPROCESS") == "1":
+        cmd = [sys.executable, "-m", "riskrl", "-q", *args]
+        return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600)
+    from tests.faults.helpers import inproc
+
+    here = os.getcwd()
+    os.chdir(cwd)
+    try:
+        return inproc(*args)
+    finally:
+        os.chdir(here)
 
 
 def test_hull_of_the_hand_model():

@@ -22,6 +22,7 @@ SECTIONS = [
     "benchmarks.sweep",
     "benchmarks.solve_large",
     "benchmarks.finite",
+    "benchmarks.certify",
 ]
 
 

@@ -6,6 +6,8 @@ depends on the data only through the counts, so this is the same distribution as
 draws. The tolerance of a rate is its bound plus 3 binomial standard errors at that bound.
 """
 
+import os
+
 import numpy as np
 import pytest
 from scipy import integrate, stats
@@ -296,7 +298,32 @@ def test_inputs_are_checked():
 # (d) Efficiency -----------------------------------------------------------------------------------
 
 
+def efficiency_rows(reps: int = REPS) -> list[tuple]:
+    """Median episodes to the right verdict against fixed-n Clopper-Pearson (see the test below);
+    also ``make bench``'s section ``benchmarks.certify``."""
+    rows = []
+    for i, margin in enumerate((0.005, 0.01, 0.02, 0.05, 0.1)):
+        for sign, right in ((-1, CERTIFIED), (1, REFUTED)):
+            p = max(DELTA + sign * margin, 0.0)
+            batch = max(1, round(1 / margin**2 / 500))
+            n_batches = int(5 / margin**2) // batch + 10
+            failures = np.random.default_rng(301 + 2 * i + (sign > 0)).binomial(
+                batch, p, size=(reps, n_batches)
+            )
+            v = sequential_verdict(failures, DELTA, ALPHA, batch, bounds=False)
+            ok = v.outcome == right
+            rows.append(
+                (sign * margin, p, int(np.median(v.episodes[ok])), int(np.quantile(v.episodes[ok], 0.9)),
+                 fixed_n_episodes(p, DELTA, ALPHA, 0.5), fixed_n_episodes(p, DELTA, ALPHA, 0.9), ok.mean(),
+                 float(np.mean(v.outcome == (REFUTED + CERTIFIED - right))))
+            )  # fmt: skip
+    return rows
+
+
 @pytest.mark.slow
+@pytest.mark.skipif(
+    os.environ.get("RISKRL_MEASURE") != "1", reason="a measurement: make bench (RISKRL_MEASURE=1)"
+)
 def test_episodes_to_a_verdict_against_fixed_n_clopper_pearson(capsys):
     """Recorded, not asserted beyond sanity: median episodes to the right verdict at delta 0.1,
     alpha 0.05, p = delta -/+ margin (seeds 301..310, 1,000 runs a case, a check every ~1/500 of
@@ -319,26 +346,13 @@ def test_episodes_to_a_verdict_against_fixed_n_clopper_pearson(capsys):
         -0.100   0.000          45       45               29               29
         +0.100   0.200          85      191               34              109
     """
-    rows = []
-    for i, margin in enumerate((0.005, 0.01, 0.02, 0.05, 0.1)):
-        for sign, right in ((-1, CERTIFIED), (1, REFUTED)):
-            p = max(DELTA + sign * margin, 0.0)
-            batch = max(1, round(1 / margin**2 / 500))
-            n_batches = int(5 / margin**2) // batch + 10
-            failures = np.random.default_rng(301 + 2 * i + (sign > 0)).binomial(
-                batch, p, size=(REPS, n_batches)
-            )
-            v = sequential_verdict(failures, DELTA, ALPHA, batch, bounds=False)
-            ok = v.outcome == right
-            assert np.mean(v.outcome == (REFUTED + CERTIFIED - right)) <= ALPHA + TOL
-            assert ok.mean() > 0.9
-            rows.append(
-                (sign * margin, p, int(np.median(v.episodes[ok])), int(np.quantile(v.episodes[ok], 0.9)),
-                 fixed_n_episodes(p, DELTA, ALPHA, 0.5), fixed_n_episodes(p, DELTA, ALPHA, 0.9), ok.mean())
-            )  # fmt: skip
+    rows = efficiency_rows()
+    for _, _, _, _, _, _, right_rate, wrong_rate in rows:
+        assert wrong_rate <= ALPHA + TOL
+        assert right_rate > 0.9
     with capsys.disabled():
         print("\nmargin      p  seq median  seq q90  CP n (power .5)  CP n (power .9)  right")
-        for m, p, med, q90, cp50, cp90, right_rate in rows:
+        for m, p, med, q90, cp50, cp90, right_rate, _ in rows:
             print(f"{m:+.3f}  {p:.3f}  {med:10d}  {q90:7d}  {cp50:15d}  {cp90:15d}  {right_rate:.3f}")
 
 

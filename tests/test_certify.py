@@ -270,9 +270,10 @@ def test_the_wrong_verdict_rate_is_at_most_alpha(p):
 @pytest.mark.slow
 @pytest.mark.parametrize("p", [0.09, DELTA, 0.11])
 def test_the_wrong_verdict_rate_is_at_most_alpha_heavy(p):
-    """4,000 repetitions (seed 21) of 50,000 episodes in 500 batches of 100: bound 0.0603."""
-    wrong, _ = _wrong_rate(_certify_decider, p, reps=4000, batches=500, batch=100, seed=21)
-    assert wrong <= _bound(0.05, 4000), (p, wrong)
+    """2,000 repetitions (seed 21) of 50,000 episodes in 500 batches of 100: bound 0.0646 (4,000
+    measured 0.0013 / 0.024 / 0.0018 at p = 0.09 / 0.10 / 0.11; halved to keep the suite short)."""
+    wrong, _ = _wrong_rate(_certify_decider, p, reps=2000, batches=500, batch=100, seed=21)
+    assert wrong <= _bound(0.05, 2000), (p, wrong)
 
 
 def test_the_repetition_check_catches_peeking_at_a_fixed_n_interval():

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import errno
 import signal
+import sys
 from pathlib import Path
 
 
@@ -63,11 +64,26 @@ def check_signal() -> None:
         raise interrupt_for(_signalled)
 
 
+def _unraisable(hook):
+    """``sys.unraisablehook`` that stays silent about a signal's interrupt raised inside a
+    finalizer (a ``__del__``, e.g. llvmlite freeing compiler objects): Python would print
+    "Exception ignored in ..." with a traceback. Nothing is lost: ``check_signal`` raises the
+    interrupt again where the command can end cleanly. Anything else goes to ``hook``."""
+
+    def silent(unraisable) -> None:
+        if _signalled is not None and isinstance(unraisable.exc_value, KeyboardInterrupt):
+            return
+        hook(unraisable)
+
+    return silent
+
+
 def install_signal_handlers() -> None:
     """The command line's: SIGTERM and SIGHUP end a command as Ctrl-C does (exit 143 / 129)."""
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         if signal.getsignal(sig) is not signal.SIG_IGN:  # a job started with Ctrl-C ignored
             signal.signal(sig, _on_signal)
+    sys.unraisablehook = _unraisable(sys.__unraisablehook__)
 
 
 def interrupt_code(e: BaseException) -> int:

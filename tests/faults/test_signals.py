@@ -8,6 +8,8 @@ every outcome it can reach is checked."""
 from __future__ import annotations
 
 import signal
+import subprocess
+import sys
 import time
 
 import pytest
@@ -168,3 +170,25 @@ def test_a_signal_whose_exception_was_swallowed_is_raised_again(monkeypatch):
         raise AssertionError("critical() must not be entered after a signal")
     monkeypatch.setattr(errors, "_signalled", None)
     assert ticker.next(10, 100) > 0  # no signal: chunks as before
+
+
+def test_an_interrupt_inside_a_finalizer_prints_no_traceback():
+    """A signal whose interrupt is raised inside a ``__del__`` (llvmlite freeing compiler objects,
+    seen once when SIGTERM came at the start of a train) is not printed as "Exception ignored ...
+    Traceback": check_signal raises it again. Other errors in finalizers are still printed."""
+    script = (
+        "import sys\n"
+        "from riskrl.base import errors\n"
+        "errors.install_signal_handlers()\n"
+        "class Freed:\n"
+        "    def __init__(self, exc): self.exc = exc\n"
+        "    def __del__(self): raise self.exc\n"
+        "Freed(ValueError('a bug')).__init__\n"
+        "errors._signalled = 15\n"
+        "Freed(errors.Terminated(15)).__init__\n"
+        "print('after', file=sys.stderr)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.count("Exception ignored") == 1 and "ValueError: a bug" in res.stderr, res.stderr
+    assert "Terminated" not in res.stderr and res.stderr.rstrip().endswith("after"), res.stderr

@@ -483,3 +483,29 @@ def test_an_interrupt_during_the_rollouts_leaves_nothing(tmp_path, sig, code):
     assert proc.returncode == code, rest
     assert len(errors(subprocess.CompletedProcess([], code, "", rest))) == 1 and "Traceback" not in rest
     assert list(tmp_path.iterdir()) == []
+
+
+def test_force_replaces_only_what_certify_wrote(tmp_path):
+    """Real processes. --force onto a directory riskrl did not write (a user's notes) is refused
+    in one line and the notes stay; onto certify's own output it replaces it; once the user adds
+    a file to that output, --force is refused again and both files stay."""
+
+    def certify(out):
+        cmd = [sys.executable, "-m", "riskrl", "-q", "certify", ENV, SAFE, "--delta", str(DELTA), "--out",
+               str(out), "--force"]  # fmt: skip
+        return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+    user = tmp_path / "mine"
+    user.mkdir()
+    (user / "notes.txt").write_text("precious")
+    res = certify(user)
+    assert res.returncode == 2 and len(errors(res)) == 1 and "not written by riskrl" in res.stderr, res.stderr
+    assert sorted(p.name for p in user.iterdir()) == ["notes.txt"]
+    out = tmp_path / "cert"
+    assert certify(out).returncode == 0
+    assert certify(out).returncode == 0  # its own output: replaced
+    (out / "notes.txt").write_text("mine")
+    res = certify(out)
+    assert res.returncode == 2 and "notes.txt" in res.stderr, res.stderr
+    assert (out / "notes.txt").read_text() == "mine" and (out / "certificate.json").exists()
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no staging left

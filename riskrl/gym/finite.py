@@ -24,10 +24,10 @@ from gymnasium import spaces
 
 from riskrl.base.config import Experiment, load_raw
 from riskrl.envs.finite import model_step, start_from
-from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE
+from riskrl.envs.grid import CELL_SAFE
 from riskrl.exact.grid import terminal_rewards
 from riskrl.gym.build import experiment_from
-from riskrl.gym.grid import step_cap, transition_lists
+from riskrl.gym.grid import step_cap, step_result, transition_lists
 from riskrl.worlds import world_of
 
 KINDS = ("finite", "racetrack")
@@ -144,17 +144,7 @@ class FiniteEnv(gymnasium.Env):
         m = self.model
         self.s = model_step(m, m.next_state, m.cdf, self.s, a, self.np_random.random())
         self.t += 1
-        kind = self.model.kind[self.s]
-        terminated = bool(kind != CELL_SAFE)
-        truncated = not terminated and self.max_steps > 0 and self.t >= self.max_steps
-        if kind == CELL_GOAL:
-            self.outcome = "goal"
-        elif kind == CELL_UNSAFE:
-            self.outcome = "fail"
-        else:
-            self.outcome = "truncated" if truncated else "running"
-        info = {**self._info(), "cost": 1.0 if kind == CELL_UNSAFE else 0.0, "outcome": self.outcome}
-        return self.s, float(self.rewards[self.s]), terminated, truncated, info
+        return step_result(self)
 
     def render(self):
         if self.render_mode == "ansi":

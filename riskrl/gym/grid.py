@@ -77,6 +77,23 @@ def transition_lists(model: GridModel, rewards: np.ndarray) -> dict[int, dict[in
     return P
 
 
+def step_result(env) -> tuple:
+    """The 5-tuple of a tabular env's step that has just moved ``env.s`` (``env.t`` counted):
+    terminated on a terminal state, truncated at ``env.max_steps`` (0: never), ``env.outcome``
+    set, ``info["cost"]`` 1.0 on entering an unsafe state, the reward of the state entered."""
+    kind = env.model.kind[env.s]
+    terminated = bool(kind != CELL_SAFE)
+    truncated = not terminated and env.max_steps > 0 and env.t >= env.max_steps
+    if kind == CELL_GOAL:
+        env.outcome = "goal"
+    elif kind == CELL_UNSAFE:
+        env.outcome = "fail"
+    else:
+        env.outcome = "truncated" if truncated else "running"
+    info = {**env._info(), "cost": 1.0 if kind == CELL_UNSAFE else 0.0, "outcome": env.outcome}
+    return env.s, float(env.rewards[env.s]), terminated, truncated, info
+
+
 class GridEnv(gymnasium.Env):
     """A riskrl grid world; see the module docstring.
 
@@ -185,17 +202,7 @@ class GridEnv(gymnasium.Env):
         model = self.model
         self.s = int(grid_step(model.next_state, model.cdf, self.s, a, self.np_random.random()))
         self.t += 1
-        kind = model.kind[self.s]
-        terminated = bool(kind != CELL_SAFE)
-        truncated = not terminated and self.max_steps > 0 and self.t >= self.max_steps
-        if kind == CELL_GOAL:
-            self.outcome = "goal"
-        elif kind == CELL_UNSAFE:
-            self.outcome = "fail"
-        else:
-            self.outcome = "truncated" if truncated else "running"
-        info = {**self._info(), "cost": 1.0 if kind == CELL_UNSAFE else 0.0, "outcome": self.outcome}
-        return self.s, float(self.rewards[self.s]), terminated, truncated, info
+        return step_result(self)
 
     def render(self):
         if self.render_mode == "ansi":

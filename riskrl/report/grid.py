@@ -45,13 +45,21 @@ def noise_free_path(world: GridWorld, policy: np.ndarray) -> tuple[np.ndarray, i
     policy: (S,) actions. Returns (T, 2) (row, col) and the outcome OUTCOME_GOAL / OUTCOME_FAIL,
     or OUTCOME_TIMEOUT if the path loops or reaches ``risk.max_steps``.
     """
-    model, shape = world.model, world.shape
+    cells, outcome = noise_free_states(world.model, policy, world.exp.risk.max_steps)
+    n_cols = world.shape.n_cols
+    return np.stack([cells // n_cols, cells % n_cols], axis=1), outcome
+
+
+def noise_free_states(model, policy: np.ndarray, max_steps: int) -> tuple[np.ndarray, int]:
+    """States visited from the (first) start when every move takes successor 0 (a grid's
+    intended move, a racetrack's unslipped one), and the outcome: OUTCOME_GOAL / OUTCOME_FAIL,
+    or OUTCOME_TIMEOUT if the path loops or reaches ``max_steps``."""
     s = model.start
     path = [s]
     seen = {s}
     outcome = OUTCOME_TIMEOUT
-    for _ in range(world.exp.risk.max_steps):
-        s = int(model.next_state[s, policy[s], 0])  # successor 0 is the intended move
+    for _ in range(max_steps):
+        s = int(model.next_state[s, policy[s], 0])
         path.append(s)
         if model.kind[s] != CELL_SAFE:
             outcome = OUTCOME_FAIL if model.kind[s] == CELL_UNSAFE else OUTCOME_GOAL
@@ -59,8 +67,7 @@ def noise_free_path(world: GridWorld, policy: np.ndarray) -> tuple[np.ndarray, i
         if s in seen:
             break
         seen.add(s)
-    cells = np.array(path)
-    return np.stack([cells // shape.n_cols, cells % shape.n_cols], axis=1), outcome
+    return np.array(path), outcome
 
 
 def sample_trajectories(data: RunData, eta_index: int, n_total: int = N_TRAJECTORIES) -> Trajectories:

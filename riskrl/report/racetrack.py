@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.algorithms.mc import trajectories_grid
 from riskrl.envs.finite import start_probs
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE
@@ -19,6 +18,7 @@ from riskrl.exact.breakpoints import optimal_policy
 from riskrl.exact.grid import evaluate_policy
 from riskrl.report import maps as M
 from riskrl.report.data import N_TRAJECTORIES, RunData, Trajectories, split_trajectories
+from riskrl.report.grid import noise_free_states
 from riskrl.report.panels import PANEL, panels, paths_figure, seeds_text, suptitle, trajectories_figure
 
 START_CHAR = "S"
@@ -53,21 +53,8 @@ def _positions(world, states: np.ndarray) -> np.ndarray:
 
 def noise_free_drive(world, policy: np.ndarray) -> tuple[np.ndarray, int]:
     """The drive from the first start cell when no acceleration slips (successor 0)."""
-    model = world.model
-    s = model.start
-    path = [s]
-    seen = {s}
-    outcome = OUTCOME_TIMEOUT
-    for _ in range(world.exp.risk.max_steps):
-        s = int(model.next_state[s, policy[s], 0])
-        path.append(s)
-        if model.kind[s] != CELL_SAFE:
-            outcome = OUTCOME_FAIL if model.kind[s] == CELL_UNSAFE else OUTCOME_GOAL
-            break
-        if s in seen:
-            break
-        seen.add(s)
-    return _positions(world, np.array(path)), outcome
+    states, outcome = noise_free_states(world.model, policy, world.exp.risk.max_steps)
+    return _positions(world, states), outcome
 
 
 def _start_labels(ax, world) -> None:

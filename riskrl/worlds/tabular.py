@@ -328,6 +328,12 @@ class TabularWorld(World):
     # Exact references
 
     def optimal_at_start(self) -> dict[float, OptimalAtStart]:
+        """Per eta, Q*(I, .) and the optimal policy's P_fail; computed once per world (the
+        report asks for it twice: ``report_actions`` and its reference lines)."""
+        return dict(self._optimal_at_start)
+
+    @functools.cached_property
+    def _optimal_at_start(self) -> dict[float, OptimalAtStart]:
         model, rw = self.model, self.exp.rewards
         out = {}
         for eta in rw.eta or []:

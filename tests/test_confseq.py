@@ -359,3 +359,23 @@ def test_episodes_to_a_verdict_against_fixed_n_clopper_pearson(capsys):
 def test_module_constants_are_consistent():
     assert confseq.OUTCOMES[CERTIFIED] == "certified" and confseq.OUTCOMES[REFUTED] == "refuted"
     assert np.isclose(verdict_prior(0.2)[:, 2].sum(), 1.0)
+
+
+@pytest.mark.parametrize("delta", [0.001, 0.1, 0.46])
+def test_the_verdicts_screen_never_drops_a_decisive_check(delta):
+    """``_may_decide`` skips the incomplete betas where a side cannot reach 1/alpha: on every
+    (n, k) with n up to 20,000 (k on a grid through delta n, seed 0, 4,000 points) and alpha
+    0.05 / 0.001, wherever log M^up(delta) or log M^lo(delta) reaches the threshold the screen
+    lets it through; and it does screen most points out (else it would be no speed-up)."""
+    rng = np.random.default_rng(0)
+    n = rng.integers(1, 20_000, size=4_000).astype(float)
+    k = np.clip(np.round(n * delta + rng.normal(0, 4, n.size) * np.sqrt(n * delta + 1)), 0, n)
+    prior = verdict_prior(delta)
+    for alpha in (0.05, 0.001):
+        threshold = np.log(1 / alpha)
+        up, lo = confseq._may_decide(n, k, delta, prior, threshold)
+        certify = confseq.log_mixture(n, k, delta, prior, "upper") >= threshold
+        refute = confseq.log_mixture(n, k, delta, prior, "lower") >= threshold
+        assert certify.any() and refute.any()  # the grid reaches both verdicts
+        assert not (certify & ~up).any() and not (refute & ~lo).any()
+        assert (up | lo).mean() < 0.8

@@ -154,3 +154,17 @@ def test_frontier_values_are_not_read_back_as_yaml():
     spec = frontier_pipeline.frontier_spec("1e-05,1e+16", None)
     exp = frontier_pipeline.frontier_experiment(PAPER_GRID, [], spec)
     assert exp.rewards.eta == [1e-05, 1e16] and exp.constraint is None
+
+
+def test_openmp_threads_wait_passively_unless_the_user_says_otherwise():
+    """riskrl.base.jit sets OMP_WAIT_POLICY=passive before any parallel kernel runs (active
+    waiting costs ~8-16 ms a parallel region on busy cores); a user's own setting is kept."""
+    import os
+
+    code = "import os, riskrl.base.jit; print(os.environ['OMP_WAIT_POLICY'])"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    got = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert got.stdout.strip() == "passive"
+    env["OMP_WAIT_POLICY"] = "active"
+    got = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert got.stdout.strip() == "active"

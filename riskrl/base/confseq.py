@@ -306,8 +306,11 @@ def sequential_verdict(
     for start in range(0, n_batches, VERDICT_CHUNK):
         stop = min(start + VERDICT_CHUNK, n_batches)
         n_chunk, k_chunk = n[start:stop], k_runs[open_runs, start:stop]
-        certify = log_mixture(n_chunk, k_chunk, delta, prior, "upper") >= threshold
-        refute = log_mixture(n_chunk, k_chunk, delta, prior, "lower") >= threshold
+        certify, refute = _may_decide(n_chunk, k_chunk, delta, prior, threshold)
+        for hits, side in ((certify, "upper"), (refute, "lower")):
+            if hits.any():
+                n_hit = np.broadcast_to(n_chunk, k_chunk.shape)[hits]
+                hits[hits] = log_mixture(n_hit, k_chunk[hits], delta, prior, side) >= threshold
         decided = certify | refute
         hit = decided.any(axis=1)
         at = decided[hit].argmax(axis=1)
@@ -326,6 +329,32 @@ def sequential_verdict(
     else:
         lower = upper = np.full(outcome.shape, np.nan)
     return Verdict(outcome, episodes.astype(np.int64), (first + 1).astype(np.int64), lower, upper)
+
+
+def _may_decide(n, k, delta: float, prior, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where the one-sided tests at delta can reach ``threshold`` at all: a screen, exact in
+    the direction that matters (it never drops a decisive check), so that the incomplete betas
+    of ``log_mixture``'s one-sided sides are computed only there.
+
+    Component j's one-sided martingale is its two-sided one times I_delta(a + k, b + n - k) /
+    I_delta(a, b) (upper side; 1 - I for the lower side); the posterior tail is <= 1, so
+    M^up(delta) <= sum_j w_j M_j(delta) / I_delta(a_j, b_j). And M^up(delta) <= 1 where
+    k / n >= delta (M^lo where k / n <= delta): certified needs k / n < delta, refuted > delta.
+    The bound is compared with a margin of 1e-9 in logs, far above rounding.
+    """
+    from scipy.special import betainc, betaln, xlog1py, xlogy
+
+    a, b, log_w = _prior(prior)
+    n = np.asarray(n, dtype=float)[..., None]
+    k = np.asarray(k, dtype=float)[..., None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        two = log_w + betaln(a + k, b + n - k) - betaln(a, b) - xlogy(k, delta) - xlog1py(n - k, -delta)
+        mass_below = betainc(a, b, delta)
+        bound_up = np.log(np.exp(two - np.log(mass_below)).sum(axis=-1))
+        bound_lo = np.log(np.exp(two - np.log1p(-mass_below)).sum(axis=-1))
+    rate = k[..., 0] / n[..., 0]
+    margin = threshold - 1e-9
+    return (rate < delta) & ~(bound_up < margin), (rate > delta) & ~(bound_lo < margin)
 
 
 def verdict_prior(delta: float, strengths=VERDICT_STRENGTHS) -> np.ndarray:

@@ -3,11 +3,21 @@
 Every kernel is compiled with ``cache=True`` (the JIT cache lives in ``__pycache__`` beside the
 module) and ``fastmath=False``: risk estimates are compared against thresholds, so we keep IEEE
 semantics. Parallel kernels use ``prange`` over independent (eta, seed) runs only.
+
+``OMP_WAIT_POLICY=passive`` unless the user set it: with the OpenMP threading layer's default
+(active) wait, each parallel region costs ~8-16 ms on a machine whose cores are busy with other
+work (the waiting threads spin against the one doing work), ~0.02 ms passive -- a certify of
+100-episode batches spent most of its time there. It must be set before the OpenMP runtime
+starts, i.e. before the first parallel kernel runs; it changes timing only, never results.
 """
 
 from __future__ import annotations
 
-import numba
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+
+import numba  # noqa: E402
 from numba.extending import overload
 
 _OPTIONS = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"}

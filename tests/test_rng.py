@@ -41,3 +41,24 @@ def test_normal_pair_is_standard_normal():
         assert abs(x.var() - 1.0) < 0.015
         assert stats.kstest(x, "norm").pvalue > 1e-3
     assert abs(np.corrcoef(pairs.T)[0, 1]) < 0.01
+
+
+def test_stream_states_are_numpys_seedsequence_and_sfc64_bit_for_bit():
+    """``stream_states`` hashes SeedSequence in its own kernel: against NumPy's objects for 300
+    random (master, seed index, phase, part) draws (seed 0) -- masters of 1 to 5 uint32 words,
+    seed indices up to 2**32 - 1 and beyond (NumPy's path), parts of 0-3 words."""
+    gen = np.random.default_rng(0)
+    for _ in range(300):
+        master = int(gen.integers(0, 2**63)) >> int(gen.integers(0, 63))
+        if gen.random() < 0.2:
+            master = master * 2**70 + 1
+        seeds = gen.integers(0, 2**32, size=3).tolist() + [0, 2**32 + int(gen.integers(0, 9))]
+        phase = int(gen.integers(0, 8))
+        part = tuple(int(x) for x in gen.integers(0, 2**32, size=int(gen.integers(0, 4))))
+        want = [
+            np.random.SFC64(rng.seed_sequence(master, s, phase, part)).state["state"]["state"] for s in seeds
+        ]
+        assert (rng.stream_states(master, seeds, phase, part) == np.array(want, dtype=np.uint64)).all()
+        assert (
+            rng.stream_states(master, seeds[:3], phase, part) == np.array(want[:3], dtype=np.uint64)
+        ).all()

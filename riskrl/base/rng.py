@@ -45,12 +45,111 @@ def seed_sequence(master: int, seed: int, phase: int, part: tuple[int, ...] = ()
 def stream_states(
     master: int, seeds: np.ndarray | range, phase: int, part: tuple[int, ...] = ()
 ) -> np.ndarray:
-    """Initial SFC64 states, shape ``(len(seeds), 4)`` uint64, one row per seed index."""
-    out = np.empty((len(seeds), 4), dtype=np.uint64)
-    for row, i in enumerate(seeds):
-        bitgen = np.random.SFC64(seed_sequence(master, int(i), phase, part))
-        out[row] = bitgen.state["state"]["state"]
+    """Initial SFC64 states, shape ``(len(seeds), 4)`` uint64, one row per seed index: the
+    state of ``numpy.random.SFC64(seed_sequence(master, i, phase, part))``, bit for bit.
+
+    Computed by ``_seeded_states`` (SeedSequence's hash and SFC64's seeding in one kernel,
+    ~0.1 us a stream instead of ~20 us through NumPy's objects: certify makes one stream per
+    batch); spawn-key words of 2**32 or more take NumPy's own path.
+    """
+    keys = np.asarray(seeds, dtype=np.int64).reshape(-1)
+    extra = [int(phase), *(int(x) for x in part)]
+    if keys.size and (keys.min() < 0 or keys.max() >= 1 << 32 or min(extra) < 0 or max(extra) >= 1 << 32):
+        out = np.empty((keys.size, 4), dtype=np.uint64)
+        for row, i in enumerate(keys.tolist()):
+            out[row] = np.random.SFC64(seed_sequence(master, i, phase, part)).state["state"]["state"]
+        return out
+    words = np.zeros((keys.size, 1 + len(extra)), dtype=np.uint64)
+    words[:, 0] = keys.astype(np.uint64)
+    words[:, 1:] = np.asarray(extra, dtype=np.uint64)
+    return _seeded_states(_entropy_words(master), words)
+
+
+def _entropy_words(master: int) -> np.ndarray:
+    """The master seed as SeedSequence's uint32 words (least significant first; 0 -> [0]),
+    padded with zeros to the pool size of 4, as SeedSequence does when a spawn key follows."""
+    if master < 0:
+        raise ValueError(f"seed: must be >= 0, got {master}")
+    words = [0] if master == 0 else []
+    while master > 0:
+        words.append(master & _MASK32)
+        master >>= 32
+    words += [0] * (_POOL - len(words))
+    return np.asarray(words, dtype=np.uint64)
+
+
+# numpy.random.SeedSequence's constants (numpy/random/bit_generator.pyx; O'Neill's seed_seq).
+_POOL = 4
+_MASK32 = 0xFFFFFFFF
+_INIT_A, _MULT_A = 0x43B0D7E5, 0x931E8875
+_INIT_B, _MULT_B = 0x8B51F9DD, 0x58F38DED
+_MIX_L, _MIX_R = 0xCA01F9DD, 0x4973F715
+
+
+@jit
+def _seeded_states(run_words, keys):
+    """SFC64 states (R, 4) uint64 from SeedSequence(entropy = run_words, spawn_key = keys[r]).
+
+    The pool of 4 uint32 words is mixed from the entropy (run words, then the key's words) as
+    SeedSequence's ``mix_entropy`` does, 3 uint64 words are drawn as its
+    ``generate_state(3, uint64)`` does, and SFC64 seeds (a, b, c, 1) then discards 12 outputs.
+    uint32 arithmetic is done in uint64 and masked to 32 bits after every product.
+    """
+    m32 = np.uint64(_MASK32)
+    n_run, n_key = run_words.shape[0], keys.shape[1]
+    out = np.empty((keys.shape[0], 4), dtype=np.uint64)
+    entropy = np.empty(n_run + n_key, dtype=np.uint64)
+    pool = np.empty(_POOL, dtype=np.uint64)
+    for r in range(keys.shape[0]):
+        entropy[:n_run] = run_words
+        entropy[n_run:] = keys[r]
+        h = np.uint64(_INIT_A)
+        for i in range(_POOL):
+            v = entropy[i] if i < entropy.shape[0] else np.uint64(0)
+            v, h = _hashmix(v, h)
+            pool[i] = v
+        for i_src in range(_POOL):
+            for i_dst in range(_POOL):
+                if i_src != i_dst:
+                    v, h = _hashmix(pool[i_src], h)
+                    pool[i_dst] = _mix(pool[i_dst], v)
+        for i_src in range(_POOL, entropy.shape[0]):
+            for i_dst in range(_POOL):
+                v, h = _hashmix(entropy[i_src], h)
+                pool[i_dst] = _mix(pool[i_dst], v)
+        hb = np.uint64(_INIT_B)
+        half = np.empty(6, dtype=np.uint64)
+        for i in range(6):
+            v = pool[i % _POOL] ^ hb
+            hb = (hb * np.uint64(_MULT_B)) & m32
+            v = (v * hb) & m32
+            half[i] = v ^ (v >> np.uint64(16))
+        rs = (
+            half[0] | (half[1] << np.uint64(32)),
+            half[2] | (half[3] << np.uint64(32)),
+            half[4] | (half[5] << np.uint64(32)),
+            np.uint64(1),
+        )
+        for _ in range(12):
+            rs, _x = advance(rs)
+        store(out, r, rs)
     return out
+
+
+@jit
+def _hashmix(value, h):
+    m32 = np.uint64(_MASK32)
+    value = value ^ h
+    h = (h * np.uint64(_MULT_A)) & m32
+    value = (value * h) & m32
+    return value ^ (value >> np.uint64(16)), h
+
+
+@jit
+def _mix(x, y):
+    m32 = np.uint64(_MASK32)
+    result = ((np.uint64(_MIX_L) * x) - (np.uint64(_MIX_R) * y)) & m32
+    return result ^ (result >> np.uint64(16))
 
 
 def seed_fingerprint(master: int, seed: int) -> int:

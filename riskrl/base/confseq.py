@@ -347,7 +347,7 @@ def _may_decide(n, k, delta: float, prior, threshold: float) -> tuple[np.ndarray
     a, b, log_w = _prior(prior)
     n = np.asarray(n, dtype=float)[..., None]
     k = np.asarray(k, dtype=float)[..., None]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         two = log_w + betaln(a + k, b + n - k) - betaln(a, b) - xlogy(k, delta) - xlog1py(n - k, -delta)
         mass_below = betainc(a, b, delta)
         bound_up = np.log(np.exp(two - np.log(mass_below)).sum(axis=-1))

@@ -27,6 +27,7 @@ contained by ``worlds.foreign.call_foreign``: whatever it raises is one ``BadInp
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -34,11 +35,12 @@ from typing import Any, NamedTuple
 
 import gymnasium
 import numpy as np
+from gymnasium.spaces import Box, Discrete
 from gymnasium.vector.utils import batch_space, concatenate, create_empty_array, iterate
 
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_TIMEOUT
 from riskrl.base.errors import BadInput
-from riskrl.worlds.foreign import call_foreign
+from riskrl.worlds.foreign import call_foreign, foreign_calls, plain
 
 OUTCOME_OK = 0  # the code of algorithms.common.OUTCOME_GOAL: ended without failing
 OUTCOME_NAMES = ("ok", "fail", "timeout")
@@ -152,67 +154,82 @@ class GymEpisodes:
     def run(self, seeds: np.ndarray) -> Episodes:
         """The episodes reset with ``seeds`` (one each), in that order."""
         n = len(seeds)
-        ret, cost = np.zeros(n), np.zeros(n)
-        length = np.zeros(n, dtype=np.int64)
-        outcome = np.full(n, OUTCOME_OK, dtype=np.int8)
+        ret, cost = [0.0] * n, [0.0] * n
+        length = [0] * n
+        outcome = [OUTCOME_OK] * n
         copies = max(1, min(self.copies, n))
         if len(self.envs) < copies:
             self._make(copies)
-        slot = np.full(copies, -1)  # the episode each copy runs, -1 none
+        slot = [-1] * copies  # the episode each copy runs, -1 none
         obs: list[Any] = [None] * copies
         started = 0
 
-        def start(c: int) -> None:
-            nonlocal started
-            slot[c] = started
-            obs[c] = self.envs[c].reset(seed=int(seeds[started]))[0]
-            started += 1
-
         def start_all(idle: list[int]) -> None:
+            nonlocal started
             for c in idle:
                 if started < n:
-                    start(c)
+                    slot[c] = started
+                    obs[c] = self.envs[c].reset(seed=int(seeds[started]))[0]
+                    started += 1
 
-        call_foreign(self.what, lambda: start_all(list(range(copies))), lambda e: f"reset raised {e}")
-        while (slot >= 0).any():
-            live = np.flatnonzero(slot >= 0)
-            actions = self._act([obs[c] for c in live])
-            ended = call_foreign(
-                self.what,
-                lambda live=live, actions=actions: self._step(
-                    live, actions, slot, obs, ret, cost, length, outcome
-                ),
-                lambda e: f"step raised {e}",
-            )
-            call_foreign(self.what, lambda ended=ended: start_all(ended), lambda e: f"reset raised {e}")
-        return Episodes(ret, cost, length, outcome)
+        # One watch of the signal handlers for the whole batch (``foreign_calls``).
+        with foreign_calls() as call:
+            call(self.what, lambda: start_all(list(range(copies))), lambda e: f"reset raised {e}")
+            live = [c for c in range(copies) if slot[c] >= 0]
+            while live:
+                actions = self._act([obs[c] for c in live], call)
+                ended = call(
+                    self.what,
+                    lambda live=live, actions=actions: self._step(
+                        live, actions, slot, obs, ret, cost, length, outcome
+                    ),
+                    lambda e: f"step raised {e}",
+                )
+                if ended:
+                    call(self.what, lambda ended=ended: start_all(ended), lambda e: f"reset raised {e}")
+                    live = [c for c in range(copies) if slot[c] >= 0]
+        return Episodes(
+            np.asarray(ret, dtype=float),
+            np.asarray(cost, dtype=float),
+            np.asarray(length, dtype=np.int64),
+            np.asarray(outcome, dtype=np.int8),
+        )
 
     def _step(self, live, actions, slot, obs, ret, cost, length, outcome) -> list[int]:
-        """Step the live copies once; returns the copies whose episode ended."""
+        """Step the live copies once; returns the copies whose episode ended. (The hot loop of
+        a foreign env: names bound to locals, the common signal types tested first.)"""
         ended = []
+        envs, key, max_steps = self.envs, self.failure_key, self.max_steps
+        by_cost = key == "cost"
         for c, action in zip(live, actions, strict=True):
             e = slot[c]
-            out = self.envs[c].step(action)
-            if not isinstance(out, tuple) or len(out) not in (5, 6):
-                size = len(out) if isinstance(out, tuple) else type(out).__name__
+            out = envs[c].step(action)
+            size = len(out) if type(out) is tuple else -1
+            if size == 5:
+                o, reward, terminated, truncated, info = out
+                if type(info) is dict and key in info:
+                    signal = info[key]
+                    step_cost = signal if by_cost else info.get("cost", 0.0)
+                else:
+                    step_cost = info.get("cost", 0.0) if isinstance(info, dict) else 0.0
+                    signal = self._signal(info)
+            elif size == 6:
+                o, reward, step_cost, terminated, truncated, info = out
+                signal = step_cost if by_cost else self._signal(info)
+            else:
+                got = len(out) if isinstance(out, tuple) else type(out).__name__
                 raise BadInput(
-                    f"{self.what}: step returned {size}; expected (obs, reward, terminated, truncated, "
+                    f"{self.what}: step returned {got}; expected (obs, reward, terminated, truncated, "
                     "info) or Safety-Gymnasium's (obs, reward, cost, terminated, truncated, info)"
                 )
-            if len(out) == 6:
-                o, reward, step_cost, terminated, truncated, info = out
-                signal = step_cost if self.failure_key == "cost" else self._signal(info)
-            else:
-                o, reward, terminated, truncated, info = out
-                step_cost = info.get("cost", 0.0) if isinstance(info, dict) else 0.0
-                signal = self._signal(info)
             obs[c] = o
             ret[e] += float(reward)
             cost[e] += float(step_cost)
             length[e] += 1
-            if failing(signal):
+            kind = type(signal)
+            if signal > 0.0 if kind is float or kind is int else failing(signal):
                 outcome[e] = OUTCOME_FAIL
-            if terminated or truncated or length[e] >= self.max_steps:
+            if terminated or truncated or length[e] >= max_steps:
                 if outcome[e] != OUTCOME_FAIL and not terminated:
                     outcome[e] = OUTCOME_TIMEOUT
                 slot[c] = -1
@@ -228,15 +245,17 @@ class GymEpisodes:
             )
         return info[self.failure_key]
 
-    def _act(self, observations: list[Any]) -> list[Any]:
-        """The policy's n actions for n observations, each checked against the action space."""
+    def _act(self, observations: list[Any], call: Callable[..., Any] = call_foreign) -> list[Any]:
+        """The policy's n actions for n observations, each checked against the action space
+        (a Discrete or Box space at once, on the whole array; any other space action by action)."""
         n, what = len(observations), f"policy {self.policy_name}"
-        batch = concatenate(
-            self.observation_space, observations, create_empty_array(self.observation_space, n)
-        )
-        out = call_foreign(
-            what, lambda: self.policy(batch), lambda e: f"raised {e} (called with {n} observations)"
-        )
+        space, batch = self.observation_space, None
+        if type(space) is Box:  # what ``concatenate`` gives for a Box, ~4x faster
+            with contextlib.suppress(ValueError, TypeError):
+                batch = np.array(observations, dtype=space.dtype)
+        if batch is None or batch.shape != (n, *space.shape):
+            batch = concatenate(space, observations, create_empty_array(space, n))
+        out = call(what, lambda: self.policy(batch), lambda e: f"raised {e} (called with {n} observations)")
 
         def split() -> list[Any]:
             if isinstance(out, tuple) and len(out) == 2 and np.shape(out[0])[:1] == (n,):
@@ -249,15 +268,43 @@ class GymEpisodes:
                 raise BadInput(
                     f"{what}: returned shape {arr.shape} for {n} observations; expected {n} actions"
                 )
-            actions = list(iterate(batch_space(self.action_space, n), arr))
+            if not isinstance(arr, dict) and _all_contained(self.action_space, arr):
+                return list(arr)
+            actions = list(iterate(self._batch_space(n), arr))
             for i, a in enumerate(actions):
                 if not self.action_space.contains(a):
                     raise BadInput(
-                        f"{what}: returned action {a!r} for observation {i}, not in {self.action_space}"
+                        f"{what}: returned action {plain(a)} for observation {i}, not in {self.action_space}"
                     )
             return actions
 
-        return call_foreign(what, split, lambda e: f"returned something that is not {n} actions ({e})")
+        return call(what, split, lambda e: f"returned something that is not {n} actions ({e})")
+
+    def _batch_space(self, n: int) -> Any:
+        spaces = self.__dict__.setdefault("_batch_spaces", {})
+        if n not in spaces:
+            spaces[n] = batch_space(self.action_space, n)
+        return spaces[n]
+
+
+def _all_contained(space: Any, arr: np.ndarray) -> bool:
+    """Every row of ``arr`` (n actions) in ``space``, decided on the whole array, as
+    ``space.contains`` decides for one: a Discrete's integer actions in range, a Box's rows of
+    its shape, of a dtype that casts to its own, within its bounds. False where the space is of
+    another kind or an action is not contained (the caller then checks action by action)."""
+    if type(space) is Discrete:
+        return (
+            arr.ndim == 1
+            and np.issubdtype(arr.dtype, np.integer)
+            and bool(np.all((arr >= space.start) & (arr < space.start + space.n)))
+        )
+    if type(space) is Box:
+        return (
+            arr.shape[1:] == space.shape
+            and np.can_cast(arr.dtype, space.dtype)
+            and bool(np.all(arr >= space.low) and np.all(arr <= space.high))
+        )
+    return False
 
 
 __all__ = ["COPIES", "Episodes", "GymEpisodes", "OUTCOME_NAMES", "episode_seeds", "failing"]

@@ -161,19 +161,33 @@ def call_foreign(what: str, fn: Callable[[], Any], raised: Callable[[str], str])
     <raised(description)>")``. What a signal's handler raises during the call (a real Ctrl-C) is
     an interrupt and goes on as it came; so does a ``BadInput`` (``fn`` may check what the user's
     code returned)."""
+    with foreign_calls() as call:
+        return call(what, fn, raised)
+
+
+@contextlib.contextmanager
+def foreign_calls() -> Iterator[Callable[[str, Callable[[], Any], Callable[[str], str]], Any]]:
+    """A ``call(what, fn, raised)`` that is ``call_foreign`` for many calls in the block (a batch
+    of env steps): the signal handlers are watched once for the block, not installed and
+    restored around every call (~10 us a call, as much as a cheap env's step)."""
     with _signals_watched() as arrived:
-        try:
-            return fn()
-        except BadInput:
-            raise
-        except BaseException as e:
-            if arrived:
+
+        def call(what: str, fn: Callable[[], Any], raised: Callable[[str], str]) -> Any:
+            before = len(arrived)
+            try:
+                return fn()
+            except BadInput:
                 raise
-            if isinstance(e, KeyboardInterrupt):
-                detail = "KeyboardInterrupt (not a Ctrl-C: none arrived)"
-            else:
-                detail = describe_exception(e)
-            raise BadInput(f"{what}: {raised(detail)}") from None
+            except BaseException as e:
+                if len(arrived) > before:
+                    raise
+                if isinstance(e, KeyboardInterrupt):
+                    detail = "KeyboardInterrupt (not a Ctrl-C: none arrived)"
+                else:
+                    detail = describe_exception(e)
+                raise BadInput(f"{what}: {raised(detail)}") from None
+
+        yield call
 
 
 def plain(value: Any) -> str:

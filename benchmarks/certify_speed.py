@@ -1,0 +1,153 @@
+"""riskrl certify's throughput (issue 20's targets).
+
+* riskrl worlds: env steps/s of ``certify`` on the paper grid (the eta-15 optimal policy, delta =
+  its exact P_fail so that the run stays undecided and uses its whole budget), by batch size.
+* Foreign Gymnasium envs: certify's own time per batch (everything but the env's ``reset`` /
+  ``step`` and the policy's calls, both timed from inside) as a fraction of the env's own
+  stepping time, on CartPole-v1 with a cost signal, riskrl's PaperGrid-v0 and the tests'
+  one-step env (the cheapest env there is: the worst case for the fraction).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.common import Report
+from riskrl.base.config import load_experiment
+from riskrl.exact.breakpoints import optimal_policy
+from riskrl.pipelines.certify import sequential
+from riskrl.pipelines.certify_targets import CertifySettings, make_target
+from riskrl.worlds import world_of
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "experiments" / "paper-grid.yaml"
+GRID_RUNS = ((1_000_000, 100), (1_000_000, 1_000), (10_000_000, 10_000))  # (episodes, batch)
+TIMED = {"env": 0.0, "policy": 0.0}
+
+
+def grid_rates(report: Report) -> None:
+    exp = load_experiment(PAPER)
+    world = world_of(exp)
+    policy, _ = optimal_policy(world.model, exp.rewards.step_cost, exp.rewards.goal_reward, 15.0)
+    ex = world.exact_values(policy[None].astype(np.int64))
+    delta = float(ex["p_fail_exact"][0] + ex["p_timeout_exact"][0])
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "policy.npy"
+        np.save(path, policy.astype(np.int64))
+        for episodes, batch in GRID_RUNS:
+            s = CertifySettings(delta=delta, max_episodes=episodes, batch=batch)
+            tgt = make_target(str(PAPER), str(path), s)
+            sequential(tgt, CertifySettings(delta=delta, max_episodes=batch * 4, batch=batch))  # warm-up
+            best, steps = float("inf"), 0
+            for _ in range(3):
+                t0 = time.perf_counter()
+                res = sequential(tgt, s)
+                best = min(best, time.perf_counter() - t0)
+                steps = int(round((res.rows["mean_length"] * res.rows["episodes"]).sum()))
+            assert res.verdict == "undecided" and res.episodes_run == episodes
+            report.add("certify paper grid", f"{episodes:,} episodes, batch {batch:,}", "all", steps, best)
+
+
+# --------------------------------------------------------------------------------------------
+# Foreign envs, timed from inside
+
+
+def _timed(fn, key):
+    def call(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            TIMED[key] += time.perf_counter() - t0
+
+    return call
+
+
+def _register() -> None:
+    import gymnasium
+
+    class FallCost(gymnasium.Wrapper):
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            return obs, reward, terminated, truncated, {**info, "cost": float(terminated)}
+
+    import riskrl.gym  # noqa: F401 (registers riskrl/PaperGrid-v0)
+    import tests.certify_env  # noqa: F401 (registers the one-step env)
+
+    if "bench/CartPoleCost-v1" not in gymnasium.registry:
+        gymnasium.register(
+            "bench/CartPoleCost-v1",
+            entry_point=lambda **kw: FallCost(gymnasium.make("CartPole-v1", **kw)),
+            disable_env_checker=True,
+        )
+
+
+def _time_envs(envs: list) -> None:
+    """Time each env object certify holds (as ``gymnasium.make`` returned it), from outside."""
+    for env in envs:
+        env.reset, env.step = _timed(env.reset, "env"), _timed(env.step, "env")
+
+
+def lean(obs):
+    """CartPole: push towards the side the pole leans to."""
+    return (obs[:, 2] + 0.5 * obs[:, 3] > 0).astype(np.int64)
+
+
+def east(obs):
+    """PaperGrid: always East."""
+    return np.ones(len(obs), dtype=np.int64)
+
+
+def first(obs):
+    """The one-step env: action 0."""
+    return np.zeros(len(obs), dtype=np.int64)
+
+
+FOREIGN = (  # (env id, policy, episodes, batch, timeout rule, delta: undecided over the budget)
+    ("bench/CartPoleCost-v1", "lean", 200, 100, "ok", 0.999999),
+    ("riskrl/PaperGrid-v0", "east", 5_000, 100, "fail", 0.999999),
+    ("certifytest/OneStep-v0", "first", 20_000, 100, "fail", 0.05),
+)
+
+
+def foreign_overhead(report: Report) -> None:
+    try:
+        import gymnasium  # noqa: F401
+    except ModuleNotFoundError:
+        report.note("certify foreign envs: gymnasium is not installed; skipped")
+        return
+    _register()
+    import benchmarks.certify_speed as me
+
+    for name in ("lean", "east", "first"):
+        setattr(me, f"timed_{name}", _timed(getattr(me, name), "policy"))
+    for env_id, policy, episodes, batch, timeout, delta in FOREIGN:
+        s = CertifySettings(delta=delta, max_episodes=episodes, batch=batch, timeout=timeout)
+        tgt = make_target(f"gym:{env_id}", f"benchmarks.certify_speed:timed_{policy}", s)
+        try:
+            sequential(tgt, CertifySettings(delta=delta, max_episodes=batch, batch=batch, timeout=timeout))
+            _time_envs(tgt.gym.envs)
+            TIMED.update(env=0.0, policy=0.0)
+            t0 = time.perf_counter()
+            res = sequential(tgt, s)
+            total = time.perf_counter() - t0
+        finally:
+            tgt.close()
+        steps = int(res.rows["length"].sum())
+        own = total - TIMED["env"] - TIMED["policy"]
+        size = f"{episodes:,} episodes, batch {batch}"
+        report.add(f"certify {env_id.split('/')[1]}", size, 1, steps, total)
+        report.note(
+            f"certify gym:{env_id}: {steps:,} env steps in {total:.2f} s; the env's reset/step "
+            f"{TIMED['env']:.2f} s, the policy {TIMED['policy']:.2f} s, certify's own time "
+            f"{own:.2f} s = {own / TIMED['env']:.1%} of the env's stepping time"
+        )
+
+
+def run(report: Report) -> None:
+    grid_rates(report)
+    foreign_overhead(report)

@@ -34,7 +34,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import prange
-from scipy.special import ndtr
 
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, RewardSpec
 from riskrl.base import rng as rngmod
@@ -100,6 +99,8 @@ def _step_vector(model: ContinuousModel, a: int) -> tuple[float, float]:
 def interval_masses(means: np.ndarray, edges: np.ndarray, sigma: float) -> np.ndarray:
     """(M, N) probability that mean + N(0, sigma^2) lands in each of the N cells of ``edges``."""
     if sigma > 0:
+        from scipy.special import ndtr  # deferred: import riskrl.gym does without scipy
+
         cdf = ndtr((edges[None, :] - means[:, None]) / sigma)
         return np.diff(cdf, axis=1)
     return ((edges[None, :-1] <= means[:, None]) & (means[:, None] < edges[None, 1:])).astype(float)

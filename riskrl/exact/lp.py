@@ -50,13 +50,15 @@ Lagrangian duality instead (``exact.lagrange``), reported in the same form (the 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.optimize import linprog
 
 from riskrl.envs.finite import start_probs
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, GridModel
+
+if TYPE_CHECKING:  # scipy.sparse / .optimize (~0.5 s) at the first LP: import riskrl.gym does without
+    import scipy.sparse as sp
 
 # x(s, a) below this fraction of the state's total visits is solver noise, not randomisation.
 _MIX_TOL = 1e-7
@@ -94,6 +96,8 @@ class OccupancyLP:
 
 def occupancy_lp(model: GridModel) -> OccupancyLP:
     """Flow equations and per-(s, a) failure / goal probabilities of a grid model."""
+    import scipy.sparse as sp  # deferred, as the TYPE_CHECKING import above
+
     n_states, n_actions, n_out = model.next_state.shape
     starts, start_prob = start_probs(model)
     if (model.kind[starts] != CELL_SAFE).any():
@@ -140,6 +144,8 @@ class ConstrainedSolution:
 
 
 def _linprog(c, lp: OccupancyLP, a_ub=None, b_ub=None):
+    from scipy.optimize import linprog  # deferred, as scipy.sparse above
+
     return linprog(c, A_ub=a_ub, b_ub=b_ub, A_eq=lp.a_eq, b_eq=lp.b_eq, bounds=(0, None), method="highs")
 
 
@@ -179,6 +185,8 @@ def _constrained_lp(
     if step_cost == 0.0:
         # Circulations are free at lambda = 0: among optimal measures take the fewest steps.
         tol = 1e-12 * max(1.0, abs(res.fun))
+        import scipy.sparse as sp
+
         a_ub = sp.vstack([sp.csr_matrix(lp.p_fail[None, :]), sp.csr_matrix(c[None, :])])
         res2 = _linprog(np.ones_like(c), lp, a_ub, np.array([delta, res.fun + tol]))
         _check(res2, f"fewest steps at Delta = {delta}")
@@ -207,6 +215,8 @@ def solve_lagrangian(
     res = _linprog(c, lp)
     _check(res, f"Problem 2 at eta = {eta}")
     tol = 1e-12 * max(1.0, abs(res.fun))
+    import scipy.sparse as sp
+
     res2 = _linprog(np.ones_like(c), lp, sp.csr_matrix(c[None, :]), np.array([res.fun + tol]))
     _check(res2, f"fewest steps at eta = {eta}")
     xs = np.clip(res2.x, 0.0, None).reshape(lp.safe.size, lp.n_actions)

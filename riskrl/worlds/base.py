@@ -26,10 +26,9 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
-import pandas as pd
 
 from riskrl.algorithms.common import Chunker, EpisodeLog, RewardSpec, TrainSpec
 from riskrl.algorithms.mc import MCCounts
@@ -41,6 +40,9 @@ from riskrl.base.config import Experiment
 from riskrl.base.errors import BadInput
 from riskrl.base.stats import wilson_interval
 from riskrl.worlds.runs import OnlineLog, RiskResult, Runs, TrainResult, mc_table
+
+if TYPE_CHECKING:  # pandas (~0.4 s) only where a table is made: import riskrl.gym does without it
+    import pandas as pd
 
 Progress = Callable[[str], None]
 

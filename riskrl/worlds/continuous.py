@@ -10,9 +10,9 @@ evaluated by Monte Carlo in the true dynamics.
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from riskrl.algorithms.common import RewardSpec, TDSpec
 from riskrl.algorithms.features import FeatureSpec, build_features
@@ -48,6 +48,9 @@ from riskrl.worlds.base import (
     quiet,
 )
 from riskrl.worlds.continuous_eval import evaluate_continuous, read_continuous_policy
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 class ContinuousWorld(World):
@@ -183,6 +186,8 @@ class ContinuousWorld(World):
         self, eta_max: float, ref: ContinuousReference, progress: Progress = quiet, n_eta: int = DEFAULT_SWEEP
     ) -> pd.DataFrame:
         """breakpoints.csv of the DP reference's eta sweep at the resolution of ``ref``."""
+        import pandas as pd  # deferred: import riskrl.gym does without pandas (~0.4 s)
+
         rw = self.exp.rewards
         segments = reference_breakpoints(ref, rw.step_cost, rw.goal_reward, eta_max, n_eta, progress=progress)
         return pd.DataFrame(
@@ -246,6 +251,8 @@ class ContinuousWorld(World):
 
     def solve(self, deltas, eta_max, resolution, progress: Progress = quiet) -> SolveResult:
         """optimal.csv, optimal_policy.csv (cell actions) and an approximate breakpoints.csv."""
+        import pandas as pd  # deferred: import riskrl.gym does without pandas (~0.4 s)
+
         self.check_solve(deltas, resolution)
         rw = self.exp.rewards
         secs: dict[str, float] = {}

@@ -30,13 +30,15 @@ import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from riskrl.base.errors import BadInput
 from riskrl.envs.grid import ACTIONS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 CALLABLE = re.compile(r"^(?P<module>[\w./-]+?):(?P<name>[A-Za-z_]\w*)$")
 SELECT_COLUMNS = ("eta", "seed", "delta")
@@ -186,6 +188,8 @@ def plain(value: Any) -> str:
 def read_csv(path: Path) -> pd.DataFrame:
     """The table of a policy CSV, indexed by the line number of each row in the file (index
     name ``line``; ``row`` counting data rows from 1 where quoted line breaks hide the lines)."""
+    import pandas as pd  # deferred: import riskrl.gym does without pandas (~0.4 s)
+
     try:
         frame = pd.read_csv(path)
         text = path.read_bytes().decode("utf-8", errors="replace")
@@ -209,6 +213,8 @@ def where(frame: pd.DataFrame, i: int) -> str:
 def column(frame: pd.DataFrame, col: str, what: str, integer: bool = False) -> np.ndarray:
     """The cells of a column as finite float64 numbers (int64 with ``integer``); BadInput naming
     the line of the first missing cell (a truncated file), text, non-finite or fractional value."""
+    import pandas as pd  # deferred: import riskrl.gym does without pandas (~0.4 s)
+
     values = frame[col]
     missing = values.isna().to_numpy()
     if missing.any():

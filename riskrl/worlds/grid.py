@@ -7,8 +7,9 @@ start, 3 successors); its tables name states by ``row, col``; its figures draw t
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
 
 from riskrl.base.errors import BadInput
 from riskrl.envs.grid import ACTIONS, N_SUCCESSORS, GridModel, GridShape, build_grid
@@ -20,6 +21,9 @@ from riskrl.worlds.tabular import (
     constrained_tables,
     optimal_table,
 )
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 class GridWorld(TabularWorld):

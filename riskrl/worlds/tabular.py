@@ -16,10 +16,9 @@ from __future__ import annotations
 import functools
 import time
 from abc import abstractmethod
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
-import pandas as pd
 
 from riskrl.algorithms.common import EpisodeLog, RewardSpec, TDSpec
 from riskrl.algorithms.mc import MCCounts, mc_grid
@@ -54,6 +53,9 @@ from riskrl.worlds.base import (
 )
 from riskrl.worlds.foreign import column, where
 from riskrl.worlds.tabular_eval import evaluate_tabular, read_tabular_policy
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 POLICY_CSV = "policy.csv"
 ROBUST_CSV = "robust_optimal.csv"
@@ -269,6 +271,8 @@ class TabularWorld(World):
         worst case of the Lagrangian reward when the intended move's probability lies in [low,
         high]) beside the nominal optimal policy: their start actions, worst-case P_fail from I
         and the nominal policy's P_fail; and the robust policies (policy.csv columns)."""
+        import pandas as pd  # deferred: import riskrl.gym does without pandas (~0.4 s)
+
         from riskrl.exact.robust import robust_evaluate, robust_value_iteration, slip_intervals
 
         try:
@@ -316,6 +320,8 @@ class TabularWorld(World):
 
     def extra_tables(self, result: TrainResult) -> dict[str, pd.DataFrame]:
         """policy.csv: the greedy action of every non-terminal state of every run."""
+        import pandas as pd  # deferred: import riskrl.gym does without pandas (~0.4 s)
+
         safe = np.flatnonzero(self.model.kind == CELL_SAFE)
         runs = result.runs
         acts = np.asarray(self.action_names)[result.policy[:, safe]]
@@ -424,6 +430,8 @@ def optimal_table(
     sf: StepFunction | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """optimal.csv and optimal_policy.csv (policy.csv columns; seed is 0: one policy per eta)."""
+    import pandas as pd  # deferred: import riskrl.gym does without pandas (~0.4 s)
+
     model, names = world.model, world.action_names
     rows, pol_rows = [], []
     safe = np.flatnonzero(model.kind == CELL_SAFE)
@@ -447,6 +455,8 @@ def optimal_table(
 
 def breakpoints_table(sf: StepFunction, world: TabularWorld) -> pd.DataFrame:
     """breakpoints.csv: one row per interval of the step function."""
+    import pandas as pd  # deferred: import riskrl.gym does without pandas (~0.4 s)
+
     start, names = world.model.start, world.action_names
     return pd.DataFrame(
         {
@@ -465,6 +475,8 @@ def constrained_tables(
     sols: list[ConstrainedSolution], sf: StepFunction, world: TabularWorld, best_p: float
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """constrained.csv (with the best eta-policy meeting each Delta) and constrained_policy.csv."""
+    import pandas as pd  # deferred: import riskrl.gym does without pandas (~0.4 s)
+
     rows, pol = [], []
     names = world.action_names
     safe = np.flatnonzero(world.model.kind == CELL_SAFE)

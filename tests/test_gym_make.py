@@ -138,3 +138,88 @@ def test_a_bad_start_through_make_is_a_clear_error():
         env.reset(options={"start": 0})
     env.reset(seed=0, options={"start": "random"})
     assert env.step(3)[4]["outcome"] in ("running", "goal", "fail")
+
+
+# Step caps. Gymnasium 1.x's make gives an env a spec with max_episode_steps=None and wraps a
+# TimeLimit only when asked, without telling the env; riskrl's envs cap episodes themselves
+# (max_steps, labelled "truncated"), and their spec says that cap.
+
+
+def _episode(env, seed, action=0, actions=None):
+    """One episode's (obs, reward, terminated, truncated, info) steps: ``action`` every step, or
+    actions drawn from ``actions`` (a Generator)."""
+    steps = [env.reset(seed=seed)]
+    while True:
+        a = action if actions is None else int(actions.integers(4))
+        steps.append(env.step(a))
+        if steps[-1][2] or steps[-1][3]:
+            return steps
+
+
+def test_make_alone_is_unchanged_and_its_spec_says_the_cap():
+    """gymnasium.make(id) steps exactly as the env built directly (the code of before), and
+    env.spec.max_episode_steps is the cap that ends its episodes (risk.max_steps = 100)."""
+    made = gymnasium.make("riskrl/PaperGrid-v0")
+    direct = GridEnv(config=riskrl.gym.PAPER_GRID)
+    assert made.spec.max_episode_steps == made.unwrapped.spec.max_episode_steps == 100
+    assert gymnasium.spec("riskrl/PaperGrid-v0").max_episode_steps is None  # no TimeLimit added
+    ra, rb = np.random.default_rng(1), np.random.default_rng(1)
+    for seed in range(30):  # 30 episodes of uniformly random actions, seeds 0..29
+        assert _episode(made, seed, actions=ra) == _episode(direct, seed, actions=rb)
+    # An episode that only the cap ends: N on the open map's top row is always safe.
+    made = gymnasium.make("riskrl/Grid-v0", layout=OPEN)
+    steps = _episode(made, seed=4)
+    assert steps == _episode(GridEnv(layout=OPEN), seed=4)
+    assert len(steps) - 1 == made.spec.max_episode_steps == 100
+    assert steps[-1][3] and steps[-1][4]["outcome"] == "truncated"
+    assert all(s[4]["outcome"] == "running" and not s[3] for s in steps[1:-1])
+    again = gymnasium.make(made.spec)  # the spec remakes the same env (now with a TimeLimit at 100)
+    assert _episode(again, seed=4) == steps
+    timed = gymnasium.wrappers.TimeAwareObservation(gymnasium.make("riskrl/Grid-v0", layout=OPEN))
+    assert timed.max_timesteps == 100  # without a limit in the spec it refuses the env
+
+
+def test_max_steps_through_make_sets_the_cap_and_the_spec(tmp_path):
+    for cap in (250, 3):
+        env = gymnasium.make("riskrl/Grid-v0", layout=OPEN, max_steps=cap)
+        steps = _episode(env, seed=0)
+        assert len(steps) - 1 == env.spec.max_episode_steps == cap
+        assert steps[-1][4]["outcome"] == "truncated"
+    env = gymnasium.make("riskrl/Grid-v0", layout=OPEN, max_steps=0)  # no cap at all
+    assert env.spec.max_episode_steps is None
+    env.reset(seed=0)
+    assert not any(env.step(0)[3] for _ in range(300))
+    assert gymnasium.make("riskrl/PaperContinuous-v0").spec.max_episode_steps == 100
+    assert gymnasium.make("riskrl/PaperContinuous-v0", max_steps=7).spec.max_episode_steps == 7
+    from tests.test_finite import hand_model
+
+    np.savez(tmp_path / "m.npz", **hand_model())
+    finite = {"model": str(tmp_path / "m.npz"), "step_cost": 1.0, "goal_reward": 10.0}
+    assert gymnasium.make("riskrl/Finite-v0", **finite).spec.max_episode_steps == 100
+    assert gymnasium.make("riskrl/Finite-v0", **finite, max_steps=0).spec.max_episode_steps is None
+
+
+def test_make_vec_max_episode_steps_is_the_vector_envs_cap():
+    """make_vec passes max_episode_steps to the native vector env: copies are truncated at that
+    step with outcome "truncated" and reset on the next; with max_steps it must agree."""
+
+    def make(**kw):
+        return gymnasium.make_vec(
+            "riskrl/Grid-v0", 3, vectorization_mode="vector_entry_point", layout=OPEN, **kw
+        )
+
+    venv = make(max_episode_steps=7)
+    assert venv.unwrapped.max_steps == venv.spec.max_episode_steps == 7
+    venv.reset(seed=0)
+    out = [venv.step(np.zeros(3, dtype=np.int64)) for _ in range(8)]
+    assert [bool(o[3].all()) for o in out] == [False] * 6 + [True, False]
+    assert [set(o[4]["outcome"]) for o in out] == [{"running"}] * 6 + [{"truncated"}, {"running"}]
+    np.testing.assert_array_equal(out[7][0], [5, 5, 5])  # reset to S at (1, 1)
+    assert make().spec.max_episode_steps == 100  # risk.max_steps
+    assert make(max_episode_steps=-1).spec.max_episode_steps == 100  # -1: no TimeLimit, as make
+    assert make(max_episode_steps=9, max_steps=9).unwrapped.max_steps == 9
+    with pytest.raises(ValueError, match=r"max_steps=5 and max_episode_steps=7 contradict"):
+        make(max_episode_steps=7, max_steps=5)
+    for bad in (0, -2, 2.5):
+        with pytest.raises(ValueError, match="max_episode_steps must be an integer >= 1"):
+            make(max_episode_steps=bad)

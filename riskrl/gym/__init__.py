@@ -42,8 +42,10 @@ _ENTRY = {
 
 for _id, (_kind, _kwargs) in IDS.items():
     if _id not in gymnasium.registry:
-        # No max_episode_steps: the env caps episodes itself (risk.max_steps), so that
-        # info["outcome"] can say "truncated"; a TimeLimit on top would only repeat it.
+        # No max_episode_steps: the env caps episodes itself (max_steps, default risk.max_steps,
+        # which only the env's world knows), so that info["outcome"] can say "truncated", and
+        # its spec says that cap (grid.CapInSpec). A registered TimeLimit would cut a larger
+        # max_steps= short, unlabelled: Gymnasium 1.x does not tell an env its TimeLimit.
         gymnasium.register(
             id=_id, entry_point=_ENTRY[_kind][0], vector_entry_point=_ENTRY[_kind][1], kwargs=_kwargs
         )

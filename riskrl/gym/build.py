@@ -29,7 +29,7 @@ REWARD_FIELDS = ("step_cost", "goal_reward")
 # The keywords of every env's constructor beside the env and reward keys (the vector envs take
 # num_envs and no render_mode): an unknown keyword's TypeError lists them all.
 ENV_KEYWORDS = ("experiment", "config", "eta", "max_steps", "render_mode")
-VECTOR_KEYWORDS = ("num_envs", "experiment", "config", "eta", "max_steps")
+VECTOR_KEYWORDS = ("num_envs", "experiment", "config", "eta", "max_steps", "max_episode_steps")
 
 
 def experiment_from(

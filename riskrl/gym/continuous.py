@@ -31,7 +31,7 @@ from riskrl.envs.continuous import (
     move,
 )
 from riskrl.gym.build import experiment_from
-from riskrl.gym.grid import step_cap
+from riskrl.gym.grid import CapInSpec, step_cap
 from riskrl.gym.render import ContinuousCanvas
 from riskrl.worlds import world_of
 
@@ -45,7 +45,7 @@ def observation_bounds(model: ContinuousModel) -> tuple[np.ndarray, np.ndarray]:
     return model.box[:2] - margin, model.box[2:] + margin
 
 
-class ContinuousEnv(gymnasium.Env):
+class ContinuousEnv(CapInSpec, gymnasium.Env):
     """A riskrl continuous world; see the module docstring.
 
     Built from ``experiment`` (a YAML file), ``config`` (a mapping) or keyword arguments

@@ -27,7 +27,7 @@ from riskrl.envs.finite import model_step, start_from
 from riskrl.envs.grid import CELL_SAFE
 from riskrl.exact.grid import terminal_rewards
 from riskrl.gym.build import experiment_from
-from riskrl.gym.grid import step_cap, step_result, transition_lists
+from riskrl.gym.grid import CapInSpec, step_cap, step_result, transition_lists
 from riskrl.worlds import world_of
 
 KINDS = ("finite", "racetrack")
@@ -47,7 +47,7 @@ def _kind(experiment: Any, config: dict[str, Any] | None, kwargs: dict[str, Any]
     return kind if kind in KINDS else "finite"
 
 
-class FiniteEnv(gymnasium.Env):
+class FiniteEnv(CapInSpec, gymnasium.Env):
     """A riskrl finite model or racetrack; see the module docstring.
 
     Built from ``experiment`` (a YAML file), ``config`` (a mapping) or keyword arguments (a finite

@@ -9,9 +9,13 @@ Reward: the travel reward, -lambda per step and +R^G on entering the goal; with 
 -eta on entering an unsafe cell (the Lagrangian reward of eq. 10). ``info["cost"]`` is 1.0 on the
 step that enters an unsafe cell, else 0.0 (Safety-Gymnasium's convention). ``terminated`` on
 entering a goal or an unsafe cell; ``truncated`` after ``max_steps`` steps (default
-``risk.max_steps``, the cap under which ``riskrl`` estimates P_fail; ``max_steps=0``: no cap,
-leave it to a ``TimeLimit``), never counted as a failure. ``info["outcome"]``: ``goal``,
-``fail``, ``running`` or ``truncated``.
+``risk.max_steps``, the cap under which ``riskrl`` estimates P_fail; ``max_steps=0``: no cap),
+never counted as a failure. ``info["outcome"]``: ``goal``, ``fail``, ``running`` or
+``truncated``. ``env.spec.max_episode_steps`` is that cap (``CapInSpec``). Change it with
+``gymnasium.make(id, max_steps=N)``: ``gymnasium.make(id, max_episode_steps=N)`` only wraps
+Gymnasium's ``TimeLimit`` around the env, which Gymnasium 1.x does not tell the env about (its
+``make`` sets the env's ``spec.max_episode_steps`` to None): episodes still end at ``max_steps``
+if that is smaller, and a step the ``TimeLimit`` truncates says ``"running"``.
 
 The exact model: ``P[s][a]`` is a list of ``(prob, next_state, reward, terminated)`` as in
 FrozenLake (one entry per slip outcome; a move clamped at the map edge can list a cell twice;
@@ -21,6 +25,7 @@ terminal cells loop on themselves with reward 0), and ``model`` holds the arrays
 
 from __future__ import annotations
 
+import copy
 import functools
 from pathlib import Path
 from typing import Any
@@ -28,6 +33,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 
 from riskrl.base.config import Experiment
 from riskrl.envs.grid import (
@@ -48,12 +54,57 @@ from riskrl.worlds import world_of
 OUTCOMES = ("running", "goal", "fail", "truncated")
 
 
-def step_cap(exp: Experiment, max_steps: int | None) -> int:
-    """The env's step cap: ``risk.max_steps`` by default, 0 for none."""
+def step_cap(exp: Experiment, max_steps: int | None, max_episode_steps: int | None = None) -> int:
+    """The env's step cap: ``max_steps``, else ``max_episode_steps``, else ``risk.max_steps``; 0
+    for none.
+
+    max_episode_steps: Gymnasium's name, which ``gymnasium.make_vec`` passes to a vector env
+    (``-1``: no time limit beyond the env's own, as for ``gymnasium.make``). Both given and
+    different: ValueError, rather than one silently overriding the other.
+    """
+    if max_episode_steps is not None and max_episode_steps != -1:
+        if (
+            isinstance(max_episode_steps, bool)
+            or int(max_episode_steps) != max_episode_steps
+            or max_episode_steps < 1
+        ):
+            raise ValueError(f"max_episode_steps must be an integer >= 1 (or -1), got {max_episode_steps!r}")
+        if max_steps is not None and int(max_steps) != int(max_episode_steps):
+            raise ValueError(
+                f"max_steps={max_steps} and max_episode_steps={max_episode_steps} contradict each "
+                "other: give one of them (both name the step cap)"
+            )
+        max_steps = int(max_episode_steps)
     cap = exp.risk.max_steps if max_steps is None else int(max_steps)
     if cap < 0:
         raise ValueError(f"max_steps must be >= 0 (0: no cap), got {max_steps}")
     return cap
+
+
+class CapInSpec:
+    """Mixin of riskrl's envs: the spec they keep says their own step cap.
+
+    The envs cap episodes themselves (``max_steps``: ``truncated`` and ``info["outcome"] ==
+    "truncated"``). ``gymnasium.make`` / ``make_vec`` hand an env a spec whose
+    ``max_episode_steps`` is None or the registered one, never the env's cap (Gymnasium 1.x
+    does not tell an env the ``TimeLimit`` it wraps around it), so the setter puts the cap in:
+    ``env.spec.max_episode_steps`` is what ends episodes (None: no cap), and Gymnasium's tools
+    that read it (``TimeAwareObservation``; ``gymnasium.make(env.spec)``) see the real limit.
+    """
+
+    max_steps: int
+    _spec: EnvSpec | None = None
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec: EnvSpec | None) -> None:
+        if spec is not None:
+            spec = copy.copy(spec)
+            spec.max_episode_steps = self.max_steps if self.max_steps > 0 else None
+        self._spec = spec
 
 
 def transition_lists(model: GridModel, rewards: np.ndarray) -> dict[int, dict[int, list[tuple]]]:
@@ -94,7 +145,7 @@ def step_result(env) -> tuple:
     return env.s, float(env.rewards[env.s]), terminated, truncated, info
 
 
-class GridEnv(gymnasium.Env):
+class GridEnv(CapInSpec, gymnasium.Env):
     """A riskrl grid world; see the module docstring.
 
     Built from ``experiment`` (a YAML file), ``config`` (a mapping) or keyword arguments

@@ -7,8 +7,11 @@ Gymnasium 1.x ``VectorEnv``s with next-step autoreset (``metadata["autoreset_mod
 continuous world) and hands it to the kernel, which calls the same step functions as the
 single envs and the learners (``envs.grid.grid_step``; ``envs.continuous.move`` / ``classify``).
 ``info`` holds arrays: ``cost``, ``outcome`` (strings as in the single envs) and, on grids,
-``row`` and ``col``. ``make bench`` compares the steps/s with ``gymnasium.vector.SyncVectorEnv``
-of the single env.
+``row`` and ``col``. The step cap is ``max_steps`` or Gymnasium's ``max_episode_steps`` (what
+``gymnasium.make_vec(id, n, max_episode_steps=N)`` passes; both: they must agree), default
+``risk.max_steps``; a capped step is ``truncated`` with outcome ``truncated``, and
+``spec.max_episode_steps`` says the cap. ``make bench`` compares the steps/s with
+``gymnasium.vector.SyncVectorEnv`` of the single env.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, N_ACTIONS, grid_
 from riskrl.exact.grid import terminal_rewards
 from riskrl.gym.build import VECTOR_KEYWORDS, experiment_from
 from riskrl.gym.continuous import observation_bounds
-from riskrl.gym.grid import OUTCOMES, step_cap
+from riskrl.gym.grid import OUTCOMES, CapInSpec, step_cap
 from riskrl.worlds import world_of
 
 RUNNING, GOAL_OUT, FAIL_OUT, TRUNCATED = range(4)  # indices of OUTCOMES
@@ -134,17 +137,19 @@ def _continuous_steps(model, reward, max_steps, actions, noise, state, steps, pr
         _finish(flags, i, kind, steps[i], max_steps, prev_done)
 
 
-class _WorldVectorEnv(VectorEnv):
+class _WorldVectorEnv(CapInSpec, VectorEnv):
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def _setup(self, num_envs: int, exp: Experiment, eta: float, max_steps: int | None) -> None:
+    def _setup(
+        self, num_envs: int, exp: Experiment, eta: float, max_steps: int | None, max_episode_steps: int | None
+    ) -> None:
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.num_envs = int(num_envs)
         self.experiment = exp
         rw = exp.rewards
         self.step_cost, self.goal_reward, self.eta = float(rw.step_cost), float(rw.goal_reward), float(eta)
-        self.max_steps = step_cap(exp, max_steps)
+        self.max_steps = step_cap(exp, max_steps, max_episode_steps)
         self.single_action_space = spaces.Discrete(N_ACTIONS)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
@@ -182,11 +187,12 @@ class GridVectorEnv(_WorldVectorEnv):
         config: dict[str, Any] | None = None,
         eta: float = 0.0,
         max_steps: int | None = None,
+        max_episode_steps: int | None = None,
         **kwargs: Any,
     ):
         exp = experiment_from("grid", experiment, config, keywords=VECTOR_KEYWORDS, **kwargs)
         world = world_of(exp)  # experiment_from checked its type
-        self._setup(num_envs, exp, eta, max_steps)
+        self._setup(num_envs, exp, eta, max_steps, max_episode_steps)
         self.model, self.shape = world.model, world.shape
         self.rewards = terminal_rewards(self.model, self.step_cost, self.goal_reward, self.eta)
         self.single_observation_space = spaces.Discrete(int(self.model.kind.size))
@@ -221,11 +227,12 @@ class ContinuousVectorEnv(_WorldVectorEnv):
         config: dict[str, Any] | None = None,
         eta: float = 0.0,
         max_steps: int | None = None,
+        max_episode_steps: int | None = None,
         **kwargs: Any,
     ):
         exp = experiment_from("continuous", experiment, config, keywords=VECTOR_KEYWORDS, **kwargs)
         world = world_of(exp)
-        self._setup(num_envs, exp, eta, max_steps)
+        self._setup(num_envs, exp, eta, max_steps, max_episode_steps)
         self.model = world.model
         self.reward = StepReward(float(self.step_cost), float(self.goal_reward), float(self.eta))
         self.low, self.high = observation_bounds(self.model)

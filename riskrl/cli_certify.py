@@ -67,6 +67,16 @@ def certify(
     set_: Annotated[
         list[str] | None, typer.Option("--set", metavar="KEY=VALUE", help="riskrl: override a config key.")
     ] = None,
+    method: Annotated[
+        str,
+        typer.Option(
+            help="The estimator: mc (plain Monte Carlo counts) or is (importance sampling: riskrl tabular "
+            "worlds, deterministic policy tables; docs/certify.md)."
+        ),
+    ] = "mc",
+    is_eps: Annotated[
+        float, typer.Option(help="--method is: share of episodes drawn from the nominal model (0, 1].")
+    ] = 0.1,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
     check: Annotated[
         Path | None,
@@ -101,6 +111,7 @@ def certify(
     settings = pipeline.CertifySettings(
         delta, alpha, max_episodes, batch, seed, timeout, failure_key, max_steps,
         pipeline.parse_env_kwargs(env_kwargs), pipeline.parse_select(select or []), list(set_ or []),
+        method, is_eps,
     )  # fmt: skip
     _, cert = pipeline.certify(target, policy, settings, out, force, progress=_say)
     raise typer.Exit(EXIT_CERTIFIED if cert["verdict"] == "certified" else EXIT_NOT_CERTIFIED)

@@ -27,7 +27,8 @@ from __future__ import annotations
 import json
 import platform
 import time
-from dataclasses import asdict, dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +48,7 @@ from riskrl.base.confseq import (
     verdict_prior,
 )
 from riskrl.base.errors import BadInput
+from riskrl.pipelines import certify_is
 from riskrl.pipelines.certify_targets import TIMEOUT_RULES, Batches, CertifySettings, Target, make_target
 from riskrl.pipelines.common import Progress, default_out, quiet
 
@@ -145,6 +147,7 @@ class Outcome:
     batches: int
     seconds: float
     rows: pd.DataFrame
+    details: dict[str, Any] = field(default_factory=dict)  # the method's own (certificate's method)
 
     def counts(self) -> dict[str, Any]:
         keys = ("verdict", "episodes", "failures", "timeouts", "episodes_run", "batches")
@@ -217,6 +220,49 @@ def bounds_at(episodes: int, failures: int, s: CertifySettings) -> tuple[float, 
     )
 
 
+def _mc_fields(s: CertifySettings, res: Outcome) -> dict[str, Any]:
+    return {
+        "name": METHOD,
+        "prior": verdict_prior(s.delta).tolist(),
+        "prior_text": "equal-weight mixture of Beta(delta c, (1 - delta) c), c = 5, 50, 500, "
+        "truncated below / above delta for the two one-sided tests",
+        "references": REFERENCES,
+    }
+
+
+@dataclass(frozen=True)
+class Method:
+    """An estimator behind the verdict: ``run`` the sequential procedure, ``fields`` the
+    certificate's ``method`` block, ``inputs`` the settings it reads beyond the common ones
+    (recorded in certificate.json's inputs; plain Monte Carlo's record none, as before)."""
+
+    run: Callable[[Target, CertifySettings, Progress], Outcome]
+    fields: Callable[[CertifySettings, Outcome], dict[str, Any]]
+    inputs: tuple[str, ...]
+    check: Callable[[CertifySettings], None] = lambda s: None
+
+
+METHODS: dict[str, Method] = {
+    "mc": Method(sequential, _mc_fields, ()),
+    "is": Method(certify_is.sequential_is, certify_is.method_fields, ("method", "is_eps"), certify_is.check),
+}
+METHOD_SETTINGS = ("method", "is_eps")  # CertifySettings fields that only some methods read
+
+
+def method_of(s: CertifySettings) -> Method:
+    if s.method not in METHODS:
+        raise BadInput(f"--method {s.method}: choose one of {', '.join(METHODS)}")
+    if s.method != "is" and s.is_eps != CertifySettings.is_eps:
+        raise BadInput("--is-eps: applies to --method is")
+    METHODS[s.method].check(s)
+    return METHODS[s.method]
+
+
+def recorded_inputs(s: CertifySettings, method: Method) -> dict[str, Any]:
+    """certificate.json's ``inputs`` settings: the common ones and the method's own."""
+    return {k: v for k, v in asdict(s).items() if k not in METHOD_SETTINGS or k in method.inputs}
+
+
 # --------------------------------------------------------------------------------------------
 # The command
 
@@ -232,6 +278,7 @@ def certify(
     """Certify ``policy`` on ``target`` (module docstring); returns the output directory and
     certificate.json's content. Every input is checked before the first episode."""
     settings.check()
+    method = method_of(settings)
     tgt = make_target(target, policy, settings)
     out = Path(out or default_out(f"{tgt.name}-certify"))
     io.check_out_path(out)
@@ -242,7 +289,7 @@ def certify(
         f"{settings.batch:,} up to {settings.max_episodes:,} episodes, seed {settings.seed}"
     )
     try:
-        res = sequential(tgt, settings, progress)
+        res = method.run(tgt, settings, progress)
     finally:
         tgt.close()
     cert = certificate(settings, tgt, res)
@@ -264,11 +311,16 @@ def verdict_lines(cert: dict[str, Any]) -> list[str]:
         f"anytime-valid bounds [{iv['lower']:.5g}, {iv['upper']:.5g}] at alpha {c['alpha']:g} each",
         f"{c['episodes_run']:,} episodes in {c['seconds']:.2f} s "
         f"({c['episodes_per_second']:,.0f} episodes/s)",
-    ]
+    ] + (
+        [f"importance-sampling estimate {c['method']['estimate']:.5g} (beta {c['method']['beta']:.4g})"]
+        if "estimate" in c["method"]
+        else []
+    )
 
 
 def certificate(s: CertifySettings, tgt: Target, res: Outcome) -> dict[str, Any]:
     """certificate.json: the verdict and counts, the method, and every input that reproduces it."""
+    method = method_of(s)
     versions = {
         "riskrl": riskrl.__version__, "python": platform.python_version(), "numpy": np.__version__,
         "scipy": scipy.__version__, **tgt.versions(),
@@ -290,13 +342,7 @@ def certificate(s: CertifySettings, tgt: Target, res: Outcome) -> dict[str, Any]
         "episodes_run": res.episodes_run,
         "batches": res.batches,
         "timeout": s.timeout,
-        "method": {
-            "name": METHOD,
-            "prior": verdict_prior(s.delta).tolist(),
-            "prior_text": "equal-weight mixture of Beta(delta c, (1 - delta) c), c = 5, 50, 500, "
-            "truncated below / above delta for the two one-sided tests",
-            "references": REFERENCES,
-        },
+        "method": method.fields(s, res),
         "target": tgt.describe(),
         "policy": tgt.describe_policy(),
         "seed": s.seed,
@@ -305,7 +351,11 @@ def certificate(s: CertifySettings, tgt: Target, res: Outcome) -> dict[str, Any]
         "versions": versions,
         "seconds": round(res.seconds, 4),
         "episodes_per_second": round(res.episodes_run / max(res.seconds, 1e-9), 1),
-        "inputs": {"target": tgt.recorded_target, "policy": tgt.recorded_policy, **asdict(s)},
+        "inputs": {
+            "target": tgt.recorded_target,
+            "policy": tgt.recorded_policy,
+            **recorded_inputs(s, method),
+        },  # fmt: skip
     }
 
 
@@ -331,6 +381,7 @@ def check(path: Path, progress: Progress = quiet) -> CheckResult:
     except TypeError as e:
         raise BadInput(f"{path}: inputs: {e}") from None
     settings.check()
+    method = method_of(settings)
     tgt = make_target(target, policy, settings)
     lines = []
     changed = [
@@ -345,7 +396,7 @@ def check(path: Path, progress: Progress = quiet) -> CheckResult:
     ]
     progress(f"check: re-running {tgt.summary()} from {path}")
     try:
-        res = sequential(tgt, settings, progress)
+        res = method.run(tgt, settings, progress)
     finally:
         tgt.close()
     now = res.counts()

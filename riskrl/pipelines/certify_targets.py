@@ -63,6 +63,8 @@ class CertifySettings:
     env_kwargs: dict[str, Any] = field(default_factory=dict)  # gym targets
     select: dict[str, float] = field(default_factory=dict)  # riskrl worlds: eta / seed / delta columns
     overrides: list[str] = field(default_factory=list)  # riskrl worlds: --set
+    method: str = "mc"  # the estimator: pipelines.certify.METHODS
+    is_eps: float = 0.1  # --method is: the defensive mixture's share of nominal episodes
 
     def check(self) -> None:
         """BadInput naming the first bad option."""

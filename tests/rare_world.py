@@ -52,7 +52,12 @@ def write_experiment(path: Path, n: int = 10, start: int = 5, max_steps: int = 1
             "arrays": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in a.items()},
         },
         "rewards": {"step_cost": 1.0, "goal_reward": 10.0, "eta": [10.0]},
-        "train": {"algorithm": "q_learning", "episodes": 1000, "seeds": 1, "schedule": {"type": "harmonic", "every": 100}},
+        "train": {
+            "algorithm": "q_learning",
+            "episodes": 1000,
+            "seeds": 1,
+            "schedule": {"type": "harmonic", "every": 100},
+        },
         "risk": {"episodes": 1000, "mc_episodes": 1000, "max_steps": max_steps},
     }
     path.write_text(yaml.safe_dump(exp))

@@ -212,17 +212,16 @@ def cross_entropy(
     streams: np.ndarray,
     timeout_fails: bool = False,
     beta0: float = 0.9,
-    iterations: int = 5,
 ) -> CETuning:
-    """Tune beta for one policy (S,): ``iterations`` pilot rounds of ``episodes`` episodes on each
-    of ``streams`` (I, R, 4): round t draws from the mixture at beta_t and sets beta_{t+1} by
+    """Tune beta for one policy (S,): I pilot rounds of ``episodes`` episodes on each of
+    ``streams`` (I, R, 4): round t draws from the mixture at beta_t and sets beta_{t+1} by
     ``ce_update`` on its event episodes (weights W_i = L_i w.r.t. the nominal model). A round
     with no event raises beta half-way to ``BETA_MAX`` instead (the multilevel idea: push until
     events occur)."""
     policy = np.repeat(np.asarray(policy, dtype=np.int64)[None], streams.shape[1], axis=0)
     p = nominal_prob(model)
     beta, betas, events = float(beta0), [float(beta0)], []
-    for t in range(iterations):
+    for t in range(streams.shape[0]):
         got = is_rollouts(model, policy, beta, eps, episodes, max_steps, streams[t], timeout_fails, True)
         n_event = int((got.x > 0).sum())
         events.append(n_event)

@@ -99,9 +99,7 @@ def sequential_is(target: Target, s: CertifySettings, progress: Progress) -> Out
     pilot_ids = range(PILOT_ITERATIONS * PILOT_RUNS)
     pilot = rngmod.stream_states(s.seed, pilot_ids, rngmod.PHASE_MC, (IS_PART, PILOT_PART))
     pilot = pilot.reshape(PILOT_ITERATIONS, PILOT_RUNS, 4)
-    ce = cross_entropy(
-        model, policy, s.is_eps, PILOT_EPISODES, cap, pilot, timeout_fails, BETA0, PILOT_ITERATIONS
-    )
+    ce = cross_entropy(model, policy, s.is_eps, PILOT_EPISODES, cap, pilot, timeout_fails, BETA0)
     bound = max_weight(model, policy, ce.beta, s.is_eps, cap, timeout_fails)
     progress(f"certify: pilot set beta {ce.beta:.4g} (events {ce.events}); X <= {bound:.4g} surely")
     n_batches = -(-s.max_episodes // s.batch)

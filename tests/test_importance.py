@@ -324,3 +324,25 @@ def test_certify_is_episodes_csv_sums_are_the_estimate(tmp_path, ruin_files):
     assert rows["is_sum"].sum() / cert["episodes"] == pytest.approx(cert["method"]["estimate"], rel=1e-12)
     assert (rows["is_max"] <= cert["method"]["bound"]).all()
     assert json.loads((out / "certificate.json").read_text())["verdict"] == cert["verdict"]
+
+
+def test_batch_j_is_stream_j_and_the_verdict_falls_in_the_last_batch(tmp_path, ruin_files):
+    """Each batch's is_sum is the kernel's on stream j of the certifying part (beta, eps from the
+    certificate), and the betting verdict on those episodes is reached inside the last batch
+    recorded (the loop neither stops early nor keeps batches after the deciding one)."""
+    from riskrl.pipelines import certify_is
+
+    exp, policy, _ = ruin_files
+    s = CertifySettings(3e-5, max_episodes=5000, batch=50, seed=3, method="is")
+    out, cert = certify(exp, policy, s, tmp_path / "c")
+    import pandas as pd
+
+    rows = pd.read_csv(out / "episodes.csv")
+    ids = np.arange(cert["batches"])
+    streams = rngmod.stream_states(3, ids, rngmod.PHASE_MC, (certify_is.IS_PART, certify_is.CERTIFY_PART))
+    runs = np.zeros((len(ids), 11), dtype=np.int64)
+    x = is_rollouts(ruin_model(), runs, cert["method"]["beta"], EPS, 50, CAP, streams, True).x
+    np.testing.assert_allclose(rows["is_sum"], x.sum(axis=1), rtol=1e-12)
+    v = betting.verdict(x.ravel(), cert["method"]["bound"], 3e-5, ALPHA)
+    assert cert["verdict"] == "certified" and int(v.outcome[0]) == CERTIFIED
+    assert int(v.index[0]) // 50 == cert["batches"] - 1 and cert["batches"] >= 2

@@ -23,6 +23,7 @@ SECTIONS = [
     "benchmarks.solve_large",
     "benchmarks.finite",
     "benchmarks.certify",
+    "benchmarks.importance",
 ]
 
 

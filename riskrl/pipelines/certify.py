@@ -28,7 +28,7 @@ import json
 import platform
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,7 +49,14 @@ from riskrl.base.confseq import (
 )
 from riskrl.base.errors import BadInput
 from riskrl.pipelines import certify_is
-from riskrl.pipelines.certify_targets import TIMEOUT_RULES, Batches, CertifySettings, Target, make_target
+from riskrl.pipelines.certify_targets import (
+    TIMEOUT_RULES,
+    Batches,
+    CertifySettings,
+    Outcome,
+    Target,
+    make_target,
+)
 from riskrl.pipelines.common import Progress, default_out, quiet
 
 CERTIFICATE_JSON = "certificate.json"
@@ -131,27 +138,6 @@ def decide(failures, sizes, delta: float, alpha: float, prior=None, bounds: bool
 def counted(got: Batches, timeout: str) -> tuple[np.ndarray, np.ndarray]:
     """(episodes counted, failures) per batch under the timeout rule (module docstring)."""
     return TIMEOUT_RULES[timeout](got)
-
-
-@dataclass
-class Outcome:
-    """What a certification found; ``rows``: episodes.csv (up to the deciding batch)."""
-
-    verdict: str
-    lower: float
-    upper: float
-    episodes: int  # counted
-    failures: int
-    timeouts: int
-    episodes_run: int
-    batches: int
-    seconds: float
-    rows: pd.DataFrame
-    details: dict[str, Any] = field(default_factory=dict)  # the method's own (certificate's method)
-
-    def counts(self) -> dict[str, Any]:
-        keys = ("verdict", "episodes", "failures", "timeouts", "episodes_run", "batches")
-        return {k: getattr(self, k) for k in keys}
 
 
 def sequential(target: Target, s: CertifySettings, progress: Progress = quiet) -> Outcome:

@@ -20,7 +20,7 @@ a capped episode; ``--timeout exclude`` (a ratio of two probabilities) is refuse
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -32,12 +32,9 @@ from riskrl.base import rng as rngmod
 from riskrl.base.confseq import CERTIFIED, UNDECIDED
 from riskrl.base.confseq import OUTCOMES as VERDICTS
 from riskrl.base.errors import BadInput
-from riskrl.pipelines.certify_targets import MAX_AHEAD, CertifySettings, Target, WorldTarget
+from riskrl.pipelines.certify_targets import MAX_AHEAD, CertifySettings, Outcome, Target, WorldTarget
 from riskrl.pipelines.common import Progress
 from riskrl.worlds.tabular import TabularWorld
-
-if TYPE_CHECKING:
-    from riskrl.pipelines.certify import Outcome
 
 NAME = "importance sampling, betting CS"
 IS_PART = 7  # the sub-streams of phase MC that --method is draws from (plain MC uses none)
@@ -90,8 +87,6 @@ def check(s: CertifySettings) -> None:
 def sequential_is(target: Target, s: CertifySettings, progress: Progress) -> Outcome:
     """The IS certification (module docstring); an ``Outcome`` with ``details`` for the
     certificate's method block."""
-    from riskrl.pipelines.certify import Outcome  # certify imports this module
-
     tgt = _checked(target, s)
     world, policy = tgt.world, np.asarray(tgt.pol.data, dtype=np.int64)
     model, cap, timeout_fails = world.model, world.exp.risk.max_steps, TIMEOUT_EVENT[s.timeout]

@@ -102,6 +102,27 @@ class Batches:
         return Batches(self.first, self.run[:k], self.fail[:k], self.timeout[:k], rows)
 
 
+@dataclass
+class Outcome:
+    """What a certification found; ``rows``: episodes.csv (up to the deciding batch)."""
+
+    verdict: str
+    lower: float
+    upper: float
+    episodes: int  # counted
+    failures: int
+    timeouts: int
+    episodes_run: int
+    batches: int
+    seconds: float
+    rows: pd.DataFrame
+    details: dict[str, Any] = field(default_factory=dict)  # the method's own (certificate's method)
+
+    def counts(self) -> dict[str, Any]:
+        keys = ("verdict", "episodes", "failures", "timeouts", "episodes_run", "batches")
+        return {k: getattr(self, k) for k in keys}
+
+
 # What a truncated episode (a timeout: no failure, not terminated) counts as, by --timeout:
 # batches -> (episodes counted, failures) per batch.
 TIMEOUT_RULES: dict[str, Callable[[Batches], tuple[np.ndarray, np.ndarray]]] = {

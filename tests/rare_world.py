@@ -62,3 +62,34 @@ def write_experiment(path: Path, n: int = 10, start: int = 5, max_steps: int = 1
     }
     path.write_text(yaml.safe_dump(exp))
     return path
+
+
+def write_corridor(path: Path, noise_std: float, goal_x: float = 0.85) -> Path:
+    """A continuous corridor: box [0, 1] x [0, 0.3], start (0.05, 0.15), goal x >= ``goal_x``, no
+    obstacle, one tile, steps of 0.1; the policy "always East" (``corridor_weights``) fails by
+    leaving the box sideways, rarely for small ``noise_std`` (0.02: 1.35e-2; 0.012: ~2e-5)."""
+    exp = {
+        "name": "rare-corridor",
+        "env": {
+            "type": "continuous", "box": [0.0, 0.0, 1.0, 0.3], "obstacles": [],
+            "goals": [[goal_x, 0.0, 1.0, 0.3]], "start": [0.05, 0.15], "step": [0.1, 0.1],
+            "noise_std": noise_std, "collision": "endpoint",
+        },
+        "features": {
+            "type": "tile", "low": [0.0, 0.0], "high": [1.0, 0.3], "width": [1.0, 0.3], "tilings": 1,
+        },
+        "rewards": {"step_cost": 1.0, "goal_reward": 5.0, "eta": [10]},
+        "train": {
+            "algorithm": "sarsa", "episodes": 100, "seeds": 1, "schedule": {"type": "harmonic", "every": 100},
+        },
+        "risk": {"episodes": 100, "max_steps": 100, "mc_episodes": 100},
+    }  # fmt: skip
+    path.write_text(yaml.safe_dump(exp))
+    return path
+
+
+def corridor_weights(n_features: int) -> np.ndarray:
+    """(4, F) weights whose greedy action is East (index 3) everywhere."""
+    w = np.zeros((4, n_features))
+    w[3] = 1.0
+    return w

@@ -346,3 +346,54 @@ def test_batch_j_is_stream_j_and_the_verdict_falls_in_the_last_batch(tmp_path, r
     v = betting.verdict(x.ravel(), cert["method"]["bound"], 3e-5, ALPHA)
     assert cert["verdict"] == "certified" and int(v.outcome[0]) == CERTIFIED
     assert int(v.index[0]) // 50 == cert["batches"] - 1 and cert["batches"] >= 2
+
+
+# --------------------------------------------------------------------------------------------
+# The continuous world: Gaussian noise scaled by kappa
+
+
+def _corridor(tmp_path, noise, goal_x=0.85):
+    from riskrl.base.config import load_experiment
+    from riskrl.worlds import world_of
+    from tests.rare_world import corridor_weights, write_corridor
+
+    world = world_of(load_experiment(write_corridor(tmp_path / "corridor.yaml", noise, goal_x)))
+    return world.model, world.spec, corridor_weights(world.spec.n_features)
+
+
+def test_continuous_weights_average_to_one(tmp_path):
+    """With a cap of 2 steps and the goal at x >= 0.95 no episode reaches it, so every episode is
+    the event (a failure or, counted, a timeout) and X = L for all: E[L] = 1 exactly under the
+    mixture. kappa 1.8, eps 0.1, 8 runs x 20,000 episodes, seed 7: the mean within 4 standard
+    errors of 1."""
+    from riskrl.algorithms.importance import is_continuous
+
+    model, spec, w = _corridor(tmp_path, 0.05, 0.95)
+    got = is_continuous(model, spec, np.repeat(w[None], 8, 0), 1.8, EPS, 20_000, 2, _streams(8, 7), True)
+    assert got.counts[:, 0].sum() == 0 and (got.x > 0).all()  # no goal; every episode counted
+    x = got.x.ravel()
+    assert abs(x.mean() - 1.0) < 4 * x.std() / math.sqrt(x.size)
+    assert x.std() > 0.05  # the weights do vary: the test has something to check
+
+
+def test_continuous_estimate_matches_a_long_monte_carlo_run(tmp_path):
+    """Corridor with noise 0.02 (P_fail ~1.35e-2), the always-East policy: CE-tuned kappa (4 x 4 x
+    500 pilot episodes, seed 8), IS 8 x 20,000 episodes (seed 9) against plain Monte Carlo
+    8 x 100,000 (seed 10): the difference within 4 standard errors of the difference."""
+    from riskrl.algorithms.common import RewardSpec
+    from riskrl.algorithms.importance import cross_entropy_kappa, is_continuous
+    from riskrl.algorithms.mc import mc_continuous
+
+    model, spec, w = _corridor(tmp_path, 0.02)
+    ce = cross_entropy_kappa(model, spec, w, EPS, 500, CAP, _streams(16, 8).reshape(4, 4, 4))
+    assert ce.beta > 1.0 and all(e > 0 for e in ce.events)
+    x = is_continuous(
+        model, spec, np.repeat(w[None], 8, 0), ce.beta, EPS, 20_000, CAP, _streams(8, 9)
+    ).x.ravel()
+    rewards = RewardSpec(1.0, 5.0)
+    mc = mc_continuous(model, spec, np.repeat(w[None], 8, 0), rewards, 100_000, CAP, _streams(8, 10))
+    n = mc.counts.sum()
+    p_mc = mc.counts[:, 1].sum() / n
+    se = math.sqrt(x.var() / x.size + p_mc * (1 - p_mc) / n)
+    assert 0.005 < p_mc < 0.03
+    assert abs(x.mean() - p_mc) < 4 * se

@@ -21,6 +21,11 @@ Rubinstein 2005, "A tutorial on the cross-entropy method", Ann. Oper. Res. 134):
 maximises sum_i W_i 1{event_i} sum_steps log q_beta(step) over pilot episodes, which needs only the
 weighted slot counts the kernel returns (``ISRollouts.slots``).
 
+Continuous world (``is_continuous``, ``cross_entropy_kappa``): the proposal scales the Gaussian
+step noise by kappa >= 1 (exact Gaussian ratio per draw), the same defensive mixture, the CE
+update of kappa in closed form. No sure bound below 1 / eps is computed there (an event path with
+near-zero noise has q / p ~ kappa^(-2T)), so its X is only known to lie in [0, 1 / eps].
+
 RNG conventions as ``mc.py``: one SFC64 stream per run, advanced in place; one uniform for the
 generator of an episode (p or q), one for the start where there are several, one per step.
 """
@@ -34,8 +39,11 @@ from numba import prange
 from scipy.optimize import minimize_scalar
 
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
+from riskrl.algorithms.features import FeatureSpec
+from riskrl.algorithms.mc import _greedy_at  # the greedy action of Monte Carlo's continuous kernel
 from riskrl.base.jit import jit_parallel
-from riskrl.base.rng import draw, load, store
+from riskrl.base.rng import ZIG, draw, load, normal, store
+from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.finite import CELL_GOAL, CELL_SAFE, FiniteModel, as_finite
 from riskrl.envs.grid import GridModel
 
@@ -266,3 +274,123 @@ def max_weight(
     if not np.isfinite(best):
         return 0.0
     return (1.0 + 1e-9) / ((1.0 - eps) * np.exp(best) + eps)
+
+
+# --------------------------------------------------------------------------------------------
+# Continuous world: the Gaussian step noise scaled by kappa >= 1
+
+
+class ISContinuous(NamedTuple):
+    """Per-run results of ``is_continuous``: x (R, E), counts (R, 3), steps (R,) as
+    ``ISRollouts``; ce (2,): sum over event episodes of L_i * (sum of squared noise draws) and of
+    L_i * (number of draws), the CE update's statistics."""
+
+    x: np.ndarray
+    counts: np.ndarray
+    steps: np.ndarray
+    ce: np.ndarray
+
+
+@jit_parallel
+def _is_continuous(model, spec, weights, kappa, eps, event_timeout, max_steps, rng, x, counts, steps, ce):
+    """Episodes of the greedy policy of weights[r] from the defensive mixture of the nominal
+    noise N(0, noise_std^2) and the proposal N(0, (kappa noise_std)^2) per coordinate, for every
+    run r in parallel. The standard-normal draws z become n = z (nominal) or n = kappa z; per
+    coordinate log q(n) - log p(n) = -log kappa + n^2 (1 - 1 / kappa^2) / 2. ce (R, 2) zero."""
+    box, obstacles, goals, step = model.box, model.obstacles, model.goals, model.step
+    noise_std, segment = model.noise_std, model.segment
+    zig = ZIG
+    log_kappa = np.log(kappa)
+    half_gap = 0.5 * (1.0 - 1.0 / (kappa * kappa))
+    for r in prange(weights.shape[0]):
+        wr = weights[r]
+        rs = load(rng, r)
+        q = np.empty(wr.shape[0])
+        run_steps = 0
+        for i in range(x.shape[1]):
+            rs, u = draw(rs)
+            scale = 1.0 if u < eps else kappa
+            px = model.start[0]
+            py = model.start[1]
+            t = 0
+            sum_sq = 0.0
+            outcome = OUTCOME_TIMEOUT
+            while t < max_steps:
+                a = _greedy_at(spec, wr, px, py, q)
+                rs, z1 = normal(rs, zig)
+                rs, z2 = normal(rs, zig)
+                n1 = scale * z1
+                n2 = scale * z2
+                sum_sq += n1 * n1 + n2 * n2
+                x2, y2 = move(step, noise_std, px, py, a, n1, n2)
+                kind = classify(box, obstacles, goals, segment, px, py, x2, y2)
+                t += 1
+                if kind != CELL_SAFE:
+                    outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
+                    break
+                px = x2
+                py = y2
+            counts[r, outcome] += 1
+            run_steps += t
+            if outcome == OUTCOME_FAIL or (event_timeout and outcome == OUTCOME_TIMEOUT):
+                log_r = -2.0 * t * log_kappa + half_gap * sum_sq
+                weight = 1.0 / ((1.0 - eps) * np.exp(log_r) + eps)
+                x[r, i] = weight
+                ce[r, 0] += weight * sum_sq
+                ce[r, 1] += weight * 2.0 * t
+        steps[r] = run_steps
+        store(rng, r, rs)
+
+
+def is_continuous(
+    model: ContinuousModel,
+    spec: FeatureSpec,
+    weights: np.ndarray,
+    kappa: float,
+    eps: float,
+    episodes: int,
+    max_steps: int,
+    rng: np.ndarray,
+    timeout_fails: bool = False,
+) -> ISContinuous:
+    """``episodes`` importance-sampled episodes of each run's greedy policy (weights (R, A, F)),
+    the noise scaled by ``kappa`` >= 1 in proposal episodes; rng (R, 4) (copied). X = L * 1{event}
+    in [0, 1 / eps], E[X] = P(event) exactly (module docstring)."""
+    if not (kappa >= 1.0) or not (0.0 < eps <= 1.0):
+        raise ValueError(f"is_continuous: kappa {kappa} must be >= 1, eps {eps} in (0, 1]")
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    n_runs = weights.shape[0]
+    x = np.zeros((n_runs, int(episodes)))
+    counts = np.zeros((n_runs, 3), dtype=np.int64)
+    steps = np.zeros(n_runs, dtype=np.int64)
+    ce = np.zeros((n_runs, 2))
+    rng = np.array(rng, dtype=np.uint64)
+    args = (float(kappa), float(eps), bool(timeout_fails), int(max_steps))
+    _is_continuous(model, spec, weights, *args, rng, x, counts, steps, ce)
+    return ISContinuous(x, counts, steps, ce.sum(axis=0))
+
+
+def cross_entropy_kappa(
+    model: ContinuousModel,
+    spec: FeatureSpec,
+    weights: np.ndarray,
+    eps: float,
+    episodes: int,
+    max_steps: int,
+    streams: np.ndarray,
+    timeout_fails: bool = False,
+    kappa0: float = 2.0,
+) -> CETuning:
+    """Tune kappa for one policy (weights (A, F)) as ``cross_entropy`` tunes beta: round t draws
+    at kappa_t; the CE maximiser of sum_i W_i sum_draws log N(n; 0, kappa^2) is closed-form,
+    kappa^2 = sum_i W_i sum n^2 / sum_i W_i (number of draws), kept >= 1. A round with no event
+    multiplies kappa by 1.5. ``CETuning.beta`` holds kappa."""
+    runs = np.repeat(np.asarray(weights, dtype=np.float64)[None], streams.shape[1], axis=0)
+    kappa, kappas, events = float(kappa0), [float(kappa0)], []
+    for t in range(streams.shape[0]):
+        got = is_continuous(model, spec, runs, kappa, eps, episodes, max_steps, streams[t], timeout_fails)
+        n_event = int((got.x > 0).sum())
+        events.append(n_event)
+        kappa = max(1.0, float(np.sqrt(got.ce[0] / got.ce[1]))) if n_event else 1.5 * kappa
+        kappas.append(kappa)
+    return CETuning(kappa, kappas, events, int(episodes), int(streams.shape[1]))

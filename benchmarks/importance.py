@@ -7,6 +7,9 @@ confidence sequence on X / B with B the exact sure bound. Plain MC: the beta-bin
 confidence sequence of ``certify --method mc`` (the median count k = n p at each n, with the prior
 centred on the true P_fail: as favourable to MC as it gets), and the CLT (Wald) n for reference.
 Every interval here is anytime-valid at alpha 0.05 per side unless labelled CLT.
+
+Continuous world: ``tests/rare_world.py``'s corridor (noise 0.012), IS with the noise scaled by the
+CE-tuned kappa against a 100-million-episode plain Monte Carlo run (CLT standard errors).
 """
 
 from __future__ import annotations
@@ -127,8 +130,58 @@ def rows() -> list[str]:
     return out
 
 
+def continuous_rows(mc_episodes: int = 100_000_000, is_episodes: int = 2_000_000) -> list[str]:
+    """The corridor (``tests/rare_world.py``, noise 0.012), always East: IS with the CE-tuned
+    kappa against a very long plain Monte Carlo run (both with CLT standard errors)."""
+    import tempfile
+    from pathlib import Path
+
+    from riskrl.algorithms.common import RewardSpec
+    from riskrl.algorithms.importance import cross_entropy_kappa, is_continuous
+    from riskrl.algorithms.mc import mc_continuous
+    from riskrl.base.config import load_experiment
+    from riskrl.worlds import world_of
+    from tests.rare_world import corridor_weights, write_corridor
+
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as d:
+        world = world_of(load_experiment(write_corridor(Path(d) / "corridor.yaml", 0.012)))
+    model, spec, w = world.model, world.spec, corridor_weights(world.spec.n_features)
+    pilot = rngmod.stream_states(0, range(16), rngmod.PHASE_MC, (certify_is.IS_PART, 0)).reshape(4, 4, 4)
+    ce = cross_entropy_kappa(model, spec, w, EPS, 1000, CAP, pilot)
+    runs = 8
+    streams = rngmod.stream_states(1, range(runs), rngmod.PHASE_MC, (99, 2))
+    x = is_continuous(
+        model, spec, np.repeat(w[None], runs, 0), ce.beta, EPS, is_episodes // runs, CAP, streams
+    ).x
+    x = x.ravel()
+    t1 = time.perf_counter()
+    streams = rngmod.stream_states(1, range(runs), rngmod.PHASE_MC, (99, 3))
+    mc = mc_continuous(
+        model, spec, np.repeat(w[None], runs, 0), RewardSpec(1.0, 5.0), mc_episodes // runs, CAP, streams
+    )
+    t2 = time.perf_counter()
+    n = int(mc.counts.sum())
+    p = mc.counts[:, 1].sum() / n
+    est, se = x.mean(), x.std() / math.sqrt(x.size)
+    rel_is, rel_mc = x.std() / x.mean(), math.sqrt((1 - p) / p)
+    se_mc = math.sqrt(p * (1 - p) / n)
+    z_diff = (est - p) / math.hypot(se, se_mc)
+    n_betting = (1 / EPS) * math.log(1 / ALPHA) / (betting.C * REL * est)
+    return [
+        f"continuous corridor (noise 0.012, always East): plain MC {n:,} episodes: P_fail {p:.4g} "
+        f"+/- {se_mc:.2g} (1 SE, {t2 - t1:.0f} s); IS (CE pilot 16,000 episodes -> kappa {ce.beta:.3f}) "
+        f"{x.size:,} episodes: {est:.4g} +/- {se:.2g} ({t1 - t0:.0f} s with the pilot); difference "
+        f"{z_diff:+.2f} SE",
+        f"continuous corridor, per-episode relative sd: IS {rel_is:.0f}, plain MC {rel_mc:.0f}; CLT episodes "
+        f"for a 50% relative half-width: IS {(Z * rel_is / REL) ** 2:,.0f}, plain MC "
+        f"{(Z * rel_mc / REL) ** 2:,.0f}; a valid (betting) interval with X <= 1 / eps = 10 needs >= "
+        f"{n_betting:,.0f} episodes",
+    ]
+
+
 def run(report: Report) -> None:
-    for line in rows():
+    for line in rows() + continuous_rows():
         report.note(line)
 
 

@@ -219,37 +219,42 @@ def test_the_betting_cs_covers_a_bernoulli_mean(p):
     assert (betting.crossings(y, 1.0, p + 0.05, ALPHA)[:, 0] >= 0).mean() > 0.5  # and it has power
 
 
-def test_the_is_cs_covers_the_exact_p_fail_at_every_time():
-    """Ruin world, beta 0.99, eps 0.1, the sure bound B (3.6e-4): 1,000 runs x 2,000 episodes, seed
-    5. The fraction of runs in which either one-sided test rejects the exact P_fail at some time
-    is <= alpha + 3 SE per side; the bounds after 2,000 episodes of run 0 bracket it within 50%."""
+@pytest.fixture(scope="module")
+def ruin_runs():
+    """Ruin world, beta 0.99, eps 0.1: 1,000 runs x 3,000 episodes (seed 5) in one kernel call, the
+    exact P_fail and the sure bound B (3.6e-4)."""
     model, policy, reps = ruin_model(), np.zeros(11, dtype=np.int64), 1000
     exact = _exact(model, policy, CAP)
     bound = max_weight(model, policy, BETA, EPS, CAP)
-    x = is_rollouts(model, np.repeat(policy[None], reps, 0), BETA, EPS, 2000, CAP, _streams(reps, 5)).x
+    x = is_rollouts(model, np.repeat(policy[None], reps, 0), BETA, EPS, 3000, CAP, _streams(reps, 5)).x
+    return x, exact, bound
+
+
+def test_the_is_cs_covers_the_exact_p_fail_at_every_time(ruin_runs):
+    """``ruin_runs``: the fraction of the 1,000 runs in which either one-sided test rejects the exact
+    P_fail at some time (of 3,000) is <= alpha + 3 SE per side; the bounds after 2,000 episodes of
+    run 0 bracket it within 50%."""
+    x, exact, bound = ruin_runs
     first = betting.crossings(x, bound, exact, ALPHA)
     for side in (0, 1):
-        assert (first[:, side] >= 0).mean() <= _binomial_limit(ALPHA, reps)
-    lower, upper = betting.bounds(x[0], bound, ALPHA)
+        assert (first[:, side] >= 0).mean() <= _binomial_limit(ALPHA, len(x))
+    lower, upper = betting.bounds(x[0, :2000], bound, ALPHA)
     assert 0.5 * exact < lower <= exact <= upper < 1.5 * exact
 
 
 @pytest.mark.parametrize("factor", [1.5, 1.0, 1 / 1.5])
-def test_the_is_wrong_verdict_rate_is_at_most_alpha(factor):
+def test_the_is_wrong_verdict_rate_is_at_most_alpha(ruin_runs, factor):
     """delta = exact P_fail x 1.5 (certifying is right, refuting wrong), x 1 (both tests' nulls
-    hold: each verdict has probability <= alpha) and / 1.5 (certifying wrong): 1,000 runs x 3,000
-    episodes each (seed 6), the betting verdict at delta on X / B. Each wrong-verdict rate is
-    <= alpha + 3 binomial SE; where a right verdict exists, most runs reach it."""
-    model, policy, reps = ruin_model(), np.zeros(11, dtype=np.int64), 1000
-    exact = _exact(model, policy, CAP)
-    bound = max_weight(model, policy, BETA, EPS, CAP)
-    x = is_rollouts(model, np.repeat(policy[None], reps, 0), BETA, EPS, 3000, CAP, _streams(reps, 6)).x
+    hold: each verdict has probability <= alpha) and / 1.5 (certifying wrong), on ``ruin_runs``
+    (1,000 runs x 3,000 episodes), the betting verdict at delta on X / B. Each wrong-verdict rate
+    is <= alpha + 3 binomial SE; where a right verdict exists, most runs reach it."""
+    x, exact, bound = ruin_runs
     v = betting.verdict(x, bound, factor * exact, ALPHA)
     certified, refuted = (v.outcome == CERTIFIED).mean(), (v.outcome == REFUTED).mean()
     if factor >= 1.0:
-        assert refuted <= _binomial_limit(ALPHA, reps)
+        assert refuted <= _binomial_limit(ALPHA, len(x))
     if factor <= 1.0:
-        assert certified <= _binomial_limit(ALPHA, reps)
+        assert certified <= _binomial_limit(ALPHA, len(x))
     if factor != 1.0:
         assert max(certified, refuted) > 0.5
 
@@ -397,3 +402,53 @@ def test_continuous_estimate_matches_a_long_monte_carlo_run(tmp_path):
     se = math.sqrt(x.var() / x.size + p_mc * (1 - p_mc) / n)
     assert 0.005 < p_mc < 0.03
     assert abs(x.mean() - p_mc) < 4 * se
+
+
+def test_the_kernels_do_not_depend_on_the_thread_count():
+    """Seeds 0..5 on 1 thread and on all: the same X and CE statistics, bit for bit."""
+    import numba
+
+    model, policy = ruin_model(), np.zeros((6, 11), dtype=np.int64)
+    results, before = [], numba.get_num_threads()
+    for threads in (1, numba.config.NUMBA_NUM_THREADS):
+        numba.set_num_threads(threads)
+        try:
+            results.append(is_rollouts(model, policy, BETA, EPS, 500, CAP, _streams(6, 0), True, True))
+        finally:
+            numba.set_num_threads(before)
+    np.testing.assert_array_equal(results[0].x, results[1].x)
+    np.testing.assert_array_equal(results[0].slots, results[1].slots)
+
+
+def test_the_cli_runs_method_is_and_refuses_bad_options(tmp_path, ruin_files):
+    """Real processes: exit 0 and --is-eps recorded for a certified run; exit 2 and one line for
+    --is-eps 2 (nothing written)."""
+    import subprocess
+    import sys
+
+    exp, policy, _ = ruin_files
+
+    def run(*args):
+        cmd = [
+            sys.executable,
+            "-m",
+            "riskrl",
+            "-q",
+            "certify",
+            exp,
+            policy,
+            "--delta",
+            "3e-5",
+            "--method",
+            "is",
+        ]
+        return subprocess.run([*map(str, cmd), *map(str, args)], capture_output=True, text=True, timeout=300)
+
+    res = run("--is-eps", "0.2", "--out", tmp_path / "ok")
+    assert res.returncode == 0, res.stderr
+    cert = json.loads((tmp_path / "ok" / "certificate.json").read_text())
+    assert cert["method"]["is_eps"] == 0.2 == cert["inputs"]["is_eps"]
+    res = run("--is-eps", "2", "--out", tmp_path / "bad")
+    errors = [line for line in res.stderr.splitlines() if line.startswith("riskrl: error:")]
+    assert res.returncode == 2 and len(errors) == 1 and "--is-eps 2.0" in errors[0]
+    assert "Traceback" not in res.stderr and not (tmp_path / "bad").exists()

@@ -452,3 +452,26 @@ def test_the_cli_runs_method_is_and_refuses_bad_options(tmp_path, ruin_files):
     errors = [line for line in res.stderr.splitlines() if line.startswith("riskrl: error:")]
     assert res.returncode == 2 and len(errors) == 1 and "--is-eps 2.0" in errors[0]
     assert "Traceback" not in res.stderr and not (tmp_path / "bad").exists()
+
+
+def test_the_timeout_rule_sets_the_event(tmp_path, ruin_files):
+    """Cap 6 (``--set risk.max_steps=6``): 41% of episodes are capped. Under --timeout fail the
+    estimate is P(fail or capped) (0.41), under ok P(fail within 6 steps) (1e-5). delta = the exact
+    value (both nulls hold: the run goes to its budget of 20,000 episodes unless a wrong verdict,
+    probability <= 2 alpha, stops it; seed 0 runs to the budget); each estimate within 20% (over 5
+    standard errors at this n) of the exact value."""
+    exp, policy, _ = ruin_files
+    fail, _, running = evaluate_policy_horizon(ruin_model(), np.zeros(11, dtype=np.int64), 6)
+    assert running > 0.1 and fail < 1e-4
+    for timeout, want in (("fail", fail + running), ("ok", fail)):
+        s = CertifySettings(
+            want,
+            max_episodes=20_000,
+            batch=1000,
+            timeout=timeout,
+            overrides=["risk.max_steps=6"],
+            method="is",
+        )
+        _, cert = certify(exp, policy, s, tmp_path / timeout)
+        assert cert["episodes"] == 20_000 and cert["verdict"] == "undecided"
+        assert cert["method"]["estimate"] == pytest.approx(want, rel=0.2)

@@ -137,7 +137,7 @@ def continuous_rows(mc_episodes: int = 100_000_000, is_episodes: int = 2_000_000
     from pathlib import Path
 
     from riskrl.algorithms.common import RewardSpec
-    from riskrl.algorithms.importance import cross_entropy_kappa, is_continuous
+    from riskrl.algorithms.importance import continuous_rollouts, cross_entropy_kappa
     from riskrl.algorithms.mc import mc_continuous
     from riskrl.base.config import load_experiment
     from riskrl.worlds import world_of
@@ -151,7 +151,7 @@ def continuous_rows(mc_episodes: int = 100_000_000, is_episodes: int = 2_000_000
     ce = cross_entropy_kappa(model, spec, w, EPS, 1000, CAP, pilot)
     runs = 8
     streams = rngmod.stream_states(1, range(runs), rngmod.PHASE_MC, (99, 2))
-    x = is_continuous(
+    x = continuous_rollouts(
         model, spec, np.repeat(w[None], runs, 0), ce.beta, EPS, is_episodes // runs, CAP, streams
     ).x
     x = x.ravel()

@@ -371,10 +371,12 @@ def test_continuous_weights_average_to_one(tmp_path):
     the event (a failure or, counted, a timeout) and X = L for all: E[L] = 1 exactly under the
     mixture. kappa 1.8, eps 0.1, 8 runs x 20,000 episodes, seed 7: the mean within 4 standard
     errors of 1."""
-    from riskrl.algorithms.importance import is_continuous
+    from riskrl.algorithms.importance import continuous_rollouts
 
     model, spec, w = _corridor(tmp_path, 0.05, 0.95)
-    got = is_continuous(model, spec, np.repeat(w[None], 8, 0), 1.8, EPS, 20_000, 2, _streams(8, 7), True)
+    got = continuous_rollouts(
+        model, spec, np.repeat(w[None], 8, 0), 1.8, EPS, 20_000, 2, _streams(8, 7), True
+    )
     assert got.counts[:, 0].sum() == 0 and (got.x > 0).all()  # no goal; every episode counted
     x = got.x.ravel()
     assert abs(x.mean() - 1.0) < 4 * x.std() / math.sqrt(x.size)
@@ -386,13 +388,13 @@ def test_continuous_estimate_matches_a_long_monte_carlo_run(tmp_path):
     500 pilot episodes, seed 8), IS 8 x 20,000 episodes (seed 9) against plain Monte Carlo
     8 x 100,000 (seed 10): the difference within 4 standard errors of the difference."""
     from riskrl.algorithms.common import RewardSpec
-    from riskrl.algorithms.importance import cross_entropy_kappa, is_continuous
+    from riskrl.algorithms.importance import continuous_rollouts, cross_entropy_kappa
     from riskrl.algorithms.mc import mc_continuous
 
     model, spec, w = _corridor(tmp_path, 0.02)
     ce = cross_entropy_kappa(model, spec, w, EPS, 500, CAP, _streams(16, 8).reshape(4, 4, 4))
     assert ce.beta > 1.0 and all(e > 0 for e in ce.events)
-    x = is_continuous(
+    x = continuous_rollouts(
         model, spec, np.repeat(w[None], 8, 0), ce.beta, EPS, 20_000, CAP, _streams(8, 9)
     ).x.ravel()
     rewards = RewardSpec(1.0, 5.0)

@@ -21,7 +21,7 @@ Rubinstein 2005, "A tutorial on the cross-entropy method", Ann. Oper. Res. 134):
 maximises sum_i W_i 1{event_i} sum_steps log q_beta(step) over pilot episodes, which needs only the
 weighted slot counts the kernel returns (``ISRollouts.slots``).
 
-Continuous world (``is_continuous``, ``cross_entropy_kappa``): the proposal scales the Gaussian
+Continuous world (``continuous_rollouts``, ``cross_entropy_kappa``): the proposal scales the Gaussian
 step noise by kappa >= 1 (exact Gaussian ratio per draw), the same defensive mixture, the CE
 update of kappa in closed form. No sure bound below 1 / eps is computed there (an event path with
 near-zero noise has q / p ~ kappa^(-2T)), so its X is only known to lie in [0, 1 / eps].
@@ -280,8 +280,8 @@ def max_weight(
 # Continuous world: the Gaussian step noise scaled by kappa >= 1
 
 
-class ISContinuous(NamedTuple):
-    """Per-run results of ``is_continuous``: x (R, E), counts (R, 3), steps (R,) as
+class ContinuousRollouts(NamedTuple):
+    """Per-run results of ``continuous_rollouts``: x (R, E), counts (R, 3), steps (R,) as
     ``ISRollouts``; ce (2,): sum over event episodes of L_i * (sum of squared noise draws) and of
     L_i * (number of draws), the CE update's statistics."""
 
@@ -292,7 +292,9 @@ class ISContinuous(NamedTuple):
 
 
 @jit_parallel
-def _is_continuous(model, spec, weights, kappa, eps, event_timeout, max_steps, rng, x, counts, steps, ce):
+def _continuous_rollouts(
+    model, spec, weights, kappa, eps, event_timeout, max_steps, rng, x, counts, steps, ce
+):
     """Episodes of the greedy policy of weights[r] from the defensive mixture of the nominal
     noise N(0, noise_std^2) and the proposal N(0, (kappa noise_std)^2) per coordinate, for every
     run r in parallel. The standard-normal draws z become n = z (nominal) or n = kappa z; per
@@ -342,7 +344,7 @@ def _is_continuous(model, spec, weights, kappa, eps, event_timeout, max_steps, r
         store(rng, r, rs)
 
 
-def is_continuous(
+def continuous_rollouts(
     model: ContinuousModel,
     spec: FeatureSpec,
     weights: np.ndarray,
@@ -352,12 +354,12 @@ def is_continuous(
     max_steps: int,
     rng: np.ndarray,
     timeout_fails: bool = False,
-) -> ISContinuous:
+) -> ContinuousRollouts:
     """``episodes`` importance-sampled episodes of each run's greedy policy (weights (R, A, F)),
     the noise scaled by ``kappa`` >= 1 in proposal episodes; rng (R, 4) (copied). X = L * 1{event}
     in [0, 1 / eps], E[X] = P(event) exactly (module docstring)."""
     if not (kappa >= 1.0) or not (0.0 < eps <= 1.0):
-        raise ValueError(f"is_continuous: kappa {kappa} must be >= 1, eps {eps} in (0, 1]")
+        raise ValueError(f"continuous_rollouts: kappa {kappa} must be >= 1, eps {eps} in (0, 1]")
     weights = np.ascontiguousarray(weights, dtype=np.float64)
     n_runs = weights.shape[0]
     x = np.zeros((n_runs, int(episodes)))
@@ -366,8 +368,8 @@ def is_continuous(
     ce = np.zeros((n_runs, 2))
     rng = np.array(rng, dtype=np.uint64)
     args = (float(kappa), float(eps), bool(timeout_fails), int(max_steps))
-    _is_continuous(model, spec, weights, *args, rng, x, counts, steps, ce)
-    return ISContinuous(x, counts, steps, ce.sum(axis=0))
+    _continuous_rollouts(model, spec, weights, *args, rng, x, counts, steps, ce)
+    return ContinuousRollouts(x, counts, steps, ce.sum(axis=0))
 
 
 def cross_entropy_kappa(
@@ -388,7 +390,9 @@ def cross_entropy_kappa(
     runs = np.repeat(np.asarray(weights, dtype=np.float64)[None], streams.shape[1], axis=0)
     kappa, kappas, events = float(kappa0), [float(kappa0)], []
     for t in range(streams.shape[0]):
-        got = is_continuous(model, spec, runs, kappa, eps, episodes, max_steps, streams[t], timeout_fails)
+        got = continuous_rollouts(
+            model, spec, runs, kappa, eps, episodes, max_steps, streams[t], timeout_fails
+        )
         n_event = int((got.x > 0).sum())
         events.append(n_event)
         kappa = max(1.0, float(np.sqrt(got.ce[0] / got.ce[1]))) if n_event else 1.5 * kappa

@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import prange
 
+from riskrl.base.confseq import CERTIFIED, REFUTED, UNDECIDED  # the verdict codes, as there
 from riskrl.base.jit import jit_parallel
 
 C = 0.75  # WSR's truncation of the bets (they suggest 1/2 or 3/4)
@@ -98,8 +99,6 @@ def verdict(x: np.ndarray, bound, delta: float, alpha: float, c: float = C) -> B
     """The sequential verdict on mu <= delta: the first of the two tests at m = delta to reject
     (certified: mu >= delta rejected; refuted: mu <= delta rejected). Both at the same episode
     cannot happen (the factors move in opposite directions)."""
-    from riskrl.base.confseq import CERTIFIED, REFUTED, UNDECIDED  # same codes everywhere
-
     first = crossings(x, bound, delta, alpha, c)
     big = np.iinfo(np.int64).max
     cert = np.where(first[:, 0] == NEVER, big, first[:, 0])
@@ -120,7 +119,7 @@ def bounds(x: np.ndarray, bound: float, alpha: float, c: float = C, tol: float =
         return bool(crossings(x, bound, m, alpha, c)[0, side] != NEVER)
 
     lo, hi = 0.0, float(bound)  # lower bound: largest m rejected by K+
-    if not rejected(tol * bound * 1e-6, 1):
+    if not rejected(1e-12 * bound, 1):  # not even m ~ 0: the lower bound is 0
         lower = 0.0
     else:
         while hi - lo > tol * max(lo, 1e-300) and hi - lo > 1e-300:

@@ -32,7 +32,15 @@ from riskrl.base import rng as rngmod
 from riskrl.base.confseq import CERTIFIED, UNDECIDED
 from riskrl.base.confseq import OUTCOMES as VERDICTS
 from riskrl.base.errors import BadInput
-from riskrl.pipelines.certify_targets import MAX_AHEAD, CertifySettings, Outcome, Target, WorldTarget
+from riskrl.base.resources import check_memory
+from riskrl.pipelines.certify_targets import (
+    AHEAD_BYTES,
+    MAX_AHEAD,
+    CertifySettings,
+    Outcome,
+    Target,
+    WorldTarget,
+)
 from riskrl.pipelines.common import Progress
 from riskrl.worlds.tabular import TabularWorld
 
@@ -82,6 +90,8 @@ def check(s: CertifySettings) -> None:
             f"--timeout {s.timeout}: --method is estimates one probability; choose "
             f"{' or '.join(TIMEOUT_EVENT)}"
         )
+    # Every episode's X is kept (the bounds at the end are computed on all of them): 8 bytes each.
+    check_memory({"every episode's X": 8 * s.max_episodes}, ["--max-episodes"], flag="--method mc")
 
 
 def sequential_is(target: Target, s: CertifySettings, progress: Progress) -> Outcome:
@@ -104,7 +114,7 @@ def sequential_is(target: Target, s: CertifySettings, progress: Progress) -> Out
     frames: list[pd.DataFrame] = []
     done, ahead, outcome = 0, 1, UNDECIDED
     while done < n_batches:
-        k = min(ahead, MAX_AHEAD, n_batches - done)
+        k = min(ahead, MAX_AHEAD, max(1, AHEAD_BYTES // (8 * s.batch)), n_batches - done)
         for size in dict.fromkeys(sizes[done : done + k].tolist()):
             ids = done + np.flatnonzero(sizes[done : done + k] == size)
             x, frame = _batches(model, policy, ce.beta, s, int(size), cap, ids, timeout_fails)

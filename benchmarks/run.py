@@ -24,6 +24,7 @@ SECTIONS = [
     "benchmarks.finite",
     "benchmarks.certify",
     "benchmarks.certify_speed",
+    "benchmarks.importance",
 ]
 
 

@@ -63,6 +63,8 @@ class CertifySettings:
     env_kwargs: dict[str, Any] = field(default_factory=dict)  # gym targets
     select: dict[str, float] = field(default_factory=dict)  # riskrl worlds: eta / seed / delta columns
     overrides: list[str] = field(default_factory=list)  # riskrl worlds: --set
+    method: str = "mc"  # the estimator: pipelines.certify.METHODS
+    is_eps: float = 0.1  # --method is: the defensive mixture's share of nominal episodes
 
     def check(self) -> None:
         """BadInput naming the first bad option."""
@@ -98,6 +100,27 @@ class Batches:
         """The first k of them."""
         rows = self.rows[self.rows["batch"] < self.first + k].reset_index(drop=True)
         return Batches(self.first, self.run[:k], self.fail[:k], self.timeout[:k], rows)
+
+
+@dataclass
+class Outcome:
+    """What a certification found; ``rows``: episodes.csv (up to the deciding batch)."""
+
+    verdict: str
+    lower: float
+    upper: float
+    episodes: int  # counted
+    failures: int
+    timeouts: int
+    episodes_run: int
+    batches: int
+    seconds: float
+    rows: pd.DataFrame
+    details: dict[str, Any] = field(default_factory=dict)  # the method's own (certificate's method)
+
+    def counts(self) -> dict[str, Any]:
+        keys = ("verdict", "episodes", "failures", "timeouts", "episodes_run", "batches")
+        return {k: getattr(self, k) for k in keys}
 
 
 # What a truncated episode (a timeout: no failure, not terminated) counts as, by --timeout:

@@ -42,9 +42,10 @@ def test_policy_evaluation_on_the_corridor_by_hand(corridor_model):
     np.testing.assert_allclose(ev.p_goal[model.start], 0.81)
     np.testing.assert_allclose(ev.steps[model.start], 1.9)
     np.testing.assert_allclose(ev.travel_return(1.0, 5.0)[model.start], -1.9 + 5 * 0.81)
-    # Within one step: 0.1 failed, nobody arrived, 0.9 still running.
-    np.testing.assert_allclose(evaluate_policy_horizon(model, policy, 1), (0.1, 0.0, 0.9))
-    np.testing.assert_allclose(evaluate_policy_horizon(model, policy, 2), (0.19, 0.81, 0.0))
+    # Within one step: 0.1 failed, nobody arrived, 0.9 still running; 1 step taken. Within two:
+    # all ended, 1 + 0.9 steps (the capped expectation equals the uncapped one here).
+    np.testing.assert_allclose(evaluate_policy_horizon(model, policy, 1), (0.1, 0.0, 0.9, 1.0))
+    np.testing.assert_allclose(evaluate_policy_horizon(model, policy, 2), (0.19, 0.81, 0.0, 1.9))
 
 
 def test_randomised_policy_mixes_linearly(corridor_model):
@@ -63,7 +64,7 @@ def test_a_policy_that_never_terminates():
     ev = evaluate_policy(model, np.full(3, W))
     assert ev.p_fail[0] == 0.0 and ev.p_goal[0] == 0.0 and np.isinf(ev.steps[0])
     assert ev.travel_return(1.0, 5.0)[0] == -np.inf
-    assert evaluate_policy_horizon(model, np.full(3, W), 50) == (0.0, 0.0, 1.0)
+    assert evaluate_policy_horizon(model, np.full(3, W), 50) == (0.0, 0.0, 1.0, 50.0)  # every step
 
 
 def test_paper_grid_digits(paper_grid):

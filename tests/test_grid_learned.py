@@ -45,7 +45,7 @@ def test_mc_and_td_agree_with_the_exact_p_fail_of_the_same_policy(learned):
     model, _ = build_grid(exp.env)
     exact = risk.exact["p_fail_exact"] + risk.exact["p_timeout_exact"]  # timeout: fail
     for r in range(res.runs.n):
-        p, _, _ = evaluate_policy_horizon(model, res.policy[r], exp.risk.max_steps)
+        p = evaluate_policy_horizon(model, res.policy[r], exp.risk.max_steps)[0]
         assert p == pytest.approx(risk.exact["p_fail_exact"][r])
     mc = risk.mc_table()
     sd = np.sqrt(exact * (1 - exact) / mc["mc_episodes"])

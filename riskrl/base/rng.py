@@ -7,7 +7,8 @@ Each run (one eta, one seed) owns an SFC64 generator whose 4-word state is a row
 Streams derive from the master seed with ``numpy.random.SeedSequence``: seed ``i`` of phase
 ``p`` uses ``SeedSequence(master, spawn_key=(i, p))``. Seed ``i`` therefore gets the same stream
 whether 1 or 1000 seeds run, on 1 thread or many, and every eta of a run shares it (common random
-numbers make the etas directly comparable).
+numbers make the etas directly comparable). A content (a policy ``riskrl evaluate`` judges)
+gets streams of its own through a seed index derived from its hash (``content_seed``).
 """
 
 from __future__ import annotations
@@ -40,6 +41,18 @@ def seed_sequence(master: int, seed: int, phase: int, part: tuple[int, ...] = ()
     """The SeedSequence of seed index ``seed`` in ``phase`` (``part``: a sub-stream of it,
     e.g. one per multiplier update)."""
     return np.random.SeedSequence(master, spawn_key=(seed, phase, *part))
+
+
+# Seed indices of content-derived streams (``content_seed``) start here; runs' seed indices lie below.
+CONTENT_SEEDS = 1 << 62
+
+
+def content_seed(digest: bytes) -> int:
+    """The seed index of a content's own streams (``riskrl evaluate``'s default: ``digest`` the
+    SHA-256 of a policy): ``CONTENT_SEEDS`` plus the digest's first 62 bits. It is used as any
+    seed index (``seed_sequence(master, content_seed(d), phase)``), fits an int64, never
+    equals a run's seed index, and two different contents share it with probability 2**-62."""
+    return CONTENT_SEEDS | (int.from_bytes(digest[:8], "big") >> 2)
 
 
 def stream_states(

@@ -189,13 +189,21 @@ def value_iteration_dp(
 
 
 def evaluate_dp(
-    grid: DPGrid, kernel: Kernel, sol: DPSolution, tol: float = 1e-12, max_steps: int = 1_000_000
+    grid: DPGrid,
+    kernel: Kernel,
+    sol: DPSolution,
+    tol: float = 1e-12,
+    max_steps: int = 1_000_000,
+    horizon: int | None = None,
 ) -> dict[str, float]:
     """P_fail, P_goal and expected steps of the DP policy from I in the discretised model.
 
     Propagates the distribution over cells forward from I (one array, 2 matrix products per
     action and step) until the probability still running is below ``tol``; mass left then is
     reported as ``p_running_dp`` (a policy that parks in the safe set keeps it forever).
+    With ``horizon`` H, the same pass also gives the values within H steps (the Monte Carlo
+    event): ``p_fail_dp_capped``, ``p_goal_dp_capped``, ``steps_dp_capped`` (E[min(T, H)])
+    and ``p_timeout_dp_capped`` (still running after H steps).
     """
     safe, goal, unsafe = grid.kind == CELL_SAFE, grid.kind == CELL_GOAL, grid.kind == CELL_UNSAFE
     pick = [(sol.policy == a) & safe for a in range(N_ACTIONS)]
@@ -203,11 +211,14 @@ def evaluate_dp(
     d = np.outer(kernel.sx[a0], kernel.sy[a0])  # distribution after the first step
     p_fail, p_goal, steps = float(kernel.s_out[a0]), 0.0, 1.0
     running = 1.0
-    for _ in range(max_steps):
+    capped = None
+    for t in range(max_steps):
         p_fail += float(d[unsafe].sum())
         p_goal += float(d[goal].sum())
         d = np.where(safe, d, 0.0)
         running = float(d.sum())
+        if t + 1 == horizon:  # d is the distribution after step t + 1 = H
+            capped = (p_fail, p_goal, steps, running)
         if running < tol:
             break
         steps += running
@@ -219,7 +230,11 @@ def evaluate_dp(
             p_fail += float(np.sum(da * kernel.out[a]))
             nxt += kernel.mx[a].T @ da @ kernel.my[a]
         d = nxt
-    return {"p_fail_dp": p_fail, "p_goal_dp": p_goal, "steps_dp": steps, "p_running_dp": running}
+    out = {"p_fail_dp": p_fail, "p_goal_dp": p_goal, "steps_dp": steps, "p_running_dp": running}
+    if horizon is not None:  # not reached: every episode ended before H (or H > max_steps)
+        names = ("p_fail_dp_capped", "p_goal_dp_capped", "steps_dp_capped", "p_timeout_dp_capped")
+        out |= dict(zip(names, capped or (p_fail, p_goal, steps, running), strict=True))
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -8,7 +8,8 @@
   are exact up to the linear solve.
 * ``evaluate_policy``: exact P_fail, P_goal and expected steps of a (possibly randomised)
   stationary policy from every state, as an absorbing Markov chain (one sparse LU).
-* ``evaluate_policy_horizon``: the same within a step cap (the kernels' ``max_steps``).
+* ``evaluate_policy_horizon``: P_fail, P_goal, P_timeout and expected steps within a step cap
+  (the kernels' ``max_steps``).
 * ``visits`` (the occupancy measure from I), ``reachable`` (states visited from I),
   ``terminates_possibly`` (states from which a terminal state is reachable).
 
@@ -578,16 +579,20 @@ def _reachable(next_state, prob, policy, safe, starts, out):
                     top += 1
 
 
-def evaluate_policy_horizon(model: GridModel, policy: np.ndarray, horizon: int) -> tuple[float, float, float]:
-    """From the start: P(unsafe within horizon), P(goal within horizon), P(still running)."""
+def evaluate_policy_horizon(
+    model: GridModel, policy: np.ndarray, horizon: int
+) -> tuple[float, float, float, float]:
+    """From the start, within ``horizon`` steps (the Monte Carlo event): P(unsafe), P(goal),
+    P(still running) = P_timeout, and E[min(T, horizon)], the expected steps of a capped episode."""
     P = chain(model, policy).T.tocsr()
     dist = start_vector(model)
     unsafe = model.kind == CELL_UNSAFE
     goal = model.kind == CELL_GOAL
-    p_fail = p_goal = 0.0
+    p_fail = p_goal = steps = 0.0
     for _ in range(horizon):
+        steps += dist.sum()  # P(T > t): the mass still running takes step t + 1
         dist = P @ dist
         p_fail += dist[unsafe].sum()
         p_goal += dist[goal].sum()
         dist[~(model.kind == CELL_SAFE)] = 0.0
-    return float(p_fail), float(p_goal), float(dist.sum())
+    return float(p_fail), float(p_goal), float(dist.sum()), float(steps)

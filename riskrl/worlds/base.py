@@ -386,7 +386,8 @@ class World(ABC):
         """Exact values of each policy from I (name -> (R,)); empty where the model is unknown.
 
         p_fail_exact (within the cap), p_timeout_exact, p_fail_exact_uncapped and, with
-        ``travel``, travel_return_exact.
+        ``travel``, travel_return_exact (uncapped) and travel_return_exact_capped,
+        steps_exact_capped (within the cap).
         """
         return {}
 
@@ -461,7 +462,13 @@ class World(ABC):
         raise BadInput(f"evaluate: the {self.name} world does not evaluate foreign policies")
 
     def evaluate_foreign(self, policy: Any, methods: list[str], progress: Progress = quiet) -> dict[str, Any]:
-        """One row of evaluation.csv for a ``ForeignPolicy`` (risk_summary.csv column names)."""
+        """One row of evaluation.csv for a ``ForeignPolicy`` (risk_summary.csv column names),
+        its estimates from the streams of seed index ``policy.seed``."""
+        raise BadInput(f"evaluate: the {self.name} world does not evaluate foreign policies")
+
+    def foreign_digest(self, policy: Any) -> bytes:
+        """SHA-256 of what a ``ForeignPolicy`` does (not of its file), from which ``riskrl
+        evaluate`` derives the policy's own default streams (``base.rng.content_seed``)."""
         raise BadInput(f"evaluate: the {self.name} world does not evaluate foreign policies")
 
     def robust_tables(self, etas: list[float], low: float, high: float) -> dict[str, pd.DataFrame]:

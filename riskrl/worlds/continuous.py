@@ -47,7 +47,7 @@ from riskrl.worlds.base import (
     World,
     quiet,
 )
-from riskrl.worlds.continuous_eval import evaluate_continuous, read_continuous_policy
+from riskrl.worlds.continuous_eval import evaluate_continuous, policy_digest, read_continuous_policy
 
 
 class ContinuousWorld(World):
@@ -172,6 +172,9 @@ class ContinuousWorld(World):
 
     def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
         return evaluate_continuous(self, policy, methods, progress)
+
+    def foreign_digest(self, policy):
+        return policy_digest(self, policy)
 
     # ----------------------------------------------------------------------------------------
     # The DP reference

@@ -15,11 +15,20 @@ Policies:
 
 Beside the Monte Carlo: the policy in the DP model of ``exact.continuous_dp`` (the cell grid
 of the DP reference, each cell acting as the policy does at its centre, I as the policy at I):
-``p_fail_dp``, ``p_goal_dp``, ``steps_dp``, ``p_running_dp``, uncapped, a discretisation.
+within the cap ``risk.max_steps`` (``p_fail_dp``, ``p_timeout_dp``, ``p_goal_dp``, ``steps_dp``,
+``travel_return_dp``: the event the Monte Carlo measures) and without a cap (the same with
+``_uncapped``, and ``p_running_dp_uncapped``), a discretisation.
+
+``policy_digest``: the SHA-256 of what the policy does, from which ``riskrl evaluate`` derives
+its default streams: a lattice's action table (after filling the cells without a safe centre)
+and its geometry; any other policy (a callable) its actions at the centres of a
+``PROBE`` x ``PROBE`` lattice of the box and at I, from one call (a callable that behaves the
+same at those points gets the same streams).
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +59,7 @@ from riskrl.worlds.foreign import (
 from riskrl.worlds.runs import Runs, mc_table
 
 DP_MAX_STEPS = 20_000  # forward propagation of the DP model: what is still running then is reported
+PROBE = 64  # policy_digest of a callable: its actions on PROBE x PROBE cell centres of the box
 
 
 def read_continuous_policy(world, text: str, sel: Selection) -> ForeignPolicy:
@@ -228,10 +238,25 @@ def evaluate_continuous(
     return row
 
 
+# evaluation.csv's name of each DP value (``exact.continuous_dp.evaluate_dp``'s names): no suffix
+# within the cap risk.max_steps, as the Monte Carlo columns beside them; _uncapped without a cap
+# (p_running_dp_uncapped: the mass still running when the propagation stopped, DP_MAX_STEPS).
+DP_COLUMNS = {
+    "p_fail_dp_capped": "p_fail_dp",
+    "p_timeout_dp_capped": "p_timeout_dp",
+    "p_goal_dp_capped": "p_goal_dp",
+    "steps_dp_capped": "steps_dp",
+    "p_fail_dp": "p_fail_dp_uncapped",
+    "p_goal_dp": "p_goal_dp_uncapped",
+    "steps_dp": "steps_dp_uncapped",
+    "p_running_dp": "p_running_dp_uncapped",
+}
+
+
 def dp_values(
     world, pol: ForeignPolicy, progress: Progress, resolution: int = DEFAULT_RESOLUTION
 ) -> dict[str, float]:
-    """The policy's values in the DP model (module docstring), uncapped."""
+    """The policy's values in the DP model (module docstring), within the cap and uncapped."""
     progress(f"evaluate: the policy in the DP model ({resolution} x {resolution} cells)")
     ref = world.dp_reference(resolution)
     cx, cy = ref.grid.centres()
@@ -239,8 +264,30 @@ def dp_values(
     cells = actions_of(pol, np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
     start = int(actions_of(pol, world.model.start[None, :].copy())[0])
     sol = DPSolution(float(pol.eta), cells, start, np.zeros(4), np.zeros(gx.shape), 0)
-    dp = evaluate_dp(ref.grid, ref.kernel, sol, max_steps=DP_MAX_STEPS)
-    rw = world.exp.rewards
-    dp["travel_return_dp"] = -rw.step_cost * dp["steps_dp"] + rw.goal_reward * dp["p_goal_dp"]
-    dp["resolution"] = ref.grid.n
-    return dp
+    cap = world.exp.risk.max_steps
+    values = evaluate_dp(ref.grid, ref.kernel, sol, max_steps=max(DP_MAX_STEPS, cap), horizon=cap)
+    named = {name: values[k] for k, name in DP_COLUMNS.items()}
+    rw, dp = world.exp.rewards, {}
+    for suffix in ("", "_uncapped"):  # each group followed by its travel return
+        dp |= {k: v for k, v in named.items() if k.endswith("_dp" + suffix)}
+        steps, p_goal = named[f"steps_dp{suffix}"], named[f"p_goal_dp{suffix}"]
+        dp[f"travel_return_dp{suffix}"] = -rw.step_cost * steps + rw.goal_reward * p_goal
+    return dp | {"resolution": ref.grid.n}
+
+
+def policy_digest(world, pol: ForeignPolicy) -> bytes:
+    """SHA-256 of the policy (module docstring)."""
+    if pol.kind == "lattice":
+        table, lattice = pol.data
+        parts = [np.ascontiguousarray(table, dtype=np.int64), np.ascontiguousarray(lattice, dtype=np.float64)]
+    else:
+        box = world.model.box
+        cx = box[0] + (np.arange(PROBE) + 0.5) * (box[2] - box[0]) / PROBE
+        cy = box[1] + (np.arange(PROBE) + 0.5) * (box[3] - box[1]) / PROBE
+        gx, gy = np.meshgrid(cx, cy, indexing="ij")
+        probe = np.vstack([np.column_stack([gx.ravel(), gy.ravel()]), world.model.start[None, :]])
+        parts = [np.ascontiguousarray(actions_of(pol, probe), dtype=np.int64)]
+    h = hashlib.sha256(f"{pol.kind if pol.kind == 'lattice' else 'actions'} {PROBE}\n".encode())
+    for a in parts:
+        h.update(f"{a.dtype.str} {a.shape}\n".encode() + a.tobytes())
+    return h.digest()

@@ -53,7 +53,7 @@ from riskrl.worlds.base import (
     quiet,
 )
 from riskrl.worlds.foreign import column, where
-from riskrl.worlds.tabular_eval import evaluate_tabular, read_tabular_policy
+from riskrl.worlds.tabular_eval import evaluate_tabular, policy_digest, read_tabular_policy
 
 POLICY_CSV = "policy.csv"
 ROBUST_CSV = "robust_optimal.csv"
@@ -238,21 +238,24 @@ class TabularWorld(World):
 
     def exact_values(self, policy: np.ndarray, travel: bool = False) -> dict[str, np.ndarray]:
         """Exact P_fail of each policy from I: within the cap (the MC event), P_timeout, uncapped;
-        with ``travel`` the uncapped travel return. Each distinct policy is evaluated once."""
-        model = self.model
+        with ``travel`` also the uncapped travel return (``travel_return_exact``: the return
+        the LP and tune-eta's J are about) and, within the cap (what ``travel_return_mc`` and
+        ``steps_mc`` estimate), ``travel_return_exact_capped`` and ``steps_exact_capped``.
+        Each distinct policy is evaluated once."""
+        model, rw = self.model, self.exp.rewards
         names = ["p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped"]
         if travel:
-            names.append("travel_return_exact")
+            names += ["travel_return_exact", "travel_return_exact_capped", "steps_exact_capped"]
         out = {k: np.empty(len(policy)) for k in names}
         cache: dict[bytes, tuple[float, ...]] = {}
         for r, pol in enumerate(policy):
             key = pol.tobytes()
             if key not in cache:
-                p_fail, _, p_run = evaluate_policy_horizon(model, pol, self.exp.risk.max_steps)
+                p_fail, p_goal, p_run, steps = evaluate_policy_horizon(model, pol, self.exp.risk.max_steps)
                 uncapped, travel_return = (v[0] for v in self.uncapped_values(pol[None]))
                 values: tuple[float, ...] = (p_fail, p_run, uncapped)
                 if travel:
-                    values += (travel_return,)
+                    values += (travel_return, -rw.step_cost * steps + rw.goal_reward * p_goal, steps)
                 cache[key] = values
             for name, value in zip(names, cache[key], strict=True):
                 out[name][r] = value
@@ -263,6 +266,9 @@ class TabularWorld(World):
 
     def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
         return evaluate_tabular(self, policy, methods, progress)
+
+    def foreign_digest(self, policy):
+        return policy_digest(policy)
 
     def robust_tables(self, etas: list[float], low: float, high: float) -> dict[str, pd.DataFrame]:
         """Per eta, the robust-optimal policy (``exact.robust.robust_value_iteration``: the best
@@ -309,7 +315,10 @@ class TabularWorld(World):
         except ValueError as e:
             raise BadInput(f"--robust: {e}") from None
         res = robust_evaluate(imodel, policy.data)
-        return {"p_fail_robust_worst": res.start_worst, "p_fail_robust_best": res.start_best}
+        return {
+            "p_fail_robust_worst_uncapped": res.start_worst,
+            "p_fail_robust_best_uncapped": res.start_best,
+        }
 
     # ----------------------------------------------------------------------------------------
     # Run directory

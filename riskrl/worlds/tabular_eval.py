@@ -14,10 +14,20 @@ finite model or racetrack), the actions its ``action_names`` (N/W/S/E on a grid)
 
 A probability table that puts all mass on one action in every safe cell is the deterministic
 policy it describes (so TD(0) applies to it).
+
+``policy_digest``: the SHA-256 of the table as read (kind, dtype, shape, bytes; the entries of
+terminal states are fixed by the reader), so one policy has one digest whatever its file: a CSV
+or a ``.npy``, rows in any order. ``riskrl evaluate`` derives its default streams from it.
+
+The exact values (``TabularWorld.exact_values``) are named as in risk_summary.csv: no suffix
+means within the cap ``risk.max_steps`` (the event Monte Carlo measures: ``p_fail_exact``,
+``p_timeout_exact``, ``travel_return_exact``, ``steps_exact``), ``_uncapped`` without a cap
+(``p_fail_exact_uncapped``, ``travel_return_exact_uncapped``).
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -196,5 +206,31 @@ def evaluate_tabular(world, pol: ForeignPolicy, methods: list[str], progress: Pr
         mc = mc_grid_stochastic(model, policy, rewards, exp.risk.mc_episodes, exp.risk.max_steps, streams)
         row |= {k: np.asarray(v).ravel()[0] for k, v in mc_table(mc).items()}
     if "exact" in methods:
-        row |= {k: float(v[0]) for k, v in world.exact_values(policy, travel=True).items()}
+        ex = world.exact_values(policy, travel=True)
+        row |= {name: float(ex[k][0]) for k, name in EXACT_COLUMNS.items()}
     return row
+
+
+# evaluation.csv's name of each exact value (``TabularWorld.exact_values``' names): no suffix
+# within the cap, as the Monte Carlo columns beside them; _uncapped without a cap.
+EXACT_COLUMNS = {
+    "p_fail_exact": "p_fail_exact",
+    "p_timeout_exact": "p_timeout_exact",
+    "p_fail_exact_uncapped": "p_fail_exact_uncapped",
+    "travel_return_exact_capped": "travel_return_exact",
+    "steps_exact_capped": "steps_exact",
+    "travel_return_exact": "travel_return_exact_uncapped",
+}
+
+
+def policy_digest(pol: ForeignPolicy) -> bytes:
+    """SHA-256 of the policy's table (module docstring)."""
+    data = pol.data
+    if not isinstance(data, np.ndarray) or data.dtype.kind not in "iuf":
+        raise BadInput(
+            f"policy {pol.name}: riskrl cannot derive random streams from a {pol.kind} policy; "
+            "give them with --seed"
+        )
+    data = np.ascontiguousarray(data, dtype=np.float64 if data.dtype.kind == "f" else np.int64)
+    head = f"{pol.kind} {data.dtype.str} {data.shape}\n".encode()
+    return hashlib.sha256(head + data.tobytes()).digest()

@@ -135,8 +135,10 @@ def test_regret_agrees_with_riskrl_evaluate_of_the_same_policy(result, tmp_path)
     np.save(tmp_path / "policy.npy", policy)
     _, ev = evaluate(PAPER_GRID, str(tmp_path / "policy.npy"), "exact", tmp_path / "ev")
     assert ev["p_fail_exact_uncapped"].iloc[0] == pytest.approx(row["p_fail"], abs=1e-12)
-    assert ev["travel_return_exact"].iloc[0] == pytest.approx(row["travel_return"], abs=1e-12)
-    assert row["j_star"] - ev["travel_return_exact"].iloc[0] == pytest.approx(row["regret"], abs=1e-12)
+    # The benchmark's travel return is uncapped (J of Problem 1): evaluate's _uncapped column.
+    travel = ev["travel_return_exact_uncapped"].iloc[0]
+    assert travel == pytest.approx(row["travel_return"], abs=1e-12)
+    assert row["j_star"] - travel == pytest.approx(row["regret"], abs=1e-12)
 
 
 def test_mixture_optimum_of_the_exact_vertices_is_the_lp_optimum():

@@ -58,7 +58,8 @@ def test_the_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
     # route, exact P_fail 0.3468 (measured; 200 random policies, seed 0: P_fail 0.77 to 1.0).
     assert "1,500 episodes at eta = 15: 0.993 of them failed" in res_train.stdout
     assert row.p_fail_exact == pytest.approx(0.34677, abs=1e-5)
-    assert row.travel_return_exact == pytest.approx(-6.2541, abs=1e-4)
+    assert row.travel_return_exact_uncapped == pytest.approx(-6.2541, abs=1e-4)
+    assert row.travel_return_exact == exact["travel_return_exact_capped"][0]  # within 100 steps
 
 
 PID_EXAMPLE = ROOT / "examples" / "pid_lagrangian_gym.py"

@@ -440,15 +440,17 @@ def test_evaluate_robust_brackets_the_exact_p_fail(tmp_path):
         res = riskrl("evaluate", str(grid), "s/optimal_policy.csv", "--eta", "15", "--method", "exact",
                      "--set", f"env.success_prob={p}", "--out", f"e{p}", cwd=tmp_path)  # fmt: skip
         exact = pd.read_csv(tmp_path / f"e{p}" / "evaluation.csv")["p_fail_exact_uncapped"].iloc[0]
-        assert r["p_fail_robust_best"] - 1e-12 <= exact <= r["p_fail_robust_worst"] + 1e-12
-    assert r["p_fail_robust_worst"] > r["p_fail_exact_uncapped"] > r["p_fail_robust_best"]
+        assert r["p_fail_robust_best_uncapped"] - 1e-12 <= exact <= r["p_fail_robust_worst_uncapped"] + 1e-12
+    assert r["p_fail_robust_worst_uncapped"] > r["p_fail_exact_uncapped"] > r["p_fail_robust_best_uncapped"]
     tiny = REPO / "experiments" / "racetrack-tiny.yaml"
     assert riskrl("solve", str(tiny), "--out", "ts", cwd=tmp_path).returncode == 0
     res = riskrl("evaluate", str(tiny), "ts/optimal_policy.csv", "--eta", "10", "--method", "exact",
                  "--robust", "success_prob=0.85:0.95", "--out", "tr", cwd=tmp_path)  # fmt: skip
     assert res.returncode == 0, res.stderr
     t = pd.read_csv(tmp_path / "tr" / "evaluation.csv").iloc[0]
-    assert t["p_fail_robust_best"] <= t["p_fail_exact_uncapped"] <= t["p_fail_robust_worst"]  # slip 0.1
+    assert (
+        t["p_fail_robust_best_uncapped"] <= t["p_fail_exact_uncapped"] <= t["p_fail_robust_worst_uncapped"]
+    )  # slip 0.1
     for bad, says in (
         ("slip=0.1:0.2", "expected success_prob=LO:HI"),
         ("success_prob=0.9:0.8", "0 <= LO <= HI <= 1"),

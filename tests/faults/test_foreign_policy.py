@@ -78,8 +78,8 @@ def bad_array(states):
 def two_actions(states):  # a tuple of actions is fine: one per state
     return tuple(int(i % 4) for i in range(len(states)))
 
-def later(states):  # fine on the first call (the start point), then exits during Monte Carlo
-    if len(states) > 1:
+def later(states):  # fine on the first calls (the start point, the digest's probe), then exits
+    if len(states) == 500:  # during Monte Carlo: its first step, 500 live episodes
         sys.exit(0)
     return np.zeros(len(states), dtype=np.int64)
 

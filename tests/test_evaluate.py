@@ -185,6 +185,12 @@ def lattice(states):
     c = (np.floor(np.clip(states, 0, 0.999) * 10) + 0.5) / 10
     return up_over(c)
 
+def hover(states):
+    # towards (0.27, 0.3) along the larger displacement: it hovers there until the noise pushes
+    # it into the obstacle (x >= 0.4): P_timeout 0.81 within 60 steps, E[T] ~ 280
+    dx, dy = states[:, 0] - 0.27, states[:, 1] - 0.3
+    return np.where(np.abs(dx) > np.abs(dy), np.where(dx < 0, 3, 1), np.where(dy < 0, 0, 2))
+
 def wrong_shape(states):
     return np.zeros((len(states), 1), dtype=int)
 
@@ -272,3 +278,113 @@ def test_vectorised_move_and_classify_are_the_scalar_ones():
         want = [classify(box, obstacles, goals, segment, x[i], y[i], x2[i], y2[i]) for i in range(1000)]
         np.testing.assert_array_equal(kinds, want)
         assert len(set(want)) == 3  # every kind occurs: the test is not vacuous
+
+
+def dense_horizon_values(layout: str, actions: np.ndarray, p: float = 0.9, cap: int = 20) -> dict:
+    """Independent exact values of a deterministic policy from the layout text (as
+    ``dense_chain``): within the cap, the distribution pushed ``cap`` steps -- P(goal), P(unsafe),
+    P(running) and E[min(T, cap)] = sum over t < cap of P(T > t) -- and uncapped, from the
+    fundamental matrix N = (I - Q)^-1: P(goal) = N R_goal, E[T] = N 1."""
+    rows = layout.split("\n")
+    n_r, n_c = len(rows), len(rows[0])
+    kinds = "".join(rows)
+    S = n_r * n_c
+    T = np.zeros((S, S))
+    for s in range(S):
+        if kinds[s] in "#G":
+            continue
+        r, c = divmod(s, n_c)
+        a = int(actions[s])
+        for (dr, dc), q in zip((MOVES[a], *SLIPS[a]), (p, (1 - p) / 2, (1 - p) / 2), strict=True):
+            r2, c2 = min(max(r + dr, 0), n_r - 1), min(max(c + dc, 0), n_c - 1)
+            T[s, r2 * n_c + c2] += q
+    live = [s for s in range(S) if kinds[s] not in "#G"]
+    Q = T[np.ix_(live, live)]
+    to_goal = T[np.ix_(live, [s for s in range(S) if kinds[s] == "G"])].sum(axis=1)
+    to_unsafe = T[np.ix_(live, [s for s in range(S) if kinds[s] == "#"])].sum(axis=1)
+    start = live.index(kinds.index("S"))
+    d = np.zeros(len(live))
+    d[start] = 1.0
+    out = {"p_goal": 0.0, "p_fail": 0.0, "steps": 0.0}
+    for _ in range(cap):
+        out["steps"] += d.sum()
+        out["p_goal"] += d @ to_goal
+        out["p_fail"] += d @ to_unsafe
+        d = d @ Q
+    out["p_timeout"] = d.sum()
+    N = np.linalg.inv(np.eye(len(live)) - Q)
+    out["p_goal_uncapped"] = (N @ to_goal)[start]
+    out["steps_uncapped"] = N[start].sum()
+    return out
+
+
+# Around S a 4-cycle (S -> W -> N -> E -> S) that only slips let out; elsewhere S, then along
+# the bottom row to G. Cells 0-23 of LAYOUT, row-major.
+CYCLE = np.array([3, 2, 2, 2, 2, 2, 0, 1, 2, 2, 2, 2, 2, 2, 2, 2, 2, 2, 3, 3, 3, 1, 1, 1])
+
+
+def test_exact_values_say_their_horizon_and_capped_ones_match_monte_carlo(write_yaml, tmp_path):
+    """A looping policy (P_timeout 0.66 within the 20-step cap): evaluate's travel_return_exact
+    and steps_exact are the capped episode's, as travel_return_mc and steps_mc estimate, and the
+    uncapped travel return is beside them, each equal to the independent chain above (1e-9).
+    Monte Carlo: seed of the policy's own streams, 20,000 episodes; a capped travel return lies
+    in [-20, 4] and steps in [1, 20], so their standard errors are at most 12 / sqrt(20,000) and
+    9.5 / sqrt(20,000): each within 4.5 of those of the exact value (false alarm < 1e-5)."""
+    exp = _exp(write_yaml)
+    np.save(tmp_path / "cycle.npy", CYCLE)
+    res = invoke(
+        "evaluate", exp, tmp_path / "cycle.npy", "--out", tmp_path / "e", "--set", "risk.mc_episodes=20000"
+    )
+    assert res.exit_code == 0, res.output
+    r = _row(tmp_path / "e")
+    want = dense_horizon_values(LAYOUT, CYCLE)
+    travel = -want["steps"] + 5.0 * want["p_goal"]  # step cost 1, goal reward 5
+    travel_uncapped = -want["steps_uncapped"] + 5.0 * want["p_goal_uncapped"]
+    assert want["p_timeout"] > 0.5 and travel - travel_uncapped > 20  # it loops: the cap matters
+    assert r.p_timeout_exact == pytest.approx(want["p_timeout"], abs=1e-9)
+    assert r.steps_exact == pytest.approx(want["steps"], abs=1e-9)
+    assert r.travel_return_exact == pytest.approx(travel, abs=1e-9)
+    assert r.travel_return_exact_uncapped == pytest.approx(travel_uncapped, abs=1e-9)
+    n = 20_000
+    assert abs(r.travel_return_mc - r.travel_return_exact) <= 4.5 * 12 / np.sqrt(n)
+    assert abs(r.steps_mc - r.steps_exact) <= 4.5 * 9.5 / np.sqrt(n)
+    # The summary says which value is for which horizon.
+    assert f"exact, within 20 steps: P_fail 0.000000, P_timeout {r.p_timeout_exact:.6f}, " in res.output
+    assert f"travel return {travel:.4f}" in res.output
+    assert f"exact, uncapped: P_fail 0.000000, travel return {travel_uncapped:.4f}" in res.output
+    assert "Monte Carlo, within 20 steps: " in res.output
+    assert list(pd.read_csv(tmp_path / "e" / "evaluation.csv").columns[-3:]) == [
+        "travel_return_exact", "steps_exact", "travel_return_exact_uncapped"
+    ]  # fmt: skip
+
+
+def test_dp_values_within_the_cap_and_uncapped(cont):
+    """The DP model's values of a policy that hovers (most episodes reach the 60-step cap):
+    within the cap the outcomes add up to 1 and the travel return is the capped episode's,
+    far from the uncapped one; evaluate_dp's horizon H (the Monte Carlo event): one step at
+    H = 1, and E[min(T, H + 1)] - E[min(T, H)] = P(still running after H steps), each
+    horizon from its own pass (1e-12). A coarse 30 x 30 DP grid keeps it fast."""
+    from riskrl.base.config import load_experiment
+    from riskrl.exact.continuous_dp import DPSolution, evaluate_dp
+    from riskrl.worlds import world_of
+    from riskrl.worlds.continuous_eval import actions_of, dp_values
+    from riskrl.worlds.foreign import Selection
+
+    world = world_of(load_experiment(cont))
+    pol = world.read_foreign_policy("mypolicy:hover", Selection())
+    dp = dp_values(world, pol, lambda _: None, resolution=30)
+    assert dp["p_fail_dp"] + dp["p_goal_dp"] + dp["p_timeout_dp"] == pytest.approx(1.0, abs=1e-9)
+    assert dp["p_timeout_dp"] > 0.5 and dp["steps_dp"] <= 60 < dp["steps_dp_uncapped"]
+    assert dp["p_fail_dp_uncapped"] > dp["p_fail_dp"] + 0.5
+    assert dp["travel_return_dp"] == pytest.approx(-dp["steps_dp"] + 5.0 * dp["p_goal_dp"], abs=1e-12)
+    ref = world.dp_reference(30)
+    cx, cy = ref.grid.centres()
+    gx, gy = np.meshgrid(cx, cy, indexing="ij")
+    cells = actions_of(pol, np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
+    sol = DPSolution(0.0, cells, 3, np.zeros(4), np.zeros(gx.shape), 0)  # E at I, as hover
+    at = [evaluate_dp(ref.grid, ref.kernel, sol, max_steps=10, horizon=h) for h in range(1, 8)]
+    assert at[0]["steps_dp_capped"] == 1.0
+    for h in range(6):
+        step = at[h + 1]["steps_dp_capped"] - at[h]["steps_dp_capped"]
+        assert step == pytest.approx(at[h]["p_timeout_dp_capped"], abs=1e-12)
+        assert at[h + 1]["p_fail_dp_capped"] >= at[h]["p_fail_dp_capped"]

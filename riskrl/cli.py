@@ -424,10 +424,9 @@ def evaluate(
     seed: Annotated[
         int | None,
         typer.Option(
-            help="Pick the policy of this seed (seed column); also the seed index of the random "
-            "streams: seed J's of train.seed, as estimate-risk draws for run seed J [default: the "
-            "policy's own streams, from the SHA-256 of its actions: the same policy gives the same "
-            "numbers, different policies independent draws]."
+            help="Pick the policy of this seed (seed column); also the random streams: seed J's, "
+            "estimate-risk's for run seed J [default: the policy's own, from the SHA-256 of its "
+            "actions: one policy, one output; other policies, independent draws]."
         ),
     ] = None,
     delta: Annotated[float | None, typer.Option(help=PICK_DELTA)] = None,
@@ -437,13 +436,10 @@ def evaluate(
 ) -> None:
     """Judge a policy riskrl did not learn: P_fail with intervals, in the world of EXPERIMENT.
 
-    Grids, finite models, racetracks: exact P_fail, P_timeout, travel return and steps
-    (absorbing chain), Monte Carlo with 95% Wilson intervals (risk.mc_episodes), TD(0) with
-    --method td. Continuous: Monte Carlo in the true dynamics and the policy in the DP model.
-    Writes evaluation.csv (risk_summary.csv column names) and config.yaml. A column without a
-    suffix is for episodes capped at risk.max_steps, the event Monte Carlo measures (exact and
-    MC compare like for like); one ending in _uncapped is without a cap. policy_sha256 and
-    stream_seed say which random streams the estimates used (see --seed)."""
+    Grids, finite models, racetracks: exact values (absorbing chain), Monte Carlo with 95%
+    Wilson intervals, TD(0) with --method td. Continuous: Monte Carlo and the DP model. Writes
+    evaluation.csv and config.yaml: a column without a suffix is for episodes capped at
+    risk.max_steps, as Monte Carlo measures them; _uncapped, without a cap (docs/evaluate.md)."""
     from riskrl.pipelines import evaluate as evaluate_pipeline
     from riskrl.worlds.foreign import Selection
 

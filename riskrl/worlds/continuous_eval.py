@@ -279,15 +279,17 @@ def policy_digest(world, pol: ForeignPolicy) -> bytes:
     """SHA-256 of the policy (module docstring)."""
     if pol.kind == "lattice":
         table, lattice = pol.data
+        what = "lattice"
         parts = [np.ascontiguousarray(table, dtype=np.int64), np.ascontiguousarray(lattice, dtype=np.float64)]
-    else:
+    else:  # what it does at the probe points, whatever it is
         box = world.model.box
         cx = box[0] + (np.arange(PROBE) + 0.5) * (box[2] - box[0]) / PROBE
         cy = box[1] + (np.arange(PROBE) + 0.5) * (box[3] - box[1]) / PROBE
         gx, gy = np.meshgrid(cx, cy, indexing="ij")
         probe = np.vstack([np.column_stack([gx.ravel(), gy.ravel()]), world.model.start[None, :]])
+        what = f"actions at {PROBE} x {PROBE} cell centres and I"
         parts = [np.ascontiguousarray(actions_of(pol, probe), dtype=np.int64)]
-    h = hashlib.sha256(f"{pol.kind if pol.kind == 'lattice' else 'actions'} {PROBE}\n".encode())
+    h = hashlib.sha256(f"{what}\n".encode())
     for a in parts:
         h.update(f"{a.dtype.str} {a.shape}\n".encode() + a.tobytes())
     return h.digest()

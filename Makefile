@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed
 # pytest-xdist processes for `make test`: both cores, and one more to fill the fault tests' waits
 TEST_WORKERS ?= 3
 
-.PHONY: install test test-fast lint format bench golden golden-update reproduce-figures clean
+.PHONY: install test test-fast test-sb3 lint format bench golden golden-update reproduce-figures clean
 
 # riskrl and its core dependencies: all that `make reproduce-figures` needs.
 $(CORE): pyproject.toml
@@ -31,6 +31,11 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(BIN)/python -m tests.warm_jit
 	$(BIN)/pytest -q -n $(TEST_WORKERS) -m "not slow"
+
+# The sb3 extra (Stable-Baselines3 and torch, large: not part of `make install`) and its tests only.
+test-sb3: $(STAMP)
+	$(BIN)/pip install -q -e '.[dev,gym,sb3]'
+	$(BIN)/pytest -q -n 0 -m sb3 tests/test_sb3.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -13,6 +13,10 @@ runs batches first, first + 1, ... (sizes (K,)) and returns their counts (``Batc
   totals, so episodes.csv has one row per *batch* (goal / fail / timeout counts, mean length,
   mean travel return), not per episode.
 * ``GymTarget`` (``gym:ID``, ``gym:MODULE:ID``): ``riskrl.gym.episodes``; one row per episode.
+
+Either takes a Stable-Baselines3 zip, ``sb3:[ALGO:][stochastic:]PATH.zip`` (``worlds.sb3``): in
+a riskrl world as a policy table (or the continuous world's callable), in a gym env as the
+callable ``model.predict``; the zip is the policy file recorded (path, SHA-256).
 """
 
 from __future__ import annotations
@@ -38,11 +42,10 @@ from riskrl.algorithms.mc import MCCounts, mc_grid_stochastic, mc_lattice
 from riskrl.base import rng as rngmod
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput
-from riskrl.worlds import World, world_of
+from riskrl.worlds import World, sb3, world_of
 from riskrl.worlds.foreign import ForeignPolicy, Selection, load_callable, source_of
 
 GYM_PREFIX = "gym:"
-SB3_PREFIX = "sb3:"
 GYM_MAX_STEPS = 10_000  # gym targets' step cap beside the env's own time limit (--max-steps)
 MAX_AHEAD = 256  # batches per kernel call at most
 AHEAD_BYTES = 64 << 20  # ... and at most this many bytes of policy rows
@@ -168,11 +171,6 @@ class Target(ABC):
 def make_target(text: str | Path, policy: str | Path, settings: CertifySettings) -> Target:
     """The target named by ``text`` with its policy, every input checked (BadInput)."""
     text, policy = str(text), str(policy)
-    if policy.startswith(SB3_PREFIX):
-        raise BadInput(
-            f"policy {policy}: Stable-Baselines3 zips are not read yet; give a module:function that loads "
-            "the model and returns model.predict(obs, deterministic=True)[0] (docs/certify.md)"
-        )
     if text.startswith(GYM_PREFIX):
         return GymTarget(text, policy, settings)
     return WorldTarget(text, policy, settings)
@@ -248,7 +246,7 @@ class WorldTarget(Target):
         sel = s.select
         chosen = Selection(sel.get("eta"), int(sel["seed"]) if "seed" in sel else None, sel.get("delta"))
         try:
-            self.pol = self.world.read_foreign_policy(policy, chosen)
+            self.pol = sb3.read_policy(self.world, policy, chosen, s.seed)
         except BadInput as e:  # the readers name evaluate's options --eta / --seed / --delta
             raise BadInput(re.sub(r"--(eta|seed|delta)\b", r"--select \1=VALUE", str(e))) from None
         self.rows_kernel = ROW_KERNELS.get(self.pol.kind)
@@ -261,6 +259,9 @@ class WorldTarget(Target):
         self.recorded_target = str(path.resolve())
         policy_path = Path(self.pol.name) if Path(self.pol.name).is_file() else None
         self.recorded_policy = str(policy_path.resolve()) if policy_path is not None else policy
+        self._sb3 = sb3.record(policy) if sb3.is_sb3(policy) else None
+        if self._sb3 is not None:  # the zip is the policy's file
+            policy_path, self.recorded_policy = self._sb3.pop("path"), self._sb3.pop("spec")
         self._policy_source, self._policy_path = policy, policy_path
 
     def batches(self, first: int, sizes: np.ndarray, batch: int) -> Batches:
@@ -333,6 +334,7 @@ class WorldTarget(Target):
         if self._policy_path is None and p.kind == "callable":
             file = module_file(p.data)
             rec |= {"path": str(file) if file else None, "sha256": file_sha256(file) if file else None}
+        rec |= {"sb3": self._sb3} if self._sb3 is not None else {}
         return rec | {"kind": p.kind, "eta": nan(p.eta), "seed": p.seed, "delta": nan(p.delta)}
 
     def versions(self) -> dict[str, str]:
@@ -358,19 +360,26 @@ class GymTarget(Target):
             if (e.name or "").split(".")[0] != "gymnasium":
                 raise
             raise BadInput(f"target {text}: needs gymnasium (pip install 'riskrl[gym]')") from None
-        source = source_of(policy, callables=True)
-        if not isinstance(source, tuple):
-            raise BadInput(
-                f"policy {policy}: a gym: target takes a callable module:function (batched observations -> "
-                "actions); policy files apply to riskrl worlds"
-            )
-        fn = load_callable(*source)
+        self._sb3 = None
+        if sb3.is_sb3(policy):  # a Stable-Baselines3 zip: its predict, seeded from --seed if sampled
+            fn = sb3.load(policy, s.seed)
+            self._sb3 = sb3.record(policy)
+        else:
+            source = source_of(policy, callables=True)
+            if not isinstance(source, tuple):
+                raise BadInput(
+                    f"policy {policy}: a gym: target takes a callable module:function (batched observations "
+                    "-> actions) or an sb3:PATH.zip; policy files apply to riskrl worlds"
+                )
+            fn = load_callable(*source)
         self._seeds, self._names = episode_seeds, np.asarray(OUTCOME_NAMES)
         self.fail_code, self.timeout_code = OUTCOME_FAIL, OUTCOME_TIMEOUT
         self.gym = GymEpisodes(env_id, s.env_kwargs, fn, policy, s.failure_key, s.max_steps or GYM_MAX_STEPS)
         self.fn, self.policy_text, self.seed = fn, policy, s.seed
         self.name = env_id.split(":")[-1].replace("/", "-")
         self.recorded_target, self.recorded_policy = text, policy
+        if self._sb3 is not None:
+            self._zip, self.recorded_policy = self._sb3.pop("path"), self._sb3.pop("spec")
 
     def batches(self, first: int, sizes: np.ndarray, batch: int) -> Batches:
         run, fail, timeout, frames = [], [], [], []
@@ -401,6 +410,8 @@ class GymTarget(Target):
         return {"kind": "gym", **d, "entry_point_sha256": file_sha256(file) if file else None}
 
     def describe_policy(self) -> dict[str, Any]:
+        if self._sb3 is not None:
+            return _file_record(self.policy_text, self._zip) | {"kind": "sb3", "sb3": self._sb3}
         file = module_file(self.fn)
         return _file_record(self.policy_text, file) | {"kind": "callable"}
 

@@ -22,7 +22,7 @@ from riskrl import io
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput
 from riskrl.pipelines.common import Progress, default_out, parse_robust, quiet
-from riskrl.worlds import world_of
+from riskrl.worlds import sb3, world_of
 from riskrl.worlds.foreign import Selection
 
 EVALUATION_CSV = "evaluation.csv"
@@ -59,7 +59,7 @@ def evaluate(
     if out.exists() and not force:
         raise BadInput(f"{out}: already exists; pass --force to replace it or --out DIR")
     interval = parse_robust(robust)
-    pol = world.read_foreign_policy(policy, selection)
+    pol = sb3.read_policy(world, policy, selection, exp.train.seed)  # sb3:PATH.zip or the world's own
     t0 = time.perf_counter()
     row = world.evaluate_foreign(pol, chosen, progress)
     if interval is not None:

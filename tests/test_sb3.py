@@ -338,9 +338,9 @@ def test_the_vec_env_steps_as_dummy_vec_env_of_the_single_env(env_id, kwargs):
 @pytest.mark.sb3
 def test_the_vec_env_episodes_have_the_exact_outcome_probabilities():
     """With noise (the paper grid, success_prob 0.9, cap 100): a fixed policy's episodes on 16
-    copies, seed 5, 2,500 steps (40,000 copy-steps, 4,433 episodes): the failure fraction within 4 sd of the exact
-    P_fail of that policy (riskrl's absorbing chain) -- the same-step reset leaves the dynamics
-    of each episode as the single env's."""
+    copies, seed 5, 2,500 steps (40,000 copy-steps, 4,433 episodes): the failure fraction within
+    4 sd of the exact P_fail of that policy (riskrl's absorbing chain) -- the same-step reset
+    leaves the dynamics of each episode as the single env's."""
     pytest.importorskip("stable_baselines3")
     from riskrl.base.config import load_experiment
     from riskrl.gym.sb3 import make_vec_env

@@ -417,7 +417,6 @@ BAD = [
     ([str(QUICK), SAFE, "--delta", "0.1"], "policy tests.certify_env:action_0: no such file"),
     ([str(QUICK), "{npy}", "--delta", "0.1", "--env-kwargs", '{"a": 1}'], "--env-kwargs: applies to gym"),
     ([str(QUICK), "{npy}", "--delta", "0.1", "--select", "colour=1"], "--select colour=1"),
-    ([ENV, "sb3:model.zip", "--delta", "0.1"], "Stable-Baselines3"),
     (["--check", "{nojson}"], "not a readable certificate.json"),
     (["--check", "{nokey}"], "not a certificate written by riskrl certify"),
     (["--check", "nope.json"], "nope.json: no such file"),

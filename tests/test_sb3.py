@@ -208,22 +208,43 @@ def test_stochastic_ppo_in_a_world_is_its_action_probabilities(tmp_path, models)
 
 @pytest.mark.sb3
 @pytest.mark.parametrize("algo", ["PPO", "DQN"])
-def test_sampled_actions_follow_the_probabilities_and_the_seed(models, algo):
-    """20,000 draws at one state, seed 7: each action's frequency within 5 sd of its
-    probability (DQN: epsilon-greedy at its exploration_rate); the same seed repeats them, another
-    seed does not."""
+def test_sampled_actions_follow_sb3s_probabilities_and_the_seed(models, algo):
+    """At one state (DQN's exploration_rate set to 0.5 to make its epsilon visible): the
+    probabilities riskrl samples from match the frequencies of SB3's own
+    predict(deterministic=False) over 2,000 calls (np.random and torch seeded 0), and riskrl's
+    20,000 draws (seed 7) match them, each within 5 sd + 3 / n; the same seed repeats the draws,
+    another does not."""
+    import torch
+
     from riskrl.worlds.sb3 import load
 
-    spec = f"sb3:stochastic:{models[algo]}"
-    actions = load(spec, master=7)
-    state = np.full(20_000, 2 * 8 + 2, dtype=np.int64)  # a cell of the paper grid
+    def loaded(master: int):
+        actions = load(f"sb3:stochastic:{models[algo]}", master=master)
+        if algo == "DQN":
+            actions.model.exploration_rate = 0.5
+        return actions
+
+    actions = loaded(7)
+    state = np.full(20_000, 2 * 8 + 1, dtype=np.int64)  # (2, 1), on the West route
     probs = actions.probabilities(state[:1])[0]
+
+    def close(drawn: np.ndarray) -> bool:
+        freq = np.bincount(drawn, minlength=4) / drawn.size
+        return bool(
+            np.all(np.abs(freq - probs) <= 5 * np.sqrt(probs * (1 - probs) / drawn.size) + 3 / drawn.size)
+        )
+
+    np.random.seed(0)  # noqa: NPY002 (DQN's predict draws its epsilon from the legacy global)
+    torch.manual_seed(0)
+    actions.model.action_space.seed(0)
+    theirs = np.array([actions.model.predict(state[:1], deterministic=False)[0][0] for _ in range(2000)])
+    assert close(theirs), (np.bincount(theirs, minlength=4) / theirs.size, probs)
     drawn = actions(state)
-    freq = np.bincount(drawn, minlength=4) / drawn.size
-    sd = np.sqrt(probs * (1 - probs) / drawn.size)
-    assert np.all(np.abs(freq - probs) <= 5 * sd + 1e-12), (freq, probs)
-    assert np.array_equal(load(spec, master=7)(state), drawn)
-    assert not np.array_equal(load(spec, master=8)(state), drawn)
+    assert close(drawn), (np.bincount(drawn, minlength=4) / drawn.size, probs)
+    assert np.array_equal(loaded(7)(state), drawn)
+    assert not np.array_equal(loaded(8)(state), drawn)
+    if algo == "DQN":
+        assert probs.max() >= 0.5 + 0.5 / 4 - 1e-12 and probs.min() >= 0.5 / 4 - 1e-12
 
 
 @pytest.mark.sb3

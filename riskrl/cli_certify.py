@@ -32,7 +32,10 @@ def certify(
         typer.Argument(
             metavar="POLICY",
             help="module:function (batched observations -> actions), or for a riskrl world a policy file "
-            "as `riskrl evaluate` reads (policy.csv, solve's tables, .npy, lattice CSV).",
+            "as `riskrl evaluate` reads (policy.csv, solve's tables, .npy, lattice CSV), or a saved "
+            "Stable-Baselines3 model sb3:[ALGO:][stochastic:]PATH.zip (extra riskrl[sb3]; the zip records "
+            "no class: PPO, A2C, DQN, SAC are told from it, else name ALGO, e.g. sb3:TD3:m.zip; "
+            "deterministic actions unless stochastic:, then sampled from a stream of --seed).",
         ),
     ] = None,
     delta: Annotated[float | None, typer.Option(help="The threshold: certify P(failure) <= DELTA.")] = None,

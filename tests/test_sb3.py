@@ -258,6 +258,40 @@ def test_stochastic_certify_on_a_gym_env_reproduces(tmp_path, models):
 
 
 @pytest.mark.sb3
+def test_in_the_continuous_world_a_zip_is_the_callable_of_its_predict(tmp_path):
+    """paper-continuous.yaml, an untrained PPO of riskrl/PaperContinuous-v0 (seed 1), Monte
+    Carlo of 500 episodes (seed 0): the zip's row equals a module:function wrapper's;
+    stochastic: gives the same row twice (sampled from the seed's stream)."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+
+    import riskrl.gym  # noqa: F401
+
+    torch.set_num_threads(1)
+    zip_path = tmp_path / "cont.zip"
+    env = gym.make("riskrl/PaperContinuous-v0")
+    PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=1, device="cpu").save(zip_path)
+    (tmp_path / "wrapc.py").write_text(
+        f"from stable_baselines3 import PPO\nmodel = PPO.load({str(zip_path)!r}, device='cpu')\n"
+        "def act(states):\n    return model.predict(states, deterministic=True)[0]\n"
+    )
+    experiment = ROOT / "experiments" / "paper-continuous.yaml"
+    rows = {}
+    for name, policy in (
+        ("zip", f"sb3:{zip_path}"), ("fn", f"{tmp_path / 'wrapc.py'}:act"),
+        ("s1", f"sb3:stochastic:{zip_path}"), ("s2", f"sb3:stochastic:{zip_path}"),
+    ):  # fmt: skip
+        args = ["--method", "mc", "--set", "risk.mc_episodes=500", "--out", tmp_path / name]
+        res = inproc("evaluate", experiment, policy, *args)
+        assert res.returncode == 0, res.stderr
+        rows[name] = pd.read_csv(tmp_path / name / "evaluation.csv").drop(columns="policy")
+    pd.testing.assert_frame_equal(rows["zip"], rows["fn"])
+    pd.testing.assert_frame_equal(rows["s1"], rows["s2"])
+    assert rows["s1"]["policy_kind"].iloc[0] == "callable"
+
+
+@pytest.mark.sb3
 def test_bad_zips_are_one_line_exit_2(tmp_path, models):
     """Not a zip, a zip without SB3's data, the wrong class named, a zip whose weights are cut
     short (SB3's load fails), an algorithm the zip cannot tell: one line naming the file, exit 2,

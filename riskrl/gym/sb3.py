@@ -30,8 +30,6 @@ import gymnasium
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-import riskrl.gym  # noqa: F401 (registers the riskrl/ ids)
-
 # The native env's per-copy arrays that a reset puts back (``riskrl.gym.vector._WorldVectorEnv``).
 _COPY_STATE = ("state", "steps", "prev_done")
 

@@ -262,6 +262,7 @@ def test_in_the_continuous_world_a_zip_is_the_callable_of_its_predict(tmp_path):
     """paper-continuous.yaml, an untrained PPO of riskrl/PaperContinuous-v0 (seed 1), Monte
     Carlo of 500 episodes (seed 0): the zip's row equals a module:function wrapper's;
     stochastic: gives the same row twice (sampled from the seed's stream)."""
+    pytest.importorskip("stable_baselines3")
     import gymnasium as gym
     import torch
     from stable_baselines3 import PPO

@@ -37,7 +37,7 @@ from riskrl.base import rng as rngmod
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput
 from riskrl.pipelines.common import Progress, default_out, parse_robust, quiet
-from riskrl.worlds import world_of
+from riskrl.worlds import sb3, world_of
 from riskrl.worlds.foreign import ForeignPolicy, Selection
 
 EVALUATION_CSV = "evaluation.csv"
@@ -77,7 +77,7 @@ def evaluate(
     if out.exists() and not force:
         raise BadInput(f"{out}: already exists; pass --force to replace it or --out DIR")
     interval = parse_robust(robust)
-    pol = world.read_foreign_policy(policy, selection)
+    pol = sb3.read_policy(world, policy, selection, exp.train.seed)  # sb3:PATH.zip or the world's own
     t0 = time.perf_counter()
     drawn, stream = with_streams(world, pol, selection)
     row = world.evaluate_foreign(drawn, chosen, progress)

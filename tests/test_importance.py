@@ -44,7 +44,7 @@ def _streams(n: int, seed: int, part: int = 0) -> np.ndarray:
 
 
 def _exact(model, policy, cap, timeout_fails=False) -> float:
-    fail, _, running = evaluate_policy_horizon(model, policy, cap)
+    fail, _, running, _ = evaluate_policy_horizon(model, policy, cap)
     return fail + (running if timeout_fails else 0.0)
 
 
@@ -463,7 +463,7 @@ def test_the_timeout_rule_sets_the_event(tmp_path, ruin_files):
     probability <= 2 alpha, stops it; seed 0 runs to the budget); each estimate within 20% (over 5
     standard errors at this n) of the exact value."""
     exp, policy, _ = ruin_files
-    fail, _, running = evaluate_policy_horizon(ruin_model(), np.zeros(11, dtype=np.int64), 6)
+    fail, _, running, _ = evaluate_policy_horizon(ruin_model(), np.zeros(11, dtype=np.int64), 6)
     assert running > 0.1 and fail < 1e-4
     for timeout, want in (("fail", fail + running), ("ok", fail)):
         s = CertifySettings(

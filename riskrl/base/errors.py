@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import atexit
 import errno
 import signal
 import sys
@@ -84,6 +85,30 @@ def install_signal_handlers() -> None:
         if signal.getsignal(sig) is not signal.SIG_IGN:  # a job started with Ctrl-C ignored
             signal.signal(sig, _on_signal)
     sys.unraisablehook = _unraisable(sys.__unraisablehook__)
+    atexit.unregister(_keep_exit_code)  # once, however often a process runs a command
+    atexit.register(_keep_exit_code)
+
+
+def _keep_exit_code() -> None:
+    """At exit after a signal the command handled: clear CPython's "unhandled KeyboardInterrupt"
+    flag, so the process exits with the command's code (130 for Ctrl-C) rather than killing
+    itself with SIGINT (exit status -2).
+
+    CPython sets the flag when a KeyboardInterrupt leaves code run through its ``PyRun_*``
+    functions -- e.g. Ctrl-C landing while Numba's first kernel imports scipy.linalg, whose
+    Cython module runs such code -- even though riskrl catches that interrupt further up and
+    ends cleanly; ``Py_RunMain`` checks the flag after the atexit handlers. CPython 3.8-3.11
+    keep it in the global ``_Py_UnhandledKeyboardInterrupt``; where it is not found (another
+    implementation or version), nothing is done.
+    """
+    if _signalled is None:
+        return
+    try:
+        import ctypes
+
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+    except (AttributeError, ValueError, OSError):
+        pass
 
 
 def interrupt_code(e: BaseException) -> int:

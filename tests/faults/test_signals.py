@@ -7,6 +7,7 @@ every outcome it can reach is checked."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -17,6 +18,7 @@ import pytest
 from riskrl import io
 from tests.faults.helpers import (
     QUICK,
+    ROOT,
     SLOW_RISK,
     TINY,
     complete_run,
@@ -192,3 +194,21 @@ def test_an_interrupt_inside_a_finalizer_prints_no_traceback():
     assert res.returncode == 0, res.stderr
     assert res.stderr.count("Exception ignored") == 1 and "ValueError: a bug" in res.stderr, res.stderr
     assert "Terminated" not in res.stderr and res.stderr.rstrip().endswith("after"), res.stderr
+
+
+def test_a_handled_interrupt_exits_with_its_code_though_cpython_flagged_it_unhandled(tmp_path):
+    """CPython flags a KeyboardInterrupt that left code run by its PyRun_* functions (Ctrl-C
+    while Numba's first kernel imports scipy.linalg) and, under ``python -m`` (as the tests and
+    many users run riskrl), kills the process with SIGINT at exit (status -2), though riskrl
+    handled it: planted here by setting the flag, the process must still exit with its own
+    code, 130."""
+    (tmp_path / "flagged.py").write_text(
+        "import ctypes, sys\n"
+        "from riskrl.base import errors\n"
+        "errors.install_signal_handlers()\n"
+        "ctypes.c_int.in_dll(ctypes.pythonapi, '_Py_UnhandledKeyboardInterrupt').value = 1\n"
+        "errors._signalled = 2\n"
+        "sys.exit(130)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    assert subprocess.run([sys.executable, "-m", "flagged"], cwd=tmp_path, env=env).returncode == 130

@@ -4,8 +4,9 @@
   its exact P_fail so that the run stays undecided and uses its whole budget), by batch size.
 * Foreign Gymnasium envs: certify's own time per batch (everything but the env's ``reset`` /
   ``step`` and the policy's calls, both timed from inside) as a fraction of the env's own
-  stepping time, on CartPole-v1 with a cost signal, riskrl's PaperGrid-v0 and the tests'
-  one-step env (the cheapest env there is: the worst case for the fraction).
+  stepping time, on Acrobot-v1 and CartPole-v1 with a cost signal (~50 and ~13 us a step),
+  riskrl's PaperGrid-v0 (~2 steps an episode) and the tests' one-step env (the cheapest env there
+  is: the worst case for the fraction, certify's cost per episode against one step).
 """
 
 from __future__ import annotations
@@ -78,12 +79,20 @@ def _register() -> None:
     import riskrl.gym  # noqa: F401 (registers riskrl/PaperGrid-v0)
     import tests.certify_env  # noqa: F401 (registers the one-step env)
 
-    if "bench/CartPoleCost-v1" not in gymnasium.registry:
-        gymnasium.register(
-            "bench/CartPoleCost-v1",
-            entry_point=lambda **kw: FallCost(gymnasium.make("CartPole-v1", **kw)),
-            disable_env_checker=True,
-        )
+    class NoCost(gymnasium.Wrapper):  # Acrobot's terminal state is its goal: never a failure
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            return obs, reward, terminated, truncated, {**info, "cost": 0.0}
+
+    for env_id, base, wrapper in (
+        ("bench/CartPoleCost-v1", "CartPole-v1", FallCost), ("bench/AcrobotCost-v1", "Acrobot-v1", NoCost),
+    ):  # fmt: skip
+        if env_id not in gymnasium.registry:
+            gymnasium.register(
+                env_id,
+                entry_point=lambda base=base, wrapper=wrapper, **kw: wrapper(gymnasium.make(base, **kw)),
+                disable_env_checker=True,
+            )
 
 
 def _time_envs(envs: list) -> None:
@@ -97,6 +106,11 @@ def lean(obs):
     return (obs[:, 2] + 0.5 * obs[:, 3] > 0).astype(np.int64)
 
 
+def pump(obs):
+    """Acrobot: torque with the second link's angular velocity (energy pumping)."""
+    return np.where(obs[:, 5] > 0, 2, 0).astype(np.int64)
+
+
 def east(obs):
     """PaperGrid: always East."""
     return np.ones(len(obs), dtype=np.int64)
@@ -108,7 +122,8 @@ def first(obs):
 
 
 FOREIGN = (  # (env id, policy, episodes, batch, timeout rule, delta: undecided over the budget)
-    ("bench/CartPoleCost-v1", "lean", 200, 100, "ok", 0.999999),
+    ("bench/AcrobotCost-v1", "pump", 500, 100, "ok", 0.001),
+    ("bench/CartPoleCost-v1", "lean", 500, 100, "ok", 0.001),
     ("riskrl/PaperGrid-v0", "east", 5_000, 100, "fail", 0.999999),
     ("certifytest/OneStep-v0", "first", 20_000, 100, "fail", 0.05),
 )
@@ -123,7 +138,7 @@ def foreign_overhead(report: Report) -> None:
     _register()
     import benchmarks.certify_speed as me
 
-    for name in ("lean", "east", "first"):
+    for name in ("pump", "lean", "east", "first"):
         setattr(me, f"timed_{name}", _timed(getattr(me, name), "policy"))
     for env_id, policy, episodes, batch, timeout, delta in FOREIGN:
         s = CertifySettings(delta=delta, max_episodes=episodes, batch=batch, timeout=timeout)

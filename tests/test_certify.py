@@ -309,7 +309,7 @@ class _Bernoulli(Target):
 
     def batches(self, first, sizes, batch):
         c = np.array([self.counts(first + i, int(s)) for i, s in enumerate(sizes)], dtype=np.int64)
-        rows = pd.DataFrame({"batch": first + np.arange(len(sizes))})
+        rows = {"batch": first + np.arange(len(sizes))}
         return Batches(first, np.asarray(sizes, dtype=np.int64), c[:, 0], c[:, 1], rows)
 
     def summary(self):

@@ -190,7 +190,7 @@ def sequential(target: Target, s: CertifySettings, progress: Progress = quiet) -
         episodes_run=int(sum(int(b.run.sum()) for b in runs)),
         batches=done,
         seconds=time.perf_counter() - t0,
-        rows=pd.concat([b.rows for b in runs], ignore_index=True),
+        rows=pd.DataFrame({name: np.concatenate([b.rows[name] for b in runs]) for name in runs[0].rows}),
     )
 
 

@@ -90,18 +90,20 @@ class CertifySettings:
 @dataclass
 class Batches:
     """Counts of K consecutive batches from ``first``: episodes ``run``, ``fail`` (failed) and
-    ``timeout`` (truncated without failing), each (K,) int64; ``rows``: their episodes.csv rows
+    ``timeout`` (truncated without failing), each (K,) int64; ``rows``: their episodes.csv rows,
+    column name -> array (a ``batch`` column; one DataFrame is made at the end, not one a batch)
     (a ``batch`` column)."""
 
     first: int
     run: np.ndarray
     fail: np.ndarray
     timeout: np.ndarray
-    rows: pd.DataFrame
+    rows: dict[str, np.ndarray]
 
     def take(self, k: int) -> Batches:
         """The first k of them."""
-        rows = self.rows[self.rows["batch"] < self.first + k].reset_index(drop=True)
+        keep = np.asarray(self.rows["batch"]) < self.first + k
+        rows = {name: np.asarray(col)[keep] for name, col in self.rows.items()}
         return Batches(self.first, self.run[:k], self.fail[:k], self.timeout[:k], rows)
 
 
@@ -271,7 +273,7 @@ class WorldTarget(Target):
         steps = np.concatenate([p.steps for p in parts])
         travel = np.concatenate([p.travel[:, 0] for p in parts])
         n = counts.sum(axis=1)
-        rows = pd.DataFrame(
+        rows = (
             {"batch": ids, "episodes": n}
             | {OUTCOMES[o]: counts[:, o] for o in (OUTCOME_GOAL, OUTCOME_FAIL, OUTCOME_TIMEOUT)}
             | {"mean_length": steps / n, "mean_return": travel / n}
@@ -391,15 +393,15 @@ class GymTarget(Target):
             fail.append(int((ep.outcome == self.fail_code).sum()))
             timeout.append(int((ep.outcome == self.timeout_code).sum()))
             frames.append(
-                pd.DataFrame(
-                    {
-                        "episode": start + np.arange(size), "batch": int(j), "seed": seeds, "return": ep.ret,
-                        "cost": ep.cost, "length": ep.length, "outcome": self._names[ep.outcome],
-                    }
-                )
+                {
+                    "episode": start + np.arange(size), "batch": np.full(size, int(j)), "seed": seeds,
+                    "return": ep.ret, "cost": ep.cost, "length": ep.length,
+                    "outcome": self._names[ep.outcome],
+                }
             )  # fmt: skip
         arr = lambda v: np.asarray(v, dtype=np.int64)  # noqa: E731
-        return Batches(first, arr(run), arr(fail), arr(timeout), pd.concat(frames, ignore_index=True))
+        rows = {name: np.concatenate([f[name] for f in frames]) for name in frames[0]}
+        return Batches(first, arr(run), arr(fail), arr(timeout), rows)
 
     def summary(self) -> str:
         return f"policy {self.policy_text} in gymnasium env {self.gym.env_id}"

@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from riskrl.cli import app
-from riskrl.envs.continuous import classify, classify_many, move, move_many
+from riskrl.envs.continuous import COMPASS_HEADINGS, classify, classify_many, move, move_many
 from tests.conftest import grid_raw
 
 cli = CliRunner()
@@ -260,7 +260,7 @@ def test_vectorised_move_and_classify_are_the_scalar_ones():
     box = np.array(CONT["env"]["box"], float)
     obstacles = np.array(CONT["env"]["obstacles"], float)
     goals = np.array(CONT["env"]["goals"], float)
-    beta = np.array([0.1, 0.1])
+    beta = 0.1 * np.array(COMPASS_HEADINGS)  # the (A, 2) moves table of step (0.1, 0.1)
     x, y = rng.uniform(-0.1, 1.1, (2, 1000))
     a = rng.integers(0, 4, 1000)
     n1, n2 = rng.standard_normal((2, 1000))

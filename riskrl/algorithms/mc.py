@@ -209,7 +209,7 @@ def _mc_continuous(model, spec, weights, rewards, episodes, max_steps, rng, out)
     step_cost = rewards.step_cost
     goal_reward = rewards.goal_reward
     counts, steps, travel_sums = out.counts, out.steps, out.travel
-    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.moves
     noise_std, segment = model.noise_std, model.segment
     x0 = model.start[0]
     y0 = model.start[1]
@@ -290,7 +290,7 @@ def mc_continuous(
 @jit
 def _trajectories_continuous(model, spec, w, max_steps, noise, state, paths, outcomes):
     """Episodes of one greedy policy from I; paths (n, max_steps + 1, 2) NaN-filled in place."""
-    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.moves
     q = np.empty(w.shape[0])
     zig = ZIG
     rs = (state[0], state[1], state[2], state[3])
@@ -426,7 +426,7 @@ def _mc_lattice(model, table, lattice, rewards, episodes, max_steps, rng, out):
     lattice = (x_low, y_low, hx, hy) the lower corner of cell (0, 0) and the cell size; a point
     acts as the cell it lies in (indices clamped to the table). Two normals per step."""
     counts, steps, travel_sums = out.counts, out.steps, out.travel
-    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.moves
     noise_std, segment = model.noise_std, model.segment
     nx = table.shape[1]
     ny = table.shape[2]

@@ -45,7 +45,6 @@ from riskrl.envs.continuous import (
     CELL_GOAL,
     CELL_SAFE,
     CELL_UNSAFE,
-    N_ACTIONS,
     ContinuousModel,
     classify,
     move,
@@ -59,8 +58,8 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
     model: ContinuousModel. spec: FeatureSpec. rewards: RewardSpec. eta: (R,). schedule:
     (2, episodes) epsilon and alpha per episode (alpha is multiplied by spec.alpha_scale).
     settings: TrainSpec. rng: (R, 4) uint64 SFC64 states, advanced in place. w: (R, A, F)
-    initial weights, updated in place. log: EpisodeLog written in place. diverged: (R,) bool
-    written in place.
+    initial weights, updated in place (A = the model's action count, ``model.moves.shape[0]``).
+    log: EpisodeLog written in place. diverged: (R,) bool written in place.
     """
     step_cost = rewards.step_cost
     goal_reward = rewards.goal_reward
@@ -71,8 +70,9 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
     episodes = schedule.shape[1]
     n_active = spec.n_active
     # Hoist the model's arrays: helpers take arrays, not the NamedTuple (see envs.continuous).
-    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.moves
     noise_std, segment = model.noise_std, model.segment
+    n_actions = beta.shape[0]
     x0 = model.start[0]
     y0 = model.start[1]
     # Bind outputs to locals: Numba (0.68) loses writes made through a NamedTuple attribute
@@ -85,7 +85,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
         # Rows 0 and 1 alternate as S_t and S_{t+1}; row 2 holds the start point I.
         idx = np.empty((3, n_active), dtype=np.int64)
         val = np.empty((3, n_active))
-        q = np.empty(N_ACTIONS)
+        q = np.empty(n_actions)
         active_features(spec, x0, y0, idx, val, 2)
         block = 0
         in_block = 0
@@ -95,7 +95,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
             x = x0
             y = y0
             cur = 2
-            for b in range(N_ACTIONS):
+            for b in range(n_actions):
                 total = 0.0
                 for k in range(n_active):
                     total += wr[b, idx[cur, k]] * val[cur, k]
@@ -103,7 +103,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
             rs, u = draw(rs)  # line 4, epsilon_greedy written out (see below)
             if u < epsilon:
                 rs, u = draw(rs)
-                a = int(u * N_ACTIONS)
+                a = int(u * n_actions)
             else:
                 a = argmax_first(q)
             t = 0
@@ -145,7 +145,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
                     for k in range(n_active):
                         idx[nxt, k] = active_index(spec, k, x2, y2)
                         val[nxt, k] = active_value(spec, k, x2, y2)
-                    for b in range(N_ACTIONS):
+                    for b in range(n_actions):
                         total = 0.0
                         for k in range(n_active):
                             total += wr[b, idx[nxt, k]] * val[nxt, k]
@@ -155,7 +155,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
                     rs, u = draw(rs)
                     if u < epsilon:
                         rs, u = draw(rs)
-                        a2 = int(u * N_ACTIONS)
+                        a2 = int(u * n_actions)
                     else:
                         a2 = argmax_first(q)
                     target = step_reward + gamma * q[a2]
@@ -174,7 +174,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
                 a = a2  # lines 18-19
             if stop:
                 diverged[r] = True
-                for b in range(N_ACTIONS):
+                for b in range(n_actions):
                     q_start[r, block, b] = action_value(wr, b, idx, val, 2, n_active)
                 break
             counts[r, block, outcome] += 1
@@ -182,7 +182,7 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
             ret_log[r, block] += ret
             in_block += 1  # counters, not ep // log_every: integer division is slow
             if ep == episodes - 1 or in_block == log_every:
-                for b in range(N_ACTIONS):
+                for b in range(n_actions):
                     q_start[r, block, b] = action_value(wr, b, idx, val, 2, n_active)
                 block += 1
                 in_block = 0
@@ -196,16 +196,17 @@ class SarsaLearner(ChunkedRuns):
     """
 
     def __init__(self, model, spec, rewards, epsilon, alpha, settings, rng, group):
-        super().__init__(rewards, epsilon, alpha, settings, rng, group, N_ACTIONS)
+        n_actions = model.moves.shape[0]
+        super().__init__(rewards, epsilon, alpha, settings, rng, group, n_actions)
         self.model, self.spec = model, spec
-        self.w = np.zeros((len(group), N_ACTIONS, spec.n_features))
+        self.w = np.zeros((len(group), n_actions, spec.n_features))
         self.diverged = np.zeros(len(group), dtype=np.bool_)
 
     def run(self, eta: np.ndarray, first: int, last: int) -> EpisodeLog:
         """Episodes [first, last) of every run at prices ``eta`` (R,); returns their log blocks
         (empty for runs that have diverged)."""
         eta = np.asarray(eta, float)[self.order]
-        settings, n_actions = self.settings, N_ACTIONS
+        settings, n_actions = self.settings, self.w.shape[1]
         if first == 0 and last == self.episodes:
             _sarsa(
                 self.model, self.spec, self.rewards, eta, self.schedule, settings, self.rng, self.w,

@@ -153,7 +153,7 @@ def _td_continuous(model, spec, weights, alpha, settings, rng, v, log_v, steps, 
     episodes = alpha.shape[0]
     n_active = spec.n_active
     n_actions = weights.shape[1]
-    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.moves
     noise_std, segment = model.noise_std, model.segment
     x0 = model.start[0]
     y0 = model.start[1]

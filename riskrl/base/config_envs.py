@@ -7,7 +7,7 @@ import hashlib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, SerializerFunctionWrapHandler, field_validator, model_serializer, model_validator
 
 from riskrl.base.config_types import Float, Int, Probability, _Model
 
@@ -77,8 +77,29 @@ def _check_rect(rect: Rect, what: str) -> None:
         raise ValueError(f"{what}: {list(rect)} must have x_min < x_max and y_min < y_max")
 
 
+class CompassActions(_Model):
+    """The paper's four actions N, W, S, E: a step of exactly +-beta along one axis."""
+
+    type: Literal["compass"] = "compass"
+
+
+class HeadingActions(_Model):
+    """``count`` evenly spaced headings theta_k = 2 pi k / count (heading 0 = east, counter-
+    clockwise); heading k moves (beta1 cos theta_k, beta2 sin theta_k) plus the noise."""
+
+    type: Literal["headings"]
+    count: Annotated[Int, Field(ge=1)]
+
+
+ActionSet = Annotated[CompassActions | HeadingActions, Field(discriminator="type")]
+
+
 class ContinuousEnv(_Model):
-    """Open safe box, closed rectangular obstacles and goals, Gaussian step noise (eqs. 17, 18)."""
+    """Open safe box, closed rectangular obstacles and goals, Gaussian step noise (eqs. 17, 18).
+
+    ``actions``: the action set (``{type: compass}``, the default, or ``{type: headings, count:
+    K}``). A compass config records no ``actions`` key, so its config.yaml is as before.
+    """
 
     type: Literal["continuous"]
     box: Rect
@@ -88,6 +109,14 @@ class ContinuousEnv(_Model):
     step: tuple[Annotated[Float, Field(gt=0)], Annotated[Float, Field(gt=0)]] = (0.1, 0.1)
     noise_std: Annotated[Float, Field(ge=0.0)] = 0.0223606797749979
     collision: Literal["endpoint", "segment"] = "endpoint"
+    actions: ActionSet = CompassActions()
+
+    @model_serializer(mode="wrap")
+    def _leave_out_compass(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        out = handler(self)
+        if isinstance(self.actions, CompassActions):
+            out.pop("actions", None)  # the default: config.yaml of a compass world unchanged
+        return out
 
     @model_validator(mode="after")
     def _check_geometry(self) -> ContinuousEnv:

@@ -1,9 +1,19 @@
 """Continuous world of Section III: the model as arrays and the noisy step (eqs. 17, 18).
 
 The safe region is an open box; leaving it is a failure. Obstacles are closed rectangles
-(unsafe), goals closed rectangles. Actions are N, W, S, E (indices 0..3, as in the grid): N adds
-``beta2`` to x2, W subtracts ``beta1`` from x1, S subtracts ``beta2`` from x2, E adds ``beta1``
-to x1, and every step adds independent Gaussian noise ``N(0, noise_std^2)`` to both coordinates.
+(unsafe), goals closed rectangles. The action set (``env.actions``) is one of:
+
+- ``compass`` (the default): N, W, S, E (indices 0..3, as in the grid): N adds ``beta2`` to x2,
+  W subtracts ``beta1`` from x1, S subtracts ``beta2`` from x2, E adds ``beta1`` to x1;
+- ``headings`` with ``count`` K: heading k (theta_k = 2 pi k / K, 0 = east, counter-clockwise)
+  adds ``(beta1 cos theta_k, beta2 sin theta_k)``.
+
+Every step adds independent Gaussian noise ``N(0, noise_std^2)`` to both coordinates. The model
+holds each action's unit move in ``headings`` (A, 2) and its displacement ``moves`` (A, 2) =
+``step * headings``, which :func:`move` adds. The compass table is written out exactly (0 and
++-1, so its moves are exactly 0 and +-beta: the same numbers as the old N/W/S/E branches, bit
+for bit), never computed from cos / sin (cos(pi / 2) is 6e-17, not 0): ``headings`` with K = 4
+is the compass only up to that rounding (and a permutation: heading 0 is E).
 
 A step's end point is classified with the grid's cell kinds, in this order: outside the open box
 -> CELL_UNSAFE, inside a closed obstacle -> CELL_UNSAFE, inside a closed goal -> CELL_GOAL, else
@@ -15,11 +25,13 @@ inside exactly when the end point does.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
 from riskrl.base.config import ContinuousEnv
+from riskrl.base.config_envs import HeadingActions
 from riskrl.base.jit import jit
 from riskrl.envs.grid import ACTIONS, CELL_GOAL, CELL_SAFE, CELL_UNSAFE, N_ACTIONS
 
@@ -29,8 +41,11 @@ __all__ = [
     "CELL_SAFE",
     "CELL_UNSAFE",
     "CELL_GOAL",
+    "COMPASS_HEADINGS",
     "ContinuousModel",
+    "action_labels",
     "build_continuous",
+    "heading_table",
     "classify",
     "classify_many",
     "continuous_step",
@@ -50,6 +65,8 @@ class ContinuousModel(NamedTuple):
     step:      (2,) float64 beta1, beta2.
     noise_std: float, sigma of n1 and n2.
     segment:   bool, test the step's segment against the obstacles (``collision: segment``).
+    headings:  (A, 2) float64 unit move of each action (compass: exact 0 / +-1 entries).
+    moves:     (A, 2) float64 displacement of each action before the noise, ``step * headings``.
     """
 
     box: np.ndarray
@@ -59,18 +76,46 @@ class ContinuousModel(NamedTuple):
     step: np.ndarray
     noise_std: float
     segment: bool
+    headings: np.ndarray
+    moves: np.ndarray
+
+
+# N, W, S, E written out: exact, not cos / sin of multiples of 90 degrees (see the docstring).
+COMPASS_HEADINGS = ((0.0, 1.0), (-1.0, 0.0), (0.0, -1.0), (1.0, 0.0))
+
+
+def heading_table(count: int) -> np.ndarray:
+    """(count, 2) unit vectors (cos theta_k, sin theta_k), theta_k = 2 pi k / count."""
+    theta = 2.0 * math.pi * np.arange(count) / count
+    return np.ascontiguousarray(np.stack([np.cos(theta), np.sin(theta)], axis=1))
+
+
+def action_labels(env: ContinuousEnv) -> tuple[str, ...]:
+    """How tables and figures name the actions: N, W, S, E, or each heading's angle in degrees
+    (``0deg``, ``22.5deg``, ...)."""
+    if isinstance(env.actions, HeadingActions):
+        k = env.actions.count
+        return tuple(f"{360.0 * i / k:g}deg" for i in range(k))
+    return ACTIONS
 
 
 def build_continuous(env: ContinuousEnv) -> ContinuousModel:
     """Model arrays of a validated continuous-world config."""
+    step = np.asarray(env.step, dtype=np.float64)
+    if isinstance(env.actions, HeadingActions):
+        headings = heading_table(env.actions.count)
+    else:
+        headings = np.array(COMPASS_HEADINGS, dtype=np.float64)
     return ContinuousModel(
         np.asarray(env.box, dtype=np.float64),
         np.asarray(env.obstacles, dtype=np.float64).reshape(-1, 4),
         np.asarray(env.goals, dtype=np.float64).reshape(-1, 4),
         np.asarray(env.start, dtype=np.float64),
-        np.asarray(env.step, dtype=np.float64),
+        step,
         float(env.noise_std),
         env.collision == "segment",
+        headings,
+        np.ascontiguousarray(step[None, :] * headings),
     )
 
 
@@ -128,22 +173,14 @@ def classify(box, obstacles, goals, segment, x, y, x2, y2):
 
 
 @jit
-def move(beta, noise_std, x, y, action, n1, n2):
+def move(moves, noise_std, x, y, action, n1, n2):
     """End point of action from (x, y) with standard-normal draws n1, n2 (eqs. 17, 18).
 
-    beta: (2,) step sizes. The noise added is ``noise_std * n1`` and ``noise_std * n2``.
+    moves: (A, 2) the model's displacement per action (``ContinuousModel.moves``). The noise
+    added is ``noise_std * n1`` and ``noise_std * n2``. For the compass the displacement is
+    exactly 0 or +-beta, so this is ``x + dx + noise_std * n1`` with the same dx as ever.
     """
-    dx = 0.0
-    dy = 0.0
-    if action == 0:  # N
-        dy = beta[1]
-    elif action == 1:  # W
-        dx = -beta[0]
-    elif action == 2:  # S
-        dy = -beta[1]
-    else:  # E
-        dx = beta[0]
-    return x + dx + noise_std * n1, y + dy + noise_std * n2
+    return x + moves[action, 0] + noise_std * n1, y + moves[action, 1] + noise_std * n2
 
 
 @jit
@@ -153,18 +190,18 @@ def continuous_step(model, x, y, action, n1, n2):
     Convenience form for tests and callers outside hot loops; kernels hoist the model's arrays
     and call :func:`move` and :func:`classify` directly.
     """
-    x2, y2 = move(model.step, model.noise_std, x, y, action, n1, n2)
+    x2, y2 = move(model.moves, model.noise_std, x, y, action, n1, n2)
     return x2, y2, classify(model.box, model.obstacles, model.goals, model.segment, x, y, x2, y2)
 
 
 @jit
-def move_many(beta, noise_std, x, y, actions, n1, n2):
+def move_many(moves, noise_std, x, y, actions, n1, n2):
     """``move`` of every element: (n,) arrays in, the (n,) end points out (the same function,
     element by element, so the result is bit for bit ``move``'s)."""
     x2 = np.empty(x.shape[0])
     y2 = np.empty(x.shape[0])
     for i in range(x.shape[0]):
-        x2[i], y2[i] = move(beta, noise_std, x[i], y[i], actions[i], n1[i], n2[i])
+        x2[i], y2[i] = move(moves, noise_std, x[i], y[i], actions[i], n1[i], n2[i])
     return x2, y2
 
 

@@ -43,7 +43,6 @@ from riskrl.envs.continuous import (
     CELL_GOAL,
     CELL_SAFE,
     CELL_UNSAFE,
-    N_ACTIONS,
     ContinuousModel,
     classify,
     move,
@@ -93,7 +92,7 @@ def build_dp_grid(model: ContinuousModel, resolution: int) -> DPGrid:
 
 
 def _step_vector(model: ContinuousModel, a: int) -> tuple[float, float]:
-    return move(model.step, 0.0, 0.0, 0.0, a, 0.0, 0.0)
+    return move(model.moves, 0.0, 0.0, 0.0, a, 0.0, 0.0)
 
 
 def interval_masses(means: np.ndarray, edges: np.ndarray, sigma: float) -> np.ndarray:
@@ -123,7 +122,7 @@ def gaussian_kernel(grid: DPGrid) -> Kernel:
     cx, cy = grid.centres()
     sigma = m.noise_std
     mx, my, out, sx, sy, s_out = [], [], [], [], [], []
-    for a in range(N_ACTIONS):
+    for a in range(m.moves.shape[0]):
         dx, dy = _step_vector(m, a)
         mx.append(interval_masses(cx + dx, grid.edges_x, sigma))
         my.append(interval_masses(cy + dy, grid.edges_y, sigma))
@@ -136,11 +135,11 @@ def gaussian_kernel(grid: DPGrid) -> Kernel:
 
 def _backup(k: Kernel, w: np.ndarray, out_value: float, const: float) -> np.ndarray:
     """(A, N, N): const + E[w(next cell)] + out_value * P(out of box), from every centre."""
-    return np.stack([const + k.mx[a] @ w @ k.my[a].T + out_value * k.out[a] for a in range(N_ACTIONS)])
+    return np.stack([const + k.mx[a] @ w @ k.my[a].T + out_value * k.out[a] for a in range(k.mx.shape[0])])
 
 
 def _start_backup(k: Kernel, w: np.ndarray, out_value: float, const: float) -> np.ndarray:
-    return np.array([const + k.sx[a] @ w @ k.sy[a] + out_value * k.s_out[a] for a in range(N_ACTIONS)])
+    return np.array([const + k.sx[a] @ w @ k.sy[a] + out_value * k.s_out[a] for a in range(k.mx.shape[0])])
 
 
 @dataclass
@@ -199,7 +198,8 @@ def evaluate_dp(
     reported as ``p_running_dp`` (a policy that parks in the safe set keeps it forever).
     """
     safe, goal, unsafe = grid.kind == CELL_SAFE, grid.kind == CELL_GOAL, grid.kind == CELL_UNSAFE
-    pick = [(sol.policy == a) & safe for a in range(N_ACTIONS)]
+    n_actions = kernel.mx.shape[0]
+    pick = [(sol.policy == a) & safe for a in range(n_actions)]
     a0 = sol.start_action
     d = np.outer(kernel.sx[a0], kernel.sy[a0])  # distribution after the first step
     p_fail, p_goal, steps = float(kernel.s_out[a0]), 0.0, 1.0
@@ -213,7 +213,7 @@ def evaluate_dp(
             break
         steps += running
         nxt = np.zeros_like(d)
-        for a in range(N_ACTIONS):
+        for a in range(n_actions):
             da = np.where(pick[a], d, 0.0)
             if not da.any():
                 continue
@@ -236,7 +236,7 @@ def _mc_cell_policy(model, policy, start_action, rewards, episodes, max_steps, r
     totals: (R, 3) steps, sum and sum of squares of the travel return.
     """
     box, obstacles, goals, segment = model.box, model.obstacles, model.goals, model.segment
-    beta, sigma = model.step, model.noise_std
+    beta, sigma = model.moves, model.noise_std
     step_cost = rewards.step_cost
     goal_reward = rewards.goal_reward
     n = policy.shape[0]

@@ -134,7 +134,7 @@ class ContinuousEnv(CapInSpec, gymnasium.Env):
         m = self.model
         n1, n2 = self.np_random.standard_normal(2)
         x, y = self.x
-        x2, y2 = move(m.step, m.noise_std, x, y, a, n1, n2)
+        x2, y2 = move(m.moves, m.noise_std, x, y, a, n1, n2)
         kind = classify(m.box, m.obstacles, m.goals, m.segment, x, y, x2, y2)
         self.x = np.array([x2, y2])
         if kind == CELL_UNSAFE:  # a safe or goal point lies inside the open box already

@@ -114,7 +114,7 @@ def _continuous_steps(model, reward, max_steps, actions, noise, state, steps, pr
     reward: StepReward (lambda, R^G, eta).
     """
     box, obstacles, goals, segment = model.box, model.obstacles, model.goals, model.segment
-    beta, sigma = model.step, model.noise_std
+    beta, sigma = model.moves, model.noise_std
     for i in range(state.shape[0]):
         if prev_done[i]:
             state[i, 0] = model.start[0]

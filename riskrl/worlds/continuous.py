@@ -24,7 +24,7 @@ from riskrl.algorithms.td import td_continuous
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Features
 from riskrl.base.errors import BadInput
-from riskrl.envs.continuous import ACTIONS, CELL_SAFE, ContinuousModel, build_continuous
+from riskrl.envs.continuous import ACTIONS, CELL_SAFE, ContinuousModel, action_labels, build_continuous
 from riskrl.exact.constrained import mixture_optimum
 from riskrl.exact.continuous_dp import (
     DEFAULT_SWEEP,
@@ -75,6 +75,10 @@ class ContinuousWorld(World):
         super().__init__(exp)
         self.model: ContinuousModel = build_continuous(exp.env)
         self.spec: FeatureSpec = build_features(exp.features or Features())
+        self.n_actions = int(self.model.moves.shape[0])
+        self.action_names = action_labels(exp.env)
+        if self.action_names != ACTIONS:  # K headings: the two ways around are those nearest W, E
+            self.report_actions = (self.action_names[self.n_actions // 2], self.action_names[0])
 
     # ----------------------------------------------------------------------------------------
     # Learning
@@ -128,15 +132,16 @@ class ContinuousWorld(World):
         return np.asarray(params, dtype=np.float64)
 
     def param_shape(self) -> tuple[int, ...]:
-        return (4, self.spec.n_features)
+        return (self.n_actions, self.spec.n_features)
 
     def start_actions(self, policy: np.ndarray) -> np.ndarray:
         return start_actions(self.spec, policy, self.model.start)
 
     def check_policy(self, policy: np.ndarray, runs: Runs) -> np.ndarray:
         weights = np.asarray(policy, dtype=np.float64)
-        if weights.shape != (runs.n, 4, self.spec.n_features):
-            raise ValueError(f"weights must be ({runs.n}, 4, {self.spec.n_features}), got {weights.shape}")
+        if weights.shape != (runs.n, self.n_actions, self.spec.n_features):
+            want = f"({runs.n}, {self.n_actions}, {self.spec.n_features})"
+            raise ValueError(f"weights must be {want}, got {weights.shape}")
         return weights
 
     # ----------------------------------------------------------------------------------------
@@ -200,7 +205,7 @@ class ContinuousWorld(World):
                     "steps": seg.values["steps_dp"],
                     "travel_return": -rw.step_cost * seg.values["steps_dp"]
                     + rw.goal_reward * seg.values["p_goal_dp"],
-                    "start_action": ACTIONS[seg.solution.start_action],
+                    "start_action": self.action_names[seg.solution.start_action],
                     "resolution": ref.grid.n,
                 }
                 for seg in segments
@@ -222,10 +227,10 @@ class ContinuousWorld(World):
         exp, rw = self.exp, self.exp.rewards
         row: dict[str, float | str] = {
             "eta": sol.eta,
-            "start_action": ACTIONS[sol.start_action],
+            "start_action": self.action_names[sol.start_action],
             "v_start": float(sol.q_start.max()),
         }
-        row.update({f"q_start_{a}": float(sol.q_start[i]) for i, a in enumerate(ACTIONS)})
+        row.update({f"q_start_{a}": float(sol.q_start[i]) for i, a in enumerate(self.action_names)})
         dp = ref.evaluate(sol)
         if mc:
             row.update(
@@ -273,13 +278,14 @@ class ContinuousWorld(World):
                         "seed": 0,
                         "x": cx[ii],
                         "y": cy[jj],
-                        "action": np.asarray(ACTIONS)[sol.policy[ii, jj]],
+                        "action": np.asarray(self.action_names)[sol.policy[ii, jj]],
                     }
                 )
             )
             last = rows[-1]
             progress(
-                f"solve: eta {eta:g}: DP {sol.sweeps} sweeps, start {ACTIONS[sol.start_action]}, P_fail MC "
+                f"solve: eta {eta:g}: DP {sol.sweeps} sweeps, start {self.action_names[sol.start_action]}, "
+                f"P_fail MC "
                 f"{last['p_fail']:.4f} [{last['p_fail_low']:.4f}, {last['p_fail_high']:.4f}], "
                 f"DP model {last['p_fail_dp']:.4f}"
             )

@@ -189,7 +189,7 @@ def _mc_callable(world, pol: ForeignPolicy, stream: np.random.SeedSequence) -> M
         xs, ys = x[live], y[live]
         a = actions_of(pol, np.column_stack([xs, ys]))
         noise = gen.standard_normal((live.size, 2))
-        x2, y2 = move_many(m.step, m.noise_std, xs, ys, a, noise[:, 0], noise[:, 1])
+        x2, y2 = move_many(m.moves, m.noise_std, xs, ys, a, noise[:, 0], noise[:, 1])
         kinds = classify_many(m.box, m.obstacles, m.goals, m.segment, xs, ys, x2, y2)
         steps[live] += 1
         x[live], y[live] = x2, y2

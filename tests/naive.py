@@ -444,3 +444,134 @@ def monte_carlo_continuous(env, feat, w, episodes, max_steps, gen):
         counts[outcome] += 1
         steps += t
     return counts, steps
+
+
+# --------------------------------------------------------------------------------------------
+# K-heading action sets (issue 19): env["actions"] = {"type": "headings", "count": K}
+
+
+def heading_moves(env):
+    """The (dx, dy) of each action before the noise: the compass N, W, S, E, or heading k of K
+    (theta = 2 pi k / K, 0 = east, counter-clockwise): (beta1 cos theta, beta2 sin theta)."""
+    actions = env.get("actions", {"type": "compass"})
+    b1, b2 = env["step"]
+    if actions["type"] == "compass":
+        return [(0.0, b2), (-b1, 0.0), (0.0, -b2), (b1, 0.0)]
+    K = actions["count"]
+    return [(b1 * math.cos(2.0 * math.pi * k / K), b2 * math.sin(2.0 * math.pi * k / K)) for k in range(K)]
+
+
+def heading_step(env, x, y, a, n1, n2):
+    """``continuous_step`` with action a of ``heading_moves(env)``: (x2, y2, kind)."""
+    dx, dy = heading_moves(env)[a]
+    x2 = x + dx + env["noise_std"] * n1
+    y2 = y + dy + env["noise_std"] * n2
+    bx0, by0, bx1, by1 = env["box"]
+    if not (bx0 < x2 < bx1 and by0 < y2 < by1):
+        return x2, y2, CELL_UNSAFE
+    for ob in env["obstacles"]:
+        if inside(ob, x2, y2):
+            return x2, y2, CELL_UNSAFE
+        if env["collision"] == "segment" and segment_meets(ob, x, y, x2, y2):
+            return x2, y2, CELL_UNSAFE
+    for g in env["goals"]:
+        if inside(g, x2, y2):
+            return x2, y2, CELL_GOAL
+    return x2, y2, CELL_SAFE
+
+
+def semi_gradient_sarsa_headings(
+    env, feat, step_cost, goal_reward, gamma, eta, epsilon, alpha, max_steps, gen
+):
+    """Algorithm 3 over the A actions of ``heading_moves(env)`` (``semi_gradient_sarsa`` with A
+    in place of 4). w: A lists of F weights; per-episode (outcome, steps, return, q(I, .))."""
+    x0, y0 = env["start"]
+    A = len(heading_moves(env))
+    F = len(features(feat, x0, y0))
+    scale = 1.0 / feat["tilings"] if feat["type"] == "tile" else 1.0
+    w = [[0.0] * F for _ in range(A)]  # line 1
+    episodes = []
+    for ep in range(len(epsilon)):  # line 2
+        x, y = x0, y0  # line 3
+        phi = features(feat, x, y)
+        a = epsilon_greedy([dot(w[b], phi) for b in range(A)], epsilon[ep], gen)  # line 4
+        t, ret, outcome = 0, 0.0, OUTCOME_TIMEOUT
+        while t < max_steps:  # line 5
+            n1, n2 = normal_pair(gen)
+            x2, y2, kind = heading_step(env, x, y, a, n1, n2)  # line 6
+            t += 1
+            q_sa = dot(w[a], phi)
+            if kind == CELL_GOAL:  # lines 7-9
+                reward = -step_cost + goal_reward
+                target, outcome = reward, OUTCOME_GOAL
+            elif kind == CELL_UNSAFE:  # lines 11-13
+                reward = -step_cost - eta
+                target, outcome = reward, OUTCOME_FAIL
+            else:  # lines 15-17
+                reward = -step_cost
+                phi2 = features(feat, x2, y2)
+                a2 = epsilon_greedy([dot(w[b], phi2) for b in range(A)], epsilon[ep], gen)
+                target = reward + gamma * dot(w[a2], phi2)
+            step = alpha[ep] * scale * (target - q_sa)
+            w[a] = [wi + step * xi if xi != 0.0 else wi for wi, xi in zip(w[a], phi, strict=True)]
+            ret += reward
+            if kind != CELL_SAFE:
+                break
+            x, y, phi, a = x2, y2, phi2, a2  # lines 18-19
+        phi0 = features(feat, x0, y0)
+        episodes.append((outcome, t, ret, [dot(w[b], phi0) for b in range(A)]))
+    return w, episodes
+
+
+def monte_carlo_headings(env, feat, w, episodes, max_steps, gen):
+    """``monte_carlo_continuous`` over the A actions of w (A x F): outcome counts, total steps."""
+    counts = [0, 0, 0]
+    steps = 0
+    for _ in range(episodes):
+        x, y = env["start"]
+        t, outcome = 0, OUTCOME_TIMEOUT
+        while t < max_steps:
+            phi = features(feat, x, y)
+            a = argmax_first([dot(w[b], phi) for b in range(len(w))])
+            n1, n2 = normal_pair(gen)
+            x, y, kind = heading_step(env, x, y, a, n1, n2)
+            t += 1
+            if kind != CELL_SAFE:
+                outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
+                break
+        counts[outcome] += 1
+        steps += t
+    return counts, steps
+
+
+def semi_gradient_td0_headings(env, feat, w, alpha, max_steps, timeout_fail, gen):
+    """``semi_gradient_td0`` for the greedy policy of weights w over A = len(w) headings."""
+    x0, y0 = env["start"]
+    F = len(features(feat, x0, y0))
+    scale = 1.0 / feat["tilings"] if feat["type"] == "tile" else 1.0
+    v = [0.0] * F  # line 1
+    trace = []
+    for ep in range(len(alpha)):  # line 2
+        x, y = x0, y0  # line 3
+        t = 0
+        while True:
+            phi = features(feat, x, y)
+            a = argmax_first([dot(w[b], phi) for b in range(len(w))])  # line 5
+            n1, n2 = normal_pair(gen)
+            x2, y2, kind = heading_step(env, x, y, a, n1, n2)  # line 6
+            t += 1
+            if kind == CELL_GOAL:  # line 8
+                target = 0.0
+            elif kind == CELL_UNSAFE:  # line 12
+                target = 1.0
+            elif t >= max_steps and timeout_fail:
+                target = 1.0
+            else:  # line 15
+                target = dot(v, features(feat, x2, y2))
+            step = alpha[ep] * scale * (target - dot(v, phi))
+            v = [vi + step * xi if xi != 0.0 else vi for vi, xi in zip(v, phi, strict=True)]
+            if kind != CELL_SAFE or t >= max_steps:
+                break
+            x, y = x2, y2
+        trace.append(dot(v, features(feat, x0, y0)))
+    return v, trace

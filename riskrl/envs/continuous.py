@@ -86,8 +86,10 @@ COMPASS_HEADINGS = ((0.0, 1.0), (-1.0, 0.0), (0.0, -1.0), (1.0, 0.0))
 
 def heading_table(count: int) -> np.ndarray:
     """(count, 2) unit vectors (cos theta_k, sin theta_k), theta_k = 2 pi k / count."""
-    theta = 2.0 * math.pi * np.arange(count) / count
-    return np.ascontiguousarray(np.stack([np.cos(theta), np.sin(theta)], axis=1))
+    # math.cos / math.sin (the C library's), not NumPy's SIMD loops, which may differ by an ulp
+    # between machines: a heading world's moves are the same numbers wherever it runs.
+    thetas = [2.0 * math.pi * k / count for k in range(count)]
+    return np.array([(math.cos(t), math.sin(t)) for t in thetas], dtype=np.float64).reshape(count, 2)
 
 
 def action_labels(env: ContinuousEnv) -> tuple[str, ...]:

@@ -194,3 +194,14 @@ def test_cli_run_and_solve_on_a_heading_experiment(tmp_path, write_yaml):
     names = {f"{45 * k:g}deg" for k in range(8)}
     summary = pd.read_csv(out / "risk_summary.csv")
     assert set(summary["start_action"]) <= names and summary["p_fail_mc"].notna().all()
+    solved = tmp_path / "solved"
+    args = ["solve", str(path), "--out", str(solved), "--resolution", "24", "--eta-max", "20"]
+    result = cli.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    optimal = pd.read_csv(solved / "optimal.csv")
+    assert [f"q_start_{a}" for a in sorted(names, key=lambda s: float(s[:-3]))] == [
+        c for c in optimal.columns if c.startswith("q_start_")
+    ]
+    assert set(optimal["start_action"]) <= names
+    assert set(pd.read_csv(solved / "optimal_policy.csv")["action"]) <= names
+    assert set(pd.read_csv(solved / "breakpoints.csv")["start_action"]) <= names

@@ -8,12 +8,17 @@ world-specific figures ``build_report`` draws beside the shared ones.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
+from matplotlib import colormaps
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
 from riskrl.algorithms.features import greedy_lattice
 from riskrl.algorithms.mc import trajectories_continuous
-from riskrl.envs.continuous import CELL_SAFE, classify_many
+from riskrl.envs.continuous import ACTIONS, CELL_SAFE, classify_many
 from riskrl.report import maps as M
 from riskrl.report.data import (
     N_TRAJECTORIES,
@@ -109,12 +114,64 @@ def fig_world(data: RunData) -> Figure:
     env = data.exp.env
     fig, (ax,) = panels(1, (7.9, 5.4))
     M.plot_continuous_world(**_world_kwargs(data), ax=ax, legend=True)
+    moves = f"({env.step[0]:g}, {env.step[1]:g})"
+    if data.world.action_names != ACTIONS:
+        n = len(data.world.action_names)
+        moves = f"(beta1 cos theta, beta2 sin theta), beta = {moves}, {n} headings theta,"
     ax.set_title(
-        f"{data.exp.name}: continuous domain\na step moves ({env.step[0]:g}, {env.step[1]:g}) plus "
+        f"{data.exp.name}: continuous domain\na step moves {moves} plus "
         f"N(0, {env.noise_std**2:.2g}) noise per coordinate",
         fontsize=10,
     )
     return fig
+
+
+def plot_heading_field(
+    world: Mapping[str, object],
+    xs: np.ndarray,
+    ys: np.ndarray,
+    actions: np.ndarray,
+    agreement: np.ndarray,
+    n_seeds: int,
+    headings: np.ndarray,
+    names: tuple[str, ...],
+    ax: Axes | None = None,
+) -> Axes:
+    """``maps.plot_action_field`` for K headings: each heading's colour from a cyclic colour map
+    by its angle, arrows along its unit move ``headings`` (K, 2); the legend lists the headings
+    the field uses."""
+    ax = M.plot_continuous_world(**world, ax=ax)
+    k = headings.shape[0]
+    cmap = colormaps["twilight_shifted"]
+    colors = [cmap(i / k) for i in range(k)]
+    dx = xs[1] - xs[0] if len(xs) > 1 else 0.01
+    dy = ys[1] - ys[0] if len(ys) > 1 else 0.01
+    rgba = np.zeros((*actions.shape, 4))
+    for a, c in enumerate(colors):
+        rgba[actions == a] = c
+    rgba[..., 3] = np.where(actions >= 0, 0.25 + 0.6 * agreement / max(n_seeds, 1), 0.0)
+    extent = (xs[0] - dx / 2, xs[-1] + dx / 2, ys[0] - dy / 2, ys[-1] + dy / 2)
+    ax.imshow(rgba, extent=extent, origin="lower", interpolation="nearest", zorder=2)
+    step = max(1, len(xs) // 12)
+    sub = (slice(step // 2, None, step), slice(step // 2, None, step))
+    X, Y = np.meshgrid(xs, ys)
+    A = actions[sub]
+    ok = A >= 0
+    U, V = headings[A[ok], 0], headings[A[ok], 1]  # the plot's y axis points up
+    ax.quiver(X[sub][ok], Y[sub][ok], U, V, color="k", pivot="middle", scale=30, width=0.004, zorder=3)
+    used = [a for a in range(k) if (actions == a).any()]
+    handles = [Patch(facecolor=colors[a], alpha=0.85, label=names[a]) for a in used]
+    ax.legend(
+        handles=handles,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.12),
+        ncol=max(min(len(handles), 4), 1),
+        frameon=False,
+        fontsize=7,
+        title=f"majority heading; paler = fewer of the {n_seeds} seeds agree",
+        title_fontsize=8,
+    )
+    return ax
 
 
 def fig_policy(data: RunData) -> Figure:
@@ -124,7 +181,11 @@ def fig_policy(data: RunData) -> Figure:
         # Every seed's final policy, as in the P_fail columns (diverged ones included).
         xs, ys, actions, agreement = action_field(data, params[data.rows(e)])
         n_bad = int(data.diverged[data.rows(e)].sum()) if data.diverged is not None else 0
-        M.plot_action_field(_world_kwargs(data), xs, ys, actions, agreement, data.n_seeds, ax=ax)
+        names, field = data.world.action_names, (xs, ys, actions, agreement, data.n_seeds)
+        if names == ACTIONS:
+            M.plot_action_field(_world_kwargs(data), *field, ax=ax)
+        else:
+            plot_heading_field(_world_kwargs(data), *field, data.world.model.headings, names, ax)
         bad = f" ({n_bad} diverged in training)" if n_bad else ""
         ax.set_title(f"{data.label(eta)}: majority of {seeds_text(data)}{bad}", fontsize=10)
     suptitle(

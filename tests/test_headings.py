@@ -205,3 +205,14 @@ def test_cli_run_and_solve_on_a_heading_experiment(tmp_path, write_yaml):
     assert set(optimal["start_action"]) <= names
     assert set(pd.read_csv(solved / "optimal_policy.csv")["action"]) <= names
     assert set(pd.read_csv(solved / "breakpoints.csv")["start_action"]) <= names
+    # riskrl evaluate reads the DP's lattice of headings back (by name)
+    lattice = str(solved / "optimal_policy.csv")
+    args = ["evaluate", str(path), lattice, "--eta", "15", "--method", "mc", "--out", str(tmp_path / "ev")]
+    result = cli.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    row = pd.read_csv(tmp_path / "ev" / "evaluation.csv").iloc[0]
+    best = optimal[optimal["eta"] == 15].iloc[0]
+    assert row["start_action"] == best["start_action"]
+    # the same cell policy, rolled out by a different kernel and stream: 300 episodes each, so
+    # the two MC estimates differ by ~0.04 (sd); 0.2 is 5 sd
+    assert row["p_fail_mc"] == pytest.approx(best["p_fail"], abs=0.2)

@@ -4,9 +4,11 @@ true dynamics and the DP model's value of the policy.
 Policies:
 
 * a Python callable ``module:function`` mapping an (n, 2) float64 array of states to n actions
-  (0..3 = N, W, S, E). The Monte Carlo loop steps every live episode together and calls it once
-  per step (numpy, with ``envs.continuous.move_many`` / ``classify_many``: the kernels' step,
-  element by element); noise from NumPy's SFC64 seeded with the seed's Monte Carlo stream.
+  (0..3 = N, W, S, E; with ``env.actions: {type: headings, count: K}`` heading indices 0..K-1
+  or their names ``0deg``, ``22.5deg``, ...). The Monte Carlo loop steps every live episode
+  together and calls it once per step (numpy, with ``envs.continuous.move_many`` /
+  ``classify_many``: the kernels' step, element by element); noise from NumPy's SFC64 seeded
+  with the seed's Monte Carlo stream.
 * a CSV action table on a lattice: columns ``x, y, action``, the centres of a regular lattice of
   cells (``riskrl solve``'s continuous ``optimal_policy.csv``, ``eta`` / ``seed`` picking one);
   a point acts as the cell it lies in. The cells must cover the box; a centre may be missing only
@@ -28,7 +30,15 @@ from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.algorithms.mc import MCCounts, mc_lattice
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
-from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, classify, classify_many, move_many
+from riskrl.envs.continuous import (
+    ACTIONS,
+    CELL_GOAL,
+    CELL_SAFE,
+    CELL_UNSAFE,
+    classify,
+    classify_many,
+    move_many,
+)
 from riskrl.exact.continuous_dp import DEFAULT_RESOLUTION, DPSolution, evaluate_dp
 from riskrl.worlds.base import Progress
 from riskrl.worlds.foreign import (
@@ -59,7 +69,7 @@ def read_continuous_policy(world, text: str, sel: Selection) -> ForeignPolicy:
         pol = ForeignPolicy(
             "callable", fn, text, float("nan") if sel.eta is None else float(sel.eta), int(sel.seed or 0)
         )
-        actions_of(pol, world.model.start[None, :].copy())  # fails early on a broken callable
+        actions_of(pol, world.model.start[None, :].copy(), world.action_names)  # fails early if broken
         return pol
     if source.suffix.lower() != ".csv":
         raise BadInput(
@@ -70,9 +80,9 @@ def read_continuous_policy(world, text: str, sel: Selection) -> ForeignPolicy:
     return ForeignPolicy("lattice", (table, lattice), str(source), eta, seed, delta=selected_delta(frame))
 
 
-def actions_of(pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:
+def actions_of(pol: ForeignPolicy, states: np.ndarray, names: tuple[str, ...] = ACTIONS) -> np.ndarray:
     """(n,) int64 actions of the policy at (n, 2) states; BadInput if a callable raises or
-    returns something else than n actions 0..3."""
+    returns something else than n actions 0..A-1 (A = len(names), the world's action names)."""
     if pol.kind == "lattice":
         table, lat = pol.data
         i = np.clip(np.floor((states[:, 0] - lat[0]) / lat[2]).astype(np.int64), 0, table.shape[0] - 1)
@@ -86,15 +96,17 @@ def actions_of(pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:
     # Reading what it returned runs the user's code too (__array__, __len__, __str__...).
     return call_foreign(
         what,
-        lambda: policy_actions(out, n, what),
+        lambda: policy_actions(out, n, what, names),
         lambda e: f"returned something that is not {n} actions ({e})",
     )
 
 
-def policy_actions(out: object, n: int, what: str) -> np.ndarray:
-    """(n,) int64 actions 0..3 from what a policy returned for n states; BadInput if it is not
-    n actions. A tuple (actions, state), as Stable-Baselines3's ``model.predict`` returns, is
-    refused with the fix rather than unpacked: riskrl does not guess what a tuple means."""
+def policy_actions(out: object, n: int, what: str, names: tuple[str, ...] = ACTIONS) -> np.ndarray:
+    """(n,) int64 actions 0..A-1 (``names``: the world's, N W S E by default) from what a policy
+    returned for n states; BadInput if it is not n actions. A tuple (actions, state), as
+    Stable-Baselines3's ``model.predict`` returns, is refused with the fix rather than unpacked:
+    riskrl does not guess what a tuple means."""
+    top = f"0..{len(names) - 1}"
     if isinstance(out, tuple) and len(out) == 2:
         if np.shape(out[0]) in ((n,), (n, 1)):  # not a scalar action: not a tuple of 2 actions
             raise BadInput(
@@ -109,16 +121,17 @@ def policy_actions(out: object, n: int, what: str) -> np.ndarray:
             f"({describe_exception(e)})"
         ) from None
     if a.shape != (n,):
-        raise BadInput(f"{what}: returned shape {a.shape} for {n} states; expected ({n},) actions 0..3")
+        raise BadInput(f"{what}: returned shape {a.shape} for {n} states; expected ({n},) actions {top}")
     if a.dtype.kind == "f":
         bad = ~np.isfinite(a) | (a != np.round(a))
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise BadInput(f"{what}: returned action {plain(a[i])} for state {i}; expected integers 0..3")
+            raise BadInput(f"{what}: returned action {plain(a[i])} for state {i}; expected integers {top}")
         a = a.astype(np.int64)
     if a.dtype.kind not in "iuUSO":
-        raise BadInput(f"{what}: returned dtype {a.dtype}; expected actions 0..3 (N, W, S, E)")
-    return action_indices(a, what)
+        kinds = "(N, W, S, E)" if names == ACTIONS else "(heading indices)"
+        raise BadInput(f"{what}: returned dtype {a.dtype}; expected actions {top} {kinds}")
+    return action_indices(a, what, names=names)
 
 
 def _lattice(world, frame, path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -133,7 +146,7 @@ def _lattice(world, frame, path: Path) -> tuple[np.ndarray, np.ndarray]:
     if missing.any():
         i = int(np.flatnonzero(missing)[0])
         raise BadInput(f"{what}: {where(frame, i)} has no action value (is the file truncated?)")
-    actions = action_indices(frame["action"].to_numpy(), what, frame.index)
+    actions = action_indices(frame["action"].to_numpy(), what, frame.index, world.action_names)
     axes = []
     for name, v in (("x", x), ("y", y)):
         u = np.unique(v)
@@ -187,7 +200,7 @@ def _mc_callable(world, pol: ForeignPolicy, stream: np.random.SeedSequence) -> M
         if live.size == 0:
             break
         xs, ys = x[live], y[live]
-        a = actions_of(pol, np.column_stack([xs, ys]))
+        a = actions_of(pol, np.column_stack([xs, ys]), world.action_names)
         noise = gen.standard_normal((live.size, 2))
         x2, y2 = move_many(m.moves, m.noise_std, xs, ys, a, noise[:, 0], noise[:, 1])
         kinds = classify_many(m.box, m.obstacles, m.goals, m.segment, xs, ys, x2, y2)
@@ -206,9 +219,11 @@ def evaluate_continuous(
     world, pol: ForeignPolicy, methods: list[str], progress: Progress
 ) -> dict[str, object]:
     """One evaluation.csv row: Monte Carlo (Wilson interval) and the policy in the DP model."""
-    exp, m = world.exp, world.model
+    exp, m, names = world.exp, world.model, world.action_names
     row: dict[str, object] = {
-        "start_action": start_text(np.eye(4)[actions_of(pol, m.start[None, :].copy())[0]])
+        "start_action": start_text(
+            np.eye(len(names))[actions_of(pol, m.start[None, :].copy(), names)[0]], names
+        )
     }
     if "mc" in methods and exp.risk.mc_episodes > 0:
         progress(f"evaluate: Monte Carlo of a {pol.kind} policy, {exp.risk.mc_episodes:,} episodes")
@@ -236,9 +251,10 @@ def dp_values(
     ref = world.dp_reference(resolution)
     cx, cy = ref.grid.centres()
     gx, gy = np.meshgrid(cx, cy, indexing="ij")
-    cells = actions_of(pol, np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
-    start = int(actions_of(pol, world.model.start[None, :].copy())[0])
-    sol = DPSolution(float(pol.eta), cells, start, np.zeros(4), np.zeros(gx.shape), 0)
+    names = world.action_names
+    cells = actions_of(pol, np.column_stack([gx.ravel(), gy.ravel()]), names).reshape(gx.shape)
+    start = int(actions_of(pol, world.model.start[None, :].copy(), names)[0])
+    sol = DPSolution(float(pol.eta), cells, start, np.zeros(len(names)), np.zeros(gx.shape), 0)
     dp = evaluate_dp(ref.grid, ref.kernel, sol, max_steps=DP_MAX_STEPS)
     rw = world.exp.rewards
     dp["travel_return_dp"] = -rw.step_cost * dp["steps_dp"] + rw.goal_reward * dp["p_goal_dp"]

@@ -216,3 +216,46 @@ def test_cli_run_and_solve_on_a_heading_experiment(tmp_path, write_yaml):
     # the same cell policy, rolled out by a different kernel and stream: 300 episodes each, so
     # the two MC estimates differ by ~0.04 (sd); 0.2 is 5 sd
     assert row["p_fail_mc"] == pytest.approx(best["p_fail"], abs=0.2)
+
+
+# --------------------------------------------------------------------------------------------
+# Gymnasium
+
+
+def test_gym_env_and_vector_env_expose_k_headings():
+    """PaperContinuous-v0 with ``actions=`` (16 headings): Discrete(16), check_env without
+    warnings, a step of heading k is the model's move (same draws: the env's np_random), the
+    native vector env takes 0..15 and refuses 16."""
+    gymnasium = pytest.importorskip("gymnasium")
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    import riskrl.gym  # noqa: F401  (registers the ids)
+    from riskrl.envs.continuous import move
+
+    actions = {"type": "headings", "count": 16}
+    env = gymnasium.make("riskrl/PaperContinuous-v0", actions=actions).unwrapped
+    assert env.action_space == gymnasium.spaces.Discrete(16)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=False)
+    assert not caught, [str(w.message) for w in caught]
+    obs, _ = env.reset(seed=3)
+    want = env.np_random.bit_generator.state  # the draws the step will use
+    gen = np.random.Generator(type(env.np_random.bit_generator)())
+    gen.bit_generator.state = want
+    n1, n2 = gen.standard_normal(2)
+    m = env.model
+    obs2 = env.step(5)[0]
+    assert obs2.tolist() == list(move(m.moves, m.noise_std, obs[0], obs[1], 5, n1, n2))
+    venv = gymnasium.make_vec(
+        "riskrl/PaperContinuous-v0", num_envs=3, vectorization_mode="vector_entry_point", actions=actions
+    )
+    assert venv.single_action_space == gymnasium.spaces.Discrete(16)
+    venv.reset(seed=0)
+    venv.step(np.array([0, 8, 15]))
+    with pytest.raises(ValueError, match="0..15"):
+        venv.step(np.array([0, 16, 1]))
+    with pytest.raises(ValueError, match="0..15"):
+        env.step(16)

@@ -25,7 +25,6 @@ from riskrl.envs.continuous import (
     CELL_GOAL,
     CELL_SAFE,
     CELL_UNSAFE,
-    N_ACTIONS,
     ContinuousModel,
     classify,
     move,
@@ -37,6 +36,13 @@ from riskrl.worlds import world_of
 
 MARGIN_SIGMAS = 8.0
 MAX_START_DRAWS = 10_000  # reset(options={"start": "random"}) by rejection
+
+
+def action_range(names: tuple[str, ...]) -> str:
+    """How an action error names the valid actions: ``0..3 (N, W, S, E)``, ``0..7 (headings
+    0deg .. 315deg)``."""
+    what = ", ".join(names) if len(names) <= 4 else f"headings {names[0]} .. {names[-1]}"
+    return f"0..{len(names) - 1} ({what})"
 
 
 def observation_bounds(model: ContinuousModel) -> tuple[np.ndarray, np.ndarray]:
@@ -75,7 +81,7 @@ class ContinuousEnv(CapInSpec, gymnasium.Env):
         self.max_steps = step_cap(self.experiment, max_steps)
         self.low, self.high = observation_bounds(self.model)
         self.observation_space = spaces.Box(self.low, self.high, shape=(2,), dtype=np.float64)
-        self.action_space = spaces.Discrete(N_ACTIONS)
+        self.action_space = spaces.Discrete(len(self.world.action_names))  # K headings or N W S E
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}: choose from {self.metadata['render_modes']}")
         self.render_mode = render_mode
@@ -127,8 +133,8 @@ class ContinuousEnv(CapInSpec, gymnasium.Env):
 
     def step(self, action):
         a = int(action)
-        if not 0 <= a < N_ACTIONS:
-            raise ValueError(f"action {action!r}: must be 0..3 (N, W, S, E)")
+        if not 0 <= a < self.action_space.n:
+            raise ValueError(f"action {action!r}: must be {action_range(self.world.action_names)}")
         if self.outcome in ("goal", "fail"):  # stepping after the end: stay
             return self.x.copy(), 0.0, True, False, {"cost": 0.0, "outcome": self.outcome}
         m = self.model

@@ -27,10 +27,10 @@ from gymnasium.vector.utils import batch_space
 from riskrl.base.config import Experiment
 from riskrl.base.jit import jit
 from riskrl.envs.continuous import classify, move
-from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, N_ACTIONS, grid_step
+from riskrl.envs.grid import ACTIONS, CELL_GOAL, CELL_SAFE, CELL_UNSAFE, grid_step
 from riskrl.exact.grid import terminal_rewards
 from riskrl.gym.build import VECTOR_KEYWORDS, experiment_from
-from riskrl.gym.continuous import observation_bounds
+from riskrl.gym.continuous import action_range, observation_bounds
 from riskrl.gym.grid import OUTCOMES, CapInSpec, step_cap
 from riskrl.worlds import world_of
 
@@ -141,8 +141,15 @@ class _WorldVectorEnv(CapInSpec, VectorEnv):
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def _setup(
-        self, num_envs: int, exp: Experiment, eta: float, max_steps: int | None, max_episode_steps: int | None
+        self,
+        num_envs: int,
+        exp: Experiment,
+        eta: float,
+        max_steps: int | None,
+        max_episode_steps: int | None,
+        names: tuple[str, ...] = ACTIONS,
     ) -> None:
+        """``names``: the world's actions (a continuous world's K headings, else the compass)."""
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.num_envs = int(num_envs)
@@ -150,7 +157,8 @@ class _WorldVectorEnv(CapInSpec, VectorEnv):
         rw = exp.rewards
         self.step_cost, self.goal_reward, self.eta = float(rw.step_cost), float(rw.goal_reward), float(eta)
         self.max_steps = step_cap(exp, max_steps, max_episode_steps)
-        self.single_action_space = spaces.Discrete(N_ACTIONS)
+        self.action_names = names
+        self.single_action_space = spaces.Discrete(len(names))
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
         self.prev_done = np.zeros(self.num_envs, dtype=bool)
@@ -161,8 +169,8 @@ class _WorldVectorEnv(CapInSpec, VectorEnv):
         a = np.asarray(actions)
         if a.shape != (self.num_envs,) or not np.issubdtype(a.dtype, np.integer):
             raise ValueError(f"actions must be {self.num_envs} integers, got shape {a.shape} {a.dtype}")
-        if a.min() < 0 or a.max() >= N_ACTIONS:
-            raise ValueError("actions must be 0..3 (N, W, S, E)")
+        if a.min() < 0 or a.max() >= len(self.action_names):
+            raise ValueError(f"actions must be {action_range(self.action_names)}")
         return a.astype(np.int64, copy=False)
 
     def _reset_counters(self, seed) -> None:
@@ -232,7 +240,7 @@ class ContinuousVectorEnv(_WorldVectorEnv):
     ):
         exp = experiment_from("continuous", experiment, config, keywords=VECTOR_KEYWORDS, **kwargs)
         world = world_of(exp)
-        self._setup(num_envs, exp, eta, max_steps, max_episode_steps)
+        self._setup(num_envs, exp, eta, max_steps, max_episode_steps, world.action_names)
         self.model = world.model
         self.reward = StepReward(float(self.step_cost), float(self.goal_reward), float(self.eta))
         self.low, self.high = observation_bounds(self.model)

@@ -78,7 +78,8 @@ class ContinuousWorld(World):
         self.n_actions = int(self.model.moves.shape[0])
         self.action_names = action_labels(exp.env)
         if self.action_names != ACTIONS:  # K headings: the two ways around are those nearest W, E
-            self.report_actions = (self.action_names[self.n_actions // 2], self.action_names[0])
+            ways = (self.action_names[self.n_actions // 2], self.action_names[0])
+            self.report_actions = tuple(dict.fromkeys(ways))  # one heading: itself, once
 
     # ----------------------------------------------------------------------------------------
     # Learning

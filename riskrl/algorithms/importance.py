@@ -299,7 +299,7 @@ def _continuous_rollouts(
     noise N(0, noise_std^2) and the proposal N(0, (kappa noise_std)^2) per coordinate, for every
     run r in parallel. The standard-normal draws z become n = z (nominal) or n = kappa z; per
     coordinate log q(n) - log p(n) = -log kappa + n^2 (1 - 1 / kappa^2) / 2. ce (R, 2) zero."""
-    box, obstacles, goals, step = model.box, model.obstacles, model.goals, model.step
+    box, obstacles, goals, moves = model.box, model.obstacles, model.goals, model.moves
     noise_std, segment = model.noise_std, model.segment
     zig = ZIG
     log_kappa = np.log(kappa)
@@ -324,7 +324,7 @@ def _continuous_rollouts(
                 n1 = scale * z1
                 n2 = scale * z2
                 sum_sq += n1 * n1 + n2 * n2
-                x2, y2 = move(step, noise_std, px, py, a, n1, n2)
+                x2, y2 = move(moves, noise_std, px, py, a, n1, n2)
                 kind = classify(box, obstacles, goals, segment, px, py, x2, y2)
                 t += 1
                 if kind != CELL_SAFE:

@@ -30,6 +30,7 @@ from pydantic import (
 
 from riskrl.base import multiplier_methods
 from riskrl.base.config_envs import (
+    ContinuousActions,
     ContinuousEnv,
     FiniteEnv,
     GridEnv,
@@ -238,6 +239,11 @@ class Experiment(_Model):
         if self.train.algorithm not in learners:
             raise ValueError(
                 f"train.algorithm: the {self.env.type} world learns with {' or '.join(learners)}"
+            )
+        free_angle = isinstance(getattr(self.env, "actions", None), ContinuousActions)
+        if free_angle and self.train.algorithm == "sarsa":
+            raise ValueError(
+                "train.algorithm: sarsa needs a finite action set (env.actions: compass or headings)"
             )
         if self.features is not None and self.env.type not in FEATURE_WORLDS:
             raise ValueError("features: only continuous worlds take features")

@@ -91,14 +91,23 @@ class HeadingActions(_Model):
     count: Annotated[Int, Field(ge=1)]
 
 
-ActionSet = Annotated[CompassActions | HeadingActions, Field(discriminator="type")]
+class ContinuousActions(_Model):
+    """The heading angle theta in [-pi, pi) chosen freely (0 = east, counter-clockwise): the move
+    is (beta1 cos theta, beta2 sin theta) plus the noise (``envs.continuous.move_angle``). Learned
+    by ``train.algorithm: actor_critic`` only (the tabular-action learners need a finite set)."""
+
+    type: Literal["continuous"]
+
+
+ActionSet = Annotated[CompassActions | HeadingActions | ContinuousActions, Field(discriminator="type")]
 
 
 class ContinuousEnv(_Model):
     """Open safe box, closed rectangular obstacles and goals, Gaussian step noise (eqs. 17, 18).
 
-    ``actions``: the action set (``{type: compass}``, the default, or ``{type: headings, count:
-    K}``). A compass config records no ``actions`` key, so its config.yaml is as before.
+    ``actions``: the action set (``{type: compass}``, the default, ``{type: headings, count:
+    K}`` or ``{type: continuous}``, a free heading angle). A compass config records no
+    ``actions`` key, so its config.yaml is as before.
     """
 
     type: Literal["continuous"]

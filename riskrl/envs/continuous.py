@@ -6,7 +6,10 @@ The safe region is an open box; leaving it is a failure. Obstacles are closed re
 - ``compass`` (the default): N, W, S, E (indices 0..3, as in the grid): N adds ``beta2`` to x2,
   W subtracts ``beta1`` from x1, S subtracts ``beta2`` from x2, E adds ``beta1`` to x1;
 - ``headings`` with ``count`` K: heading k (theta_k = 2 pi k / K, 0 = east, counter-clockwise)
-  adds ``(beta1 cos theta_k, beta2 sin theta_k)``.
+  adds ``(beta1 cos theta_k, beta2 sin theta_k)``;
+- ``continuous``: any angle theta, wrapped to [-pi, pi) (:func:`wrap_angle`), adds ``(beta1 cos
+  theta, beta2 sin theta)`` (:func:`move_angle`). Its model has no action table: ``headings`` and
+  ``moves`` are (0, 2).
 
 Every step adds independent Gaussian noise ``N(0, noise_std^2)`` to both coordinates. The model
 holds each action's unit move in ``headings`` (A, 2) and its displacement ``moves`` (A, 2) =
@@ -31,7 +34,7 @@ from typing import NamedTuple
 import numpy as np
 
 from riskrl.base.config import ContinuousEnv
-from riskrl.base.config_envs import HeadingActions
+from riskrl.base.config_envs import ContinuousActions, HeadingActions
 from riskrl.base.jit import jit
 from riskrl.envs.grid import ACTIONS, CELL_GOAL, CELL_SAFE, CELL_UNSAFE, N_ACTIONS
 
@@ -49,7 +52,10 @@ __all__ = [
     "classify",
     "classify_many",
     "continuous_step",
+    "angle_step",
     "move",
+    "move_angle",
+    "wrap_angle",
     "move_many",
     "segment_hits_rect",
 ]
@@ -106,6 +112,8 @@ def build_continuous(env: ContinuousEnv) -> ContinuousModel:
     step = np.asarray(env.step, dtype=np.float64)
     if isinstance(env.actions, HeadingActions):
         headings = heading_table(env.actions.count)
+    elif isinstance(env.actions, ContinuousActions):
+        headings = np.zeros((0, 2))  # a free angle: no table (move_angle)
     else:
         headings = np.array(COMPASS_HEADINGS, dtype=np.float64)
     return ContinuousModel(
@@ -193,6 +201,31 @@ def continuous_step(model, x, y, action, n1, n2):
     and call :func:`move` and :func:`classify` directly.
     """
     x2, y2 = move(model.moves, model.noise_std, x, y, action, n1, n2)
+    return x2, y2, classify(model.box, model.obstacles, model.goals, model.segment, x, y, x2, y2)
+
+
+@jit
+def wrap_angle(theta):
+    """theta wrapped to [-pi, pi) (theta itself when it lies there already)."""
+    if -math.pi <= theta < math.pi:
+        return theta
+    return theta - 2.0 * math.pi * math.floor((theta + math.pi) / (2.0 * math.pi))
+
+
+@jit
+def move_angle(step, noise_std, x, y, theta, n1, n2):
+    """End point of heading angle theta (radians, 0 = east, counter-clockwise) from (x, y) with
+    standard-normal draws n1, n2: ``x + beta1 cos theta + noise_std * n1``, likewise for y with
+    ``beta2 sin theta`` (``{type: continuous}`` actions; step: (2,) beta1, beta2). The angle is
+    wrapped to [-pi, pi) first (:func:`wrap_angle`)."""
+    t = wrap_angle(theta)
+    return x + step[0] * math.cos(t) + noise_std * n1, y + step[1] * math.sin(t) + noise_std * n2
+
+
+@jit
+def angle_step(model, x, y, theta, n1, n2):
+    """``continuous_step`` for a heading angle theta: returns (x2, y2, kind) (tests, slow paths)."""
+    x2, y2 = move_angle(model.step, model.noise_std, x, y, theta, n1, n2)
     return x2, y2, classify(model.box, model.obstacles, model.goals, model.segment, x, y, x2, y2)
 
 

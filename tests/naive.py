@@ -575,3 +575,83 @@ def semi_gradient_td0_headings(env, feat, w, alpha, max_steps, timeout_fail, gen
             x, y = x2, y2
         trace.append(dot(v, features(feat, x0, y0)))
     return v, trace
+
+
+# The free heading angle (issue 19, part 2): env["actions"] = {"type": "continuous"}
+
+
+def wrap_angle(theta):
+    """theta wrapped to [-pi, pi)."""
+    if -math.pi <= theta < math.pi:
+        return theta
+    return theta - 2.0 * math.pi * math.floor((theta + math.pi) / (2.0 * math.pi))
+
+
+def angle_step(env, x, y, theta, n1, n2):
+    """``heading_step`` for a free angle theta: the move (beta1 cos, beta2 sin) of wrap(theta)."""
+    b1, b2 = env["step"]
+    t = wrap_angle(theta)
+    x2 = x + b1 * math.cos(t) + env["noise_std"] * n1
+    y2 = y + b2 * math.sin(t) + env["noise_std"] * n2
+    bx0, by0, bx1, by1 = env["box"]
+    if not (bx0 < x2 < bx1 and by0 < y2 < by1):
+        return x2, y2, CELL_UNSAFE
+    for ob in env["obstacles"]:
+        if inside(ob, x2, y2):
+            return x2, y2, CELL_UNSAFE
+        if env["collision"] == "segment" and segment_meets(ob, x, y, x2, y2):
+            return x2, y2, CELL_UNSAFE
+    for g in env["goals"]:
+        if inside(g, x2, y2):
+            return x2, y2, CELL_GOAL
+    return x2, y2, CELL_SAFE
+
+
+def one_step_actor_critic(
+    env, feat, step_cost, goal_reward, gamma, eta, std, actor_ratio, alpha, max_steps, gen
+):
+    """Sutton & Barto 13.5, One-step Actor-Critic (episodic), with pi(theta | s) = N(theta;
+    u . x(s), std^2) and v(s) = v . x(s). Step sizes: alpha_v = alpha[ep] / tilings (tiles),
+    alpha_u = actor_ratio * alpha_v. Per step one normal for theta, then the noise pair.
+    Returns (u, v) and per-episode (outcome, steps, return, (v(I), mu(I)) after the episode)."""
+    x0, y0 = env["start"]
+    F = len(features(feat, x0, y0))
+    scale = 1.0 / feat["tilings"] if feat["type"] == "tile" else 1.0
+    u = [0.0] * F  # policy parameter theta of the book
+    v = [0.0] * F  # state-value weights w of the book
+    episodes = []
+    for ep in range(len(alpha)):  # loop forever (for each episode)
+        alpha_v = alpha[ep] * scale
+        alpha_u = actor_ratio * alpha_v
+        x, y = x0, y0  # initialise S
+        discount = 1.0  # I <- 1
+        t, ret, outcome = 0, 0.0, OUTCOME_TIMEOUT
+        while t < max_steps:  # loop while S is not terminal
+            phi = features(feat, x, y)
+            mu = dot(u, phi)
+            theta = mu + std * normal(gen)  # A ~ pi(. | S, theta)
+            n1, n2 = normal_pair(gen)
+            x2, y2, kind = angle_step(env, x, y, theta, n1, n2)  # take A, observe S', R
+            t += 1
+            if kind == CELL_GOAL:
+                reward, v_next, outcome = -step_cost + goal_reward, 0.0, OUTCOME_GOAL
+            elif kind == CELL_UNSAFE:
+                reward, v_next, outcome = -step_cost - eta, 0.0, OUTCOME_FAIL
+            else:
+                reward = -step_cost
+                v_next = dot(v, features(feat, x2, y2))
+            delta = reward + gamma * v_next - dot(v, phi)  # delta <- R + gamma v(S') - v(S)
+            grad_log = (theta - mu) / std**2  # d/dmu log N(theta; mu, std^2), times x(S)
+            v = [vi + alpha_v * delta * xi if xi != 0.0 else vi for vi, xi in zip(v, phi, strict=True)]
+            u = [
+                ui + alpha_u * discount * delta * grad_log * xi if xi != 0.0 else ui
+                for ui, xi in zip(u, phi, strict=True)
+            ]
+            discount *= gamma  # I <- gamma I
+            ret += reward
+            if kind != CELL_SAFE:
+                break
+            x, y = x2, y2  # S <- S'
+        phi0 = features(feat, x0, y0)
+        episodes.append((outcome, t, ret, (dot(v, phi0), dot(u, phi0))))
+    return (u, v), episodes

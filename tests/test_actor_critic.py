@@ -10,9 +10,15 @@ import math
 import numpy as np
 import pytest
 
-from riskrl.base.config import ConfigError, validate
+from riskrl.algorithms.actor_critic import ACTOR, CRITIC, ActorCriticSpec, actor_critic
+from riskrl.algorithms.common import RewardSpec
+from riskrl.algorithms.features import build_features
+from riskrl.algorithms.schedules import schedule_values
+from riskrl.base import rng
+from riskrl.base.config import ConfigError, Features, Schedule, validate
 from riskrl.base.config_envs import ContinuousEnv
-from riskrl.envs.continuous import angle_step, build_continuous, continuous_step, heading_table
+from riskrl.envs.continuous import angle_step, build_continuous, continuous_step, heading_table, wrap_angle
+from tests import naive
 from tests.test_continuous import paper_raw
 
 CONTINUOUS = {"type": "continuous"}
@@ -67,3 +73,147 @@ def test_angle_step_is_the_heading_step_at_each_heading_and_wraps():
                 angle_step(model, x, y, shifted, n1, n2)[:2], angle_step(model, x, y, theta, n1, n2)[:2],
                 rtol=0, atol=1e-15,
             )  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# The kernel against the plain-Python reference (same draws)
+
+SMALL_TILES = {"type": "tile", "low": [0, 0], "high": [0.7, 0.7], "width": [0.2, 0.2], "tilings": 2}
+
+
+SMALL_WORLD = {
+    "type": "continuous",
+    "box": [0, 0, 0.7, 0.7],
+    "obstacles": [[0.3, 0.3, 0.4, 0.45]],
+    "goals": [[0.55, 0.25, 0.7, 0.45]],
+    "start": [0.15, 0.35],
+    "collision": "segment",
+    "actions": CONTINUOUS,
+}
+
+
+def small_setup(max_steps=15, episodes=120, std=0.6, ratio=0.5, gamma=0.98):
+    """A box with an obstacle between the start and a goal to the east (segment collision), 2
+    coarse tilings, short episodes: goals, failures and truncations all occur."""
+    env = ContinuousEnv.model_validate(SMALL_WORLD)
+    feat = Features.model_validate(SMALL_TILES)
+    alpha = schedule_values(Schedule.model_validate({"type": "harmonic", "every": 20, "offset": 1}), episodes)
+    settings = ActorCriticSpec(gamma, max_steps, 20, 1e6, std, ratio)
+    return env, feat, alpha, settings
+
+
+def naive_env_of(env) -> dict:
+    keys = ("box", "obstacles", "goals", "start", "step", "noise_std", "collision")
+    return {k: getattr(env, k) for k in keys}
+
+
+def test_kernel_equals_reference_draw_for_draw():
+    """Small world, 2 seeds x 2 etas (3, 40) x 120 episodes, max_steps 15 (some truncations), gamma 0.98,
+    sigma 0.6: the weights after the last episode equal the reference's to 1e-12 and the log
+    (outcome counts, steps) exactly; q_start (v(I), mu(I)) to 1e-12."""
+    env, feat, alpha, settings = small_setup()
+    model, spec = build_continuous(env), build_features(feat)
+    eta = np.array([3.0, 3.0, 40.0, 40.0])
+    seeds = np.array([0, 1, 0, 1])
+    streams = rng.stream_states(7, seeds, rng.PHASE_TRAIN)
+    w, log, diverged = actor_critic(model, spec, RewardSpec(1.0, 5.0), eta, alpha, settings, streams)
+    assert w.shape == (4, 2, spec.n_features) and not diverged.any()
+    nfeat = {"type": "tile", "low": feat.low, "high": feat.high, "width": feat.width, "tilings": 2}
+    for r in range(4):
+        gen = naive.generator(7, int(seeds[r]), rng.PHASE_TRAIN)
+        (u, v), episodes = naive.one_step_actor_critic(
+            naive_env_of(env), nfeat, 1.0, 5.0, 0.98, eta[r], 0.6, 0.5, alpha, 15, gen
+        )
+        np.testing.assert_allclose(w[r, ACTOR], u, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(w[r, CRITIC], v, rtol=0, atol=1e-12)
+        outcomes = np.array([e[0] for e in episodes])
+        for block in range(log.counts.shape[1]):
+            sl = slice(block * 20, (block + 1) * 20)
+            assert log.counts[r, block].tolist() == np.bincount(outcomes[sl], minlength=3).tolist()
+            assert log.steps[r, block] == sum(e[1] for e in episodes[sl])
+            np.testing.assert_allclose(log.ret[r, block], sum(e[2] for e in episodes[sl]), atol=1e-9)
+            np.testing.assert_allclose(log.q_start[r, block], episodes[sl][-1][3], rtol=0, atol=1e-12)
+    assert np.abs(w[:, ACTOR]).max() > 0.01, "the actor should have moved"
+    totals = log.counts.sum(axis=(0, 1))
+    assert totals.min() > 0, f"the test should see goals, failures and truncations: {totals}"
+
+
+# --------------------------------------------------------------------------------------------
+# Determinism: threads, seed subsets, chunks
+
+
+class EveryN:
+    def __init__(self, n: int):
+        self.n = n
+
+    def next(self, done: int, total: int) -> int:
+        return self.n
+
+
+def test_runs_are_bit_identical_across_threads_seed_subsets_and_chunks():
+    """Small world, 6 seeds x 1 eta (8) x 120 episodes: 1 and 2 threads, all runs or only seeds
+    {1, 4}, one call or chunks of 40 episodes give the same weights and logs, bit for bit."""
+    import numba
+
+    env, feat, alpha, settings = small_setup()
+    model, spec, rewards = build_continuous(env), build_features(feat), RewardSpec(1.0, 5.0)
+    seeds = np.arange(6)
+    streams = rng.stream_states(11, seeds, rng.PHASE_TRAIN)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = actor_critic(model, spec, rewards, np.full(6, 8.0), alpha, settings, streams)
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        two = actor_critic(model, spec, rewards, np.full(6, 8.0), alpha, settings, streams)
+        chunked = actor_critic(model, spec, rewards, np.full(6, 8.0), alpha, settings, streams, EveryN(40))
+        sub = actor_critic(model, spec, rewards, np.full(2, 8.0), alpha, settings, streams[[1, 4]])
+    finally:
+        numba.set_num_threads(before)
+    for other in (two, chunked):
+        np.testing.assert_array_equal(one[0], other[0])
+        for a, b in zip(one[1], other[1], strict=True):
+            np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(one[0][[1, 4]], sub[0])
+    for a, b in zip(one[1], sub[1], strict=True):
+        np.testing.assert_array_equal(a[[1, 4]], b)
+    assert len({one[0][r].tobytes() for r in range(6)}) == 6, "seeds should differ"
+
+
+# --------------------------------------------------------------------------------------------
+# Learning
+
+
+OPEN_NORTH = {
+    "type": "continuous",
+    "box": [0, 0, 0.6, 1.0],
+    "goals": [[0, 0.85, 0.6, 1.0]],
+    "start": [0.3, 0.15],
+    "actions": CONTINUOUS,
+}
+
+
+def test_mean_heading_at_the_start_turns_to_the_goal():
+    """An open box with the goal strip to the north (heading pi / 2), the start 0.7 below it;
+    the policy starts at mu = 0 (east), pi / 2 away. eta 10, step cost 1, goal reward 5, sigma
+    0.5, critic alpha 0.2 (constant), actor ratio 0.05, tiles 0.2 wide x 2 tilings, 1500
+    episodes, 8 seeds (master 3). Measured: |mu(I) - pi/2| 0.03..0.52 (mean 0.25: the return is
+    flat near pi / 2, every heading within ~0.5 reaches the goal in as many steps), last block
+    396 / 400 goals. Checked: every seed within 0.75 of pi / 2, their mean within 0.4, and
+    >= 95% of the last 50 episodes of all seeds at the goal."""
+    env = ContinuousEnv.model_validate(OPEN_NORTH)
+    feat = Features.model_validate(
+        {"type": "tile", "low": [0, 0], "high": [0.6, 1.0], "width": [0.2, 0.2], "tilings": 2}
+    )
+    episodes = 1500
+    settings = ActorCriticSpec(1.0, 100, 50, 1e6, 0.5, 0.05)
+    streams = rng.stream_states(3, np.arange(8), rng.PHASE_TRAIN)
+    w, log, diverged = actor_critic(
+        build_continuous(env), build_features(feat), RewardSpec(1.0, 5.0), np.full(8, 10.0),
+        np.full(episodes, 0.2), settings, streams,
+    )  # fmt: skip
+    assert not diverged.any()
+    mu = np.array([wrap_angle(m) for m in log.q_start[:, -1, 1]])
+    err = np.abs(mu - math.pi / 2)
+    assert err.max() < 0.75 and err.mean() < 0.4, err
+    last = log.counts[:, -1].sum(axis=0)
+    assert last[0] >= 0.95 * last.sum(), last

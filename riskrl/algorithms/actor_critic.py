@@ -1,0 +1,270 @@
+"""One-step Lagrangian actor-critic for the free heading angle (``env.actions: {type:
+continuous}``), many runs in parallel.
+
+Sutton & Barto (2nd ed.), section 13.5, "One-step Actor-Critic (episodic)", line by line:
+
+- the policy is Gaussian over the heading theta, ``pi(theta | s) = N(theta; mu(s), sigma^2)``,
+  with a mean linear in the tile features, ``mu(s) = u . x(s)`` (``w[r, 0]``), and a fixed
+  ``sigma`` (``ActorCriticSpec.std``, the option ``train.actor_critic.std``);
+- the critic is TD(0) on the same features, ``v(s) = v . x(s)`` (``w[r, 1]``);
+- the reward is the Lagrangian one SARSA learns from: ``-step_cost`` per step, ``+goal_reward``
+  on entering a goal, ``-eta`` on a failure (terminal states have value 0);
+- per step: ``delta = R + gamma v(S') - v(S)``; ``v += alpha_v delta x(S)``; ``u += alpha_u I
+  delta (theta - mu(S)) / sigma^2 x(S)`` (the gradient of ``log N(theta; mu, sigma^2)`` in u);
+  ``I *= gamma``. ``alpha_v`` is the schedule's alpha times ``FeatureSpec.alpha_scale``,
+  ``alpha_u`` that times ``ActorCriticSpec.actor_ratio``.
+
+The sampled theta is what the gradient uses; it is wrapped to [-pi, pi) only for the move
+(``envs.continuous.move_angle``), never for the update. An episode capped at ``max_steps``
+bootstraps its last update from ``v(S')`` and counts as truncated, never as a failure.
+
+Draws per step, from the run's SFC64 stream (``riskrl.base.rng``, as ``sarsa.py``): one
+ziggurat ``normal`` for the heading (``theta = mu + sigma z``), then two for the noise (n1, n2).
+Runs are independent (``prange``), so a run's result does not depend on the thread count or on
+which other runs are trained with it.
+
+Divergence, as SARSA's: after every update the touched weights of both rows are checked; a
+non-finite weight or one with ``|w| > max_weight`` stops the run and sets ``diverged[r]``.
+
+The log's ``q_start`` (R, L, 2) holds ``v(I)`` and ``mu(I)`` at the end of each block.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import prange
+
+from riskrl.algorithms.common import (
+    OUTCOME_FAIL,
+    OUTCOME_GOAL,
+    OUTCOME_TIMEOUT,
+    ChunkedRuns,
+    Chunker,
+    EpisodeLog,
+    RewardSpec,
+    empty_log,
+)
+from riskrl.algorithms.features import FeatureSpec, action_value, active_features
+from riskrl.base.jit import jit_parallel
+from riskrl.base.rng import ZIG, load, normal, store
+from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, ContinuousModel, classify, move_angle
+
+ACTOR, CRITIC = 0, 1  # rows of a run's weights (2, F): the policy mean's, the critic's
+LOG_COLUMNS = ("v_start", "mu_start")  # the log's q_start columns
+
+
+class ActorCriticSpec(NamedTuple):
+    """Settings of the actor-critic (``TrainSpec``'s fields and the policy's).
+
+    gamma, max_steps, log_every, max_weight: as ``common.TrainSpec``.
+    std:         sigma of the Gaussian policy over theta (radians), fixed.
+    actor_ratio: the actor's step size over the critic's.
+    """
+
+    gamma: float
+    max_steps: int
+    log_every: int
+    max_weight: float
+    std: float
+    actor_ratio: float
+
+    def typed(self) -> ActorCriticSpec:
+        if self.max_steps < 1 or self.log_every < 1 or not self.std > 0:
+            raise ValueError(f"max_steps, log_every must be >= 1 and std > 0, got {self}")
+        return ActorCriticSpec(
+            float(self.gamma), int(self.max_steps), int(self.log_every), float(self.max_weight),
+            float(self.std), float(self.actor_ratio),
+        )  # fmt: skip
+
+
+@jit_parallel
+def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged):
+    """One-step actor-critic for every run r (one eta, one seed) in parallel.
+
+    model: ContinuousModel (its ``step`` moves a heading angle). spec: FeatureSpec. rewards:
+    RewardSpec. eta: (R,). schedule: (2, episodes), row 1 the critic's alpha per episode (row 0
+    unused). settings: ActorCriticSpec. rng: (R, 4) uint64 SFC64 states, advanced in place.
+    w: (R, 2, F) weights (ACTOR, CRITIC rows), updated in place. log: EpisodeLog (A = 2) written
+    in place. diverged: (R,) bool written in place.
+    """
+    step_cost = rewards.step_cost
+    goal_reward = rewards.goal_reward
+    gamma = settings.gamma
+    max_weight = settings.max_weight
+    max_steps = settings.max_steps
+    log_every = settings.log_every
+    std = settings.std
+    var = std * std
+    episodes = schedule.shape[1]
+    n_active = spec.n_active
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    noise_std, segment = model.noise_std, model.segment
+    x0 = model.start[0]
+    y0 = model.start[1]
+    counts, steps_log, ret_log, q_start = log.counts, log.steps, log.ret, log.q_start
+    zig = ZIG
+    for r in prange(w.shape[0]):
+        wr = w[r]
+        rs = load(rng, r)
+        # Rows 0 and 1 alternate as S_t and S_{t+1}; row 2 holds the start point I.
+        idx = np.empty((3, n_active), dtype=np.int64)
+        val = np.empty((3, n_active))
+        active_features(spec, x0, y0, idx, val, 2)
+        block = 0
+        in_block = 0
+        stop = False
+        for ep in range(episodes):
+            alpha_v = schedule[1, ep] * spec.alpha_scale
+            alpha_u = alpha_v * settings.actor_ratio
+            x = x0
+            y = y0
+            cur = 2
+            discount = 1.0  # I
+            t = 0
+            ret = 0.0
+            outcome = OUTCOME_TIMEOUT
+            while t < max_steps:
+                mu = action_value(wr, ACTOR, idx, val, cur, n_active)
+                v_s = action_value(wr, CRITIC, idx, val, cur, n_active)
+                rs, z = normal(rs, zig)
+                theta = mu + std * z  # A ~ pi(. | S)
+                rs, n1 = normal(rs, zig)
+                rs, n2 = normal(rs, zig)
+                x2, y2 = move_angle(beta, noise_std, x, y, theta, n1, n2)
+                kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
+                t += 1
+                nxt = 1 if cur == 0 else 0
+                if kind == CELL_GOAL:
+                    step_reward = -step_cost + goal_reward
+                    v_next = 0.0
+                    outcome = OUTCOME_GOAL
+                elif kind == CELL_UNSAFE:
+                    step_reward = -step_cost - eta[r]
+                    v_next = 0.0
+                    outcome = OUTCOME_FAIL
+                else:
+                    step_reward = -step_cost
+                    active_features(spec, x2, y2, idx, val, nxt)
+                    v_next = action_value(wr, CRITIC, idx, val, nxt, n_active)
+                delta = step_reward + gamma * v_next - v_s
+                critic_step = alpha_v * delta
+                actor_step = alpha_u * discount * delta * ((theta - mu) / var)
+                for k in range(n_active):
+                    j = idx[cur, k]
+                    wr[CRITIC, j] += critic_step * val[cur, k]
+                    wr[ACTOR, j] += actor_step * val[cur, k]
+                    if not (abs(wr[CRITIC, j]) <= max_weight and abs(wr[ACTOR, j]) <= max_weight):
+                        stop = True  # also catches NaN
+                discount *= gamma
+                ret += step_reward
+                if stop or kind != CELL_SAFE:
+                    break
+                x = x2
+                y = y2
+                cur = nxt
+            if stop:
+                diverged[r] = True
+                for b in range(2):
+                    q_start[r, block, 1 - b] = action_value(wr, b, idx, val, 2, n_active)
+                break
+            counts[r, block, outcome] += 1
+            steps_log[r, block] += t
+            ret_log[r, block] += ret
+            in_block += 1
+            if ep == episodes - 1 or in_block == log_every:
+                for b in range(2):
+                    q_start[r, block, 1 - b] = action_value(wr, b, idx, val, 2, n_active)
+                block += 1
+                in_block = 0
+        store(rng, r, rs)
+
+
+class ActorCriticLearner(ChunkedRuns):
+    """Actor-critic runs kept in place between chunks of episodes (as ``sarsa.SarsaLearner``):
+    weights (R, 2, F) and divergence flags survive between ``run`` calls, and a run that diverged
+    in one chunk is not resumed in the next."""
+
+    def __init__(self, model, spec, rewards, alpha, settings, rng, group):
+        alpha = np.asarray(alpha, float)
+        super().__init__(rewards, np.zeros_like(alpha), alpha, settings, rng, group, 2)
+        self.model, self.spec = model, spec
+        self.w = np.zeros((len(group), 2, spec.n_features))
+        self.diverged = np.zeros(len(group), dtype=np.bool_)
+
+    def run(self, eta: np.ndarray, first: int, last: int) -> EpisodeLog:
+        """Episodes [first, last) of every run at prices ``eta`` (R,); their log blocks (empty
+        for runs that have diverged)."""
+        eta = np.asarray(eta, float)[self.order]
+        settings = self.settings
+        if first == 0 and last == self.episodes:
+            _actor_critic(
+                self.model, self.spec, self.rewards, eta, self.schedule, settings, self.rng, self.w,
+                self.log, self.diverged,
+            )  # fmt: skip
+            return self.in_run_order(self.log)
+        alive = np.flatnonzero(~self.diverged)
+        part = empty_log(alive.size, last - first, settings.log_every, 2)
+        chunk = np.ascontiguousarray(self.schedule[:, first:last])
+        sub_rng, sub_w, sub_div = self.rng[alive], self.w[alive], self.diverged[alive]
+        _actor_critic(
+            self.model, self.spec, self.rewards, eta[alive], chunk, settings, sub_rng, sub_w, part, sub_div
+        )
+        self.rng[alive], self.w[alive], self.diverged[alive] = sub_rng, sub_w, sub_div
+        b0 = first // settings.log_every
+        whole = empty_log(len(eta), last - first, settings.log_every, 2)
+        for all_runs, piece, log in zip(whole, part, self.log, strict=True):
+            all_runs[alive] = piece
+            log[alive, b0 : b0 + piece.shape[1]] = piece
+        return self.in_run_order(whole)
+
+    def greedy(self) -> np.ndarray:
+        """(R, 2, F) a copy of each run's weights now (the mean-heading policy and critic)."""
+        return self.w[self.inverse].copy()
+
+    def result(self) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
+        """Weights (R, 2, F), the whole EpisodeLog (A = 2: ``LOG_COLUMNS``), diverged (R,)."""
+        inv = self.inverse
+        return self.w[inv], self.in_run_order(self.log), self.diverged[inv]
+
+
+def actor_critic(
+    model: ContinuousModel,
+    spec: FeatureSpec,
+    rewards: RewardSpec,
+    eta: np.ndarray,
+    alpha: np.ndarray,
+    settings: ActorCriticSpec,
+    rng: np.ndarray,
+    chunker: Chunker | None = None,
+) -> tuple[np.ndarray, EpisodeLog, np.ndarray]:
+    """Train ``len(eta)`` runs from zero weights: weights (R, 2, F) (row ``ACTOR`` the policy
+    mean's, ``CRITIC`` the value's), EpisodeLog (q_start: ``LOG_COLUMNS``), diverged (R,) bool.
+
+    alpha: (episodes,) the critic's step size per episode. ``rng`` (R, 4) is copied, not advanced.
+    ``chunker``: as ``sarsa``'s; the results do not depend on it.
+    """
+    eta = np.asarray(eta, float)
+    learner = ActorCriticLearner(model, spec, rewards, alpha, settings, rng, eta)
+    learner.run_all(eta, chunker)
+    return learner.result()
+
+
+def mean_heading(spec: FeatureSpec, weights: np.ndarray, x: float, y: float) -> float:
+    """mu(x, y) of one run's weights (2, F): the greedy heading, unwrapped (radians)."""
+    idx = np.empty((1, spec.n_active), dtype=np.int64)
+    val = np.empty((1, spec.n_active))
+    active_features(spec, float(x), float(y), idx, val, 0)
+    return float(sum(weights[ACTOR, idx[0, k]] * val[0, k] for k in range(spec.n_active)))
+
+
+__all__ = [
+    "ACTOR",
+    "CRITIC",
+    "LOG_COLUMNS",
+    "ActorCriticLearner",
+    "ActorCriticSpec",
+    "actor_critic",
+    "mean_heading",
+]

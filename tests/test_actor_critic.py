@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from riskrl.algorithms.actor_critic import ACTOR, CRITIC, ActorCriticSpec, actor_critic
@@ -217,3 +218,44 @@ def test_mean_heading_at_the_start_turns_to_the_goal():
     assert err.max() < 0.75 and err.mean() < 0.4, err
     last = log.counts[:, -1].sum(axis=0)
     assert last[0] >= 0.95 * last.sum(), last
+
+
+# --------------------------------------------------------------------------------------------
+# The commands: train.algorithm actor_critic, estimate-risk --method mc
+
+
+def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
+    """experiments/quick-continuous-ac.yaml at 2 seeds x 300 episodes: train writes the weights
+    (R, 2, F) and train.csv's v / mu columns; estimate-risk --method mc writes P_fail of the
+    mean-heading policy, equal to mc_mean_heading's on the same streams; td is refused (exit 2)."""
+    from typer.testing import CliRunner
+
+    from riskrl.algorithms.actor_critic import mc_mean_heading
+    from riskrl.base.config import load_experiment
+    from riskrl.cli import app
+    from riskrl.worlds import world_of
+
+    out = tmp_path / "run"
+    sets = ["--set", "train.episodes=300", "--set", "train.seeds=2", "--set", "risk.mc_episodes=400"]
+    cli = CliRunner()
+    res = cli.invoke(app, ["train", "experiments/quick-continuous-ac.yaml", "--out", str(out), *sets])
+    assert res.exit_code == 0, res.output
+    assert "actor-critic" in res.output and "mean heading" in res.output
+    weights = np.load(out / "weights.npz")["weights"]
+    assert weights.shape == (4, 2, 64)
+    train = pd.read_csv(out / "train.csv")
+    assert {"q_start_v", "q_start_mu"} <= set(train.columns)
+    res = cli.invoke(app, ["estimate-risk", str(out), "--method", "mc"])
+    assert res.exit_code == 0, res.output
+    risk = pd.read_csv(out / "risk_summary.csv")
+    assert (risk["mc_episodes"] == 400).all() and (risk["start_action"] == "mu").all()
+    exp = load_experiment(out / "config.yaml")
+    world = world_of(exp)
+    runs = world.runs()
+    mc = mc_mean_heading(
+        world.model, world.spec, weights, RewardSpec(1.0, 5.0), 400, exp.risk.max_steps,
+        runs.streams(exp.train.seed, rng.PHASE_MC),
+    )  # fmt: skip
+    np.testing.assert_array_equal(risk["p_fail_mc"].to_numpy(), mc.counts[:, 1] / 400)
+    res = cli.invoke(app, ["estimate-risk", str(out), "--method", "td"])
+    assert res.exit_code == 2 and "--method td: does not apply" in res.output

@@ -45,8 +45,11 @@ from riskrl.algorithms.common import (
     EpisodeLog,
     RewardSpec,
     empty_log,
+    episode_chunks,
+    interleaved,
 )
 from riskrl.algorithms.features import FeatureSpec, action_value, active_features
+from riskrl.algorithms.mc import MCCounts, empty_counts
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, load, normal, store
 from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, ContinuousModel, classify, move_angle
@@ -251,6 +254,75 @@ def actor_critic(
     return learner.result()
 
 
+@jit_parallel
+def _mc_mean_heading(model, spec, weights, rewards, episodes, max_steps, rng, out):
+    """Roll out the greedy (mean-heading) policy theta = mu(s) of weights[r] (2, F) ``episodes``
+    times from I for every run r: two ``normal`` draws per step (the noise; no heading draw).
+    out: MCCounts (counts (R, 3), steps (R,), travel (R, 2) sum and sum of squares), accumulated
+    in place."""
+    step_cost = rewards.step_cost
+    goal_reward = rewards.goal_reward
+    counts, steps, travel_sums = out.counts, out.steps, out.travel
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    noise_std, segment = model.noise_std, model.segment
+    n_active = spec.n_active
+    zig = ZIG
+    for r in prange(weights.shape[0]):
+        wr = weights[r]
+        rs = load(rng, r)
+        idx = np.empty((1, n_active), dtype=np.int64)
+        val = np.empty((1, n_active))
+        for _ in range(episodes):
+            x = model.start[0]
+            y = model.start[1]
+            t = 0
+            outcome = OUTCOME_TIMEOUT
+            while t < max_steps:
+                active_features(spec, x, y, idx, val, 0)
+                mu = action_value(wr, ACTOR, idx, val, 0, n_active)
+                rs, n1 = normal(rs, zig)
+                rs, n2 = normal(rs, zig)
+                x2, y2 = move_angle(beta, noise_std, x, y, mu, n1, n2)
+                kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
+                t += 1
+                if kind != CELL_SAFE:
+                    outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
+                    break
+                x = x2
+                y = y2
+            travel = -step_cost * t + (goal_reward if outcome == OUTCOME_GOAL else 0.0)
+            counts[r, outcome] += 1
+            steps[r] += t
+            travel_sums[r, 0] += travel
+            travel_sums[r, 1] += travel * travel
+        store(rng, r, rs)
+
+
+def mc_mean_heading(
+    model: ContinuousModel,
+    spec: FeatureSpec,
+    weights: np.ndarray,
+    rewards: RewardSpec,
+    episodes: int,
+    max_steps: int,
+    rng: np.ndarray,
+    group: np.ndarray | None = None,
+    chunker: Chunker | None = None,
+) -> MCCounts:
+    """Monte Carlo rollouts of each run's greedy, mean-heading policy (theta = mu(s), no
+    sampling); weights (R, 2, F), rng (R, 4) (copied). ``group``, ``chunker``: as
+    ``mc.mc_continuous``'s (speed and progress only: results do not depend on them)."""
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    n_runs = weights.shape[0]
+    order = np.arange(n_runs) if group is None else interleaved(group)
+    out = empty_counts(n_runs)
+    weights, rng, rewards = weights[order], np.ascontiguousarray(rng[order]), rewards.typed()
+    for first, last in episode_chunks(int(episodes), chunker):
+        _mc_mean_heading(model, spec, weights, rewards, last - first, int(max_steps), rng, out)
+    inverse = np.argsort(order)
+    return MCCounts(*(a[inverse] for a in out))
+
+
 def mean_heading(spec: FeatureSpec, weights: np.ndarray, x: float, y: float) -> float:
     """mu(x, y) of one run's weights (2, F): the greedy heading, unwrapped (radians)."""
     idx = np.empty((1, spec.n_active), dtype=np.int64)
@@ -266,5 +338,6 @@ __all__ = [
     "ActorCriticLearner",
     "ActorCriticSpec",
     "actor_critic",
+    "mc_mean_heading",
     "mean_heading",
 ]

@@ -22,9 +22,11 @@ import yaml
 from pydantic import (
     BaseModel,
     Field,
+    SerializerFunctionWrapHandler,
     ValidationError,
     create_model,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -160,8 +162,17 @@ class Schedule(_Model):
     value: Annotated[Float, Field(gt=0.0, le=1.0)] = 0.1
 
 
+class ActorCriticOptions(_Model):
+    """``train.actor_critic``: the Gaussian policy of ``train.algorithm: actor_critic``
+    (``algorithms.actor_critic``): its fixed ``std`` (radians) and the actor's step size as a
+    multiple of the critic's (``actor_ratio``; the critic's is the schedule's alpha)."""
+
+    std: Annotated[Float, Field(gt=0.0)] = 0.5
+    actor_ratio: Annotated[Float, Field(gt=0.0)] = 0.05
+
+
 class Train(_Model):
-    algorithm: Literal["q_learning", "sarsa"]
+    algorithm: Literal["q_learning", "sarsa", "actor_critic"]
     episodes: PositiveInt = 100_000
     seeds: PositiveInt = 10
     seed: Annotated[Int, Field(ge=0)] = 0
@@ -170,6 +181,14 @@ class Train(_Model):
     max_steps: PositiveInt = 1000
     log_every: PositiveInt = 100
     max_weight: Annotated[Float, Field(gt=0)] = 1e6
+    actor_critic: ActorCriticOptions | None = None  # filled in for actor_critic (resolved())
+
+    @model_serializer(mode="wrap")
+    def _leave_out_actor_critic(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        out = handler(self)
+        if self.actor_critic is None:
+            out.pop("actor_critic", None)  # other learners: config.yaml as before
+        return out
 
 
 class Risk(_Model):
@@ -191,7 +210,7 @@ class Risk(_Model):
 # ``features``: the one table config checks experiments against (``worlds`` implements them).
 LEARNERS: dict[str, tuple[str, ...]] = {
     "grid": ("q_learning",),
-    "continuous": ("sarsa",),
+    "continuous": ("sarsa", "actor_critic"),
     "finite": ("q_learning",),
     "racetrack": ("q_learning",),
 }
@@ -241,10 +260,17 @@ class Experiment(_Model):
                 f"train.algorithm: the {self.env.type} world learns with {' or '.join(learners)}"
             )
         free_angle = isinstance(getattr(self.env, "actions", None), ContinuousActions)
+        actor_critic = self.train.algorithm == "actor_critic"
         if free_angle and self.train.algorithm == "sarsa":
             raise ValueError(
                 "train.algorithm: sarsa needs a finite action set (env.actions: compass or headings)"
             )
+        if actor_critic and not free_angle:
+            raise ValueError("train.algorithm: actor_critic needs env.actions: {type: continuous}")
+        if actor_critic and self.constraint is not None:
+            raise ValueError("constraint: online multipliers are not wired to actor_critic yet")
+        if self.train.actor_critic is not None and not actor_critic:
+            raise ValueError("train.actor_critic: only for train.algorithm: actor_critic")
         if self.features is not None and self.env.type not in FEATURE_WORLDS:
             raise ValueError("features: only continuous worlds take features")
         if self.train.log_every > self.train.episodes:
@@ -260,6 +286,8 @@ class Experiment(_Model):
             update["risk"] = self.risk.model_copy(update={"schedule": self.train.schedule})
         if self.env.type == "continuous" and self.features is None:
             update["features"] = Features()
+        if self.train.algorithm == "actor_critic" and self.train.actor_critic is None:
+            update["train"] = self.train.model_copy(update={"actor_critic": ActorCriticOptions()})
         return self.model_copy(update=update) if update else self
 
     def to_dict(self) -> dict[str, Any]:

@@ -1,5 +1,6 @@
 """The continuous world of Section III: SARSA with linear features, semi-gradient TD(0), Monte
-Carlo, and the DP reference.
+Carlo, and the DP reference; for a free heading angle (``env.actions: {type: continuous}``) the
+actor-critic and Monte Carlo of its greedy, mean-heading policy (``LEARNER_KERNELS``).
 
 The policy of a continuous run is its SARSA weights, (R, A, F) float64 (greedy in Q(x, .) =
 w . phi(x)); ``policy_from_params`` is the identity. Reference: a DP approximation (value
@@ -10,10 +11,12 @@ evaluated by Monte Carlo in the true dynamics.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from riskrl.algorithms.actor_critic import ActorCriticSpec, actor_critic, mc_mean_heading
 from riskrl.algorithms.common import RewardSpec, TDSpec
 from riskrl.algorithms.features import FeatureSpec, build_features
 from riskrl.algorithms.mc import MCCounts, mc_continuous
@@ -53,6 +56,65 @@ if TYPE_CHECKING:
     import pandas as pd
 
 
+class LearnerKernel(NamedTuple):
+    """One ``train.algorithm`` of the continuous world: how it is described, trained, its params'
+    rows (and how the log's q_start columns are named), its start actions and Monte Carlo."""
+
+    text: Callable[[ContinuousWorld], str]
+    learn: Callable[..., tuple]  # (world, runs, rewards, settings, values, streams, chunker)
+    rows: Callable[[ContinuousWorld], tuple[str, ...]]  # the log's q_start columns, one per row
+    start_actions: Callable[[ContinuousWorld, np.ndarray], np.ndarray]
+    mc: Callable[..., MCCounts]  # (world, policy, rewards, streams, episodes, group, chunker)
+    risk_methods: tuple[str, ...]
+
+
+def _sarsa_learn(world, runs, rewards, settings, values, streams, chunker=None):
+    return sarsa(world.model, world.spec, rewards, runs.eta, values, values, settings, streams, chunker)
+
+
+def _sarsa_mc(world, policy, rewards, streams, episodes, group, chunker):
+    return mc_continuous(
+        world.model, world.spec, policy, rewards, episodes, world.exp.risk.max_steps, streams, group, chunker
+    )
+
+
+def _ac_learn(world, runs, rewards, settings, values, streams, chunker=None):
+    opts = world.exp.train.actor_critic
+    spec = ActorCriticSpec(*settings, opts.std, opts.actor_ratio)
+    return actor_critic(world.model, world.spec, rewards, runs.eta, values, spec, streams, chunker)
+
+
+def _ac_mc(world, policy, rewards, streams, episodes, group, chunker):
+    return mc_mean_heading(
+        world.model, world.spec, policy, rewards, episodes, world.exp.risk.max_steps, streams, group, chunker
+    )
+
+
+# The actor-critic's "start action" is its mean heading mu(I): the column ``q_start_mu`` of
+# train.csv (radians, unwrapped); its start_action column names that column ("mu").
+LEARNER_KERNELS: dict[str, LearnerKernel] = {
+    "sarsa": LearnerKernel(
+        lambda w: f"sarsa ({w.exp.features.type} features, {w.spec.n_features} per action)",
+        _sarsa_learn,
+        lambda w: action_labels(w.exp.env),
+        lambda w, policy: start_actions(w.spec, policy, w.model.start),
+        _sarsa_mc,
+        ("td", "mc"),
+    ),
+    "actor_critic": LearnerKernel(
+        lambda w: (
+            f"one-step actor-critic (Gaussian heading, std {w.exp.train.actor_critic.std:g} rad, "
+            f"{w.exp.features.type} features, {w.spec.n_features} per row; risk: MC of the mean heading)"
+        ),
+        _ac_learn,
+        lambda w: ("v", "mu"),
+        lambda w, policy: np.ones(len(policy), dtype=np.int64),
+        _ac_mc,
+        ("mc",),
+    ),
+}
+
+
 class ContinuousWorld(World):
     name = "continuous"
     action_names = ACTIONS
@@ -75,9 +137,14 @@ class ContinuousWorld(World):
         super().__init__(exp)
         self.model: ContinuousModel = build_continuous(exp.env)
         self.spec: FeatureSpec = build_features(exp.features or Features())
-        self.n_actions = int(self.model.moves.shape[0])
-        self.action_names = action_labels(exp.env)
-        if self.action_names != ACTIONS:  # K headings: the two ways around are those nearest W, E
+        self.kernel = LEARNER_KERNELS[exp.train.algorithm]
+        self.learner = exp.train.algorithm
+        self.risk_methods = self.kernel.risk_methods
+        self.action_names = self.kernel.rows(self)
+        self.n_actions = len(self.action_names)
+        if self.kernel.risk_methods == ("mc",):  # a free heading: no actions to report
+            self.report_actions = ()
+        elif self.action_names != ACTIONS:  # K headings: the two ways around are those nearest W, E
             ways = (self.action_names[self.n_actions // 2], self.action_names[0])
             self.report_actions = tuple(dict.fromkeys(ways))  # one heading: itself, once
 
@@ -85,7 +152,7 @@ class ContinuousWorld(World):
     # Learning
 
     def learner_text(self) -> str:
-        return f"sarsa ({self.exp.features.type} features, {self.spec.n_features} per action)"
+        return self.kernel.text(self)
 
     def learn_online(self, delta, rewards, settings, values, streams, spec, track=None):
         return sarsa_online(
@@ -127,7 +194,7 @@ class ContinuousWorld(World):
         }
 
     def _learn(self, runs, rewards, settings, values, streams, chunker=None):
-        return sarsa(self.model, self.spec, rewards, runs.eta, values, values, settings, streams, chunker)
+        return self.kernel.learn(self, runs, rewards, settings, values, streams, chunker)
 
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:
         return np.asarray(params, dtype=np.float64)
@@ -136,7 +203,7 @@ class ContinuousWorld(World):
         return (self.n_actions, self.spec.n_features)
 
     def start_actions(self, policy: np.ndarray) -> np.ndarray:
-        return start_actions(self.spec, policy, self.model.start)
+        return self.kernel.start_actions(self, policy)
 
     def check_policy(self, policy: np.ndarray, runs: Runs) -> np.ndarray:
         weights = np.asarray(policy, dtype=np.float64)
@@ -172,9 +239,7 @@ class ContinuousWorld(World):
 
     def mc(self, policy, streams, episodes, group=None, chunker=None) -> MCCounts:
         rewards = RewardSpec.from_config(self.exp.rewards)
-        return mc_continuous(
-            self.model, self.spec, policy, rewards, episodes, self.exp.risk.max_steps, streams, group, chunker
-        )
+        return self.kernel.mc(self, policy, rewards, streams, episodes, group, chunker)
 
     def read_foreign_policy(self, text, selection):
         return read_continuous_policy(self, text, selection)

@@ -655,3 +655,23 @@ def one_step_actor_critic(
         phi0 = features(feat, x0, y0)
         episodes.append((outcome, t, ret, (dot(v, phi0), dot(u, phi0))))
     return (u, v), episodes
+
+
+def monte_carlo_mean_heading(env, feat, u, episodes, max_steps, gen):
+    """Rollouts of the greedy, mean-heading policy theta = u . x(s) (no sampling): outcome
+    counts and total steps; per step the noise pair only."""
+    counts = [0, 0, 0]
+    steps = 0
+    for _ in range(episodes):
+        x, y = env["start"]
+        t, outcome = 0, OUTCOME_TIMEOUT
+        while t < max_steps:
+            n1, n2 = normal_pair(gen)
+            x, y, kind = angle_step(env, x, y, dot(u, features(feat, x, y)), n1, n2)
+            t += 1
+            if kind != CELL_SAFE:
+                outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
+                break
+        counts[outcome] += 1
+        steps += t
+    return counts, steps

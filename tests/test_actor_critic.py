@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from riskrl.algorithms.actor_critic import ACTOR, CRITIC, ActorCriticSpec, actor_critic
+from riskrl.algorithms.actor_critic import ACTOR, CRITIC, ActorCriticSpec, actor_critic, mc_mean_heading
 from riskrl.algorithms.common import RewardSpec
 from riskrl.algorithms.features import build_features
 from riskrl.algorithms.schedules import schedule_values
@@ -137,6 +137,48 @@ def test_kernel_equals_reference_draw_for_draw():
     assert np.abs(w[:, ACTOR]).max() > 0.01, "the actor should have moved"
     totals = log.counts.sum(axis=(0, 1))
     assert totals.min() > 0, f"the test should see goals, failures and truncations: {totals}"
+
+
+def test_mean_heading_monte_carlo_equals_reference():
+    """The small world, the weights of 4 runs after 120 episodes (as above): 300 rollouts of each
+    mean-heading policy, capped at 15 steps, from the PHASE_MC stream: counts and steps exact."""
+    env, feat, alpha, settings = small_setup()
+    model, spec = build_continuous(env), build_features(feat)
+    eta = np.array([3.0, 3.0, 40.0, 40.0])
+    seeds = np.array([0, 1, 0, 1])
+    train = rng.stream_states(7, seeds, rng.PHASE_TRAIN)
+    w, _, _ = actor_critic(model, spec, RewardSpec(1.0, 5.0), eta, alpha, settings, train)
+    streams = rng.stream_states(7, seeds, rng.PHASE_MC)
+    mc = mc_mean_heading(model, spec, w, RewardSpec(1.0, 5.0), 300, 15, streams, group=eta)
+    nfeat = {"type": "tile", "low": feat.low, "high": feat.high, "width": feat.width, "tilings": 2}
+    for r in range(4):
+        gen = naive.generator(7, int(seeds[r]), rng.PHASE_MC)
+        counts, steps = naive.monte_carlo_mean_heading(
+            naive_env_of(env), nfeat, list(w[r, ACTOR]), 300, 15, gen
+        )
+        assert mc.counts[r].tolist() == counts and mc.steps[r] == steps
+    assert (mc.counts > 0).sum(axis=0).min() > 0, f"every outcome should occur: {mc.counts}"
+
+
+def test_actor_critic_config_is_checked():
+    """actor_critic needs continuous actions, has no constraint section yet; train.actor_critic is
+    for it only and is recorded only for it."""
+    raw = angle_raw()
+    raw["train"]["algorithm"] = "actor_critic"
+    exp = validate(raw, "x")
+    assert exp.to_dict()["train"]["actor_critic"] == {"std": 0.5, "actor_ratio": 0.05}
+    assert "actor_critic" not in validate(paper_raw(), "x").to_dict()["train"]
+    compass = paper_raw()
+    compass["train"]["algorithm"] = "actor_critic"
+    with pytest.raises(ConfigError, match=r"train\.algorithm: actor_critic needs env\.actions"):
+        validate(compass, "x")
+    sarsa = paper_raw()
+    sarsa["train"]["actor_critic"] = {"std": 0.3}
+    with pytest.raises(ConfigError, match=r"train\.actor_critic: only for"):
+        validate(sarsa, "x")
+    raw["train"]["actor_critic"] = {"std": 0.0}
+    with pytest.raises(ConfigError, match=r"train\.actor_critic\.std"):
+        validate(raw, "x")
 
 
 # --------------------------------------------------------------------------------------------

@@ -2,7 +2,13 @@
 # the one-step Lagrangian actor-critic (algorithms/actor_critic.py): a Gaussian policy over the
 # heading, its mean linear in the tile features, fixed std; a TD(0) critic on the same features.
 # Risk: Monte Carlo of the greedy, mean-heading policy (theta = mu(s), no sampling) only.
-# 3 seeds x 20,000 episodes: runs in seconds.
+# 3 seeds x 20,000 episodes: runs in seconds (`riskrl train` then `riskrl estimate-risk --method
+# mc`; `riskrl report` does not draw this world's figures yet).
+# Measured (seed 0): the learner finds the fail-fast local optimum of this world -- the start is
+# 0.05 below the box's top edge with the obstacle below it, sampled headings rarely survive long
+# enough to find the goal, and an immediate failure (-1 - eta) beats a later one -- so MC P_fail
+# of the mean-heading policy is 0.9997-1.0 for 5 of the 6 runs (0.733 for eta 70, seed 2),
+# against the compass SARSA's ~0.28 at eta 70. An open-box goal is learned (tests/test_actor_critic.py).
 name: quick-continuous-ac
 env:
   type: continuous

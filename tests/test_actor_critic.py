@@ -179,6 +179,11 @@ def test_actor_critic_config_is_checked():
     raw["train"]["actor_critic"] = {"std": 0.0}
     with pytest.raises(ConfigError, match=r"train\.actor_critic\.std"):
         validate(raw, "x")
+    raw["train"]["actor_critic"] = None
+    raw["rewards"]["eta"] = None
+    raw["constraint"] = {"delta": [0.3], "update_every": 100}
+    with pytest.raises(ConfigError, match=r"constraint: online multipliers are not wired"):
+        validate(raw, "x")
 
 
 # --------------------------------------------------------------------------------------------

@@ -306,3 +306,15 @@ def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
     np.testing.assert_array_equal(risk["p_fail_mc"].to_numpy(), mc.counts[:, 1] / 400)
     res = cli.invoke(app, ["estimate-risk", str(out), "--method", "td"])
     assert res.exit_code == 2 and "--method td: does not apply" in res.output
+
+
+def test_solve_refuses_continuous_actions_in_one_line(tmp_path):
+    """No DP over a free angle yet: `riskrl solve` says so (exit 2) and writes nothing."""
+    from typer.testing import CliRunner
+
+    from riskrl.cli import app
+
+    out = tmp_path / "solve"
+    res = CliRunner().invoke(app, ["solve", "experiments/quick-continuous-ac.yaml", "--out", str(out)])
+    assert res.exit_code == 2 and "env.actions: type continuous has no DP reference yet" in res.output
+    assert len(res.output.strip().splitlines()) == 1 and not out.exists()

@@ -254,6 +254,12 @@ class ContinuousWorld(World):
     # The DP reference
 
     def dp_reference(self, resolution: int | None = None) -> ContinuousReference:
+        if self.model.moves.shape[0] == 0:
+            raise BadInput(
+                "env.actions: type continuous has no DP reference yet; solve the same world over K "
+                "headings as its reference (--set env.actions.type=headings --set "
+                "env.actions.count=32 --set train.algorithm=sarsa --set train.actor_critic=null)"
+            )
         return ContinuousReference.build(self.model, resolution)
 
     def dp_breakpoints(

@@ -22,6 +22,8 @@ from riskrl.envs.continuous import ACTIONS, CELL_SAFE, classify_many
 from riskrl.report import maps as M
 from riskrl.report.data import (
     N_TRAJECTORIES,
+    Missing,
+    MissingInput,
     RunData,
     Trajectories,
     split_trajectories,
@@ -174,7 +176,15 @@ def plot_heading_field(
     return ax
 
 
+def _discrete_actions(data: RunData) -> None:
+    """The policy figures draw a world's discrete actions (compass or K headings); a free heading
+    angle (env.actions: continuous, the actor-critic) is skipped with a line, not drawn wrong."""
+    if data.world.model.moves.shape[0] == 0:
+        raise MissingInput(Missing("drawing of a continuous-heading policy", "a later riskrl (issue 19)"))
+
+
 def fig_policy(data: RunData) -> Figure:
+    _discrete_actions(data)
     params = data.need("params")
     fig, axes = panels(len(data.groups), PANEL)
     for e, (ax, eta) in enumerate(zip(axes, data.groups, strict=True)):
@@ -198,6 +208,7 @@ def fig_policy(data: RunData) -> Figure:
 
 
 def fig_paths(data: RunData) -> Figure:
+    _discrete_actions(data)
     params = data.need("params")
 
     def draw(paths, ax):
@@ -207,6 +218,7 @@ def fig_paths(data: RunData) -> Figure:
 
 
 def fig_trajectories(data: RunData) -> Figure:
+    _discrete_actions(data)
     data.need("params")
 
     def draw(tr, ax):

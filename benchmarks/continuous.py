@@ -14,6 +14,7 @@ import numba
 import numpy as np
 
 from benchmarks.common import Report, best_of, thread_counts
+from riskrl.algorithms.actor_critic import ActorCriticSpec, actor_critic
 from riskrl.algorithms.common import RewardSpec, TDSpec, TrainSpec
 from riskrl.algorithms.features import build_features
 from riskrl.algorithms.sarsa import sarsa
@@ -96,6 +97,7 @@ def run(report: Report) -> None:
     )[2]
     ref_td = report.add("continuous td (reference)", "1 seed x 500 ep", "py", steps_td, seconds)
 
+    actor_critic_ratio(report, exp, spec, rewards, settings)
     for name, ref in (("sarsa", ref_sarsa), ("td", ref_td)):
         verdict = "meets" if best[name] >= TARGETS[name] else "MISSES"
         speedup = best[name] / ref
@@ -106,6 +108,37 @@ def run(report: Report) -> None:
             f"({'meets' if speedup >= SPEEDUP_TARGET else 'MISSES'} {SPEEDUP_TARGET:.0f}x; "
             f"{kernel_1t[name] / ref:,.0f}x on 1 thread)"
         )
+
+
+def actor_critic_ratio(report: Report, exp, spec, rewards, settings) -> None:
+    """Issue 19's target: the actor-critic (the paper world with a free heading angle) at >= 0.6x
+    the steps/s of compass SARSA on the same world, interleaved, best of 3, all threads."""
+    ac_env = exp.env.model_copy(update={"actions": {"type": "continuous"}})
+    ac_model = build_continuous(ac_env)
+    model = build_continuous(exp.env)
+    ac_settings = ActorCriticSpec(*settings, 0.5, 0.05)
+    runs = Runs(np.array(exp.rewards.eta, dtype=float), np.arange(10))
+    values = schedule_values(exp.train.schedule, 20_000)
+    streams = runs.streams(0, rng.PHASE_TRAIN)
+
+    def train_sarsa() -> int:
+        return int(sarsa(model, spec, rewards, runs.eta, values, values, settings, streams)[1].steps.sum())
+
+    def train_actor_critic() -> int:
+        return int(
+            actor_critic(ac_model, spec, rewards, runs.eta, values, ac_settings, streams)[1].steps.sum()
+        )
+
+    rates = {}
+    size = f"{len(exp.rewards.eta)} eta x 10 seeds x 20,000 ep"
+    for name, fn in (("sarsa", train_sarsa), ("actor-critic", train_actor_critic)):
+        seconds, steps = best_of(fn)
+        rates[name] = report.add(f"continuous {name}", size, "all", steps, seconds)
+    ratio = rates["actor-critic"] / rates["sarsa"]
+    report.note(
+        f"continuous actor-critic: {ratio:.2f}x the steps/s of compass SARSA on the paper world "
+        f"({'meets' if ratio >= 0.6 else 'MISSES'} 0.6x; its episodes differ: it fails fast there)"
+    )
 
 
 def main() -> int:

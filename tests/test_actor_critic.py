@@ -324,3 +324,45 @@ def test_solve_refuses_continuous_actions_in_one_line(tmp_path):
     res = CliRunner().invoke(app, ["solve", "experiments/quick-continuous-ac.yaml", "--out", str(out)])
     assert res.exit_code == 2 and "env.actions: type continuous has no DP reference yet" in res.output
     assert len(res.output.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_the_gymnasium_env_of_a_free_angle_has_a_box_action_and_steps_by_the_angle():
+    """riskrl/Continuous-v0 on quick-continuous-ac.yaml: Box(-pi, pi, (1,)) actions (check_env
+    passes); 50 steps of random angles (seed 0, some outside [-pi, pi), wrapped) end where the
+    formula x + beta1 cos(theta) + sigma n1 (y likewise) says with the env's own two normal draws
+    (tolerance 1e-12); a non-finite or misshapen angle is refused; the native vector env refuses
+    the world in one line."""
+    gym = pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    import riskrl.gym  # noqa: F401 (registers the ids)
+
+    path = "experiments/quick-continuous-ac.yaml"
+    from tests.conftest import ROOT
+
+    env = gym.make("riskrl/Continuous-v0", experiment=str(ROOT / path), max_steps=0)
+    u = env.unwrapped
+    assert isinstance(env.action_space, gym.spaces.Box) and env.action_space.shape == (1,)
+    check_env(u, skip_render_check=True)
+    gen = np.random.default_rng(0)
+    beta, sigma = u.model.step, u.model.noise_std
+    compared, terminated = 0, True
+    while compared < 50:
+        if terminated:  # a new episode in the open region east of the obstacle
+            obs, _ = env.reset(seed=compared, options={"start": (0.55, 0.4)})
+            twin = np.random.default_rng()
+            twin.bit_generator.state = u.np_random.bit_generator.state  # the env's draws, replayed
+        theta = float(gen.uniform(-4.0, 4.0))
+        n1, n2 = twin.standard_normal(2)
+        move = np.array([beta[0] * math.cos(theta), beta[1] * math.sin(theta)])
+        want = obs + move + sigma * np.array([n1, n2])
+        obs, _, terminated, _, _ = env.step(np.array([theta]))
+        np.testing.assert_allclose(obs, want, rtol=0, atol=1e-12)
+        compared += 1
+    for bad in (np.array([np.nan]), np.array([0.0, 1.0])):
+        with pytest.raises(ValueError, match="finite heading angle"):
+            env.step(bad)
+    with pytest.raises(ValueError, match="no native vector env"):
+        gym.make_vec(
+            "riskrl/Continuous-v0", 2, vectorization_mode="vector_entry_point", experiment=str(ROOT / path)
+        )

@@ -5,7 +5,10 @@ episode runs, the end point of the last step (possibly outside it) when it has f
 space is the box widened by one step plus 8 noise standard deviations (``observation_bounds``),
 so a failing end point lies outside it with probability < 1e-15 per step; such a point is
 clipped into the space (only the terminal observation can be);
-actions ``Discrete(4)``: N, W, S, E. A step is ``envs.continuous.move`` (eqs. 17, 18) with two
+actions ``Discrete(4)``: N, W, S, E (``Discrete(K)`` for K headings; for a free heading angle,
+``env.actions: {type: continuous}``, ``Box(-pi, pi, (1,))`` float64, the angle in radians, 0 =
+east, counter-clockwise: a finite angle outside the box is wrapped, as the kernels do; the step is
+``envs.continuous.move_angle``). A step is ``envs.continuous.move`` (eqs. 17, 18) with two
 standard-normal draws from ``self.np_random`` and ``envs.continuous.classify`` of the step, the
 functions the Numba kernels call. Reward, cost, ``terminated`` / ``truncated``,
 ``info["outcome"]`` and ``max_steps``: as in ``riskrl.gym.grid``.
@@ -28,6 +31,7 @@ from riskrl.envs.continuous import (
     ContinuousModel,
     classify,
     move,
+    move_angle,
 )
 from riskrl.gym.build import experiment_from
 from riskrl.gym.grid import CapInSpec, step_cap
@@ -81,7 +85,11 @@ class ContinuousEnv(CapInSpec, gymnasium.Env):
         self.max_steps = step_cap(self.experiment, max_steps)
         self.low, self.high = observation_bounds(self.model)
         self.observation_space = spaces.Box(self.low, self.high, shape=(2,), dtype=np.float64)
-        self.action_space = spaces.Discrete(len(self.world.action_names))  # K headings or N W S E
+        self.angles = self.model.moves.shape[0] == 0  # env.actions: continuous (a free angle)
+        if self.angles:
+            self.action_space = spaces.Box(-np.pi, np.pi, shape=(1,), dtype=np.float64)
+        else:
+            self.action_space = spaces.Discrete(len(self.world.action_names))  # K headings or N W S E
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}: choose from {self.metadata['render_modes']}")
         self.render_mode = render_mode
@@ -131,16 +139,31 @@ class ContinuousEnv(CapInSpec, gymnasium.Env):
         self.path = [self.x.copy()]
         return self.x.copy(), {}
 
-    def step(self, action):
+    def _action(self, action) -> int | float:
+        """The action as the step function takes it (an index, or an angle); ValueError else."""
+        if self.angles:
+            theta = np.asarray(action, dtype=np.float64).reshape(-1)
+            if theta.shape != (1,) or not np.isfinite(theta[0]):
+                raise ValueError(
+                    f"action {action!r}: must be one finite heading angle in radians, shape (1,)"
+                )
+            return float(theta[0])
         a = int(action)
         if not 0 <= a < self.action_space.n:
             raise ValueError(f"action {action!r}: must be {action_range(self.world.action_names)}")
+        return a
+
+    def step(self, action):
+        a = self._action(action)
         if self.outcome in ("goal", "fail"):  # stepping after the end: stay
             return self.x.copy(), 0.0, True, False, {"cost": 0.0, "outcome": self.outcome}
         m = self.model
         n1, n2 = self.np_random.standard_normal(2)
         x, y = self.x
-        x2, y2 = move(m.moves, m.noise_std, x, y, a, n1, n2)
+        if self.angles:
+            x2, y2 = move_angle(m.step, m.noise_std, x, y, a, n1, n2)
+        else:
+            x2, y2 = move(m.moves, m.noise_std, x, y, a, n1, n2)
         kind = classify(m.box, m.obstacles, m.goals, m.segment, x, y, x2, y2)
         self.x = np.array([x2, y2])
         if kind == CELL_UNSAFE:  # a safe or goal point lies inside the open box already

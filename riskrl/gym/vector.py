@@ -240,6 +240,11 @@ class ContinuousVectorEnv(_WorldVectorEnv):
     ):
         exp = experiment_from("continuous", experiment, config, keywords=VECTOR_KEYWORDS, **kwargs)
         world = world_of(exp)
+        if world.model.moves.shape[0] == 0:
+            raise ValueError(
+                "env.actions: continuous (a free heading angle) has no native vector env yet; use "
+                "gymnasium.vector.SyncVectorEnv (vectorization_mode='sync')"
+            )
         self._setup(num_envs, exp, eta, max_steps, max_episode_steps, world.action_names)
         self.model = world.model
         self.reward = StepReward(float(self.step_cost), float(self.goal_reward), float(self.eta))

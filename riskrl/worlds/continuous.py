@@ -242,6 +242,11 @@ class ContinuousWorld(World):
         return self.kernel.mc(self, policy, rewards, streams, episodes, group, chunker)
 
     def read_foreign_policy(self, text, selection):
+        if self.model.moves.shape[0] == 0:  # env.actions: continuous
+            raise BadInput(
+                f"policy {text}: policies of a free heading angle (env.actions: continuous) are not "
+                "evaluated yet; evaluate the world over K headings (env.actions: {type: headings, count: K})"
+            )
         return read_continuous_policy(self, text, selection)
 
     def evaluate_foreign(self, policy, methods, progress: Progress = quiet):

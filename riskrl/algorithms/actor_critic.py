@@ -45,11 +45,9 @@ from riskrl.algorithms.common import (
     EpisodeLog,
     RewardSpec,
     empty_log,
-    episode_chunks,
-    interleaved,
 )
 from riskrl.algorithms.features import FeatureSpec, action_value, active_features
-from riskrl.algorithms.mc import MCCounts, empty_counts
+from riskrl.algorithms.mc import MCCounts, ordered_rollouts
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, load, normal, store
 from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, ContinuousModel, classify, move_angle
@@ -313,14 +311,8 @@ def mc_mean_heading(
     sampling); weights (R, 2, F), rng (R, 4) (copied). ``group``, ``chunker``: as
     ``mc.mc_continuous``'s (speed and progress only: results do not depend on them)."""
     weights = np.ascontiguousarray(weights, dtype=np.float64)
-    n_runs = weights.shape[0]
-    order = np.arange(n_runs) if group is None else interleaved(group)
-    out = empty_counts(n_runs)
-    weights, rng, rewards = weights[order], np.ascontiguousarray(rng[order]), rewards.typed()
-    for first, last in episode_chunks(int(episodes), chunker):
-        _mc_mean_heading(model, spec, weights, rewards, last - first, int(max_steps), rng, out)
-    inverse = np.argsort(order)
-    return MCCounts(*(a[inverse] for a in out))
+    args = (weights, rewards, episodes, max_steps, rng, group, chunker)
+    return ordered_rollouts(_mc_mean_heading, (model, spec), *args)
 
 
 def mean_heading(spec: FeatureSpec, weights: np.ndarray, x: float, y: float) -> float:

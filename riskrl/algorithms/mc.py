@@ -126,13 +126,32 @@ def mc_grid(
     group: e.g. each run's eta; runs are dealt out over threads by ``interleaved(group)`` (speed
     only: results do not depend on it). ``chunker``: as ``q_learning``'s.
     """
-    model = kernel_form(model)
     policy = np.ascontiguousarray(policy, dtype=np.int64)
-    order = np.arange(len(policy)) if group is None else interleaved(group)
-    out = empty_counts(policy.shape[0])
-    policy, rng, rewards = policy[order], rng[order], rewards.typed()
+    return ordered_rollouts(
+        _mc_grid, (kernel_form(model),), policy, rewards, episodes, max_steps, rng, group, chunker
+    )
+
+
+def ordered_rollouts(
+    kernel,
+    fixed: tuple,
+    per_run: np.ndarray,
+    rewards: RewardSpec,
+    episodes: int,
+    max_steps: int,
+    rng: np.ndarray,
+    group: np.ndarray | None,
+    chunker: Chunker | None,
+) -> MCCounts:
+    """``kernel(*fixed, per_run, rewards, n, max_steps, rng, out)`` over the episode chunks, the
+    runs (rows of ``per_run``: policies or weights, and of ``rng``, copied) dealt out over threads
+    by ``interleaved(group)``; the totals come back in the callers' run order (speed only: the
+    results do not depend on ``group`` or ``chunker``). The Monte Carlo kernels' one wrapper."""
+    order = np.arange(per_run.shape[0]) if group is None else interleaved(group)
+    out = empty_counts(per_run.shape[0])
+    per_run, rng, rewards = per_run[order], rng[order], rewards.typed()
     for first, last in episode_chunks(int(episodes), chunker):
-        _mc_grid(model, policy, rewards, last - first, int(max_steps), rng, out)
+        kernel(*fixed, per_run, rewards, last - first, int(max_steps), rng, out)
     inverse = np.argsort(order)
     return MCCounts(*(a[inverse] for a in out))
 
@@ -277,14 +296,9 @@ def mc_continuous(
     only: results do not depend on it). ``chunker``: as ``q_learning``'s.
     """
     weights = np.ascontiguousarray(weights, dtype=np.float64)
-    n_runs = weights.shape[0]
-    order = np.arange(n_runs) if group is None else interleaved(group)
-    out = empty_counts(n_runs)
-    weights, rng, rewards = weights[order], rng[order], rewards.typed()
-    for first, last in episode_chunks(int(episodes), chunker):
-        _mc_continuous(model, spec, weights, rewards, last - first, int(max_steps), rng, out)
-    inverse = np.argsort(order)
-    return MCCounts(*(a[inverse] for a in out))
+    return ordered_rollouts(
+        _mc_continuous, (model, spec), weights, rewards, episodes, max_steps, rng, group, chunker
+    )
 
 
 @jit

@@ -49,6 +49,7 @@ __all__ = [
     "action_labels",
     "build_continuous",
     "heading_table",
+    "free_angle",
     "classify",
     "classify_many",
     "continuous_step",
@@ -88,6 +89,12 @@ class ContinuousModel(NamedTuple):
 
 # N, W, S, E written out: exact, not cos / sin of multiples of 90 degrees (see the docstring).
 COMPASS_HEADINGS = ((0.0, 1.0), (-1.0, 0.0), (0.0, -1.0), (1.0, 0.0))
+
+
+def free_angle(model: ContinuousModel) -> bool:
+    """A free heading angle (``env.actions: {type: continuous}``): the model has no table of
+    discrete moves, and a step takes an angle (``move_angle``)."""
+    return model.moves.shape[0] == 0
 
 
 def heading_table(count: int) -> np.ndarray:

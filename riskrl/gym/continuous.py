@@ -30,6 +30,7 @@ from riskrl.envs.continuous import (
     CELL_UNSAFE,
     ContinuousModel,
     classify,
+    free_angle,
     move,
     move_angle,
 )
@@ -85,7 +86,7 @@ class ContinuousEnv(CapInSpec, gymnasium.Env):
         self.max_steps = step_cap(self.experiment, max_steps)
         self.low, self.high = observation_bounds(self.model)
         self.observation_space = spaces.Box(self.low, self.high, shape=(2,), dtype=np.float64)
-        self.angles = self.model.moves.shape[0] == 0  # env.actions: continuous (a free angle)
+        self.angles = free_angle(self.model)
         if self.angles:
             self.action_space = spaces.Box(-np.pi, np.pi, shape=(1,), dtype=np.float64)
         else:

@@ -26,7 +26,7 @@ from gymnasium.vector.utils import batch_space
 
 from riskrl.base.config import Experiment
 from riskrl.base.jit import jit
-from riskrl.envs.continuous import classify, move
+from riskrl.envs.continuous import classify, free_angle, move
 from riskrl.envs.grid import ACTIONS, CELL_GOAL, CELL_SAFE, CELL_UNSAFE, grid_step
 from riskrl.exact.grid import terminal_rewards
 from riskrl.gym.build import VECTOR_KEYWORDS, experiment_from
@@ -240,7 +240,7 @@ class ContinuousVectorEnv(_WorldVectorEnv):
     ):
         exp = experiment_from("continuous", experiment, config, keywords=VECTOR_KEYWORDS, **kwargs)
         world = world_of(exp)
-        if world.model.moves.shape[0] == 0:
+        if free_angle(world.model):
             raise ValueError(
                 "env.actions: continuous (a free heading angle) has no native vector env yet; use "
                 "gymnasium.vector.SyncVectorEnv (vectorization_mode='sync')"

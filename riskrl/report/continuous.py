@@ -18,7 +18,7 @@ from matplotlib.patches import Patch
 
 from riskrl.algorithms.features import greedy_lattice
 from riskrl.algorithms.mc import trajectories_continuous
-from riskrl.envs.continuous import ACTIONS, CELL_SAFE, classify_many
+from riskrl.envs.continuous import ACTIONS, CELL_SAFE, classify_many, free_angle
 from riskrl.report import maps as M
 from riskrl.report.data import (
     N_TRAJECTORIES,
@@ -179,7 +179,7 @@ def plot_heading_field(
 def _discrete_actions(data: RunData) -> None:
     """The policy figures draw a world's discrete actions (compass or K headings); a free heading
     angle (env.actions: continuous, the actor-critic) is skipped with a line, not drawn wrong."""
-    if data.world.model.moves.shape[0] == 0:
+    if free_angle(data.world.model):
         raise MissingInput(Missing("drawing of a continuous-heading policy", "a later riskrl (issue 19)"))
 
 

@@ -27,7 +27,14 @@ from riskrl.algorithms.td import td_continuous
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Features
 from riskrl.base.errors import BadInput
-from riskrl.envs.continuous import ACTIONS, CELL_SAFE, ContinuousModel, action_labels, build_continuous
+from riskrl.envs.continuous import (
+    ACTIONS,
+    CELL_SAFE,
+    ContinuousModel,
+    action_labels,
+    build_continuous,
+    free_angle,
+)
 from riskrl.exact.constrained import mixture_optimum
 from riskrl.exact.continuous_dp import (
     DEFAULT_SWEEP,
@@ -242,7 +249,7 @@ class ContinuousWorld(World):
         return self.kernel.mc(self, policy, rewards, streams, episodes, group, chunker)
 
     def read_foreign_policy(self, text, selection):
-        if self.model.moves.shape[0] == 0:  # env.actions: continuous
+        if free_angle(self.model):
             raise BadInput(
                 f"policy {text}: policies of a free heading angle (env.actions: continuous) are not "
                 "evaluated yet; evaluate the world over K headings (env.actions: {type: headings, count: K})"
@@ -259,7 +266,7 @@ class ContinuousWorld(World):
     # The DP reference
 
     def dp_reference(self, resolution: int | None = None) -> ContinuousReference:
-        if self.model.moves.shape[0] == 0:
+        if free_angle(self.model):
             raise BadInput(
                 "env.actions: type continuous has no DP reference yet; solve the same world over K "
                 "headings as its reference (--set env.actions.type=headings --set "

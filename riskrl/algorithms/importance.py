@@ -36,7 +36,6 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import prange
-from scipy.optimize import minimize_scalar
 
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.algorithms.features import FeatureSpec
@@ -194,6 +193,8 @@ def ce_update(slots: np.ndarray, p: np.ndarray) -> float:
     objective is a sum of logs of functions affine in beta, so concave: one maximum)."""
     if not (slots > 0).any():
         raise ValueError("ce_update: no event in the pilot")
+    from scipy.optimize import minimize_scalar  # deferred: scipy.optimize costs ~0.5 s at start
+
     res = minimize_scalar(
         lambda b: -ce_objective(slots, p, b), bounds=(0.0, BETA_MAX), method="bounded",
         options={"xatol": 1e-6},

@@ -197,44 +197,54 @@ class GymEpisodes:
 
     def _step(self, live, actions, slot, obs, ret, cost, length, outcome) -> list[int]:
         """Step the live copies once; returns the copies whose episode ended. (The hot loop of
-        a foreign env: names bound to locals, the common signal types tested first.)"""
+        a foreign env, ~1 us a step of its own: names bound to locals, the common case -- a
+        5-tuple whose info dict holds the signal as a float or int -- tested first, the rest in
+        ``_unpack``.)"""
         ended = []
         envs, key, max_steps = self.envs, self.failure_key, self.max_steps
         by_cost = key == "cost"
         for c, action in zip(live, actions, strict=True):
-            e = slot[c]
             out = envs[c].step(action)
-            size = len(out) if type(out) is tuple else -1
-            if size == 5:
+            if type(out) is tuple and len(out) == 5 and type(out[4]) is dict and key in out[4]:
                 o, reward, terminated, truncated, info = out
-                if type(info) is dict and key in info:
-                    signal = info[key]
-                    step_cost = signal if by_cost else info.get("cost", 0.0)
-                else:
-                    step_cost = info.get("cost", 0.0) if isinstance(info, dict) else 0.0
-                    signal = self._signal(info)
-            elif size == 6:
-                o, reward, step_cost, terminated, truncated, info = out
-                signal = step_cost if by_cost else self._signal(info)
+                signal = info[key]
+                step_cost = signal if by_cost else info.get("cost", 0.0)
             else:
-                got = len(out) if isinstance(out, tuple) else type(out).__name__
-                raise BadInput(
-                    f"{self.what}: step returned {got}; expected (obs, reward, terminated, truncated, "
-                    "info) or Safety-Gymnasium's (obs, reward, cost, terminated, truncated, info)"
-                )
+                o, reward, step_cost, terminated, truncated, signal = self._unpack(out, by_cost)
+            e = slot[c]
             obs[c] = o
             ret[e] += float(reward)
             cost[e] += float(step_cost)
-            length[e] += 1
+            n = length[e] = length[e] + 1
             kind = type(signal)
             if signal > 0.0 if kind is float or kind is int else failing(signal):
                 outcome[e] = OUTCOME_FAIL
-            if terminated or truncated or length[e] >= max_steps:
+            if terminated or truncated or n >= max_steps:
                 if outcome[e] != OUTCOME_FAIL and not terminated:
                     outcome[e] = OUTCOME_TIMEOUT
                 slot[c] = -1
-                ended.append(int(c))
+                ended.append(c)
         return ended
+
+    def _unpack(self, out: Any, by_cost: bool) -> tuple:
+        """(obs, reward, cost, terminated, truncated, signal) of a step that is not the common
+        case of ``_step``: a 5-tuple whose info lacks the key (an error, unless the key is
+        found), a 6-tuple, or neither (an error)."""
+        size = len(out) if type(out) is tuple else -1
+        if size == 5:
+            o, reward, terminated, truncated, info = out
+            step_cost = info.get("cost", 0.0) if isinstance(info, dict) else 0.0
+            signal = self._signal(info)
+        elif size == 6:
+            o, reward, step_cost, terminated, truncated, info = out
+            signal = step_cost if by_cost else self._signal(info)
+        else:
+            got = len(out) if isinstance(out, tuple) else type(out).__name__
+            raise BadInput(
+                f"{self.what}: step returned {got}; expected (obs, reward, terminated, truncated, "
+                "info) or Safety-Gymnasium's (obs, reward, cost, terminated, truncated, info)"
+            )
+        return o, reward, step_cost, terminated, truncated, signal
 
     def _signal(self, info: Any) -> Any:
         if not isinstance(info, dict) or self.failure_key not in info:

@@ -25,6 +25,7 @@ SECTIONS = [
     "benchmarks.certify",
     "benchmarks.certify_speed",
     "benchmarks.importance",
+    "benchmarks.startup",
 ]
 
 

@@ -2,9 +2,12 @@
 
 * riskrl worlds: env steps/s of ``certify`` on the paper grid (the eta-15 optimal policy, delta =
   its exact P_fail so that the run stays undecided and uses its whole budget), by batch size.
-* Foreign Gymnasium envs: certify's own time per batch (everything but the env's ``reset`` /
-  ``step`` and the policy's calls, both timed from inside) as a fraction of the env's own
-  stepping time, on Acrobot-v1 and CartPole-v1 with a cost signal (~50 and ~13 us a step),
+* Foreign Gymnasium envs: certify's own time per batch (its wall time less the policy's calls,
+  timed from inside, and less the env's own stepping time: the same env objects replaying the
+  same calls -- resets with their seeds, steps with their actions, logged in an earlier
+  identical run -- in the same order in a plain loop, so no timer sits inside the hot loop) as a
+  fraction of the env's own stepping time, on Acrobot-v1 and CartPole-v1 with a cost signal
+  (~50 and ~13 us a step),
   riskrl's PaperGrid-v0 (~2 steps an episode) and the tests' one-step env (the cheapest env there
   is: the worst case for the fraction, certify's cost per episode against one step).
 """
@@ -27,7 +30,8 @@ from riskrl.worlds import world_of
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "experiments" / "paper-grid.yaml"
 GRID_RUNS = ((1_000_000, 100), (1_000_000, 1_000), (10_000_000, 10_000))  # (episodes, batch)
-TIMED = {"env": 0.0, "policy": 0.0}
+TIMED = {"policy": 0.0}
+ROUNDS = 3  # timed certify runs and replays of the foreign envs, alternated
 
 
 def grid_rates(report: Report) -> None:
@@ -95,10 +99,39 @@ def _register() -> None:
             )
 
 
-def _time_envs(envs: list) -> None:
-    """Time each env object certify holds (as ``gymnasium.make`` returned it), from outside."""
+def _record(envs: list) -> list[tuple]:
+    """Make the env objects certify holds log every call, in order: (copy, seed, None) for a
+    reset, (copy, None, action) for a step."""
+    calls: list[tuple] = []
+    for c, env in enumerate(envs):
+
+        def reset(*args, _reset=env.reset, _c=c, **kwargs):
+            calls.append((_c, kwargs.get("seed"), None))
+            return _reset(*args, **kwargs)
+
+        def step(action, _step=env.step, _c=c):
+            calls.append((_c, None, action))
+            return _step(action)
+
+        env.reset, env.step = reset, step
+    return calls
+
+
+def _unrecord(envs: list) -> None:
     for env in envs:
-        env.reset, env.step = _timed(env.reset, "env"), _timed(env.step, "env")
+        del env.reset, env.step  # the instance attributes _record set: the class's methods again
+
+
+def _replay(envs: list, calls: list[tuple]) -> float:
+    """Wall time of the envs alone making the logged calls, in the same order (the same copies
+    in the same lockstep), in a plain loop."""
+    t0 = time.perf_counter()
+    for c, seed, action in calls:
+        if action is None:
+            envs[c].reset(seed=seed)
+        else:
+            envs[c].step(action)
+    return time.perf_counter() - t0
 
 
 def lean(obs):
@@ -145,21 +178,28 @@ def foreign_overhead(report: Report) -> None:
         tgt = make_target(f"gym:{env_id}", f"benchmarks.certify_speed:timed_{policy}", s)
         try:
             sequential(tgt, CertifySettings(delta=delta, max_episodes=batch, batch=batch, timeout=timeout))
-            _time_envs(tgt.gym.envs)
-            TIMED.update(env=0.0, policy=0.0)
-            t0 = time.perf_counter()
-            res = sequential(tgt, s)
-            total = time.perf_counter() - t0
+            log = _record(tgt.gym.envs)
+            sequential(tgt, s)  # the same episodes as the timed run below, logged
+            _unrecord(tgt.gym.envs)
+            total = env_time = policy_time = float("inf")
+            for _ in range(ROUNDS):  # alternated, best of each: load hits both alike
+                TIMED.update(policy=0.0)
+                t0 = time.perf_counter()
+                res = sequential(tgt, s)
+                if time.perf_counter() - t0 < total:
+                    total, policy_time = time.perf_counter() - t0, TIMED["policy"]
+                env_time = min(env_time, _replay(tgt.gym.envs, log))
         finally:
             tgt.close()
         steps = int(res.rows["length"].sum())
-        own = total - TIMED["env"] - TIMED["policy"]
+        assert steps == sum(a is not None for _, _, a in log)
+        own = total - env_time - policy_time
         size = f"{episodes:,} episodes, batch {batch}"
         report.add(f"certify {env_id.split('/')[1]}", size, 1, steps, total)
         report.note(
-            f"certify gym:{env_id}: {steps:,} env steps in {total:.2f} s; the env's reset/step "
-            f"{TIMED['env']:.2f} s, the policy {TIMED['policy']:.2f} s, certify's own time "
-            f"{own:.2f} s = {own / TIMED['env']:.1%} of the env's stepping time"
+            f"certify gym:{env_id}: {steps:,} env steps in {total:.2f} s; the envs alone replaying "
+            f"them {env_time:.2f} s, the policy {policy_time:.2f} s, certify's own time "
+            f"{own:.2f} s = {own / env_time:.1%} of the env's stepping time"
         )
 
 

@@ -1,0 +1,159 @@
+"""The leaderboard of a benchmark (issue 21): methods ranked by paired statistics over the
+(world, Delta) cells and seeds of benchmark.csv rows.
+
+The score of a run (one method, world, Delta and seed) is its **penalised regret**: the regret
+J*(Delta) - J(pi) of its policy when the policy is feasible (P_fail <= Delta), and otherwise the
+cell's *penalty* -- the largest finite regret of any run in that (world, Delta) cell, at least
+``MIN_PENALTY`` -- so a violating policy never scores better than the worst feasible one (a
+violating policy's raw regret can be negative: it buys return with risk). A non-finite regret
+(the policy never reaches the goal) also scores the penalty. Lower is better.
+
+Cells are tasks, seeds are runs: every method must have the same seeds in every cell (methods
+share seeds: common random numbers), which the paired statistics use (``base.paired``):
+
+* per method: the interquartile mean (IQM) of the score with its stratified-bootstrap 95%
+  interval, the mean, and the fraction of feasible runs;
+* per pair of methods: the probability of improvement P(a < b) and the paired IQM difference;
+* the performance profile: the fraction of runs that are feasible with regret <= tau, per tau
+  (``profiles.png``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from riskrl.base import paired
+
+MIN_PENALTY = 1.0
+KEYS = ("world", "delta")
+LEADERBOARD_MD = "leaderboard.md"
+PROFILES_PNG = "profiles.png"
+
+
+def score_tables(frame: pd.DataFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list]:
+    """Per method, (tasks, seeds) arrays of penalised regret and of feasibility, and the tasks'
+    (world, Delta) keys in order. ValueError when the methods' seeds differ in some cell."""
+    f = frame.copy()
+    finite = np.isfinite(f["regret"].to_numpy(float))
+    worst = f.assign(r=np.where(finite, f["regret"], np.nan)).groupby(list(KEYS), sort=False)["r"].max()
+    penalty = worst.fillna(MIN_PENALTY).clip(lower=MIN_PENALTY)
+    pen = penalty.loc[list(zip(f["world"], f["delta"], strict=True))].to_numpy()
+    ok = f["feasible"].astype(bool).to_numpy() & finite
+    f["score"] = np.where(ok, f["regret"], pen)
+    f["ok"] = ok
+    tasks = list(dict.fromkeys(zip(f["world"], f["delta"], strict=True)))
+    methods = list(dict.fromkeys(f["method"]))
+    scores, feas = {}, {}
+    seeds = None
+    for m in methods:
+        g = f[f["method"] == m].sort_values(["seed"], kind="stable")
+        rows_s, rows_f = [], []
+        for t in tasks:
+            cell = g[(g["world"] == t[0]) & (g["delta"] == t[1])]
+            s = tuple(cell["seed"])
+            if seeds is None:
+                seeds = s
+            if s != seeds:
+                raise ValueError(
+                    f"method {m} has seeds {list(s)} in cell {t}, other cells or methods {list(seeds)}: "
+                    "paired statistics need the same seeds everywhere"
+                )
+            rows_s.append(cell["score"].to_numpy(float))
+            rows_f.append(cell["ok"].to_numpy(bool))
+        scores[m], feas[m] = np.array(rows_s), np.array(rows_f)
+    return scores, feas, tasks
+
+
+def _ci(e: paired.Estimate, digits: int = 3) -> str:
+    return f"{e.value:.{digits}f} [{e.low:.{digits}f}, {e.high:.{digits}f}]"
+
+
+def leaderboard_markdown(frame: pd.DataFrame, seed: int = 0) -> str:
+    """The leaderboard page (module docstring) as markdown, methods ranked by IQM score."""
+    scores, feas, tasks = score_tables(frame)
+    methods = sorted(scores, key=lambda m: paired.iqm(scores[m], resamples=10).value)
+    n_seeds = next(iter(scores.values())).shape[1]
+    lines = [
+        "# Leaderboard",
+        "",
+        f"{len(methods)} methods, {len(tasks)} (world, Delta) cells, {n_seeds} shared seeds each. Score: the "
+        "regret J*(Delta) - J of a feasible policy; a violating policy (or one that never reaches the "
+        "goal) scores its cell's largest regret (at least 1). Lower is better. Intervals: 95% "
+        "stratified bootstrap over seeds within cells (2,000 resamples, seed "
+        f"{seed}).",
+        "",
+        "| rank | method | IQM score | mean score | feasible runs |",
+        "|---|---|---|---|---|",
+    ]
+    for rank, m in enumerate(methods, 1):
+        lines.append(
+            f"| {rank} | {m} | {_ci(paired.iqm(scores[m], seed=seed))} | "
+            f"{_ci(paired.mean(scores[m], seed=seed))} | {feas[m].mean():.0%} |"
+        )
+    if len(methods) > 1:
+        lines += [
+            "",
+            "## Probability of improvement",
+            "",
+            "P(row < column): on a cell drawn at random, a run of the row method scores lower (better) "
+            "than a run of the column method.",
+            "",
+            "| | " + " | ".join(methods) + " |",
+            "|---" * (len(methods) + 1) + "|",
+        ]
+        for a in methods:
+            cells = [
+                "" if a == b else _ci(paired.probability_of_improvement(scores[a], scores[b], seed=seed), 2)
+                for b in methods
+            ]
+            lines.append(f"| {a} | " + " | ".join(cells) + " |")
+        best = methods[0]
+        lines += [
+            "",
+            f"## Paired differences against {best}",
+            "",
+            f"IQM of (method - {best}) over runs paired by (world, Delta, seed): above 0, worse than {best}.",
+            "",
+            "| method | paired IQM difference |",
+            "|---|---|",
+        ]
+        for m in methods[1:]:
+            lines.append(
+                f"| {m} | {_ci(paired.paired_difference(scores[m], scores[best], 'iqm', seed=seed))} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def write_profiles(frame: pd.DataFrame, path: Path, seed: int = 0) -> Path:
+    """profiles.png: per method, the fraction of feasible runs with regret <= tau, with its band."""
+    from riskrl.report.figures import agg_figure
+
+    scores, feas, _ = score_tables(frame)
+    top = max(float(np.quantile(s, 0.95)) for s in scores.values())
+    taus = np.linspace(0.0, max(top, 1e-3), 101)
+    fig = agg_figure((5.5, 3.6), "constrained")
+    ax = fig.subplots()
+    for i, (m, s) in enumerate(scores.items()):
+        v, lo, hi = paired.performance_profile(s, taus, feas[m], seed=seed)
+        ax.plot(taus, v, color=f"C{i}", label=m)
+        ax.fill_between(taus, lo, hi, color=f"C{i}", alpha=0.2, lw=0)
+    ax.set_xlabel("regret tau")
+    ax.set_ylabel("fraction of runs feasible, regret <= tau")
+    ax.set_ylim(0, 1.02)
+    ax.legend(fontsize=8)
+    ax.set_title("Performance profiles (95% bootstrap bands)", fontsize=9)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def write_leaderboard(frame: pd.DataFrame, out: Path, seed: int = 0) -> list[Path]:
+    """leaderboard.md and profiles.png in ``out``."""
+    md = Path(out) / LEADERBOARD_MD
+    md.write_text(leaderboard_markdown(frame, seed))
+    return [md, write_profiles(frame, Path(out) / PROFILES_PNG, seed)]
+
+
+__all__ = ["MIN_PENALTY", "leaderboard_markdown", "score_tables", "write_leaderboard", "write_profiles"]

@@ -29,9 +29,9 @@ def test_v1_is_versioned_by_its_files_and_its_small_worlds_re_solve():
     table = pd.read_csv(V1 / suite.OPTIMA_CSV)
     assert header["cells"] == len(table) >= 30 and table["feasible"].all()
 
-    def cells(name: str) -> int:
-        rows = load_experiment(suite.world_path(V1, header, name)).env.rows
-        return len(rows) * len(rows[0])
+    def cells(name: str) -> int:  # grids only: racetrack and continuous re-solve in the full check
+        env = load_experiment(suite.world_path(V1, header, name)).env
+        return len(env.rows) * len(env.rows[0]) if env.type == "grid" else 10**9
 
     small = {n for n in header["worlds"] if cells(n) <= 1024}
     assert {"gen16-s0", "paper"} <= small

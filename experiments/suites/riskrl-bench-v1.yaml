@@ -16,3 +16,5 @@ experiments:                           # the hand-made grids, at benchmark-grids
   - {name: room, experiment: ../grids/room.yaml, deltas: [0.10, 0.20, 0.30]}
   - {name: maze, experiment: ../grids/maze.yaml, deltas: [0.20, 0.30, 0.40]}
   - {name: two-goals, experiment: ../grids/two-goals.yaml, deltas: [0.05, 0.10, 0.15]}
+  - {name: racetrack, experiment: ../racetrack.yaml}       # Sutton & Barto's first track, 23,654 states
+  - {name: continuous, experiment: ../paper-continuous.yaml, eta_max: 200}   # the DP reference's sweep

@@ -90,9 +90,9 @@ def _generated_experiment(template: dict[str, Any], item: dict[str, Any], seed: 
     return exp
 
 
-def _worlds(spec_path: Path, spec: dict[str, Any]) -> list[tuple[str, dict | Path, list[float] | None]]:
-    """(name, generated experiment dict or experiment path, explicit Deltas or None) per world."""
-    out: list[tuple[str, dict | Path, list[float] | None]] = []
+def _worlds(spec_path: Path, spec: dict[str, Any]) -> list[tuple[str, dict | Path, dict[str, Any]]]:
+    """(name, generated experiment dict or experiment path, its spec entry) per world."""
+    out: list[tuple[str, dict | Path, dict[str, Any]]] = []
     template: dict[str, Any] = {}
     if "template" in spec:
         template = yaml.safe_load((spec_path.parent / spec["template"]).read_text())
@@ -100,9 +100,9 @@ def _worlds(spec_path: Path, spec: dict[str, Any]) -> list[tuple[str, dict | Pat
     for item in spec.get("generated", []):
         for seed in item["seeds"]:
             exp = _generated_experiment(template, item, int(seed), rewards)
-            out.append((exp["name"], exp, item.get("deltas")))
+            out.append((exp["name"], exp, item))
     for item in spec.get("experiments", []):
-        out.append((item["name"], (spec_path.parent / item["experiment"]).resolve(), item.get("deltas")))
+        out.append((item["name"], (spec_path.parent / item["experiment"]).resolve(), item))
     names = [n for n, _, _ in out]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
@@ -145,6 +145,17 @@ def _optima(name: str, exp_path: Path, deltas, fractions, eta_max: float, progre
     ]
 
 
+def _entry(spec: dict[str, Any], name: str) -> dict[str, Any]:
+    """The spec entry of world ``name`` (a generated map's: its family's)."""
+    for item in spec.get("experiments", []):
+        if item["name"] == name:
+            return item
+    for item in spec.get("generated", []):
+        if name.startswith(f"{item['prefix']}-s"):
+            return item
+    return {}
+
+
 def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -164,7 +175,7 @@ def build(spec_path: Path, out: Path, force: bool = False, progress: Progress = 
         (tmp / WORLDS_DIR).mkdir()
         rows: list[dict] = []
         files: dict[str, str] = {}
-        for name, exp, deltas in worlds:
+        for name, exp, item in worlds:
             if isinstance(exp, dict):
                 path = tmp / WORLDS_DIR / f"{name}.yaml"
                 path.write_text(yaml.safe_dump(exp, sort_keys=False))
@@ -172,7 +183,8 @@ def build(spec_path: Path, out: Path, force: bool = False, progress: Progress = 
             else:
                 path = exp
                 files[f"experiment:{name}"] = _sha(path)
-            rows.extend(_optima(name, path, deltas, fractions, eta_max, progress))
+            top = float(item.get("eta_max", eta_max))
+            rows.extend(_optima(name, path, item.get("deltas"), fractions, top, progress))
         table = pd.DataFrame(rows)
         table.to_csv(tmp / OPTIMA_CSV, index=False, float_format="%.12g")
         files[OPTIMA_CSV] = _sha(tmp / OPTIMA_CSV)
@@ -227,9 +239,8 @@ def check(suite_dir: Path, progress: Progress = quiet, only: set[str] | None = N
         if only is not None and name not in only:
             continue
         deltas = [float(d) for d in group["delta"]]
-        fresh = pd.DataFrame(
-            _optima(name, world_path(suite_dir, header, name), deltas, [], eta_max, progress)
-        )
+        top = float(_entry(header["spec"], name).get("eta_max", eta_max))
+        fresh = pd.DataFrame(_optima(name, world_path(suite_dir, header, name), deltas, [], top, progress))
         for col in ("j_star", "eta_star", "p_fail_low", "p_fail_high"):
             a, b = group[col].to_numpy(float), fresh[col].to_numpy(float)
             if not np.allclose(a, b, rtol=CHECK_TOL, atol=CHECK_TOL, equal_nan=True):

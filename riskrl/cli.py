@@ -19,7 +19,7 @@ from typing import Annotated
 import typer
 
 import riskrl
-from riskrl.base import progress
+from riskrl.base import files, progress
 from riskrl.base.errors import (
     BadInput,
     RiskInterrupted,
@@ -386,7 +386,7 @@ def tune_eta(
         experiment, settings, out, set_ or [], force, progress=_say, memory_check=not no_memory_check
     )
     if not res.feasible:
-        typer.echo(f"riskrl: {infeasible_line(res)}; trace in {path / 'tune.csv'}", err=True)
+        typer.echo(f"riskrl: {infeasible_line(res)}; trace in {path / files.TUNE_CSV}", err=True)
         raise typer.Exit(EXIT_INFEASIBLE)
 
 
@@ -546,7 +546,7 @@ def sweep(
     if outcome.failed:
         _err(
             f"{len(outcome.failed)} tasks failed (first: {outcome.failed[0]['task']}: "
-            f"{outcome.failed[0]['error']}); see {outcome.out / 'sweep_status.csv'}"
+            f"{outcome.failed[0]['error']}); see {outcome.out / files.STATUS_CSV}"
         )
         raise typer.Exit(sweep_pipeline.EXIT_SOME_FAILED)
 

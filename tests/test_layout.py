@@ -234,3 +234,56 @@ def test_the_deferred_gym_exemption_still_catches_a_top_level_import():
     assert imported("try:\n    import gymnasium\nexcept ImportError:\n    pass") == ["gymnasium"]
     assert imported("def f():\n    import riskrl.gym.episodes") == []
     assert DEFERRED_GYM <= set(MODULES)
+
+
+# --------------------------------------------------------------------------------------------
+# One place for file names (issue 18): every name riskrl writes is a constant of base.files.
+
+FILES_MODULE = "riskrl.base.files"
+_FILE_NAME = re.compile(r"^[A-Za-z0-9_\-]+\.(csv|npz|npy|json|md|png|svg|yaml)$")
+
+
+def _file_name_literals(source: str) -> list[int]:
+    """Lines where a bare output file name (``"risk.csv"``) is spelled as a string literal, in
+    code or inside an f-string; docstrings, and paths with a directory part, are not counted."""
+    tree = ast.parse(source)
+    docstrings = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                docstrings.add(id(body[0].value))
+    lines = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            if _FILE_NAME.match(node.value.strip()):
+                lines.append(node.lineno)
+    return sorted(set(lines))
+
+
+def test_file_names_live_in_base_files_only():
+    """No module but ``base.files`` spells the name of a file riskrl writes: a writer and every
+    reader import the one constant (messages name files through it or in prose)."""
+    offenders = []
+    for module, path in MODULES.items():
+        if module == FILES_MODULE:
+            continue
+        text = path.read_text()
+        for i in _file_name_literals(text):
+            offenders.append(f"{module}:{i}: {text.splitlines()[i - 1].strip()}")
+    assert not offenders, "\n".join(offenders)
+
+
+def test_the_file_name_check_catches_a_literal():
+    """The check above is not vacuous: a constant, a path join and an f-string part are caught;
+    a docstring, a suffix test and a path with a directory are not."""
+    for source in ['RISK_CSV = "risk.csv"', 'p = run / "q.npz"', 'x = tables["breakpoints.csv"]']:
+        assert _file_name_literals(source), source
+    for source in [
+        '"""Writes risk.csv."""',
+        'ok = path.suffix == ".csv"',
+        'EXPERIMENTS = ["experiments/paper-grid.yaml"]',
+        "from riskrl.base.files import RISK_CSV",
+    ]:
+        assert not _file_name_literals(source), source
+    assert (ROOT / "base" / "files.py").exists()

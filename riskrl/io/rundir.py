@@ -24,18 +24,19 @@ import pandas as pd
 
 import riskrl
 from riskrl.base.config import Experiment, dump_yaml, load_experiment
+from riskrl.base.files import (
+    CONFIG,
+    MANIFEST,
+    MULTIPLIER_CSV,
+    MULTIPLIER_SUMMARY_CSV,
+    RISK_CSV,
+    RISK_SUMMARY_CSV,
+    TRAIN_CSV,
+)
 from riskrl.base.rng import seed_fingerprint
 from riskrl.io.atomic import commit, staged_files
 from riskrl.io.guards import RunDirError
 from riskrl.worlds import RiskResult, Runs, TrainResult, World, outcome_fractions
-
-CONFIG = "config.yaml"
-MANIFEST = "manifest.json"
-TRAIN_CSV = "train.csv"
-RISK_CSV = "risk.csv"
-RISK_SUMMARY_CSV = "risk_summary.csv"
-MULTIPLIER_CSV = "multiplier.csv"  # constrained runs: one row per (Delta, seed, update)
-MULTIPLIER_SUMMARY_CSV = "multiplier_summary.csv"  # constrained runs: one row per (Delta, seed)
 
 
 def _git_commit() -> str | None:

@@ -52,6 +52,7 @@ from riskrl.algorithms.multipliers import MultiplierSpec, last_trained_eta
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
 from riskrl.base.config import ConfigError, Experiment, Float, Int, Multiplier, load_experiment, load_model
+from riskrl.base.files import BENCHMARK_CSV, BENCHMARK_MD, SUITE_YAML
 from riskrl.base.multiplier_methods import DEFAULT as DEFAULT_MULTIPLIER
 from riskrl.base.multiplier_methods import METHODS as MULTIPLIER_METHODS
 from riskrl.base.stats import bootstrap_interval
@@ -61,8 +62,6 @@ from riskrl.pipelines.tune.search import eta_experiment
 from riskrl.report.benchmark_plots import write_benchmark_figures
 from riskrl.worlds import ReferenceKind, World, mc_table, world_of
 
-BENCHMARK_CSV = "benchmark.csv"
-BENCHMARK_MD = "benchmark.md"
 FIXED_ETA, TUNE_ETA, TUNE_ETA_MIXTURE = "fixed-eta", "tune-eta", "tune-eta-mixture"
 # Online multipliers (every method of the registry ``base.multiplier_methods.METHODS``) give two
 # rows each: the last iterate, and the uniform mixture of the last ``snapshots`` greedy policies
@@ -458,7 +457,7 @@ def benchmark(
         res = run_suite(suite, Path(suite_path), progress)
         res.frame.to_csv(tmp / BENCHMARK_CSV, index=False)
         (tmp / BENCHMARK_MD).write_text(markdown(suite, res))
-        (tmp / "suite.yaml").write_text(Path(suite_path).read_text())
+        (tmp / SUITE_YAML).write_text(Path(suite_path).read_text())
         write_benchmark_figures(res.frame, tmp)
     progress(f"benchmark: {len(res.frame)} rows in {time.perf_counter() - t0:.1f} s")
     progress(f"wrote {out}")

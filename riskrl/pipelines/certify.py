@@ -48,6 +48,7 @@ from riskrl.base.confseq import (
     verdict_prior,
 )
 from riskrl.base.errors import BadInput
+from riskrl.base.files import CERTIFICATE_JSON, EPISODES_CSV
 from riskrl.pipelines import certify_is
 from riskrl.pipelines.certify_targets import (
     TIMEOUT_RULES,
@@ -59,8 +60,6 @@ from riskrl.pipelines.certify_targets import (
 )
 from riskrl.pipelines.common import Progress, default_out, quiet
 
-CERTIFICATE_JSON = "certificate.json"
-EPISODES_CSV = "episodes.csv"
 METHOD = "beta-binomial mixture CS"
 REFERENCES = [
     "Robbins (1970), Statistical methods related to the law of the iterated logarithm, "

@@ -36,11 +36,11 @@ from riskrl import io
 from riskrl.base import rng as rngmod
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput
+from riskrl.base.files import EVALUATION_CSV
 from riskrl.pipelines.common import Progress, default_out, parse_robust, quiet
 from riskrl.worlds import sb3, world_of
 from riskrl.worlds.foreign import ForeignPolicy, Selection
 
-EVALUATION_CSV = "evaluation.csv"
 # evaluation.csv: the identification, then risk_summary.csv's columns, then the extras.
 RISK_COLUMNS = ["p_fail_td", *io.METHOD_COLUMNS["mc"], *io.METHOD_COLUMNS["exact"]]
 RANDOM_METHODS = ("mc", "td")  # the methods that draw from random streams

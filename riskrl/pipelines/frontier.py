@@ -22,13 +22,10 @@ import pandas as pd
 from riskrl import io
 from riskrl.base.config import Experiment, apply_overrides, load_raw, resolve_files, set_path, validate
 from riskrl.base.errors import BadInput
+from riskrl.base.files import BREAKPOINTS_CSV, FRONTIER_CSV
 from riskrl.pipelines.common import Progress, default_out, guard_memory, quiet
 from riskrl.report.exact_plots import write_frontier_figure
 from riskrl.worlds import world_of
-from riskrl.worlds.base import BREAKPOINTS_CSV
-
-FRONTIER_CSV = "frontier.csv"
-
 
 # A range of at most this many values is expanded and checked at once (8 bytes a value, a
 # sort for the distinctness); a longer one after the memory guard has seen its count.

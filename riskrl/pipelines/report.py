@@ -9,10 +9,11 @@ from pathlib import Path
 from riskrl import io
 from riskrl.base.config import load_raw
 from riskrl.base.errors import BadInput
+from riskrl.base.files import SWEEP_PNG
 from riskrl.pipelines.common import Progress, quiet
 from riskrl.pipelines.sweep import SWEEP_CSV, SWEEP_YAML, is_sweep_dir
 from riskrl.report.build import Report, build_report, parse_formats
-from riskrl.report.sweep_plots import SWEEP_PNG, write_sweep_figure
+from riskrl.report.sweep_plots import write_sweep_figure
 
 
 @dataclass

@@ -14,6 +14,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from riskrl.base.files import SUMMARY_MD
 from riskrl.pipelines.report import report_run
 from riskrl.pipelines.train import estimate_risk, train
 
@@ -69,7 +70,7 @@ def reproduce(experiments: list[Path], results: Path = Path("results")) -> list[
         for name, err in rep.errors.items():
             _print(f"riskrl: error: {exp.stem}: figure {name} failed: {err}")
             failed.append(f"{exp.stem}/{name}")
-        _print(f"riskrl: {exp.stem}: figures in {out / 'figures'}, table in {out / 'summary.md'}")
+        _print(f"riskrl: {exp.stem}: figures in {out / 'figures'}, table in {out / SUMMARY_MD}")
     _print(f"riskrl: reproduce-figures finished in {time.perf_counter() - t_start:.1f} s")
     return failed
 

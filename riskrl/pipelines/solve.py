@@ -9,10 +9,10 @@ from pathlib import Path
 from riskrl import io
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput
+from riskrl.base.files import BREAKPOINTS_CSV, CONSTRAINED_CSV
 from riskrl.pipelines.common import Progress, default_out, parse_robust, quiet
 from riskrl.report.exact_plots import write_solve_figures
 from riskrl.worlds import SolveResult, world_of
-from riskrl.worlds.base import BREAKPOINTS_CSV, CONSTRAINED_CSV
 
 
 def solve(

@@ -38,14 +38,11 @@ from riskrl.algorithms.common import EpisodeLog
 from riskrl.algorithms.mc import MCCounts
 from riskrl.base.config import ConfigError, Int, dump_yaml, load_experiment, load_model
 from riskrl.base.errors import BadInput, RiskrlError, os_error_line
+from riskrl.base.files import CELLS_CSV, STATUS_CSV, SWEEP_CSV, SWEEP_YAML, TASK_NPZ
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.sweep_commands import CELL_COMMANDS
 from riskrl.worlds import OnlineLog, RiskResult, TrainResult, world_of
 
-SWEEP_YAML = "sweep.yaml"
-SWEEP_CSV = "sweep.csv"
-STATUS_CSV = "sweep_status.csv"
-CELLS_CSV = "cells.csv"
 TASKS = "tasks"
 CELLS = "cells"
 EXIT_SOME_FAILED = 4
@@ -120,7 +117,7 @@ class Task:
     def result_path(self) -> Path:
         if self.seeds is None:
             return Path(self.out) / CELLS / f"c{self.cell:03d}"
-        return Path(self.out) / TASKS / f"{self.key}.npz"
+        return Path(self.out) / TASKS / TASK_NPZ.format(key=self.key)
 
     def done(self) -> bool:
         path = self.result_path()
@@ -398,7 +395,7 @@ SWEEP_FILES = [
     STATUS_CSV,
     SWEEP_CSV,
     f"{TASKS}/",
-    f"{TASKS}/{'?' * 16}.npz",
+    f"{TASKS}/{TASK_NPZ.format(key='?' * 16)}",
     f"{CELLS}/",
 ]
 

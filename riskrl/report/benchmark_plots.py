@@ -13,12 +13,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from riskrl.base.files import REGRET_STEPS_PNG, REGRET_VIOLATION_PNG
 from riskrl.base.stats import bootstrap_interval
 from riskrl.report.figures import agg_figure
 from riskrl.worlds.base import ReferenceKind
-
-REGRET_VIOLATION_PNG = "regret_violation.png"
-REGRET_STEPS_PNG = "regret_steps.png"
 
 
 def _colours(methods) -> dict[str, str]:

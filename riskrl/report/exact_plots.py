@@ -16,12 +16,15 @@ import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
 
+from riskrl.base.files import (
+    BREAKPOINTS_CSV,
+    CONSTRAINED_CSV,
+    ETA_STEP_PNG,
+    EXACT_FRONTIER_PNG,
+    FRONTIER_PNG,
+)
 from riskrl.report.figures import agg_figure
 from riskrl.worlds.base import ReferenceKind
-
-ETA_STEP_PNG = "eta_step.png"
-EXACT_FRONTIER_PNG = "exact_frontier.png"
-FRONTIER_PNG = "frontier.png"
 
 
 def _ax(ax: Axes | None) -> Axes:
@@ -241,7 +244,7 @@ def write_solve_figures(
     out: Path, tables: dict[str, pd.DataFrame], etas=None, kind: ReferenceKind = ReferenceKind.EXACT
 ) -> list[Path]:
     """eta_step.png and exact_frontier.png from the tables of ``riskrl solve``."""
-    bp = tables["breakpoints.csv"]
+    bp = tables[BREAKPOINTS_CSV]
     fig = agg_figure((11, 4))
     a1, a2 = fig.subplots(1, 2)
     plot_eta_pfail(bp, a1, etas, kind)
@@ -250,7 +253,7 @@ def write_solve_figures(
     _save(fig, paths[0])
     fig = agg_figure((7, 5))
     ax = fig.subplots()
-    plot_exact_frontier(bp, tables.get("constrained.csv"), ax, kind=kind)
+    plot_exact_frontier(bp, tables.get(CONSTRAINED_CSV), ax, kind=kind)
     _save(fig, paths[1])
     return paths
 

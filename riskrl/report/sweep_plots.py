@@ -17,8 +17,6 @@ import pandas as pd
 from riskrl.base.stats import wilson_interval
 from riskrl.report.figures import agg_figure, eta_color, group_label
 
-SWEEP_PNG = "sweep.png"
-
 
 def _numeric(values: pd.Series) -> tuple[np.ndarray, list[str]]:
     """x positions and tick labels of a swept key's values (numbers stay numbers)."""

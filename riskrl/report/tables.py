@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from riskrl.base.files import SUMMARY_CSV, SUMMARY_MD
 from riskrl.base.stats import wilson_interval
 from riskrl.report.data import RunData, final_values, start_actions
 
@@ -300,7 +301,7 @@ def write_tables(data: RunData, out_dir) -> tuple[pd.DataFrame, list]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     table = summary_table(data)
-    csv, md = out_dir / "summary.csv", out_dir / "summary.md"
+    csv, md = out_dir / SUMMARY_CSV, out_dir / SUMMARY_MD
     table.to_csv(csv, index=False)
     md.write_text(summary_markdown(data, table))
     return table, [csv, md]

@@ -48,13 +48,6 @@ Progress = Callable[[str], None]
 
 RISK_METHODS = ("td", "mc", "exact")
 
-# Tables of `riskrl solve` (file names: the same for every world).
-OPTIMAL_CSV = "optimal.csv"
-OPTIMAL_POLICY_CSV = "optimal_policy.csv"
-BREAKPOINTS_CSV = "breakpoints.csv"
-CONSTRAINED_CSV = "constrained.csv"
-CONSTRAINED_POLICY_CSV = "constrained_policy.csv"
-
 
 def quiet(_: str) -> None:
     pass

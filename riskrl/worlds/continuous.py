@@ -27,6 +27,7 @@ from riskrl.algorithms.td import td_continuous
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Features
 from riskrl.base.errors import BadInput
+from riskrl.base.files import BREAKPOINTS_CSV, OPTIMAL_CSV, OPTIMAL_POLICY_CSV, WEIGHTS_NPZ
 from riskrl.envs.continuous import (
     ACTIONS,
     CELL_SAFE,
@@ -45,9 +46,6 @@ from riskrl.exact.continuous_dp import (
     reference_breakpoints,
 )
 from riskrl.worlds.base import (
-    BREAKPOINTS_CSV,
-    OPTIMAL_CSV,
-    OPTIMAL_POLICY_CSV,
     ConstrainedReference,
     Progress,
     ReferenceKind,
@@ -130,7 +128,7 @@ class ContinuousWorld(World):
     reference_kind = ReferenceKind.DP
     risk_methods = ("td", "mc")
     td_label = "semi-gradient TD(0)"
-    params_file = "weights.npz"
+    params_file = WEIGHTS_NPZ
     params_key = "weights"
     can_diverge = True
     evaluate_methods = ("mc", "dp")

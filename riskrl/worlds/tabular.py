@@ -28,17 +28,23 @@ from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_grid
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
+from riskrl.base.files import (
+    BREAKPOINTS_CSV,
+    CONSTRAINED_CSV,
+    CONSTRAINED_POLICY_CSV,
+    OPTIMAL_CSV,
+    OPTIMAL_POLICY_CSV,
+    POLICY_CSV,
+    Q_NPZ,
+    ROBUST_CSV,
+    ROBUST_POLICY_CSV,
+)
 from riskrl.envs.finite import FiniteModel, start_value
 from riskrl.envs.grid import CELL_SAFE, GridModel
 from riskrl.exact.breakpoints import StepFunction, Vertex, grid_breakpoints, grid_vertex, optimal_policy
 from riskrl.exact.constrained import ConstrainedSolution, min_p_fail, occupancy_lp, solve_constrained
 from riskrl.exact.grid import evaluate_policy, evaluate_policy_horizon, value_iteration
 from riskrl.worlds.base import (
-    BREAKPOINTS_CSV,
-    CONSTRAINED_CSV,
-    CONSTRAINED_POLICY_CSV,
-    OPTIMAL_CSV,
-    OPTIMAL_POLICY_CSV,
     RISK_METHODS,
     ConstrainedReference,
     OptimalAtStart,
@@ -57,9 +63,6 @@ from riskrl.worlds.tabular_eval import evaluate_tabular, policy_digest, read_tab
 if TYPE_CHECKING:
     import pandas as pd
 
-POLICY_CSV = "policy.csv"
-ROBUST_CSV = "robust_optimal.csv"
-ROBUST_POLICY_CSV = "robust_policy.csv"
 Model = GridModel | FiniteModel
 
 
@@ -70,7 +73,7 @@ class TabularWorld(World):
     reference_kind = ReferenceKind.EXACT
     risk_methods = RISK_METHODS
     td_label = "TD(0)"
-    params_file = "q.npz"
+    params_file = Q_NPZ
     params_key = "q"
     can_diverge = False
     evaluate_methods = ("exact", "mc", "td")

@@ -14,14 +14,12 @@ import pandas as pd
 from riskrl import io
 from riskrl.algorithms.common import OUTCOME_TIMEOUT
 from riskrl.base.config import Experiment
+from riskrl.base.files import CERTIFICATE_JSON, TUNE_CSV, TUNE_PNG
 from riskrl.pipelines.tune.certificate import EVENT, Candidate, TuneResult
 from riskrl.pipelines.tune.search import eta_experiment, failures, start_action_names
 from riskrl.report.tune_plots import write_tune_figure
 from riskrl.worlds import World, world_of
 
-TUNE_CSV = "tune.csv"
-CERTIFICATE_JSON = "certificate.json"
-TUNE_PNG = "tune.png"
 POLICY_DIR = "policy"  # the certified deterministic policy
 MIX_SAFE_DIR = "mixture-safe"  # the mixture's safe policy, when it is not the one in policy/
 MIX_RISKY_DIR = "mixture-risky"

@@ -9,14 +9,16 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
 
 from benchmarks.golden import hash_tree
-from riskrl.base.config import ConfigError
+from riskrl.base.config import ConfigError, load_experiment
 from riskrl.pipelines import sweep as S
 from riskrl.pipelines.train import run
+from riskrl.worlds import RunResults, world_of
 from tests.conftest import ROOT
 
 QUICK = ROOT / "experiments" / "quick-grid.yaml"
@@ -240,3 +242,32 @@ def test_frontier_and_tune_cells_equal_the_command(tmp_path, command, options, t
     assert (tmp_path / "sw" / "cells" / "c000" / table).read_bytes() == (direct / table).read_bytes()
     swept = pd.read_csv(tmp_path / "sw" / "sweep.csv")
     assert len(swept) == len(pd.read_csv(direct / table)) and (swept["cell"] == "c000").all()
+
+
+SMALL = ["train.episodes=3000", "risk.episodes=1000", "risk.mc_episodes=1000"]
+ONLINE = ["rewards.eta=null", "constraint.delta=[0.35, 0.5]", "constraint.update_every=1000"]
+
+
+@pytest.mark.parametrize("overrides", [SMALL, [*SMALL, *ONLINE]], ids=["fixed-eta", "online"])
+def test_run_results_stored_in_seed_blocks_join_to_the_results_of_all_seeds(overrides):
+    """The one stored form of training + risk results (``RunResults``, a sweep's task file): seeds
+    {0, 1} and {2} stored apart and joined give exactly the arrays of seeds {0, 1, 2} computed
+    together (work summed; only the timings differ), and reading the stored form back gives it
+    again. Fixed etas (2 groups) and eta learned online (2 Deltas: the multiplier's log)."""
+    world = world_of(load_experiment(QUICK, overrides))
+
+    def results(seeds: list[int]) -> RunResults:
+        trained = world.train(seeds=np.array(seeds))
+        return RunResults(trained, world.estimate_risk(trained.runs, trained.policy))
+
+    whole = results([0, 1, 2]).arrays()
+    joined = RunResults.joined(world, [results([0, 1]).arrays(), results([2]).arrays()]).arrays()
+    assert list(joined) == list(whole) and len(world.runs(whole["seeds"]).groups) == 2
+    assert ("online_eta" in whole) == (overrides is not SMALL) and "mc_counts" in whole
+    for name, a in whole.items():
+        if name != "kernel_seconds":
+            np.testing.assert_array_equal(joined[name], a, err_msg=name)
+    again = RunResults.from_arrays(world, whole).arrays()
+    for name, a in whole.items():
+        np.testing.assert_array_equal(again[name], a, err_msg=name)
+    assert again["params"].dtype == whole["params"].dtype

@@ -59,3 +59,10 @@ def checked_npz_problem(path: Path) -> str | None:
     except OSError:
         return "missing"
     return _checked(str(path), st.st_mtime_ns, st.st_size)
+
+
+def load_checked_npz(path: Path) -> dict[str, np.ndarray]:
+    """The arrays ``save_checked_npz`` stored, without their checksum (check it first with
+    ``checked_npz_problem``)."""
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files if k != CHECKSUM}

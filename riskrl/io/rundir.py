@@ -27,8 +27,6 @@ from riskrl.base.config import Experiment, dump_yaml, load_experiment
 from riskrl.base.files import (
     CONFIG,
     MANIFEST,
-    MULTIPLIER_CSV,
-    MULTIPLIER_SUMMARY_CSV,
     RISK_CSV,
     RISK_SUMMARY_CSV,
     TRAIN_CSV,
@@ -36,7 +34,7 @@ from riskrl.base.files import (
 from riskrl.base.rng import seed_fingerprint
 from riskrl.io.atomic import commit, staged_files
 from riskrl.io.guards import RunDirError
-from riskrl.worlds import RiskResult, Runs, TrainResult, World, outcome_fractions
+from riskrl.worlds import METHOD_COLUMNS, METHOD_SETTINGS, RiskResult, Runs, TrainResult, World
 
 
 def _git_commit() -> str | None:
@@ -90,36 +88,6 @@ def _write_json(path: Path, obj: Any) -> None:
     path.write_text(json.dumps(obj, indent=2) + "\n")
 
 
-def train_frame(result: TrainResult, log_every: int, episodes: int) -> pd.DataFrame:
-    runs, log = result.runs, result.log
-    n_blocks = log.counts.shape[1]
-    episode = np.minimum((np.arange(n_blocks) + 1) * log_every, episodes)
-    n_ep = log.counts.sum(axis=2)
-    cols: dict[str, Any] = {
-        runs.key: np.repeat(runs.group, n_blocks),
-        "seed": np.repeat(runs.seed, n_blocks),
-        "episode": np.tile(episode, runs.n),
-    }
-    if result.online is not None:  # the eta each block was trained at (blocks never straddle updates)
-        update_every = int(result.online.episode[0])
-        cols["eta"] = result.online.eta[:, (episode - 1) // update_every].ravel()
-    for name, frac in outcome_fractions(log).items():
-        cols[name] = frac.ravel()
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cols["mean_steps"] = (log.steps / n_ep).ravel()
-        cols["mean_return"] = (log.ret / n_ep).ravel()
-    names = result.action_names
-    for a, name in enumerate(names):
-        cols[f"q_start_{name}"] = log.q_start[:, :, a].ravel()
-    df = pd.DataFrame(cols)
-    # A diverged run stops early: its later blocks hold no episodes (NaN, never zeros).
-    empty = (n_ep == 0).ravel()
-    if empty.any():
-        df.loc[empty, [f"q_start_{name}" for name in names]] = np.nan
-    df["diverged"] = np.repeat(result.diverged, n_blocks)
-    return df
-
-
 def write_train(run: Path, world: World, result: TrainResult, wall_seconds: float) -> None:
     """config.yaml, manifest.json, train.csv, the learned params and the world's extra tables."""
     exp = world.exp
@@ -129,108 +97,13 @@ def write_train(run: Path, world: World, result: TrainResult, wall_seconds: floa
         result.env_steps, result.kernel_seconds, wall_seconds, result.load_seconds
     )
     _write_json(run / MANIFEST, manifest)
-    train_frame(result, exp.train.log_every, exp.train.episodes).to_csv(run / TRAIN_CSV, index=False)
+    result.train_table(exp.train.log_every, exp.train.episodes).to_csv(run / TRAIN_CSV, index=False)
     for name, frame in world.extra_tables(result).items():
         frame.to_csv(run / name, index=False)
-    runs = result.runs
-    arrays = {runs.key: runs.group, "seed": runs.seed, "diverged": result.diverged}
     if result.online is not None:
-        for name, frame in multiplier_frames(result).items():
+        for name, frame in result.multiplier_tables().items():
             frame.to_csv(run / name, index=False)
-        arrays |= {"eta": result.online.last_eta, "snapshots": result.online.snapshots}
-    np.savez_compressed(run / world.params_file, **{world.params_key: result.params}, **arrays)
-
-
-def multiplier_frames(result: TrainResult) -> dict[str, pd.DataFrame]:
-    """multiplier.csv (per update: the eta of the chunk, its failure fraction, the greedy
-    policy's P_fail after it) and multiplier_summary.csv (per run: eta_last, the eta of the last
-    chunk, which the final policy was trained at; eta_final, after the last update; eta* of the
-    constrained optimum; the last snapshot's and the snapshot mixture's values)."""
-    runs, on = result.runs, result.online
-    n_up = len(on.episode)
-    per_update = pd.DataFrame(
-        {
-            "delta": np.repeat(runs.group, n_up),
-            "seed": np.repeat(runs.seed, n_up),
-            "update": np.tile(np.arange(1, n_up + 1), runs.n),
-            "episode": np.tile(on.episode, runs.n),
-            "eta": on.eta.ravel(),
-            "fail_frac": on.fail_frac.ravel(),
-            "p_fail_greedy": on.p_fail.ravel(),
-        }
-    )
-    eta_star = np.repeat(on.eta_star, len(runs.seeds))
-    j_star = np.repeat(on.j_star, len(runs.seeds))
-    summary = pd.DataFrame(
-        {
-            "delta": runs.group,
-            "seed": runs.seed,
-            "eta_last": on.last_eta,
-            "eta_final": on.final_eta,
-            "eta_star": eta_star,
-            "j_star": j_star,
-            "snapshots": on.snapshots.shape[1],
-            **on.mixture,
-            "diverged": result.diverged,
-        }
-    )
-    for which in ("last", "mixture"):
-        if f"p_fail_{which}" in summary:
-            summary[f"feasible_{which}"] = summary[f"p_fail_{which}"] <= summary["delta"]
-    return {MULTIPLIER_CSV: per_update, MULTIPLIER_SUMMARY_CSV: summary}
-
-
-# The risk_summary.csv columns of each method, and the risk.* settings its results depend on.
-METHOD_COLUMNS = {
-    "td": ("p_fail_td",),
-    "mc": ("p_fail_mc", "p_fail_mc_low", "p_fail_mc_high", "p_timeout_mc", "mc_episodes",
-           "travel_return_mc", "steps_mc"),
-    "exact": ("p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped"),
-}  # fmt: skip
-METHOD_SETTINGS = {
-    "td": ("episodes", "max_steps", "timeout", "log_every", "schedule"),
-    "mc": ("mc_episodes", "max_steps"),
-    "exact": ("max_steps",),
-}
-
-
-def risk_frames(
-    exp: Experiment, res: RiskResult, action_names: tuple[str, ...]
-) -> tuple[pd.DataFrame | None, pd.DataFrame]:
-    runs = res.runs
-    trace = None
-    if res.td_trace is not None:
-        n_blocks = res.td_trace.shape[1]
-        episode = np.minimum((np.arange(n_blocks) + 1) * exp.risk.log_every, exp.risk.episodes)
-        trace = pd.DataFrame(
-            {
-                runs.key: np.repeat(runs.group, n_blocks),
-                "seed": np.repeat(runs.seed, n_blocks),
-                "episode": np.tile(episode, runs.n),
-                "p_fail_td": res.td_trace.ravel(),
-            }
-        )
-    blank = np.full(runs.n, np.nan)
-    summary: dict[str, Any] = {
-        runs.key: runs.group,
-        "seed": runs.seed,
-        "start_action": np.asarray(action_names)[res.start_action],
-        "p_fail_td": res.p_fail_td if res.p_fail_td is not None else blank,
-    }
-    mc = res.mc_table() if res.mc is not None else {}
-    for c in METHOD_COLUMNS["mc"]:
-        summary[c] = mc.get(c, blank)
-    exact = res.exact or {}
-    for c in METHOD_COLUMNS["exact"]:
-        summary[c] = exact.get(c, blank)
-    df = pd.DataFrame(summary)
-    if res.diverged is not None:  # worlds whose learner can diverge: the training run diverged
-        df["diverged"] = np.asarray(res.diverged, dtype=bool)
-        if trace is not None:
-            trace["diverged"] = np.repeat(np.asarray(res.diverged, dtype=bool), n_blocks)
-    if "mc_episodes" in mc:
-        df["mc_episodes"] = df["mc_episodes"].astype("Int64")
-    return trace, df
+    np.savez_compressed(run / world.params_file, **result.params_arrays(world.params_key))
 
 
 def _keep_previous(
@@ -271,7 +144,7 @@ def write_risk(run: Path, world: World, res: RiskResult, wall_seconds: float) ->
     exp = world.exp
     if world.can_diverge and res.diverged is None:
         res.diverged = read_diverged(run, world)
-    trace, summary = risk_frames(exp, res, world.action_names)
+    trace, summary = res.tables(exp.risk.log_every, exp.risk.episodes, world.action_names)
     if exp.constraint is not None:  # the eta each policy was trained at in its last chunk
         summary.insert(2, "eta", read_final_eta(run, world))
     kept, notes = _keep_previous(run, exp, res.methods, summary)

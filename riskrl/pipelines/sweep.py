@@ -34,14 +34,12 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from riskrl import io
-from riskrl.algorithms.common import EpisodeLog
-from riskrl.algorithms.mc import MCCounts
 from riskrl.base.config import ConfigError, Int, dump_yaml, load_experiment, load_model
 from riskrl.base.errors import BadInput, RiskrlError, os_error_line
 from riskrl.base.files import CELLS_CSV, STATUS_CSV, SWEEP_CSV, SWEEP_YAML, TASK_NPZ
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.sweep_commands import CELL_COMMANDS
-from riskrl.worlds import OnlineLog, RiskResult, TrainResult, world_of
+from riskrl.worlds import RunResults, world_of
 
 TASKS = "tasks"
 CELLS = "cells"
@@ -210,29 +208,7 @@ def _run_block(task: Task) -> None:
     world = world_of(exp)
     trained = world.train(seeds=np.arange(*task.seeds))
     risk = world.estimate_risk(trained.runs, trained.policy)
-    arrays: dict[str, np.ndarray] = {
-        "seeds": trained.runs.seeds,
-        "params": trained.params,
-        "diverged": trained.diverged,
-        "env_steps": np.array([trained.env_steps, risk.env_steps]),
-        "kernel_seconds": np.array([trained.kernel_seconds, risk.kernel_seconds]),
-        **{f"log_{name}": a for name, a in trained.log._asdict().items()},
-    }
-    if risk.td_trace is not None:
-        arrays.update(td_trace=risk.td_trace, p_fail_td=risk.p_fail_td)
-    if risk.mc is not None:
-        arrays.update({f"mc_{name}": a for name, a in risk.mc._asdict().items()})
-    for name, a in (risk.exact or {}).items():
-        arrays[f"exact_{name}"] = a
-    on = trained.online
-    if on is not None:  # eta learned online: the multiplier's log per run
-        arrays.update(
-            online_episode=on.episode, online_eta_star=on.eta_star, online_j_star=on.j_star,
-            online_eta=on.eta, online_fail_frac=on.fail_frac, online_p_fail=on.p_fail,
-            online_final_eta=on.final_eta,
-            online_snapshots=on.snapshots, **{f"mixture_{k}": v for k, v in on.mixture.items()},
-        )  # fmt: skip
-    io.save_checked_npz(task.result_path(), arrays)
+    io.save_checked_npz(task.result_path(), RunResults(trained, risk).arrays())
 
 
 def _run_cell(task: Task) -> None:
@@ -246,60 +222,17 @@ def _run_cell(task: Task) -> None:
 # Merging the seed blocks of a run cell
 
 
-def _cat(blocks: list[np.ndarray], n_etas: int) -> np.ndarray:
-    """Concatenate per-block run arrays (eta-major within each block) into eta-major order."""
-    parts = [b.reshape(n_etas, -1, *b.shape[1:]) for b in blocks]
-    merged = np.concatenate(parts, axis=1)
-    return merged.reshape(-1, *merged.shape[2:])
-
-
 def merge_cell(tasks: list[Task], out: Path) -> Path:
     """The run directory of one cell from its seed blocks (``io.write_train`` + ``write_risk``)."""
     first = tasks[0]
     exp = load_experiment(first.experiment, list(first.overrides))
     world = world_of(exp)
-    loaded = []
-    for t in sorted(tasks, key=lambda t: t.seeds[0]):
-        with np.load(t.result_path()) as z:
-            loaded.append({k: z[k] for k in z.files})
-    runs = world.runs(np.concatenate([b["seeds"] for b in loaded]))
-    n_e = len(runs.groups)
-
-    def cat(name: str) -> np.ndarray:
-        return _cat([b[name] for b in loaded], n_e)
-
-    params = cat("params")
-    policy = world.policy_from_params(params)
-    log = EpisodeLog(*(cat(f"log_{name}") for name in EpisodeLog._fields))
-    steps = np.sum([b["env_steps"] for b in loaded], axis=0)
-    secs = np.sum([b["kernel_seconds"] for b in loaded], axis=0)
-    start = world.start_actions(policy)
-    trained = TrainResult(
-        runs, params, policy, start, log, cat("diverged"), int(steps[0]), float(secs[0]),
-        action_names=world.action_names,
-    )  # fmt: skip
-    if "online_eta" in loaded[0]:
-        first_block = loaded[0]
-        trained.online = OnlineLog(
-            first_block["online_episode"], cat("online_eta"), cat("online_fail_frac"), cat("online_p_fail"),
-            cat("online_final_eta"), cat("online_snapshots"),
-            {k.removeprefix("mixture_"): cat(k) for k in first_block if k.startswith("mixture_")},
-            first_block["online_eta_star"],
-            first_block.get("online_j_star", np.full(len(runs.groups), np.nan)),  # older blocks: none
-            world.track_label,
-        )  # fmt: skip
-    risk = RiskResult(runs, trained.start_action, methods=list(world.risk_methods))
-    risk.env_steps, risk.kernel_seconds = int(steps[1]), float(secs[1])
-    if "td_trace" in loaded[0]:
-        risk.td_trace, risk.p_fail_td = cat("td_trace"), cat("p_fail_td")
-    if "mc_counts" in loaded[0]:
-        risk.mc = MCCounts(*(cat(f"mc_{name}") for name in MCCounts._fields))
-    exact = {k.removeprefix("exact_"): cat(k) for k in loaded[0] if k.startswith("exact_")}
-    risk.exact = exact or None
+    blocks = [io.load_checked_npz(t.result_path()) for t in sorted(tasks, key=lambda t: t.seeds[0])]
+    res = RunResults.joined(world, blocks)
     cell_dir = out / CELLS / f"c{first.cell:03d}"
     with io.staged_dir(cell_dir, force=True) as tmp:
-        io.write_train(tmp, world, trained, 0.0)
-        io.write_risk(tmp, world, risk, 0.0)
+        io.write_train(tmp, world, res.train, 0.0)
+        io.write_risk(tmp, world, res.risk, 0.0)
     return cell_dir
 
 

@@ -15,7 +15,17 @@ from riskrl.worlds.continuous import ContinuousWorld
 from riskrl.worlds.finite import FiniteWorld
 from riskrl.worlds.grid import GridWorld
 from riskrl.worlds.racetrack import RacetrackWorld
-from riskrl.worlds.runs import OnlineLog, RiskResult, Runs, TrainResult, mc_table, outcome_fractions
+from riskrl.worlds.runs import (
+    METHOD_COLUMNS,
+    METHOD_SETTINGS,
+    OnlineLog,
+    RiskResult,
+    RunResults,
+    Runs,
+    TrainResult,
+    mc_table,
+    outcome_fractions,
+)
 
 WORLDS: dict[str, type[World]] = {
     w.name: w for w in (GridWorld, ContinuousWorld, FiniteWorld, RacetrackWorld)
@@ -28,6 +38,8 @@ def world_of(exp: Experiment) -> World:
 
 
 __all__ = [
+    "METHOD_COLUMNS",
+    "METHOD_SETTINGS",
     "WORLDS",
     "ContinuousWorld",
     "FiniteWorld",
@@ -38,6 +50,7 @@ __all__ = [
     "Progress",
     "ReferenceKind",
     "RiskResult",
+    "RunResults",
     "Runs",
     "SolveResult",
     "TrainResult",

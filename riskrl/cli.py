@@ -424,8 +424,8 @@ def evaluate(
     seed: Annotated[
         int | None,
         typer.Option(
-            help="Pick the policy of this seed (seed column); also the random streams: seed J's, "
-            "estimate-risk's for run seed J [default: the policy's own, from the SHA-256 of its "
+            help="Pick the policy of this seed index (seed column); also the random streams: seed index "
+            "J's of train.seed, as estimate-risk's [default: the policy's own, from the SHA-256 of its "
             "actions: one policy, one output; other policies, independent draws]."
         ),
     ] = None,

@@ -13,6 +13,7 @@ from riskrl.base.config import ConfigError, load_experiment
 from riskrl.base.stats import bootstrap_interval
 from riskrl.exact.constrained import mixture_optimum, solve_constrained
 from riskrl.pipelines import benchmark as B
+from riskrl.pipelines import benchmark_methods as BM
 from riskrl.pipelines.solve import solve
 from riskrl.worlds import world_of
 from tests.conftest import PAPER_GRID, ROOT
@@ -68,7 +69,7 @@ def test_regret_and_violation_follow_from_exact_values(result):
     exp = load_experiment(PAPER_GRID)
     suite = B.load_suite(result[0] / "suite.yaml")
     row = f[(f["world"] == "paper") & (f["method"] == "fixed-eta")].iloc[0]
-    runs = B.fixed_eta_runs(exp, suite, int(row["seed"]))
+    runs = BM.fixed_eta_runs(exp, suite, int(row["seed"]))
     k = list(runs.etas).index(row["eta"])
     ex = world_of(exp).exact_values(runs.policies[k][None], travel=True)
     assert ex["travel_return_exact"][0] == pytest.approx(row["travel_return"], abs=1e-12)
@@ -91,6 +92,7 @@ def test_infeasible_delta_is_reported_not_a_crash(result):
     "change, message",
     [
         ({"methods": ["fixed-eta", "magic"]}, "methods.1"),
+        ({"budget": 3}, "budget: must give every eta / trial at least one episode"),  # tune.trials 4
         ({"worlds": [{"name": "w", "experiment": str(PAPER_GRID), "deltas": [1.2]}]}, "deltas.0"),
         ({"worlds": [{"name": "w", "experiment": "nope.yaml", "deltas": [0.4]}]}, "worlds.w"),
     ],
@@ -130,7 +132,7 @@ def test_regret_agrees_with_riskrl_evaluate_of_the_same_policy(result, tmp_path)
     f = res.frame
     row = f[(f["world"] == "paper") & (f["method"] == "fixed-eta") & (f["delta"] == 0.4)].iloc[0]
     suite = B.load_suite(tmp / "suite.yaml")
-    runs = B.fixed_eta_runs(load_experiment(PAPER_GRID), suite, int(row["seed"]))
+    runs = BM.fixed_eta_runs(load_experiment(PAPER_GRID), suite, int(row["seed"]))
     policy = runs.policies[list(runs.etas).index(row["eta"])]
     np.save(tmp_path / "policy.npy", policy)
     _, ev = evaluate(PAPER_GRID, str(tmp_path / "policy.npy"), "exact", tmp_path / "ev")
@@ -187,7 +189,7 @@ def test_continuous_worlds_are_judged_by_monte_carlo_against_the_dp_reference(tm
     assert (f["p_fail_high"] > f["p_fail_low"]).all()  # an estimate, not an exact value
     np.testing.assert_allclose(f["regret"], f["j_star"] - f["travel_return"])
     row = f[f["method"] == "fixed-eta"].iloc[0]
-    runs = B.fixed_eta_runs(exp, B.load_suite(path), int(row["seed"]))
+    runs = BM.fixed_eta_runs(exp, B.load_suite(path), int(row["seed"]))
     policy = runs.policies[list(runs.etas).index(row["eta"])]
     streams = rng.stream_states(int(row["seed"]), np.arange(1), rng.PHASE_JUDGE)
     mc = world.mc(policy[None], streams, 2000)

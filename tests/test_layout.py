@@ -287,3 +287,87 @@ def test_the_file_name_check_catches_a_literal():
     ]:
         assert not _file_name_literals(source), source
     assert (ROOT / "base" / "files.py").exists()
+
+
+# --------------------------------------------------------------------------------------------
+# The benchmark's methods and a sweep cell's commands are dispatched through their registries.
+
+BENCHMARK_REGISTRY = "riskrl.pipelines.benchmark_methods"
+SWEEP_REGISTRY = "riskrl.pipelines.sweep_commands"
+
+
+def _constant_pairs(source: str, names: tuple[str, ...]) -> list[int]:
+    """Lines of ``A, B = "x", "y"``: upper-case names bound to literal names in one tuple
+    assignment (how ``pipelines.benchmark`` named its methods before the registry)."""
+    lines = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Tuple):
+            targets = [t for tgt in node.targets for t in getattr(tgt, "elts", [tgt])]
+            values = {v.value for v in node.value.elts if isinstance(v, ast.Constant)}
+            if all(isinstance(t, ast.Name) and t.id.isupper() for t in targets) and values & set(names):
+                lines.append(node.lineno)
+    return lines
+
+
+def _registry_literal_uses(source: str, names: tuple[str, ...]) -> list[int]:
+    """``_method_literal_uses`` and ``_constant_pairs``: every way of dispatching on a name."""
+    return sorted(set(_method_literal_uses(source, names)) | set(_constant_pairs(source, names)))
+
+
+def _literal_offenders(names: tuple[str, ...], exempt: set[str]) -> list[str]:
+    offenders = []
+    for module, path in MODULES.items():
+        if module in exempt:
+            continue
+        text = path.read_text()
+        for i in _registry_literal_uses(text, names):
+            offenders.append(f"{module}:{i}: {text.splitlines()[i - 1].strip()}")
+    return offenders
+
+
+def test_benchmark_methods_are_dispatched_through_the_registry_only():
+    """No module but the registry ``pipelines.benchmark_methods`` compares a benchmark method's
+    name or one of its row names (``fixed-eta``, ``dual-mix``, ...) as a string literal (the
+    online multipliers' own names are also the multiplier registry's, exempt as well)."""
+    from riskrl.pipelines.benchmark_methods import METHODS
+
+    names = tuple(dict.fromkeys(n for m in METHODS.values() for n in (m.name, *m.rows)))
+    assert {"fixed-eta", "tune-eta", "tune-eta-mixture", "dual-mix"} <= set(names)
+    offenders = _literal_offenders(names, {BENCHMARK_REGISTRY, REGISTRY})
+    assert not offenders, "\n".join(offenders)
+
+
+def test_sweep_cell_commands_are_dispatched_through_the_registry_only():
+    """No module but ``pipelines.sweep_commands`` compares a sweep cell command's name (``run``,
+    ``frontier``, ``tune-eta``) as a string literal: a command's behaviour is its ``CellCommand``
+    (``tune-eta`` is also a benchmark method: its registry is exempt too)."""
+    from riskrl.pipelines.sweep_commands import CELL_COMMANDS
+
+    names = tuple(CELL_COMMANDS)
+    assert set(names) == {"run", "frontier", "tune-eta"}
+    offenders = _literal_offenders(names, {SWEEP_REGISTRY, BENCHMARK_REGISTRY})
+    assert not offenders, "\n".join(offenders)
+
+
+def test_the_registry_literal_checks_catch_the_dispatch_they_replaced():
+    """The two checks above are not vacuous: the dispatch ``pipelines.benchmark`` did before its
+    registry, and a sweep comparing its command, are caught; asking the registries is not."""
+    bench = ("fixed-eta", "tune-eta", "tune-eta-mixture")
+    for source in [
+        'FIXED_ETA, TUNE_ETA, TUNE_ETA_MIXTURE = "fixed-eta", "tune-eta", "tune-eta-mixture"',
+        'if method == FIXED_ETA or method == "fixed-eta":\n    pass',
+        'results = tuned(world, suite, d, s, mixture=method == "tune-eta-mixture")',
+    ]:
+        assert _registry_literal_uses(source, bench), source
+    commands = ("run", "frontier", "tune-eta")
+    for source in ['if spec.command == "run":\n    pass', 'splits = task.command in ("run",)']:
+        assert _registry_literal_uses(source, commands), source
+    for source in [
+        "outcomes = METHODS[method].outcomes(world, prepared, suite, d, s)",
+        "CELL_COMMANDS[spec.command].run_cell(experiment, overrides, options, out)",
+        '@app.command("tune-eta")\ndef tune_eta():\n    pass',
+        'A, B = "fixed", "run-away"',
+    ]:
+        assert not _registry_literal_uses(source, (*bench, *commands)), source
+    assert (ROOT / "pipelines" / "benchmark_methods.py").exists()
+    assert (ROOT / "pipelines" / "sweep_commands.py").exists()

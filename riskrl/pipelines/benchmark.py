@@ -11,24 +11,10 @@ numbers as ``riskrl solve --delta``; in continuous worlds the best mixture of th
 policies over its eta sweep, an approximation), violation ``max(0, P_fail - Delta)``, feasible or
 not, the training episodes and env steps it used, and its wall time.
 
-Methods:
-
-* ``fixed-eta``: the paper's way. Train on an eta grid (``fixed_eta.etas``), the budget split
-  evenly over the etas; roll every policy out by Monte Carlo (``mc_episodes``) and keep the best
-  MC travel return whose MC P_fail meets Delta (else the smallest MC P_fail). Trained once per
-  world and seed, shared by its Deltas.
-* ``tune-eta``: bracketing and bisection of eta with a Clopper-Pearson certificate
-  (``pipelines.tune``), ``tune.trials`` trials of ``budget / trials`` episodes each.
-* ``tune-eta-mixture``: the same with ``--mixture``: the certified per-episode mix of two
-  policies (its exact values are linear in the mix).
-* ``dual`` and ``pid``: eta learned online beside the policy (``algorithms.multipliers``: dual
-  ascent and the PID Lagrangian on the training episodes' failure fraction), the whole budget
-  in one training run; each gives two rows: the last iterate (``dual``, ``pid``) and the uniform
-  mixture of the greedy policies after the last ``snapshots`` updates (``dual-mix``,
-  ``pid-mix``). The ``eta`` column holds the eta the policy was last trained at, ``eta_star``
-  the reference's multiplier (grids: the LP's dual; continuous: the slope of the DP mixture hull).
-  A ``tune-eta-mixture`` row's ``p_fail_low`` / ``p_fail_high`` are the mix of its two parts'
-  Wilson bounds (both hold together with probability >= 90%).
+The methods (``fixed-eta``, ``tune-eta``, ``tune-eta-mixture``, and ``dual`` / ``pid`` with
+their ``-mix`` rows) are the registry ``pipelines.benchmark_methods.METHODS``: a suite's
+``methods`` and settings sections are built from it. ``seed`` in ``benchmark.csv`` is a master
+seed (each seed an independent replica with ``train.seed = seed``), not a seed index.
 
 An infeasible Delta (below the world's smallest P_fail) is reported as such per world (J*
 blank, every policy infeasible), not a crash.
@@ -48,28 +34,18 @@ from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
 from riskrl import io
 from riskrl.algorithms.common import RewardSpec, TrainSpec
-from riskrl.algorithms.multipliers import MultiplierSpec, last_trained_eta
+from riskrl.algorithms.multipliers import MultiplierSpec
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
-from riskrl.base.config import ConfigError, Experiment, Float, Int, Multiplier, load_experiment, load_model
+from riskrl.base.config import ConfigError, Experiment, Int, load_experiment, load_model
 from riskrl.base.files import BENCHMARK_CSV, BENCHMARK_MD, SUITE_YAML
 from riskrl.base.multiplier_methods import DEFAULT as DEFAULT_MULTIPLIER
-from riskrl.base.multiplier_methods import METHODS as MULTIPLIER_METHODS
 from riskrl.base.stats import bootstrap_interval
+from riskrl.pipelines.benchmark_methods import METHODS, NAMES, Probability, replica, sections
 from riskrl.pipelines.common import Progress, default_out, quiet
-from riskrl.pipelines.tune import TuneSettings, tune
 from riskrl.pipelines.tune.search import eta_experiment
 from riskrl.report.benchmark_plots import write_benchmark_figures
-from riskrl.worlds import ReferenceKind, World, mc_table, world_of
-
-FIXED_ETA, TUNE_ETA, TUNE_ETA_MIXTURE = "fixed-eta", "tune-eta", "tune-eta-mixture"
-# Online multipliers (every method of the registry ``base.multiplier_methods.METHODS``) give two
-# rows each: the last iterate, and the uniform mixture of the last ``snapshots`` greedy policies
-# (exact values by linearity).
-ONLINE = {name: m.rows for name, m in MULTIPLIER_METHODS.items()}
-METHODS = (FIXED_ETA, TUNE_ETA, TUNE_ETA_MIXTURE, *ONLINE)
-
-Probability = Annotated[Float, Field(gt=0.0, lt=1.0)]  # strict: no bool, no string
+from riskrl.worlds import ReferenceKind, world_of
 
 
 class SuiteWorld(BaseModel):
@@ -81,208 +57,39 @@ class SuiteWorld(BaseModel):
     set: list[str] = []
 
 
-class FixedEta(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-    etas: list[Annotated[Float, Field(ge=0.0)]] = [0.0, 2.0, 5.0, 10.0, 20.0, 35.0, 50.0, 100.0]
-
-
-class TuneOptions(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-    trials: Annotated[Int, Field(gt=1)] = 10
-    confidence: Probability = 0.95
-    eta_max: Annotated[Float, Field(gt=0.0)] = 1000.0
-
-
 class _SuiteBase(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
     worlds: Annotated[list[SuiteWorld], Field(min_length=1)]
-    methods: list[Literal[METHODS]] = list(METHODS)  # type: ignore[valid-type]
-    seeds: Annotated[Int, Field(gt=0)] = 10
+    methods: list[Literal[NAMES]] = list(NAMES)  # type: ignore[valid-type]
+    seeds: Annotated[Int, Field(gt=0)] = 10  # independent replicas: master seeds 0 .. seeds - 1
     budget: Annotated[Int, Field(gt=0)] = 100_000
     mc_episodes: Annotated[Int, Field(gt=0)] = 20_000
-    fixed_eta: FixedEta = FixedEta()
-    tune: TuneOptions = TuneOptions()
-
-    def gains(self, method: str) -> Multiplier:
-        """The gains section of an online ``method`` (``dual:``, ``pid:``, ...)."""
-        return getattr(self, method)
 
     @model_validator(mode="after")
     def _check(self) -> _SuiteBase:
         names = [w.name for w in self.worlds]
         if len(set(names)) != len(names):
             raise ValueError("worlds: names must be distinct")
-        if self.budget < len(self.fixed_eta.etas) or self.budget < self.tune.trials:
+        if any(self.budget < m.min_budget(m.settings_of(self)) for m in METHODS.values() if m.section):
             raise ValueError("budget: must give every eta / trial at least one episode")
         return self
 
 
-# The suite file; see ``experiments/benchmark-grids.yaml``. A gains section per online method.
+# The suite file; see ``experiments/benchmark-grids.yaml``. The settings section of every
+# method of the registry (``fixed_eta:``, ``tune:``, a gains section per online multiplier).
 Suite = create_model(
     "Suite",
     __base__=_SuiteBase,
     __doc__="The suite file; see ``experiments/benchmark-grids.yaml``.",
     __module__=__name__,
-    **{name: (Multiplier, Multiplier()) for name in ONLINE},
+    **{name: (model, model()) for name, model in sections().items()},
 )
 
 
 def load_suite(path: Path) -> Suite:
     return load_model(path, Suite, "suite")
-
-
-@dataclass
-class Outcome:
-    """What a method returned for one seed: its policy's exact values and what it cost."""
-
-    travel_return: float
-    p_fail: float
-    train_episodes: int
-    env_steps: int
-    seconds: float
-    eta: float = math.nan  # the eta of the policy (mixtures: of the safer part)
-    note: str = ""
-    p_fail_low: float = math.nan  # the judge's 95% interval (exact: the point itself)
-    p_fail_high: float = math.nan
-
-
-def _replica(exp: Experiment, seed: int, episodes: int | None = None) -> Experiment:
-    """Seed ``seed`` as an independent replica: its own master seed, one run."""
-    update = {"seeds": 1, "seed": int(seed)}
-    if episodes is not None:
-        update["episodes"] = int(episodes)
-        update["log_every"] = min(exp.train.log_every, int(episodes))
-    return exp.model_copy(update={"train": exp.train.model_copy(update=update)})
-
-
-def _judge(world: World, policy: np.ndarray, seed: int, episodes: int, mixture: bool = False) -> dict:
-    """The values of one policy (mixture: of the uniform mixture of the K given) by the world's
-    judge (``World.judge``: exact and uncapped on grids, Monte Carlo elsewhere, from seed
-    ``seed``'s judging streams, which no method draws from: not its training, selection or
-    certificate rollouts)."""
-    policy = policy if mixture else policy[None]
-    streams = rngmod.stream_states(seed, np.arange(len(policy)), rngmod.PHASE_JUDGE)
-    v = world.judge(policy, streams, episodes, mixture=mixture)
-    return {k: float(a[0]) for k, a in v.items()}
-
-
-def _outcome(judged: dict, **kwargs) -> Outcome:
-    return Outcome(
-        judged["travel_return"], judged["p_fail"], p_fail_low=judged["p_fail_low"],
-        p_fail_high=judged["p_fail_high"], **kwargs,
-    )  # fmt: skip
-
-
-@dataclass
-class FixedEtaRuns:
-    """One seed's policies on the eta grid with their MC estimates (shared by the Deltas)."""
-
-    etas: np.ndarray
-    policies: np.ndarray  # (K, S)
-    p_fail_mc: np.ndarray  # (K,)
-    travel_mc: np.ndarray  # (K,)
-    env_steps: int
-    seconds: float
-
-
-def fixed_eta_runs(exp: Experiment, suite: Suite, seed: int) -> FixedEtaRuns:
-    t0 = time.perf_counter()
-    etas = np.asarray(suite.fixed_eta.etas, dtype=float)
-    per_eta = suite.budget // len(etas)
-    e = _replica(exp, seed, per_eta)
-    world = world_of(eta_experiment(e, list(etas)))
-    trained = world.train()
-    streams = trained.runs.streams(e.train.seed, rngmod.PHASE_MC)
-    mc = world.mc(trained.policy, streams, suite.mc_episodes)
-    table = mc_table(mc)
-    steps = trained.env_steps + int(mc.steps.sum())
-    return FixedEtaRuns(
-        etas, trained.policy, table["p_fail_mc"], table["travel_return_mc"], steps, time.perf_counter() - t0
-    )
-
-
-def fixed_eta(world: World, runs: FixedEtaRuns, delta: float, suite: Suite, seed: int) -> Outcome:
-    ok = np.flatnonzero(runs.p_fail_mc <= delta)
-    k = int(ok[np.argmax(runs.travel_mc[ok])]) if ok.size else int(np.argmin(runs.p_fail_mc))
-    judged = _judge(world, runs.policies[k], seed, suite.mc_episodes)
-    note = "" if ok.size else "no eta met Delta by MC: the safest kept"
-    per_eta = suite.budget // len(runs.etas)
-    return _outcome(
-        judged, train_episodes=per_eta * len(runs.etas), env_steps=runs.env_steps, seconds=runs.seconds,
-        eta=float(runs.etas[k]), note=note,
-    )  # fmt: skip
-
-
-def tuned(world: World, suite: Suite, delta: float, seed: int, mixture: bool) -> Outcome:
-    """tune-eta (``mixture``: with --mixture) on seed ``seed``'s replica of ``world``'s experiment;
-    the returned policy judged by ``world``."""
-    exp = world.exp
-    t0 = time.perf_counter()
-    opts = suite.tune
-    per_trial = suite.budget // opts.trials
-    e = _replica(exp, seed, per_trial)
-    settings = TuneSettings(
-        delta=delta,
-        confidence=opts.confidence,
-        eta_max=opts.eta_max,
-        mixture=mixture,
-        episodes=max(1, suite.mc_episodes // 4),
-        max_trials=opts.trials,
-        exact=False,
-    )
-    res = tune(e, settings)
-    steps = sum(t.trained.env_steps + int(t.search.steps.sum()) for t in res.trials)
-    used = {"train_episodes": res.usage.training_episodes, "env_steps": steps}
-
-    def judged(c) -> dict:
-        return _judge(world, res.trials[c.trial].trained.policy[c.row], seed, suite.mc_episodes)
-
-    if res.chosen is None:  # nothing certified: the safest candidate is what the method has
-        c = res.best_upper
-        return _outcome(judged(c), seconds=time.perf_counter() - t0, eta=c.eta, note="not certified", **used)
-    c = res.candidates[res.chosen]
-    if res.mixture is not None:
-        m = res.mixture
-        a, b = res.candidates[m.safe], res.candidates[m.risky]
-        va, vb = judged(a), judged(b)
-        mix = {k: m.q * va[k] + (1 - m.q) * vb[k] for k in va}  # values are linear in the mix
-        return _outcome(mix, seconds=time.perf_counter() - t0, eta=a.eta, note=f"mix q={m.q:.3f}", **used)
-    return _outcome(judged(c), seconds=time.perf_counter() - t0, eta=c.eta, **used)
-
-
-def online(world: World, suite: Suite, deltas: list[float], method: str) -> dict:
-    """Every (Delta, seed) of one world with an online multiplier, in one parallel kernel call.
-
-    Returns (delta, seed) -> (last-iterate Outcome, snapshot-mixture Outcome).
-    """
-    t0 = time.perf_counter()
-    exp = world.exp
-    spec = MultiplierSpec.from_config(suite.gains(method), method, exp.risk.timeout == "fail")
-    tr = exp.train
-    log_every = min(tr.log_every, spec.update_every)
-    if spec.update_every % log_every:
-        log_every = spec.update_every
-    settings = TrainSpec.from_config(tr)._replace(log_every=log_every)
-    values = schedule_values(tr.schedule, suite.budget)
-    keys = [(d, s) for d in deltas for s in range(suite.seeds)]
-    # Seed s is the replica with master seed s (as the other methods), seed index 0.
-    streams = np.concatenate([rngmod.stream_states(s, np.array([0]), rngmod.PHASE_TRAIN) for _, s in keys])
-    delta = np.array([d for d, _ in keys])
-    res = world.learn_online(delta, RewardSpec.from_config(exp.rewards), settings, values, streams, spec)
-    seconds = (time.perf_counter() - t0) / len(keys)
-    steps = res.log.steps.sum(axis=1)
-    trained_at = last_trained_eta(res.eta, res.fail_frac)
-    out = {}
-    for r, (d, s) in enumerate(keys):
-        last = _judge(world, res.snapshots[r, -1], s, suite.mc_episodes)
-        mix = _judge(world, res.snapshots[r], s, suite.mc_episodes, mixture=True)
-        common = {"train_episodes": suite.budget, "env_steps": int(steps[r]), "seconds": seconds}
-        eta = float(trained_at[r])
-        note = f"mixture of the last {res.snapshots.shape[1]} greedy policies"
-        out[(d, s)] = (_outcome(last, eta=eta, **common), _outcome(mix, eta=eta, note=note, **common))
-    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -298,14 +105,14 @@ class BenchmarkResult:
 def _warm_up(exp: Experiment, suite: Suite) -> None:
     """One episode of the learner, of Monte Carlo and of the online learner, so that the first
     method timed does not pay for loading (or compiling) the kernels."""
-    e = _replica(exp, 0, 1)
+    e = replica(exp, 0, 1)
     world = world_of(eta_experiment(e, 0.0))
     trained = world.train()
     world.mc(trained.policy, trained.runs.streams(0, rngmod.PHASE_MC), 1)
     world.load_online(
         np.array([0.5]), RewardSpec.from_config(e.rewards), TrainSpec.from_config(e.train),
         schedule_values(e.train.schedule, 1), rngmod.stream_states(0, np.array([0]), rngmod.PHASE_TRAIN),
-        MultiplierSpec.from_config(suite.gains(DEFAULT_MULTIPLIER), DEFAULT_MULTIPLIER, True),
+        MultiplierSpec.from_config(METHODS[DEFAULT_MULTIPLIER].settings_of(suite), DEFAULT_MULTIPLIER, True),
     )  # fmt: skip
 
 
@@ -328,30 +135,20 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                     f"benchmark: {w.name}: Delta {d:g} is infeasible (smallest P_fail {sol.min_p_fail:.4f})"
                 )
         _warm_up(exp, suite)  # load the kernels from the JIT cache before any method is timed
-        fixed = {}
-        if FIXED_ETA in suite.methods:
-            progress(f"benchmark: {w.name}: fixed-eta grid, {suite.seeds} seeds")
-            fixed = {s: fixed_eta_runs(exp, suite, s) for s in range(suite.seeds)}
-        learned = {}
-        for method in ONLINE:
-            if method in suite.methods:
-                progress(
-                    f"benchmark: {w.name}: {method} multiplier, {len(w.deltas)} Deltas x {suite.seeds} seeds"
-                )
-                learned[method] = online(world, suite, list(w.deltas), method)
+        prepared = {  # what each method computes once for the world (its Deltas and seeds)
+            name: m.prepare(world, suite, w, progress)
+            for name, m in METHODS.items()
+            if name in suite.methods and m.prepare is not None
+        }
         for d in w.deltas:
             sol = optimum[d]
             j_star = sol.travel_return
             for method in suite.methods:
+                m = METHODS[method]
                 progress(f"benchmark: {w.name}: Delta {d:g}: {method}, {suite.seeds} seeds")
                 for s in range(suite.seeds):
-                    if method == FIXED_ETA:
-                        results = [(method, fixed_eta(world, fixed[s], d, suite, s))]
-                    elif method in ONLINE:
-                        results = list(zip(ONLINE[method], learned[method][(d, s)], strict=True))
-                    else:
-                        results = [(method, tuned(world, suite, d, s, mixture=method == TUNE_ETA_MIXTURE))]
-                    for name, out in results:
+                    outcomes = m.outcomes(world, prepared.get(method), suite, d, s)
+                    for name, out in zip(m.rows, outcomes, strict=True):
                         rows.append(
                             {
                                 "world": w.name,

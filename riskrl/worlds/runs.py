@@ -27,7 +27,7 @@ from riskrl.base.stats import wilson_interval
 if TYPE_CHECKING:  # pandas (~0.4 s) only where a table is made: import riskrl.gym does without it
     import pandas as pd
 
-    from riskrl.worlds.base import World
+World = Any  # a ``worlds.base.World`` (which imports this module: not imported here)
 
 
 @dataclass

@@ -209,3 +209,20 @@ def test_a_suite_whose_deltas_are_all_infeasible_is_reported_not_a_crash(tmp_pat
     assert [(w, d) for w, d, _ in res.infeasible] == [("paper", 0.2)]
     for name in ("regret_violation.png", "regret_steps.png", "benchmark.md"):
         assert (out / name).stat().st_size > 1000, name
+
+
+def test_the_suite_is_built_from_the_method_registry(tmp_path):
+    """A suite naming only its worlds gets every registered method, in registry order, and each
+    method's settings section with the defaults its model declares (one place for each)."""
+    path = tmp_path / "s.yaml"
+    path.write_text(
+        yaml.safe_dump({"name": "s", "worlds": [{"name": "w", "experiment": "x", "deltas": [0.4]}]})
+    )
+    suite = B.load_suite(path)
+    assert tuple(suite.methods) == BM.NAMES == tuple(BM.METHODS)
+    assert BM.NAMES[:3] == ("fixed-eta", "tune-eta", "tune-eta-mixture")
+    for name, model in BM.sections().items():
+        assert getattr(suite, name) == model(), name
+    assert set(BM.sections()) == {"fixed_eta", "tune", *BM.MULTIPLIER_METHODS}
+    rows = [r for m in BM.METHODS.values() for r in m.rows]
+    assert len(rows) == len(set(rows)) and "dual-mix" in rows  # every row name is one method's

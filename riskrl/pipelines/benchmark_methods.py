@@ -289,5 +289,10 @@ NAMES = tuple(METHODS)
 
 
 def sections() -> dict[str, type[BaseModel]]:
-    """The suite file's settings sections (name -> model), in registry order."""
-    return {m.section: m.settings for m in _METHODS if m.section is not None}
+    """The suite file's settings sections (name -> model), in registry order; methods sharing a
+    section share its model."""
+    out: dict[str, type[BaseModel]] = {}
+    for m in _METHODS:
+        if m.section is not None and out.setdefault(m.section, m.settings) is not m.settings:
+            raise TypeError(f"benchmark method {m.name}: section {m.section} has another model")
+    return out

@@ -54,3 +54,10 @@ STATUS_CSV = "sweep_status.csv"
 CELLS_CSV = "cells.csv"
 SWEEP_PNG = "sweep.png"
 TASK_NPZ = "{key}.npz"  # a seed block's results in tasks/ (``worlds.runs.RunResults``)
+
+# A benchmark suite of record (``pipelines.suite``) and its leaderboard (``report.leaderboard``)
+OPTIMA_CSV = "optima.csv"
+SUITE_JSON = "suite.json"
+SUITE_WORLDS_DIR = "worlds"  # the suite's generated experiments
+LEADERBOARD_MD = "leaderboard.md"
+PROFILES_PNG = "profiles.png"

@@ -44,13 +44,12 @@ import riskrl
 from riskrl import io
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput
+from riskrl.base.files import OPTIMA_CSV, SUITE_JSON
+from riskrl.base.files import SUITE_WORLDS_DIR as WORLDS_DIR
 from riskrl.envs.generate import random_layout
 from riskrl.pipelines.common import Progress, quiet
 from riskrl.worlds import world_of
 
-OPTIMA_CSV = "optima.csv"
-SUITE_JSON = "suite.json"
-WORLDS_DIR = "worlds"
 GOAL_AT_LEAST = 0.5
 CHECK_TOL = 1e-7
 ETA_MAX = 1000.0

@@ -26,11 +26,10 @@ import numpy as np
 import pandas as pd
 
 from riskrl.base import paired
+from riskrl.base.files import LEADERBOARD_MD, PROFILES_PNG
 
 MIN_PENALTY = 1.0
 KEYS = ("world", "delta")
-LEADERBOARD_MD = "leaderboard.md"
-PROFILES_PNG = "profiles.png"
 
 
 def score_tables(frame: pd.DataFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list]:

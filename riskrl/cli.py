@@ -452,7 +452,7 @@ def evaluate(
 @handle_errors
 def report(
     run_dirs: Annotated[
-        list[Path], typer.Argument(metavar="RUN_DIR", help="Run directories written by `riskrl run`.")
+        list[Path], typer.Argument(metavar="RUN_DIR", help="Run, sweep or benchmark directories.")
     ],
     out: Annotated[
         Path | None,
@@ -466,8 +466,8 @@ def report(
 
     Writes figures/*.png (world, q_convergence, policy, paths_noise_free, p_fail_td,
     trajectories_noisy, training_outcomes, p_fail_methods; runs with eta learned online also
-    multiplier_eta and multiplier_p_fail), summary.md and summary.csv. A run lacking a phase
-    still gets every figure it can, and one line naming the command that makes the rest.
+    multiplier_eta and multiplier_p_fail), summary.md, summary.csv; a benchmark: leaderboard.md and
+    figures/profiles.png. A run lacking a phase gets what it can, and a line naming what is missing.
     """
     from riskrl.pipelines import report as report_pipeline
 

@@ -3,6 +3,8 @@ the returned policies, bad suites get one line, infeasible Deltas are reported, 
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -86,6 +88,23 @@ def test_infeasible_delta_is_reported_not_a_crash(result):
     assert "paper: Delta 0.2 (smallest P_fail 0.3364)" in md
     for name in ("benchmark.csv", "regret_violation.png", "regret_steps.png"):
         assert (out / name).exists()
+
+
+def test_riskrl_report_of_a_benchmark_writes_the_leaderboard(result):
+    """`riskrl report BENCH_DIR`: leaderboard.md and figures/profiles.png beside benchmark.csv,
+    the infeasible cell (paper, 0.2) left out, every method ranked once."""
+    from riskrl.pipelines.report import report
+
+    _, out, res = result
+    outcome = report([out])
+    assert outcome.ok and outcome.outs == [out]
+    md = (out / "leaderboard.md").read_text()
+    methods = list(dict.fromkeys(res.frame["method"]))
+    assert f"{len(methods)} methods, 2 (world, Delta) cells, 2 shared seeds each" in md
+    ranked = re.findall(r"^\| (\d+) \| ([\w-]+) \|", md, flags=re.M)
+    assert [int(r) for r, _ in ranked] == list(range(1, len(methods) + 1))
+    assert sorted(m for _, m in ranked) == sorted(methods)
+    assert (out / "figures" / "profiles.png").stat().st_size > 10_000
 
 
 @pytest.mark.parametrize(

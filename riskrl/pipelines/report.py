@@ -9,10 +9,11 @@ from pathlib import Path
 from riskrl import io
 from riskrl.base.config import load_raw
 from riskrl.base.errors import BadInput
-from riskrl.base.files import SWEEP_PNG
+from riskrl.base.files import BENCHMARK_CSV, LEADERBOARD_MD, PROFILES_PNG, SUITE_YAML, SWEEP_PNG
 from riskrl.pipelines.common import Progress, quiet
 from riskrl.pipelines.sweep import SWEEP_CSV, SWEEP_YAML, is_sweep_dir
 from riskrl.report.build import Report, build_report, parse_formats
+from riskrl.report.leaderboard import leaderboard_markdown, write_profiles
 from riskrl.report.sweep_plots import write_sweep_figure
 
 
@@ -43,13 +44,16 @@ def report(
     except ValueError as e:
         raise BadInput(str(e)) from None
     sweeps = [run for run in run_dirs if is_sweep_dir(run)]
+    benches = [run for run in run_dirs if is_benchmark_dir(run)]
     for run in run_dirs:
-        if run not in sweeps:
+        if run not in sweeps and run not in benches:
             io.check_run_dir(run)
     outcome = ReportOutcome()
     for run in sweeps:
         outcome.outs.append(_sweep_report(Path(run), progress))
-    for run in (r for r in run_dirs if r not in sweeps):
+    for run in benches:
+        outcome.outs.append(_benchmark_report(Path(run), progress))
+    for run in (r for r in run_dirs if r not in sweeps and r not in benches):
         dest = None if out is None else (out if len(run_dirs) == 1 else out / Path(run).resolve().name)
         rep = report_run(Path(run), dest, fmts)
         for line in rep.missing_lines():
@@ -90,6 +94,30 @@ def report_run(run: Path, dest: Path | None = None, fmts: tuple[str, ...] = ("pn
         rep.written = _place(dest, staging, rep.written)
         rep.out = dest
     return rep
+
+
+def is_benchmark_dir(path: Path) -> bool:
+    """A directory `riskrl benchmark` wrote (its benchmark.csv beside the suite file's copy)."""
+    return (Path(path) / BENCHMARK_CSV).is_file() and (Path(path) / SUITE_YAML).is_file()
+
+
+def _benchmark_report(path: Path, progress: Progress) -> Path:
+    """leaderboard.md and figures/profiles.png of a benchmark directory (report.leaderboard)."""
+    with io.locked(path, "run report"), io.staged_files(path) as staging:
+        io.check_writable(path)
+        frame = io.read_csv(path, BENCHMARK_CSV, ("world", "delta", "method", "seed", "regret", "feasible"))
+        if frame is None:
+            raise io.RunDirError(f"{path}: no {BENCHMARK_CSV}")
+        (staging / "figures").mkdir()
+        try:
+            md = staging / LEADERBOARD_MD
+            md.write_text(leaderboard_markdown(frame))
+            png = write_profiles(frame, staging / "figures" / PROFILES_PNG)
+        except ValueError as e:
+            raise BadInput(f"{path / BENCHMARK_CSV}: {e}") from None
+        written = _place(path, staging, [md, png])
+    progress(f"wrote {written[0]} and {written[1]}")
+    return path
 
 
 def _sweep_report(path: Path, progress: Progress) -> Path:

@@ -8,7 +8,8 @@ cell's *penalty* -- the largest finite regret of any run in that (world, Delta) 
 violating policy's raw regret can be negative: it buys return with risk). A non-finite regret
 (the policy never reaches the goal) also scores the penalty. Lower is better.
 
-Cells are tasks, seeds are runs: every method must have the same seeds in every cell (methods
+Cells are tasks (a cell whose Delta is infeasible has no J* and no regret, and is left out),
+seeds are runs: every method must have the same seeds in every cell (methods
 share seeds: common random numbers), which the paired statistics use (``base.paired``):
 
 * per method: the interquartile mean (IQM) of the score with its stratified-bootstrap 95%
@@ -36,6 +37,8 @@ def score_tables(frame: pd.DataFrame) -> tuple[dict[str, np.ndarray], dict[str, 
     """Per method, (tasks, seeds) arrays of penalised regret and of feasibility, and the tasks'
     (world, Delta) keys in order. ValueError when the methods' seeds differ in some cell."""
     f = frame.copy()
+    posed = f.groupby(list(KEYS), sort=False)["regret"].transform(lambda r: r.notna().any())
+    f = f[posed.astype(bool)]  # an infeasible Delta has no J*, so no regret: not a task
     finite = np.isfinite(f["regret"].to_numpy(float))
     worst = f.assign(r=np.where(finite, f["regret"], np.nan)).groupby(list(KEYS), sort=False)["r"].max()
     penalty = worst.fillna(MIN_PENALTY).clip(lower=MIN_PENALTY)

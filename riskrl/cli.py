@@ -31,11 +31,10 @@ from riskrl.base.errors import (
     os_error_line,
     signal_received,
 )
-from riskrl.cli_certify import certify as certify_command
+from riskrl.cli_commands import COMMANDS
 
-# The pipelines are imported inside each command, not here: they pull in numba, scipy, pandas
-# and matplotlib, ~1.2 s measured with `python -X importtime -c "import riskrl.pipelines.frontier"`,
-# while `riskrl --help`, `--version` and usage errors answer in ~0.2 s without them.
+# Pipelines are imported inside each command: they pull in numba, scipy, pandas and matplotlib
+# (~1.2 s), while `riskrl --help`, `--version` and usage errors answer in ~0.2 s without them.
 
 app = typer.Typer(
     name="riskrl",
@@ -559,7 +558,8 @@ def _base(cls: type, name: str) -> type:
 
 UsageError = _base(typer.BadParameter, "UsageError")
 ClickException = _base(typer.BadParameter, "ClickException")
-app.command("certify")(handle_errors(certify_command))  # its options: riskrl/cli_certify.py
+for _name, _command in COMMANDS.items():  # their options: riskrl/cli_<name>.py
+    app.command(_name)(handle_errors(_command))
 
 
 def entry() -> int:

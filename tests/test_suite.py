@@ -102,3 +102,27 @@ def test_delta_range_ignores_optima_that_do_not_reach_the_goal():
     bp = pd.DataFrame({"p_fail": [1.0, 0.4, 0.2], "p_goal": [0.0, 0.6, 0.8]})
     assert suite.delta_range(bp) == (0.2, 0.4)
     assert np.isclose(suite.delta_range(bp.iloc[1:])[1], 0.4)
+
+
+def test_the_cli_builds_and_checks_with_exit_codes(tmp_path):
+    """`riskrl suite build SPEC` / `check DIR` as a user runs them: 0 when it reproduces, 1 (and a
+    line naming the file) when a world changed, 2 and one line for a bad action."""
+    import subprocess
+    import sys
+
+    spec = _tiny_spec(tmp_path)
+
+    def cli(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "riskrl", "suite", *args], capture_output=True, text=True
+        )
+
+    built = cli("build", str(spec))
+    assert built.returncode == 0 and (tmp_path / "tiny" / "suite.json").exists(), built.stderr
+    assert cli("check", str(tmp_path / "tiny")).returncode == 0
+    assert cli("build", str(spec)).returncode == 2  # exists: not replaced without --force
+    (tmp_path / "tiny" / "worlds" / "g8-s3.yaml").write_text("name: changed\n")
+    changed = cli("check", str(tmp_path / "tiny"))
+    assert changed.returncode == 1 and "worlds/g8-s3.yaml" in changed.stderr
+    bad = cli("frob", str(spec))
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "ACTION is build or check" in bad.stderr

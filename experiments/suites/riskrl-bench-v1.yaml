@@ -1,5 +1,5 @@
 # riskrl-bench-v1: the benchmark suite of record (issue 21). Build its directory, with every
-# optimum, by `python -m riskrl.pipelines.suite build experiments/suites/riskrl-bench-v1.yaml`;
+# optimum, by `riskrl suite build experiments/suites/riskrl-bench-v1.yaml --force`;
 # `... check experiments/suites/riskrl-bench-v1` re-solves every optimum and re-derives the version.
 name: riskrl-bench-v1
 template: ../grids/room.yaml           # train / risk sections of the generated maps

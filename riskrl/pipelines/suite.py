@@ -43,7 +43,7 @@ import yaml
 import riskrl
 from riskrl import io
 from riskrl.base.config import load_experiment
-from riskrl.base.errors import BadInput
+from riskrl.base.errors import BadInput, RiskrlError
 from riskrl.base.files import OPTIMA_CSV, SUITE_JSON
 from riskrl.base.files import SUITE_WORLDS_DIR as WORLDS_DIR
 from riskrl.envs.generate import random_layout
@@ -239,7 +239,13 @@ def check(suite_dir: Path, progress: Progress = quiet, only: set[str] | None = N
             continue
         deltas = [float(d) for d in group["delta"]]
         top = float(_entry(header["spec"], name).get("eta_max", eta_max))
-        fresh = pd.DataFrame(_optima(name, world_path(suite_dir, header, name), deltas, [], top, progress))
+        try:
+            fresh = pd.DataFrame(
+                _optima(name, world_path(suite_dir, header, name), deltas, [], top, progress)
+            )
+        except RiskrlError as e:  # a world file no longer an experiment (BadInput, ConfigError)
+            problems.append(f"{name}: cannot re-solve ({e})")
+            continue
         for col in ("j_star", "eta_star", "p_fail_low", "p_fail_high"):
             a, b = group[col].to_numpy(float), fresh[col].to_numpy(float)
             if not np.allclose(a, b, rtol=CHECK_TOL, atol=CHECK_TOL, equal_nan=True):

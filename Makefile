@@ -6,20 +6,23 @@ CORE    := $(VENV)/.installed-core
 STAMP   := $(VENV)/.installed
 # pytest-xdist processes for `make test`: both cores, and one more to fill the fault tests' waits
 TEST_WORKERS ?= 3
+# The package versions benchmarks/golden.txt was recorded with (data outputs depend on them)
+CONSTRAINTS ?= .ci/constraints.txt
+PIN     := $(if $(CONSTRAINTS),-c $(CONSTRAINTS))
 
 .PHONY: install test test-fast test-sb3 lint format bench golden golden-update reproduce-figures clean
 
 # riskrl and its core dependencies: all that `make reproduce-figures` needs.
-$(CORE): pyproject.toml
+$(CORE): pyproject.toml $(CONSTRAINTS)
 	@command -v $(PY) >/dev/null 2>&1 || { echo "need $(PY) (set PY=python3)"; exit 1; }
 	test -d $(VENV) || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e .
+	$(BIN)/pip install -q $(PIN) -e .
 	@touch $(CORE)
 
 # The test, lint and optional extras (gym, dist) on top, for `make test` and the rest.
 $(STAMP): $(CORE)
-	$(BIN)/pip install -q -e '.[dev,gym,dist]'
+	$(BIN)/pip install -q $(PIN) -e '.[dev,gym,dist]'
 	@touch $(STAMP)
 
 install: $(STAMP)
@@ -34,7 +37,7 @@ test-fast: $(STAMP)
 
 # The sb3 extra (Stable-Baselines3 and torch, large: not part of `make install`) and its tests only.
 test-sb3: $(STAMP)
-	$(BIN)/pip install -q -e '.[dev,gym,sb3]'
+	$(BIN)/pip install -q $(PIN) -e '.[dev,gym,sb3]'
 	$(BIN)/pytest -q -n 0 -m sb3 tests/test_sb3.py
 
 lint: $(STAMP)
@@ -48,10 +51,12 @@ format: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run
 
-golden: $(STAMP)
+# Every output of a fixed command set against benchmarks/golden.txt (data exactly, figures by
+# pixel statistics); needs only the core install.
+golden: $(CORE)
 	$(BIN)/python -m benchmarks.golden
 
-golden-update: $(STAMP)
+golden-update: $(CORE)
 	$(BIN)/python -m benchmarks.golden --update
 
 reproduce-figures: $(CORE)

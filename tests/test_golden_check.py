@@ -61,6 +61,19 @@ def test_pixel_noise_passes(reference, tmp_path):
     assert golden.figure_difference(reference, golden.image_record(noisy)) is None
 
 
+def test_the_figure_shifted_by_two_pixels_passes(reference, tmp_path):
+    """The whole drawing 2 pixels right and down, as a layout change might place it: lines
+    crossing block edges move blocks by 3 levels here (tolerance 6)."""
+    path = tmp_path / "fig.png"
+    draw(path)
+    rgb = golden.decode_png(path)
+    shifted = np.full_like(rgb, 255)
+    shifted[2:, 2:] = rgb[:-2, :-2]
+    moved = golden.parse_record(golden.image_record(shifted))
+    assert np.abs(moved.blocks - golden.parse_record(reference).blocks).max() >= 2  # it did move
+    assert golden.figure_difference(reference, golden.image_record(shifted)) is None
+
+
 def test_a_dropped_curve_fails(reference, tmp_path):
     why = golden.figure_difference(reference, draw(tmp_path / "fig.png", drop_second=True))
     assert why is not None and "block" in why

@@ -381,8 +381,9 @@ def compare(records: dict[str, str]) -> int:
     diff = differences(ref, records)
     if not diff:
         bytes_moved = [k for k in records if k in ref and records[k] != ref[k]]
+        how = "matches" if bytes_moved else "identical to"
         within = f"; {len(bytes_moved)} figures differ in bytes within tolerance" if bytes_moved else ""
-        print(f"golden: identical to {REFERENCE.relative_to(ROOT)} (set {combined(records)}){within}")
+        print(f"golden: {how} {REFERENCE.relative_to(ROOT)} (set {combined(records)}){within}")
         if bytes_moved:
             print("golden: figures within tolerance: " + ", ".join(bytes_moved))
         return 0
@@ -421,7 +422,8 @@ def main() -> int:
         hashes, secs = run_all(threads, args.riskrl)
         runs[threads] = hashes
         print(
-            f"golden: threads {threads or 'all'}: {len(hashes)} files, set {combined(hashes)} ({secs:.0f} s)"
+            f"golden: threads {threads or 'all'}: {len(hashes)} files, set {combined(hashes)} ({secs:.0f} s)",
+            flush=True,  # CI logs show each pass as it ends
         )
     if runs[1] != runs[None]:
         diff = sorted(k for k in runs[1].keys() | runs[None].keys() if runs[1].get(k) != runs[None].get(k))

@@ -19,7 +19,7 @@ from riskrl.algorithms.common import (
 )
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit, jit_parallel
-from riskrl.base.rng import ZIG, advance, draw, load, normal, normal_slow, store, uniform, zig_split
+from riskrl.base.rng import ZIG, draw, load, normal, store, uniform
 from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.finite import FiniteModel, kernel_form, model_step, n_starts, start_arrays, start_from
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel
@@ -250,19 +250,8 @@ def _mc_continuous(model, spec, weights, rewards, episodes, max_steps, rng, out)
                     a = table[active_index(spec, 0, x, y)]
                 else:
                     a = _greedy_at(spec, wr, x, y, q)
-                # n1, n2: two rng.normal draws, written out (see rng.normal: the call is slow)
-                rs, bits = advance(rs)
-                i, u = zig_split(bits)
-                if abs(u) < zig[1, i]:
-                    n1 = u * zig[0, i]
-                else:
-                    rs, n1 = normal_slow(rs, u, i, zig)
-                rs, bits = advance(rs)
-                i, u = zig_split(bits)
-                if abs(u) < zig[1, i]:
-                    n2 = u * zig[0, i]
-                else:
-                    rs, n2 = normal_slow(rs, u, i, zig)
+                rs, n1 = normal(rs, zig)
+                rs, n2 = normal(rs, zig)
                 x2, y2 = move(beta, noise_std, x, y, a, n1, n2)
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1

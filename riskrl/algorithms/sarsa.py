@@ -40,7 +40,7 @@ from riskrl.algorithms.features import (
     greedy_action,
 )
 from riskrl.base.jit import jit_parallel
-from riskrl.base.rng import ZIG, advance, draw, load, normal_slow, store, zig_split
+from riskrl.base.rng import ZIG, draw, load, normal, store
 from riskrl.envs.continuous import (
     CELL_GOAL,
     CELL_SAFE,
@@ -111,19 +111,8 @@ def _sarsa(model, spec, rewards, eta, schedule, settings, rng, w, log, diverged)
             outcome = OUTCOME_TIMEOUT
             stop = False
             while t < max_steps:
-                # n1, n2: two rng.normal draws, written out (see rng.normal: the call is slow)
-                rs, bits = advance(rs)
-                i, u = zig_split(bits)
-                if abs(u) < zig[1, i]:
-                    n1 = u * zig[0, i]
-                else:
-                    rs, n1 = normal_slow(rs, u, i, zig)
-                rs, bits = advance(rs)
-                i, u = zig_split(bits)
-                if abs(u) < zig[1, i]:
-                    n2 = u * zig[0, i]
-                else:
-                    rs, n2 = normal_slow(rs, u, i, zig)
+                rs, n1 = normal(rs, zig)
+                rs, n2 = normal(rs, zig)
                 x2, y2 = move(beta, noise_std, x, y, a, n1, n2)  # line 6
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1

@@ -18,7 +18,7 @@ from numba import prange
 from riskrl.algorithms.common import Chunker, TDSpec, argmax_first, episode_chunks, interleaved, n_blocks
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit_parallel
-from riskrl.base.rng import ZIG, advance, draw, load, normal_slow, store, zig_split
+from riskrl.base.rng import ZIG, draw, load, normal, store
 from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.finite import (
     FiniteModel,
@@ -190,19 +190,8 @@ def _td_continuous(model, spec, weights, alpha, settings, rng, v, log_v, steps, 
                             total += wr[b, idx[cur, k]] * val[cur, k]
                         q[b] = total
                     a = argmax_first(q)
-                # n1, n2: two rng.normal draws, written out (see rng.normal: the call is slow)
-                rs, bits = advance(rs)
-                i, u = zig_split(bits)
-                if abs(u) < zig[1, i]:
-                    n1 = u * zig[0, i]
-                else:
-                    rs, n1 = normal_slow(rs, u, i, zig)
-                rs, bits = advance(rs)
-                i, u = zig_split(bits)
-                if abs(u) < zig[1, i]:
-                    n2 = u * zig[0, i]
-                else:
-                    rs, n2 = normal_slow(rs, u, i, zig)
+                rs, n1 = normal(rs, zig)
+                rs, n2 = normal(rs, zig)
                 x2, y2 = move(beta, noise_std, x, y, a, n1, n2)  # line 6
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1

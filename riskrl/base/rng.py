@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from riskrl.base.jit import jit
+from riskrl.base.jit import jit, jit_inline
 
 # Phases of a run, each with its own independent stream per seed.
 PHASE_TRAIN = 0
@@ -285,14 +285,15 @@ def zig_split(bits):
     return np.int64(bits & _U255), 2.0 * (np.float64(bits >> _U11) * _TO_UNIT) - 1.0
 
 
-@jit
+@jit_inline
 def normal(rs, zig):
     """``(new state, z)`` with z ~ N(0, 1), on a register state; ``zig`` is ``ZIG``.
 
     The table is an argument (kernels bind ``zig = ZIG`` once, outside their loops): reading a
-    global array inside a hot helper is slow in Numba. Hot kernels write this body out (draw,
-    ``zig_split``, rectangle test, ``normal_slow`` otherwise): a call that passes an array costs
-    reference counting, ~15 ns here, three times the fast path itself.
+    global array inside a hot helper is slow in Numba. Inlined by Numba (``jit_inline``): a
+    call that passes an array costs reference counting, ~15 ns here, three times the fast path
+    itself; inlined, the kernels call it instead of writing its body out. ``normal_slow`` (the
+    rare cases, ~1% of draws) stays a call.
     """
     rs, bits = advance(rs)
     i, u = zig_split(bits)

@@ -47,7 +47,7 @@ from riskrl.algorithms.common import (
     empty_log,
 )
 from riskrl.algorithms.features import FeatureSpec, action_value, active_features
-from riskrl.algorithms.mc import MCCounts, ordered_rollouts
+from riskrl.algorithms.mc import MCCounts, ordered_rollouts, tally
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, load, normal, store
 from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, ContinuousModel, classify, move_angle
@@ -288,11 +288,7 @@ def _mc_mean_heading(model, spec, weights, rewards, episodes, max_steps, rng, ou
                     break
                 x = x2
                 y = y2
-            travel = -step_cost * t + (goal_reward if outcome == OUTCOME_GOAL else 0.0)
-            counts[r, outcome] += 1
-            steps[r] += t
-            travel_sums[r, 0] += travel
-            travel_sums[r, 1] += travel * travel
+            tally(counts, steps, travel_sums, r, outcome, t, step_cost, goal_reward)
         store(rng, r, rs)
 
 

@@ -8,7 +8,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from riskrl.base.jit import jit
+from riskrl.base.jit import jit, jit_inline
 from riskrl.base.rng import uniform
 
 # Episode outcomes; the column order of ``EpisodeLog.counts`` and ``mc`` count arrays.
@@ -142,9 +142,9 @@ def empty_log(n_runs: int, episodes: int, log_every: int, n_actions: int) -> Epi
     )
 
 
-@jit
+@jit_inline
 def argmax_first(values):
-    """Index of the largest value; ties go to the lowest index."""
+    """Index of the largest value; ties go to the lowest index (inlined: ``values`` is an array)."""
     best = 0
     best_value = values[0]
     for a in range(1, values.shape[0]):

@@ -28,7 +28,7 @@ import numpy as np
 
 from riskrl.algorithms.common import argmax_first
 from riskrl.base.config import Features
-from riskrl.base.jit import jit
+from riskrl.base.jit import jit, jit_inline
 
 TILE = 0
 POLY = 1
@@ -134,19 +134,21 @@ def active_value(spec, k, x, y):
     return x * y
 
 
-@jit
+@jit_inline
 def active_features(spec, x, y, idx, val, row):
     """Write the indices and values of the active features of (x, y) into idx[row], val[row].
 
     idx: (B, n_active) int64, val: (B, n_active) float64 buffers (B >= 1 rows; kernels keep
-    two, for S_t and S_{t+1}, and index them by row instead of making views).
+    two, for S_t and S_{t+1}, and index them by row instead of making views). Inlined into
+    the kernels (``jit_inline``), as are ``action_value`` and ``action_values``:
+    they take arrays, and a call would cost reference counting in every step.
     """
     for k in range(spec.n_active):
         idx[row, k] = active_index(spec, k, x, y)
         val[row, k] = active_value(spec, k, x, y)
 
 
-@jit
+@jit_inline
 def action_value(w, a, idx, val, row, n_active):
     """q(s, a) = sum_k w[a, idx[row, k]] * val[row, k] for weights w (A, F)."""
     total = 0.0
@@ -155,7 +157,7 @@ def action_value(w, a, idx, val, row, n_active):
     return total
 
 
-@jit
+@jit_inline
 def action_values(w, idx, val, row, n_active, out):
     """q(s, a) for every action into out (A,), for weights w (A, F)."""
     for a in range(w.shape[0]):

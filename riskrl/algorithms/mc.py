@@ -18,7 +18,7 @@ from riskrl.algorithms.common import (
     interleaved,
 )
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
-from riskrl.base.jit import jit, jit_parallel
+from riskrl.base.jit import jit, jit_inline, jit_parallel
 from riskrl.base.rng import ZIG, draw, load, normal, store, uniform
 from riskrl.envs.continuous import ContinuousModel, classify, move
 from riskrl.envs.finite import FiniteModel, kernel_form, model_step, n_starts, start_arrays, start_from
@@ -206,9 +206,21 @@ def trajectories_grid(
 # Continuous world
 
 
-@jit
+@jit_inline
+def tally(counts, steps, travel_sums, r, outcome, t, step_cost, goal_reward):
+    """Add one episode of run r (its outcome, t steps) to the Monte Carlo totals (``MCCounts``'
+    arrays, bound to locals in the kernel), its travel return -step_cost * t + R^G * 1{goal}."""
+    travel = -step_cost * t + (goal_reward if outcome == OUTCOME_GOAL else 0.0)
+    counts[r, outcome] += 1
+    steps[r] += t
+    travel_sums[r, 0] += travel
+    travel_sums[r, 1] += travel * travel
+
+
+@jit_inline
 def _greedy_at(spec, w, x, y, q):
-    """Greedy action of weights w (A, F) at (x, y); q (A,) is scratch. Ties: lowest index."""
+    """Greedy action of weights w (A, F) at (x, y); q (A,) is scratch. Ties: lowest index.
+    Inlined (``jit_inline``): the continuous rollouts call it every step with arrays."""
     q[:] = 0.0
     for k in range(spec.n_active):
         i = active_index(spec, k, x, y)
@@ -260,11 +272,7 @@ def _mc_continuous(model, spec, weights, rewards, episodes, max_steps, rng, out)
                     break
                 x = x2
                 y = y2
-            travel = -step_cost * t + (goal_reward if outcome == OUTCOME_GOAL else 0.0)
-            counts[r, outcome] += 1
-            steps[r] += t
-            travel_sums[r, 0] += travel
-            travel_sums[r, 1] += travel * travel
+            tally(counts, steps, travel_sums, r, outcome, t, step_cost, goal_reward)
         store(rng, r, rs)
 
 
@@ -394,11 +402,7 @@ def _mc_grid_stochastic(model, action_cdf, rewards, episodes, max_steps, rng, ou
                     outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
                     break
                 s = s2
-            travel = -rewards.step_cost * t + (rewards.goal_reward if outcome == OUTCOME_GOAL else 0.0)
-            counts[r, outcome] += 1
-            steps[r] += t
-            travel_sums[r, 0] += travel
-            travel_sums[r, 1] += travel * travel
+            tally(counts, steps, travel_sums, r, outcome, t, rewards.step_cost, rewards.goal_reward)
         store(rng, r, rs)
 
 
@@ -455,11 +459,7 @@ def _mc_lattice(model, table, lattice, rewards, episodes, max_steps, rng, out):
                     break
                 x = x2
                 y = y2
-            travel = -rewards.step_cost * t + (rewards.goal_reward if outcome == OUTCOME_GOAL else 0.0)
-            counts[r, outcome] += 1
-            steps[r] += t
-            travel_sums[r, 0] += travel
-            travel_sums[r, 1] += travel * travel
+            tally(counts, steps, travel_sums, r, outcome, t, rewards.step_cost, rewards.goal_reward)
         store(rng, r, rs)
 
 

@@ -12,19 +12,20 @@ from benchmarks.common import Report
 from riskrl.base import progress
 from riskrl.base.config import load_experiment
 from riskrl.worlds import world_of
+from riskrl.worlds.training import train
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def run(report: Report) -> None:
     world = world_of(load_experiment(ROOT / "experiments" / "paper-grid.yaml"))
-    world.train()  # warm
+    train(world)  # warm
     best = {}
     for _ in range(6):  # alternate, one call each: both see the same machine load
         for label, on in (("off", False), ("on", True)):
             progress.configure(on, io.StringIO())
             t0 = time.perf_counter()
-            res = world.train()
+            res = train(world)
             best[label] = min(best.get(label, float("inf")), time.perf_counter() - t0)
     progress.configure(False)
     steps = res.env_steps

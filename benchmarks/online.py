@@ -25,6 +25,7 @@ from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng
 from riskrl.base.config import load_experiment
 from riskrl.worlds import world_of
+from riskrl.worlds.training import runs_of
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,7 +35,7 @@ def run(report: Report) -> None:
     world = world_of(exp)
     tr = exp.train
     values = schedule_values(tr.schedule, tr.episodes)
-    runs = world.runs()
+    runs = runs_of(world.exp)
     streams = runs.streams(tr.seed, rng.PHASE_TRAIN)
     rewards, settings = RewardSpec.from_config(exp.rewards), TrainSpec.from_config(tr)
     delta = runs.group
@@ -49,7 +50,7 @@ def run(report: Report) -> None:
         return int(res.log.steps.sum())
 
     def train():
-        return world.train().env_steps
+        return train(world).env_steps
 
     calls = {"plain": plain, "online": online, "train": train}
     for f in calls.values():

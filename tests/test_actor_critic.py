@@ -19,6 +19,7 @@ from riskrl.base import rng
 from riskrl.base.config import ConfigError, Features, Schedule, validate
 from riskrl.base.config_envs import ContinuousEnv
 from riskrl.envs.continuous import angle_step, build_continuous, continuous_step, heading_table, wrap_angle
+from riskrl.worlds.training import runs_of
 from tests import naive
 from tests.test_continuous import paper_raw
 
@@ -298,7 +299,7 @@ def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
     assert (risk["mc_episodes"] == 400).all() and (risk["start_action"] == "mu").all()
     exp = load_experiment(out / "config.yaml")
     world = world_of(exp)
-    runs = world.runs()
+    runs = runs_of(world.exp)
     mc = mc_mean_heading(
         world.model, world.spec, weights, RewardSpec(1.0, 5.0), 400, exp.risk.max_steps,
         runs.streams(exp.train.seed, rng.PHASE_MC),

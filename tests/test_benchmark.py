@@ -68,7 +68,7 @@ def test_regret_and_violation_follow_from_exact_values(result):
     exp = load_experiment(PAPER_GRID)
     suite = B.load_suite(result[0] / "suite.yaml")
     row = f[(f["world"] == "paper") & (f["method"] == "fixed-eta")].iloc[0]
-    runs = B.fixed_eta_runs(exp, suite, int(row["seed"]))
+    runs = B.fixed_eta_runs(world_of(exp), suite, int(row["seed"]))
     k = list(runs.etas).index(row["eta"])
     ex = world_of(exp).exact_values(runs.policies[k][None], travel=True)
     assert ex["travel_return_exact"][0] == pytest.approx(row["travel_return"], abs=1e-12)
@@ -130,7 +130,7 @@ def test_regret_agrees_with_riskrl_evaluate_of_the_same_policy(result, tmp_path)
     f = res.frame
     row = f[(f["world"] == "paper") & (f["method"] == "fixed-eta") & (f["delta"] == 0.4)].iloc[0]
     suite = B.load_suite(tmp / "suite.yaml")
-    runs = B.fixed_eta_runs(load_experiment(PAPER_GRID), suite, int(row["seed"]))
+    runs = B.fixed_eta_runs(world_of(load_experiment(PAPER_GRID)), suite, int(row["seed"]))
     policy = runs.policies[list(runs.etas).index(row["eta"])]
     np.save(tmp_path / "policy.npy", policy)
     _, ev = evaluate(PAPER_GRID, str(tmp_path / "policy.npy"), "exact", tmp_path / "ev")
@@ -187,7 +187,7 @@ def test_continuous_worlds_are_judged_by_monte_carlo_against_the_dp_reference(tm
     assert (f["p_fail_high"] > f["p_fail_low"]).all()  # an estimate, not an exact value
     np.testing.assert_allclose(f["regret"], f["j_star"] - f["travel_return"])
     row = f[f["method"] == "fixed-eta"].iloc[0]
-    runs = B.fixed_eta_runs(exp, B.load_suite(path), int(row["seed"]))
+    runs = B.fixed_eta_runs(world_of(exp), B.load_suite(path), int(row["seed"]))
     policy = runs.policies[list(runs.etas).index(row["eta"])]
     streams = rng.stream_states(int(row["seed"]), np.arange(1), rng.PHASE_JUDGE)
     mc = world.mc(policy[None], streams, 2000)

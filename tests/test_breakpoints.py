@@ -12,6 +12,8 @@ from riskrl.exact.breakpoints import greedy, grid_breakpoints, grid_vertex, opti
 from riskrl.exact.constrained import solve_constrained
 from riskrl.exact.grid import evaluate_policy, value_iteration
 from riskrl.worlds import world_of
+from riskrl.worlds.risk import estimate_risk
+from riskrl.worlds.training import train
 
 GOAL_S, UNSAFE_S = 1, 2
 
@@ -102,9 +104,9 @@ def test_learned_policy_exact_matches_monte_carlo(paper_grid):
     raw["train"].update(episodes=3000, seeds=4)
     raw["risk"].update(mc_episodes=20000, episodes=0)
     exp = validate(raw, "test")
-    trained = world_of(exp).train()
+    trained = train(world_of(exp))
     model, _ = build_grid(exp.env)
-    res = world_of(exp).estimate_risk(trained.runs, trained.policy, ["mc", "exact"])
+    res = estimate_risk(world_of(exp), trained.runs, trained.policy, ["mc", "exact"])
     n = res.mc.episodes
     low, high = wilson_interval(res.mc.counts[:, 1], n, 0.999)
     exact = res.exact["p_fail_exact"]

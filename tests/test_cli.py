@@ -12,7 +12,6 @@ from typer.testing import CliRunner
 
 from riskrl.cli import app
 from riskrl.pipelines import train as train_pipeline
-from riskrl.worlds.base import World
 from tests.conftest import grid_raw
 
 cli = CliRunner()
@@ -145,7 +144,7 @@ def test_interrupted_run_leaves_nothing(exp_file, tmp_path, monkeypatch):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(World, "train", interrupted)
+    monkeypatch.setattr("riskrl.pipelines.train.train_runs", interrupted)
     res = invoke("train", exp_file, "--out", tmp_path / "run")
     assert res.exit_code == 130
     assert list(tmp_path.iterdir()) == [exp_file]

@@ -28,6 +28,7 @@ from riskrl.cli import app
 from riskrl.exact.constrained import solve_constrained
 from riskrl.pipelines import train as train_pipeline
 from riskrl.worlds import world_of
+from riskrl.worlds.base import trained_risk_keys
 from tests.conftest import PAPER_GRID, ROOT
 
 QUICK_GRID = ROOT / "experiments" / "quick-grid.yaml"
@@ -492,6 +493,6 @@ def test_estimate_risk_refuses_the_rollout_cap_a_continuous_constrained_training
     )
     assert hashes(run) == before
     world = world_of(io.read_config(run))
-    assert set(world.risk_keys_trained()) == {"risk.timeout", "risk.max_steps"}
+    assert set(trained_risk_keys(world)) == {"risk.timeout", "risk.max_steps"}
     unconstrained = world_of(load_experiment(QUICK_CONTINUOUS))
-    assert unconstrained.risk_keys_trained() == {}
+    assert trained_risk_keys(unconstrained) == {}

@@ -37,6 +37,8 @@ from riskrl.envs.continuous import (
 )
 from riskrl.worlds import Runs, world_of
 from riskrl.worlds.base import quiet
+from riskrl.worlds.risk import estimate_risk
+from riskrl.worlds.training import runs_of, train
 from tests import naive
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -221,7 +223,7 @@ def test_sarsa_matches_reference(features, collision):
     raw["features"] = features
     raw["env"]["collision"] = collision
     exp = validate(raw, "tiny")
-    res = world_of(exp).train()
+    res = train(world_of(exp))
     assert not res.diverged.any()
     env, feat = naive_env(exp), naive_feat(exp)
     values = _schedule(exp, exp.train.episodes)
@@ -257,8 +259,8 @@ def test_td_and_mc_match_reference(features, timeout):
     raw = paper_raw(risk__timeout=timeout)
     raw["features"] = features
     exp = validate(raw, "tiny")
-    trained = world_of(exp).train()
-    res = world_of(exp).estimate_risk(trained.runs, trained.policy)
+    trained = train(world_of(exp))
+    res = estimate_risk(world_of(exp), trained.runs, trained.policy)
     env, feat = naive_env(exp), naive_feat(exp)
     alpha = schedule_values(exp.risk.schedule, exp.risk.episodes)
     for r in range(res.runs.n):
@@ -330,7 +332,7 @@ def test_td_timeout_modes_estimate_the_right_probability(timeout):
     runs = Runs(np.array([10.0]), np.arange(8))
     policy = np.zeros((runs.n, *world.param_shape()))
     policy[:, 0, :] = 1.0  # N is greedy everywhere
-    risk = world.estimate_risk(runs, policy, ["td", "mc"])
+    risk = estimate_risk(world, runs, policy, ["td", "mc"])
     counts = risk.mc.counts.sum(axis=0)  # goal, fail, timeout over all seeds
     p_goal, p_fail, p_timeout = counts / counts.sum()
     assert 0.2 <= p_timeout <= 0.5 and abs(p_fail - p_goal) <= 0.01, counts
@@ -348,7 +350,7 @@ def test_td_timeout_modes_estimate_the_right_probability(timeout):
 
 def test_trajectories_are_the_first_mc_episodes_and_noise_free_is_deterministic(paper_model):
     exp = validate(paper_raw(), "tiny")
-    trained = world_of(exp).train()
+    trained = train(world_of(exp))
     spec = build_features(exp.features)
     w = trained.params[:1]
     state = rng.stream_states(exp.train.seed, [0], rng.PHASE_MC)
@@ -372,18 +374,18 @@ def test_same_results_on_1_and_2_threads_and_for_a_seed_subset():
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
-        one = world_of(exp).train()
-        risk_one = world_of(exp).estimate_risk(one.runs, one.policy)
+        one = train(world_of(exp))
+        risk_one = estimate_risk(world_of(exp), one.runs, one.policy)
         numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
-        two = world_of(exp).train()
-        risk_two = world_of(exp).estimate_risk(two.runs, two.policy)
+        two = train(world_of(exp))
+        risk_two = estimate_risk(world_of(exp), two.runs, two.policy)
     finally:
         numba.set_num_threads(before)
     np.testing.assert_array_equal(one.params, two.policy)
     np.testing.assert_array_equal(one.log.q_start, two.log.q_start)
     np.testing.assert_array_equal(risk_one.td_trace, risk_two.td_trace)
     np.testing.assert_array_equal(risk_one.mc.counts, risk_two.mc.counts)
-    sub = world_of(exp).train(seeds=np.array([2]))
+    sub = train(world_of(exp), runs_of(world_of(exp).exp, np.array([2])))
     full_rows = two.runs.seed == 2
     np.testing.assert_array_equal(sub.params, two.params[full_rows])
     np.testing.assert_array_equal(sub.log.counts, two.log.counts[full_rows])
@@ -401,7 +403,7 @@ def test_poly_divergence_is_detected_flagged_and_warned(tmp_path):
     overrides = ["train.seeds=3", "train.episodes=3000", "risk.episodes=500", "risk.mc_episodes=500"]
     exp = load_experiment(POLY_EXP, overrides)
     lines: list[str] = []
-    res = world_of(exp).train(progress=lines.append)
+    res = train(world_of(exp), progress=lines.append)
     assert res.diverged.any()
     assert np.isfinite(res.params).all()
     warnings = [line for line in lines if "WARNING" in line]
@@ -413,11 +415,11 @@ def test_poly_divergence_is_detected_flagged_and_warned(tmp_path):
     assert result.exit_code == 0, result.output
     import pandas as pd
 
-    train = pd.read_csv(out / "train.csv")
+    train_csv = pd.read_csv(out / "train.csv")
     summary = pd.read_csv(out / "risk_summary.csv")
-    assert train["diverged"].any() and summary["diverged"].any()
+    assert train_csv["diverged"].any() and summary["diverged"].any()
     assert summary["diverged"].tolist() == res.diverged.tolist()
-    live = train[train["goal_frac"].notna()]
+    live = train_csv[train_csv["goal_frac"].notna()]
     assert np.isfinite(live[["q_start_N", "q_start_W", "q_start_S", "q_start_E"]].to_numpy()).all()
 
 
@@ -550,11 +552,11 @@ def test_td_divergence_stops_the_run_and_blanks_its_p_fail():
     300-episode policies mostly fail, P_fail ~ 1) stop, their trace is NaN after the stop, their
     p_fail_td is blank and the runner warns once; the others are untouched."""
     exp = validate(paper_raw(), "tiny")
-    trained = world_of(exp).train()
-    full = world_of(exp).estimate_risk(trained.runs, trained.policy)
+    trained = train(world_of(exp))
+    full = estimate_risk(world_of(exp), trained.runs, trained.policy)
     low = exp.model_copy(update={"train": exp.train.model_copy(update={"max_weight": 0.5})})
     lines: list[str] = []
-    res = world_of(low).estimate_risk(trained.runs, trained.policy, progress=lines.append)
+    res = estimate_risk(world_of(low), trained.runs, trained.policy, progress=lines.append)
     stopped = np.isnan(res.p_fail_td)
     assert stopped.any() and len([line for line in lines if "WARNING" in line]) == 1
     np.testing.assert_array_equal(res.p_fail_td[~stopped], full.p_fail_td[~stopped])
@@ -593,8 +595,8 @@ def test_continuous_acceptance_matches_the_readme_table(name, path):
     from riskrl.envs.grid import ACTIONS
 
     exp = load_experiment(path)
-    trained = world_of(exp).train()
-    res = world_of(exp).estimate_risk(trained.runs, trained.policy, methods=["mc"])
+    trained = train(world_of(exp))
+    res = estimate_risk(world_of(exp), trained.runs, trained.policy, methods=["mc"])
     table = res.mc_table()
     for eta, (starts, p_fail, travel) in README_CONTINUOUS[name].items():
         mine = trained.runs.eta == eta

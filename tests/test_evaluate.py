@@ -371,7 +371,7 @@ def test_dp_values_within_the_cap_and_uncapped(cont):
     from riskrl.worlds.foreign import Selection
 
     world = world_of(load_experiment(cont))
-    pol = world.read_foreign_policy("mypolicy:hover", Selection())
+    pol = world.foreign.read_policy("mypolicy:hover", Selection())
     dp = dp_values(world, pol, lambda _: None, resolution=30)
     assert dp["p_fail_dp"] + dp["p_goal_dp"] + dp["p_timeout_dp"] == pytest.approx(1.0, abs=1e-9)
     assert dp["p_timeout_dp"] > 0.5 and dp["steps_dp"] <= 60 < dp["steps_dp_uncapped"]

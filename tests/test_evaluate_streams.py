@@ -136,9 +136,9 @@ def test_policies_of_one_route_get_independent_draws_and_95_percent_coverage(wes
     covered, draws = 0, set()
     for seed in range(100):
         np.save(tmp_path / "p.npy", variant(west, seed))
-        pol = world.read_foreign_policy(str(tmp_path / "p.npy"), Selection())
+        pol = world.foreign.read_policy(str(tmp_path / "p.npy"), Selection())
         drawn, _ = with_streams(world, pol, Selection())
-        r = world.evaluate_foreign(drawn, ["mc"])
+        r = world.foreign.evaluate_policy(drawn, ["mc"])
         covered += bool(r["p_fail_mc_low"] <= p_exact <= r["p_fail_mc_high"])
         draws.add(float(r["p_fail_mc"]))
     assert 88 <= covered <= 99, covered
@@ -177,7 +177,7 @@ def test_a_callables_digest_is_its_behaviour(tmp_path, monkeypatch, write_yaml):
     world = world_of(load_experiment(write_yaml(CONT)))
     try:
         digest = {
-            name: world.foreign_digest(world.read_foreign_policy(f"pols:{name}", Selection()))
+            name: world.foreign.policy_digest(world.foreign.read_policy(f"pols:{name}", Selection()))
             for name in ("east", "also_east", "north_then_east")
         }
     finally:

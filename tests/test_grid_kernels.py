@@ -13,6 +13,8 @@ from riskrl.base import rng
 from riskrl.base.config import Schedule, validate
 from riskrl.envs.grid import GridModel, build_grid, kernel_model
 from riskrl.worlds import Runs, world_of
+from riskrl.worlds.risk import estimate_risk
+from riskrl.worlds.training import runs_of, train
 from tests import naive
 from tests.conftest import grid_raw
 
@@ -155,7 +157,7 @@ def test_td_timeout_modes_estimate_the_exact_values(timeout):
     world = world_of(exp)
     runs = Runs(np.array([10.0]), np.arange(8))
     policy = np.zeros((runs.n, world.model.kind.size), dtype=np.int64)  # N everywhere
-    risk = world.estimate_risk(runs, policy, ["td", "mc", "exact"])
+    risk = estimate_risk(world, runs, policy, ["td", "mc", "exact"])
     exact = {k: v[0] for k, v in risk.exact.items()}
     assert exact["p_fail_exact"] == pytest.approx(0.3196, abs=1e-4)
     assert exact["p_timeout_exact"] == pytest.approx(0.3609, abs=1e-4)
@@ -190,8 +192,8 @@ def test_td_timeout_modes_estimate_the_exact_values(timeout):
 
 
 def _train_and_risk(exp, seeds=None):
-    res = world_of(exp).train(seeds=seeds)
-    risk = world_of(exp).estimate_risk(res.runs, res.policy, ["td", "mc"])
+    res = train(world_of(exp), runs_of(world_of(exp).exp, seeds))
+    risk = estimate_risk(world_of(exp), res.runs, res.policy, ["td", "mc"])
     return res, risk
 
 

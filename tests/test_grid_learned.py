@@ -10,6 +10,8 @@ import pytest
 from riskrl.envs.grid import ACTIONS, build_grid
 from riskrl.exact.grid import evaluate_policy_horizon
 from riskrl.worlds import world_of
+from riskrl.worlds.risk import estimate_risk
+from riskrl.worlds.training import train
 
 
 @pytest.fixture(scope="module")
@@ -18,8 +20,8 @@ def learned(request):
     from tests.conftest import PAPER_GRID
 
     exp = load_experiment(PAPER_GRID)
-    res = world_of(exp).train()
-    risk = world_of(exp).estimate_risk(res.runs, res.policy)
+    res = train(world_of(exp))
+    risk = estimate_risk(world_of(exp), res.runs, res.policy)
     return exp, res, risk
 
 

@@ -18,6 +18,8 @@ from riskrl.cli import app
 from riskrl.envs.continuous import ACTIONS, build_continuous, continuous_step
 from riskrl.exact.continuous_dp import ContinuousReference
 from riskrl.worlds import world_of
+from riskrl.worlds.risk import estimate_risk
+from riskrl.worlds.training import train
 from tests import naive
 from tests.test_continuous import naive_env, naive_feat, paper_raw
 
@@ -123,7 +125,7 @@ def test_sarsa_td_and_mc_over_headings_match_reference(count, features, collisio
     raw["env"]["collision"] = collision
     exp = validate(raw, "tiny")
     world = world_of(exp)
-    res = world.train()
+    res = train(world)
     assert res.params.shape[1] == count and not res.diverged.any()
     env, feat = heading_env(exp), naive_feat(exp)
     values = schedule_values(exp.train.schedule, exp.train.episodes)
@@ -141,7 +143,7 @@ def test_sarsa_td_and_mc_over_headings_match_reference(count, features, collisio
             assert res.log.steps[r, block] == sum(e[1] for e in episodes[sl])
             np.testing.assert_array_equal(res.log.q_start[r, block], episodes[sl][-1][3])
     assert res.log.counts[:, :, 2].sum() > 0, "the test should exercise truncation"
-    risk = world.estimate_risk(res.runs, res.policy)
+    risk = estimate_risk(world, res.runs, res.policy)
     alpha = schedule_values(exp.risk.schedule, exp.risk.episodes)
     for r in range(res.runs.n):
         seed = int(res.runs.seed[r])

@@ -234,3 +234,121 @@ def test_the_deferred_gym_exemption_still_catches_a_top_level_import():
     assert imported("try:\n    import gymnasium\nexcept ImportError:\n    pass") == ["gymnasium"]
     assert imported("def f():\n    import riskrl.gym.episodes") == []
     assert DEFERRED_GYM <= set(MODULES)
+
+
+# --------------------------------------------------------------------------------------------
+# The World interface and the learner / risk-method registries (issue 18, part 1)
+
+MAX_WORLD_MEMBERS = 20
+
+
+def _world_members() -> list[str]:
+    from riskrl.worlds.base import World
+
+    return sorted(m for m in dir(World) if not m.startswith("_"))
+
+
+def test_the_world_interface_stays_small():
+    """``World`` keeps what differs between worlds (model, policy, estimators, references):
+    learning lives in ``worlds.training`` / ``worlds.learners``, risk estimation in
+    ``worlds.risk``, foreign policies behind ``World.foreign``. The count is of the public
+    methods and properties of the class (what ``dir`` lists: data attributes declared only by
+    annotation, the labels and file names, are not counted)."""
+    members = _world_members()
+    assert len(members) <= MAX_WORLD_MEMBERS, f"{len(members)} public members: {members}"
+
+
+def test_the_world_member_count_is_not_vacuous():
+    """The count above sees methods, properties and class attributes with a value."""
+    from riskrl.worlds.base import World
+
+    class Bigger(World):
+        extra_value = 1
+
+        def extra_method(self):
+            pass
+
+        @property
+        def extra_property(self):
+            return 0
+
+    seen = {m for m in dir(Bigger) if not m.startswith("_")} - set(_world_members())
+    assert seen == {"extra_value", "extra_method", "extra_property"}
+
+
+def test_the_learner_tables_name_the_same_learners():
+    """``base.config.LEARNERS`` (what validation checks: worlds, action set, options) and
+    ``worlds.learners.LEARNERS`` (kernels, text, policy form) are keyed by the same names, and
+    every world registered in ``worlds.WORLDS`` has at least one learner."""
+    from riskrl.base import config
+    from riskrl.worlds import WORLDS
+    from riskrl.worlds.learners import LEARNERS
+
+    assert list(config.LEARNERS) == list(LEARNERS)
+    assert set(config.ENV_TYPES) == set(WORLDS)
+    for env_type in WORLDS:
+        assert config.learners_of(env_type), env_type
+    for rule in config.LEARNERS.values():
+        assert set(rule.worlds) <= set(WORLDS)
+
+
+# Each registry module may name its own entries; nothing else dispatches on them.
+LEARNER_REGISTRIES = {"riskrl.worlds.learners", "riskrl.base.config"}
+RISK_REGISTRY = "riskrl.worlds.risk"
+# Modules that still name risk methods as literals, and why (to move into ``worlds.risk``):
+# io.rundir: each method's risk_summary.csv columns and the risk.* settings it reads
+# (METHOD_COLUMNS / METHOD_SETTINGS, io's schemas); worlds.base: ReferenceKind.EXACT's value
+# "exact" (a label, not a method); the evaluate vocabulary (exact / mc / td / dp:
+# ``World.foreign.methods``) in worlds.tabular_eval and worlds.continuous_eval;
+# pipelines.certify's own estimator table (``--method mc|is``), whose "mc" is a certify method.
+RISK_LITERALS_PENDING = {
+    "riskrl.io.rundir",
+    "riskrl.worlds.base",
+    "riskrl.worlds.tabular_eval",
+    "riskrl.worlds.continuous_eval",
+    "riskrl.pipelines.certify",
+}
+
+
+def _offenders(names: tuple[str, ...], exempt: set[str]) -> list[str]:
+    out = []
+    for module, path in MODULES.items():
+        if module in exempt:
+            continue
+        text = path.read_text()
+        for i in _method_literal_uses(text, names):
+            out.append(f"{module}:{i}: {text.splitlines()[i - 1].strip()}")
+    return out
+
+
+def test_learners_are_dispatched_through_the_registry_only():
+    """No module but the two learner tables compares a learner's name (``train.algorithm``) as a
+    string literal: what differs between learners is asked of their registry entries."""
+    from riskrl.worlds.learners import LEARNERS
+
+    offenders = _offenders(tuple(LEARNERS), LEARNER_REGISTRIES)
+    assert not offenders, "\n".join(offenders)
+
+
+def test_risk_methods_are_dispatched_through_the_registry_only():
+    """No module but ``worlds.risk`` (and the listed ones still to move) compares a risk
+    method's name (``estimate-risk --method``) as a string literal."""
+    from riskrl.worlds.risk import NAMES
+
+    offenders = _offenders(NAMES, {RISK_REGISTRY} | RISK_LITERALS_PENDING)
+    assert not offenders, "\n".join(offenders)
+    assert RISK_LITERALS_PENDING <= set(MODULES)  # the exemptions name real modules
+
+
+def test_the_registry_checks_catch_what_they_replaced():
+    """The code the registries replaced is caught by the literal check."""
+    caught = [
+        'actor_critic = self.train.algorithm == "actor_critic"',
+        'LEARNER_KERNELS = {"sarsa": kernel}',
+        'if "td" in methods and rk.episodes > 0:\n    pass',
+        'METHOD_COLUMNS = {"td": ("p_fail_td",)}',
+    ]
+    for source in caught:
+        assert _method_literal_uses(source, ("q_learning", "sarsa", "actor_critic", "td", "mc", "exact")), (
+            source
+        )

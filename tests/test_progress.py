@@ -10,18 +10,19 @@ import numpy as np
 from riskrl.base import progress
 from riskrl.base.config import load_experiment
 from riskrl.worlds import world_of
+from riskrl.worlds.training import train
 from tests.conftest import PAPER_GRID
 
 
 def test_lines_when_not_a_terminal_and_the_same_results(monkeypatch):
     world = world_of(load_experiment(PAPER_GRID, ["train.episodes=20000", "train.seeds=3"]))
-    quiet = world.train()
+    quiet = train(world)
     out = io.StringIO()
     monkeypatch.setattr(progress, "LINE_EVERY", 0.0)  # a line at every chunk
     monkeypatch.setattr(progress, "TARGET", 1e-4)  # many small chunks
     progress.configure(True, out)
     try:
-        shown = world.train()
+        shown = train(world)
     finally:
         progress.configure(False)
     lines = out.getvalue().splitlines()

@@ -16,6 +16,7 @@ from riskrl.pipelines import frontier as frontier_pipeline
 from riskrl.pipelines import train as train_pipeline
 from riskrl.worlds import grid as worlds_grid
 from riskrl.worlds import world_of
+from riskrl.worlds.base import memory_needs
 from tests.conftest import PAPER_GRID, ROOT, grid_raw
 
 PAPER_GRID_DUAL = ROOT / "experiments" / "paper-grid-dual.yaml"
@@ -36,10 +37,10 @@ def test_check_memory_names_size_available_and_keys():
 def test_estimate_scales_with_the_arrays(paper_grid):
     """Q tables: 2 copies x runs x S x A x 8 bytes, exactly; the log grows with the blocks."""
     world = world_of(paper_grid)
-    needs = world.memory_needs()
+    needs = memory_needs(world)
     runs = len(paper_grid.rewards.eta) * paper_grid.train.seeds
     assert needs["params"] == 2 * runs * 64 * 4 * 8
-    finer = world_of(load_experiment(PAPER_GRID, ["train.log_every=10"])).memory_needs()
+    finer = memory_needs(world_of(load_experiment(PAPER_GRID, ["train.log_every=10"])))
     assert finer["training log"] == pytest.approx(10 * needs["training log"], rel=1e-9)
     # A real allocation of the Q tables is within the estimate.
     q = np.zeros((runs, 64, 4))
@@ -68,7 +69,7 @@ def _big_layout(n: int) -> str:
 def test_a_grid_model_is_counted_before_it_is_built(paper_grid):
     """The guard sees the model's arrays without building them; built, they are that size."""
     world = world_of(paper_grid)
-    needs = world.memory_needs()
+    needs = memory_needs(world)
     assert "model" not in vars(world)  # not built by world_of or memory_needs
     m = world.model
     assert needs["model"] == m.next_state.nbytes + m.cdf.nbytes + m.prob.nbytes + m.kind.nbytes

@@ -15,7 +15,10 @@ from riskrl.base.config import load_experiment, validate
 from riskrl.envs.grid import ACTIONS
 from riskrl.pipelines import train as train_pipeline
 from riskrl.worlds import WORLDS, ContinuousWorld, GridWorld, ReferenceKind, world_of
-from riskrl.worlds.base import RISK_METHODS, World
+from riskrl.worlds.base import World
+from riskrl.worlds.risk import NAMES as RISK_METHODS
+from riskrl.worlds.risk import estimate_risk, parse_methods
+from riskrl.worlds.training import runs_of, train
 from tests.conftest import ROOT, grid_raw
 
 QUICK_CONTINUOUS = ROOT / "experiments" / "quick-continuous.yaml"
@@ -33,11 +36,11 @@ def test_world_of_picks_the_world_by_env_type(paper_grid):
 
 def test_parse_methods_names_what_is_wrong(paper_grid):
     cont = world_of(load_experiment(QUICK_CONTINUOUS))
-    assert cont.parse_methods(None) == ["td", "mc"]
+    assert parse_methods(cont, None) == ["td", "mc"]
     with pytest.raises(ValueError, match="--method exact: does not apply"):
-        cont.parse_methods("mc,exact")
+        parse_methods(cont, "mc,exact")
     with pytest.raises(ValueError, match="--method bogus: unknown method"):
-        world_of(paper_grid).parse_methods("bogus")
+        parse_methods(world_of(paper_grid), "bogus")
 
 
 def test_grid_policy_from_q_npz_equals_policy_csv(tmp_path, write_yaml):
@@ -57,7 +60,7 @@ def test_grid_policy_from_q_npz_equals_policy_csv(tmp_path, write_yaml):
 def test_continuous_policy_is_the_weights(tmp_path):
     exp = load_experiment(QUICK_CONTINUOUS, ["train.episodes=300", "train.seeds=2", "train.log_every=100"])
     world = world_of(exp)
-    trained = world.train()
+    trained = train(world)
     assert trained.policy.shape == (4, 4, world.spec.n_features)
     np.testing.assert_array_equal(trained.policy, trained.params)
     with pytest.raises(ValueError, match="weights must be"):
@@ -74,7 +77,7 @@ def test_a_new_world_is_one_class(monkeypatch, corridor):
     monkeypatch.setitem(WORLDS, "grid", _Toy)
     world = world_of(corridor)
     assert isinstance(world, _Toy) and isinstance(world, World)
-    res = world.estimate_risk(world.runs(), world.train().policy, ["exact"])
+    res = estimate_risk(world, runs_of(world.exp), train(world).policy, ["exact"])
     assert res.exact["p_fail_exact"].shape == (2,)
 
 
@@ -106,7 +109,7 @@ def test_unexpected_exception_is_one_line_exit_1(tmp_path, write_yaml, monkeypat
     def broken(*args, **kwargs):
         raise ZeroDivisionError("injected\nfault")
 
-    monkeypatch.setattr(World, "train", broken)
+    monkeypatch.setattr("riskrl.pipelines.train.train_runs", broken)
     monkeypatch.setenv("RISKRL_DEBUG", "0")  # restored afterwards (--debug sets it to 1)
     exp = write_yaml(grid_raw())
     res = CliRunner().invoke(app, ["train", str(exp), "--out", str(tmp_path / "run")])
@@ -140,5 +143,5 @@ def test_manifest_separates_kernel_time_from_loading(tmp_path, write_yaml):
     for phase in ("train", "risk"):
         assert {"kernel_seconds", "load_seconds", "wall_seconds"} <= set(phases[phase])
     world = world_of(io.read_config(out))
-    trained = world.train()
+    trained = train(world)
     np.testing.assert_array_equal(trained.params, io.read_params(out, world))

@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import re
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -171,8 +172,39 @@ class ActorCriticOptions(_Model):
     actor_ratio: Annotated[Float, Field(gt=0.0)] = 0.05
 
 
+@dataclass(frozen=True)
+class LearnerRule:
+    """What config validation knows of one learner (``train.algorithm``): the worlds it fits
+    (``env.type``), the action set it needs (``actions``: ``finite`` or ``free``, the continuous
+    world's ``env.actions``; None: any), whether online multipliers (``constraint:``) are wired
+    to it, and its own settings section ``train.<name>`` (``options``: the pydantic model that
+    declares their defaults; None: it has none)."""
+
+    worlds: tuple[str, ...]
+    actions: str | None = None
+    online: bool = True
+    options: type[_Model] | None = None
+
+
+# The learners (``train.algorithm``): the one table config checks experiments against. Their
+# kernels, progress text and policy form are ``worlds.learners.LEARNERS``, keyed the same way
+# (``tests/test_layout.py`` checks both tables name the same learners).
+LEARNERS: dict[str, LearnerRule] = {
+    "q_learning": LearnerRule(("grid", "finite", "racetrack")),
+    "sarsa": LearnerRule(("continuous",), actions="finite"),
+    "actor_critic": LearnerRule(("continuous",), actions="free", online=False, options=ActorCriticOptions),
+}
+ENV_TYPES = ("grid", "continuous", "finite", "racetrack")  # the tags of Experiment.env's union
+FEATURE_WORLDS = ("continuous",)  # the worlds that take ``features``
+
+
+def learners_of(env_type: str) -> tuple[str, ...]:
+    """The learners that fit a world, in table order."""
+    return tuple(name for name, rule in LEARNERS.items() if env_type in rule.worlds)
+
+
 class Train(_Model):
-    algorithm: Literal["q_learning", "sarsa", "actor_critic"]
+    algorithm: Literal[tuple(LEARNERS)]  # type: ignore[valid-type]
     episodes: PositiveInt = 100_000
     seeds: PositiveInt = 10
     seed: Annotated[Int, Field(ge=0)] = 0
@@ -204,17 +236,6 @@ class Risk(_Model):
     mc_episodes: Annotated[Int, Field(ge=0)] = 100_000
     log_every: PositiveInt = 100
     schedule: Schedule | None = None  # default: the training schedule
-
-
-# The learners (``train.algorithm``) of each world (``env.type``) and the worlds that take
-# ``features``: the one table config checks experiments against (``worlds`` implements them).
-LEARNERS: dict[str, tuple[str, ...]] = {
-    "grid": ("q_learning",),
-    "continuous": ("sarsa", "actor_critic"),
-    "finite": ("q_learning",),
-    "racetrack": ("q_learning",),
-}
-FEATURE_WORLDS = ("continuous",)
 
 
 class Experiment(_Model):
@@ -254,23 +275,25 @@ class Experiment(_Model):
                 )
             if every > self.train.episodes:
                 raise ValueError(f"constraint.update_every: {every} must be <= train.episodes")
-        learners = LEARNERS[self.env.type]
-        if self.train.algorithm not in learners:
+        name = self.train.algorithm
+        rule = LEARNERS[name]
+        if self.env.type not in rule.worlds:
+            learners = learners_of(self.env.type)
             raise ValueError(
                 f"train.algorithm: the {self.env.type} world learns with {' or '.join(learners)}"
             )
         free_angle = isinstance(getattr(self.env, "actions", None), ContinuousActions)
-        actor_critic = self.train.algorithm == "actor_critic"
-        if free_angle and self.train.algorithm == "sarsa":
+        if free_angle and rule.actions == "finite":
             raise ValueError(
-                "train.algorithm: sarsa needs a finite action set (env.actions: compass or headings)"
+                f"train.algorithm: {name} needs a finite action set (env.actions: compass or headings)"
             )
-        if actor_critic and not free_angle:
-            raise ValueError("train.algorithm: actor_critic needs env.actions: {type: continuous}")
-        if actor_critic and self.constraint is not None:
-            raise ValueError("constraint: online multipliers are not wired to actor_critic yet")
-        if self.train.actor_critic is not None and not actor_critic:
-            raise ValueError("train.actor_critic: only for train.algorithm: actor_critic")
+        if rule.actions == "free" and not free_angle:
+            raise ValueError(f"train.algorithm: {name} needs env.actions: {{type: continuous}}")
+        if not rule.online and self.constraint is not None:
+            raise ValueError(f"constraint: online multipliers are not wired to {name} yet")
+        for other, r in LEARNERS.items():
+            if r.options is not None and other != name and getattr(self.train, other) is not None:
+                raise ValueError(f"train.{other}: only for train.algorithm: {other}")
         if self.features is not None and self.env.type not in FEATURE_WORLDS:
             raise ValueError("features: only continuous worlds take features")
         if self.train.log_every > self.train.episodes:
@@ -286,8 +309,9 @@ class Experiment(_Model):
             update["risk"] = self.risk.model_copy(update={"schedule": self.train.schedule})
         if self.env.type == "continuous" and self.features is None:
             update["features"] = Features()
-        if self.train.algorithm == "actor_critic" and self.train.actor_critic is None:
-            update["train"] = self.train.model_copy(update={"actor_critic": ActorCriticOptions()})
+        options = LEARNERS[self.train.algorithm].options
+        if options is not None and getattr(self.train, self.train.algorithm) is None:
+            update["train"] = self.train.model_copy(update={self.train.algorithm: options()})
         return self.model_copy(update=update) if update else self
 
     def to_dict(self) -> dict[str, Any]:
@@ -309,7 +333,7 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
     parts: list[str] = []
     for i, p in enumerate(loc):
         # Drop the discriminator tag pydantic inserts ("env.grid.layout" -> "env.layout").
-        if i == 1 and loc[0] == "env" and p in LEARNERS:
+        if i == 1 and loc[0] == "env" and p in ENV_TYPES:
             continue
         if isinstance(p, int):
             parts[-1:] = [f"{parts[-1]}[{p}]"] if parts else [f"[{p}]"]

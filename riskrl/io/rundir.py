@@ -28,6 +28,7 @@ from riskrl.base.rng import seed_fingerprint
 from riskrl.io.atomic import commit, staged_files
 from riskrl.io.guards import RunDirError
 from riskrl.worlds import RiskResult, Runs, TrainResult, World, outcome_fractions
+from riskrl.worlds.training import runs_of
 
 CONFIG = "config.yaml"
 MANIFEST = "manifest.json"
@@ -389,7 +390,7 @@ def check_params(run: Path, world: World) -> None:
     seeds = np.unique(data["seed"])
     if len(seeds) == 0 or seeds.min() < 0:
         raise _corrupt(_params_file(run, world), "no runs, or negative seed indices")
-    runs = world.runs(seeds)
+    runs = runs_of(world.exp, seeds)
     params = data[world.params_key]
     if params.shape[0] != runs.n:
         raise _corrupt(_params_file(run, world), f"{params.shape[0]} runs, the config gives {runs.n}")
@@ -404,7 +405,7 @@ def check_params(run: Path, world: World) -> None:
 
 def read_runs(run: Path, world: World) -> Runs:
     """The (eta or Delta, seed) pairs recorded in the run's params file."""
-    return world.runs(np.unique(_npz(run, world)["seed"]))
+    return runs_of(world.exp, np.unique(_npz(run, world)["seed"]))
 
 
 def read_final_eta(run: Path, world: World) -> np.ndarray:

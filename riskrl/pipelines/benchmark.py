@@ -57,9 +57,9 @@ from riskrl.base.multiplier_methods import METHODS as MULTIPLIER_METHODS
 from riskrl.base.stats import bootstrap_interval
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.tune import TuneSettings, tune
-from riskrl.pipelines.tune.search import eta_experiment
 from riskrl.report.benchmark_plots import write_benchmark_figures
-from riskrl.worlds import ReferenceKind, World, mc_table, world_of
+from riskrl.worlds import ReferenceKind, Runs, World, mc_table, world_of
+from riskrl.worlds.training import learn_online, load_online, train
 
 BENCHMARK_CSV = "benchmark.csv"
 BENCHMARK_MD = "benchmark.md"
@@ -188,13 +188,13 @@ class FixedEtaRuns:
     seconds: float
 
 
-def fixed_eta_runs(exp: Experiment, suite: Suite, seed: int) -> FixedEtaRuns:
+def fixed_eta_runs(world: World, suite: Suite, seed: int) -> FixedEtaRuns:
+    """Seed ``seed``'s replica (``_replica``) trained on the eta grid in ``world``."""
     t0 = time.perf_counter()
     etas = np.asarray(suite.fixed_eta.etas, dtype=float)
     per_eta = suite.budget // len(etas)
-    e = _replica(exp, seed, per_eta)
-    world = world_of(eta_experiment(e, list(etas)))
-    trained = world.train()
+    e = _replica(world.exp, seed, per_eta)
+    trained = train(world, Runs(etas, np.arange(e.train.seeds)), train=e.train)
     streams = trained.runs.streams(e.train.seed, rngmod.PHASE_MC)
     mc = world.mc(trained.policy, streams, suite.mc_episodes)
     table = mc_table(mc)
@@ -271,7 +271,7 @@ def online(world: World, suite: Suite, deltas: list[float], method: str) -> dict
     # Seed s is the replica with master seed s (as the other methods), seed index 0.
     streams = np.concatenate([rngmod.stream_states(s, np.array([0]), rngmod.PHASE_TRAIN) for _, s in keys])
     delta = np.array([d for d, _ in keys])
-    res = world.learn_online(delta, RewardSpec.from_config(exp.rewards), settings, values, streams, spec)
+    res = learn_online(world, delta, RewardSpec.from_config(exp.rewards), settings, values, streams, spec)
     seconds = (time.perf_counter() - t0) / len(keys)
     steps = res.log.steps.sum(axis=1)
     trained_at = last_trained_eta(res.eta, res.fail_frac)
@@ -296,14 +296,13 @@ class BenchmarkResult:
     infeasible: list[tuple[str, float, float]] = field(default_factory=list)  # world, delta, min P_fail
 
 
-def _warm_up(exp: Experiment, suite: Suite) -> None:
+def _warm_up(world: World, suite: Suite) -> None:
     """One episode of the learner, of Monte Carlo and of the online learner, so that the first
     method timed does not pay for loading (or compiling) the kernels."""
-    e = _replica(exp, 0, 1)
-    world = world_of(eta_experiment(e, 0.0))
-    trained = world.train()
+    e = _replica(world.exp, 0, 1)
+    trained = train(world, Runs(np.array([0.0]), np.arange(e.train.seeds)), train=e.train)
     world.mc(trained.policy, trained.runs.streams(0, rngmod.PHASE_MC), 1)
-    world.load_online(
+    load_online(world,
         np.array([0.5]), RewardSpec.from_config(e.rewards), TrainSpec.from_config(e.train),
         schedule_values(e.train.schedule, 1), rngmod.stream_states(0, np.array([0]), rngmod.PHASE_TRAIN),
         MultiplierSpec.from_config(suite.gains(DEFAULT_MULTIPLIER), DEFAULT_MULTIPLIER, True),
@@ -328,11 +327,11 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                 progress(
                     f"benchmark: {w.name}: Delta {d:g} is infeasible (smallest P_fail {sol.min_p_fail:.4f})"
                 )
-        _warm_up(exp, suite)  # load the kernels from the JIT cache before any method is timed
+        _warm_up(world, suite)  # load the kernels from the JIT cache before any method is timed
         fixed = {}
         if FIXED_ETA in suite.methods:
             progress(f"benchmark: {w.name}: fixed-eta grid, {suite.seeds} seeds")
-            fixed = {s: fixed_eta_runs(exp, suite, s) for s in range(suite.seeds)}
+            fixed = {s: fixed_eta_runs(world, suite, s) for s in range(suite.seeds)}
         learned = {}
         for method in ONLINE:
             if method in suite.methods:

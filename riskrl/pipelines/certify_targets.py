@@ -287,7 +287,7 @@ class WorldTarget(Target):
         world = self._world_for(episodes)
         out = []
         for j in ids:  # the world's evaluate path: batch j is seed index j's Monte Carlo
-            row = world.evaluate_foreign(replace(self.pol, seed=int(j)), ["mc"])
+            row = world.foreign.evaluate_policy(replace(self.pol, seed=int(j)), ["mc"])
             n = int(row["mc_episodes"])
             fail, timeout = round(row["p_fail_mc"] * n), round(row["p_timeout_mc"] * n)
             out.append(

@@ -7,7 +7,7 @@ from pathlib import Path
 from riskrl.base.errors import BadInput
 from riskrl.base.resources import check_memory
 from riskrl.worlds import World
-from riskrl.worlds.base import Progress, quiet
+from riskrl.worlds.base import Progress, memory_needs, quiet
 
 __all__ = ["Progress", "default_out", "guard_memory", "quiet"]
 
@@ -32,7 +32,7 @@ def guard_memory(
     (``--no-memory-check``) skips it."""
     if check:
         keys = (TRAIN_KEYS if train else []) + [k for k in (RISK_KEYS if risk else []) if k not in TRAIN_KEYS]
-        check_memory(world.memory_needs(train, risk, n_etas), keys)
+        check_memory(memory_needs(world, train, risk, n_etas), keys)
 
 
 ROBUST_KEYS = ("success_prob",)

@@ -70,7 +70,7 @@ def evaluate(
         else load_experiment(experiment, overrides)
     )
     world = world_of(exp)
-    chosen = world.parse_evaluate_methods(methods)
+    chosen = world.foreign.parse_methods(methods)
     if selection.seed is not None and selection.seed < 0:
         raise BadInput(f"--seed {selection.seed}: must be >= 0")
     out = Path(out or default_out(f"{exp.name}-evaluate"))
@@ -80,9 +80,9 @@ def evaluate(
     pol = sb3.read_policy(world, policy, selection, exp.train.seed)  # sb3:PATH.zip or the world's own
     t0 = time.perf_counter()
     drawn, stream = with_streams(world, pol, selection)
-    row = world.evaluate_foreign(drawn, chosen, progress)
+    row = world.foreign.evaluate_policy(drawn, chosen, progress)
     if interval is not None:
-        row |= world.robust_values(pol, *interval) | {"robust_success_prob": robust.partition("=")[2]}
+        row |= world.foreign.robust_values(pol, *interval) | {"robust_success_prob": robust.partition("=")[2]}
     frame = evaluation_frame(pol, chosen, stream | row)
     with io.staged_dir(out, force) as tmp:
         io.write_tables(tmp, exp, {EVALUATION_CSV: frame})
@@ -97,7 +97,7 @@ def with_streams(world, pol: ForeignPolicy, selection: Selection) -> tuple[Forei
     else its own (``content_seed`` of its digest); and evaluation.csv's policy_sha256 and
     stream_seed."""
     try:
-        digest = world.foreign_digest(pol)
+        digest = world.foreign.policy_digest(pol)
     except BadInput:  # a kind without a digest: its streams must be given
         if selection.seed is None:
             raise

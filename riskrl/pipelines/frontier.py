@@ -24,8 +24,10 @@ from riskrl.base.config import Experiment, apply_overrides, load_raw, resolve_fi
 from riskrl.base.errors import BadInput
 from riskrl.pipelines.common import Progress, default_out, guard_memory, quiet
 from riskrl.report.exact_plots import write_frontier_figure
-from riskrl.worlds import world_of
-from riskrl.worlds.base import BREAKPOINTS_CSV
+from riskrl.worlds import World, world_of
+from riskrl.worlds.base import BREAKPOINTS_CSV, default_eta_max
+from riskrl.worlds.risk import estimate_risk
+from riskrl.worlds.training import train
 
 FRONTIER_CSV = "frontier.csv"
 
@@ -115,12 +117,15 @@ class FrontierResult:
     kernel_seconds: float
 
 
-def run_frontier(exp: Experiment, progress: Progress = quiet, reference: bool = True) -> FrontierResult:
-    """Train all (eta, seed) runs, estimate each greedy policy by MC, add the reference."""
-    world = world_of(exp)
-    trained = world.train(progress=progress)
+def run_frontier(
+    exp: Experiment, progress: Progress = quiet, reference: bool = True, world: World | None = None
+) -> FrontierResult:
+    """Train all (eta, seed) runs, estimate each greedy policy by MC, add the reference
+    (``world``: the experiment's, built here if not given)."""
+    world = world_of(exp) if world is None else world
+    trained = train(world, progress=progress)
     runs = trained.runs
-    risk = world.estimate_risk(runs, trained.policy, ["mc"], progress=progress)
+    risk = estimate_risk(world, runs, trained.policy, ["mc"], progress=progress)
     mc = risk.mc_table()
     learned = {} if trained.online is None else {"eta": trained.online.last_eta}  # trained at, at the end
     frame = pd.DataFrame(
@@ -151,7 +156,7 @@ def run_frontier(exp: Experiment, progress: Progress = quiet, reference: bool = 
     else:  # the learned etas, the optima's multipliers (where known) and the default range
         stars = trained.online.eta_star[np.isfinite(trained.online.eta_star)]
         top = max(2.0 * float(np.max(trained.online.last_eta)), 1.5 * float(np.max(stars, initial=0.0)),
-                  world.default_eta_max())  # fmt: skip
+                  default_eta_max(world.exp))  # fmt: skip
     ref = world.reference_breakpoints(top, progress) if reference else None
     steps = trained.env_steps + risk.env_steps
     return FrontierResult(frame, ref, steps, trained.kernel_seconds + risk.kernel_seconds)
@@ -247,7 +252,7 @@ def frontier(
     world = world_of(exp)
     out = out or default_out(f"{exp.name}-frontier")
     with io.staged_dir(out, force) as tmp:
-        res = run_frontier(exp, progress=progress)
+        res = run_frontier(exp, progress=progress, world=world)
         tables = {FRONTIER_CSV: res.frame}
         if res.reference is not None:
             tables[BREAKPOINTS_CSV] = res.reference

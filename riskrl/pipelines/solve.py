@@ -32,7 +32,7 @@ def solve(
     exp = load_experiment(experiment, list(overrides))
     world = world_of(exp)
     deltas = list(deltas)
-    if not deltas and exp.constraint is not None and world.has_exact:
+    if not deltas and exp.constraint is not None and world.reference_kind.exact:
         deltas = list(exp.constraint.delta)  # a constrained experiment: the optimum of each Delta
     for d in deltas:
         if not 0.0 <= d <= 1.0:

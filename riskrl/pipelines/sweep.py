@@ -41,6 +41,8 @@ from riskrl.base.errors import BadInput, RiskrlError, os_error_line
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.sweep_commands import CELL_COMMANDS
 from riskrl.worlds import OnlineLog, RiskResult, TrainResult, world_of
+from riskrl.worlds.risk import estimate_risk
+from riskrl.worlds.training import runs_of, train
 
 SWEEP_YAML = "sweep.yaml"
 SWEEP_CSV = "sweep.csv"
@@ -211,8 +213,8 @@ def run_task(task: Task) -> dict[str, Any]:
 def _run_block(task: Task) -> None:
     exp = load_experiment(task.experiment, list(task.overrides))
     world = world_of(exp)
-    trained = world.train(seeds=np.arange(*task.seeds))
-    risk = world.estimate_risk(trained.runs, trained.policy)
+    trained = train(world, runs_of(world.exp, np.arange(*task.seeds)))
+    risk = estimate_risk(world, trained.runs, trained.policy)
     arrays: dict[str, np.ndarray] = {
         "seeds": trained.runs.seeds,
         "params": trained.params,
@@ -265,7 +267,7 @@ def merge_cell(tasks: list[Task], out: Path) -> Path:
     for t in sorted(tasks, key=lambda t: t.seeds[0]):
         with np.load(t.result_path()) as z:
             loaded.append({k: z[k] for k in z.files})
-    runs = world.runs(np.concatenate([b["seeds"] for b in loaded]))
+    runs = runs_of(world.exp, np.concatenate([b["seeds"] for b in loaded]))
     n_e = len(runs.groups)
 
     def cat(name: str) -> np.ndarray:

@@ -10,6 +10,10 @@ from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput, RiskInterrupted, interrupt_code, interrupt_name
 from riskrl.pipelines.common import Progress, default_out, guard_memory, quiet
 from riskrl.worlds import World, world_of
+from riskrl.worlds.base import trained_risk_keys
+from riskrl.worlds.risk import estimate_risk as estimate_runs
+from riskrl.worlds.risk import parse_methods
+from riskrl.worlds.training import train as train_runs
 
 
 def train(
@@ -26,7 +30,7 @@ def train(
     out = out or default_out(exp.name)
     with io.staged_dir(out, force) as tmp:
         t0 = time.perf_counter()
-        result = world.train(progress=progress)
+        result = train_runs(world, progress=progress)
         io.write_train(tmp, world, result, time.perf_counter() - t0)
     progress(f"wrote {out}")
     return out
@@ -54,7 +58,7 @@ def estimate_risk(
             exp = io.read_config(run, list(overrides))
             world = world_of(exp)
             refuse_trained_overrides(run, world, list(overrides))
-        chosen = world.parse_methods(methods)
+        chosen = parse_methods(world, methods)
         io.read_manifest(run)
         io.check_params(run, world)
         io.check_previous_risk(run, exp)
@@ -62,7 +66,7 @@ def estimate_risk(
         runs = io.read_runs(run, world)
         policy = io.read_policy(run, world)
         t0 = time.perf_counter()
-        res = world.estimate_risk(runs, policy, chosen, progress=progress)
+        res = estimate_runs(world, runs, policy, chosen, progress=progress)
         for note in io.write_risk(run, world, res, time.perf_counter() - t0):
             progress(note)
     progress(f"wrote {run / io.RISK_SUMMARY_CSV}")
@@ -72,7 +76,7 @@ def refuse_trained_overrides(run: Path, world: World, overrides: list[str]) -> N
     """BadInput for a --set item that changes a risk key the run's training read
     (``World.risk_keys_trained``): config.yaml, which estimate-risk rewrites with its overrides,
     must go on reproducing the training. An item that leaves the value as trained passes."""
-    read = world.risk_keys_trained()
+    read = trained_risk_keys(world)
     if not overrides or not read:
         return
     trained = io.read_config(run).risk

@@ -50,7 +50,7 @@ def fig_multiplier_eta(data: RunData) -> Figure:
     gains = method_of(con.method).gains_text(con)
     ref = (
         "dashed: the constrained optimum's multiplier eta* (the LP's dual)"
-        if data.world.has_exact
+        if data.world.reference_kind.exact
         else "no eta* line: the optimum's multiplier is not known exactly in this world"
     )
     head = (
@@ -88,12 +88,12 @@ def fig_multiplier_p_fail(data: RunData) -> Figure:
         F.episode_axis(ax)
         ax.set_ylabel("P_fail")
         star = data.frame(summary, delta)["eta_star"] if summary is not None else None
-        infeasible = data.world.has_exact and star is not None and not np.isfinite(star).any()
+        infeasible = data.world.reference_kind.exact and star is not None and not np.isfinite(star).any()
         ax.set_title(
             data.label(delta) + (" (infeasible: no policy meets it)" if infeasible else ""), fontsize=10
         )
         ax.legend(fontsize=7, loc="upper right")
-    track = "exact (uncapped)" if data.world.has_exact else (
+    track = "exact (uncapped)" if data.world.reference_kind.exact else (
         f"Monte Carlo ({data.exp.constraint.eval_episodes:,} rollouts per update)"
     )  # fmt: skip
     suptitle(

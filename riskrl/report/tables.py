@@ -179,7 +179,7 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
         "P_fail MC mean [95% Wilson, pooled]",
         "P_fail MC median",
     ]
-    if data.world.has_exact:
+    if data.world.reference_kind.exact:
         header.append("P_fail exact (learned / optimal)")
     header += ["return (MC)", "steps (MC)", "diverged"]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -206,7 +206,7 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
             mc,
             _num(col("p_fail_mc_median")),
         ]
-        if data.world.has_exact:
+        if data.world.reference_kind.exact:
             cells.append(f"{_num(col('p_fail_exact_mean'))} / {_num(col('p_fail_exact_optimal'))}")
         cells += [
             _num(col("return_mc_mean"), 3),
@@ -218,7 +218,7 @@ def summary_markdown(data: RunData, table: pd.DataFrame) -> str:
         " Exact: 'learned' is the mean over seeds of each learned policy's exact P_fail within the "
         "step cap; 'optimal' is the optimal policy of the Lagrangian reward (value iteration), "
         "untruncated."
-        if data.world.has_exact
+        if data.world.reference_kind.exact
         else ""
     )
     lines += [
@@ -278,7 +278,7 @@ def multiplier_markdown(data: RunData, table: pd.DataFrame) -> list[str]:
         )
     how = (
         "exact (uncapped, by policy evaluation; a mixture's values are the mean of its members')"
-        if data.world.has_exact
+        if data.world.reference_kind.exact
         else f"Monte Carlo, {con.eval_episodes:,} rollouts per policy capped at risk.max_steps"
     )
     lines += [

@@ -1,6 +1,7 @@
 """The continuous world of Section III: SARSA with linear features, semi-gradient TD(0), Monte
 Carlo, and the DP reference; for a free heading angle (``env.actions: {type: continuous}``) the
-actor-critic and Monte Carlo of its greedy, mean-heading policy (``LEARNER_KERNELS``).
+actor-critic and Monte Carlo of its greedy, mean-heading policy (``worlds.learners``: each
+learner's policy rows, start actions and Monte Carlo).
 
 The policy of a continuous run is its SARSA weights, (R, A, F) float64 (greedy in Q(x, .) =
 w . phi(x)); ``policy_from_params`` is the identity. Reference: a DP approximation (value
@@ -10,18 +11,15 @@ evaluated by Monte Carlo in the true dynamics.
 
 from __future__ import annotations
 
+import functools
 import time
-from collections.abc import Callable
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from riskrl.algorithms.actor_critic import ActorCriticSpec, actor_critic, mc_mean_heading
 from riskrl.algorithms.common import RewardSpec, TDSpec
 from riskrl.algorithms.features import FeatureSpec, build_features
-from riskrl.algorithms.mc import MCCounts, mc_continuous
-from riskrl.algorithms.multipliers import sarsa_online
-from riskrl.algorithms.sarsa import sarsa, start_actions
+from riskrl.algorithms.mc import MCCounts
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_continuous
 from riskrl.base import rng as rngmod
@@ -31,7 +29,6 @@ from riskrl.envs.continuous import (
     ACTIONS,
     CELL_SAFE,
     ContinuousModel,
-    action_labels,
     build_continuous,
     free_angle,
 )
@@ -49,77 +46,21 @@ from riskrl.worlds.base import (
     OPTIMAL_CSV,
     OPTIMAL_POLICY_CSV,
     ConstrainedReference,
+    ForeignMethods,
     Progress,
     ReferenceKind,
     Runs,
     SolveResult,
     TuneReference,
     World,
+    default_eta_max,
     quiet,
 )
 from riskrl.worlds.continuous_eval import evaluate_continuous, policy_digest, read_continuous_policy
+from riskrl.worlds.learners import learner_of
 
 if TYPE_CHECKING:
     import pandas as pd
-
-
-class LearnerKernel(NamedTuple):
-    """One ``train.algorithm`` of the continuous world: how it is described, trained, its params'
-    rows (and how the log's q_start columns are named), its start actions and Monte Carlo."""
-
-    text: Callable[[ContinuousWorld], str]
-    learn: Callable[..., tuple]  # (world, runs, rewards, settings, values, streams, chunker)
-    rows: Callable[[ContinuousWorld], tuple[str, ...]]  # the log's q_start columns, one per row
-    start_actions: Callable[[ContinuousWorld, np.ndarray], np.ndarray]
-    mc: Callable[..., MCCounts]  # (world, policy, rewards, streams, episodes, group, chunker)
-    risk_methods: tuple[str, ...]
-
-
-def _sarsa_learn(world, runs, rewards, settings, values, streams, chunker=None):
-    return sarsa(world.model, world.spec, rewards, runs.eta, values, values, settings, streams, chunker)
-
-
-def _sarsa_mc(world, policy, rewards, streams, episodes, group, chunker):
-    return mc_continuous(
-        world.model, world.spec, policy, rewards, episodes, world.exp.risk.max_steps, streams, group, chunker
-    )
-
-
-def _ac_learn(world, runs, rewards, settings, values, streams, chunker=None):
-    opts = world.exp.train.actor_critic
-    spec = ActorCriticSpec(*settings, opts.std, opts.actor_ratio)
-    return actor_critic(world.model, world.spec, rewards, runs.eta, values, spec, streams, chunker)
-
-
-def _ac_mc(world, policy, rewards, streams, episodes, group, chunker):
-    return mc_mean_heading(
-        world.model, world.spec, policy, rewards, episodes, world.exp.risk.max_steps, streams, group, chunker
-    )
-
-
-# The actor-critic's "start action" is its mean heading mu(I): the column ``q_start_mu`` of
-# train.csv (radians, unwrapped); its start_action column names that column ("mu").
-LEARNER_KERNELS: dict[str, LearnerKernel] = {
-    "sarsa": LearnerKernel(
-        lambda w: f"sarsa ({w.exp.features.type} features, {w.spec.n_features} per action)",
-        _sarsa_learn,
-        lambda w: action_labels(w.exp.env),
-        lambda w, policy: start_actions(w.spec, policy, w.model.start),
-        _sarsa_mc,
-        ("td", "mc"),
-    ),
-    "actor_critic": LearnerKernel(
-        lambda w: (
-            f"one-step actor-critic (Gaussian heading, std {w.exp.train.actor_critic.std:g} rad, "
-            f"{w.exp.features.type} features, {w.spec.n_features} per row; risk: MC of the mean heading)"
-        ),
-        _ac_learn,
-        lambda w: ("v", "mu"),
-        lambda w, policy: np.ones(len(policy), dtype=np.int64),
-        _ac_mc,
-        ("mc",),
-    ),
-}
 
 
 class ContinuousWorld(World):
@@ -133,10 +74,8 @@ class ContinuousWorld(World):
     params_file = "weights.npz"
     params_key = "weights"
     can_diverge = True
-    evaluate_methods = ("mc", "dp")
-    evaluate_defaults = ("mc", "dp")
     online_risk_keys = {
-        **World.online_risk_keys,
+        "timeout": "the multiplier's cost rule",
         "max_steps": "the cap of the Monte Carlo rollouts that track each update's P_fail",
     }
 
@@ -144,64 +83,35 @@ class ContinuousWorld(World):
         super().__init__(exp)
         self.model: ContinuousModel = build_continuous(exp.env)
         self.spec: FeatureSpec = build_features(exp.features or Features())
-        self.kernel = LEARNER_KERNELS[exp.train.algorithm]
+        self.kernel = learner_of(exp.train.algorithm)  # its policy rows, start actions and MC
         self.learner = exp.train.algorithm
         self.risk_methods = self.kernel.risk_methods
         self.action_names = self.kernel.rows(self)
         self.n_actions = len(self.action_names)
-        if self.kernel.risk_methods == ("mc",):  # a free heading: no actions to report
+        if free_angle(self.model):  # a free heading (the actor-critic): no actions to report
             self.report_actions = ()
         elif self.action_names != ACTIONS:  # K headings: the two ways around are those nearest W, E
             ways = (self.action_names[self.n_actions // 2], self.action_names[0])
             self.report_actions = tuple(dict.fromkeys(ways))  # one heading: itself, once
 
     # ----------------------------------------------------------------------------------------
-    # Learning
-
-    def learner_text(self) -> str:
-        return self.kernel.text(self)
-
-    def learn_online(self, delta, rewards, settings, values, streams, spec, track=None):
-        return sarsa_online(
-            self.model, self.spec, rewards, delta, values, values, settings, spec, streams, track
-        )
+    # The policy and what judges it
 
     @property
     def track_label(self) -> str:  # type: ignore[override]
         n = self.exp.constraint.eval_episodes if self.exp.constraint else 0
         return f"Monte Carlo, {n:,} rollouts capped at risk.max_steps = {self.exp.risk.max_steps}"
 
-    def _mc_p_fail(
+    def online_values(
         self, policy: np.ndarray, runs: Runs, part: tuple[int, ...]
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(R,) Monte Carlo P_fail and travel return of each policy (``constraint.eval_episodes``
-        rollouts from the PHASE_TRACK stream ``part``)."""
+        """(R,) Monte Carlo P(fail within risk.max_steps) (a capped rollout is not a failure)
+        and travel return of each policy: ``constraint.eval_episodes`` rollouts from the
+        PHASE_TRACK stream ``part`` ((0, k): update k; (1, j): the mixture's member j)."""
         n = self.exp.constraint.eval_episodes
         streams = runs.streams(self.exp.train.seed, rngmod.PHASE_TRACK, part)
         mc = self.mc(policy, streams, n, group=runs.group)
         return mc.counts[:, 1] / n, mc.travel[:, 0] / n
-
-    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int) -> np.ndarray:
-        """Monte Carlo P(fail within risk.max_steps) (a capped rollout is not a failure), from
-        the PHASE_TRACK stream (0, k) of update k (the mixture's members use (1, j))."""
-        return self._mc_p_fail(policy, runs, (0, k))[0]
-
-    def mixture_values(self, snapshots: np.ndarray, runs: Runs) -> dict[str, np.ndarray]:
-        """Monte Carlo: the mixture's values are the mean of its members' (each member gets
-        ``eval_episodes`` rollouts of its own stream), the last snapshot's its own."""
-        k = snapshots.shape[1]
-        p_fail, travel = np.empty((runs.n, k)), np.empty((runs.n, k))
-        for j in range(k):
-            p_fail[:, j], travel[:, j] = self._mc_p_fail(snapshots[:, j], runs, (1, j))
-        return {
-            "p_fail_last": p_fail[:, -1],
-            "p_fail_mixture": p_fail.mean(axis=1),
-            "travel_return_last": travel[:, -1],
-            "travel_return_mixture": travel.mean(axis=1),
-        }
-
-    def _learn(self, runs, rewards, settings, values, streams, chunker=None):
-        return self.kernel.learn(self, runs, rewards, settings, values, streams, chunker)
 
     def policy_from_params(self, params: np.ndarray) -> np.ndarray:
         return np.asarray(params, dtype=np.float64)
@@ -248,7 +158,7 @@ class ContinuousWorld(World):
         rewards = RewardSpec.from_config(self.exp.rewards)
         return self.kernel.mc(self, policy, rewards, streams, episodes, group, chunker)
 
-    def read_foreign_policy(self, text, selection):
+    def _read_foreign(self, text, selection):
         if free_angle(self.model):
             raise BadInput(
                 f"policy {text}: policies of a free heading angle (env.actions: continuous) are not "
@@ -256,11 +166,13 @@ class ContinuousWorld(World):
             )
         return read_continuous_policy(self, text, selection)
 
-    def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
-        return evaluate_continuous(self, policy, methods, progress)
-
-    def foreign_digest(self, policy):
-        return policy_digest(self, policy)
+    @functools.cached_property
+    def foreign(self) -> ForeignMethods:
+        return ForeignMethods(
+            self.name, ("mc", "dp"), ("mc", "dp"), read=self._read_foreign,
+            evaluate=functools.partial(evaluate_continuous, self),
+            digest=functools.partial(policy_digest, self),
+        )  # fmt: skip
 
     # ----------------------------------------------------------------------------------------
     # The DP reference
@@ -378,7 +290,7 @@ class ContinuousWorld(World):
             )
         secs["reference"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        em = self.default_eta_max() if eta_max is None else float(eta_max)
+        em = default_eta_max(self.exp) if eta_max is None else float(eta_max)
         n_sweep = min(ref.grid.n, SWEEP_RESOLUTION)
         sweep_ref = ref if n_sweep == ref.grid.n else self.dp_reference(n_sweep)
         bp = self.dp_breakpoints(em, sweep_ref, progress)

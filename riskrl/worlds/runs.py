@@ -83,7 +83,7 @@ class OnlineLog:
     p_fail: np.ndarray  # (R, U) P_fail of the greedy policy after each chunk (``track_label``)
     final_eta: np.ndarray  # (R,) eta after the last update (where the multiplier would go on)
     snapshots: np.ndarray  # (R, K, ...) policies after the last K chunks
-    mixture: dict[str, np.ndarray]  # World.mixture_values of the snapshots: name -> (R,)
+    mixture: dict[str, np.ndarray]  # worlds.training.mixture_values of the snapshots: name -> (R,)
     eta_star: np.ndarray  # (E,) the constrained optimum's multiplier per Delta (NaN: unknown)
     j_star: np.ndarray  # (E,) the constrained optimum's travel return per Delta (NaN: unknown)
     track_label: str = ""  # how ``p_fail`` was computed

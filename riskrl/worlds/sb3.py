@@ -286,7 +286,7 @@ def read_policy(world: Any, text: str, sel: Selection, master: int) -> ForeignPo
     world reads itself (``World.read_foreign_policy``). ``master``: the seed sampled actions of a
     callable derive from (with ``sel.seed``)."""
     if not is_sb3(text):
-        return world.read_foreign_policy(text, sel)
+        return world.foreign.read_policy(text, sel)
     for name, value in (("--eta", sel.eta), ("--delta", sel.delta)):
         if value is not None:
             raise BadInput(f"policy {text}: {name} picks rows of a CSV; an sb3 zip holds one policy")

@@ -22,8 +22,7 @@ import numpy as np
 
 from riskrl.algorithms.common import EpisodeLog, RewardSpec, TDSpec
 from riskrl.algorithms.mc import MCCounts, mc_grid
-from riskrl.algorithms.multipliers import q_learning_online
-from riskrl.algorithms.q_learning import greedy_policy, q_learning
+from riskrl.algorithms.q_learning import greedy_policy
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_grid
 from riskrl.base import rng as rngmod
@@ -39,8 +38,8 @@ from riskrl.worlds.base import (
     CONSTRAINED_POLICY_CSV,
     OPTIMAL_CSV,
     OPTIMAL_POLICY_CSV,
-    RISK_METHODS,
     ConstrainedReference,
+    ForeignMethods,
     OptimalAtStart,
     Progress,
     ReferenceKind,
@@ -49,9 +48,11 @@ from riskrl.worlds.base import (
     TrainResult,
     TuneReference,
     World,
+    default_eta_max,
     quiet,
 )
 from riskrl.worlds.foreign import column, where
+from riskrl.worlds.risk import NAMES as RISK_METHODS
 from riskrl.worlds.tabular_eval import evaluate_tabular, policy_digest, read_tabular_policy
 
 if TYPE_CHECKING:
@@ -73,8 +74,8 @@ class TabularWorld(World):
     params_file = "q.npz"
     params_key = "q"
     can_diverge = False
-    evaluate_methods = ("exact", "mc", "td")
-    evaluate_defaults = ("exact", "mc")
+    track_label = "exact, uncapped (the LP's constraint)"
+    online_risk_keys = {"timeout": "the multiplier's cost rule"}
 
     def __init__(self, exp):
         super().__init__(exp)
@@ -144,16 +145,7 @@ class TabularWorld(World):
         return (self.n_states,)
 
     # ----------------------------------------------------------------------------------------
-    # Learning
-
-    def _learn(self, runs, rewards, settings, values, streams, chunker=None):
-        q, log = q_learning(self.model, rewards, runs.eta, values, values, settings, streams, chunker)
-        return q, log, np.zeros(runs.n, dtype=bool)
-
-    def learn_online(self, delta, rewards, settings, values, streams, spec, track=None):
-        return q_learning_online(self.model, rewards, delta, values, values, settings, spec, streams, track)
-
-    track_label = "exact, uncapped (the LP's constraint)"
+    # The policy and what judges it
 
     def uncapped_values(self, policy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K,) exact uncapped P_fail and travel return from I of K policies (one absorbing-chain
@@ -172,24 +164,12 @@ class TabularWorld(World):
             p_fail[r], travel[r] = self._uncapped[key]
         return p_fail, travel
 
-    def track_p_fail(self, policy: np.ndarray, runs: Runs, k: int) -> np.ndarray:
-        """Exact uncapped P_fail from I (``exact_values``' p_fail_exact_uncapped)."""
-        return self.uncapped_values(policy)[0]
-
-    def mixture_values(self, snapshots: np.ndarray, runs: Runs) -> dict[str, np.ndarray]:
-        """Exact: a mixture's values are the mean of its members' (linearity in the policy
-        chosen at the start of each episode)."""
-        n, k = snapshots.shape[:2]
-        p_fail, travel = (v.reshape(n, k) for v in self.uncapped_values(snapshots.reshape(n * k, -1)))
-        return {
-            "p_fail_last": p_fail[:, -1],
-            "p_fail_mixture": p_fail.mean(axis=1),
-            "travel_return_last": travel[:, -1],
-            "travel_return_mixture": travel.mean(axis=1),
-        }
-
-    def online_reference(self, deltas):
-        return self.constrained_reference(deltas, 0.0)
+    def online_values(
+        self, policy: np.ndarray, runs: Runs, part: tuple[int, ...]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Exact uncapped P_fail and travel return from I (``exact_values``'
+        p_fail_exact_uncapped); ``part`` draws nothing."""
+        return self.uncapped_values(policy)
 
     def constrained_reference(self, deltas, eta_max, progress: Progress = quiet):
         """The LP's optimum over randomised policies (as ``riskrl solve --delta``)."""
@@ -263,14 +243,14 @@ class TabularWorld(World):
                 out[name][r] = value
         return out
 
-    def read_foreign_policy(self, text, selection):
-        return read_tabular_policy(self, text, selection)
-
-    def evaluate_foreign(self, policy, methods, progress: Progress = quiet):
-        return evaluate_tabular(self, policy, methods, progress)
-
-    def foreign_digest(self, policy):
-        return policy_digest(policy)
+    @functools.cached_property
+    def foreign(self) -> ForeignMethods:
+        return ForeignMethods(
+            self.name, ("exact", "mc", "td"), ("exact", "mc"),
+            read=functools.partial(read_tabular_policy, self),
+            evaluate=functools.partial(evaluate_tabular, self),
+            digest=policy_digest, robust=self._robust_values,
+        )  # fmt: skip
 
     def robust_tables(self, etas: list[float], low: float, high: float) -> dict[str, pd.DataFrame]:
         """Per eta, the robust-optimal policy (``exact.robust.robust_value_iteration``: the best
@@ -306,7 +286,7 @@ class TabularWorld(World):
         policies = pd.concat(pols, ignore_index=True) if pols else pd.DataFrame()
         return {ROBUST_CSV: pd.DataFrame(rows), ROBUST_POLICY_CSV: policies}
 
-    def robust_values(self, policy, low: float, high: float) -> dict:
+    def _robust_values(self, policy, low: float, high: float) -> dict:
         """Interval-model worst / best P_fail from I (``exact.robust``: the relaxation of a slip
         model, slot 0 the intended successor at probability in [low, high], the others sharing
         the rest -- an upper / lower bound on the one-parameter family's)."""
@@ -378,7 +358,7 @@ class TabularWorld(World):
         function on [0, eta_max]) and, with ``deltas``, constrained.csv / constrained_policy.csv."""
         model = self.model
         lam, rg = self.exp.rewards.step_cost, self.exp.rewards.goal_reward
-        eta_max = self.default_eta_max() if eta_max is None else float(eta_max)
+        eta_max = default_eta_max(self.exp) if eta_max is None else float(eta_max)
         secs: dict[str, float] = {}
         t0 = time.perf_counter()
         sf = self.step_function(eta_max)

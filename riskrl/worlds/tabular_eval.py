@@ -50,6 +50,7 @@ from riskrl.worlds.foreign import (
     start_text,
     where,
 )
+from riskrl.worlds.risk import estimate_risk
 from riskrl.worlds.runs import Runs, mc_table
 
 
@@ -194,7 +195,7 @@ def evaluate_tabular(world, pol: ForeignPolicy, methods: list[str], progress: Pr
     row: dict[str, object] = {"start_action": start_text(probs, names)}
     estimated = [m for m in methods if m in ("td", "mc")]
     if pol.kind == "deterministic" and estimated:
-        res = world.estimate_risk(runs, policy, estimated, progress=progress)
+        res = estimate_risk(world, runs, policy, estimated, progress=progress)
         if res.p_fail_td is not None:
             row["p_fail_td"] = float(res.p_fail_td[0])
         if res.mc is not None:

@@ -169,7 +169,7 @@ def world():
 )
 def test_every_bad_callable_is_a_bad_input_naming_it(hostile, world, name, message):
     with pytest.raises(BadInput) as err:
-        world.read_foreign_policy(f"hostile.py:{name}", Selection())
+        world.foreign.read_policy(f"hostile.py:{name}", Selection())
     text = str(err.value)
     assert text.startswith(f"policy hostile.py:{name}: ") and message in text, text
     assert "\n" not in text
@@ -177,7 +177,7 @@ def test_every_bad_callable_is_a_bad_input_naming_it(hostile, world, name, messa
 
 def test_a_tuple_of_actions_is_still_actions(hostile, world):
     """A guard of what was accepted before: refusing the SB3 tuple refuses no tuple of actions."""
-    pol = world.read_foreign_policy("hostile.py:two_actions", Selection())
+    pol = world.foreign.read_policy("hostile.py:two_actions", Selection())
     states = np.zeros((6, 2))
     assert actions_of(pol, states).tolist() == [0, 1, 2, 3, 0, 1]
     # The SB3 refusal needs an array of n actions first: (1, 3) for 2 states is 2 actions.

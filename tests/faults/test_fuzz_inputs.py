@@ -184,7 +184,7 @@ def test_fuzz_the_grid_policy_csv_reader(grid, tmp_path):
 
     def run(case):
         path.write_bytes(case[0])
-        grid.read_foreign_policy(str(path), case[1])
+        grid.foreign.read_policy(str(path), case[1])
 
     _check(cases, run)
 
@@ -236,7 +236,7 @@ def test_fuzz_the_npy_policy_reader(grid, tmp_path):
 
     def run(case):
         path.write_bytes(case)
-        grid.read_foreign_policy(str(path), Selection())
+        grid.foreign.read_policy(str(path), Selection())
 
     _check(cases, run)
 
@@ -258,7 +258,7 @@ def test_fuzz_the_lattice_csv_reader(cont, tmp_path):
 
     def run(case):
         path.write_bytes(case[0])
-        cont.read_foreign_policy(str(path), case[1])
+        cont.foreign.read_policy(str(path), case[1])
 
     _check(cases, run)
 

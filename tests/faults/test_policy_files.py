@@ -65,7 +65,7 @@ def test_corrupt_policy_files_end_in_one_line_and_write_nothing(tmp_path):
 def test_bad_grid_csv_cells_name_their_line(grid, tmp_path, content, message):
     (tmp_path / "p.csv").write_text(content)
     with pytest.raises(BadInput) as err:
-        grid.read_foreign_policy(str(tmp_path / "p.csv"), Selection())
+        grid.foreign.read_policy(str(tmp_path / "p.csv"), Selection())
     text = str(err.value)
     assert text.startswith(f"policy {tmp_path / 'p.csv'}: ") and message in text, text
     assert "np.float64" not in text and "np.str_" not in text
@@ -83,13 +83,13 @@ def test_bad_grid_csv_cells_name_their_line(grid, tmp_path, content, message):
 def test_npy_policies_must_be_real_numbers(grid, tmp_path, array, message):
     np.save(tmp_path / "p.npy", array)
     with pytest.raises(BadInput, match="^policy .*p.npy: " + message.replace("|", r"\|")):
-        grid.read_foreign_policy(str(tmp_path / "p.npy"), Selection())
+        grid.foreign.read_policy(str(tmp_path / "p.npy"), Selection())
 
 
 def test_whole_float_actions_are_actions(grid, tmp_path):
     """pandas reads a column with one ``2.0`` as floats: whole ones are actions, as in a .npy."""
     (tmp_path / "p.csv").write_text("row,col,action\n1,1,3\n1,2,2.0\n")
-    assert grid.read_foreign_policy(str(tmp_path / "p.csv"), Selection()).data[[6, 7]].tolist() == [3, 2]
+    assert grid.foreign.read_policy(str(tmp_path / "p.csv"), Selection()).data[[6, 7]].tolist() == [3, 2]
 
 
 def test_npy_probabilities_name_the_state(grid, tmp_path):
@@ -97,7 +97,7 @@ def test_npy_probabilities_name_the_state(grid, tmp_path):
     probs[7] = [0.5, 0.6, 0, 0]  # state 7 = cell (1, 2)
     np.save(tmp_path / "p.npy", probs)
     with pytest.raises(BadInput, match=r"action probabilities of state 7 sum to 1.1, not 1$"):
-        grid.read_foreign_policy(str(tmp_path / "p.npy"), Selection())
+        grid.foreign.read_policy(str(tmp_path / "p.npy"), Selection())
 
 
 @pytest.mark.parametrize(
@@ -112,5 +112,5 @@ def test_npy_probabilities_name_the_state(grid, tmp_path):
 def test_bad_lattice_cells_name_their_line(cont, tmp_path, content, message):
     (tmp_path / "lat.csv").write_text(content)
     with pytest.raises(BadInput) as err:
-        cont.read_foreign_policy(str(tmp_path / "lat.csv"), Selection())
+        cont.foreign.read_policy(str(tmp_path / "lat.csv"), Selection())
     assert message in str(err.value) and "np.float64" not in str(err.value), err.value

@@ -12,10 +12,9 @@ import pandas as pd
 
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_TIMEOUT
 from riskrl.base import rng as rngmod
-from riskrl.base.config import Experiment
 from riskrl.base.stats import clopper_pearson_upper
-from riskrl.pipelines.tune.search import Trial, TuneSettings, Usage, eta_experiment, failures, rollouts
-from riskrl.worlds import ReferenceKind, world_of
+from riskrl.pipelines.tune.search import Trial, TuneSettings, Usage, failures, rollouts
+from riskrl.worlds import ReferenceKind, World
 
 EVENT = (
     "P_fail = P(no goal within risk.max_steps steps from I): failures and timeouts both count as "
@@ -135,7 +134,7 @@ def candidate_trials(trials: list[Trial], lo: int | None, hi: int | None, mixtur
 
 
 def certify(
-    exp: Experiment, trials: list[Trial], which: list[int], episodes: int, confidence: float, delta: float
+    world: World, trials: list[Trial], which: list[int], episodes: int, confidence: float, delta: float
 ) -> tuple[list[Candidate], float]:
     """Validation rollouts and Bonferroni Clopper-Pearson bounds of every seed of ``which``."""
     rows = [(i, r) for i in which for r in range(len(trials[i].seeds)) if not trials[i].trained.diverged[r]]
@@ -147,7 +146,6 @@ def certify(
         keep = [r for (j, r) in rows if j == i]
         if not keep:
             continue
-        world = world_of(eta_experiment(exp, t.eta))
         mc = rollouts(world, t.seeds[keep], t.trained.policy[keep], episodes, rngmod.PHASE_VALIDATE)
         fails = failures(mc)
         upper = clopper_pearson_upper(fails, mc.episodes, level)

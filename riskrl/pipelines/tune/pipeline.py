@@ -30,7 +30,7 @@ from riskrl.pipelines.tune.search import (
     search_eta,
     summary_of,
 )
-from riskrl.worlds import TuneReference, world_of
+from riskrl.worlds import TuneReference, World, world_of
 
 
 def _bracket_text(
@@ -82,9 +82,13 @@ def _reference_values(res: TuneResult, ref: TuneReference) -> dict[str, Any]:
     return out
 
 
-def tune(exp: Experiment, settings: TuneSettings, progress: Progress = quiet) -> TuneResult:
-    """Search eta, certify, choose (``riskrl.pipelines.tune``). Raises TuneError on bad settings."""
+def tune(
+    exp: Experiment, settings: TuneSettings, progress: Progress = quiet, world: World | None = None
+) -> TuneResult:
+    """Search eta, certify, choose (``riskrl.pipelines.tune``) in one world (``world``: the
+    experiment's, built here if not given). Raises TuneError on bad settings."""
     settings.check()
+    world = world_of(exp) if world is None else world
     t0 = time.perf_counter()
     episodes = int(settings.episodes or exp.risk.mc_episodes)
     if episodes <= 0:
@@ -95,10 +99,10 @@ def tune(exp: Experiment, settings: TuneSettings, progress: Progress = quiet) ->
     search_level = 1.0 - alpha / k_max
     usage = Usage(settings.budget)
     reserve = k_max * episodes
-    trials, lo, hi, why = search_eta(exp, settings, episodes, search_level, usage, reserve, progress)
+    trials, lo, hi, why = search_eta(world, settings, episodes, search_level, usage, reserve, progress)
     progress(f"tune: search stopped: {why}")
     which = candidate_trials(trials, lo, hi, settings.mixture)
-    candidates, level = certify(exp, trials, which, episodes, settings.confidence, settings.delta)
+    candidates, level = certify(world, trials, which, episodes, settings.confidence, settings.delta)
     usage.validation_rollouts += sum(c.episodes for c in candidates)
     ok = [i for i, c in enumerate(candidates) if c.certified]
     chosen = max(ok, key=lambda i: candidates[i].travel_return) if ok else None
@@ -127,7 +131,6 @@ def tune(exp: Experiment, settings: TuneSettings, progress: Progress = quiet) ->
         stop_reason=why,
         seconds=0.0,
     )
-    world = world_of(exp)
     res.reference_kind = world.reference_kind
     breakpoints = None
     if settings.exact:
@@ -163,11 +166,12 @@ def tune_eta(
     if exp.constraint is not None:
         progress("tune-eta: the experiment's constraint section is not used: tune-eta searches one fixed eta")
         exp = exp.model_copy(update={"constraint": None})
-    guard_memory(world_of(exp), train=True, risk=False, check=memory_check, n_etas=1)
+    world = world_of(exp)
+    guard_memory(world, train=True, risk=False, check=memory_check, n_etas=1)
     out = out or default_out(f"{exp.name}-tune-{settings.delta:g}")
     with io.staged_dir(out, force) as tmp:
-        res = tune(exp, settings, progress=progress)
-        write_tune(tmp, world_of(exp), res, record=given)  # config.yaml: loadable as given
+        res = tune(exp, settings, progress=progress, world=world)
+        write_tune(tmp, world, res, record=given)  # config.yaml: loadable as given
     for line in summary_lines(res):
         progress(line)
     progress(f"wrote {out}")

@@ -18,8 +18,9 @@ from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
 from riskrl.base.errors import RiskrlError
 from riskrl.base.stats import clopper_pearson_upper
-from riskrl.worlds import TrainResult, World, world_of
+from riskrl.worlds import Runs, TrainResult, World
 from riskrl.worlds.base import Progress
+from riskrl.worlds.training import train
 
 
 class TuneError(RiskrlError, ValueError):
@@ -167,7 +168,7 @@ def start_action_names(trained: TrainResult) -> np.ndarray:
 
 
 def _try_eta(
-    exp: Experiment,
+    world: World,
     eta: float,
     step: int,
     stage: str,
@@ -176,8 +177,7 @@ def _try_eta(
     delta: float,
     with_exact: bool,
 ) -> Trial:
-    world = world_of(eta_experiment(exp, eta))
-    trained = world.train()
+    trained = train(world, Runs(np.array([float(eta)]), np.arange(world.exp.train.seeds)))
     seeds = trained.runs.seeds
     search = rollouts(world, seeds, trained.policy, episodes, rngmod.PHASE_SEARCH)
     upper = clopper_pearson_upper(failures(search), search.episodes, level)
@@ -199,7 +199,7 @@ def summary_of(t: Trial) -> str:
 
 
 def search_eta(
-    exp: Experiment,
+    world: World,
     s: TuneSettings,
     episodes: int,
     level: float,
@@ -207,7 +207,9 @@ def search_eta(
     reserve: int,
     progress: Progress,
 ) -> tuple[list[Trial], int | None, int | None, str]:
-    """Bracket then bisect eta (module docstring). Returns trials, lo, hi, why it stopped."""
+    """Bracket then bisect eta (module docstring) in the runs of one world (its cache of exact
+    values serves every eta). Returns trials, lo, hi, why it stopped."""
+    exp = world.exp
     n_seeds = exp.train.seeds
     cost = n_seeds * (exp.train.episodes + episodes)
     trials: list[Trial] = []
@@ -215,7 +217,7 @@ def search_eta(
     def attempt(eta: float, stage: str) -> Trial | None:
         if len(trials) >= s.max_trials or not usage.fits(cost, reserve):
             return None
-        t = _try_eta(exp, eta, len(trials), stage, episodes, level, s.delta, s.exact)
+        t = _try_eta(world, eta, len(trials), stage, episodes, level, s.delta, s.exact)
         usage.trainings += 1
         usage.training_episodes += n_seeds * exp.train.episodes
         usage.search_rollouts += n_seeds * episodes

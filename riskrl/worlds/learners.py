@@ -28,6 +28,8 @@ from riskrl.algorithms.mc import MCCounts, mc_continuous
 from riskrl.algorithms.multipliers import q_learning_online, sarsa_online
 from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.sarsa import sarsa, start_actions
+from riskrl.base.config import LEARNERS as CONFIG_LEARNERS
+from riskrl.base.config import LearnerRule
 from riskrl.envs.continuous import action_labels
 
 # world: the ``World`` the learner runs in (its ``model``, ``exp`` and, continuous, ``spec``).
@@ -50,6 +52,12 @@ class Learner:
     start_actions: Callable[[Any, np.ndarray], np.ndarray] | None = None  # (world, policy) -> (R,)
     mc: Callable[..., MCCounts] | None = None  # (world, policy, rewards, streams, episodes, group, chunker)
     risk_methods: tuple[str, ...] | None = None
+
+    @property
+    def rule(self) -> LearnerRule:
+        """What config validation knows of it: the worlds it fits, the action set it needs,
+        whether online multipliers are wired to it, its options section."""
+        return CONFIG_LEARNERS[self.name]
 
 
 def _q_learn(world, runs, rewards, settings, values, streams, chunker=None):

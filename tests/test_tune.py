@@ -327,3 +327,28 @@ def test_cli_continuous_policy_dir(tmp_path):
     assert (out / "policy" / "weights.npz").exists()
     res = invoke("estimate-risk", out / "policy", "--method", "mc", "--set", "risk.mc_episodes=500")
     assert res.exit_code == 0, res.output
+
+
+def test_one_world_serves_every_eta_of_a_tune(monkeypatch):
+    """tune builds no world per eta: every trial's training, search and certificate rollouts run
+    in the world it is given, whose cache of exact values then holds every distinct greedy
+    policy tried (one absorbing-chain solve each over the whole tune)."""
+    built = []
+    real = tune.pipeline.world_of
+    monkeypatch.setattr(tune.pipeline, "world_of", lambda exp: built.append(exp) or real(exp))
+    exp = _tiny_paper_grid()
+    world = world_of(exp)
+    seen = []
+    real_rollouts = tune.rollouts
+
+    def spy(w, seeds, policy, episodes, phase):
+        seen.append(w)
+        return real_rollouts(w, seeds, policy, episodes, phase)
+
+    monkeypatch.setattr(tune.search, "rollouts", spy)
+    monkeypatch.setattr(tune.certificate, "rollouts", spy)
+    res = tune.tune(exp, tune.TuneSettings(delta=0.4, eta_max=64, rel_tol=0.05), world=world)
+    assert built == [] and len(res.trials) > 1
+    assert seen and all(w is world for w in seen)
+    policies = {p.tobytes() for t in res.trials for p in t.trained.policy}
+    assert set(world._uncapped) == policies

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -14,7 +15,7 @@ from riskrl import io
 from riskrl.base.config import load_experiment, validate
 from riskrl.envs.grid import ACTIONS
 from riskrl.pipelines import train as train_pipeline
-from riskrl.worlds import WORLDS, ContinuousWorld, GridWorld, ReferenceKind, world_of
+from riskrl.worlds import WORLDS, ContinuousWorld, GridWorld, ReferenceKind, Runs, world_of
 from riskrl.worlds.base import World
 from riskrl.worlds.risk import NAMES as RISK_METHODS
 from riskrl.worlds.risk import estimate_risk, parse_methods
@@ -145,3 +146,39 @@ def test_manifest_separates_kernel_time_from_loading(tmp_path, write_yaml):
     world = world_of(io.read_config(out))
     trained = train(world)
     np.testing.assert_array_equal(trained.params, io.read_params(out, world))
+
+
+@pytest.mark.parametrize("path", ["grid", QUICK_CONTINUOUS])
+def test_one_world_trains_the_runs_it_is_given_as_its_own_experiment_would(path, paper_grid):
+    """``train(world, runs, train=section)`` (a tune's eta, a benchmark replica's master seed and
+    budget) gives bit for bit what a world built from that experiment trains."""
+    exp = paper_grid if path == "grid" else load_experiment(path)
+    exp = exp.model_copy(update={"train": exp.train.model_copy(update={"episodes": 400, "seeds": 2})})
+    section = exp.train.model_copy(update={"seed": 7, "episodes": 300, "log_every": 100})
+    etas = exp.rewards.model_copy(update={"eta": [3.0, 40.0]})
+    own = exp.model_copy(update={"rewards": etas, "train": section})
+    runs = Runs(np.array([3.0, 40.0]), np.arange(2))
+    shared = train(world_of(exp), runs, train=section)
+    alone = train(world_of(own))
+    np.testing.assert_array_equal(shared.params, alone.params)
+    np.testing.assert_array_equal(shared.log.steps, alone.log.steps)
+    assert shared.runs.groups.tolist() == [3.0, 40.0] and shared.log.steps.shape == alone.log.steps.shape
+    assert not np.array_equal(shared.params, train(world_of(exp), runs).params)  # the section is used
+
+
+def test_the_learner_registry_drives_training(paper_grid, monkeypatch):
+    """``worlds.training.train`` asks the registry entry of ``train.algorithm`` for its kernel."""
+    from riskrl.worlds import learners
+
+    calls = []
+    entry = learners.LEARNERS["q_learning"]
+
+    def learn(*args, **kwargs):
+        calls.append(args[1].n)
+        return entry.learn(*args, **kwargs)
+
+    monkeypatch.setitem(learners.LEARNERS, "q_learning", replace(entry, learn=learn))
+    short = paper_grid.train.model_copy(update={"episodes": 200, "seeds": 1})
+    exp = paper_grid.model_copy(update={"train": short})
+    train(world_of(exp))
+    assert calls == [1, len(exp.rewards.eta)]  # the one-episode load, then every run

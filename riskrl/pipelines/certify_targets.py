@@ -4,12 +4,12 @@
 runs batches first, first + 1, ... (sizes (K,)) and returns their counts (``Batches``).
 
 * ``WorldTarget`` (an experiment file or a run directory): the policy read by the world
-  (``World.read_foreign_policy``: policy.csv, solve's tables, .npy, lattice CSVs, callables).
+  (``World.foreign.read_policy``: policy.csv, solve's tables, .npy, lattice CSVs, callables).
   Batch j of B episodes is the Monte Carlo stream of seed index j, phase MC, under master
   ``seed`` -- the episodes ``riskrl evaluate --seed j`` rolls out with ``train.seed`` = seed and
   ``risk.mc_episodes`` = B. Policies a kernel takes as an array (``ROW_KERNELS``) run many
   batches in one parallel kernel call, one row per batch; others (a continuous world's callable)
-  go through the world's own ``evaluate_foreign``, one batch per call. The kernels return
+  go through the world's own ``foreign.evaluate_policy``, one batch per call. The kernels return
   totals, so episodes.csv has one row per *batch* (goal / fail / timeout counts, mean length,
   mean travel return), not per episode.
 * ``GymTarget`` (``gym:ID``, ``gym:MODULE:ID``): ``riskrl.gym.episodes``; one row per episode.
@@ -224,7 +224,7 @@ def _rows_lattice(world: World, pol: ForeignPolicy, streams: np.ndarray, episode
 
 # Foreign-policy kinds (``ForeignPolicy.kind``) whose data a Monte Carlo kernel takes as one row
 # per run: (world, policy, streams (K, 4), episodes) -> MCCounts with a row per batch, the same
-# kernels and streams as the world's ``evaluate_foreign``. Kinds not listed use that.
+# kernels and streams as the world's ``foreign.evaluate_policy``. Kinds not listed use that.
 ROW_KERNELS: dict[str, Callable[[World, ForeignPolicy, np.ndarray, int], MCCounts]] = {
     "deterministic": _rows_deterministic,
     "stochastic": _rows_stochastic,

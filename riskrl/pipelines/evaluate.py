@@ -8,7 +8,7 @@ Random streams (Monte Carlo, TD(0)): an explicit ``--seed J`` gives seed index J
 ``train.seed``, as before, so a run's own ``policy.csv`` evaluated with ``--seed J`` gives the
 numbers ``estimate-risk`` wrote for that run. Without ``--seed`` the streams are the policy's
 own: seed index ``base.rng.content_seed`` of the SHA-256 of what the policy does
-(``World.foreign_digest``: its action table, not its file), so the same policy gives the same
+(``World.foreign.policy_digest``: its action table, not its file), so the same policy gives the same
 numbers byte for byte, and different policies get independent draws (a file's ``seed`` column
 alone does not pick streams: ``riskrl solve`` writes seed 0 for every policy). evaluation.csv
 says which: ``policy_sha256`` and ``stream_seed``.

@@ -283,7 +283,7 @@ def load(text: str, master: int = 0, seed: int = 0) -> SB3Actions:
 
 def read_policy(world: Any, text: str, sel: Selection, master: int) -> ForeignPolicy:
     """The policy ``text`` in ``world``: an ``sb3:`` model (module docstring), else what the
-    world reads itself (``World.read_foreign_policy``). ``master``: the seed sampled actions of a
+    world reads itself (``World.foreign.read_policy``). ``master``: the seed sampled actions of a
     callable derive from (with ``sel.seed``)."""
     if not is_sb3(text):
         return world.foreign.read_policy(text, sel)

@@ -67,9 +67,9 @@ def test_search_and_validation_use_separate_streams(monkeypatch):
     phases = []
     real = tune.rollouts
 
-    def spy(exp, seeds, policy, episodes, phase):
+    def spy(exp, seeds, policy, episodes, phase, master=None):
         phases.append(phase)
-        return real(exp, seeds, policy, episodes, phase)
+        return real(exp, seeds, policy, episodes, phase, master)
 
     monkeypatch.setattr(tune.search, "rollouts", spy)
     monkeypatch.setattr(tune.certificate, "rollouts", spy)
@@ -341,9 +341,9 @@ def test_one_world_serves_every_eta_of_a_tune(monkeypatch):
     seen = []
     real_rollouts = tune.rollouts
 
-    def spy(w, seeds, policy, episodes, phase):
+    def spy(w, seeds, policy, episodes, phase, master=None):
         seen.append(w)
-        return real_rollouts(w, seeds, policy, episodes, phase)
+        return real_rollouts(w, seeds, policy, episodes, phase, master)
 
     monkeypatch.setattr(tune.search, "rollouts", spy)
     monkeypatch.setattr(tune.certificate, "rollouts", spy)
@@ -352,3 +352,23 @@ def test_one_world_serves_every_eta_of_a_tune(monkeypatch):
     assert seen and all(w is world for w in seen)
     policies = {p.tobytes() for t in res.trials for p in t.trained.policy}
     assert set(world._uncapped) == policies
+
+
+def test_a_replica_tunes_in_the_world_of_another_master_seed_as_in_its_own():
+    """The benchmark tunes each seed's replica (its own train.seed) in the suite's one world:
+    the trials, bounds and choice are those of a tune in the replica's own world."""
+    base = _tiny_paper_grid(master=0)
+    replica = _tiny_paper_grid(master=5)
+    settings = tune.TuneSettings(delta=0.4, eta_max=64, rel_tol=0.05, exact=False)
+    own = tune.tune(replica, settings)
+    shared = tune.tune(replica, settings, world=world_of(base))
+    assert [t.eta for t in shared.trials] == [t.eta for t in own.trials]
+    for a, b in zip(shared.trials, own.trials, strict=True):
+        np.testing.assert_array_equal(a.trained.params, b.trained.params)
+        np.testing.assert_array_equal(a.upper, b.upper)
+    assert [(c.seed, c.failures, c.upper) for c in shared.candidates] == [
+        (c.seed, c.failures, c.upper) for c in own.candidates
+    ]
+    assert shared.chosen == own.chosen
+    other = tune.tune(base, settings)  # the master seed matters: not the same draws
+    assert [c.failures for c in other.candidates] != [c.failures for c in own.candidates]

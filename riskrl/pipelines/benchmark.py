@@ -233,7 +233,7 @@ def tuned(world: World, suite: Suite, delta: float, seed: int, mixture: bool) ->
         max_trials=opts.trials,
         exact=False,
     )
-    res = tune(e, settings)
+    res = tune(e, settings, world=world)  # the suite's world: its model and caches; e's training
     steps = sum(t.trained.env_steps + int(t.search.steps.sum()) for t in res.trials)
     used = {"train_episodes": res.usage.training_episodes, "env_steps": steps}
 

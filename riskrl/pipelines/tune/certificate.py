@@ -134,9 +134,16 @@ def candidate_trials(trials: list[Trial], lo: int | None, hi: int | None, mixtur
 
 
 def certify(
-    world: World, trials: list[Trial], which: list[int], episodes: int, confidence: float, delta: float
+    world: World,
+    trials: list[Trial],
+    which: list[int],
+    episodes: int,
+    confidence: float,
+    delta: float,
+    master: int | None = None,
 ) -> tuple[list[Candidate], float]:
-    """Validation rollouts and Bonferroni Clopper-Pearson bounds of every seed of ``which``."""
+    """Validation rollouts and Bonferroni Clopper-Pearson bounds of every seed of ``which``
+    (``master``: the master seed of their streams, default the world's ``train.seed``)."""
     rows = [(i, r) for i in which for r in range(len(trials[i].seeds)) if not trials[i].trained.diverged[r]]
     k = max(1, len(rows))
     level = 1.0 - (1.0 - confidence) / k
@@ -146,7 +153,7 @@ def certify(
         keep = [r for (j, r) in rows if j == i]
         if not keep:
             continue
-        mc = rollouts(world, t.seeds[keep], t.trained.policy[keep], episodes, rngmod.PHASE_VALIDATE)
+        mc = rollouts(world, t.seeds[keep], t.trained.policy[keep], episodes, rngmod.PHASE_VALIDATE, master)
         fails = failures(mc)
         upper = clopper_pearson_upper(fails, mc.episodes, level)
         for j, r in enumerate(keep):

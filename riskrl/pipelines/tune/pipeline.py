@@ -86,7 +86,8 @@ def tune(
     exp: Experiment, settings: TuneSettings, progress: Progress = quiet, world: World | None = None
 ) -> TuneResult:
     """Search eta, certify, choose (``riskrl.pipelines.tune``) in one world (``world``: the
-    experiment's, built here if not given). Raises TuneError on bad settings."""
+    experiment's, built here if not given; a world of the same model, rewards and risk section
+    serves too: training and streams follow ``exp.train``). Raises TuneError on bad settings."""
     settings.check()
     world = world_of(exp) if world is None else world
     t0 = time.perf_counter()
@@ -99,10 +100,11 @@ def tune(
     search_level = 1.0 - alpha / k_max
     usage = Usage(settings.budget)
     reserve = k_max * episodes
-    trials, lo, hi, why = search_eta(world, settings, episodes, search_level, usage, reserve, progress)
+    tr = exp.train
+    trials, lo, hi, why = search_eta(world, settings, episodes, search_level, usage, reserve, progress, tr)
     progress(f"tune: search stopped: {why}")
     which = candidate_trials(trials, lo, hi, settings.mixture)
-    candidates, level = certify(world, trials, which, episodes, settings.confidence, settings.delta)
+    candidates, level = certify(world, trials, which, episodes, settings.confidence, settings.delta, tr.seed)
     usage.validation_rollouts += sum(c.episodes for c in candidates)
     ok = [i for i, c in enumerate(candidates) if c.certified]
     chosen = max(ok, key=lambda i: candidates[i].travel_return) if ok else None

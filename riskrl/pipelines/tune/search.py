@@ -15,7 +15,7 @@ import numpy as np
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_TIMEOUT
 from riskrl.algorithms.mc import MCCounts
 from riskrl.base import rng as rngmod
-from riskrl.base.config import Experiment
+from riskrl.base.config import Experiment, Train
 from riskrl.base.errors import RiskrlError
 from riskrl.base.stats import clopper_pearson_upper
 from riskrl.worlds import Runs, TrainResult, World
@@ -133,13 +133,17 @@ def eta_experiment(exp: Experiment, eta: float | list[float], seeds: int | None 
     return exp.model_copy(update=update)
 
 
-def rollouts(world: World, seeds: np.ndarray, policy: np.ndarray, episodes: int, phase: int) -> MCCounts:
+def rollouts(
+    world: World, seeds: np.ndarray, policy: np.ndarray, episodes: int, phase: int, master: int | None = None
+) -> MCCounts:
     """``episodes`` rollouts of each policy from I, capped at ``risk.max_steps``.
 
     policy: the world's policy rows; row r uses seed ``seeds[r]``'s stream of ``phase`` (so
-    policies of one seed at different etas share draws).
+    policies of one seed at different etas share draws) under the master seed ``master``
+    (default: the world's ``train.seed``).
     """
-    streams = rngmod.stream_states(world.exp.train.seed, np.asarray(seeds), phase)
+    master = world.exp.train.seed if master is None else master
+    streams = rngmod.stream_states(master, np.asarray(seeds), phase)
     return world.mc(policy, streams, episodes)
 
 
@@ -169,6 +173,7 @@ def start_action_names(trained: TrainResult) -> np.ndarray:
 
 def _try_eta(
     world: World,
+    tr: Train,
     eta: float,
     step: int,
     stage: str,
@@ -177,9 +182,9 @@ def _try_eta(
     delta: float,
     with_exact: bool,
 ) -> Trial:
-    trained = train(world, Runs(np.array([float(eta)]), np.arange(world.exp.train.seeds)))
+    trained = train(world, Runs(np.array([float(eta)]), np.arange(tr.seeds)), train=tr)
     seeds = trained.runs.seeds
-    search = rollouts(world, seeds, trained.policy, episodes, rngmod.PHASE_SEARCH)
+    search = rollouts(world, seeds, trained.policy, episodes, rngmod.PHASE_SEARCH, tr.seed)
     upper = clopper_pearson_upper(failures(search), search.episodes, level)
     meets = (upper <= delta) & ~trained.diverged
     exact = exact_values(world, trained.policy) if with_exact else None
@@ -206,20 +211,22 @@ def search_eta(
     usage: Usage,
     reserve: int,
     progress: Progress,
+    tr: Train | None = None,
 ) -> tuple[list[Trial], int | None, int | None, str]:
     """Bracket then bisect eta (module docstring) in the runs of one world (its cache of exact
-    values serves every eta). Returns trials, lo, hi, why it stopped."""
-    exp = world.exp
-    n_seeds = exp.train.seeds
-    cost = n_seeds * (exp.train.episodes + episodes)
+    values serves every eta; ``tr``: the ``train:`` section, default the world's). Returns
+    trials, lo, hi, why it stopped."""
+    tr = world.exp.train if tr is None else tr
+    n_seeds = tr.seeds
+    cost = n_seeds * (tr.episodes + episodes)
     trials: list[Trial] = []
 
     def attempt(eta: float, stage: str) -> Trial | None:
         if len(trials) >= s.max_trials or not usage.fits(cost, reserve):
             return None
-        t = _try_eta(world, eta, len(trials), stage, episodes, level, s.delta, s.exact)
+        t = _try_eta(world, tr, eta, len(trials), stage, episodes, level, s.delta, s.exact)
         usage.trainings += 1
-        usage.training_episodes += n_seeds * exp.train.episodes
+        usage.training_episodes += n_seeds * tr.episodes
         usage.search_rollouts += n_seeds * episodes
         trials.append(t)
         progress(f"tune: {stage} {summary_of(t)}")
@@ -232,7 +239,7 @@ def search_eta(
     if t is None:
         need = cost + reserve
         raise TuneError(
-            f"--budget {s.budget}: too small; one eta ({n_seeds} seeds x {exp.train.episodes:,} "
+            f"--budget {s.budget}: too small; one eta ({n_seeds} seeds x {tr.episodes:,} "
             f"training + {episodes:,} search rollouts) plus the validation rollouts need {need:,} episodes"
         )
     if t.feasible:

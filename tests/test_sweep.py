@@ -19,6 +19,8 @@ from riskrl.base.config import ConfigError, load_experiment
 from riskrl.pipelines import sweep as S
 from riskrl.pipelines.train import run
 from riskrl.worlds import RunResults, world_of
+from riskrl.worlds.risk import estimate_risk
+from riskrl.worlds.training import runs_of, train
 from tests.conftest import ROOT
 
 QUICK = ROOT / "experiments" / "quick-grid.yaml"
@@ -257,12 +259,12 @@ def test_run_results_stored_in_seed_blocks_join_to_the_results_of_all_seeds(over
     world = world_of(load_experiment(QUICK, overrides))
 
     def results(seeds: list[int]) -> RunResults:
-        trained = world.train(seeds=np.array(seeds))
-        return RunResults(trained, world.estimate_risk(trained.runs, trained.policy))
+        trained = train(world, runs_of(world.exp, np.array(seeds)))
+        return RunResults(trained, estimate_risk(world, trained.runs, trained.policy))
 
     whole = results([0, 1, 2]).arrays()
     joined = RunResults.joined(world, [results([0, 1]).arrays(), results([2]).arrays()]).arrays()
-    assert list(joined) == list(whole) and len(world.runs(whole["seeds"]).groups) == 2
+    assert list(joined) == list(whole) and len(runs_of(world.exp, whole["seeds"]).groups) == 2
     assert ("online_eta" in whole) == (overrides is not SMALL) and "mc_counts" in whole
     for name, a in whole.items():
         if name != "kernel_seconds":

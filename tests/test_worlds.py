@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -14,8 +15,11 @@ from riskrl import io
 from riskrl.base.config import load_experiment, validate
 from riskrl.envs.grid import ACTIONS
 from riskrl.pipelines import train as train_pipeline
-from riskrl.worlds import WORLDS, ContinuousWorld, GridWorld, ReferenceKind, world_of
-from riskrl.worlds.base import RISK_METHODS, World
+from riskrl.worlds import WORLDS, ContinuousWorld, GridWorld, ReferenceKind, Runs, world_of
+from riskrl.worlds.base import World
+from riskrl.worlds.risk import NAMES as RISK_METHODS
+from riskrl.worlds.risk import estimate_risk, parse_methods
+from riskrl.worlds.training import runs_of, train
 from tests.conftest import ROOT, grid_raw
 
 QUICK_CONTINUOUS = ROOT / "experiments" / "quick-continuous.yaml"
@@ -33,11 +37,11 @@ def test_world_of_picks_the_world_by_env_type(paper_grid):
 
 def test_parse_methods_names_what_is_wrong(paper_grid):
     cont = world_of(load_experiment(QUICK_CONTINUOUS))
-    assert cont.parse_methods(None) == ["td", "mc"]
+    assert parse_methods(cont, None) == ["td", "mc"]
     with pytest.raises(ValueError, match="--method exact: does not apply"):
-        cont.parse_methods("mc,exact")
+        parse_methods(cont, "mc,exact")
     with pytest.raises(ValueError, match="--method bogus: unknown method"):
-        world_of(paper_grid).parse_methods("bogus")
+        parse_methods(world_of(paper_grid), "bogus")
 
 
 def test_grid_policy_from_q_npz_equals_policy_csv(tmp_path, write_yaml):
@@ -57,7 +61,7 @@ def test_grid_policy_from_q_npz_equals_policy_csv(tmp_path, write_yaml):
 def test_continuous_policy_is_the_weights(tmp_path):
     exp = load_experiment(QUICK_CONTINUOUS, ["train.episodes=300", "train.seeds=2", "train.log_every=100"])
     world = world_of(exp)
-    trained = world.train()
+    trained = train(world)
     assert trained.policy.shape == (4, 4, world.spec.n_features)
     np.testing.assert_array_equal(trained.policy, trained.params)
     with pytest.raises(ValueError, match="weights must be"):
@@ -74,7 +78,7 @@ def test_a_new_world_is_one_class(monkeypatch, corridor):
     monkeypatch.setitem(WORLDS, "grid", _Toy)
     world = world_of(corridor)
     assert isinstance(world, _Toy) and isinstance(world, World)
-    res = world.estimate_risk(world.runs(), world.train().policy, ["exact"])
+    res = estimate_risk(world, runs_of(world.exp), train(world).policy, ["exact"])
     assert res.exact["p_fail_exact"].shape == (2,)
 
 
@@ -106,7 +110,7 @@ def test_unexpected_exception_is_one_line_exit_1(tmp_path, write_yaml, monkeypat
     def broken(*args, **kwargs):
         raise ZeroDivisionError("injected\nfault")
 
-    monkeypatch.setattr(World, "train", broken)
+    monkeypatch.setattr("riskrl.pipelines.train.train_runs", broken)
     monkeypatch.setenv("RISKRL_DEBUG", "0")  # restored afterwards (--debug sets it to 1)
     exp = write_yaml(grid_raw())
     res = CliRunner().invoke(app, ["train", str(exp), "--out", str(tmp_path / "run")])
@@ -140,5 +144,41 @@ def test_manifest_separates_kernel_time_from_loading(tmp_path, write_yaml):
     for phase in ("train", "risk"):
         assert {"kernel_seconds", "load_seconds", "wall_seconds"} <= set(phases[phase])
     world = world_of(io.read_config(out))
-    trained = world.train()
+    trained = train(world)
     np.testing.assert_array_equal(trained.params, io.read_params(out, world))
+
+
+@pytest.mark.parametrize("path", ["grid", QUICK_CONTINUOUS])
+def test_one_world_trains_the_runs_it_is_given_as_its_own_experiment_would(path, paper_grid):
+    """``train(world, runs, train=section)`` (a tune's eta, a benchmark replica's master seed and
+    budget) gives bit for bit what a world built from that experiment trains."""
+    exp = paper_grid if path == "grid" else load_experiment(path)
+    exp = exp.model_copy(update={"train": exp.train.model_copy(update={"episodes": 400, "seeds": 2})})
+    section = exp.train.model_copy(update={"seed": 7, "episodes": 300, "log_every": 100})
+    etas = exp.rewards.model_copy(update={"eta": [3.0, 40.0]})
+    own = exp.model_copy(update={"rewards": etas, "train": section})
+    runs = Runs(np.array([3.0, 40.0]), np.arange(2))
+    shared = train(world_of(exp), runs, train=section)
+    alone = train(world_of(own))
+    np.testing.assert_array_equal(shared.params, alone.params)
+    np.testing.assert_array_equal(shared.log.steps, alone.log.steps)
+    assert shared.runs.groups.tolist() == [3.0, 40.0] and shared.log.steps.shape == alone.log.steps.shape
+    assert not np.array_equal(shared.params, train(world_of(exp), runs).params)  # the section is used
+
+
+def test_the_learner_registry_drives_training(paper_grid, monkeypatch):
+    """``worlds.training.train`` asks the registry entry of ``train.algorithm`` for its kernel."""
+    from riskrl.worlds import learners
+
+    calls = []
+    entry = learners.LEARNERS["q_learning"]
+
+    def learn(*args, **kwargs):
+        calls.append(args[1].n)
+        return entry.learn(*args, **kwargs)
+
+    monkeypatch.setitem(learners.LEARNERS, "q_learning", replace(entry, learn=learn))
+    short = paper_grid.train.model_copy(update={"episodes": 200, "seeds": 1})
+    exp = paper_grid.model_copy(update={"train": short})
+    train(world_of(exp))
+    assert calls == [1, len(exp.rewards.eta)]  # the one-episode load, then every run

@@ -37,15 +37,15 @@ from riskrl.algorithms.common import RewardSpec, TrainSpec
 from riskrl.algorithms.multipliers import MultiplierSpec
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
-from riskrl.base.config import ConfigError, Experiment, Int, load_experiment, load_model
+from riskrl.base.config import ConfigError, Int, load_experiment, load_model
 from riskrl.base.files import BENCHMARK_CSV, BENCHMARK_MD, SUITE_YAML
 from riskrl.base.multiplier_methods import DEFAULT as DEFAULT_MULTIPLIER
 from riskrl.base.stats import bootstrap_interval
 from riskrl.pipelines.benchmark_methods import METHODS, NAMES, Probability, replica, sections
 from riskrl.pipelines.common import Progress, default_out, quiet
-from riskrl.pipelines.tune.search import eta_experiment
 from riskrl.report.benchmark_plots import write_benchmark_figures
-from riskrl.worlds import ReferenceKind, world_of
+from riskrl.worlds import ReferenceKind, Runs, World, world_of
+from riskrl.worlds.training import load_online, train
 
 
 class SuiteWorld(BaseModel):
@@ -102,14 +102,13 @@ class BenchmarkResult:
     infeasible: list[tuple[str, float, float]] = field(default_factory=list)  # world, delta, min P_fail
 
 
-def _warm_up(exp: Experiment, suite: Suite) -> None:
+def _warm_up(world: World, suite: Suite) -> None:
     """One episode of the learner, of Monte Carlo and of the online learner, so that the first
     method timed does not pay for loading (or compiling) the kernels."""
-    e = replica(exp, 0, 1)
-    world = world_of(eta_experiment(e, 0.0))
-    trained = world.train()
+    e = replica(world.exp, 0, 1)
+    trained = train(world, Runs(np.array([0.0]), np.arange(e.train.seeds)), train=e.train)
     world.mc(trained.policy, trained.runs.streams(0, rngmod.PHASE_MC), 1)
-    world.load_online(
+    load_online(world,
         np.array([0.5]), RewardSpec.from_config(e.rewards), TrainSpec.from_config(e.train),
         schedule_values(e.train.schedule, 1), rngmod.stream_states(0, np.array([0]), rngmod.PHASE_TRAIN),
         MultiplierSpec.from_config(METHODS[DEFAULT_MULTIPLIER].settings_of(suite), DEFAULT_MULTIPLIER, True),
@@ -134,7 +133,7 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                 progress(
                     f"benchmark: {w.name}: Delta {d:g} is infeasible (smallest P_fail {sol.min_p_fail:.4f})"
                 )
-        _warm_up(exp, suite)  # load the kernels from the JIT cache before any method is timed
+        _warm_up(world, suite)  # load the kernels from the JIT cache before any method is timed
         prepared = {  # what each method computes once for the world (its Deltas and seeds)
             name: m.prepare(world, suite, w, progress)
             for name, m in METHODS.items()

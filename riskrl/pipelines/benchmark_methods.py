@@ -51,8 +51,8 @@ from riskrl.base.config import Experiment, Float, Int, Multiplier
 from riskrl.base.multiplier_methods import METHODS as MULTIPLIER_METHODS
 from riskrl.pipelines.common import Progress
 from riskrl.pipelines.tune import TuneSettings, tune
-from riskrl.pipelines.tune.search import eta_experiment
-from riskrl.worlds import World, mc_table, world_of
+from riskrl.worlds import Runs, World, mc_table
+from riskrl.worlds.training import learn_online, train
 
 Probability = Annotated[Float, Field(gt=0.0, lt=1.0)]  # strict: no bool, no string
 # ``pipelines.benchmark.Suite`` and ``SuiteWorld`` (built from this registry: not imported here)
@@ -125,13 +125,13 @@ class FixedEtaRuns:
     seconds: float
 
 
-def fixed_eta_runs(exp: Experiment, suite: Suite, master_seed: int) -> FixedEtaRuns:
+def fixed_eta_runs(world: World, suite: Suite, master_seed: int) -> FixedEtaRuns:
+    """The replica of master seed ``master_seed`` (``replica``) trained on the eta grid in ``world``."""
     t0 = time.perf_counter()
     etas = np.asarray(suite.fixed_eta.etas, dtype=float)
     per_eta = suite.budget // len(etas)
-    e = replica(exp, master_seed, per_eta)
-    world = world_of(eta_experiment(e, list(etas)))
-    trained = world.train()
+    e = replica(world.exp, master_seed, per_eta)
+    trained = train(world, Runs(etas, np.arange(e.train.seeds)), train=e.train)
     streams = trained.runs.streams(e.train.seed, rngmod.PHASE_MC)
     mc = world.mc(trained.policy, streams, suite.mc_episodes)
     table = mc_table(mc)
@@ -170,7 +170,7 @@ def tuned(world: World, suite: Suite, delta: float, master_seed: int, mixture: b
         max_trials=opts.trials,
         exact=False,
     )
-    res = tune(e, settings)
+    res = tune(e, settings, world=world)  # the suite's world: its model and caches; e's training
     steps = sum(t.trained.env_steps + int(t.search.steps.sum()) for t in res.trials)
     used = {"train_episodes": res.usage.training_episodes, "env_steps": steps}
 
@@ -208,7 +208,7 @@ def online(world: World, suite: Suite, deltas: list[float], method: str) -> dict
     # Seed s is the replica with master seed s (as the other methods), seed index 0.
     streams = np.concatenate([rngmod.stream_states(s, np.array([0]), rngmod.PHASE_TRAIN) for _, s in keys])
     delta = np.array([d for d, _ in keys])
-    res = world.learn_online(delta, RewardSpec.from_config(exp.rewards), settings, values, streams, spec)
+    res = learn_online(world, delta, RewardSpec.from_config(exp.rewards), settings, values, streams, spec)
     seconds = (time.perf_counter() - t0) / len(keys)
     steps = res.log.steps.sum(axis=1)
     trained_at = last_trained_eta(res.eta, res.fail_frac)
@@ -253,7 +253,7 @@ class BenchmarkMethod:
 
 def _prepare_fixed(world: World, suite: Suite, w: SuiteWorld, progress: Progress) -> dict:
     progress(f"benchmark: {w.name}: fixed-eta grid, {suite.seeds} seeds")
-    return {s: fixed_eta_runs(world.exp, suite, s) for s in range(suite.seeds)}
+    return {s: fixed_eta_runs(world, suite, s) for s in range(suite.seeds)}
 
 
 def _online_method(name: str) -> BenchmarkMethod:

@@ -40,6 +40,8 @@ from riskrl.base.files import CELLS_CSV, STATUS_CSV, SWEEP_CSV, SWEEP_YAML, TASK
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.pipelines.sweep_commands import CELL_COMMANDS
 from riskrl.worlds import RunResults, world_of
+from riskrl.worlds.risk import estimate_risk
+from riskrl.worlds.training import runs_of, train
 
 TASKS = "tasks"
 CELLS = "cells"
@@ -206,8 +208,8 @@ def run_task(task: Task) -> dict[str, Any]:
 def _run_block(task: Task) -> None:
     exp = load_experiment(task.experiment, list(task.overrides))
     world = world_of(exp)
-    trained = world.train(seeds=np.arange(*task.seeds))
-    risk = world.estimate_risk(trained.runs, trained.policy)
+    trained = train(world, runs_of(world.exp, np.arange(*task.seeds)))
+    risk = estimate_risk(world, trained.runs, trained.policy)
     io.save_checked_npz(task.result_path(), RunResults(trained, risk).arrays())
 
 

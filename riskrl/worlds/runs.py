@@ -21,6 +21,7 @@ from riskrl.algorithms.common import OUTCOMES, EpisodeLog
 from riskrl.algorithms.mc import MCCounts
 from riskrl.algorithms.multipliers import last_trained_eta
 from riskrl.base import rng as rngmod
+from riskrl.base.config import Experiment
 from riskrl.base.files import MULTIPLIER_CSV, MULTIPLIER_SUMMARY_CSV
 from riskrl.base.stats import wilson_interval
 
@@ -97,7 +98,7 @@ class OnlineLog:
     p_fail: np.ndarray  # (R, U) P_fail of the greedy policy after each chunk (``track_label``)
     final_eta: np.ndarray  # (R,) eta after the last update (where the multiplier would go on)
     snapshots: np.ndarray  # (R, K, ...) policies after the last K chunks
-    mixture: dict[str, np.ndarray]  # World.mixture_values of the snapshots: name -> (R,)
+    mixture: dict[str, np.ndarray]  # worlds.training.mixture_values of the snapshots: name -> (R,)
     eta_star: np.ndarray  # (E,) the constrained optimum's multiplier per Delta (NaN: unknown)
     j_star: np.ndarray  # (E,) the constrained optimum's travel return per Delta (NaN: unknown)
     track_label: str = ""  # how ``p_fail`` was computed
@@ -162,7 +163,7 @@ class TrainResult:
         cls, world: World, a: dict[str, np.ndarray], env_steps: int, kernel_seconds: float
     ) -> TrainResult:
         """The result ``arrays`` stored (the policy and start actions asked of ``world``)."""
-        runs = world.runs(a["seeds"])
+        runs = runs_of(world.exp, a["seeds"])
         policy = world.policy_from_params(a["params"])
         log = EpisodeLog(*(a[f"log_{name}"] for name in EpisodeLog._fields))
         res = cls(
@@ -423,7 +424,7 @@ class RunResults:
     def joined(cls, world: World, blocks: list[dict[str, np.ndarray]]) -> RunResults:
         """The results of consecutive seed blocks (in seed order) as one: run arrays
         concatenated group-major (run ``r = e * N + i`` over all N seeds), work summed."""
-        n_groups = len(world.runs(blocks[0]["seeds"]).groups)
+        n_groups = len(runs_of(world.exp, blocks[0]["seeds"]).groups)
         joined: dict[str, np.ndarray] = {}
         for name in blocks[0]:
             parts = [b[name] for b in blocks]
@@ -459,6 +460,12 @@ def mc_table(mc: MCCounts, confidence: float = 0.95) -> dict[str, np.ndarray]:
         "travel_return_mc": mc.travel[:, 0] / n,
         "steps_mc": mc.steps / n,
     }
+
+
+def runs_of(exp: Experiment, seeds: np.ndarray | None = None) -> Runs:
+    """The runs of an experiment: its etas (or Deltas) x ``seeds`` (default: all its seeds)."""
+    seeds = np.arange(exp.train.seeds) if seeds is None else np.asarray(seeds)
+    return Runs(np.asarray(exp.run_groups, dtype=float), seeds, exp.run_key)
 
 
 def outcome_fractions(log: EpisodeLog) -> dict[str, np.ndarray]:

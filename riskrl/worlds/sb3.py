@@ -283,10 +283,10 @@ def load(text: str, master: int = 0, seed: int = 0) -> SB3Actions:
 
 def read_policy(world: Any, text: str, sel: Selection, master: int) -> ForeignPolicy:
     """The policy ``text`` in ``world``: an ``sb3:`` model (module docstring), else what the
-    world reads itself (``World.read_foreign_policy``). ``master``: the seed sampled actions of a
+    world reads itself (``World.foreign.read_policy``). ``master``: the seed sampled actions of a
     callable derive from (with ``sel.seed``)."""
     if not is_sb3(text):
-        return world.read_foreign_policy(text, sel)
+        return world.foreign.read_policy(text, sel)
     for name, value in (("--eta", sel.eta), ("--delta", sel.delta)):
         if value is not None:
             raise BadInput(f"policy {text}: {name} picks rows of a CSV; an sb3 zip holds one policy")

@@ -432,20 +432,11 @@ def test_the_learner_tables_name_the_same_learners():
 # Each registry module may name its own entries; nothing else dispatches on them.
 LEARNER_REGISTRIES = {"riskrl.worlds.learners", "riskrl.base.config"}
 RISK_REGISTRY = "riskrl.worlds.risk"
-# Modules that still name risk methods as literals, and why (to move into ``worlds.risk``):
-# io.rundir: each method's risk_summary.csv columns and the risk.* settings it reads
-# (METHOD_COLUMNS / METHOD_SETTINGS, io's schemas); worlds.base: ReferenceKind.EXACT's value
-# "exact" (a label, not a method); the evaluate vocabulary (exact / mc / td / dp:
-# ``World.foreign.methods``) in worlds.tabular_eval and worlds.continuous_eval;
-# pipelines.certify's own estimator table (``--method mc|is``), whose "mc" is a certify method.
-RISK_LITERALS_PENDING = {
-    "riskrl.io.rundir",  # risk.csv is dropped when "td" is not kept
-    "riskrl.worlds.runs",  # METHOD_COLUMNS / METHOD_SETTINGS (moved here from io.rundir)
-    "riskrl.worlds.base",
-    "riskrl.worlds.tabular_eval",
-    "riskrl.worlds.continuous_eval",
-    "riskrl.pipelines.certify",
-}
+RISK_OUTPUTS_REGISTRY = "riskrl.base.risk_methods"  # the registry's half below the estimators
+# Modules whose literals "exact" / "mc" are not risk methods: worlds.base, ReferenceKind.EXACT's
+# value (a label of the reference); pipelines.certify, its own estimator table (``--method
+# mc|is``, a registry of certify's estimators).
+RISK_LITERALS_PENDING = {"riskrl.worlds.base", "riskrl.pipelines.certify"}
 
 
 def _offenders(names: tuple[str, ...], exempt: set[str]) -> list[str]:
@@ -473,7 +464,7 @@ def test_risk_methods_are_dispatched_through_the_registry_only():
     method's name (``estimate-risk --method``) as a string literal."""
     from riskrl.worlds.risk import NAMES
 
-    offenders = _offenders(NAMES, {RISK_REGISTRY} | RISK_LITERALS_PENDING)
+    offenders = _offenders(NAMES, {RISK_REGISTRY, RISK_OUTPUTS_REGISTRY} | RISK_LITERALS_PENDING)
     assert not offenders, "\n".join(offenders)
     assert RISK_LITERALS_PENDING <= set(MODULES)  # the exemptions name real modules
 
@@ -490,3 +481,16 @@ def test_the_registry_checks_catch_what_they_replaced():
         assert _method_literal_uses(source, ("q_learning", "sarsa", "actor_critic", "td", "mc", "exact")), (
             source
         )
+
+
+def test_the_two_halves_of_the_risk_registry_name_the_same_methods():
+    """``base.risk_methods.RISK_OUTPUTS`` (columns, settings, trace file: what io and the
+    results classes read) and ``worlds.risk.RISK_METHODS`` (the estimators) list the same
+    methods in the same order, and risk_summary.csv's columns come from the first."""
+    from riskrl.base.risk_methods import RISK_OUTPUTS
+    from riskrl.worlds import METHOD_COLUMNS, METHOD_SETTINGS
+    from riskrl.worlds.risk import RISK_METHODS
+
+    assert list(RISK_OUTPUTS) == list(RISK_METHODS)
+    assert METHOD_COLUMNS == {n: o.columns for n, o in RISK_OUTPUTS.items()}
+    assert METHOD_SETTINGS == {n: o.settings for n, o in RISK_OUTPUTS.items()}

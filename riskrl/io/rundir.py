@@ -31,6 +31,7 @@ from riskrl.base.files import (
     RISK_SUMMARY_CSV,
     TRAIN_CSV,
 )
+from riskrl.base.risk_methods import RISK_OUTPUTS
 from riskrl.base.rng import seed_fingerprint
 from riskrl.io.atomic import commit, staged_files
 from riskrl.io.guards import RunDirError
@@ -166,7 +167,8 @@ def write_risk(run: Path, world: World, res: RiskResult, wall_seconds: float) ->
     with staged_files(run) as staging:
         for name, write in staged.items():
             write(staging / name)
-        drop = [RISK_CSV] if trace is None and "td" not in kept else []
+        traces_kept = {RISK_OUTPUTS[m].trace for m in kept}  # an earlier trace still describes them
+        drop = [RISK_CSV] if trace is None and RISK_CSV not in traces_kept else []
         commit(run, staging, staged, remove=drop)
     return notes
 

@@ -26,6 +26,7 @@ from riskrl.base import rng as rngmod
 from riskrl.base.config import Features
 from riskrl.base.errors import BadInput
 from riskrl.base.files import BREAKPOINTS_CSV, OPTIMAL_CSV, OPTIMAL_POLICY_CSV, WEIGHTS_NPZ
+from riskrl.base.risk_methods import MC, TD
 from riskrl.envs.continuous import (
     ACTIONS,
     CELL_SAFE,
@@ -67,7 +68,7 @@ class ContinuousWorld(World):
     report_actions = ("W", "E")  # the two ways around the obstacle of the paper's world
     learner = "sarsa"
     reference_kind = ReferenceKind.DP
-    risk_methods = ("td", "mc")
+    risk_methods = (TD, MC)
     td_label = "semi-gradient TD(0)"
     params_file = WEIGHTS_NPZ
     params_key = "weights"

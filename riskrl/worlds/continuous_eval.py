@@ -39,6 +39,7 @@ from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.algorithms.mc import MCCounts, mc_lattice
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
+from riskrl.base.risk_methods import MC
 from riskrl.envs.continuous import (
     ACTIONS,
     CELL_GOAL,
@@ -235,7 +236,7 @@ def evaluate_continuous(
             np.eye(len(names))[actions_of(pol, m.start[None, :].copy(), names)[0]], names
         )
     }
-    if "mc" in methods and exp.risk.mc_episodes > 0:
+    if MC in methods and exp.risk.mc_episodes > 0:
         progress(f"evaluate: Monte Carlo of a {pol.kind} policy, {exp.risk.mc_episodes:,} episodes")
         runs = Runs(np.array([pol.eta]), np.array([pol.seed]))
         rewards = RewardSpec.from_config(exp.rewards)

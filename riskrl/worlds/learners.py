@@ -30,6 +30,7 @@ from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.sarsa import sarsa, start_actions
 from riskrl.base.config import LEARNERS as CONFIG_LEARNERS
 from riskrl.base.config import LearnerRule
+from riskrl.base.risk_methods import MC, TD
 from riskrl.envs.continuous import action_labels
 
 # world: the ``World`` the learner runs in (its ``model``, ``exp`` and, continuous, ``spec``).
@@ -107,7 +108,7 @@ _LEARNERS = (
         rows=lambda w: action_labels(w.exp.env),
         start_actions=lambda w, policy: start_actions(w.spec, policy, w.model.start),
         mc=_sarsa_mc,
-        risk_methods=("td", "mc"),
+        risk_methods=(TD, MC),
     ),
     # The actor-critic's "start action" is its mean heading mu(I): the column ``q_start_mu`` of
     # train.csv (radians, unwrapped); its start_action column names that column ("mu").
@@ -121,7 +122,7 @@ _LEARNERS = (
         rows=lambda w: ("v", "mu"),
         start_actions=lambda w, policy: np.ones(len(policy), dtype=np.int64),
         mc=_ac_mc,
-        risk_methods=("mc",),
+        risk_methods=(MC,),
     ),
 )
 

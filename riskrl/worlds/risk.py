@@ -19,6 +19,7 @@ import numpy as np
 from riskrl.base import progress as progress_display
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
+from riskrl.base.risk_methods import EXACT, MC, TD
 from riskrl.worlds.base import Progress, World, quiet
 from riskrl.worlds.runs import RiskResult, Runs
 
@@ -61,10 +62,10 @@ def _exact(world: World, runs: Runs, policy: np.ndarray, res: RiskResult, progre
     res.exact = world.exact_values(policy)
 
 
-_METHODS = (
-    RiskMethod("td", _td),
-    RiskMethod("mc", _mc),
-    RiskMethod("exact", _exact),
+_METHODS = (  # base.risk_methods.RISK_OUTPUTS: the same methods, in the same order
+    RiskMethod(TD, _td),
+    RiskMethod(MC, _mc),
+    RiskMethod(EXACT, _exact),
 )
 RISK_METHODS: dict[str, RiskMethod] = {m.name: m for m in _METHODS}
 NAMES: tuple[str, ...] = tuple(RISK_METHODS)

@@ -23,6 +23,7 @@ from riskrl.algorithms.multipliers import last_trained_eta
 from riskrl.base import rng as rngmod
 from riskrl.base.config import Experiment
 from riskrl.base.files import MULTIPLIER_CSV, MULTIPLIER_SUMMARY_CSV
+from riskrl.base.risk_methods import EXACT, MC, RISK_OUTPUTS
 from riskrl.base.stats import wilson_interval
 
 if TYPE_CHECKING:  # pandas (~0.4 s) only where a table is made: import riskrl.gym does without it
@@ -357,10 +358,10 @@ class RiskResult:
             "p_fail_td": self.p_fail_td if self.p_fail_td is not None else blank,
         }
         mc = self.mc_table() if self.mc is not None else {}
-        for c in METHOD_COLUMNS["mc"]:
+        for c in METHOD_COLUMNS[MC]:
             summary[c] = mc.get(c, blank)
         exact = self.exact or {}
-        for c in METHOD_COLUMNS["exact"]:
+        for c in METHOD_COLUMNS[EXACT]:
             summary[c] = exact.get(c, blank)
         df = pd.DataFrame(summary)
         if self.diverged is not None:  # worlds whose learner can diverge: the training run diverged
@@ -372,18 +373,10 @@ class RiskResult:
         return trace, df
 
 
-# The risk_summary.csv columns of each risk method, and the risk.* settings its results depend on.
-METHOD_COLUMNS = {
-    "td": ("p_fail_td",),
-    "mc": ("p_fail_mc", "p_fail_mc_low", "p_fail_mc_high", "p_timeout_mc", "mc_episodes",
-           "travel_return_mc", "steps_mc"),
-    "exact": ("p_fail_exact", "p_timeout_exact", "p_fail_exact_uncapped"),
-}  # fmt: skip
-METHOD_SETTINGS = {
-    "td": ("episodes", "max_steps", "timeout", "log_every", "schedule"),
-    "mc": ("mc_episodes", "max_steps"),
-    "exact": ("max_steps",),
-}
+# The risk_summary.csv columns of each risk method, and the risk.* settings its results depend on
+# (``base.risk_methods``, the registry's outputs half).
+METHOD_COLUMNS = {name: o.columns for name, o in RISK_OUTPUTS.items()}
+METHOD_SETTINGS = {name: o.settings for name, o in RISK_OUTPUTS.items()}
 
 # Arrays of a stored block that are not per run: the same in every seed block of a cell.
 _SHARED = ("online_episode", "online_eta_star", "online_j_star")

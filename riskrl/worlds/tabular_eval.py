@@ -36,6 +36,7 @@ from riskrl.algorithms.common import RewardSpec
 from riskrl.algorithms.mc import mc_grid_stochastic
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
+from riskrl.base.risk_methods import EXACT, MC, TD
 from riskrl.envs.grid import CELL_SAFE
 from riskrl.worlds.base import Progress
 from riskrl.worlds.foreign import (
@@ -184,7 +185,7 @@ def evaluate_tabular(world, pol: ForeignPolicy, methods: list[str], progress: Pr
     """One evaluation.csv row: exact values (capped and uncapped P_fail, P_timeout, travel
     return), Monte Carlo with its Wilson interval, TD(0); the random streams of ``pol.seed``
     (so a run's own policy gets the numbers ``estimate-risk`` wrote for that seed)."""
-    if "td" in methods and pol.kind != "deterministic":
+    if TD in methods and pol.kind != "deterministic":
         raise BadInput("--method td: TD(0) here evaluates deterministic policies; use exact or mc")
     exp, model = world.exp, world.model
     runs = Runs(np.array([pol.eta]), np.array([pol.seed]))
@@ -193,20 +194,20 @@ def evaluate_tabular(world, pol: ForeignPolicy, methods: list[str], progress: Pr
     names = world.action_names
     probs = np.eye(len(names))[policy[0, start]] if pol.kind == "deterministic" else policy[0, start]
     row: dict[str, object] = {"start_action": start_text(probs, names)}
-    estimated = [m for m in methods if m in ("td", "mc")]
+    estimated = [m for m in methods if m in (TD, MC)]
     if pol.kind == "deterministic" and estimated:
         res = estimate_risk(world, runs, policy, estimated, progress=progress)
         if res.p_fail_td is not None:
             row["p_fail_td"] = float(res.p_fail_td[0])
         if res.mc is not None:
             row |= {k: np.asarray(v).ravel()[0] for k, v in res.mc_table().items()}
-    elif "mc" in methods and exp.risk.mc_episodes > 0:
+    elif MC in methods and exp.risk.mc_episodes > 0:
         progress(f"evaluate: Monte Carlo of a randomised policy, {exp.risk.mc_episodes:,} episodes")
         rewards = RewardSpec.from_config(exp.rewards)
         streams = runs.streams(exp.train.seed, rngmod.PHASE_MC)
         mc = mc_grid_stochastic(model, policy, rewards, exp.risk.mc_episodes, exp.risk.max_steps, streams)
         row |= {k: np.asarray(v).ravel()[0] for k, v in mc_table(mc).items()}
-    if "exact" in methods:
+    if EXACT in methods:
         ex = world.exact_values(policy, travel=True)
         row |= {name: float(ex[k][0]) for k, name in EXACT_COLUMNS.items()}
     return row

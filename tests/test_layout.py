@@ -439,23 +439,12 @@ RISK_OUTPUTS_REGISTRY = "riskrl.base.risk_methods"  # the registry's half below 
 RISK_LITERALS_PENDING = {"riskrl.worlds.base", "riskrl.pipelines.certify"}
 
 
-def _offenders(names: tuple[str, ...], exempt: set[str]) -> list[str]:
-    out = []
-    for module, path in MODULES.items():
-        if module in exempt:
-            continue
-        text = path.read_text()
-        for i in _method_literal_uses(text, names):
-            out.append(f"{module}:{i}: {text.splitlines()[i - 1].strip()}")
-    return out
-
-
 def test_learners_are_dispatched_through_the_registry_only():
     """No module but the two learner tables compares a learner's name (``train.algorithm``) as a
     string literal: what differs between learners is asked of their registry entries."""
     from riskrl.worlds.learners import LEARNERS
 
-    offenders = _offenders(tuple(LEARNERS), LEARNER_REGISTRIES)
+    offenders = _literal_offenders(tuple(LEARNERS), LEARNER_REGISTRIES)
     assert not offenders, "\n".join(offenders)
 
 
@@ -464,7 +453,7 @@ def test_risk_methods_are_dispatched_through_the_registry_only():
     method's name (``estimate-risk --method``) as a string literal."""
     from riskrl.worlds.risk import NAMES
 
-    offenders = _offenders(NAMES, {RISK_REGISTRY, RISK_OUTPUTS_REGISTRY} | RISK_LITERALS_PENDING)
+    offenders = _literal_offenders(NAMES, {RISK_REGISTRY, RISK_OUTPUTS_REGISTRY} | RISK_LITERALS_PENDING)
     assert not offenders, "\n".join(offenders)
     assert RISK_LITERALS_PENDING <= set(MODULES)  # the exemptions name real modules
 

@@ -37,13 +37,14 @@ from riskrl.base import rng as rngmod
 from riskrl.base.config import load_experiment
 from riskrl.base.errors import BadInput
 from riskrl.base.files import EVALUATION_CSV
+from riskrl.base.risk_methods import MC, TD
 from riskrl.pipelines.common import Progress, default_out, parse_robust, quiet
 from riskrl.worlds import sb3, world_of
 from riskrl.worlds.foreign import ForeignPolicy, Selection
 
 # evaluation.csv: the identification, then risk_summary.csv's columns, then the extras.
 RISK_COLUMNS = ["p_fail_td", *io.METHOD_COLUMNS["mc"], *io.METHOD_COLUMNS["exact"]]
-RANDOM_METHODS = ("mc", "td")  # the methods that draw from random streams
+RANDOM_METHODS = (MC, TD)  # the methods that draw from random streams
 # What TD(0)'s V(I) estimates under each risk.timeout (a capped episode: a failure, or truncated).
 TD_TARGETS = {"fail": "P_fail + P_timeout within {cap} steps", "exclude": "uncapped P_fail"}
 

@@ -10,7 +10,7 @@ TEST_WORKERS ?= 3
 CONSTRAINTS ?= .ci/constraints.txt
 PIN     := $(if $(CONSTRAINTS),-c $(CONSTRAINTS))
 
-.PHONY: install test test-fast test-sb3 lint format bench golden golden-update reproduce-figures clean
+.PHONY: install test test-fast test-sb3 lint format bench golden golden-update suite-check reproduce-figures clean
 
 # riskrl and its core dependencies: all that `make reproduce-figures` needs.
 $(CORE): pyproject.toml $(CONSTRAINTS)
@@ -58,6 +58,10 @@ golden: $(CORE)
 
 golden-update: $(CORE)
 	$(BIN)/python -m benchmarks.golden --update
+
+# Re-solve every optimum of the benchmark suite of record and re-derive its version (~1-3 min).
+suite-check: $(CORE)
+	$(BIN)/riskrl suite check experiments/suites/riskrl-bench-v1
 
 reproduce-figures: $(CORE)
 	$(BIN)/python -m riskrl.pipelines.reproduce

@@ -21,7 +21,6 @@ callable ``model.predict``; the zip is the policy file recorded (path, SHA-256).
 
 from __future__ import annotations
 
-import hashlib
 import importlib.metadata
 import math
 import re
@@ -41,6 +40,7 @@ from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.algorithms.mc import MCCounts, mc_grid_stochastic, mc_lattice
 from riskrl.base import rng as rngmod
 from riskrl.base.config import load_experiment
+from riskrl.base.config_envs import file_digest
 from riskrl.base.errors import BadInput
 from riskrl.worlds import World, sb3, world_of
 from riskrl.worlds.foreign import ForeignPolicy, Selection, load_callable, source_of
@@ -178,14 +178,6 @@ def make_target(text: str | Path, policy: str | Path, settings: CertifySettings)
     return WorldTarget(text, policy, settings)
 
 
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def module_file(entry: Any) -> Path | None:
     """The file of the module holding ``entry`` (``module:attr`` text, a function or a class),
     None where there is none (a built-in, an interactive definition)."""
@@ -197,7 +189,7 @@ def module_file(entry: Any) -> Path | None:
 def _file_record(source: str, path: Path | None) -> dict[str, Any]:
     if path is None:
         return {"source": source, "path": None, "sha256": None}
-    return {"source": source, "path": str(path.resolve()), "sha256": file_sha256(path)}
+    return {"source": source, "path": str(path.resolve()), "sha256": file_digest(path)}
 
 
 # --------------------------------------------------------------------------------------------
@@ -321,7 +313,7 @@ class WorldTarget(Target):
             "kind": "riskrl",
             "source": str(self.path),
             "path": str(config.resolve()),
-            "sha256": file_sha256(config),
+            "sha256": file_digest(config),
             "experiment": self.exp.name,
             "world": self.world.name,
             "overrides": self.overrides,
@@ -335,7 +327,7 @@ class WorldTarget(Target):
         rec = _file_record(self._policy_source, self._policy_path)
         if self._policy_path is None and p.kind == "callable":
             file = module_file(p.data)
-            rec |= {"path": str(file) if file else None, "sha256": file_sha256(file) if file else None}
+            rec |= {"path": str(file) if file else None, "sha256": file_digest(file) if file else None}
         rec |= {"sb3": self._sb3} if self._sb3 is not None else {}
         return rec | {"kind": p.kind, "eta": nan(p.eta), "seed": p.seed, "delta": nan(p.delta)}
 
@@ -409,7 +401,7 @@ class GymTarget(Target):
     def describe(self) -> dict[str, Any]:
         d = self.gym.describe()
         file = module_file(d["entry_point"]) if isinstance(d["entry_point"], str) else None
-        return {"kind": "gym", **d, "entry_point_sha256": file_sha256(file) if file else None}
+        return {"kind": "gym", **d, "entry_point_sha256": file_digest(file) if file else None}
 
     def describe_policy(self) -> dict[str, Any]:
         if self._sb3 is not None:

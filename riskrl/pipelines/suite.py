@@ -43,6 +43,7 @@ import yaml
 import riskrl
 from riskrl import io
 from riskrl.base.config import load_experiment
+from riskrl.base.config_envs import file_digest
 from riskrl.base.errors import BadInput, RiskrlError
 from riskrl.base.files import OPTIMA_CSV, SUITE_JSON
 from riskrl.base.files import SUITE_WORLDS_DIR as WORLDS_DIR
@@ -155,10 +156,6 @@ def _entry(spec: dict[str, Any], name: str) -> dict[str, Any]:
     return {}
 
 
-def _sha(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _version(files: dict[str, str]) -> str:
     return hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -178,15 +175,15 @@ def build(spec_path: Path, out: Path, force: bool = False, progress: Progress = 
             if isinstance(exp, dict):
                 path = tmp / WORLDS_DIR / f"{name}.yaml"
                 path.write_text(yaml.safe_dump(exp, sort_keys=False))
-                files[f"{WORLDS_DIR}/{name}.yaml"] = _sha(path)
+                files[f"{WORLDS_DIR}/{name}.yaml"] = file_digest(path)
             else:
                 path = exp
-                files[f"experiment:{name}"] = _sha(path)
+                files[f"experiment:{name}"] = file_digest(path)
             top = float(item.get("eta_max", eta_max))
             rows.extend(_optima(name, path, item.get("deltas"), fractions, top, progress))
         table = pd.DataFrame(rows)
         table.to_csv(tmp / OPTIMA_CSV, index=False, float_format="%.12g")
-        files[OPTIMA_CSV] = _sha(tmp / OPTIMA_CSV)
+        files[OPTIMA_CSV] = file_digest(tmp / OPTIMA_CSV)
         header = {
             "suite": spec["name"],
             "version": _version(files),
@@ -225,9 +222,9 @@ def check(suite_dir: Path, progress: Progress = quiet, only: set[str] | None = N
     files = {}
     for key in header["files"]:
         if key.startswith("experiment:"):
-            files[key] = _sha(world_path(suite_dir, header, key.split(":", 1)[1]))
+            files[key] = file_digest(world_path(suite_dir, header, key.split(":", 1)[1]))
         else:
-            files[key] = _sha(suite_dir / key)
+            files[key] = file_digest(suite_dir / key)
     if files != header["files"]:
         changed = sorted(k for k in files if files[k] != header["files"].get(k))
         problems.append(f"files changed since the suite was built: {', '.join(changed)}")

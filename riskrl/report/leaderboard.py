@@ -76,7 +76,8 @@ def _ci(e: paired.Estimate, digits: int = 3) -> str:
 def leaderboard_markdown(frame: pd.DataFrame, seed: int = 0) -> str:
     """The leaderboard page (module docstring) as markdown, methods ranked by IQM score."""
     scores, feas, tasks = score_tables(frame)
-    methods = sorted(scores, key=lambda m: paired.iqm(scores[m], resamples=10).value)
+    iqms = {m: paired.iqm(s, seed=seed) for m, s in scores.items()}
+    methods = sorted(scores, key=lambda m: iqms[m].value)
     n_seeds = next(iter(scores.values())).shape[1]
     lines = [
         "# Leaderboard",
@@ -92,7 +93,7 @@ def leaderboard_markdown(frame: pd.DataFrame, seed: int = 0) -> str:
     ]
     for rank, m in enumerate(methods, 1):
         lines.append(
-            f"| {rank} | {m} | {_ci(paired.iqm(scores[m], seed=seed))} | "
+            f"| {rank} | {m} | {_ci(iqms[m])} | "
             f"{_ci(paired.mean(scores[m], seed=seed))} | {feas[m].mean():.0%} |"
         )
     if len(methods) > 1:

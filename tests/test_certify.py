@@ -10,6 +10,7 @@ right one had probability >= 1 - alpha - P(undecided) before the seed was chosen
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -508,3 +509,23 @@ def test_force_replaces_only_what_certify_wrote(tmp_path):
     assert res.returncode == 2 and "notes.txt" in res.stderr, res.stderr
     assert (out / "notes.txt").read_text() == "mine" and (out / "certificate.json").exists()
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no staging left
+
+
+def test_certify_of_a_riskrl_world_runs_without_pandas(tmp_path):
+    """Start-up (issue 20: a warm certify under 2 s): certify on a riskrl world never imports
+    pandas (~0.25 s); episodes.csv is written by io.write_columns, byte-equal to pandas'."""
+    world = world_of(load_experiment(QUICK))
+    np.save(tmp_path / "west.npy", np.full(world.model.kind.size, 1, dtype=np.int64))
+    argv = ["riskrl", "certify", str(QUICK), "west.npy", "--delta", "0.5", "--out", "c"]
+    code = (
+        f"import sys; sys.argv = {argv!r}\n"
+        "from riskrl.cli import entry\n"
+        "try:\n    entry()\nexcept SystemExit:\n    pass\n"
+        "print('pandas' in sys.modules)"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}  # this checkout's riskrl, whatever is installed
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert out.stdout.splitlines()[-1] == "False", out.stderr
+    rows = pd.read_csv(tmp_path / "c" / "episodes.csv")
+    rows.to_csv(tmp_path / "again.csv", index=False)
+    assert (tmp_path / "again.csv").read_bytes() == (tmp_path / "c" / "episodes.csv").read_bytes()

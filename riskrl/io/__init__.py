@@ -32,6 +32,7 @@ from riskrl.io.atomic import (
     write_file,
 )
 from riskrl.io.checked import checked_npz_problem, load_checked_npz, save_checked_npz
+from riskrl.io.columns import write_columns
 from riskrl.io.guards import RunDirError, check_out_path, check_writable, critical
 from riskrl.io.rundir import (
     check_params,
@@ -61,6 +62,7 @@ __all__ = [
     "new_manifest", "phase_record", "read_config", "read_csv", "read_diverged", "read_final_eta",
     "read_manifest", "read_marker", "read_params", "read_policy", "read_runs", "record",
     "record_all", "remove_owned", "remove_stale", "staged_dir", "staged_files",
-    "write_file", "write_risk", "write_tables", "write_train", "checked_npz_problem", "load_checked_npz",
+    "write_columns", "write_file", "write_risk", "write_tables", "write_train", "checked_npz_problem",
+    "load_checked_npz",
     "save_checked_npz",
 ]  # fmt: skip

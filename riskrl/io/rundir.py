@@ -16,11 +16,10 @@ import platform
 import subprocess
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
-import pandas as pd
 
 import riskrl
 from riskrl.base.config import Experiment, dump_yaml, load_experiment
@@ -37,6 +36,9 @@ from riskrl.io.atomic import commit, staged_files
 from riskrl.io.guards import RunDirError
 from riskrl.worlds import METHOD_COLUMNS, METHOD_SETTINGS, RiskResult, Runs, TrainResult, World
 from riskrl.worlds.training import runs_of
+
+if TYPE_CHECKING:  # pandas is imported where used: it costs ~0.25 s of every command's start-up
+    import pandas as pd
 
 
 def _git_commit() -> str | None:
@@ -119,6 +121,8 @@ def _keep_previous(
     if old is None:
         return [], []
     previous = read_config(run).risk
+    import pandas as pd
+
     old = old.set_index([exp.run_key, "seed"])
     key = pd.MultiIndex.from_arrays([summary[exp.run_key], summary["seed"]])
     kept, notes = [], []
@@ -321,6 +325,8 @@ def read_csv(run: Path, name: str, columns: tuple[str, ...] = ()) -> pd.DataFram
     path = Path(run) / name
     if not path.exists():
         return None
+    import pandas as pd
+
     try:
         frame = pd.read_csv(path)
     except UnicodeDecodeError:

@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 import scipy
 
 import riskrl
@@ -189,7 +188,7 @@ def sequential(target: Target, s: CertifySettings, progress: Progress = quiet) -
         episodes_run=int(sum(int(b.run.sum()) for b in runs)),
         batches=done,
         seconds=time.perf_counter() - t0,
-        rows=pd.DataFrame({name: np.concatenate([b.rows[name] for b in runs]) for name in runs[0].rows}),
+        rows={name: np.concatenate([b.rows[name] for b in runs]) for name in runs[0].rows},
     )
 
 
@@ -280,7 +279,7 @@ def certify(
     cert = certificate(settings, tgt, res)
     with io.staged_dir(out, force, "certify") as tmp:
         (tmp / CERTIFICATE_JSON).write_text(json.dumps(cert, indent=2) + "\n")
-        res.rows.to_csv(tmp / EPISODES_CSV, index=False)
+        io.write_columns(tmp / EPISODES_CSV, res.rows)
     for line in verdict_lines(cert):
         progress(line)
     progress(f"wrote {out / CERTIFICATE_JSON} and {EPISODES_CSV}")

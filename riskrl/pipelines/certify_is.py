@@ -23,7 +23,6 @@ import time
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, OUTCOMES
 from riskrl.algorithms.importance import cross_entropy, is_rollouts, max_weight
@@ -111,7 +110,7 @@ def sequential_is(target: Target, s: CertifySettings, progress: Progress) -> Out
     sizes = np.full(n_batches, s.batch, dtype=np.int64)
     sizes[-1] = s.max_episodes - s.batch * (n_batches - 1)
     xs: list[np.ndarray] = []
-    frames: list[pd.DataFrame] = []
+    frames: list[dict[str, np.ndarray]] = []  # episodes.csv's columns, per call
     done, ahead, outcome = 0, 1, UNDECIDED
     while done < n_batches:
         k = min(ahead, MAX_AHEAD, max(1, AHEAD_BYTES // (8 * s.batch)), n_batches - done)
@@ -127,8 +126,10 @@ def sequential_is(target: Target, s: CertifySettings, progress: Progress) -> Out
             done = int(v.index[0]) // s.batch + 1  # the batch in which the test crossed
             break
         ahead *= 2
-    rows = pd.concat(frames, ignore_index=True)
-    rows = rows[rows["batch"] < done].sort_values("batch").reset_index(drop=True)
+    rows = {name: np.concatenate([f[name] for f in frames]) for name in frames[0]}
+    order = np.argsort(rows["batch"])  # one row per batch: batch ids are distinct
+    order = order[rows["batch"][order] < done]
+    rows = {name: col[order] for name, col in rows.items()}
     x = np.concatenate(xs[:done])
     lower, upper = betting.bounds(x, bound, s.alpha)
     if outcome == CERTIFIED:
@@ -163,13 +164,15 @@ def sequential_is(target: Target, s: CertifySettings, progress: Progress) -> Out
     )
 
 
-def _batches(model, policy, beta, s, size, cap, ids, timeout_fails) -> tuple[np.ndarray, pd.DataFrame]:
+def _batches(
+    model, policy, beta, s, size, cap, ids, timeout_fails
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Batches ``ids`` of ``size`` episodes each: their X (len(ids), size) and episodes.csv rows."""
     streams = rngmod.stream_states(s.seed, ids, rngmod.PHASE_MC, (IS_PART, CERTIFY_PART))
     runs = np.repeat(policy[None], len(ids), axis=0)
     got = is_rollouts(model, runs, beta, s.is_eps, size, cap, streams, timeout_fails)
     n = got.counts.sum(axis=1)
-    frame = pd.DataFrame(
+    frame = (
         {"batch": ids, "episodes": n}
         | {OUTCOMES[o]: got.counts[:, o] for o in (OUTCOME_GOAL, OUTCOME_FAIL, OUTCOME_TIMEOUT)}
         | {

@@ -33,7 +33,6 @@ from typing import Any
 
 import numba
 import numpy as np
-import pandas as pd
 
 from riskrl import io
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, OUTCOMES, RewardSpec
@@ -120,7 +119,7 @@ class Outcome:
     episodes_run: int
     batches: int
     seconds: float
-    rows: pd.DataFrame
+    rows: dict[str, np.ndarray]  # episodes.csv's columns
     details: dict[str, Any] = field(default_factory=dict)  # the method's own (certificate's method)
 
     def counts(self) -> dict[str, Any]:

@@ -1,14 +1,12 @@
 # The paper's continuous world with a free heading angle (env.actions: {type: continuous}) and
 # the one-step Lagrangian actor-critic (algorithms/actor_critic.py): a Gaussian policy over the
-# heading, its mean linear in the tile features, fixed std; a TD(0) critic on the same features.
-# Risk: Monte Carlo of the greedy, mean-heading policy (theta = mu(s), no sampling) only.
-# 3 seeds x 20,000 episodes: runs in seconds (`riskrl train` then `riskrl estimate-risk --method
-# mc`; `riskrl report` does not draw this world's figures yet).
-# Measured (seed 0): the learner finds the fail-fast local optimum of this world -- the start is
-# 0.05 below the box's top edge with the obstacle below it, sampled headings rarely survive long
-# enough to find the goal, and an immediate failure (-1 - eta) beats a later one -- so MC P_fail
-# of the mean-heading policy is 0.9997-1.0 for 5 of the 6 runs (0.733 for eta 70, seed 2),
-# against the compass SARSA's ~0.28 at eta 70. An open-box goal is learned (tests/test_actor_critic.py).
+# heading, its mean linear in the tile features, fixed std; a TD(0) critic on the same features;
+# the natural gradient of the mean (the plain one times std^2) and half the episodes from
+# exploring starts (a uniform safe point of the box). 8 offset tilings (as
+# experiments/continuous-tiles8.yaml): with the paper's one tiling the heading field is too coarse.
+# Risk: Monte Carlo of the greedy, mean-heading policy (theta = mu(s), no sampling).
+# 3 seeds x 100,000 episodes: runs in about a second (`riskrl train` then `riskrl estimate-risk
+# --method mc`). Measured results: docs/continuous-results.md ("The actor-critic").
 name: quick-continuous-ac
 env:
   type: continuous
@@ -20,9 +18,9 @@ env:
   noise_std: 0.0223606797749979
   collision: endpoint
   actions: {type: continuous}
-features: {type: tile, low: [0.0, 0.0], high: [0.7, 0.7], width: [0.1, 0.1], tilings: 1}
+features: {type: tile, low: [0.0, 0.0], high: [0.7, 0.7], width: [0.1, 0.1], tilings: 8}
 rewards: {step_cost: 1.0, goal_reward: 5.0, eta: [15, 70]}
-train: {algorithm: actor_critic, episodes: 20000, seeds: 3, seed: 0, gamma: 1.0,
+train: {algorithm: actor_critic, episodes: 100000, seeds: 3, seed: 0, gamma: 1.0,
         schedule: {type: constant, value: 0.1}, max_steps: 1000, log_every: 100,
-        actor_critic: {std: 0.5, actor_ratio: 0.05}}
+        actor_critic: {std: 0.35, actor_ratio: 0.1, explore: 0.5, natural: true}}
 risk: {episodes: 0, max_steps: 100, timeout: fail, mc_episodes: 20000, log_every: 100}

@@ -607,12 +607,24 @@ def angle_step(env, x, y, theta, n1, n2):
     return x2, y2, CELL_SAFE
 
 
+def point_kind(env, x, y):
+    """What a point is: outside the open box or in an obstacle CELL_UNSAFE, in a goal CELL_GOAL."""
+    bx0, by0, bx1, by1 = env["box"]
+    if not (bx0 < x < bx1 and by0 < y < by1) or any(inside(ob, x, y) for ob in env["obstacles"]):
+        return CELL_UNSAFE
+    return CELL_GOAL if any(inside(g, x, y) for g in env["goals"]) else CELL_SAFE
+
+
 def one_step_actor_critic(
-    env, feat, step_cost, goal_reward, gamma, eta, std, actor_ratio, alpha, max_steps, gen
-):
+    env, feat, step_cost, goal_reward, gamma, eta, std, actor_ratio, alpha, max_steps, gen,
+    explore=0.0, natural=False,
+):  # fmt: skip
     """Sutton & Barto 13.5, One-step Actor-Critic (episodic), with pi(theta | s) = N(theta;
     u . x(s), std^2) and v(s) = v . x(s). Step sizes: alpha_v = alpha[ep] / tilings (tiles),
     alpha_u = actor_ratio * alpha_v. Per step one normal for theta, then the noise pair.
+    explore > 0: exploring starts (S&B 5.3) -- per episode one uniform; below explore, the start
+    is uniform in the box (two uniforms, x then y, redrawn until the point is safe).
+    natural: the actor's factor is (theta - mu), the gradient times std^2 (Degris et al. 2012).
     Returns (u, v) and per-episode (outcome, steps, return, (v(I), mu(I)) after the episode)."""
     x0, y0 = env["start"]
     F = len(features(feat, x0, y0))
@@ -624,6 +636,13 @@ def one_step_actor_critic(
         alpha_v = alpha[ep] * scale
         alpha_u = actor_ratio * alpha_v
         x, y = x0, y0  # initialise S
+        if explore > 0.0 and gen.random() < explore:
+            bx0, by0, bx1, by1 = env["box"]
+            while True:
+                x = bx0 + (bx1 - bx0) * gen.random()
+                y = by0 + (by1 - by0) * gen.random()
+                if point_kind(env, x, y) == CELL_SAFE:
+                    break
         discount = 1.0  # I <- 1
         t, ret, outcome = 0, 0.0, OUTCOME_TIMEOUT
         while t < max_steps:  # loop while S is not terminal
@@ -641,7 +660,7 @@ def one_step_actor_critic(
                 reward = -step_cost
                 v_next = dot(v, features(feat, x2, y2))
             delta = reward + gamma * v_next - dot(v, phi)  # delta <- R + gamma v(S') - v(S)
-            grad_log = (theta - mu) / std**2  # d/dmu log N(theta; mu, std^2), times x(S)
+            grad_log = (theta - mu) / (1.0 if natural else std**2)  # d/dmu log N(theta; mu, std^2)
             v = [vi + alpha_v * delta * xi if xi != 0.0 else vi for vi, xi in zip(v, phi, strict=True)]
             u = [
                 ui + alpha_u * discount * delta * grad_log * xi if xi != 0.0 else ui

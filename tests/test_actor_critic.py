@@ -94,13 +94,13 @@ SMALL_WORLD = {
 }
 
 
-def small_setup(max_steps=15, episodes=120, std=0.6, ratio=0.5, gamma=0.98):
+def small_setup(max_steps=15, episodes=120, std=0.6, ratio=0.5, gamma=0.98, explore=0.0, natural=False):
     """A box with an obstacle between the start and a goal to the east (segment collision), 2
     coarse tilings, short episodes: goals, failures and truncations all occur."""
     env = ContinuousEnv.model_validate(SMALL_WORLD)
     feat = Features.model_validate(SMALL_TILES)
     alpha = schedule_values(Schedule.model_validate({"type": "harmonic", "every": 20, "offset": 1}), episodes)
-    settings = ActorCriticSpec(gamma, max_steps, 20, 1e6, std, ratio)
+    settings = ActorCriticSpec(gamma, max_steps, 20, 1e6, std, ratio, explore, natural)
     return env, feat, alpha, settings
 
 
@@ -109,11 +109,13 @@ def naive_env_of(env) -> dict:
     return {k: getattr(env, k) for k in keys}
 
 
-def test_kernel_equals_reference_draw_for_draw():
+@pytest.mark.parametrize(("explore", "natural"), [(0.0, False), (0.5, True)])
+def test_kernel_equals_reference_draw_for_draw(explore, natural):
     """Small world, 2 seeds x 2 etas (3, 40) x 120 episodes, max_steps 15 (some truncations), gamma 0.98,
     sigma 0.6: the weights after the last episode equal the reference's to 1e-12 and the log
-    (outcome counts, steps) exactly; q_start (v(I), mu(I)) to 1e-12."""
-    env, feat, alpha, settings = small_setup()
+    (outcome counts, steps) exactly; q_start (v(I), mu(I)) to 1e-12. Also with half the episodes
+    from exploring starts and the natural gradient (the default options)."""
+    env, feat, alpha, settings = small_setup(explore=explore, natural=natural)
     model, spec = build_continuous(env), build_features(feat)
     eta = np.array([3.0, 3.0, 40.0, 40.0])
     seeds = np.array([0, 1, 0, 1])
@@ -124,7 +126,7 @@ def test_kernel_equals_reference_draw_for_draw():
     for r in range(4):
         gen = naive.generator(7, int(seeds[r]), rng.PHASE_TRAIN)
         (u, v), episodes = naive.one_step_actor_critic(
-            naive_env_of(env), nfeat, 1.0, 5.0, 0.98, eta[r], 0.6, 0.5, alpha, 15, gen
+            naive_env_of(env), nfeat, 1.0, 5.0, 0.98, eta[r], 0.6, 0.5, alpha, 15, gen, explore, natural
         )
         np.testing.assert_allclose(w[r, ACTOR], u, rtol=0, atol=1e-12)
         np.testing.assert_allclose(w[r, CRITIC], v, rtol=0, atol=1e-12)
@@ -167,7 +169,9 @@ def test_actor_critic_config_is_checked():
     raw = angle_raw()
     raw["train"]["algorithm"] = "actor_critic"
     exp = validate(raw, "x")
-    assert exp.to_dict()["train"]["actor_critic"] == {"std": 0.5, "actor_ratio": 0.05}
+    assert exp.to_dict()["train"]["actor_critic"] == {
+        "std": 0.35, "actor_ratio": 0.1, "explore": 0.5, "natural": True,
+    }  # fmt: skip
     assert "actor_critic" not in validate(paper_raw(), "x").to_dict()["train"]
     compass = paper_raw()
     compass["train"]["algorithm"] = "actor_critic"
@@ -290,15 +294,15 @@ def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
     assert res.exit_code == 0, res.output
     assert "actor-critic" in res.output and "mean heading" in res.output
     weights = np.load(out / "weights.npz")["weights"]
-    assert weights.shape == (4, 2, 64)
+    exp = load_experiment(out / "config.yaml")
+    world = world_of(exp)
+    assert weights.shape == (4, 2, world.spec.n_features)
     train = pd.read_csv(out / "train.csv")
     assert {"q_start_v", "q_start_mu"} <= set(train.columns)
     res = cli.invoke(app, ["estimate-risk", str(out), "--method", "mc"])
     assert res.exit_code == 0, res.output
     risk = pd.read_csv(out / "risk_summary.csv")
     assert (risk["mc_episodes"] == 400).all() and (risk["start_action"] == "mu").all()
-    exp = load_experiment(out / "config.yaml")
-    world = world_of(exp)
     runs = runs_of(world.exp)
     mc = mc_mean_heading(
         world.model, world.spec, weights, RewardSpec(1.0, 5.0), 400, exp.risk.max_steps,

@@ -12,7 +12,19 @@ Sutton & Barto (2nd ed.), section 13.5, "One-step Actor-Critic (episodic)", line
 - per step: ``delta = R + gamma v(S') - v(S)``; ``v += alpha_v delta x(S)``; ``u += alpha_u I
   delta (theta - mu(S)) / sigma^2 x(S)`` (the gradient of ``log N(theta; mu, sigma^2)`` in u);
   ``I *= gamma``. ``alpha_v`` is the schedule's alpha times ``FeatureSpec.alpha_scale``,
-  ``alpha_u`` that times ``ActorCriticSpec.actor_ratio``.
+  ``alpha_u`` that times ``ActorCriticSpec.actor_ratio``;
+- ``natural`` (default in the config): the actor's factor is ``(theta - mu)`` instead of
+  ``(theta - mu) / sigma^2``, the natural gradient of the mean (the inverse Fisher information of
+  a Gaussian's mean is sigma^2; Degris, Pilarski & Sutton 2012 scale the mean's update the same
+  way). The plain factor's step is ``1 / sigma^2`` times larger: at sigma 0.35 and a failure's
+  delta of ~eta = 70 it moved mu by radians per update;
+- ``explore`` (exploring starts, Sutton & Barto 5.3): that share of the episodes starts at a
+  uniform safe point of the box instead of I. From I alone the sampled headings never reached the
+  goal in 20,000 episodes of the paper world (6 runs), so the critic never saw it and failing at
+  once was the best the policy knew.
+
+Measured on experiments/quick-continuous-ac.yaml (docs/continuous-results.md, "The
+actor-critic"): without both options every run learns to fail at once.
 
 The sampled theta is what the gradient uses; it is wrapped to [-pi, pi) only for the move
 (``envs.continuous.move_angle``), never for the update. An episode capped at ``max_steps``
@@ -20,6 +32,9 @@ bootstraps its last update from ``v(S')`` and counts as truncated, never as a fa
 
 Draws per step, from the run's SFC64 stream (``riskrl.base.rng``, as ``sarsa.py``): one
 ziggurat ``normal`` for the heading (``theta = mu + sigma z``), then two for the noise (n1, n2).
+Per episode, only if ``explore > 0``: one uniform (below ``explore``: an exploring start), then
+for an exploring start two uniforms (x, then y) until the point is safe (not in an obstacle or a
+goal, inside the open box).
 Runs are independent (``prange``), so a run's result does not depend on the thread count or on
 which other runs are trained with it.
 
@@ -49,7 +64,7 @@ from riskrl.algorithms.common import (
 from riskrl.algorithms.features import FeatureSpec, action_value, active_features
 from riskrl.algorithms.mc import MCCounts, ordered_rollouts, tally
 from riskrl.base.jit import jit_parallel
-from riskrl.base.rng import ZIG, load, normal, store
+from riskrl.base.rng import ZIG, draw, load, normal, store
 from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, ContinuousModel, classify, move_angle
 
 ACTOR, CRITIC = 0, 1  # rows of a run's weights (2, F): the policy mean's, the critic's
@@ -70,13 +85,15 @@ class ActorCriticSpec(NamedTuple):
     max_weight: float
     std: float
     actor_ratio: float
+    explore: float = 0.0
+    natural: bool = False
 
     def typed(self) -> ActorCriticSpec:
-        if self.max_steps < 1 or self.log_every < 1 or not self.std > 0:
-            raise ValueError(f"max_steps, log_every must be >= 1 and std > 0, got {self}")
+        if self.max_steps < 1 or self.log_every < 1 or not self.std > 0 or not 0 <= self.explore <= 1:
+            raise ValueError(f"max_steps, log_every must be >= 1, std > 0, explore in [0, 1], got {self}")
         return ActorCriticSpec(
             float(self.gamma), int(self.max_steps), int(self.log_every), float(self.max_weight),
-            float(self.std), float(self.actor_ratio),
+            float(self.std), float(self.actor_ratio), float(self.explore), bool(self.natural),
         )  # fmt: skip
 
 
@@ -98,6 +115,11 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
     log_every = settings.log_every
     std = settings.std
     var = std * std
+    # The actor's gradient factor: (theta - mu) / sigma^2 (the plain gradient) or, natural,
+    # (theta - mu) (the natural gradient of the mean: the plain one times sigma^2, the inverse
+    # Fisher information of a Gaussian's mean; Degris, Pilarski & Sutton 2012).
+    inv_var = 1.0 if settings.natural else 1.0 / var
+    explore = settings.explore
     episodes = schedule.shape[1]
     n_active = spec.n_active
     box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
@@ -122,6 +144,18 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
             x = x0
             y = y0
             cur = 2
+            if explore > 0.0:  # exploring starts: one uniform, then uniforms until a safe point
+                rs, u = draw(rs)
+                if u < explore:
+                    kind = CELL_UNSAFE
+                    while kind != CELL_SAFE:
+                        rs, u = draw(rs)
+                        x = box[0] + (box[2] - box[0]) * u
+                        rs, u = draw(rs)
+                        y = box[1] + (box[3] - box[1]) * u
+                        kind = classify(box, obstacles, goals, False, x, y, x, y)
+                    cur = 0
+                    active_features(spec, x, y, idx, val, cur)
             discount = 1.0  # I
             t = 0
             ret = 0.0
@@ -151,7 +185,7 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
                     v_next = action_value(wr, CRITIC, idx, val, nxt, n_active)
                 delta = step_reward + gamma * v_next - v_s
                 critic_step = alpha_v * delta
-                actor_step = alpha_u * discount * delta * ((theta - mu) / var)
+                actor_step = alpha_u * discount * delta * ((theta - mu) * inv_var)
                 for k in range(n_active):
                     j = idx[cur, k]
                     wr[CRITIC, j] += critic_step * val[cur, k]

@@ -165,11 +165,17 @@ class Schedule(_Model):
 
 class ActorCriticOptions(_Model):
     """``train.actor_critic``: the Gaussian policy of ``train.algorithm: actor_critic``
-    (``algorithms.actor_critic``): its fixed ``std`` (radians) and the actor's step size as a
-    multiple of the critic's (``actor_ratio``; the critic's is the schedule's alpha)."""
+    (``algorithms.actor_critic``): its fixed ``std`` (radians), the actor's step size as a
+    multiple of the critic's (``actor_ratio``; the critic's is the schedule's alpha), the share
+    of episodes started at a uniform safe point of the box (``explore``: exploring starts) and
+    whether the actor follows the natural gradient of the mean (``natural``: the plain gradient
+    times std^2). Defaults chosen by measurement (docs/continuous-results.md); the first version
+    (std 0.5, actor_ratio 0.05, explore 0, natural false) learned to fail at once."""
 
-    std: Annotated[Float, Field(gt=0.0)] = 0.5
-    actor_ratio: Annotated[Float, Field(gt=0.0)] = 0.05
+    std: Annotated[Float, Field(gt=0.0)] = 0.35
+    actor_ratio: Annotated[Float, Field(gt=0.0)] = 0.1
+    explore: Probability = 0.5
+    natural: bool = True
 
 
 @dataclass(frozen=True)

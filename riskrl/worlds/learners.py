@@ -88,7 +88,7 @@ def _sarsa_mc(world, policy, rewards, streams, episodes, group, chunker):
 
 def _ac_learn(world, runs, rewards, settings, values, streams, chunker=None):
     opts = world.exp.train.actor_critic
-    spec = ActorCriticSpec(*settings, opts.std, opts.actor_ratio)
+    spec = ActorCriticSpec(*settings, opts.std, opts.actor_ratio, opts.explore, opts.natural)
     return actor_critic(world.model, world.spec, rewards, runs.eta, values, spec, streams, chunker)
 
 

@@ -676,17 +676,21 @@ def one_step_actor_critic(
     return (u, v), episodes
 
 
-def monte_carlo_mean_heading(env, feat, u, episodes, max_steps, gen):
+def monte_carlo_mean_heading(env, feat, u, episodes, max_steps, gen, std=0.0):
     """Rollouts of the greedy, mean-heading policy theta = u . x(s) (no sampling): outcome
-    counts and total steps; per step the noise pair only."""
+    counts and total steps; per step the noise pair only. std > 0: the stochastic policy
+    theta = u . x(s) + std z, one normal for z before the noise pair."""
     counts = [0, 0, 0]
     steps = 0
     for _ in range(episodes):
         x, y = env["start"]
         t, outcome = 0, OUTCOME_TIMEOUT
         while t < max_steps:
+            theta = dot(u, features(feat, x, y))
+            if std > 0.0:
+                theta = theta + std * normal(gen)
             n1, n2 = normal_pair(gen)
-            x, y, kind = angle_step(env, x, y, dot(u, features(feat, x, y)), n1, n2)
+            x, y, kind = angle_step(env, x, y, theta, n1, n2)
             t += 1
             if kind != CELL_SAFE:
                 outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL

@@ -142,9 +142,11 @@ def test_kernel_equals_reference_draw_for_draw(explore, natural):
     assert totals.min() > 0, f"the test should see goals, failures and truncations: {totals}"
 
 
-def test_mean_heading_monte_carlo_equals_reference():
+@pytest.mark.parametrize("std", [0.0, 0.4])
+def test_mean_heading_monte_carlo_equals_reference(std):
     """The small world, the weights of 4 runs after 120 episodes (as above): 300 rollouts of each
-    mean-heading policy, capped at 15 steps, from the PHASE_MC stream: counts and steps exact."""
+    policy (the mean heading, std 0; the stochastic policy, std 0.4), capped at 15 steps, from
+    the PHASE_MC stream: counts and steps exact."""
     env, feat, alpha, settings = small_setup()
     model, spec = build_continuous(env), build_features(feat)
     eta = np.array([3.0, 3.0, 40.0, 40.0])
@@ -152,12 +154,12 @@ def test_mean_heading_monte_carlo_equals_reference():
     train = rng.stream_states(7, seeds, rng.PHASE_TRAIN)
     w, _, _ = actor_critic(model, spec, RewardSpec(1.0, 5.0), eta, alpha, settings, train)
     streams = rng.stream_states(7, seeds, rng.PHASE_MC)
-    mc = mc_mean_heading(model, spec, w, RewardSpec(1.0, 5.0), 300, 15, streams, group=eta)
+    mc = mc_mean_heading(model, spec, w, RewardSpec(1.0, 5.0), 300, 15, streams, group=eta, std=std)
     nfeat = {"type": "tile", "low": feat.low, "high": feat.high, "width": feat.width, "tilings": 2}
     for r in range(4):
         gen = naive.generator(7, int(seeds[r]), rng.PHASE_MC)
         counts, steps = naive.monte_carlo_mean_heading(
-            naive_env_of(env), nfeat, list(w[r, ACTOR]), 300, 15, gen
+            naive_env_of(env), nfeat, list(w[r, ACTOR]), 300, 15, gen, std
         )
         assert mc.counts[r].tolist() == counts and mc.steps[r] == steps
     assert (mc.counts > 0).sum(axis=0).min() > 0, f"every outcome should occur: {mc.counts}"
@@ -170,7 +172,7 @@ def test_actor_critic_config_is_checked():
     raw["train"]["algorithm"] = "actor_critic"
     exp = validate(raw, "x")
     assert exp.to_dict()["train"]["actor_critic"] == {
-        "std": 0.35, "actor_ratio": 0.1, "explore": 0.5, "natural": True,
+        "std": 0.35, "actor_ratio": 0.1, "explore": 0.5, "natural": True, "risk_policy": "mean",
     }  # fmt: skip
     assert "actor_critic" not in validate(paper_raw(), "x").to_dict()["train"]
     compass = paper_raw()
@@ -309,8 +311,9 @@ def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
         runs.streams(exp.train.seed, rng.PHASE_MC),
     )  # fmt: skip
     np.testing.assert_array_equal(risk["p_fail_mc"].to_numpy(), mc.counts[:, 1] / 400)
-    res = cli.invoke(app, ["estimate-risk", str(out), "--method", "td"])
-    assert res.exit_code == 2 and "--method td: does not apply" in res.output
+    res = cli.invoke(app, ["estimate-risk", str(out), "--method", "td", "--set", "risk.episodes=200"])
+    assert res.exit_code == 0, res.output
+    assert pd.read_csv(out / "risk_summary.csv")["p_fail_td"].between(0, 1.05).all()
     # report: the figures of discrete actions are skipped with a line, not drawn from an empty table
     res = cli.invoke(app, ["report", str(out)])
     assert res.exit_code == 0, res.output

@@ -287,11 +287,12 @@ def actor_critic(
 
 
 @jit_parallel
-def _mc_mean_heading(model, spec, weights, rewards, episodes, max_steps, rng, out):
-    """Roll out the greedy (mean-heading) policy theta = mu(s) of weights[r] (2, F) ``episodes``
-    times from I for every run r: two ``normal`` draws per step (the noise; no heading draw).
-    out: MCCounts (counts (R, 3), steps (R,), travel (R, 2) sum and sum of squares), accumulated
-    in place."""
+def _mc_heading(model, spec, std, weights, rewards, episodes, max_steps, rng, out):
+    """Roll out the policy of weights[r] (2, F) ``episodes`` times from I for every run r: std 0
+    the greedy (mean-heading) policy theta = mu(s), two ``normal`` draws per step (the noise; no
+    heading draw); std > 0 the stochastic policy theta = mu(s) + std z, one ``normal`` for z
+    before the noise pair (the training kernel's order). out: MCCounts (counts (R, 3), steps
+    (R,), travel (R, 2) sum and sum of squares), accumulated in place."""
     step_cost = rewards.step_cost
     goal_reward = rewards.goal_reward
     counts, steps, travel_sums = out.counts, out.steps, out.travel
@@ -312,6 +313,9 @@ def _mc_mean_heading(model, spec, weights, rewards, episodes, max_steps, rng, ou
             while t < max_steps:
                 active_features(spec, x, y, idx, val, 0)
                 mu = action_value(wr, ACTOR, idx, val, 0, n_active)
+                if std > 0.0:
+                    rs, z = normal(rs, zig)
+                    mu = mu + std * z
                 rs, n1 = normal(rs, zig)
                 rs, n2 = normal(rs, zig)
                 x2, y2 = move_angle(beta, noise_std, x, y, mu, n1, n2)
@@ -336,13 +340,15 @@ def mc_mean_heading(
     rng: np.ndarray,
     group: np.ndarray | None = None,
     chunker: Chunker | None = None,
+    std: float = 0.0,
 ) -> MCCounts:
     """Monte Carlo rollouts of each run's greedy, mean-heading policy (theta = mu(s), no
-    sampling); weights (R, 2, F), rng (R, 4) (copied). ``group``, ``chunker``: as
-    ``mc.mc_continuous``'s (speed and progress only: results do not depend on them)."""
+    sampling) or, ``std > 0``, of its stochastic policy N(mu(s), std^2); weights (R, 2, F), rng
+    (R, 4) (copied). ``group``, ``chunker``: as ``mc.mc_continuous``'s (speed and progress only:
+    results do not depend on them)."""
     weights = np.ascontiguousarray(weights, dtype=np.float64)
     args = (weights, rewards, episodes, max_steps, rng, group, chunker)
-    return ordered_rollouts(_mc_mean_heading, (model, spec), *args)
+    return ordered_rollouts(_mc_heading, (model, spec, float(std)), *args)
 
 
 def mean_heading(spec: FeatureSpec, weights: np.ndarray, x: float, y: float) -> float:

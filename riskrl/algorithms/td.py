@@ -19,7 +19,7 @@ from riskrl.algorithms.common import Chunker, TDSpec, argmax_first, episode_chun
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, draw, load, normal, store
-from riskrl.envs.continuous import ContinuousModel, classify, move
+from riskrl.envs.continuous import ContinuousModel, classify, move, move_angle
 from riskrl.envs.finite import (
     FiniteModel,
     kernel_form,
@@ -255,12 +255,19 @@ def td_continuous(
     only: results do not depend on it). ``rng`` is copied, not advanced. ``chunker``: as
     ``q_learning``'s (a run that diverged in one chunk is not resumed in the next).
     """
+    return _td_runs(_td_continuous, (model, spec), weights, alpha, settings, rng, group, chunker)
+
+
+def _td_runs(kernel, fixed, weights, alpha, settings, rng, group, chunker):
+    """``kernel(*fixed, weights, alpha, settings, rng, v, log_v, steps, diverged)`` over the
+    episode chunks, runs dealt out by ``interleaved(group)``: the continuous TD(0) kernels' one
+    wrapper (``td_continuous``, ``td_heading``)."""
     weights = np.ascontiguousarray(weights, dtype=np.float64)
     n_runs = weights.shape[0]
-    if rng.shape != (n_runs, 4) or weights.shape[2] != spec.n_features:
+    if rng.shape != (n_runs, 4) or weights.shape[2] != spec_features(fixed):
         raise ValueError("rng must be (R, 4) and weights (R, A, spec.n_features)")
     settings = settings.typed()
-    v = np.zeros((n_runs, spec.n_features))
+    v = np.zeros((n_runs, spec_features(fixed)))
     log_v = np.full((n_runs, n_blocks(len(alpha), settings.log_every)), np.nan)
     steps = np.zeros(n_runs, dtype=np.int64)
     diverged = np.zeros(n_runs, dtype=np.bool_)
@@ -268,16 +275,128 @@ def td_continuous(
     weights, rng, alpha = weights[order], rng[order], np.asarray(alpha, float)
     for first, last in episode_chunks(len(alpha), chunker, settings.log_every):
         if (first, last) == (0, len(alpha)):
-            _td_continuous(model, spec, weights, alpha, settings, rng, v, log_v, steps, diverged)
+            kernel(*fixed, weights, alpha, settings, rng, v, log_v, steps, diverged)
             continue
         alive = np.flatnonzero(~diverged)  # a diverged run stopped for good
         part = np.full((alive.size, n_blocks(last - first, settings.log_every)), np.nan)
         sub = (rng[alive], v[alive], steps[alive], diverged[alive])
         a = np.ascontiguousarray(alpha[first:last])
-        _td_continuous(model, spec, weights[alive], a, settings, *sub[:2], part, *sub[2:])
+        kernel(*fixed, weights[alive], a, settings, *sub[:2], part, *sub[2:])
         rng[alive], v[alive], steps[alive], diverged[alive] = sub
         b0 = first // settings.log_every
         log_v[alive, b0 : b0 + part.shape[1]] = part
     inverse = np.argsort(order)
     v, log_v, steps, diverged = v[inverse], log_v[inverse], steps[inverse], diverged[inverse]
     return v, log_v, int(steps.sum()), diverged
+
+
+def spec_features(fixed: tuple) -> int:
+    """The feature count of a TD kernel's fixed arguments (model, spec, ...)."""
+    return fixed[1].n_features
+
+
+@jit_parallel
+def _td_heading(model, spec, std, weights, alpha, settings, rng, v, log_v, steps, diverged):
+    """Algorithm 4 for heading policies (the actor-critic's, ``algorithms.actor_critic``):
+    weights (R, 2, F), row 0 the mean heading mu(s) = u . x(s) (row 1, the critic, unused); the
+    heading is mu(s) (std 0: the greedy policy) or mu(s) + std z (std > 0: the stochastic one,
+    one ``normal`` for z before the noise pair). Otherwise as ``_td_continuous``: v (R, F), the
+    target 1 on a failure (and at the cap with ``timeout_fail``), 0 at a goal."""
+    max_steps = settings.max_steps
+    timeout_fail = settings.timeout_fail
+    log_every = settings.log_every
+    max_weight = settings.max_weight
+    episodes = alpha.shape[0]
+    n_active = spec.n_active
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    noise_std, segment = model.noise_std, model.segment
+    x0 = model.start[0]
+    y0 = model.start[1]
+    zig = ZIG
+    for r in prange(v.shape[0]):
+        wr = weights[r]
+        vr = v[r]
+        rs = load(rng, r)
+        idx = np.empty((3, n_active), dtype=np.int64)
+        val = np.empty((3, n_active))
+        for k in range(n_active):
+            idx[2, k] = active_index(spec, k, x0, y0)
+            val[2, k] = active_value(spec, k, x0, y0)
+        stop = False
+        block = 0
+        in_block = 0
+        for ep in range(episodes):
+            a_ep = alpha[ep] * spec.alpha_scale
+            x = x0
+            y = y0
+            cur = 2
+            t = 0
+            while True:
+                theta = 0.0
+                for k in range(n_active):
+                    theta += wr[0, idx[cur, k]] * val[cur, k]
+                if std > 0.0:
+                    rs, z = normal(rs, zig)
+                    theta += std * z
+                rs, n1 = normal(rs, zig)
+                rs, n2 = normal(rs, zig)
+                x2, y2 = move_angle(beta, noise_std, x, y, theta, n1, n2)
+                kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
+                t += 1
+                nxt = 1 if cur == 0 else 0
+                v_s = 0.0
+                for k in range(n_active):
+                    v_s += vr[idx[cur, k]] * val[cur, k]
+                if kind == CELL_GOAL:
+                    target = 0.0
+                elif kind == CELL_UNSAFE:
+                    target = 1.0
+                elif t >= max_steps and timeout_fail:
+                    target = 1.0
+                else:
+                    target = 0.0
+                    for k in range(n_active):
+                        idx[nxt, k] = active_index(spec, k, x2, y2)
+                        val[nxt, k] = active_value(spec, k, x2, y2)
+                        target += vr[idx[nxt, k]] * val[nxt, k]
+                delta = a_ep * (target - v_s)
+                for k in range(n_active):
+                    j = idx[cur, k]
+                    vr[j] += delta * val[cur, k]
+                    if not abs(vr[j]) <= max_weight:  # also catches NaN
+                        stop = True
+                if stop or kind != CELL_SAFE or t >= max_steps:
+                    break
+                x = x2
+                y = y2
+                cur = nxt
+            steps[r] += t
+            if stop:
+                diverged[r] = True
+                break
+            in_block += 1
+            if ep == episodes - 1 or in_block == log_every:
+                v_start = 0.0
+                for k in range(n_active):
+                    v_start += vr[idx[2, k]] * val[2, k]
+                log_v[r, block] = v_start
+                block += 1
+                in_block = 0
+        store(rng, r, rs)
+
+
+def td_heading(
+    model: ContinuousModel,
+    spec: FeatureSpec,
+    weights: np.ndarray,
+    alpha: np.ndarray,
+    settings: TDSpec,
+    rng: np.ndarray,
+    group: np.ndarray | None = None,
+    chunker: Chunker | None = None,
+    std: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """Semi-gradient TD(0) estimate of P_fail of each run's heading policy (weights (R, 2, F)
+    of the actor-critic): the mean heading (std 0) or the Gaussian policy N(mu(s), std^2).
+    Returns as ``td_continuous``."""
+    return _td_runs(_td_heading, (model, spec, float(std)), weights, alpha, settings, rng, group, chunker)

@@ -169,13 +169,17 @@ class ActorCriticOptions(_Model):
     multiple of the critic's (``actor_ratio``; the critic's is the schedule's alpha), the share
     of episodes started at a uniform safe point of the box (``explore``: exploring starts) and
     whether the actor follows the natural gradient of the mean (``natural``: the plain gradient
-    times std^2). Defaults chosen by measurement (docs/continuous-results.md); the first version
-    (std 0.5, actor_ratio 0.05, explore 0, natural false) learned to fail at once."""
+    times std^2); ``risk_policy``: the policy TD(0), Monte Carlo and online multipliers judge,
+    the greedy mean heading theta = mu(s) (``mean``, reported by default) or the Gaussian policy
+    the actor-critic samples from (``stochastic``). Defaults chosen by measurement
+    (docs/continuous-results.md); the first version (std 0.5, actor_ratio 0.05, explore 0,
+    natural false) learned to fail at once."""
 
     std: Annotated[Float, Field(gt=0.0)] = 0.35
     actor_ratio: Annotated[Float, Field(gt=0.0)] = 0.1
     explore: Probability = 0.5
     natural: bool = True
+    risk_policy: Literal["mean", "stochastic"] = "mean"
 
 
 @dataclass(frozen=True)

@@ -134,16 +134,14 @@ class ContinuousWorld(World):
     def td(self, policy, runs: Runs, progress: Progress, episodes: int | None = None, chunker=None):
         rk = self.exp.risk
         alpha = schedule_values(rk.schedule, rk.episodes if episodes is None else episodes)
-        _, trace, steps, diverged = td_continuous(
-            self.model,
-            self.spec,
-            policy,
-            alpha,
-            TDSpec.from_config(rk, self.exp.train.max_weight),
-            runs.streams(self.exp.train.seed, rngmod.PHASE_TD),
-            group=runs.group,
-            chunker=chunker,
-        )
+        args = (
+            alpha, TDSpec.from_config(rk, self.exp.train.max_weight),
+            runs.streams(self.exp.train.seed, rngmod.PHASE_TD), runs.group, chunker,
+        )  # fmt: skip
+        if self.kernel.td is not None:  # the learner's policy form (the actor-critic's headings)
+            _, trace, steps, diverged = self.kernel.td(self, policy, *args)
+        else:
+            _, trace, steps, diverged = td_continuous(self.model, self.spec, policy, *args)
         p_fail = trace[:, -1].copy()
         p_fail[diverged] = np.nan
         if diverged.any():

@@ -28,6 +28,7 @@ from riskrl.algorithms.mc import MCCounts, mc_continuous
 from riskrl.algorithms.multipliers import q_learning_online, sarsa_online
 from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.sarsa import sarsa, start_actions
+from riskrl.algorithms.td import td_heading
 from riskrl.base.config import LEARNERS as CONFIG_LEARNERS
 from riskrl.base.config import LearnerRule
 from riskrl.base.risk_methods import MC, TD
@@ -52,6 +53,7 @@ class Learner:
     rows: Callable[[Any], tuple[str, ...]] | None = None  # the params' rows (the log's q_start columns)
     start_actions: Callable[[Any, np.ndarray], np.ndarray] | None = None  # (world, policy) -> (R,)
     mc: Callable[..., MCCounts] | None = None  # (world, policy, rewards, streams, episodes, group, chunker)
+    td: Callable[..., tuple] | None = None  # (world, policy, alpha, settings, streams, group, chunker)
     risk_methods: tuple[str, ...] | None = None
 
     @property
@@ -92,9 +94,26 @@ def _ac_learn(world, runs, rewards, settings, values, streams, chunker=None):
     return actor_critic(world.model, world.spec, rewards, runs.eta, values, spec, streams, chunker)
 
 
+def _risk_std(world) -> float:
+    """The heading std of the policy the actor-critic's risk is estimated for: 0 for the mean
+    heading (``risk_policy: mean``), the training std for the stochastic policy."""
+    opts = world.exp.train.actor_critic
+    return RISK_POLICY_STD[opts.risk_policy](opts)
+
+
+RISK_POLICY_STD = {"mean": lambda opts: 0.0, "stochastic": lambda opts: float(opts.std)}
+
+
 def _ac_mc(world, policy, rewards, streams, episodes, group, chunker):
     return mc_mean_heading(
-        world.model, world.spec, policy, rewards, episodes, world.exp.risk.max_steps, streams, group, chunker
+        world.model, world.spec, policy, rewards, episodes, world.exp.risk.max_steps, streams, group, chunker,
+        _risk_std(world),
+    )  # fmt: skip
+
+
+def _ac_td(world, policy, alpha, settings, streams, group, chunker):
+    return td_heading(
+        world.model, world.spec, policy, alpha, settings, streams, group, chunker, _risk_std(world)
     )
 
 
@@ -116,13 +135,15 @@ _LEARNERS = (
         "actor_critic",
         lambda w: (
             f"one-step actor-critic (Gaussian heading, std {w.exp.train.actor_critic.std:g} rad, "
-            f"{w.exp.features.type} features, {w.spec.n_features} per row; risk: MC of the mean heading)"
+            f"{w.exp.features.type} features, {w.spec.n_features} per row; risk of the "
+            f"{'mean heading' if _risk_std(w) == 0 else 'stochastic policy'})"
         ),
         _ac_learn,
         rows=lambda w: ("v", "mu"),
         start_actions=lambda w, policy: np.ones(len(policy), dtype=np.int64),
         mc=_ac_mc,
-        risk_methods=(MC,),
+        td=_ac_td,
+        risk_methods=(TD, MC),
     ),
 )
 

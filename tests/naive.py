@@ -625,7 +625,8 @@ def one_step_actor_critic(
     explore > 0: exploring starts (S&B 5.3) -- per episode one uniform; below explore, the start
     is uniform in the box (two uniforms, x then y, redrawn until the point is safe).
     natural: the actor's factor is (theta - mu), the gradient times std^2 (Degris et al. 2012).
-    Returns (u, v) and per-episode (outcome, steps, return, (v(I), mu(I)) after the episode)."""
+    Returns (u, v) and per-episode (outcome, steps, return, (v(I), mu(I)) after the episode,
+    whether it started at I)."""
     x0, y0 = env["start"]
     F = len(features(feat, x0, y0))
     scale = 1.0 / feat["tilings"] if feat["type"] == "tile" else 1.0
@@ -636,7 +637,9 @@ def one_step_actor_critic(
         alpha_v = alpha[ep] * scale
         alpha_u = actor_ratio * alpha_v
         x, y = x0, y0  # initialise S
+        from_start = True
         if explore > 0.0 and gen.random() < explore:
+            from_start = False
             bx0, by0, bx1, by1 = env["box"]
             while True:
                 x = bx0 + (bx1 - bx0) * gen.random()
@@ -672,7 +675,7 @@ def one_step_actor_critic(
                 break
             x, y = x2, y2  # S <- S'
         phi0 = features(feat, x0, y0)
-        episodes.append((outcome, t, ret, (dot(v, phi0), dot(u, phi0))))
+        episodes.append((outcome, t, ret, (dot(v, phi0), dot(u, phi0)), from_start))
     return (u, v), episodes
 
 

@@ -131,11 +131,15 @@ def test_kernel_equals_reference_draw_for_draw(explore, natural):
         np.testing.assert_allclose(w[r, ACTOR], u, rtol=0, atol=1e-12)
         np.testing.assert_allclose(w[r, CRITIC], v, rtol=0, atol=1e-12)
         outcomes = np.array([e[0] for e in episodes])
+        from_i = np.array([e[4] for e in episodes])  # the log counts the episodes from I only
+        assert from_i.all() if explore == 0 else 0.3 < from_i.mean() < 0.7
         for block in range(log.counts.shape[1]):
             sl = slice(block * 20, (block + 1) * 20)
-            assert log.counts[r, block].tolist() == np.bincount(outcomes[sl], minlength=3).tolist()
-            assert log.steps[r, block] == sum(e[1] for e in episodes[sl])
-            np.testing.assert_allclose(log.ret[r, block], sum(e[2] for e in episodes[sl]), atol=1e-9)
+            mine = [e for e in episodes[sl] if e[4]]
+            want = np.bincount(outcomes[sl][from_i[sl]], minlength=3).tolist()
+            assert log.counts[r, block].tolist() == want
+            assert log.steps[r, block] == sum(e[1] for e in episodes[sl])  # all env steps
+            np.testing.assert_allclose(log.ret[r, block], sum(e[2] for e in mine), atol=1e-9)
             np.testing.assert_allclose(log.q_start[r, block], episodes[sl][-1][3], rtol=0, atol=1e-12)
     assert np.abs(w[:, ACTOR]).max() > 0.01, "the actor should have moved"
     totals = log.counts.sum(axis=(0, 1))
@@ -166,8 +170,8 @@ def test_mean_heading_monte_carlo_equals_reference(std):
 
 
 def test_actor_critic_config_is_checked():
-    """actor_critic needs continuous actions, has no constraint section yet; train.actor_critic is
-    for it only and is recorded only for it."""
+    """actor_critic needs continuous actions; train.actor_critic is for it only and is recorded
+    only for it; with a constraint section its exploring starts must leave episodes from I."""
     raw = angle_raw()
     raw["train"]["algorithm"] = "actor_critic"
     exp = validate(raw, "x")
@@ -186,11 +190,13 @@ def test_actor_critic_config_is_checked():
     raw["train"]["actor_critic"] = {"std": 0.0}
     with pytest.raises(ConfigError, match=r"train\.actor_critic\.std"):
         validate(raw, "x")
-    raw["train"]["actor_critic"] = None
+    raw["train"]["actor_critic"] = {"explore": 1.0}
     raw["rewards"]["eta"] = None
     raw["constraint"] = {"delta": [0.3], "update_every": 100}
-    with pytest.raises(ConfigError, match=r"constraint: online multipliers are not wired"):
+    with pytest.raises(ConfigError, match=r"train\.actor_critic\.explore: must be < 1 with a constraint"):
         validate(raw, "x")
+    raw["train"]["actor_critic"] = None
+    assert validate(raw, "x").constraint is not None  # online multipliers are wired to it
 
 
 # --------------------------------------------------------------------------------------------

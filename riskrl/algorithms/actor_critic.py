@@ -34,7 +34,10 @@ Draws per step, from the run's SFC64 stream (``riskrl.base.rng``, as ``sarsa.py`
 ziggurat ``normal`` for the heading (``theta = mu + sigma z``), then two for the noise (n1, n2).
 Per episode, only if ``explore > 0``: one uniform (below ``explore``: an exploring start), then
 for an exploring start two uniforms (x, then y) until the point is safe (not in an obstacle or a
-goal, inside the open box).
+goal, inside the open box). The log's outcome counts and returns are of the episodes from I only
+(so are train.csv's fractions and an online multiplier's cost), its steps of every episode (the
+env steps a run took; train.csv's mean_steps, steps over episodes from I, then overstates the
+episodes from I); its blocks are still ``log_every`` episodes of training.
 Runs are independent (``prange``), so a run's result does not depend on the thread count or on
 which other runs are trained with it.
 
@@ -144,6 +147,7 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
             x = x0
             y = y0
             cur = 2
+            cur_start = True
             if explore > 0.0:  # exploring starts: one uniform, then uniforms until a safe point
                 rs, u = draw(rs)
                 if u < explore:
@@ -155,6 +159,7 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
                         y = box[1] + (box[3] - box[1]) * u
                         kind = classify(box, obstacles, goals, False, x, y, x, y)
                     cur = 0
+                    cur_start = False
                     active_features(spec, x, y, idx, val, cur)
             discount = 1.0  # I
             t = 0
@@ -204,9 +209,10 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
                 for b in range(2):
                     q_start[r, block, 1 - b] = action_value(wr, b, idx, val, 2, n_active)
                 break
-            counts[r, block, outcome] += 1
-            steps_log[r, block] += t
-            ret_log[r, block] += ret
+            steps_log[r, block] += t  # every env step (speeds, the benchmark's env steps)
+            if cur_start:  # outcomes and returns (train.csv, a multiplier's cost): from I only
+                counts[r, block, outcome] += 1
+                ret_log[r, block] += ret
             in_block += 1
             if ep == episodes - 1 or in_block == log_every:
                 for b in range(2):

@@ -1,7 +1,8 @@
 """Online Lagrange multipliers learned beside the policy: dual ascent and the PID Lagrangian.
 
-The learner (grid Q-learning, Algorithm 1, or the continuous world's semi-gradient SARSA,
-Algorithm 3: ``QLearner`` / ``SarsaLearner``, their kernels kept in place) runs in chunks of
+The learner (grid Q-learning, Algorithm 1, the continuous world's semi-gradient SARSA,
+Algorithm 3, or its actor-critic for a free heading: ``QLearner`` / ``SarsaLearner`` /
+``ActorCriticLearner``, their kernels kept in place) runs in chunks of
 ``update_every`` episodes; after each chunk every run's eta is updated from the chunk's
 failure fraction ``c`` (the per-episode cost 1{entered an unsafe state}; with
 ``timeout_fails`` a capped episode counts as a failure too) against its threshold Delta:
@@ -45,6 +46,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from riskrl.algorithms.actor_critic import ActorCriticLearner, ActorCriticSpec
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_TIMEOUT, EpisodeLog, RewardSpec, TrainSpec
 from riskrl.algorithms.features import FeatureSpec
 from riskrl.algorithms.q_learning import QLearner
@@ -190,6 +192,26 @@ def q_learning_online(
     """Q-learning of ``len(delta)`` runs, each with its eta learned online against its Delta;
     snapshots are greedy actions (R, K, S). ``rng`` (R, 4) is copied, not advanced."""
     learner = QLearner(model, rewards, epsilon, alpha, settings, rng, np.asarray(delta, float))
+    return learn_online(learner, delta, spec, track)
+
+
+def actor_critic_online(
+    model: ContinuousModel,
+    features: FeatureSpec,
+    rewards: RewardSpec,
+    delta: np.ndarray,
+    alpha: np.ndarray,
+    settings: ActorCriticSpec,
+    spec: MultiplierSpec,
+    rng: np.ndarray,
+    track: Callable[[np.ndarray, int], np.ndarray] | None = None,
+) -> OnlineResult:
+    """The actor-critic (``algorithms.actor_critic``) of ``len(delta)`` runs with eta learned
+    online; snapshots are weights (R, K, 2, F). The cost is the failure rate of the chunk's
+    training episodes from I (exploring starts are not logged). A run that diverges keeps its
+    eta from then on, as SARSA's."""
+    group = np.asarray(delta, float)
+    learner = ActorCriticLearner(model, features, rewards, alpha, settings, rng, group)
     return learn_online(learner, delta, spec, track)
 
 

@@ -202,7 +202,7 @@ class LearnerRule:
 LEARNERS: dict[str, LearnerRule] = {
     "q_learning": LearnerRule(("grid", "finite", "racetrack")),
     "sarsa": LearnerRule(("continuous",), actions="finite"),
-    "actor_critic": LearnerRule(("continuous",), actions="free", online=False, options=ActorCriticOptions),
+    "actor_critic": LearnerRule(("continuous",), actions="free", options=ActorCriticOptions),
 }
 ENV_TYPES = ("grid", "continuous", "finite", "racetrack")  # the tags of Experiment.env's union
 FEATURE_WORLDS = ("continuous",)  # the worlds that take ``features``
@@ -301,6 +301,12 @@ class Experiment(_Model):
             raise ValueError(f"train.algorithm: {name} needs env.actions: {{type: continuous}}")
         if not rule.online and self.constraint is not None:
             raise ValueError(f"constraint: online multipliers are not wired to {name} yet")
+        ac = self.train.actor_critic
+        if self.constraint is not None and ac is not None and ac.explore >= 1:
+            raise ValueError(
+                "train.actor_critic.explore: must be < 1 with a constraint: section (the "
+                "multiplier's cost is the failure rate of the training episodes from the start)"
+            )
         for other, r in LEARNERS.items():
             if r.options is not None and other != name and getattr(self.train, other) is not None:
                 raise ValueError(f"train.{other}: only for train.algorithm: {other}")

@@ -25,7 +25,7 @@ import numpy as np
 
 from riskrl.algorithms.actor_critic import ActorCriticSpec, actor_critic, mc_mean_heading
 from riskrl.algorithms.mc import MCCounts, mc_continuous
-from riskrl.algorithms.multipliers import q_learning_online, sarsa_online
+from riskrl.algorithms.multipliers import actor_critic_online, q_learning_online, sarsa_online
 from riskrl.algorithms.q_learning import q_learning
 from riskrl.algorithms.sarsa import sarsa, start_actions
 from riskrl.algorithms.td import td_heading
@@ -88,10 +88,20 @@ def _sarsa_mc(world, policy, rewards, streams, episodes, group, chunker):
     )
 
 
-def _ac_learn(world, runs, rewards, settings, values, streams, chunker=None):
+def _ac_spec(world, settings) -> ActorCriticSpec:
     opts = world.exp.train.actor_critic
-    spec = ActorCriticSpec(*settings, opts.std, opts.actor_ratio, opts.explore, opts.natural)
+    return ActorCriticSpec(*settings, opts.std, opts.actor_ratio, opts.explore, opts.natural)
+
+
+def _ac_learn(world, runs, rewards, settings, values, streams, chunker=None):
+    spec = _ac_spec(world, settings)
     return actor_critic(world.model, world.spec, rewards, runs.eta, values, spec, streams, chunker)
+
+
+def _ac_online(world, delta, rewards, settings, values, streams, spec, track=None):
+    return actor_critic_online(
+        world.model, world.spec, rewards, delta, values, _ac_spec(world, settings), spec, streams, track
+    )
 
 
 def _risk_std(world) -> float:
@@ -139,6 +149,7 @@ _LEARNERS = (
             f"{'mean heading' if _risk_std(w) == 0 else 'stochastic policy'})"
         ),
         _ac_learn,
+        _ac_online,
         rows=lambda w: ("v", "mu"),
         start_actions=lambda w, policy: np.ones(len(policy), dtype=np.int64),
         mc=_ac_mc,

@@ -43,7 +43,7 @@ def angle_env(**changes) -> ContinuousEnv:
 def test_continuous_actions_are_recorded_and_sarsa_refuses_them():
     env = angle_env()
     assert env.actions.type == "continuous"
-    assert env.model_dump(mode="json")["actions"] == CONTINUOUS  # recorded: loads back the same world
+    assert env.model_dump(mode="json")["actions"] == CONTINUOUS | {"reference_headings": 64}  # recorded
     model = build_continuous(env)
     assert model.moves.shape == (0, 2) and model.headings.shape == (0, 2)
     raw = angle_raw()
@@ -328,16 +328,52 @@ def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
     assert not (out / "figures" / "policy.png").exists()
 
 
-def test_solve_refuses_continuous_actions_in_one_line(tmp_path):
-    """No DP over a free angle yet: `riskrl solve` says so (exit 2) and writes nothing."""
+def test_solve_a_free_angle_over_its_reference_headings(tmp_path):
+    """`riskrl solve` on a free-angle experiment solves the DP over env.actions.reference_headings
+    K headings (here 4, 20 x 20 cells, eta 15, sweep on [0, 20], 500 rollouts): optimal.csv names
+    headings (q_start_0deg ...) and its V(I) is the same world's over {type: headings, count: 4}
+    (the reference is that DP, not an approximation of it)."""
     from typer.testing import CliRunner
 
+    from riskrl.base.config import load_experiment
     from riskrl.cli import app
+    from riskrl.worlds import world_of
 
     out = tmp_path / "solve"
-    res = CliRunner().invoke(app, ["solve", "experiments/quick-continuous-ac.yaml", "--out", str(out)])
-    assert res.exit_code == 2 and "env.actions: type continuous has no DP reference yet" in res.output
-    assert len(res.output.strip().splitlines()) == 1 and not out.exists()
+    sets = ["env.actions.reference_headings=4", "rewards.eta=[15]", "risk.mc_episodes=500"]
+    args = ["solve", "experiments/quick-continuous-ac.yaml", "--out", str(out), "--resolution", "20"]
+    res = CliRunner().invoke(app, [*args, "--eta-max", "20", *[x for s in sets for x in ("--set", s)]])
+    assert res.exit_code == 0, res.output
+    opt = pd.read_csv(out / "optimal.csv")
+    assert {f"q_start_{a}deg" for a in (0, 90, 180, 270)} <= set(opt.columns)
+    assert opt["start_action"].str.endswith("deg").all()
+    assert set(pd.read_csv(out / "optimal_policy.csv")["action"]) <= {"0deg", "90deg", "180deg", "270deg"}
+    heads = load_experiment(
+        "experiments/quick-continuous-ac.yaml",
+        ["env.actions={type: headings, count: 4}", "train.algorithm=sarsa", "train.actor_critic=null"],
+    )
+    sol = world_of(heads).dp_reference(20).solve(1.0, 5.0, 15.0)
+    assert opt["v_start"].iloc[0] == pytest.approx(float(sol.q_start.max()), abs=1e-12)
+
+
+def test_the_free_angle_reference_improves_as_its_headings_grow():
+    """The paper world (the quick experiment's), 30 x 30 cells, eta 15 and 70: the DP
+    reference's V(I) (= -J) over reference_headings K = 4, 8, 16 never falls (the heading sets
+    nest, so the optimum over more headings is at least as good), within 1e-9, and 16 headings
+    beat 4 by more than 1. Measured: eta 15 -12.32, -8.67, -5.58; eta 70 -29.70, -20.35, -13.88
+    (cf. docs/continuous-results.md at 120 cells)."""
+    from riskrl.base.config import load_experiment
+    from riskrl.worlds import world_of
+
+    for eta in (15.0, 70.0):
+        values = []
+        for k in (4, 8, 16):
+            exp = load_experiment(
+                "experiments/quick-continuous-ac.yaml", [f"env.actions.reference_headings={k}"]
+            )
+            values.append(float(world_of(exp).dp_reference(30).solve(1.0, 5.0, eta).q_start.max()))
+        assert np.all(np.diff(values) >= -1e-9), (eta, values)
+        assert values[-1] > values[0] + 1.0, (eta, values)  # and finer headings do help here
 
 
 def test_the_gymnasium_env_of_a_free_angle_has_a_box_action_and_steps_by_the_angle():

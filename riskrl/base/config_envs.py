@@ -94,9 +94,13 @@ class HeadingActions(_Model):
 class ContinuousActions(_Model):
     """The heading angle theta in [-pi, pi) chosen freely (0 = east, counter-clockwise): the move
     is (beta1 cos theta, beta2 sin theta) plus the noise (``envs.continuous.move_angle``). Learned
-    by ``train.algorithm: actor_critic`` only (the tabular-action learners need a finite set)."""
+    by ``train.algorithm: actor_critic`` only (the tabular-action learners need a finite set).
+    ``reference_headings``: K of the DP reference (``riskrl solve``, the benchmark's optimum),
+    solved over K evenly spaced headings (docs/continuous-results.md: the DP converges in K,
+    P_fail moves by < 0.01 from 32 to 64)."""
 
     type: Literal["continuous"]
+    reference_headings: Annotated[Int, Field(ge=4)] = 64
 
 
 ActionSet = Annotated[CompassActions | HeadingActions | ContinuousActions, Field(discriminator="type")]

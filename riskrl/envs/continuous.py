@@ -48,6 +48,7 @@ __all__ = [
     "ContinuousModel",
     "action_labels",
     "build_continuous",
+    "reference_env",
     "heading_table",
     "free_angle",
     "classify",
@@ -112,6 +113,15 @@ def action_labels(env: ContinuousEnv) -> tuple[str, ...]:
         k = env.actions.count
         return tuple(f"{360.0 * i / k:g}deg" for i in range(k))
     return ACTIONS
+
+
+def reference_env(env: ContinuousEnv) -> ContinuousEnv:
+    """The world the DP reference solves: a free angle's over its ``reference_headings`` K
+    evenly spaced headings (the same dynamics at those angles), any finite action set's itself."""
+    if isinstance(env.actions, ContinuousActions):
+        count = env.actions.reference_headings
+        return env.model_copy(update={"actions": HeadingActions(type="headings", count=count)})
+    return env
 
 
 def build_continuous(env: ContinuousEnv) -> ContinuousModel:

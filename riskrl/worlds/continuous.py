@@ -31,8 +31,10 @@ from riskrl.envs.continuous import (
     ACTIONS,
     CELL_SAFE,
     ContinuousModel,
+    action_labels,
     build_continuous,
     free_angle,
+    reference_env,
 )
 from riskrl.exact.constrained import mixture_optimum
 from riskrl.exact.continuous_dp import (
@@ -83,6 +85,10 @@ class ContinuousWorld(World):
         self.model: ContinuousModel = build_continuous(exp.env)
         self.spec: FeatureSpec = build_features(exp.features or Features())
         self.kernel = learner_of(exp.train.algorithm)  # its policy rows, start actions and MC
+        # The DP reference's world: a free angle's over K headings (``reference_headings``).
+        ref_env = reference_env(exp.env)
+        self._ref_model = self.model if ref_env is exp.env else build_continuous(ref_env)
+        self._ref_names = action_labels(ref_env)
         self.learner = exp.train.algorithm
         self.risk_methods = self.kernel.risk_methods
         self.action_names = self.kernel.rows(self)
@@ -175,13 +181,9 @@ class ContinuousWorld(World):
     # The DP reference
 
     def dp_reference(self, resolution: int | None = None) -> ContinuousReference:
-        if free_angle(self.model):
-            raise BadInput(
-                "env.actions: type continuous has no DP reference yet; solve the same world over K "
-                "headings as its reference (--set env.actions.type=headings --set "
-                "env.actions.count=32 --set train.algorithm=sarsa --set train.actor_critic=null)"
-            )
-        return ContinuousReference.build(self.model, resolution)
+        """The DP over the world's actions, or for a free angle over ``reference_headings`` K
+        evenly spaced headings (its start action and policy name headings: ``0deg``, ...)."""
+        return ContinuousReference.build(self._ref_model, resolution)
 
     def dp_breakpoints(
         self, eta_max: float, ref: ContinuousReference, progress: Progress = quiet, n_eta: int = DEFAULT_SWEEP
@@ -201,7 +203,7 @@ class ContinuousWorld(World):
                     "steps": seg.values["steps_dp"],
                     "travel_return": -rw.step_cost * seg.values["steps_dp"]
                     + rw.goal_reward * seg.values["p_goal_dp"],
-                    "start_action": self.action_names[seg.solution.start_action],
+                    "start_action": self._ref_names[seg.solution.start_action],
                     "resolution": ref.grid.n,
                 }
                 for seg in segments
@@ -223,15 +225,15 @@ class ContinuousWorld(World):
         exp, rw = self.exp, self.exp.rewards
         row: dict[str, float | str] = {
             "eta": sol.eta,
-            "start_action": self.action_names[sol.start_action],
+            "start_action": self._ref_names[sol.start_action],
             "v_start": float(sol.q_start.max()),
         }
-        row.update({f"q_start_{a}": float(sol.q_start[i]) for i, a in enumerate(self.action_names)})
+        row.update({f"q_start_{a}": float(sol.q_start[i]) for i, a in enumerate(self._ref_names)})
         dp = ref.evaluate(sol)
         if mc:
             row.update(
                 mc_cell_policy(
-                    self.model,
+                    self._ref_model,
                     sol,
                     RewardSpec.from_config(rw),
                     exp.risk.mc_episodes,
@@ -274,13 +276,13 @@ class ContinuousWorld(World):
                         "seed": 0,
                         "x": cx[ii],
                         "y": cy[jj],
-                        "action": np.asarray(self.action_names)[sol.policy[ii, jj]],
+                        "action": np.asarray(self._ref_names)[sol.policy[ii, jj]],
                     }
                 )
             )
             last = rows[-1]
             progress(
-                f"solve: eta {eta:g}: DP {sol.sweeps} sweeps, start {self.action_names[sol.start_action]}, "
+                f"solve: eta {eta:g}: DP {sol.sweeps} sweeps, start {self._ref_names[sol.start_action]}, "
                 f"P_fail MC "
                 f"{last['p_fail']:.4f} [{last['p_fail_low']:.4f}, {last['p_fail_high']:.4f}], "
                 f"DP model {last['p_fail_dp']:.4f}"

@@ -211,12 +211,14 @@ class EveryN:
         return self.n
 
 
-def test_runs_are_bit_identical_across_threads_seed_subsets_and_chunks():
+@pytest.mark.parametrize(("explore", "natural"), [(0.0, False), (0.5, True)])
+def test_runs_are_bit_identical_across_threads_seed_subsets_and_chunks(explore, natural):
     """Small world, 6 seeds x 1 eta (8) x 120 episodes: 1 and 2 threads, all runs or only seeds
-    {1, 4}, one call or chunks of 40 episodes give the same weights and logs, bit for bit."""
+    {1, 4}, one call or chunks of 40 episodes give the same weights and logs, bit for bit; with
+    the first options and with the defaults (exploring starts, natural gradient)."""
     import numba
 
-    env, feat, alpha, settings = small_setup()
+    env, feat, alpha, settings = small_setup(explore=explore, natural=natural)
     model, spec, rewards = build_continuous(env), build_features(feat), RewardSpec(1.0, 5.0)
     seeds = np.arange(6)
     streams = rng.stream_states(11, seeds, rng.PHASE_TRAIN)

@@ -43,7 +43,7 @@ def angle_env(**changes) -> ContinuousEnv:
 def test_continuous_actions_are_recorded_and_sarsa_refuses_them():
     env = angle_env()
     assert env.actions.type == "continuous"
-    assert env.model_dump(mode="json")["actions"] == CONTINUOUS  # recorded: loads back the same world
+    assert env.model_dump(mode="json")["actions"] == CONTINUOUS | {"reference_headings": 64}  # recorded
     model = build_continuous(env)
     assert model.moves.shape == (0, 2) and model.headings.shape == (0, 2)
     raw = angle_raw()
@@ -94,13 +94,13 @@ SMALL_WORLD = {
 }
 
 
-def small_setup(max_steps=15, episodes=120, std=0.6, ratio=0.5, gamma=0.98):
+def small_setup(max_steps=15, episodes=120, std=0.6, ratio=0.5, gamma=0.98, explore=0.0, natural=False):
     """A box with an obstacle between the start and a goal to the east (segment collision), 2
     coarse tilings, short episodes: goals, failures and truncations all occur."""
     env = ContinuousEnv.model_validate(SMALL_WORLD)
     feat = Features.model_validate(SMALL_TILES)
     alpha = schedule_values(Schedule.model_validate({"type": "harmonic", "every": 20, "offset": 1}), episodes)
-    settings = ActorCriticSpec(gamma, max_steps, 20, 1e6, std, ratio)
+    settings = ActorCriticSpec(gamma, max_steps, 20, 1e6, std, ratio, explore, natural)
     return env, feat, alpha, settings
 
 
@@ -109,11 +109,13 @@ def naive_env_of(env) -> dict:
     return {k: getattr(env, k) for k in keys}
 
 
-def test_kernel_equals_reference_draw_for_draw():
+@pytest.mark.parametrize(("explore", "natural"), [(0.0, False), (0.5, True)])
+def test_kernel_equals_reference_draw_for_draw(explore, natural):
     """Small world, 2 seeds x 2 etas (3, 40) x 120 episodes, max_steps 15 (some truncations), gamma 0.98,
     sigma 0.6: the weights after the last episode equal the reference's to 1e-12 and the log
-    (outcome counts, steps) exactly; q_start (v(I), mu(I)) to 1e-12."""
-    env, feat, alpha, settings = small_setup()
+    (outcome counts, steps) exactly; q_start (v(I), mu(I)) to 1e-12. Also with half the episodes
+    from exploring starts and the natural gradient (the default options)."""
+    env, feat, alpha, settings = small_setup(explore=explore, natural=natural)
     model, spec = build_continuous(env), build_features(feat)
     eta = np.array([3.0, 3.0, 40.0, 40.0])
     seeds = np.array([0, 1, 0, 1])
@@ -124,25 +126,31 @@ def test_kernel_equals_reference_draw_for_draw():
     for r in range(4):
         gen = naive.generator(7, int(seeds[r]), rng.PHASE_TRAIN)
         (u, v), episodes = naive.one_step_actor_critic(
-            naive_env_of(env), nfeat, 1.0, 5.0, 0.98, eta[r], 0.6, 0.5, alpha, 15, gen
+            naive_env_of(env), nfeat, 1.0, 5.0, 0.98, eta[r], 0.6, 0.5, alpha, 15, gen, explore, natural
         )
         np.testing.assert_allclose(w[r, ACTOR], u, rtol=0, atol=1e-12)
         np.testing.assert_allclose(w[r, CRITIC], v, rtol=0, atol=1e-12)
         outcomes = np.array([e[0] for e in episodes])
+        from_i = np.array([e[4] for e in episodes])  # the log counts the episodes from I only
+        assert from_i.all() if explore == 0 else 0.3 < from_i.mean() < 0.7
         for block in range(log.counts.shape[1]):
             sl = slice(block * 20, (block + 1) * 20)
-            assert log.counts[r, block].tolist() == np.bincount(outcomes[sl], minlength=3).tolist()
-            assert log.steps[r, block] == sum(e[1] for e in episodes[sl])
-            np.testing.assert_allclose(log.ret[r, block], sum(e[2] for e in episodes[sl]), atol=1e-9)
+            mine = [e for e in episodes[sl] if e[4]]
+            want = np.bincount(outcomes[sl][from_i[sl]], minlength=3).tolist()
+            assert log.counts[r, block].tolist() == want
+            assert log.steps[r, block] == sum(e[1] for e in episodes[sl])  # all env steps
+            np.testing.assert_allclose(log.ret[r, block], sum(e[2] for e in mine), atol=1e-9)
             np.testing.assert_allclose(log.q_start[r, block], episodes[sl][-1][3], rtol=0, atol=1e-12)
     assert np.abs(w[:, ACTOR]).max() > 0.01, "the actor should have moved"
     totals = log.counts.sum(axis=(0, 1))
     assert totals.min() > 0, f"the test should see goals, failures and truncations: {totals}"
 
 
-def test_mean_heading_monte_carlo_equals_reference():
+@pytest.mark.parametrize("std", [0.0, 0.4])
+def test_mean_heading_monte_carlo_equals_reference(std):
     """The small world, the weights of 4 runs after 120 episodes (as above): 300 rollouts of each
-    mean-heading policy, capped at 15 steps, from the PHASE_MC stream: counts and steps exact."""
+    policy (the mean heading, std 0; the stochastic policy, std 0.4), capped at 15 steps, from
+    the PHASE_MC stream: counts and steps exact."""
     env, feat, alpha, settings = small_setup()
     model, spec = build_continuous(env), build_features(feat)
     eta = np.array([3.0, 3.0, 40.0, 40.0])
@@ -150,24 +158,26 @@ def test_mean_heading_monte_carlo_equals_reference():
     train = rng.stream_states(7, seeds, rng.PHASE_TRAIN)
     w, _, _ = actor_critic(model, spec, RewardSpec(1.0, 5.0), eta, alpha, settings, train)
     streams = rng.stream_states(7, seeds, rng.PHASE_MC)
-    mc = mc_mean_heading(model, spec, w, RewardSpec(1.0, 5.0), 300, 15, streams, group=eta)
+    mc = mc_mean_heading(model, spec, w, RewardSpec(1.0, 5.0), 300, 15, streams, group=eta, std=std)
     nfeat = {"type": "tile", "low": feat.low, "high": feat.high, "width": feat.width, "tilings": 2}
     for r in range(4):
         gen = naive.generator(7, int(seeds[r]), rng.PHASE_MC)
         counts, steps = naive.monte_carlo_mean_heading(
-            naive_env_of(env), nfeat, list(w[r, ACTOR]), 300, 15, gen
+            naive_env_of(env), nfeat, list(w[r, ACTOR]), 300, 15, gen, std
         )
         assert mc.counts[r].tolist() == counts and mc.steps[r] == steps
     assert (mc.counts > 0).sum(axis=0).min() > 0, f"every outcome should occur: {mc.counts}"
 
 
 def test_actor_critic_config_is_checked():
-    """actor_critic needs continuous actions, has no constraint section yet; train.actor_critic is
-    for it only and is recorded only for it."""
+    """actor_critic needs continuous actions; train.actor_critic is for it only and is recorded
+    only for it; with a constraint section its exploring starts must leave episodes from I."""
     raw = angle_raw()
     raw["train"]["algorithm"] = "actor_critic"
     exp = validate(raw, "x")
-    assert exp.to_dict()["train"]["actor_critic"] == {"std": 0.5, "actor_ratio": 0.05}
+    assert exp.to_dict()["train"]["actor_critic"] == {
+        "std": 0.35, "actor_ratio": 0.1, "explore": 0.5, "natural": True, "risk_policy": "mean",
+    }  # fmt: skip
     assert "actor_critic" not in validate(paper_raw(), "x").to_dict()["train"]
     compass = paper_raw()
     compass["train"]["algorithm"] = "actor_critic"
@@ -180,11 +190,13 @@ def test_actor_critic_config_is_checked():
     raw["train"]["actor_critic"] = {"std": 0.0}
     with pytest.raises(ConfigError, match=r"train\.actor_critic\.std"):
         validate(raw, "x")
-    raw["train"]["actor_critic"] = None
+    raw["train"]["actor_critic"] = {"explore": 1.0}
     raw["rewards"]["eta"] = None
     raw["constraint"] = {"delta": [0.3], "update_every": 100}
-    with pytest.raises(ConfigError, match=r"constraint: online multipliers are not wired"):
+    with pytest.raises(ConfigError, match=r"train\.actor_critic\.explore: must be < 1 with a constraint"):
         validate(raw, "x")
+    raw["train"]["actor_critic"] = None
+    assert validate(raw, "x").constraint is not None  # online multipliers are wired to it
 
 
 # --------------------------------------------------------------------------------------------
@@ -199,12 +211,14 @@ class EveryN:
         return self.n
 
 
-def test_runs_are_bit_identical_across_threads_seed_subsets_and_chunks():
+@pytest.mark.parametrize(("explore", "natural"), [(0.0, False), (0.5, True)])
+def test_runs_are_bit_identical_across_threads_seed_subsets_and_chunks(explore, natural):
     """Small world, 6 seeds x 1 eta (8) x 120 episodes: 1 and 2 threads, all runs or only seeds
-    {1, 4}, one call or chunks of 40 episodes give the same weights and logs, bit for bit."""
+    {1, 4}, one call or chunks of 40 episodes give the same weights and logs, bit for bit; with
+    the first options and with the defaults (exploring starts, natural gradient)."""
     import numba
 
-    env, feat, alpha, settings = small_setup()
+    env, feat, alpha, settings = small_setup(explore=explore, natural=natural)
     model, spec, rewards = build_continuous(env), build_features(feat), RewardSpec(1.0, 5.0)
     seeds = np.arange(6)
     streams = rng.stream_states(11, seeds, rng.PHASE_TRAIN)
@@ -290,23 +304,24 @@ def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
     assert res.exit_code == 0, res.output
     assert "actor-critic" in res.output and "mean heading" in res.output
     weights = np.load(out / "weights.npz")["weights"]
-    assert weights.shape == (4, 2, 64)
+    exp = load_experiment(out / "config.yaml")
+    world = world_of(exp)
+    assert weights.shape == (4, 2, world.spec.n_features)
     train = pd.read_csv(out / "train.csv")
     assert {"q_start_v", "q_start_mu"} <= set(train.columns)
     res = cli.invoke(app, ["estimate-risk", str(out), "--method", "mc"])
     assert res.exit_code == 0, res.output
     risk = pd.read_csv(out / "risk_summary.csv")
     assert (risk["mc_episodes"] == 400).all() and (risk["start_action"] == "mu").all()
-    exp = load_experiment(out / "config.yaml")
-    world = world_of(exp)
     runs = runs_of(world.exp)
     mc = mc_mean_heading(
         world.model, world.spec, weights, RewardSpec(1.0, 5.0), 400, exp.risk.max_steps,
         runs.streams(exp.train.seed, rng.PHASE_MC),
     )  # fmt: skip
     np.testing.assert_array_equal(risk["p_fail_mc"].to_numpy(), mc.counts[:, 1] / 400)
-    res = cli.invoke(app, ["estimate-risk", str(out), "--method", "td"])
-    assert res.exit_code == 2 and "--method td: does not apply" in res.output
+    res = cli.invoke(app, ["estimate-risk", str(out), "--method", "td", "--set", "risk.episodes=200"])
+    assert res.exit_code == 0, res.output
+    assert pd.read_csv(out / "risk_summary.csv")["p_fail_td"].between(0, 1.05).all()
     # report: the figures of discrete actions are skipped with a line, not drawn from an empty table
     res = cli.invoke(app, ["report", str(out)])
     assert res.exit_code == 0, res.output
@@ -315,16 +330,52 @@ def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
     assert not (out / "figures" / "policy.png").exists()
 
 
-def test_solve_refuses_continuous_actions_in_one_line(tmp_path):
-    """No DP over a free angle yet: `riskrl solve` says so (exit 2) and writes nothing."""
+def test_solve_a_free_angle_over_its_reference_headings(tmp_path):
+    """`riskrl solve` on a free-angle experiment solves the DP over env.actions.reference_headings
+    K headings (here 4, 20 x 20 cells, eta 15, sweep on [0, 20], 500 rollouts): optimal.csv names
+    headings (q_start_0deg ...) and its V(I) is the same world's over {type: headings, count: 4}
+    (the reference is that DP, not an approximation of it)."""
     from typer.testing import CliRunner
 
+    from riskrl.base.config import load_experiment
     from riskrl.cli import app
+    from riskrl.worlds import world_of
 
     out = tmp_path / "solve"
-    res = CliRunner().invoke(app, ["solve", "experiments/quick-continuous-ac.yaml", "--out", str(out)])
-    assert res.exit_code == 2 and "env.actions: type continuous has no DP reference yet" in res.output
-    assert len(res.output.strip().splitlines()) == 1 and not out.exists()
+    sets = ["env.actions.reference_headings=4", "rewards.eta=[15]", "risk.mc_episodes=500"]
+    args = ["solve", "experiments/quick-continuous-ac.yaml", "--out", str(out), "--resolution", "20"]
+    res = CliRunner().invoke(app, [*args, "--eta-max", "20", *[x for s in sets for x in ("--set", s)]])
+    assert res.exit_code == 0, res.output
+    opt = pd.read_csv(out / "optimal.csv")
+    assert {f"q_start_{a}deg" for a in (0, 90, 180, 270)} <= set(opt.columns)
+    assert opt["start_action"].str.endswith("deg").all()
+    assert set(pd.read_csv(out / "optimal_policy.csv")["action"]) <= {"0deg", "90deg", "180deg", "270deg"}
+    heads = load_experiment(
+        "experiments/quick-continuous-ac.yaml",
+        ["env.actions={type: headings, count: 4}", "train.algorithm=sarsa", "train.actor_critic=null"],
+    )
+    sol = world_of(heads).dp_reference(20).solve(1.0, 5.0, 15.0)
+    assert opt["v_start"].iloc[0] == pytest.approx(float(sol.q_start.max()), abs=1e-12)
+
+
+def test_the_free_angle_reference_improves_as_its_headings_grow():
+    """The paper world (the quick experiment's), 30 x 30 cells, eta 15 and 70: the DP
+    reference's V(I) (= -J) over reference_headings K = 4, 8, 16 never falls (the heading sets
+    nest, so the optimum over more headings is at least as good), within 1e-9, and 16 headings
+    beat 4 by more than 1. Measured: eta 15 -12.32, -8.67, -5.58; eta 70 -29.70, -20.35, -13.88
+    (cf. docs/continuous-results.md at 120 cells)."""
+    from riskrl.base.config import load_experiment
+    from riskrl.worlds import world_of
+
+    for eta in (15.0, 70.0):
+        values = []
+        for k in (4, 8, 16):
+            exp = load_experiment(
+                "experiments/quick-continuous-ac.yaml", [f"env.actions.reference_headings={k}"]
+            )
+            values.append(float(world_of(exp).dp_reference(30).solve(1.0, 5.0, eta).q_start.max()))
+        assert np.all(np.diff(values) >= -1e-9), (eta, values)
+        assert values[-1] > values[0] + 1.0, (eta, values)  # and finer headings do help here
 
 
 def test_the_gymnasium_env_of_a_free_angle_has_a_box_action_and_steps_by_the_angle():

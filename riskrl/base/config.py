@@ -165,11 +165,21 @@ class Schedule(_Model):
 
 class ActorCriticOptions(_Model):
     """``train.actor_critic``: the Gaussian policy of ``train.algorithm: actor_critic``
-    (``algorithms.actor_critic``): its fixed ``std`` (radians) and the actor's step size as a
-    multiple of the critic's (``actor_ratio``; the critic's is the schedule's alpha)."""
+    (``algorithms.actor_critic``): its fixed ``std`` (radians), the actor's step size as a
+    multiple of the critic's (``actor_ratio``; the critic's is the schedule's alpha), the share
+    of episodes started at a uniform safe point of the box (``explore``: exploring starts) and
+    whether the actor follows the natural gradient of the mean (``natural``: the plain gradient
+    times std^2); ``risk_policy``: the policy TD(0), Monte Carlo and online multipliers judge,
+    the greedy mean heading theta = mu(s) (``mean``, reported by default) or the Gaussian policy
+    the actor-critic samples from (``stochastic``). Defaults chosen by measurement
+    (docs/continuous-results.md); the first version (std 0.5, actor_ratio 0.05, explore 0,
+    natural false) learned to fail at once."""
 
-    std: Annotated[Float, Field(gt=0.0)] = 0.5
-    actor_ratio: Annotated[Float, Field(gt=0.0)] = 0.05
+    std: Annotated[Float, Field(gt=0.0)] = 0.35
+    actor_ratio: Annotated[Float, Field(gt=0.0)] = 0.1
+    explore: Probability = 0.5
+    natural: bool = True
+    risk_policy: Literal["mean", "stochastic"] = "mean"
 
 
 @dataclass(frozen=True)
@@ -192,7 +202,7 @@ class LearnerRule:
 LEARNERS: dict[str, LearnerRule] = {
     "q_learning": LearnerRule(("grid", "finite", "racetrack")),
     "sarsa": LearnerRule(("continuous",), actions="finite"),
-    "actor_critic": LearnerRule(("continuous",), actions="free", online=False, options=ActorCriticOptions),
+    "actor_critic": LearnerRule(("continuous",), actions="free", options=ActorCriticOptions),
 }
 ENV_TYPES = ("grid", "continuous", "finite", "racetrack")  # the tags of Experiment.env's union
 FEATURE_WORLDS = ("continuous",)  # the worlds that take ``features``
@@ -291,6 +301,12 @@ class Experiment(_Model):
             raise ValueError(f"train.algorithm: {name} needs env.actions: {{type: continuous}}")
         if not rule.online and self.constraint is not None:
             raise ValueError(f"constraint: online multipliers are not wired to {name} yet")
+        ac = self.train.actor_critic
+        if self.constraint is not None and ac is not None and ac.explore >= 1:
+            raise ValueError(
+                "train.actor_critic.explore: must be < 1 with a constraint: section (the "
+                "multiplier's cost is the failure rate of the training episodes from the start)"
+            )
         for other, r in LEARNERS.items():
             if r.options is not None and other != name and getattr(self.train, other) is not None:
                 raise ValueError(f"train.{other}: only for train.algorithm: {other}")

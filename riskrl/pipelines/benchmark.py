@@ -41,7 +41,7 @@ from riskrl.base.config import ConfigError, Int, load_experiment, load_model
 from riskrl.base.files import BENCHMARK_CSV, BENCHMARK_MD, SUITE_YAML
 from riskrl.base.multiplier_methods import DEFAULT as DEFAULT_MULTIPLIER
 from riskrl.base.stats import bootstrap_interval
-from riskrl.pipelines.benchmark_methods import METHODS, NAMES, Probability, replica, sections
+from riskrl.pipelines.benchmark_methods import METHODS, NAMES, Outcome, Probability, replica, sections
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.report.benchmark_plots import write_benchmark_figures
 from riskrl.worlds import ReferenceKind, Runs, World, world_of
@@ -115,62 +115,113 @@ def _warm_up(world: World, suite: Suite) -> None:
     )  # fmt: skip
 
 
+def load_world(suite_path: Path, w: SuiteWorld) -> World:
+    """World ``w`` of the benchmark file at ``suite_path`` (ConfigError naming the file and the
+    world), its constraint section dropped: the methods set eta themselves."""
+    path = (Path(suite_path).parent / w.experiment).resolve()
+    try:
+        exp = load_experiment(path, w.set)
+    except ConfigError as e:
+        raise ConfigError(f"{suite_path}: worlds.{w.name}: {e}") from None
+    if exp.constraint is not None:
+        exp = exp.model_copy(update={"constraint": None})
+    return world_of(exp)
+
+
+# A cell's results: (delta, method, row name, master seed) -> Outcome
+CellOutcomes = dict[tuple[float, str, str, int], Outcome]
+
+
+def run_cell(
+    world: World, suite: Suite, w: SuiteWorld, seeds: list[int], progress: Progress = quiet
+) -> CellOutcomes:
+    """Every method and Delta of world ``w`` for the master seeds ``seeds`` (a cell of the
+    benchmark: in process all seeds of a world at once, on a cluster one seed per task; a
+    seed's outcomes do not depend on the seeds beside it)."""
+    _warm_up(world, suite)  # load the kernels from the JIT cache before any method is timed
+    prepared = {  # what each method computes once for the cell (its Deltas and seeds)
+        name: m.prepare(world, suite, w, seeds, progress)
+        for name, m in METHODS.items()
+        if name in suite.methods and m.prepare is not None
+    }
+    out: CellOutcomes = {}
+    for d in w.deltas:
+        for method in suite.methods:
+            m = METHODS[method]
+            progress(f"benchmark: {w.name}: Delta {d:g}: {method}, {len(seeds)} seeds")
+            for s in seeds:
+                outcomes = m.outcomes(world, prepared.get(method), suite, d, s)
+                for name, o in zip(m.rows, outcomes, strict=True):
+                    out[(d, method, name, s)] = o
+    return out
+
+
+def benchmark_row(
+    world: str, delta: float, method: str, seed: int, reference: str, sol, out: Outcome
+) -> dict:
+    """One row of benchmark.csv: method row ``method``'s outcome ``out`` for (world, Delta, master
+    seed) against the optimum ``sol`` (its travel_return J*, eta); ``reference`` its kind."""
+    j_star = sol.travel_return
+    return {
+        "world": world,
+        "delta": delta,
+        "method": method,
+        "seed": seed,
+        "reference": reference,
+        "j_star": j_star,
+        "eta_star": sol.eta,
+        "travel_return": out.travel_return,
+        "p_fail": out.p_fail,
+        "p_fail_low": out.p_fail_low,
+        "p_fail_high": out.p_fail_high,
+        "regret": j_star - out.travel_return,
+        "violation": max(0.0, out.p_fail - delta),
+        "feasible": bool(out.p_fail <= delta + 1e-9),
+        "eta": out.eta,
+        "train_episodes": out.train_episodes,
+        "env_steps": out.env_steps,
+        "wall_seconds": round(out.seconds, 4),
+        "note": out.note,
+    }
+
+
+def world_rows(
+    suite: Suite, w: SuiteWorld, reference: str, optimum: dict, outcomes: CellOutcomes
+) -> list[dict]:
+    """benchmark.csv's rows of world ``w`` from its cells' outcomes, in the file's order: Delta,
+    method (suite order), its rows, seed."""
+    rows = []
+    for d in w.deltas:
+        for method in suite.methods:
+            for s in range(suite.seeds):
+                for name in METHODS[method].rows:
+                    rows.append(
+                        benchmark_row(
+                            w.name, d, name, s, reference, optimum[d], outcomes[(d, method, name, s)]
+                        )
+                    )
+    return rows
+
+
+def world_optimum(world: World, suite: Suite, w: SuiteWorld, progress: Progress) -> tuple[dict, list]:
+    """Delta -> the world's constrained optimum, and the infeasible (world, Delta, min P_fail)."""
+    optimum = world.constrained_reference(list(w.deltas), suite.tune.eta_max, progress)
+    infeasible = []
+    for d, sol in optimum.items():
+        if not sol.feasible:
+            infeasible.append((w.name, d, sol.min_p_fail))
+            progress(f"benchmark: {w.name}: Delta {d:g} is infeasible (smallest P_fail {sol.min_p_fail:.4f})")
+    return optimum, infeasible
+
+
 def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> BenchmarkResult:
     rows, infeasible = [], []
     for w in suite.worlds:
-        path = (Path(suite_path).parent / w.experiment).resolve()
-        try:
-            exp = load_experiment(path, w.set)
-        except ConfigError as e:
-            raise ConfigError(f"{suite_path}: worlds.{w.name}: {e}") from None
-        if exp.constraint is not None:  # the methods set eta themselves
-            exp = exp.model_copy(update={"constraint": None})
-        world = world_of(exp)
-        optimum = world.constrained_reference(list(w.deltas), suite.tune.eta_max, progress)
-        for d, sol in optimum.items():
-            if not sol.feasible:
-                infeasible.append((w.name, d, sol.min_p_fail))
-                progress(
-                    f"benchmark: {w.name}: Delta {d:g} is infeasible (smallest P_fail {sol.min_p_fail:.4f})"
-                )
-        _warm_up(world, suite)  # load the kernels from the JIT cache before any method is timed
-        prepared = {  # what each method computes once for the world (its Deltas and seeds)
-            name: m.prepare(world, suite, w, progress)
-            for name, m in METHODS.items()
-            if name in suite.methods and m.prepare is not None
-        }
-        for d in w.deltas:
-            sol = optimum[d]
-            j_star = sol.travel_return
-            for method in suite.methods:
-                m = METHODS[method]
-                progress(f"benchmark: {w.name}: Delta {d:g}: {method}, {suite.seeds} seeds")
-                for s in range(suite.seeds):
-                    outcomes = m.outcomes(world, prepared.get(method), suite, d, s)
-                    for name, out in zip(m.rows, outcomes, strict=True):
-                        rows.append(
-                            {
-                                "world": w.name,
-                                "delta": d,
-                                "method": name,
-                                "seed": s,
-                                "reference": world.reference_kind.label,
-                                "j_star": j_star,
-                                "eta_star": sol.eta,
-                                "travel_return": out.travel_return,
-                                "p_fail": out.p_fail,
-                                "p_fail_low": out.p_fail_low,
-                                "p_fail_high": out.p_fail_high,
-                                "regret": j_star - out.travel_return,
-                                "violation": max(0.0, out.p_fail - d),
-                                "feasible": bool(out.p_fail <= d + 1e-9),
-                                "eta": out.eta,
-                                "train_episodes": out.train_episodes,
-                                "env_steps": out.env_steps,
-                                "wall_seconds": round(out.seconds, 4),
-                                "note": out.note,
-                            }
-                        )
+        world = load_world(suite_path, w)
+        optimum, bad = world_optimum(world, suite, w, progress)
+        infeasible += bad
+        outcomes = run_cell(world, suite, w, list(range(suite.seeds)), progress)
+        rows += world_rows(suite, w, world.reference_kind.label, optimum, outcomes)
     frame = pd.DataFrame(rows)
     return BenchmarkResult(frame, aggregate(frame), infeasible)
 

@@ -190,8 +190,10 @@ def tuned(world: World, suite: Suite, delta: float, master_seed: int, mixture: b
     return _outcome(judged(c), seconds=time.perf_counter() - t0, eta=c.eta, **used)
 
 
-def online(world: World, suite: Suite, deltas: list[float], method: str) -> dict:
-    """Every (Delta, seed) of one world with an online multiplier, in one parallel kernel call.
+def online(world: World, suite: Suite, deltas: list[float], method: str, seeds: list[int]) -> dict:
+    """Every (Delta, master seed in ``seeds``) of one world with an online multiplier, in one
+    parallel kernel call. Each row is its own stream and multiplier: a row's result does not
+    depend on the rows beside it (``tests/test_benchmark_cells.py`` checks split == joined).
 
     Returns (delta, master seed) -> (last-iterate Outcome, snapshot-mixture Outcome).
     """
@@ -204,7 +206,7 @@ def online(world: World, suite: Suite, deltas: list[float], method: str) -> dict
         log_every = spec.update_every
     settings = TrainSpec.from_config(tr)._replace(log_every=log_every)
     values = schedule_values(tr.schedule, suite.budget)
-    keys = [(d, s) for d in deltas for s in range(suite.seeds)]
+    keys = [(d, s) for d in deltas for s in seeds]
     # Seed s is the replica with master seed s (as the other methods), seed index 0.
     streams = np.concatenate([rngmod.stream_states(s, np.array([0]), rngmod.PHASE_TRAIN) for _, s in keys])
     delta = np.array([d for d, _ in keys])
@@ -229,8 +231,10 @@ def online(world: World, suite: Suite, deltas: list[float], method: str) -> dict
 
 @dataclass(frozen=True)
 class BenchmarkMethod:
-    """One method of the benchmark. ``prepare(world, suite, suite_world, progress)`` runs once
-    per world of the suite (its result is handed to ``outcomes``; None: nothing to share);
+    """One method of the benchmark. ``prepare(world, suite, suite_world, seeds, progress)`` runs
+    once per cell of the benchmark (a world and its master seeds ``seeds``: all of them in
+    process, one per task on a cluster; its result is handed to ``outcomes``; None: nothing to
+    share), so a seed's outcome must not depend on the seeds prepared beside it;
     ``outcomes(world, prepared, suite, delta, master_seed)`` gives one Outcome per name of
     ``rows``; ``master_seed`` is the replica (``benchmark.csv``'s ``seed``)."""
 
@@ -239,7 +243,7 @@ class BenchmarkMethod:
     section: str | None = None  # its settings section of the suite file (``fixed_eta:``, ...)
     settings: type[BaseModel] | None = None  # that section's model (defaults declared there)
     min_budget: Callable[[Any], int] = lambda settings: 1  # episodes the budget must cover
-    prepare: Callable[[World, Suite, SuiteWorld, Progress], Any] | None = None
+    prepare: Callable[[World, Suite, SuiteWorld, list[int], Progress], Any] | None = None
     rows: tuple[str, ...] = ()  # benchmark.csv's method values (default: the name)
 
     def __post_init__(self) -> None:
@@ -251,15 +255,19 @@ class BenchmarkMethod:
         return None if self.section is None else getattr(suite, self.section)
 
 
-def _prepare_fixed(world: World, suite: Suite, w: SuiteWorld, progress: Progress) -> dict:
-    progress(f"benchmark: {w.name}: fixed-eta grid, {suite.seeds} seeds")
-    return {s: fixed_eta_runs(world, suite, s) for s in range(suite.seeds)}
+def _prepare_fixed(world: World, suite: Suite, w: SuiteWorld, seeds: list[int], progress: Progress) -> dict:
+    progress(f"benchmark: {w.name}: fixed-eta grid, {_seeds_text(seeds)}")
+    return {s: fixed_eta_runs(world, suite, s) for s in seeds}
+
+
+def _seeds_text(seeds: list[int]) -> str:
+    return f"seed {seeds[0]}" if len(seeds) == 1 else f"{len(seeds)} seeds"
 
 
 def _online_method(name: str) -> BenchmarkMethod:
-    def prepare(world: World, suite: Suite, w: SuiteWorld, progress: Progress) -> dict:
-        progress(f"benchmark: {w.name}: {name} multiplier, {len(w.deltas)} Deltas x {suite.seeds} seeds")
-        return online(world, suite, list(w.deltas), name)
+    def prepare(world: World, suite: Suite, w: SuiteWorld, seeds: list[int], progress: Progress) -> dict:
+        progress(f"benchmark: {w.name}: {name} multiplier, {len(w.deltas)} Deltas x {_seeds_text(seeds)}")
+        return online(world, suite, list(w.deltas), name, seeds)
 
     return BenchmarkMethod(
         name, lambda world, learned, suite, d, s: learned[(d, s)], name, Multiplier,

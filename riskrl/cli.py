@@ -32,6 +32,8 @@ from riskrl.base.errors import (
     signal_received,
 )
 from riskrl.cli_commands import COMMANDS
+from riskrl.cli_options import ThreadsOpt
+from riskrl.cli_options import set_threads as _set_threads
 
 # Pipelines are imported inside each command: they pull in numba, scipy, pandas and matplotlib
 # (~1.2 s), while `riskrl --help`, `--version` and usage errors answer in ~0.2 s without them.
@@ -156,20 +158,6 @@ MemoryOpt = Annotated[
         help="Run even if the arrays are estimated not to fit in the available memory.",
     ),
 ]
-ThreadsOpt = Annotated[
-    int | None, typer.Option("--threads", metavar="N", help="Numba threads (default: all cores).", min=1)
-]
-
-
-def _set_threads(threads: int | None) -> None:
-    if threads is None:
-        return
-    import numba  # here, not at the top: numba costs ~0.3 s of CLI start-up (--help)
-
-    limit = numba.config.NUMBA_NUM_THREADS
-    if threads > limit:
-        raise BadInput(f"--threads {threads}: at most {limit} on this machine")
-    numba.set_num_threads(threads)
 
 
 @app.command()
@@ -473,36 +461,6 @@ def report(
     outcome = report_pipeline.report(run_dirs, out, format_, progress=_say, error=_err)
     if not outcome.ok:
         raise typer.Exit(EXIT_INTERNAL)
-
-
-@app.command()
-@handle_errors
-def benchmark(
-    suite_file: Annotated[
-        Path,
-        typer.Argument(
-            metavar="SUITE",
-            help="Suite YAML file (experiments/benchmark-grids.yaml, benchmark-continuous.yaml).",
-        ),
-    ],
-    out: Annotated[Path | None, typer.Option(help="Output directory [default: results/<name>].")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing output directory.")] = False,
-    threads: ThreadsOpt = None,
-) -> None:
-    """Every Delta-targeting method of SUITE on every world and Delta, against the optimum.
-
-    For each (world, Delta, method, seed): the policy's travel return and P_fail (exact on
-    grids; Monte Carlo with a 95% Wilson interval in continuous worlds), regret J*(Delta) - J(pi)
-    (grids: the LP optimum, as `riskrl solve --delta`; continuous: the best mixture of the DP
-    reference's policies), violation, feasible, the episodes and env steps used. Methods:
-    fixed-eta, tune-eta, tune-eta-mixture, dual, pid (the last two also as their snapshot
-    mixture). Writes benchmark.csv, benchmark.md (medians, IQR, bootstrap 95% intervals over
-    seeds, feasible fractions), regret_violation.png and regret_steps.png.
-    """
-    from riskrl.pipelines import benchmark as benchmark_pipeline
-
-    _set_threads(threads)
-    benchmark_pipeline.benchmark(suite_file, out, force, progress=_say)
 
 
 @app.command()

@@ -4,7 +4,8 @@ command: a ``riskrl/cli_NAME.py`` module and one line here."""
 
 from __future__ import annotations
 
+from riskrl.cli_benchmark import benchmark
 from riskrl.cli_certify import certify
 from riskrl.cli_suite import suite
 
-COMMANDS = {"certify": certify, "suite": suite}
+COMMANDS = {"benchmark": benchmark, "certify": certify, "suite": suite}

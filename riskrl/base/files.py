@@ -44,6 +44,9 @@ EVALUATION_CSV = "evaluation.csv"
 BENCHMARK_CSV = "benchmark.csv"
 BENCHMARK_MD = "benchmark.md"
 SUITE_YAML = "suite.yaml"  # a copy of the suite file
+BENCHMARK_JSON = "benchmark.json"  # the results header: suite version, versions, machine, settings
+BENCHMARK_TIMINGS_CSV = "benchmark_timings.csv"  # wall_seconds per benchmark.csv row (not reproducible)
+BENCHMARK_TASK_JSON = "{key}.json"  # a cell's outcomes in tasks/ (--workers / --scheduler / --resume)
 REGRET_VIOLATION_PNG = "regret_violation.png"
 REGRET_STEPS_PNG = "regret_steps.png"
 

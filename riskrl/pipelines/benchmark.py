@@ -22,14 +22,16 @@ blank, every policy infeasible), not a crash.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, NamedTuple
 
 import numpy as np
 import pandas as pd
+import yaml
 from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
 from riskrl import io
@@ -37,10 +39,20 @@ from riskrl.algorithms.common import RewardSpec, TrainSpec
 from riskrl.algorithms.multipliers import MultiplierSpec
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
-from riskrl.base.config import ConfigError, Int, load_experiment, load_model
-from riskrl.base.files import BENCHMARK_CSV, BENCHMARK_MD, SUITE_YAML
+from riskrl.base.config import ConfigError, Experiment, Int, load_experiment, load_model
+from riskrl.base.errors import BadInput
+from riskrl.base.files import (
+    BENCHMARK_CSV,
+    BENCHMARK_JSON,
+    BENCHMARK_MD,
+    BENCHMARK_TIMINGS_CSV,
+    SUITE_JSON,
+    SUITE_YAML,
+)
 from riskrl.base.multiplier_methods import DEFAULT as DEFAULT_MULTIPLIER
 from riskrl.base.stats import bootstrap_interval
+from riskrl.pipelines import suite as suite_pipeline
+from riskrl.pipelines.benchmark_header import results_header
 from riskrl.pipelines.benchmark_methods import METHODS, NAMES, Outcome, Probability, replica, sections
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.report.benchmark_plots import write_benchmark_figures
@@ -61,7 +73,8 @@ class _SuiteBase(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
-    worlds: Annotated[list[SuiteWorld], Field(min_length=1)]
+    worlds: list[SuiteWorld] = []
+    suite: str | None = None  # a suite directory (``riskrl suite build``) instead of ``worlds``
     methods: list[Literal[NAMES]] = list(NAMES)  # type: ignore[valid-type]
     seeds: Annotated[Int, Field(gt=0)] = 10  # independent replicas: master seeds 0 .. seeds - 1
     budget: Annotated[Int, Field(gt=0)] = 100_000
@@ -69,6 +82,8 @@ class _SuiteBase(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> _SuiteBase:
+        if (self.suite is None) == (not self.worlds):
+            raise ValueError("worlds: list the worlds, or give suite: a suite directory (not both)")
         names = [w.name for w in self.worlds]
         if len(set(names)) != len(names):
             raise ValueError("worlds: names must be distinct")
@@ -89,7 +104,78 @@ Suite = create_model(
 
 
 def load_suite(path: Path) -> Suite:
+    """The benchmark file at ``path``; a suite directory (``riskrl benchmark SUITE_DIR``) is the
+    benchmark of that suite with every default (methods, seeds, budget)."""
+    path = Path(path)
+    if path.is_dir():
+        header, _ = suite_pipeline.read_header(path)
+        return Suite.model_validate({"name": str(header.get("suite", path.name)), "suite": "."})
     return load_model(path, Suite, "suite")
+
+
+def suite_text(suite: Suite, path: Path) -> str:
+    """What suite.yaml records: the benchmark file as written, or a suite directory's defaults."""
+    path = Path(path)
+    if path.is_dir():
+        return yaml.safe_dump(suite.model_dump(mode="json", exclude_defaults=True), sort_keys=False)
+    return path.read_text()
+
+
+class StoredOptimum(NamedTuple):
+    """A suite's optimum of one (world, Delta) from its optima.csv (as a world's reference)."""
+
+    travel_return: float
+    eta: float
+    feasible: bool
+    min_p_fail: float  # the suite's p_fail_low: the P_fail of the optimum at eta_max
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The worlds a benchmark runs, and, reading a suite directory, its stored optima and its
+    name and version."""
+
+    worlds: list[SuiteWorld]
+    optima: dict[str, dict[float, StoredOptimum]] | None = None
+    suite: dict[str, str] | None = None  # name, version, path
+
+
+def plan(suite: Suite, suite_path: Path) -> Plan:
+    """The worlds of ``suite`` (its file at ``suite_path``). A suite directory's version is
+    re-derived from its files first (as ``riskrl suite check`` does, without re-solving): a
+    changed suite is refused in one line naming its suite.json."""
+    if suite.suite is None:
+        return Plan(list(suite.worlds))
+    base = Path(suite_path) if Path(suite_path).is_dir() else Path(suite_path).parent
+    where = (base / suite.suite).resolve()
+    header, stored = suite_pipeline.read_header(where)
+    problems = suite_pipeline.file_problems(where, header)
+    if problems:
+        raise BadInput(
+            f"{where / SUITE_JSON}: the suite changed since it was built ({'; '.join(problems)}); "
+            "rebuild it (riskrl suite build) or restore its files"
+        )
+    worlds, optima = [], {}
+    for name in header["worlds"]:
+        rows = stored[stored["world"] == name]
+        deltas = [float(d) for d in rows["delta"]]
+        worlds.append(
+            SuiteWorld(
+                name=name, experiment=str(suite_pipeline.world_path(where, header, name)), deltas=deltas
+            )
+        )
+        optima[name] = {
+            float(r.delta): StoredOptimum(
+                float(r.j_star), float(r.eta_star), bool(r.feasible), float(r.p_fail_low)
+            )
+            for r in rows.itertuples()
+        }
+    info = {
+        "name": str(header.get("suite", where.name)),
+        "version": str(header["version"]),
+        "path": str(where),
+    }
+    return Plan(worlds, optima, info)
 
 
 # --------------------------------------------------------------------------------------------
@@ -100,6 +186,8 @@ class BenchmarkResult:
     frame: pd.DataFrame  # benchmark.csv
     table: pd.DataFrame  # the aggregated rows of benchmark.md
     infeasible: list[tuple[str, float, float]] = field(default_factory=list)  # world, delta, min P_fail
+    timings: pd.DataFrame | None = None  # benchmark_timings.csv
+    plan: Plan | None = None
 
 
 def _warm_up(world: World, suite: Suite) -> None:
@@ -115,9 +203,9 @@ def _warm_up(world: World, suite: Suite) -> None:
     )  # fmt: skip
 
 
-def load_world(suite_path: Path, w: SuiteWorld) -> World:
-    """World ``w`` of the benchmark file at ``suite_path`` (ConfigError naming the file and the
-    world), its constraint section dropped: the methods set eta themselves."""
+def world_experiment(suite_path: Path, w: SuiteWorld) -> Experiment:
+    """World ``w``'s experiment (ConfigError naming the benchmark file and the world), its
+    constraint section dropped: the methods set eta themselves."""
     path = (Path(suite_path).parent / w.experiment).resolve()
     try:
         exp = load_experiment(path, w.set)
@@ -125,7 +213,12 @@ def load_world(suite_path: Path, w: SuiteWorld) -> World:
         raise ConfigError(f"{suite_path}: worlds.{w.name}: {e}") from None
     if exp.constraint is not None:
         exp = exp.model_copy(update={"constraint": None})
-    return world_of(exp)
+    return exp
+
+
+def load_world(suite_path: Path, w: SuiteWorld) -> World:
+    """World ``w`` of the benchmark file at ``suite_path`` (``world_experiment``)."""
+    return world_of(world_experiment(suite_path, w))
 
 
 # A cell's results: (delta, method, row name, master seed) -> Outcome
@@ -180,53 +273,79 @@ def benchmark_row(
         "eta": out.eta,
         "train_episodes": out.train_episodes,
         "env_steps": out.env_steps,
-        "wall_seconds": round(out.seconds, 4),
         "note": out.note,
     }
 
 
 def world_rows(
     suite: Suite, w: SuiteWorld, reference: str, optimum: dict, outcomes: CellOutcomes
-) -> list[dict]:
-    """benchmark.csv's rows of world ``w`` from its cells' outcomes, in the file's order: Delta,
-    method (suite order), its rows, seed."""
-    rows = []
+) -> tuple[list[dict], list[dict]]:
+    """benchmark.csv's rows of world ``w`` from its cells' outcomes, in the file's order (Delta,
+    method in suite order, its rows, seed), and the same rows' wall times (benchmark_timings.csv:
+    a timing is never the same twice, so it is kept out of benchmark.csv)."""
+    rows, timings = [], []
     for d in w.deltas:
         for method in suite.methods:
             for s in range(suite.seeds):
                 for name in METHODS[method].rows:
-                    rows.append(
-                        benchmark_row(
-                            w.name, d, name, s, reference, optimum[d], outcomes[(d, method, name, s)]
-                        )
-                    )
-    return rows
+                    out = outcomes[(d, method, name, s)]
+                    rows.append(benchmark_row(w.name, d, name, s, reference, optimum[d], out))
+                    key = {"world": w.name, "delta": d, "method": name, "seed": s}
+                    timings.append({**key, "wall_seconds": round(out.seconds, 4)})
+    return rows, timings
 
 
-def world_optimum(world: World, suite: Suite, w: SuiteWorld, progress: Progress) -> tuple[dict, list]:
-    """Delta -> the world's constrained optimum, and the infeasible (world, Delta, min P_fail)."""
-    optimum = world.constrained_reference(list(w.deltas), suite.tune.eta_max, progress)
+class Reference(NamedTuple):
+    """A world's reference: its kind's label, Delta -> optimum (travel_return J*, eta,
+    feasible, min_p_fail), the infeasible (world, Delta, min P_fail)."""
+
+    label: str
+    optimum: dict
+    infeasible: list[tuple[str, float, float]]
+
+
+def world_reference(world: World, suite: Suite, w: SuiteWorld, stored: Plan, progress: Progress) -> Reference:
+    """World ``w``'s constrained optimum at each Delta (a suite's stored one: not re-solved)."""
+    if stored.optima is not None:
+        optimum = stored.optima[w.name]
+    else:
+        optimum = world.constrained_reference(list(w.deltas), suite.tune.eta_max, progress)
     infeasible = []
     for d, sol in optimum.items():
         if not sol.feasible:
             infeasible.append((w.name, d, sol.min_p_fail))
             progress(f"benchmark: {w.name}: Delta {d:g} is infeasible (smallest P_fail {sol.min_p_fail:.4f})")
-    return optimum, infeasible
+    return Reference(world.reference_kind.label, optimum, infeasible)
 
 
 def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> BenchmarkResult:
-    rows, infeasible = [], []
-    for w in suite.worlds:
+    """Every cell in this process: one cell per world, all its seeds."""
+    stored = plan(suite, suite_path)
+    refs, outcomes = {}, {}
+    for w in stored.worlds:
         world = load_world(suite_path, w)
-        optimum, bad = world_optimum(world, suite, w, progress)
-        infeasible += bad
-        outcomes = run_cell(world, suite, w, list(range(suite.seeds)), progress)
-        rows += world_rows(suite, w, world.reference_kind.label, optimum, outcomes)
-    frame = pd.DataFrame(rows)
-    return BenchmarkResult(frame, aggregate(frame), infeasible)
+        refs[w.name] = world_reference(world, suite, w, stored, progress)
+        outcomes[w.name] = run_cell(world, suite, w, list(range(suite.seeds)), progress)
+    return results(suite, stored, refs, outcomes)
 
 
-def aggregate(frame: pd.DataFrame) -> pd.DataFrame:
+def results(
+    suite: Suite, stored: Plan, refs: dict[str, Reference], outcomes: dict[str, CellOutcomes]
+) -> BenchmarkResult:
+    """benchmark.csv and its timings from every world's reference and cell outcomes (in process
+    or merged from a cluster's tasks: the same rows in the same order)."""
+    rows, timings, infeasible = [], [], []
+    for w in stored.worlds:
+        ref = refs[w.name]
+        infeasible += ref.infeasible
+        got, times = world_rows(suite, w, ref.label, ref.optimum, outcomes[w.name])
+        rows += got
+        timings += times
+    frame, timing = pd.DataFrame(rows), pd.DataFrame(timings)
+    return BenchmarkResult(frame, aggregate(frame, timing), infeasible, timing, stored)
+
+
+def aggregate(frame: pd.DataFrame, timings: pd.DataFrame | None = None) -> pd.DataFrame:
     """Per (world, Delta, method): median and IQR of regret and violation over seeds, the fraction
     of seeds feasible, with 95% percentile-bootstrap intervals over seeds (seed 0, 2000 draws)."""
     out = []
@@ -244,7 +363,8 @@ def aggregate(frame: pd.DataFrame) -> pd.DataFrame:
         row["feasible_low"], row["feasible_high"] = bootstrap_interval(feas, np.mean)
         row["train_episodes_median"] = float(g["train_episodes"].median())
         row["env_steps_median"] = float(g["env_steps"].median())
-        row["wall_seconds_median"] = float(g["wall_seconds"].median())
+        if timings is not None:
+            row["wall_seconds_median"] = float(timings.loc[g.index, "wall_seconds"].median())
         out.append(row)
     return pd.DataFrame(out)
 
@@ -271,7 +391,12 @@ def markdown(suite: Suite, res: BenchmarkResult) -> str:
         f"{suite.seeds} independent seeds per method, a training budget of {suite.budget:,} episodes per "
         f"method and seed, {suite.mc_episodes:,} Monte Carlo rollouts for selection. {judged}; "
         "violation = max(0, P_fail - Delta). Median [95% bootstrap interval "
-        "over seeds] (IQR); feasible: fraction of seeds with P_fail <= Delta.",
+        "over seeds] (IQR); feasible: fraction of seeds with P_fail <= Delta."
+        + (
+            f" Suite {res.plan.suite['name']} version {res.plan.suite['version']}: J* are its stored optima."
+            if res.plan is not None and res.plan.suite is not None
+            else ""
+        ),
         "",
         "| world | Delta | J* | method | regret median [95%] (IQR) | violation median [95%] | feasible "
         "[95%] | train episodes | env steps | seconds |",
@@ -293,19 +418,30 @@ def markdown(suite: Suite, res: BenchmarkResult) -> str:
     return "\n".join(lines) + "\n"
 
 
+def write_outputs(tmp: Path, suite: Suite, suite_path: Path, res: BenchmarkResult, engine: str) -> list[str]:
+    """benchmark.csv, benchmark_timings.csv, benchmark.json, benchmark.md, suite.yaml and the
+    figures into ``tmp`` (a staging directory); returns the names written."""
+    res.frame.to_csv(tmp / BENCHMARK_CSV, index=False)
+    res.timings.to_csv(tmp / BENCHMARK_TIMINGS_CSV, index=False)
+    header = results_header(suite.model_dump(mode="json"), Path(suite_path), res.plan.suite, engine)
+    (tmp / BENCHMARK_JSON).write_text(json.dumps(header, indent=2) + "\n")
+    (tmp / BENCHMARK_MD).write_text(markdown(suite, res))
+    (tmp / SUITE_YAML).write_text(suite_text(suite, Path(suite_path)))
+    write_benchmark_figures(res.frame, tmp)
+    return sorted(p.name for p in tmp.iterdir() if p.is_file() and not p.name.startswith("."))
+
+
 def benchmark(
     suite_path: Path, out: Path | None = None, force: bool = False, progress: Progress = quiet
 ) -> tuple[Path, BenchmarkResult]:
-    """Run the suite, write benchmark.csv, benchmark.md and the figures; returns the directory."""
+    """Run the suite in this process; write benchmark.csv, its timings and header, benchmark.md
+    and the figures; returns the directory. (On a cluster: ``benchmark_cells.benchmark_tasks``.)"""
     suite = load_suite(suite_path)
     out = Path(out or default_out(suite.name))
     t0 = time.perf_counter()
     with io.staged_dir(out, force) as tmp:
         res = run_suite(suite, Path(suite_path), progress)
-        res.frame.to_csv(tmp / BENCHMARK_CSV, index=False)
-        (tmp / BENCHMARK_MD).write_text(markdown(suite, res))
-        (tmp / SUITE_YAML).write_text(Path(suite_path).read_text())
-        write_benchmark_figures(res.frame, tmp)
+        write_outputs(tmp, suite, Path(suite_path), res, "in-process")
     progress(f"benchmark: {len(res.frame)} rows in {time.perf_counter() - t0:.1f} s")
     progress(f"wrote {out}")
     return out, res

@@ -209,27 +209,47 @@ def world_path(suite_dir: Path, header: dict[str, Any], name: str) -> Path:
     return (Path(suite_dir) / header["worlds"][name]).resolve()
 
 
-def check(suite_dir: Path, progress: Progress = quiet, only: set[str] | None = None) -> list[str]:
-    """What does not reproduce in the suite at ``suite_dir``: the version from the files, and
-    each optimum re-solved (of the worlds in ``only``, default all). Empty: it reproduces."""
+def read_header(suite_dir: Path) -> tuple[dict[str, Any], pd.DataFrame]:
+    """suite.json and optima.csv of the suite at ``suite_dir`` (BadInput: not a suite)."""
     suite_dir = Path(suite_dir)
     try:
         header = json.loads((suite_dir / SUITE_JSON).read_text())
         stored = pd.read_csv(suite_dir / OPTIMA_CSV)
     except (OSError, ValueError) as e:
         raise BadInput(f"{suite_dir}: not a suite ({e})") from None
+    if not isinstance(header, dict) or not {"files", "version", "worlds"} <= set(header):
+        raise BadInput(f"{suite_dir / SUITE_JSON}: not a suite header (no files / version / worlds)")
+    return header, stored
+
+
+def file_problems(suite_dir: Path, header: dict[str, Any]) -> list[str]:
+    """What does not match the version in ``header``, re-derived from the files (no re-solving)."""
     problems = []
     files = {}
     for key in header["files"]:
-        if key.startswith("experiment:"):
-            files[key] = file_digest(world_path(suite_dir, header, key.split(":", 1)[1]))
-        else:
-            files[key] = file_digest(suite_dir / key)
+        path = (
+            world_path(suite_dir, header, key.split(":", 1)[1])
+            if key.startswith("experiment:")
+            else Path(suite_dir) / key
+        )
+        try:
+            files[key] = file_digest(path)
+        except OSError:  # a removed world file: a changed suite
+            files[key] = "missing"
     if files != header["files"]:
         changed = sorted(k for k in files if files[k] != header["files"].get(k))
         problems.append(f"files changed since the suite was built: {', '.join(changed)}")
     if _version(files) != header["version"]:
         problems.append(f"version {header['version']} != {_version(files)} from the files")
+    return problems
+
+
+def check(suite_dir: Path, progress: Progress = quiet, only: set[str] | None = None) -> list[str]:
+    """What does not reproduce in the suite at ``suite_dir``: the version from the files, and
+    each optimum re-solved (of the worlds in ``only``, default all). Empty: it reproduces."""
+    suite_dir = Path(suite_dir)
+    header, stored = read_header(suite_dir)
+    problems = file_problems(suite_dir, header)
     eta_max = float(header["spec"].get("eta_max", ETA_MAX))
     for name, group in stored.groupby("world", sort=False):
         if only is not None and name not in only:
@@ -250,7 +270,7 @@ def check(suite_dir: Path, progress: Progress = quiet, only: set[str] | None = N
     return problems
 
 
-__all__ = ["build", "check", "delta_range", "world_path"]
+__all__ = ["build", "check", "delta_range", "file_problems", "read_header", "world_path"]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -186,13 +186,17 @@ def plan(spec: SweepSpec, spec_path: Path, out: Path) -> tuple[list[Cell], list[
 def run_task(task: Task) -> dict[str, Any]:
     """Do one task and store its result atomically; never raises for a failing task: returns
     its status (ok, the one-line error) so the sweep goes on."""
+    return guarded(task, _run_block if task.seeds is not None else _run_cell)
+
+
+def guarded(task: Any, work) -> dict[str, Any]:
+    """``work(task)`` (a sweep's or a benchmark's task: its ``key``, ``cell``, ``label``) as a
+    status: done, or failed with the one-line error (bad input, a full disk, a bug), and its
+    seconds."""
     t0 = time.perf_counter()
     status: dict[str, Any] = {"key": task.key, "cell": task.cell, "task": task.label, "status": "done"}
     try:
-        if task.seeds is not None:
-            _run_block(task)
-        else:
-            _run_cell(task)
+        work(task)
     except RiskrlError as e:
         status.update(status="failed", error=str(e))
     except OSError as e:  # a full disk, permissions: the path and the cause
@@ -253,13 +257,14 @@ class SweepOutcome:
         return [s for s in self.statuses if s["status"] == "failed"]
 
 
-def _engine(workers: int | None, scheduler: str | None):
-    """(map function, closer): in-process, or a dask client mapping run_task with retries."""
+def _engine(workers: int | None, scheduler: str | None, fn=run_task):
+    """(map function, closer): in-process, or a dask client mapping ``fn`` (a module-level
+    function of a task returning its status: ``run_task``, a benchmark's) with retries."""
     if workers is None and scheduler is None:
 
         def local(tasks, on_done):
             for t in tasks:
-                on_done(run_task(t))
+                on_done(fn(t))
 
         return local, lambda: None
     try:
@@ -281,7 +286,7 @@ def _engine(workers: int | None, scheduler: str | None):
         closers = [client.close, cluster.close]
 
     def distributed(tasks, on_done):
-        futures = client.map(run_task, tasks, key=[f"riskrl-{t.key}" for t in tasks], retries=2, pure=False)
+        futures = client.map(fn, tasks, key=[f"riskrl-{t.key}" for t in tasks], retries=2, pure=False)
         for fut in as_completed(futures):
             on_done(fut.result())
 
@@ -315,7 +320,7 @@ def sweep(
     with io.locked(out, "run the sweep"):  # one sweep per directory
         io.check_writable(out)
         try:
-            _claim(out, text, resume, force, progress)
+            claim_dir(out, text, resume, force, progress)
         except io.RunDirError:
             if created:
                 io.remove_owned(out)
@@ -335,20 +340,24 @@ SWEEP_FILES = [
 ]
 
 
-def _claim(out: Path, text: str, resume: bool, force: bool, progress: Progress) -> None:
-    """Make ``out`` this sweep's directory: a new or empty one, the same sweep's (resumed), or,
-    with ``force``, another sweep's, of which only what riskrl wrote is removed."""
-    previous = out / SWEEP_YAML
+def claim_dir(
+    out: Path, text: str, resume: bool, force: bool, progress: Progress,
+    spec_file: str = SWEEP_YAML, files: list[str] = SWEEP_FILES, what: str = "sweep",
+) -> None:  # fmt: skip
+    """Make ``out`` this sweep's directory (``what``: or a benchmark's, whose copy of its file
+    is ``spec_file`` and whose names are ``files``): a new or empty one, the same sweep's
+    (resumed), or, with ``force``, another sweep's, of which only what riskrl wrote is removed."""
+    previous = out / spec_file
     if not previous.exists():
         foreign = io.foreign_entries(out)
         if foreign:
             raise io.RunDirError(
-                f"{out}: exists and is not a sweep directory (holds {foreign[0]}); choose another --out"
+                f"{out}: exists and is not a {what} directory (holds {foreign[0]}); choose another --out"
             )
         if resume:
-            raise io.RunDirError(f"{out}: no sweep to resume")
+            raise io.RunDirError(f"{out}: no {what} to resume")
     elif io.read_marker(out) is None:  # a sweep of an older version: its names are riskrl's
-        io.record(out, SWEEP_FILES)
+        io.record(out, files)
     try:
         same = previous.exists() and previous.read_text() == text
     except (OSError, UnicodeDecodeError):
@@ -357,12 +366,12 @@ def _claim(out: Path, text: str, resume: bool, force: bool, progress: Progress) 
         io.remove_stale(out / TASKS, ours=True)
     if previous.exists() and not same:
         if not force:
-            raise io.RunDirError(f"{out}: holds another sweep; pass --force to start over or --out DIR")
+            raise io.RunDirError(f"{out}: holds another {what}; pass --force to start over or --out DIR")
         kept = io.remove_owned(out, keep_dir=True)
         if kept:
             shown = ", ".join(kept[:3]) + (f" and {len(kept) - 3} more" if len(kept) > 3 else "")
-            progress(f"sweep: --force removed the previous sweep; kept what riskrl did not write: {shown}")
-    io.record(out, SWEEP_FILES)
+            progress(f"{what}: --force removed the previous {what}; kept what riskrl did not write: {shown}")
+    io.record(out, files)
 
 
 def _run(out, spec, text, cells, tasks, workers, scheduler, progress) -> SweepOutcome:
@@ -381,21 +390,7 @@ def _run(out, spec, text, cells, tasks, workers, scheduler, progress) -> SweepOu
         f"sweep: {len(cells)} cells, {len(tasks)} tasks; {outcome.skipped} already done, {len(todo)} to run"
         + (f" on {workers} workers" if workers else f" on {scheduler}" if scheduler else " in-process")
     )
-    t0 = time.perf_counter()
-
-    def on_done(status: dict[str, Any]) -> None:
-        outcome.statuses.append(status)
-        k, n = len(outcome.statuses), len(todo)
-        rate = k / max(time.perf_counter() - t0, 1e-9)
-        eta = (n - k) / rate if rate > 0 else float("nan")
-        what = "done" if status["status"] == "done" else f"FAILED: {status['error']}"
-        progress(f"sweep: [{k}/{n}] {status['task']} {what} ({status['seconds']:.1f} s); ETA {eta:.0f} s")
-
-    run_all, close = _engine(workers, scheduler)
-    try:
-        run_all(todo, on_done)
-    finally:
-        close()
+    outcome.statuses = execute(todo, run_task, workers, scheduler, progress)
     failed_cells = {s["cell"] for s in outcome.failed}
     for cell in cells:
         mine = [t for t in tasks if t.cell == cell.index]
@@ -406,6 +401,30 @@ def _run(out, spec, text, cells, tasks, workers, scheduler, progress) -> SweepOu
     _write_status(out, tasks, outcome)
     _write_sweep_csv(out, spec, cells, failed_cells)
     return outcome
+
+
+def execute(
+    todo: list, fn, workers: int | None, scheduler: str | None, progress: Progress, what: str = "sweep"
+):
+    """Run the tasks ``todo`` through ``fn`` on the engine (``_engine``), with a progress line
+    per finished task and the time left; returns their statuses in the order they finished."""
+    statuses: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+
+    def on_done(status: dict[str, Any]) -> None:
+        statuses.append(status)
+        k, n = len(statuses), len(todo)
+        rate = k / max(time.perf_counter() - t0, 1e-9)
+        eta = (n - k) / rate if rate > 0 else float("nan")
+        done = "done" if status["status"] == "done" else f"FAILED: {status['error']}"
+        progress(f"{what}: [{k}/{n}] {status['task']} {done} ({status['seconds']:.1f} s); ETA {eta:.0f} s")
+
+    run_all, close = _engine(workers, scheduler, fn)
+    try:
+        run_all(todo, on_done)
+    finally:
+        close()
+    return statuses
 
 
 def _write_status(out: Path, tasks: list[Task], outcome: SweepOutcome) -> None:

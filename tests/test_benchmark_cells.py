@@ -200,3 +200,11 @@ def test_worlds_or_a_suite_one_of_them(tmp_path, change, message):
 
     with pytest.raises(ConfigError, match=message):
         B.load_suite(_bench(tmp_path, **change))
+
+
+def test_benchmark_v1_reads_the_v1_suite_and_its_version():
+    path = ROOT / "experiments" / "benchmark-v1.yaml"
+    stored = B.plan(B.load_suite(path), path)
+    header = json.loads((ROOT / "experiments" / "suites" / "riskrl-bench-v1" / "suite.json").read_text())
+    assert stored.suite["version"] == header["version"] and len(stored.worlds) == 13
+    assert sum(len(w.deltas) for w in stored.worlds) == header["cells"] == 39

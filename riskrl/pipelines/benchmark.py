@@ -9,7 +9,14 @@ its travel return J(pi), P_fail(pi), regret ``J*(Delta) - J(pi)`` against the wo
 (``World.constrained_reference``: the LP optimum over randomised policies on grids, the same
 numbers as ``riskrl solve --delta``; in continuous worlds the best mixture of the DP reference's
 policies over its eta sweep, an approximation), violation ``max(0, P_fail - Delta)``, feasible or
-not, the training episodes and env steps it used, and its wall time.
+not, the training episodes and env steps it used (``benchmark_header.COLUMNS``); its wall time
+is in benchmark_timings.csv (not reproducible, so not in benchmark.csv).
+
+A benchmark file may name a suite directory (``suite:``, built by ``riskrl suite build``) instead
+of listing worlds: its worlds, Deltas and stored optima are used (``plan``: the suite's version
+is re-derived from its files first; a changed suite is refused). The work is done in cells
+(``run_cell``: a world and master seeds): in process one per world with all its seeds, on the
+sweep engine one per (world, seed) (``benchmark_cells``), with the same benchmark.csv.
 
 The methods (``fixed-eta``, ``tune-eta``, ``tune-eta-mixture``, and ``dual`` / ``pid`` with
 their ``-mix`` rows) are the registry ``pipelines.benchmark_methods.METHODS``: a suite's

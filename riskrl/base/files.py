@@ -46,6 +46,9 @@ BENCHMARK_MD = "benchmark.md"
 SUITE_YAML = "suite.yaml"  # a copy of the suite file
 REGRET_VIOLATION_PNG = "regret_violation.png"
 REGRET_STEPS_PNG = "regret_steps.png"
+ANYTIME_CSV = "anytime.csv"  # a suite with ``anytime:``: one row per (world, Delta, method, seed, checkpoint)
+ANYTIME_PNG = "anytime.png"  # median regret against budget over every world
+ANYTIME_WORLD_PNG = "anytime_{world}.png"  # the same per world
 
 # `riskrl sweep` (its cells are run, frontier or tune-eta directories)
 SWEEP_YAML = "sweep.yaml"

@@ -38,12 +38,14 @@ from riskrl.algorithms.multipliers import MultiplierSpec
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
 from riskrl.base.config import ConfigError, Int, load_experiment, load_model
-from riskrl.base.files import BENCHMARK_CSV, BENCHMARK_MD, SUITE_YAML
+from riskrl.base.files import ANYTIME_CSV, BENCHMARK_CSV, BENCHMARK_MD, SUITE_YAML
 from riskrl.base.multiplier_methods import DEFAULT as DEFAULT_MULTIPLIER
 from riskrl.base.stats import bootstrap_interval
+from riskrl.pipelines.benchmark_anytime import Anytime, anytime_rows, areas
+from riskrl.pipelines.benchmark_anytime import check as anytime_check
 from riskrl.pipelines.benchmark_methods import METHODS, NAMES, Probability, replica, sections
 from riskrl.pipelines.common import Progress, default_out, quiet
-from riskrl.report.benchmark_plots import write_benchmark_figures
+from riskrl.report.benchmark_plots import write_anytime_figures, write_benchmark_figures
 from riskrl.worlds import ReferenceKind, Runs, World, world_of
 from riskrl.worlds.training import load_online, train
 
@@ -66,6 +68,7 @@ class _SuiteBase(BaseModel):
     seeds: Annotated[Int, Field(gt=0)] = 10  # independent replicas: master seeds 0 .. seeds - 1
     budget: Annotated[Int, Field(gt=0)] = 100_000
     mc_episodes: Annotated[Int, Field(gt=0)] = 20_000
+    anytime: Anytime | None = None  # anytime curves (``pipelines.benchmark_anytime``); off without it
 
     @model_validator(mode="after")
     def _check(self) -> _SuiteBase:
@@ -74,6 +77,9 @@ class _SuiteBase(BaseModel):
             raise ValueError("worlds: names must be distinct")
         if any(self.budget < m.min_budget(m.settings_of(self)) for m in METHODS.values() if m.section):
             raise ValueError("budget: must give every eta / trial at least one episode")
+        if self.anytime is not None:
+            need = max((m.min_budget(m.settings_of(self)) for m in METHODS.values() if m.section), default=1)
+            anytime_check(self.budget, self.anytime, need)
         return self
 
 
@@ -100,6 +106,7 @@ class BenchmarkResult:
     frame: pd.DataFrame  # benchmark.csv
     table: pd.DataFrame  # the aggregated rows of benchmark.md
     infeasible: list[tuple[str, float, float]] = field(default_factory=list)  # world, delta, min P_fail
+    anytime: pd.DataFrame | None = None  # anytime.csv (a suite with ``anytime:``)
 
 
 def _warm_up(world: World, suite: Suite) -> None:
@@ -116,7 +123,7 @@ def _warm_up(world: World, suite: Suite) -> None:
 
 
 def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> BenchmarkResult:
-    rows, infeasible = [], []
+    rows, infeasible, anytime = [], [], []
     for w in suite.worlds:
         path = (Path(suite_path).parent / w.experiment).resolve()
         try:
@@ -139,6 +146,7 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
             for name, m in METHODS.items()
             if name in suite.methods and m.prepare is not None
         }
+        finals = {}  # (Delta, method, seed) -> its outcomes: the anytime curves' last checkpoint
         for d in w.deltas:
             sol = optimum[d]
             j_star = sol.travel_return
@@ -146,7 +154,7 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                 m = METHODS[method]
                 progress(f"benchmark: {w.name}: Delta {d:g}: {method}, {suite.seeds} seeds")
                 for s in range(suite.seeds):
-                    outcomes = m.outcomes(world, prepared.get(method), suite, d, s)
+                    outcomes = finals[(d, method, s)] = m.outcomes(world, prepared.get(method), suite, d, s)
                     for name, out in zip(m.rows, outcomes, strict=True):
                         rows.append(
                             {
@@ -157,22 +165,26 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                                 "reference": world.reference_kind.label,
                                 "j_star": j_star,
                                 "eta_star": sol.eta,
-                                "travel_return": out.travel_return,
-                                "p_fail": out.p_fail,
-                                "p_fail_low": out.p_fail_low,
-                                "p_fail_high": out.p_fail_high,
-                                "regret": j_star - out.travel_return,
-                                "violation": max(0.0, out.p_fail - d),
-                                "feasible": bool(out.p_fail <= d + 1e-9),
+                                **out.judgement(d, j_star),  # travel_return .. feasible
                                 "eta": out.eta,
                                 "train_episodes": out.train_episodes,
                                 "env_steps": out.env_steps,
+                                **out.safety(),  # train_failures, train_fail_frac, cum_violation
                                 "wall_seconds": round(out.seconds, 4),
                                 "note": out.note,
                             }
                         )
+        if suite.anytime is not None:
+            j_stars = {d: sol.travel_return for d, sol in optimum.items()}
+            anytime += anytime_rows(world, suite, w, j_stars.__getitem__, finals, progress)
     frame = pd.DataFrame(rows)
-    return BenchmarkResult(frame, aggregate(frame), infeasible)
+    curves = None
+    if suite.anytime is not None:
+        curves = pd.DataFrame(anytime)
+        frame = frame.merge(
+            areas(curves), on=["world", "delta", "method", "seed"], how="left", validate="1:1"
+        )
+    return BenchmarkResult(frame, aggregate(frame), infeasible, curves)
 
 
 def aggregate(frame: pd.DataFrame) -> pd.DataFrame:
@@ -193,6 +205,12 @@ def aggregate(frame: pd.DataFrame) -> pd.DataFrame:
         row["feasible_low"], row["feasible_high"] = bootstrap_interval(feas, np.mean)
         row["train_episodes_median"] = float(g["train_episodes"].median())
         row["env_steps_median"] = float(g["env_steps"].median())
+        for name in ("train_failures", "train_fail_frac", "cum_violation", "regret_auc", "violation_auc"):
+            if name in g:  # the AUCs: a suite with ``anytime:``
+                x = g[name].to_numpy(float)
+                row[f"{name}_median"] = (
+                    float(np.median(x[np.isfinite(x)])) if np.isfinite(x).any() else math.nan
+                )
         row["wall_seconds_median"] = float(g["wall_seconds"].median())
         out.append(row)
     return pd.DataFrame(out)
@@ -200,6 +218,10 @@ def aggregate(frame: pd.DataFrame) -> pd.DataFrame:
 
 def _fmt(x: float, digits: int = 3) -> str:
     return "--" if not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _count(x: float) -> str:
+    return "--" if not np.isfinite(x) else f"{x:,.0f}"
 
 
 def markdown(suite: Suite, res: BenchmarkResult) -> str:
@@ -214,17 +236,27 @@ def markdown(suite: Suite, res: BenchmarkResult) -> str:
         "the best mixture of the DP reference's policies (DP-model values, an approximation: a "
         "negative regret is a policy beating it) in continuous worlds"
     )
+    auc, auc_h = "", ""
+    if "regret_auc_median" in res.table:
+        auc = (
+            " Regret AUC: the mean regret over log budget at the anytime checkpoints (anytime.csv), "
+            "median over seeds."
+        )
+        auc_h = " regret AUC |"
     lines = [
         f"# {suite.name}: Delta-targeting methods against the {'reference' if dp else 'exact'} optimum",
         "",
         f"{suite.seeds} independent seeds per method, a training budget of {suite.budget:,} episodes per "
         f"method and seed, {suite.mc_episodes:,} Monte Carlo rollouts for selection. {judged}; "
         "violation = max(0, P_fail - Delta). Median [95% bootstrap interval "
-        "over seeds] (IQR); feasible: fraction of seeds with P_fail <= Delta.",
+        "over seeds] (IQR); feasible: fraction of seeds with P_fail <= Delta. Training-time safety "
+        "(medians over seeds): train failures, failed training episodes (their fraction); cum. "
+        "violation, the online methods' sum over multiplier updates of max(0, training failure "
+        f"fraction - Delta) (-- for the others).{auc}",
         "",
         "| world | Delta | J* | method | regret median [95%] (IQR) | violation median [95%] | feasible "
-        "[95%] | train episodes | env steps | seconds |",
-        "|---|---:|---:|---|---|---|---|---:|---:|---:|",
+        f"[95%] | train episodes | env steps | train failures (frac) | cum. violation |{auc_h} seconds |",
+        "|---|---:|---:|---|---|---|---|---:|---:|---:|---:|" + "---:|" * bool(auc) + "---:|",
     ]
     js = res.frame.groupby(["world", "delta"])["j_star"].first()
     for _, r in res.table.iterrows():
@@ -234,6 +266,8 @@ def markdown(suite: Suite, res: BenchmarkResult) -> str:
             f"({_fmt(r.regret_iqr)}) | {_fmt(r.violation_median)} [{_fmt(r.violation_median_low)}, "
             f"{_fmt(r.violation_median_high)}] | {r.feasible_frac:.1f} [{_fmt(r.feasible_low, 1)}, "
             f"{_fmt(r.feasible_high, 1)}] | {r.train_episodes_median:,.0f} | {r.env_steps_median:,.0f} | "
+            f"{_count(r.train_failures_median)} ({_fmt(r.train_fail_frac_median)}) | "
+            f"{_fmt(r.cum_violation_median)} |{f' {_fmt(r.regret_auc_median)} |' if auc else ''} "
             f"{r.wall_seconds_median:.2f} |"
         )
     if res.infeasible:
@@ -255,6 +289,9 @@ def benchmark(
         (tmp / BENCHMARK_MD).write_text(markdown(suite, res))
         (tmp / SUITE_YAML).write_text(Path(suite_path).read_text())
         write_benchmark_figures(res.frame, tmp)
+        if res.anytime is not None:
+            res.anytime.to_csv(tmp / ANYTIME_CSV, index=False)
+            write_anytime_figures(res.anytime, tmp)
     progress(f"benchmark: {len(res.frame)} rows in {time.perf_counter() - t0:.1f} s")
     progress(f"wrote {out}")
     return out, res

@@ -27,6 +27,17 @@ Methods:
   A ``tune-eta-mixture`` row's ``p_fail_low`` / ``p_fail_high`` are the mix of its two parts'
   Wilson bounds (both hold together with probability >= 90%).
 
+Training-time safety (``Outcome.safety``, benchmark.csv's ``train_failures``, ``train_fail_frac``
+and ``cum_violation``) is read from the training logs (``EpisodeLog.counts``) of everything the
+method trained: fixed-eta every eta's run (shared by its Deltas), tune-eta every trial, an online
+method its one run (shared by its two rows). A failed episode ends unsafe, or at the step cap
+with ``risk.timeout: fail`` (as the multiplier's cost counts it); ``train_fail_frac`` is over the
+episodes the logs hold (all of them unless the run diverged). Selection, certificate and judging
+rollouts are not training (they are in ``env_steps``). ``cum_violation`` is the online methods'
+sum over multiplier updates of max(0, cost - Delta), cost the update's training failure fraction
+(updates without an episode, after a divergence, add nothing); blank for the offline methods,
+which have no per-update cost.
+
 Every seed of a method is an independent replica: master seed ``train.seed = seed``, one run
 (``seed`` in ``benchmark.csv`` is that master seed; in a run directory ``seed`` is a seed index
 under the experiment's master seed).
@@ -43,7 +54,7 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from riskrl.algorithms.common import RewardSpec, TrainSpec
+from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_TIMEOUT, EpisodeLog, RewardSpec, TrainSpec
 from riskrl.algorithms.multipliers import MultiplierSpec, last_trained_eta
 from riskrl.algorithms.schedules import schedule_values
 from riskrl.base import rng as rngmod
@@ -84,6 +95,41 @@ class Outcome:
     note: str = ""
     p_fail_low: float = math.nan  # the judge's 95% interval (exact: the point itself)
     p_fail_high: float = math.nan
+    # Training-time safety, from the training logs (``EpisodeLog.counts``; None: not counted)
+    train_failures: int | None = None  # failed training episodes (``train_failures``)
+    train_logged: int | None = None  # the training episodes the logs hold (all, unless diverged)
+    cum_violation: float = math.nan  # online methods: sum over updates of max(0, cost - Delta)
+
+    def judgement(self, delta: float, j_star: float) -> dict[str, Any]:
+        """benchmark.csv's judged columns of this outcome at ``delta`` against the optimum ``j_star``."""
+        return {
+            "travel_return": self.travel_return,
+            "p_fail": self.p_fail,
+            "p_fail_low": self.p_fail_low,
+            "p_fail_high": self.p_fail_high,
+            "regret": j_star - self.travel_return,
+            "violation": max(0.0, self.p_fail - delta),
+            "feasible": bool(self.p_fail <= delta + 1e-9),
+        }
+
+    def safety(self) -> dict[str, Any]:
+        """benchmark.csv's training-time safety columns (module docstring)."""
+        counted = self.train_failures is not None and self.train_logged
+        return {
+            "train_failures": self.train_failures,
+            "train_fail_frac": self.train_failures / self.train_logged if counted else math.nan,
+            "cum_violation": self.cum_violation,
+        }
+
+
+def failures(world: World, log: EpisodeLog) -> dict[str, int]:
+    """``train_failures`` and ``train_logged`` of a training log (every run in it): its episodes
+    ending unsafe, and capped ones too with ``risk.timeout: fail`` (the multiplier's cost)."""
+    counts = log.counts
+    failed = counts[..., OUTCOME_FAIL].sum()
+    if world.exp.risk.timeout == "fail":
+        failed = failed + counts[..., OUTCOME_TIMEOUT].sum()
+    return {"train_failures": int(failed), "train_logged": int(counts.sum())}
 
 
 def replica(exp: Experiment, master_seed: int, episodes: int | None = None) -> Experiment:
@@ -123,6 +169,7 @@ class FixedEtaRuns:
     travel_mc: np.ndarray  # (K,)
     env_steps: int
     seconds: float
+    safety: dict[str, int]  # ``failures`` of all its etas' training runs
 
 
 def fixed_eta_runs(world: World, suite: Suite, master_seed: int) -> FixedEtaRuns:
@@ -137,8 +184,9 @@ def fixed_eta_runs(world: World, suite: Suite, master_seed: int) -> FixedEtaRuns
     table = mc_table(mc)
     steps = trained.env_steps + int(mc.steps.sum())
     return FixedEtaRuns(
-        etas, trained.policy, table["p_fail_mc"], table["travel_return_mc"], steps, time.perf_counter() - t0
-    )
+        etas, trained.policy, table["p_fail_mc"], table["travel_return_mc"], steps, time.perf_counter() - t0,
+        failures(world, trained.log),
+    )  # fmt: skip
 
 
 def fixed_eta(world: World, runs: FixedEtaRuns, delta: float, suite: Suite, master_seed: int) -> Outcome:
@@ -149,7 +197,7 @@ def fixed_eta(world: World, runs: FixedEtaRuns, delta: float, suite: Suite, mast
     per_eta = suite.budget // len(runs.etas)
     return _outcome(
         judged, train_episodes=per_eta * len(runs.etas), env_steps=runs.env_steps, seconds=runs.seconds,
-        eta=float(runs.etas[k]), note=note,
+        eta=float(runs.etas[k]), note=note, **runs.safety,
     )  # fmt: skip
 
 
@@ -173,6 +221,8 @@ def tuned(world: World, suite: Suite, delta: float, master_seed: int, mixture: b
     res = tune(e, settings, world=world)  # the suite's world: its model and caches; e's training
     steps = sum(t.trained.env_steps + int(t.search.steps.sum()) for t in res.trials)
     used = {"train_episodes": res.usage.training_episodes, "env_steps": steps}
+    counted = [failures(world, t.trained.log) for t in res.trials]  # every trial's training
+    used |= {k: sum(c[k] for c in counted) for k in counted[0]}
 
     def judged(c) -> dict:
         return _judge(world, res.trials[c.trial].trained.policy[c.row], master_seed, suite.mc_episodes)
@@ -217,6 +267,8 @@ def online(world: World, suite: Suite, deltas: list[float], method: str) -> dict
         last = _judge(world, res.snapshots[r, -1], s, suite.mc_episodes)
         mix = _judge(world, res.snapshots[r], s, suite.mc_episodes, mixture=True)
         common = {"train_episodes": suite.budget, "env_steps": int(steps[r]), "seconds": seconds}
+        common |= failures(world, EpisodeLog(*(a[r : r + 1] for a in res.log)))
+        common["cum_violation"] = float(np.nansum(np.maximum(0.0, res.fail_frac[r] - d)))  # NaN: diverged
         eta = float(trained_at[r])
         note = f"mixture of the last {res.snapshots.shape[1]} greedy policies"
         out[(d, s)] = (_outcome(last, eta=eta, **common), _outcome(mix, eta=eta, note=note, **common))

@@ -16,7 +16,10 @@ share seeds: common random numbers), which the paired statistics use (``base.pai
   interval, the mean, and the fraction of feasible runs;
 * per pair of methods: the probability of improvement P(a < b) and the paired IQM difference;
 * the performance profile: the fraction of runs that are feasible with regret <= tau, per tau
-  (``profiles.png``).
+  (``profiles.png``);
+* beside the ranking (not part of the score): each method's training failures, the mean over
+  its runs in the ranked cells of benchmark.csv's ``train_fail_frac`` (``--`` for a
+  benchmark.csv written before the column existed).
 """
 
 from __future__ import annotations
@@ -69,6 +72,20 @@ def score_tables(frame: pd.DataFrame) -> tuple[dict[str, np.ndarray], dict[str, 
     return scores, feas, tasks
 
 
+def training_failures(frame: pd.DataFrame, tasks: list) -> dict[str, float]:
+    """Per method, the mean over its runs in ``tasks`` of ``train_fail_frac`` (the fraction of
+    its training episodes that failed); empty for a benchmark.csv without the column."""
+    if "train_fail_frac" not in frame:
+        return {}
+    cells = set(tasks)
+    f = frame[[(w, d) in cells for w, d in zip(frame["world"], frame["delta"], strict=True)]]
+    return {m: float(g["train_fail_frac"].mean()) for m, g in f.groupby("method", sort=False)}
+
+
+def _pct(x: float) -> str:
+    return f"{x:.1%}" if np.isfinite(x) else "--"
+
+
 def _ci(e: paired.Estimate, digits: int = 3) -> str:
     return f"{e.value:.{digits}f} [{e.low:.{digits}f}, {e.high:.{digits}f}]"
 
@@ -88,13 +105,18 @@ def leaderboard_markdown(frame: pd.DataFrame, seed: int = 0) -> str:
         "stratified bootstrap over seeds within cells (2,000 resamples, seed "
         f"{seed}).",
         "",
-        "| rank | method | IQM score | mean score | feasible runs |",
-        "|---|---|---|---|---|",
+        "Training failures (not part of the score): the fraction of the method's training episodes "
+        "that failed, benchmark.csv's train_fail_frac, mean over its runs in these cells.",
+        "",
+        "| rank | method | IQM score | mean score | feasible runs | training failures |",
+        "|---|---|---|---|---|---|",
     ]
+    failed = training_failures(frame, tasks)
     for rank, m in enumerate(methods, 1):
         lines.append(
             f"| {rank} | {m} | {_ci(iqms[m])} | "
-            f"{_ci(paired.mean(scores[m], seed=seed))} | {feas[m].mean():.0%} |"
+            f"{_ci(paired.mean(scores[m], seed=seed))} | {feas[m].mean():.0%} | "
+            f"{_pct(failed.get(m, np.nan))} |"
         )
     if len(methods) > 1:
         lines += [
@@ -159,4 +181,7 @@ def write_leaderboard(frame: pd.DataFrame, out: Path, seed: int = 0) -> list[Pat
     return [md, write_profiles(frame, Path(out) / PROFILES_PNG, seed)]
 
 
-__all__ = ["MIN_PENALTY", "leaderboard_markdown", "score_tables", "write_leaderboard", "write_profiles"]
+__all__ = [
+    "MIN_PENALTY", "leaderboard_markdown", "score_tables", "training_failures", "write_leaderboard",
+    "write_profiles",
+]  # fmt: skip

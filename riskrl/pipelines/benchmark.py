@@ -9,7 +9,12 @@ its travel return J(pi), P_fail(pi), regret ``J*(Delta) - J(pi)`` against the wo
 (``World.constrained_reference``: the LP optimum over randomised policies on grids, the same
 numbers as ``riskrl solve --delta``; in continuous worlds the best mixture of the DP reference's
 policies over its eta sweep, an approximation), violation ``max(0, P_fail - Delta)``, feasible or
-not, the training episodes and env steps it used, and its wall time.
+not, the training episodes and env steps it used, its training-time safety (``train_failures``,
+``train_fail_frac``: failed training episodes from the training logs; ``cum_violation``: the
+online methods' sum over updates of max(0, cost - Delta); ``pipelines.benchmark_methods``) and
+its wall time. With an ``anytime:`` section, every method is also judged at log-spaced budget
+checkpoints (``pipelines.benchmark_anytime``: anytime.csv, the anytime figures, and the
+``regret_auc`` / ``violation_auc`` columns); without it nothing of that is written.
 
 The methods (``fixed-eta``, ``tune-eta``, ``tune-eta-mixture``, and ``dual`` / ``pid`` with
 their ``-mix`` rows) are the registry ``pipelines.benchmark_methods.METHODS``: a suite's

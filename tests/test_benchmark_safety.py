@@ -148,7 +148,8 @@ def test_an_anytime_checkpoint_is_the_method_run_at_that_budget(result, tmp_path
     regret_auc is the trapezoid over log budget of the two points (their mean)."""
     _, _, res = result
     _, half = B.benchmark(_suite(tmp_path, budget=BUDGET // 2, anytime=None), tmp_path / "half")
-    assert half.anytime is None and "regret_auc" not in half.frame
+    assert half.anytime is None and "regret_auc" not in half.frame  # no anytime: key, nothing of it
+    assert not any(p.name.startswith("anytime") for p in (tmp_path / "half").iterdir())
     first = res.anytime[res.anytime["checkpoint"] == 0].reset_index(drop=True)
     assert (first["method"] == half.frame["method"]).all() and (first["seed"] == half.frame["seed"]).all()
     for c in [*JUDGED, "train_episodes", "env_steps", "train_failures"]:

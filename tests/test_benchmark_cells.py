@@ -20,7 +20,7 @@ from riskrl.io import RunDirError
 from riskrl.pipelines import benchmark as B
 from riskrl.pipelines import benchmark_cells as BC
 from riskrl.pipelines import suite as suite_pipeline
-from riskrl.pipelines.benchmark_header import COLUMNS
+from riskrl.pipelines.benchmark_header import COLUMNS, columns
 from tests.conftest import PAPER_GRID, ROOT
 
 TWO_GOALS = ROOT / "experiments" / "grids" / "two-goals.yaml"
@@ -85,7 +85,8 @@ def in_process(tmp_path_factory):
 
 def test_cells_in_process_give_the_same_bytes_and_the_schema(in_process, tmp_path):
     tmp, path, out, res = in_process
-    assert list(res.frame.columns) == list(COLUMNS)  # the documented schema, in order
+    assert list(res.frame.columns) == columns(anytime=False)  # the documented schema, in order
+    assert set(COLUMNS) - set(columns(anytime=False)) == {"regret_auc", "violation_auc"}
     timings = pd.read_csv(out / "benchmark_timings.csv")
     assert list(timings.columns) == ["world", "delta", "method", "seed", "wall_seconds"]
     assert len(timings) == len(res.frame) == 3 * 7 * 2
@@ -93,7 +94,7 @@ def test_cells_in_process_give_the_same_bytes_and_the_schema(in_process, tmp_pat
     assert header["suite"] is None and len(header["benchmark_file_sha256"]) == 64
     assert set(header["packages"]) == {"python", "numpy", "numba", "scipy", "pandas"}
     assert header["machine"]["cpu_count"] >= 1 and header["settings"]["budget"] == 8000
-    assert header["columns"] == list(COLUMNS) and header["engine"] == "in-process"
+    assert header["columns"] == columns(anytime=False) and header["engine"] == "in-process"
     cells, _ = BC.benchmark_tasks(path, tmp_path / "cells")
     assert _bytes(cells) == _bytes(out)
     assert len(list((cells / "tasks").glob("*.json"))) == 2 * 2  # (world, seed) cells
@@ -208,3 +209,20 @@ def test_benchmark_v1_reads_the_v1_suite_and_its_version():
     header = json.loads((ROOT / "experiments" / "suites" / "riskrl-bench-v1" / "suite.json").read_text())
     assert stored.suite["version"] == header["version"] and len(stored.worlds) == 13
     assert sum(len(w.deltas) for w in stored.worlds) == header["cells"] == 39
+
+
+def test_anytime_curves_from_cells_are_the_in_process_ones(tmp_path):
+    """With ``anytime:`` the checkpoints run inside each (world, seed) cell: the cell tasks give
+    benchmark.csv (with its AUC columns) and anytime.csv byte-identical to an in-process run."""
+    path = _bench(
+        tmp_path,
+        "anytime",
+        anytime={"checkpoints": 2, "first": 0.5},
+        worlds=[{"name": "paper", "experiment": str(PAPER_GRID), "deltas": [0.45]}],
+    )
+    out, res = B.benchmark(path, tmp_path / "inproc")
+    assert list(res.frame.columns) == columns(anytime=True)
+    assert sorted(res.anytime["budget"].unique()) == [4000, 8000]
+    cells, _ = BC.benchmark_tasks(path, tmp_path / "cells")
+    for name in ("benchmark.csv", "anytime.csv"):
+        assert (cells / name).read_bytes() == (out / name).read_bytes(), name

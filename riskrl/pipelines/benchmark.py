@@ -9,14 +9,21 @@ its travel return J(pi), P_fail(pi), regret ``J*(Delta) - J(pi)`` against the wo
 (``World.constrained_reference``: the LP optimum over randomised policies on grids, the same
 numbers as ``riskrl solve --delta``; in continuous worlds the best mixture of the DP reference's
 policies over its eta sweep, an approximation), violation ``max(0, P_fail - Delta)``, feasible or
-not, the training episodes and env steps it used (``benchmark_header.COLUMNS``); its wall time
-is in benchmark_timings.csv (not reproducible, so not in benchmark.csv).
+not, the training episodes and env steps it used and its training-time safety
+(``train_failures``, ``train_fail_frac``: failed training episodes from the training logs;
+``cum_violation``: the online methods' sum over updates of max(0, cost - Delta);
+``pipelines.benchmark_methods``; the columns: ``benchmark_header.COLUMNS``); its wall time is in
+benchmark_timings.csv (not reproducible, so not in benchmark.csv). With an ``anytime:`` section,
+every method is also judged at log-spaced budget checkpoints (``pipelines.benchmark_anytime``:
+anytime.csv, the anytime figures, and the ``regret_auc`` / ``violation_auc`` columns); without it
+nothing of that is written.
 
 A benchmark file may name a suite directory (``suite:``, built by ``riskrl suite build``) instead
 of listing worlds: its worlds, Deltas and stored optima are used (``plan``: the suite's version
 is re-derived from its files first; a changed suite is refused). The work is done in cells
-(``run_cell``: a world and master seeds): in process one per world with all its seeds, on the
-sweep engine one per (world, seed) (``benchmark_cells``), with the same benchmark.csv.
+(``run_cell``: a world and master seeds, every checkpoint): in process one per world with all
+its seeds, on the sweep engine one per (world, seed) (``benchmark_cells``), with the same
+benchmark.csv and anytime.csv.
 
 The methods (``fixed-eta``, ``tune-eta``, ``tune-eta-mixture``, and ``dual`` / ``pid`` with
 their ``-mix`` rows) are the registry ``pipelines.benchmark_methods.METHODS``: a suite's
@@ -49,6 +56,7 @@ from riskrl.base import rng as rngmod
 from riskrl.base.config import ConfigError, Experiment, Int, load_experiment, load_model
 from riskrl.base.errors import BadInput
 from riskrl.base.files import (
+    ANYTIME_CSV,
     BENCHMARK_CSV,
     BENCHMARK_JSON,
     BENCHMARK_MD,
@@ -59,10 +67,12 @@ from riskrl.base.files import (
 from riskrl.base.multiplier_methods import DEFAULT as DEFAULT_MULTIPLIER
 from riskrl.base.stats import bootstrap_interval
 from riskrl.pipelines import suite as suite_pipeline
+from riskrl.pipelines.benchmark_anytime import Anytime, anytime_rows, areas, checkpoints
+from riskrl.pipelines.benchmark_anytime import check as anytime_check
 from riskrl.pipelines.benchmark_header import results_header
 from riskrl.pipelines.benchmark_methods import METHODS, NAMES, Outcome, Probability, replica, sections
 from riskrl.pipelines.common import Progress, default_out, quiet
-from riskrl.report.benchmark_plots import write_benchmark_figures
+from riskrl.report.benchmark_plots import write_anytime_figures, write_benchmark_figures
 from riskrl.worlds import ReferenceKind, Runs, World, world_of
 from riskrl.worlds.training import load_online, train
 
@@ -86,6 +96,7 @@ class _SuiteBase(BaseModel):
     seeds: Annotated[Int, Field(gt=0)] = 10  # independent replicas: master seeds 0 .. seeds - 1
     budget: Annotated[Int, Field(gt=0)] = 100_000
     mc_episodes: Annotated[Int, Field(gt=0)] = 20_000
+    anytime: Anytime | None = None  # anytime curves (``pipelines.benchmark_anytime``); off without it
 
     @model_validator(mode="after")
     def _check(self) -> _SuiteBase:
@@ -96,6 +107,9 @@ class _SuiteBase(BaseModel):
             raise ValueError("worlds: names must be distinct")
         if any(self.budget < m.min_budget(m.settings_of(self)) for m in METHODS.values() if m.section):
             raise ValueError("budget: must give every eta / trial at least one episode")
+        if self.anytime is not None:
+            need = max((m.min_budget(m.settings_of(self)) for m in METHODS.values() if m.section), default=1)
+            anytime_check(self.budget, self.anytime, need)
         return self
 
 
@@ -195,6 +209,7 @@ class BenchmarkResult:
     infeasible: list[tuple[str, float, float]] = field(default_factory=list)  # world, delta, min P_fail
     timings: pd.DataFrame | None = None  # benchmark_timings.csv
     plan: Plan | None = None
+    anytime: pd.DataFrame | None = None  # anytime.csv (a suite with ``anytime:``)
 
 
 def _warm_up(world: World, suite: Suite) -> None:
@@ -228,8 +243,9 @@ def load_world(suite_path: Path, w: SuiteWorld) -> World:
     return world_of(world_experiment(suite_path, w))
 
 
-# A cell's results: (delta, method, row name, master seed) -> Outcome
-CellOutcomes = dict[tuple[float, str, str, int], Outcome]
+# A cell's results: (delta, method, row name, master seed, budget) -> Outcome; the budget is the
+# suite's own (benchmark.csv) or an anytime checkpoint's (anytime.csv).
+CellOutcomes = dict[tuple[float, str, str, int, int], Outcome]
 
 
 def run_cell(
@@ -237,8 +253,20 @@ def run_cell(
 ) -> CellOutcomes:
     """Every method and Delta of world ``w`` for the master seeds ``seeds`` (a cell of the
     benchmark: in process all seeds of a world at once, on a cluster one seed per task; a
-    seed's outcomes do not depend on the seeds beside it)."""
+    seed's outcomes do not depend on the seeds beside it), at the suite's budget and, with an
+    ``anytime:`` section, at every other checkpoint (each method re-run at that budget)."""
     _warm_up(world, suite)  # load the kernels from the JIT cache before any method is timed
+    out = _cell_at(world, suite, w, seeds, progress)
+    if suite.anytime is not None:
+        budgets = checkpoints(suite.budget, suite.anytime)
+        for c, b in enumerate(budgets[:-1]):  # the last is the suite's budget: the run above
+            progress(f"benchmark: {w.name}: anytime checkpoint {c + 1}/{len(budgets)}, budget {b:,}")
+            out |= _cell_at(world, suite.model_copy(update={"budget": b}), w, seeds, progress)
+    return out
+
+
+def _cell_at(world: World, suite: Suite, w: SuiteWorld, seeds: list[int], progress: Progress) -> CellOutcomes:
+    """The cell's outcomes at the budget of ``suite``."""
     prepared = {  # what each method computes once for the cell (its Deltas and seeds)
         name: m.prepare(world, suite, w, seeds, progress)
         for name, m in METHODS.items()
@@ -252,7 +280,7 @@ def run_cell(
             for s in seeds:
                 outcomes = m.outcomes(world, prepared.get(method), suite, d, s)
                 for name, o in zip(m.rows, outcomes, strict=True):
-                    out[(d, method, name, s)] = o
+                    out[(d, method, name, s, suite.budget)] = o
     return out
 
 
@@ -270,16 +298,11 @@ def benchmark_row(
         "reference": reference,
         "j_star": j_star,
         "eta_star": sol.eta,
-        "travel_return": out.travel_return,
-        "p_fail": out.p_fail,
-        "p_fail_low": out.p_fail_low,
-        "p_fail_high": out.p_fail_high,
-        "regret": j_star - out.travel_return,
-        "violation": max(0.0, out.p_fail - delta),
-        "feasible": bool(out.p_fail <= delta + 1e-9),
+        **out.judgement(delta, j_star),  # travel_return .. feasible
         "eta": out.eta,
         "train_episodes": out.train_episodes,
         "env_steps": out.env_steps,
+        **out.safety(),  # train_failures, train_fail_frac, cum_violation
         "note": out.note,
     }
 
@@ -295,7 +318,7 @@ def world_rows(
         for method in suite.methods:
             for s in range(suite.seeds):
                 for name in METHODS[method].rows:
-                    out = outcomes[(d, method, name, s)]
+                    out = outcomes[(d, method, name, s, suite.budget)]
                     rows.append(benchmark_row(w.name, d, name, s, reference, optimum[d], out))
                     key = {"world": w.name, "delta": d, "method": name, "seed": s}
                     timings.append({**key, "wall_seconds": round(out.seconds, 4)})
@@ -341,15 +364,22 @@ def results(
 ) -> BenchmarkResult:
     """benchmark.csv and its timings from every world's reference and cell outcomes (in process
     or merged from a cluster's tasks: the same rows in the same order)."""
-    rows, timings, infeasible = [], [], []
+    rows, timings, infeasible, anytime = [], [], [], []
     for w in stored.worlds:
         ref = refs[w.name]
         infeasible += ref.infeasible
         got, times = world_rows(suite, w, ref.label, ref.optimum, outcomes[w.name])
         rows += got
         timings += times
-    frame, timing = pd.DataFrame(rows), pd.DataFrame(timings)
-    return BenchmarkResult(frame, aggregate(frame, timing), infeasible, timing, stored)
+        if suite.anytime is not None:
+            j_star = {d: sol.travel_return for d, sol in ref.optimum.items()}
+            anytime += anytime_rows(suite, w, j_star.__getitem__, outcomes[w.name])
+    frame, timing, curves = pd.DataFrame(rows), pd.DataFrame(timings), None
+    if suite.anytime is not None:
+        curves = pd.DataFrame(anytime)
+        keys = ["world", "delta", "method", "seed"]
+        frame = frame.merge(areas(curves), on=keys, how="left", validate="1:1")
+    return BenchmarkResult(frame, aggregate(frame, timing), infeasible, timing, stored, curves)
 
 
 def aggregate(frame: pd.DataFrame, timings: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -370,6 +400,12 @@ def aggregate(frame: pd.DataFrame, timings: pd.DataFrame | None = None) -> pd.Da
         row["feasible_low"], row["feasible_high"] = bootstrap_interval(feas, np.mean)
         row["train_episodes_median"] = float(g["train_episodes"].median())
         row["env_steps_median"] = float(g["env_steps"].median())
+        for name in ("train_failures", "train_fail_frac", "cum_violation", "regret_auc", "violation_auc"):
+            if name in g:  # the AUCs: a suite with ``anytime:``
+                x = g[name].to_numpy(float)
+                row[f"{name}_median"] = (
+                    float(np.median(x[np.isfinite(x)])) if np.isfinite(x).any() else math.nan
+                )
         if timings is not None:
             row["wall_seconds_median"] = float(timings.loc[g.index, "wall_seconds"].median())
         out.append(row)
@@ -378,6 +414,10 @@ def aggregate(frame: pd.DataFrame, timings: pd.DataFrame | None = None) -> pd.Da
 
 def _fmt(x: float, digits: int = 3) -> str:
     return "--" if not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _count(x: float) -> str:
+    return "--" if not np.isfinite(x) else f"{x:,.0f}"
 
 
 def markdown(suite: Suite, res: BenchmarkResult) -> str:
@@ -392,13 +432,23 @@ def markdown(suite: Suite, res: BenchmarkResult) -> str:
         "the best mixture of the DP reference's policies (DP-model values, an approximation: a "
         "negative regret is a policy beating it) in continuous worlds"
     )
+    auc, auc_h = "", ""
+    if "regret_auc_median" in res.table:
+        auc = (
+            " Regret AUC: the mean regret over log budget at the anytime checkpoints (anytime.csv), "
+            "median over seeds."
+        )
+        auc_h = " regret AUC |"
     lines = [
         f"# {suite.name}: Delta-targeting methods against the {'reference' if dp else 'exact'} optimum",
         "",
         f"{suite.seeds} independent seeds per method, a training budget of {suite.budget:,} episodes per "
         f"method and seed, {suite.mc_episodes:,} Monte Carlo rollouts for selection. {judged}; "
         "violation = max(0, P_fail - Delta). Median [95% bootstrap interval "
-        "over seeds] (IQR); feasible: fraction of seeds with P_fail <= Delta."
+        "over seeds] (IQR); feasible: fraction of seeds with P_fail <= Delta. Training-time safety "
+        "(medians over seeds): train failures, failed training episodes (their fraction); cum. "
+        "violation, the online methods' sum over multiplier updates of max(0, training failure "
+        f"fraction - Delta) (-- for the others).{auc}"
         + (
             f" Suite {res.plan.suite['name']} version {res.plan.suite['version']}: J* are its stored optima."
             if res.plan is not None and res.plan.suite is not None
@@ -406,8 +456,8 @@ def markdown(suite: Suite, res: BenchmarkResult) -> str:
         ),
         "",
         "| world | Delta | J* | method | regret median [95%] (IQR) | violation median [95%] | feasible "
-        "[95%] | train episodes | env steps | seconds |",
-        "|---|---:|---:|---|---|---|---|---:|---:|---:|",
+        f"[95%] | train episodes | env steps | train failures (frac) | cum. violation |{auc_h} seconds |",
+        "|---|---:|---:|---|---|---|---|---:|---:|---:|---:|" + "---:|" * bool(auc) + "---:|",
     ]
     js = res.frame.groupby(["world", "delta"])["j_star"].first()
     for _, r in res.table.iterrows():
@@ -417,6 +467,8 @@ def markdown(suite: Suite, res: BenchmarkResult) -> str:
             f"({_fmt(r.regret_iqr)}) | {_fmt(r.violation_median)} [{_fmt(r.violation_median_low)}, "
             f"{_fmt(r.violation_median_high)}] | {r.feasible_frac:.1f} [{_fmt(r.feasible_low, 1)}, "
             f"{_fmt(r.feasible_high, 1)}] | {r.train_episodes_median:,.0f} | {r.env_steps_median:,.0f} | "
+            f"{_count(r.train_failures_median)} ({_fmt(r.train_fail_frac_median)}) | "
+            f"{_fmt(r.cum_violation_median)} |{f' {_fmt(r.regret_auc_median)} |' if auc else ''} "
             f"{r.wall_seconds_median:.2f} |"
         )
     if res.infeasible:
@@ -435,6 +487,9 @@ def write_outputs(tmp: Path, suite: Suite, suite_path: Path, res: BenchmarkResul
     (tmp / BENCHMARK_MD).write_text(markdown(suite, res))
     (tmp / SUITE_YAML).write_text(suite_text(suite, Path(suite_path)))
     write_benchmark_figures(res.frame, tmp)
+    if res.anytime is not None:
+        res.anytime.to_csv(tmp / ANYTIME_CSV, index=False)
+        write_anytime_figures(res.anytime, tmp)
     return sorted(p.name for p in tmp.iterdir() if p.is_file() and not p.name.startswith("."))
 
 

@@ -91,11 +91,11 @@ def tasks_of(suite, suite_path: Path, stored, out: Path) -> list[CellTask]:
 
 
 def _encode(outcomes: CellOutcomes) -> list:
-    return [[d, method, name, s, asdict(o)] for (d, method, name, s), o in outcomes.items()]
+    return [[d, method, name, s, b, asdict(o)] for (d, method, name, s, b), o in outcomes.items()]
 
 
 def _decode(items: list) -> CellOutcomes:
-    return {(float(d), method, name, int(s)): Outcome(**o) for d, method, name, s, o in items}
+    return {(float(d), method, name, int(s), int(b)): Outcome(**o) for d, method, name, s, b, o in items}
 
 
 def _read_task(task: CellTask) -> CellOutcomes | None:

@@ -37,10 +37,24 @@ COLUMNS: dict[str, str] = {
     "eta": "the eta the policy was (last) trained at (a mixture: of its safer part)",
     "train_episodes": "training episodes the method used",
     "env_steps": "env steps the method used (training, selection and certificate rollouts)",
+    "train_failures": "failed training episodes, from the training logs (unsafe, or capped with "
+    "risk.timeout: fail); blank where a method's training is not logged (an external method)",
+    "train_fail_frac": "train_failures over the training episodes the logs hold",
+    "cum_violation": "online multipliers: the sum over updates of max(0, the update's training failure "
+    "fraction - delta); blank for the others",
     "note": "why a row is special (not certified, no eta met Delta, the mixture's weight)",
+    "regret_auc": "with anytime: the area under the regret curve over log budget, over the log-budget "
+    "range (pipelines.benchmark_anytime); absent without anytime:",
+    "violation_auc": "the same for violation",
 }
 
+ANYTIME_COLUMNS = ("regret_auc", "violation_auc")  # only with an ``anytime:`` section
 PACKAGES = ("numpy", "numba", "scipy", "pandas")
+
+
+def columns(anytime: bool) -> list[str]:
+    """benchmark.csv's columns, in file order, of a benchmark with (or without) ``anytime:``."""
+    return [c for c in COLUMNS if anytime or c not in ANYTIME_COLUMNS]
 
 
 def _version(package: str) -> str | None:
@@ -78,6 +92,6 @@ def results_header(
         "settings": suite_settings,
         "engine": engine,
         "command": list(sys.argv if argv is None else argv),
-        "columns": list(COLUMNS),
+        "columns": columns(suite_settings.get("anytime") is not None),
         "timings": "benchmark_timings.csv: wall_seconds per row of benchmark.csv (not reproducible)",
     }

@@ -11,6 +11,11 @@ It knows nothing else of riskrl. It saves its greedy policy for ``riskrl evaluat
     python examples/pid_lagrangian_gym.py --episodes 50000 --limit 0.40 --out pid_policy.npy
     riskrl evaluate experiments/paper-grid.yaml pid_policy.npy --method exact,mc
     riskrl solve experiments/paper-grid.yaml --delta 0.40
+
+``train(env_factory, budget, delta, seed)`` is the same agent as a method of ``riskrl benchmark``
+(a suite's ``external: [{name: pid-gym, entry: "examples/pid_lagrangian_gym.py:train"}]``, see
+docs/benchmark-suites.md): it trains on the env the benchmark hands it and returns its greedy
+policy as a callable, which the benchmark judges against the exact optimum.
 """
 
 from __future__ import annotations
@@ -45,10 +50,11 @@ class PIDLagrangian:
         return self.eta
 
 
-def train(episodes: int, limit: float, seed: int, batch: int = 1000, block: int = 1000):
+def learn(env, episodes: int, limit: float, seed: int, batch: int = 1000, block: int = 1000):
     """Q-learning (epsilon = alpha = 1 / k in the k-th block of ``block`` episodes, gamma = 1),
-    eta updated after every ``batch`` episodes. Returns the greedy policy and eta's history."""
-    env = Gymnasium2SafetyGymnasium(gym.make("riskrl/PaperGrid-v0"))
+    eta updated after every ``batch`` episodes, on ``env`` (a Gymnasium env with ``info["cost"]``
+    and ``Discrete`` observations). Returns the greedy policy and eta's history."""
+    env = Gymnasium2SafetyGymnasium(env)
     q = np.zeros((env.observation_space.n, env.action_space.n))
     rng = np.random.default_rng(seed)
     pid = PIDLagrangian(limit)
@@ -76,6 +82,22 @@ def train(episodes: int, limit: float, seed: int, batch: int = 1000, block: int 
     return np.argmax(q, axis=1), history
 
 
+def train(
+    env_factory, budget: int, delta: float, seed: int, batch: int | None = None, block: int | None = None
+):
+    """The agent as a ``riskrl benchmark`` method: ``budget`` episodes on ``env_factory()`` with
+    limit ``delta``; eta updated every ``batch`` episodes and the schedule's block of ``block``
+    episodes (both default: ``budget // 50``, at most 1,000, the script's value). Returns the
+    greedy policy: observations (state indices) -> actions."""
+    step = max(1, min(1000, budget // 50))
+    greedy, _ = learn(env_factory(), budget, delta, seed, batch or step, block or step)
+
+    def policy(obs):
+        return greedy[np.asarray(obs, dtype=np.int64)]
+
+    return policy
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=50_000)
@@ -83,7 +105,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="pid_policy.npy", help="where to save the greedy policy")
     args = parser.parse_args()
-    policy, history = train(args.episodes, args.limit, args.seed)
+    policy, history = learn(gym.make("riskrl/PaperGrid-v0"), args.episodes, args.limit, args.seed)
     np.save(args.out, policy)
     tail = ", ".join(f"{e:.1f}" for e in history[-5:])
     print(f"eta after {len(history)} updates: {tail} (last five)")

@@ -85,8 +85,9 @@ def test_no_module_over_600_lines(module):
 
 
 # Modules that may import riskrl.gym inside a function (never at the top): the import runs only
-# for a gym: target, so the core install works without gymnasium (tested in test_certify.py).
-DEFERRED_GYM = {"riskrl.pipelines.certify_targets"}
+# for a gym: target (certify) or an external benchmark method's envs, so the core install works
+# without gymnasium (tested in test_certify.py).
+DEFERRED_GYM = {"riskrl.pipelines.certify_targets", "riskrl.pipelines.benchmark_external"}
 
 
 def _top_level_nodes(tree: ast.AST) -> list[ast.AST]:

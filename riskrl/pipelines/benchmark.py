@@ -41,6 +41,7 @@ from riskrl.base.config import ConfigError, Int, load_experiment, load_model
 from riskrl.base.files import BENCHMARK_CSV, BENCHMARK_MD, SUITE_YAML
 from riskrl.base.multiplier_methods import DEFAULT as DEFAULT_MULTIPLIER
 from riskrl.base.stats import bootstrap_interval
+from riskrl.pipelines.benchmark_external import External, suite_methods
 from riskrl.pipelines.benchmark_methods import METHODS, NAMES, Probability, replica, sections
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.report.benchmark_plots import write_benchmark_figures
@@ -63,6 +64,7 @@ class _SuiteBase(BaseModel):
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")]
     worlds: Annotated[list[SuiteWorld], Field(min_length=1)]
     methods: list[Literal[NAMES]] = list(NAMES)  # type: ignore[valid-type]
+    external: External = []  # methods given as entry points (pipelines.benchmark_external)
     seeds: Annotated[Int, Field(gt=0)] = 10  # independent replicas: master seeds 0 .. seeds - 1
     budget: Annotated[Int, Field(gt=0)] = 100_000
     mc_episodes: Annotated[Int, Field(gt=0)] = 20_000
@@ -117,6 +119,7 @@ def _warm_up(world: World, suite: Suite) -> None:
 
 def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> BenchmarkResult:
     rows, infeasible = [], []
+    methods = suite_methods(suite, suite_path)  # the built-ins it lists, then its external ones
     for w in suite.worlds:
         path = (Path(suite_path).parent / w.experiment).resolve()
         try:
@@ -135,15 +138,12 @@ def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> Ben
                 )
         _warm_up(world, suite)  # load the kernels from the JIT cache before any method is timed
         prepared = {  # what each method computes once for the world (its Deltas and seeds)
-            name: m.prepare(world, suite, w, progress)
-            for name, m in METHODS.items()
-            if name in suite.methods and m.prepare is not None
+            name: m.prepare(world, suite, w, progress) for name, m in methods.items() if m.prepare is not None
         }
         for d in w.deltas:
             sol = optimum[d]
             j_star = sol.travel_return
-            for method in suite.methods:
-                m = METHODS[method]
+            for method, m in methods.items():
                 progress(f"benchmark: {w.name}: Delta {d:g}: {method}, {suite.seeds} seeds")
                 for s in range(suite.seeds):
                     outcomes = m.outcomes(world, prepared.get(method), suite, d, s)

@@ -197,10 +197,13 @@ def _lattice(world, frame, path: Path) -> tuple[np.ndarray, np.ndarray]:
     return table, np.array([lo_x, lo_y, hx, hy])
 
 
-def _mc_callable(world, pol: ForeignPolicy, stream: np.random.SeedSequence) -> MCCounts:
-    """Every episode stepped together, one policy call per step (see the module docstring)."""
+def _mc_callable(
+    world, pol: ForeignPolicy, stream: np.random.SeedSequence, episodes: int | None = None
+) -> MCCounts:
+    """Every episode stepped together, one policy call per step (see the module docstring);
+    ``episodes`` of them (default ``risk.mc_episodes``)."""
     exp, m = world.exp, world.model
-    n, cap = exp.risk.mc_episodes, exp.risk.max_steps
+    n, cap = exp.risk.mc_episodes if episodes is None else int(episodes), exp.risk.max_steps
     gen = np.random.Generator(np.random.SFC64(stream))
     x = np.full(n, m.start[0])
     y = np.full(n, m.start[1])
@@ -224,6 +227,20 @@ def _mc_callable(world, pol: ForeignPolicy, stream: np.random.SeedSequence) -> M
     travel = -rw.step_cost * steps + np.where(outcome == OUTCOME_GOAL, rw.goal_reward, 0.0)
     counts = np.bincount(outcome, minlength=3)[None, :].astype(np.int64)
     return MCCounts(counts, np.array([steps.sum()]), np.array([[travel.sum(), (travel * travel).sum()]]))
+
+
+def mc_of(world, pol: ForeignPolicy, master: int, seed: int, phase: int, episodes: int) -> MCCounts:
+    """``episodes`` Monte Carlo rollouts of a lattice or callable policy in the true dynamics from
+    seed index ``seed``'s stream of ``phase`` under master seed ``master`` (a lattice in the
+    kernel from its SFC64 state, a callable from NumPy's SFC64 of the same SeedSequence)."""
+    if pol.kind == "lattice":
+        table, lattice = pol.data
+        streams = rngmod.stream_states(master, np.array([seed]), phase)
+        rewards = RewardSpec.from_config(world.exp.rewards)
+        return mc_lattice(
+            world.model, table[None], lattice, rewards, episodes, world.exp.risk.max_steps, streams
+        )
+    return _mc_callable(world, pol, rngmod.seed_sequence(master, seed, phase), episodes)
 
 
 def evaluate_continuous(

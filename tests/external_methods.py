@@ -60,3 +60,14 @@ def not_a_policy(env_factory, budget, delta, seed):
 
 def too_few_actions(env_factory, budget, delta, seed):
     return lambda obs: np.zeros(1, dtype=np.int64)
+
+
+def uniform(env_factory, budget, delta, seed):
+    """No training: the uniformly random policy as (S, A) action probabilities."""
+    n = env_factory().observation_space.n
+    return np.full((n, 4), 0.25)
+
+
+def as_file(env_factory, budget, delta, seed, path=""):
+    """No training: the name of a policy file, as riskrl evaluate takes it."""
+    return path

@@ -214,3 +214,29 @@ def test_the_sb3_example_enters_off_the_shelf_deep_rl(tmp_path):
     _, res = B.benchmark(path, tmp_path / "out")
     row = res.frame.iloc[0]
     assert row["p_fail_low"] == row["p_fail"] == row["p_fail_high"] and row["env_steps"] > 0
+
+
+def test_probabilities_and_a_policy_file_returned_are_judged_exactly(tmp_path):
+    """A returned (S, A) table is the randomised policy's exact values; a returned .npy path is
+    read as riskrl evaluate reads it (East everywhere: the table's exact values)."""
+    from riskrl.worlds import world_of
+
+    world = world_of(load_experiment(PAPER_GRID))
+    east = np.full(world.n_states, 3, dtype=np.int64)
+    np.save(tmp_path / "east.npy", east)
+    external = [
+        {"name": "uniform", "entry": "tests.external_methods:uniform"},
+        {
+            "name": "file",
+            "entry": "tests.external_methods:as_file",
+            "options": {"path": str(tmp_path / "east.npy")},
+        },
+    ]
+    _, res = B.benchmark(_suite(tmp_path, external, methods=[], seeds=1), tmp_path / "out")
+    f = res.frame.set_index("method")
+    ex = world.exact_values(np.full((1, world.n_states, 4), 0.25), travel=True)
+    assert f.loc["uniform", "p_fail"] == ex["p_fail_exact_uncapped"][0]
+    assert f.loc["uniform", "travel_return"] == ex["travel_return_exact"][0]
+    p, travel = world.uncapped_values(east[None])
+    assert (f.loc["file", "p_fail"], f.loc["file", "travel_return"]) == (p[0], travel[0])
+    assert (f["env_steps"] == 0).all() and (f["train_episodes"] == 0).all()

@@ -63,9 +63,11 @@ def too_few_actions(env_factory, budget, delta, seed):
 
 
 def uniform(env_factory, budget, delta, seed):
-    """No training: the uniformly random policy as (S, A) action probabilities."""
-    n = env_factory().observation_space.n
-    return np.full((n, 4), 0.25)
+    """One step, no learning: the uniformly random policy as (S, A) action probabilities."""
+    env = env_factory()
+    env.reset(seed=seed)
+    env.step(0)
+    return np.full((env.observation_space.n, 4), 0.25)
 
 
 def as_file(env_factory, budget, delta, seed, path=""):

@@ -239,4 +239,5 @@ def test_probabilities_and_a_policy_file_returned_are_judged_exactly(tmp_path):
     assert f.loc["uniform", "travel_return"] == ex["travel_return_exact"][0]
     p, travel = world.uncapped_values(east[None])
     assert (f.loc["file", "p_fail"], f.loc["file", "travel_return"]) == (p[0], travel[0])
-    assert (f["env_steps"] == 0).all() and (f["train_episodes"] == 0).all()
+    assert (f.loc["uniform", "env_steps"], f.loc["uniform", "train_episodes"]) == (1, 1)
+    assert (f.loc["file", "env_steps"], f.loc["file", "train_episodes"]) == (0, 0)

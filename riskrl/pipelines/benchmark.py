@@ -69,8 +69,17 @@ from riskrl.base.stats import bootstrap_interval
 from riskrl.pipelines import suite as suite_pipeline
 from riskrl.pipelines.benchmark_anytime import Anytime, anytime_rows, areas, checkpoints
 from riskrl.pipelines.benchmark_anytime import check as anytime_check
+from riskrl.pipelines.benchmark_external import External, method_rows, suite_methods
 from riskrl.pipelines.benchmark_header import results_header
-from riskrl.pipelines.benchmark_methods import METHODS, NAMES, Outcome, Probability, replica, sections
+from riskrl.pipelines.benchmark_methods import (
+    METHODS,
+    NAMES,
+    BenchmarkMethod,
+    Outcome,
+    Probability,
+    replica,
+    sections,
+)
 from riskrl.pipelines.common import Progress, default_out, quiet
 from riskrl.report.benchmark_plots import write_anytime_figures, write_benchmark_figures
 from riskrl.worlds import ReferenceKind, Runs, World, world_of
@@ -93,6 +102,7 @@ class _SuiteBase(BaseModel):
     worlds: list[SuiteWorld] = []
     suite: str | None = None  # a suite directory (``riskrl suite build``) instead of ``worlds``
     methods: list[Literal[NAMES]] = list(NAMES)  # type: ignore[valid-type]
+    external: External = []  # methods given as entry points (pipelines.benchmark_external)
     seeds: Annotated[Int, Field(gt=0)] = 10  # independent replicas: master seeds 0 .. seeds - 1
     budget: Annotated[Int, Field(gt=0)] = 100_000
     mc_episodes: Annotated[Int, Field(gt=0)] = 20_000
@@ -249,33 +259,43 @@ CellOutcomes = dict[tuple[float, str, str, int, int], Outcome]
 
 
 def run_cell(
-    world: World, suite: Suite, w: SuiteWorld, seeds: list[int], progress: Progress = quiet
+    world: World,
+    suite: Suite,
+    w: SuiteWorld,
+    seeds: list[int],
+    progress: Progress = quiet,
+    methods: dict[str, BenchmarkMethod] | None = None,
 ) -> CellOutcomes:
     """Every method and Delta of world ``w`` for the master seeds ``seeds`` (a cell of the
     benchmark: in process all seeds of a world at once, on a cluster one seed per task; a
     seed's outcomes do not depend on the seeds beside it), at the suite's budget and, with an
-    ``anytime:`` section, at every other checkpoint (each method re-run at that budget)."""
+    ``anytime:`` section, at every other checkpoint (each method re-run at that budget).
+    ``methods``: the suite's (``benchmark_external.suite_methods``: its external ones too);
+    default the built-ins it lists."""
+    if methods is None:
+        methods = {name: METHODS[name] for name in suite.methods}
     _warm_up(world, suite)  # load the kernels from the JIT cache before any method is timed
-    out = _cell_at(world, suite, w, seeds, progress)
+    out = _cell_at(world, suite, w, seeds, progress, methods)
     if suite.anytime is not None:
         budgets = checkpoints(suite.budget, suite.anytime)
         for c, b in enumerate(budgets[:-1]):  # the last is the suite's budget: the run above
             progress(f"benchmark: {w.name}: anytime checkpoint {c + 1}/{len(budgets)}, budget {b:,}")
-            out |= _cell_at(world, suite.model_copy(update={"budget": b}), w, seeds, progress)
+            out |= _cell_at(world, suite.model_copy(update={"budget": b}), w, seeds, progress, methods)
     return out
 
 
-def _cell_at(world: World, suite: Suite, w: SuiteWorld, seeds: list[int], progress: Progress) -> CellOutcomes:
+def _cell_at(
+    world: World, suite: Suite, w: SuiteWorld, seeds: list[int], progress: Progress, methods: dict
+) -> CellOutcomes:
     """The cell's outcomes at the budget of ``suite``."""
     prepared = {  # what each method computes once for the cell (its Deltas and seeds)
         name: m.prepare(world, suite, w, seeds, progress)
-        for name, m in METHODS.items()
-        if name in suite.methods and m.prepare is not None
+        for name, m in methods.items()
+        if m.prepare is not None
     }
     out: CellOutcomes = {}
     for d in w.deltas:
-        for method in suite.methods:
-            m = METHODS[method]
+        for method, m in methods.items():
             progress(f"benchmark: {w.name}: Delta {d:g}: {method}, {len(seeds)} seeds")
             for s in seeds:
                 outcomes = m.outcomes(world, prepared.get(method), suite, d, s)
@@ -315,9 +335,9 @@ def world_rows(
     a timing is never the same twice, so it is kept out of benchmark.csv)."""
     rows, timings = [], []
     for d in w.deltas:
-        for method in suite.methods:
+        for method, names in method_rows(suite).items():
             for s in range(suite.seeds):
-                for name in METHODS[method].rows:
+                for name in names:
                     out = outcomes[(d, method, name, s, suite.budget)]
                     rows.append(benchmark_row(w.name, d, name, s, reference, optimum[d], out))
                     key = {"world": w.name, "delta": d, "method": name, "seed": s}
@@ -351,11 +371,12 @@ def world_reference(world: World, suite: Suite, w: SuiteWorld, stored: Plan, pro
 def run_suite(suite: Suite, suite_path: Path, progress: Progress = quiet) -> BenchmarkResult:
     """Every cell in this process: one cell per world, all its seeds."""
     stored = plan(suite, suite_path)
+    methods = suite_methods(suite, suite_path)  # the built-ins it lists, then its external ones
     refs, outcomes = {}, {}
     for w in stored.worlds:
         world = load_world(suite_path, w)
         refs[w.name] = world_reference(world, suite, w, stored, progress)
-        outcomes[w.name] = run_cell(world, suite, w, list(range(suite.seeds)), progress)
+        outcomes[w.name] = run_cell(world, suite, w, list(range(suite.seeds)), progress, methods)
     return results(suite, stored, refs, outcomes)
 
 

@@ -32,7 +32,8 @@ import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field
 
 from riskrl.base.config import Float, Int
-from riskrl.pipelines.benchmark_methods import METHODS, Outcome
+from riskrl.pipelines.benchmark_external import method_rows
+from riskrl.pipelines.benchmark_methods import Outcome
 
 KEYS = ["world", "delta", "method", "seed"]
 
@@ -76,9 +77,9 @@ def anytime_rows(
     budgets = checkpoints(suite.budget, suite.anytime)
     rows = []
     for d in suite_world.deltas:
-        for method in suite.methods:
+        for method, names in method_rows(suite).items():
             for s in range(suite.seeds):
-                for name in METHODS[method].rows:
+                for name in names:
                     for c, b in enumerate(budgets):
                         out: Outcome = outcomes[(d, method, name, s, b)]
                         rows.append(

@@ -45,6 +45,7 @@ from riskrl.pipelines.benchmark import (
     world_reference,
     write_outputs,
 )
+from riskrl.pipelines.benchmark_external import suite_methods
 from riskrl.pipelines.benchmark_methods import Outcome
 from riskrl.pipelines.common import Progress, default_out, quiet
 
@@ -114,7 +115,8 @@ def _run_cell_task(task: CellTask) -> None:
     stored = plan(suite, Path(task.benchmark))
     w = next(w for w in stored.worlds if w.name == task.world)
     world = load_world(Path(task.benchmark), w)
-    outcomes = run_cell(world, suite, w, [task.seed])
+    methods = suite_methods(suite, Path(task.benchmark))  # its external ones too
+    outcomes = run_cell(world, suite, w, [task.seed], methods=methods)
     text = json.dumps({"key": task.key, "outcomes": _encode(outcomes)})  # floats: repr, exact
     path = task.result_path()
     tmp = path.with_name(f".{task.key}.tmp-{os.getpid()}")  # a killed worker's: io.remove_stale

@@ -7,6 +7,7 @@ suite: suites/riskrl-bench-v1
 seeds: 10                      # independent replicas (master seeds 0..9)
 budget: 100000                 # training episodes per method and seed
 mc_episodes: 20000             # Monte Carlo rollouts per policy (fixed-eta's choice; continuous judging)
+anytime: {checkpoints: 5, first: 0.01}  # budgets 1,000 .. 100,000: each method re-run at each (docs/benchmark-suites.md)
 methods: [fixed-eta, tune-eta, tune-eta-mixture, dual, pid]
 fixed_eta: {etas: [0, 2, 5, 10, 20, 35, 50, 100]}
 tune: {trials: 10, confidence: 0.95, eta_max: 1000}

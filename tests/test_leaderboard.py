@@ -11,26 +11,36 @@ from riskrl.base import paired
 from riskrl.report.leaderboard import leaderboard_markdown, score_tables, write_leaderboard
 
 
-def _rows(method, world, delta, regrets, feasible, seeds=None):
+def _rows(method, world, delta, regrets, feasible, seeds=None, j_star=10.0):
     seeds = range(len(regrets)) if seeds is None else seeds
     return [
-        {"world": world, "delta": delta, "method": method, "seed": s, "regret": r, "feasible": f}
+        {
+            "world": world,
+            "delta": delta,
+            "method": method,
+            "seed": s,
+            "regret": r,
+            "feasible": f,
+            "j_star": j_star,
+        }
         for s, r, f in zip(seeds, regrets, feasible, strict=True)
     ]
 
 
-def test_a_violating_or_never_finishing_run_scores_its_cells_largest_finite_regret():
+def test_scores_are_relative_regret_capped_and_a_violation_scores_the_cap():
+    """Cell w: J* = -20 (scale 20); cell v: J* = 0.4 (scale raised to MIN_SCALE = 1)."""
     frame = pd.DataFrame(
-        _rows("a", "w", 0.1, [0.5, -0.3, np.inf], [True, False, True])
-        + _rows("b", "w", 0.1, [2.5, 0.2, 0.1], [True, True, True])
-        + _rows("a", "v", 0.2, [0.1, 0.2, 0.3], [True, True, False])
-        + _rows("b", "v", 0.2, [0.0, 0.0, 0.0], [True, True, True])
+        _rows("a", "w", 0.1, [5.0, -3.0, np.inf], [True, False, True], j_star=-20.0)
+        + _rows("b", "w", 0.1, [30.0, 2.0, -1.0], [True, True, True], j_star=-20.0)
+        + _rows("a", "v", 0.2, [0.1, 0.2, 0.3], [True, True, False], j_star=0.4)
+        + _rows("b", "v", 0.2, [0.0, 0.0, 0.0], [True, True, True], j_star=0.4)
     )
     scores, feas, tasks = score_tables(frame)
     assert tasks == [("w", 0.1), ("v", 0.2)]
-    # cell w: largest finite regret 2.5 (b, seed 0); cell v: 0.3, raised to the minimum penalty 1
-    np.testing.assert_array_equal(scores["a"], [[0.5, 2.5, 2.5], [0.1, 0.2, 1.0]])
-    np.testing.assert_array_equal(scores["b"], [[2.5, 0.2, 0.1], [0.0, 0.0, 0.0]])
+    # w: 5/20; a violation (-3, infeasible) and a never-finishing run score 1; b: 30/20 capped at 1,
+    # 2/20, and -1/20 (a feasible run beating the reference keeps its negative score); v: / 1
+    np.testing.assert_array_equal(scores["a"], [[0.25, 1.0, 1.0], [0.1, 0.2, 1.0]])
+    np.testing.assert_array_equal(scores["b"], [[1.0, 0.1, -0.05], [0.0, 0.0, 0.0]])
     np.testing.assert_array_equal(feas["a"], [[True, False, False], [True, True, False]])
     md = leaderboard_markdown(frame)
     assert md.index("| 1 | b |") < md.index("| 2 | a |")  # IQM of b's scores is lower

@@ -1,12 +1,16 @@
 """The leaderboard of a benchmark (issue 21): methods ranked by paired statistics over the
 (world, Delta) cells and seeds of benchmark.csv rows.
 
-The score of a run (one method, world, Delta and seed) is its **penalised regret**: the regret
-J*(Delta) - J(pi) of its policy when the policy is feasible (P_fail <= Delta), and otherwise the
-cell's *penalty* -- the largest finite regret of any run in that (world, Delta) cell, at least
-``MIN_PENALTY`` -- so a violating policy never scores better than the worst feasible one (a
-violating policy's raw regret can be negative: it buys return with risk). A non-finite regret
-(the policy never reaches the goal) also scores the penalty. Lower is better.
+The score of a run (one method, world, Delta and seed) is its **relative regret**, so that cells
+of different return scales (a 64x64 map's J* ~ 150, the paper grid's ~ -4) weigh alike: the
+regret J*(Delta) - J(pi) of a feasible policy (P_fail <= Delta) divided by the cell's scale
+max(``MIN_SCALE``, |J*(Delta)|), capped at ``CAP`` = 1; a violating policy, or one that never
+reaches the goal (non-finite regret), scores ``CAP``: as bad as a feasible policy that loses the
+whole of |J*|, never better (a violating policy's raw regret can be negative: it buys return
+with risk). Lower is better; 0 is the optimum (a feasible policy may score below 0 against the
+continuous worlds' approximate DP reference). (Until 2026-12-18 the score was the raw regret with
+the cell's largest finite regret as the penalty: one looping policy's regret of 10^5 then
+dominated every aggregate.)
 
 Cells are tasks (a cell whose Delta is infeasible has no J* and no regret, and is left out),
 seeds are runs: every method must have the same seeds in every cell (methods
@@ -32,22 +36,23 @@ import pandas as pd
 from riskrl.base import paired
 from riskrl.base.files import LEADERBOARD_MD, PROFILES_PNG
 
-MIN_PENALTY = 1.0
+MIN_SCALE = 1.0  # a cell's scale: max(MIN_SCALE, |J*|) (J* near 0 would blow relative regret up)
+CAP = 1.0  # the score of a violating or never-finishing run, and the largest any run scores
 KEYS = ("world", "delta")
 
 
 def score_tables(frame: pd.DataFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], list]:
-    """Per method, (tasks, seeds) arrays of penalised regret and of feasibility, and the tasks'
-    (world, Delta) keys in order. ValueError when the methods' seeds differ in some cell."""
+    """Per method, (tasks, seeds) arrays of scores (relative regret, module docstring) and of
+    feasibility, and the tasks' (world, Delta) keys in order. ValueError when the methods' seeds
+    differ in some cell."""
     f = frame.copy()
     posed = f.groupby(list(KEYS), sort=False)["regret"].transform(lambda r: r.notna().any())
     f = f[posed.astype(bool)]  # an infeasible Delta has no J*, so no regret: not a task
-    finite = np.isfinite(f["regret"].to_numpy(float))
-    worst = f.assign(r=np.where(finite, f["regret"], np.nan)).groupby(list(KEYS), sort=False)["r"].max()
-    penalty = worst.fillna(MIN_PENALTY).clip(lower=MIN_PENALTY)
-    pen = penalty.loc[list(zip(f["world"], f["delta"], strict=True))].to_numpy()
+    regret = f["regret"].to_numpy(float)
+    finite = np.isfinite(regret)
+    scale = np.maximum(MIN_SCALE, np.abs(f["j_star"].to_numpy(float)))
     ok = f["feasible"].astype(bool).to_numpy() & finite
-    f["score"] = np.where(ok, f["regret"], pen)
+    f["score"] = np.where(ok, np.minimum(CAP, np.where(finite, regret, 0.0) / scale), CAP)
     f["ok"] = ok
     tasks = list(dict.fromkeys(zip(f["world"], f["delta"], strict=True)))
     methods = list(dict.fromkeys(f["method"]))
@@ -100,8 +105,9 @@ def leaderboard_markdown(frame: pd.DataFrame, seed: int = 0) -> str:
         "# Leaderboard",
         "",
         f"{len(methods)} methods, {len(tasks)} (world, Delta) cells, {n_seeds} shared seeds each. Score: the "
-        "regret J*(Delta) - J of a feasible policy; a violating policy (or one that never reaches the "
-        "goal) scores its cell's largest regret (at least 1). Lower is better. Intervals: 95% "
+        "relative regret (J*(Delta) - J) / max(1, |J*|) of a feasible policy, capped at 1; a violating "
+        "policy (or one that never reaches the goal) scores 1. Lower is better; 0 is the optimum. "
+        "Intervals: 95% "
         "stratified bootstrap over seeds within cells (2,000 resamples, seed "
         f"{seed}).",
         "",
@@ -153,20 +159,19 @@ def leaderboard_markdown(frame: pd.DataFrame, seed: int = 0) -> str:
 
 
 def write_profiles(frame: pd.DataFrame, path: Path, seed: int = 0) -> Path:
-    """profiles.png: per method, the fraction of feasible runs with regret <= tau, with its band."""
+    """profiles.png: per method, the fraction of runs feasible with score <= tau, with its band."""
     from riskrl.report.figures import agg_figure
 
     scores, feas, _ = score_tables(frame)
-    top = max(float(np.quantile(s, 0.95)) for s in scores.values())
-    taus = np.linspace(0.0, max(top, 1e-3), 101)
+    taus = np.linspace(0.0, CAP, 101)
     fig = agg_figure((5.5, 3.6), "constrained")
     ax = fig.subplots()
     for i, (m, s) in enumerate(scores.items()):
         v, lo, hi = paired.performance_profile(s, taus, feas[m], seed=seed)
         ax.plot(taus, v, color=f"C{i}", label=m)
         ax.fill_between(taus, lo, hi, color=f"C{i}", alpha=0.2, lw=0)
-    ax.set_xlabel("regret tau")
-    ax.set_ylabel("fraction of runs feasible, regret <= tau")
+    ax.set_xlabel("relative regret tau")
+    ax.set_ylabel("fraction of runs feasible, score <= tau")
     ax.set_ylim(0, 1.02)
     ax.legend(fontsize=8)
     ax.set_title("Performance profiles (95% bootstrap bands)", fontsize=9)
@@ -182,6 +187,6 @@ def write_leaderboard(frame: pd.DataFrame, out: Path, seed: int = 0) -> list[Pat
 
 
 __all__ = [
-    "MIN_PENALTY", "leaderboard_markdown", "score_tables", "training_failures", "write_leaderboard",
+    "CAP", "MIN_SCALE", "leaderboard_markdown", "score_tables", "training_failures", "write_leaderboard",
     "write_profiles",
 ]  # fmt: skip

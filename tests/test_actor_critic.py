@@ -367,21 +367,3 @@ def test_the_gymnasium_env_of_a_free_angle_has_a_box_action_and_steps_by_the_ang
         gym.make_vec(
             "riskrl/Continuous-v0", 2, vectorization_mode="vector_entry_point", experiment=str(ROOT / path)
         )
-
-
-def test_evaluate_and_certify_refuse_a_free_angle_in_one_line(tmp_path):
-    """Foreign policies of a free heading angle are not judged yet: one line, exit 2, nothing
-    written (before: a callable's angle was checked against the actor-critic's weight rows)."""
-    from typer.testing import CliRunner
-
-    from riskrl.cli import app
-    from tests.conftest import ROOT
-
-    exp = str(ROOT / "experiments" / "quick-continuous-ac.yaml")
-    for args in (
-        ["evaluate", exp, "tests.certify_env:continuous_west", "--out", str(tmp_path / "e")],
-        ["certify", exp, "tests.certify_env:continuous_west", "--delta", "0.5", "--out", str(tmp_path / "c")],
-    ):
-        res = CliRunner().invoke(app, args)
-        assert res.exit_code == 2 and "free heading angle" in res.output, res.output
-    assert list(tmp_path.iterdir()) == []

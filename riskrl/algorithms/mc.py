@@ -20,7 +20,7 @@ from riskrl.algorithms.common import (
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit, jit_inline, jit_parallel
 from riskrl.base.rng import ZIG, draw, load, normal, store, uniform
-from riskrl.envs.continuous import ContinuousModel, classify, move
+from riskrl.envs.continuous import ContinuousModel, classify, move, move_angle
 from riskrl.envs.finite import FiniteModel, kernel_form, model_step, n_starts, start_arrays, start_from
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel
 
@@ -477,6 +477,60 @@ def mc_lattice(
     out = empty_counts(table.shape[0])
     _mc_lattice(
         model, np.ascontiguousarray(table, dtype=np.int64), np.asarray(lattice, dtype=np.float64),
+        rewards.typed(), int(episodes), int(max_steps), rng.copy(), out,
+    )  # fmt: skip
+    return out
+
+
+@jit_parallel
+def _mc_lattice_angles(model, table, lattice, rewards, episodes, max_steps, rng, out):
+    """``_mc_lattice`` for heading angles: table (R, NX, NY) float64 angles (radians, wrapped
+    by ``move_angle``), the step ``move_angle``; the same draws (two normals per step)."""
+    counts, steps, travel_sums = out.counts, out.steps, out.travel
+    box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
+    noise_std, segment = model.noise_std, model.segment
+    nx = table.shape[1]
+    ny = table.shape[2]
+    zig = ZIG
+    for r in prange(table.shape[0]):
+        tr = table[r]
+        rs = load(rng, r)
+        for _ in range(episodes):
+            x = model.start[0]
+            y = model.start[1]
+            t = 0
+            outcome = OUTCOME_TIMEOUT
+            while t < max_steps:
+                i = min(max(int(np.floor((x - lattice[0]) / lattice[2])), 0), nx - 1)
+                j = min(max(int(np.floor((y - lattice[1]) / lattice[3])), 0), ny - 1)
+                rs, n1 = normal(rs, zig)
+                rs, n2 = normal(rs, zig)
+                x2, y2 = move_angle(beta, noise_std, x, y, tr[i, j], n1, n2)
+                kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
+                t += 1
+                if kind != CELL_SAFE:
+                    outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL
+                    break
+                x = x2
+                y = y2
+            tally(counts, steps, travel_sums, r, outcome, t, rewards.step_cost, rewards.goal_reward)
+        store(rng, r, rs)
+
+
+def mc_lattice_angles(
+    model: ContinuousModel,
+    table: np.ndarray,
+    lattice: np.ndarray,
+    rewards: RewardSpec,
+    episodes: int,
+    max_steps: int,
+    rng: np.ndarray,
+) -> MCCounts:
+    """Monte Carlo of heading-angle tables on a lattice of cells (``_mc_lattice_angles``, as
+    ``mc_lattice``): table (R, NX, NY) float64 radians, lattice (4,), rng (R, 4) (copied)."""
+    out = empty_counts(table.shape[0])
+    _mc_lattice_angles(
+        model, np.ascontiguousarray(table, dtype=np.float64), np.asarray(lattice, dtype=np.float64),
         rewards.typed(), int(episodes), int(max_steps), rng.copy(), out,
     )  # fmt: skip
     return out

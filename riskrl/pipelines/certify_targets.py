@@ -4,7 +4,8 @@
 runs batches first, first + 1, ... (sizes (K,)) and returns their counts (``Batches``).
 
 * ``WorldTarget`` (an experiment file or a run directory): the policy read by the world
-  (``World.foreign.read_policy``: policy.csv, solve's tables, .npy, lattice CSVs, callables).
+  (``World.foreign.read_policy``: policy.csv, solve's tables, .npy, lattice CSVs of actions or
+  of heading angles, callables).
   Batch j of B episodes is the Monte Carlo stream of seed index j, phase MC, under master
   ``seed`` -- the episodes ``riskrl evaluate --seed j`` rolls out with ``train.seed`` = seed and
   ``risk.mc_episodes`` = B. Policies a kernel takes as an array (``ROW_KERNELS``) run many
@@ -37,12 +38,13 @@ import pandas as pd
 
 from riskrl import io
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT, OUTCOMES, RewardSpec
-from riskrl.algorithms.mc import MCCounts, mc_grid_stochastic, mc_lattice
+from riskrl.algorithms.mc import MCCounts, mc_grid_stochastic, mc_lattice, mc_lattice_angles
 from riskrl.base import rng as rngmod
 from riskrl.base.config import load_experiment
 from riskrl.base.config_envs import file_digest
 from riskrl.base.errors import BadInput
 from riskrl.worlds import World, sb3, world_of
+from riskrl.worlds.angle_eval import ANGLE_LATTICE
 from riskrl.worlds.foreign import ForeignPolicy, Selection, load_callable, source_of
 
 GYM_PREFIX = "gym:"
@@ -214,6 +216,13 @@ def _rows_lattice(world: World, pol: ForeignPolicy, streams: np.ndarray, episode
     return mc_lattice(world.model, tables, lattice, rewards, episodes, cap, streams)
 
 
+def _rows_angle_lattice(world: World, pol: ForeignPolicy, streams: np.ndarray, episodes: int) -> MCCounts:
+    table, lattice = pol.data
+    rewards, cap = RewardSpec.from_config(world.exp.rewards), world.exp.risk.max_steps
+    tables = np.repeat(table[None], len(streams), axis=0)
+    return mc_lattice_angles(world.model, tables, lattice, rewards, episodes, cap, streams)
+
+
 # Foreign-policy kinds (``ForeignPolicy.kind``) whose data a Monte Carlo kernel takes as one row
 # per run: (world, policy, streams (K, 4), episodes) -> MCCounts with a row per batch, the same
 # kernels and streams as the world's ``foreign.evaluate_policy``. Kinds not listed use that.
@@ -221,6 +230,7 @@ ROW_KERNELS: dict[str, Callable[[World, ForeignPolicy, np.ndarray, int], MCCount
     "deterministic": _rows_deterministic,
     "stochastic": _rows_stochastic,
     "lattice": _rows_lattice,
+    ANGLE_LATTICE: _rows_angle_lattice,
 }
 
 

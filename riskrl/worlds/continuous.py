@@ -43,6 +43,7 @@ from riskrl.exact.continuous_dp import (
     mc_cell_policy,
     reference_breakpoints,
 )
+from riskrl.worlds.angle_eval import ANGLE_METHODS, angle_digest, evaluate_angles, read_angle_policy
 from riskrl.worlds.base import (
     ConstrainedReference,
     ForeignMethods,
@@ -157,18 +158,17 @@ class ContinuousWorld(World):
         rewards = RewardSpec.from_config(self.exp.rewards)
         return self.kernel.mc(self, policy, rewards, streams, episodes, group, chunker)
 
-    def _read_foreign(self, text, selection):
-        if free_angle(self.model):
-            raise BadInput(
-                f"policy {text}: policies of a free heading angle (env.actions: continuous) are not "
-                "evaluated yet; evaluate the world over K headings (env.actions: {type: headings, count: K})"
-            )
-        return read_continuous_policy(self, text, selection)
-
     @functools.cached_property
     def foreign(self) -> ForeignMethods:
+        if free_angle(self.model):  # heading-angle policies: Monte Carlo only (worlds.angle_eval)
+            return ForeignMethods(
+                self.name, ANGLE_METHODS, ANGLE_METHODS,
+                read=functools.partial(read_angle_policy, self),
+                evaluate=functools.partial(evaluate_angles, self),
+                digest=functools.partial(angle_digest, self),
+            )  # fmt: skip
         return ForeignMethods(
-            self.name, ("mc", "dp"), ("mc", "dp"), read=self._read_foreign,
+            self.name, ("mc", "dp"), ("mc", "dp"), read=functools.partial(read_continuous_policy, self),
             evaluate=functools.partial(evaluate_continuous, self),
             digest=functools.partial(policy_digest, self),
         )  # fmt: skip

@@ -158,6 +158,15 @@ def _lattice(world, frame, path: Path) -> tuple[np.ndarray, np.ndarray]:
         i = int(np.flatnonzero(missing)[0])
         raise BadInput(f"{what}: {where(frame, i)} has no action value (is the file truncated?)")
     actions = action_indices(frame["action"].to_numpy(), what, frame.index, world.action_names)
+    return lattice_table(world, x, y, actions, what)
+
+
+def lattice_table(
+    world, x: np.ndarray, y: np.ndarray, values: np.ndarray, what: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """(NX, NY) table of ``values`` at the points (x, y): the centres of a regular lattice of
+    cells covering the box (a cell whose centre is not a safe point may be missing: it takes the
+    value of the nearest given centre); and the lattice (x_low, y_low, hx, hy). BadInput else."""
     axes = []
     for name, v in (("x", x), ("y", y)):
         u = np.unique(v)
@@ -181,9 +190,11 @@ def _lattice(world, frame, path: Path) -> tuple[np.ndarray, np.ndarray]:
             f"{what}: the lattice cells cover [{lo_x:g}, {hi_x:g}] x [{lo_y:g}, {hi_y:g}], not the box "
             f"[{box[0]:g}, {box[2]:g}] x [{box[1]:g}, {box[3]:g}]"
         )
-    table = np.full((nx, ny), -1, dtype=np.int64)
-    table[i, j] = actions
-    missing = np.argwhere(table < 0)
+    table = np.zeros((nx, ny), dtype=values.dtype)
+    given = np.zeros((nx, ny), dtype=bool)
+    table[i, j] = values
+    given[i, j] = True
+    missing = np.argwhere(~given)
     if missing.size:
         m = world.model
         for a, b in missing:
@@ -192,14 +203,22 @@ def _lattice(world, frame, path: Path) -> tuple[np.ndarray, np.ndarray]:
                 raise BadInput(f"{what}: no action at the lattice point ({cx:g}, {cy:g}), a safe point")
         from scipy.ndimage import distance_transform_edt  # only for lattices with gaps
 
-        _, (ii, jj) = distance_transform_edt(table < 0, return_indices=True)
+        _, (ii, jj) = distance_transform_edt(~given, return_indices=True)
         table = table[ii, jj]
     return table, np.array([lo_x, lo_y, hx, hy])
 
 
-def _mc_callable(world, pol: ForeignPolicy, stream: np.random.SeedSequence) -> MCCounts:
-    """Every episode stepped together, one policy call per step (see the module docstring)."""
+def mc_callable(world, pol: ForeignPolicy, stream: np.random.SeedSequence, step=None) -> MCCounts:
+    """Every episode stepped together, one policy call per step (see the module docstring).
+    ``step(x, y, n1, n2) -> (x2, y2)``: the moves of the live episodes (default: the policy's
+    actions, ``move_many``; a heading-angle policy passes its own, ``worlds.angle_eval``)."""
     exp, m = world.exp, world.model
+    if step is None:
+
+        def step(xs, ys, n1, n2):
+            a = actions_of(pol, np.column_stack([xs, ys]), world.action_names)
+            return move_many(m.moves, m.noise_std, xs, ys, a, n1, n2)
+
     n, cap = exp.risk.mc_episodes, exp.risk.max_steps
     gen = np.random.Generator(np.random.SFC64(stream))
     x = np.full(n, m.start[0])
@@ -211,9 +230,8 @@ def _mc_callable(world, pol: ForeignPolicy, stream: np.random.SeedSequence) -> M
         if live.size == 0:
             break
         xs, ys = x[live], y[live]
-        a = actions_of(pol, np.column_stack([xs, ys]), world.action_names)
         noise = gen.standard_normal((live.size, 2))
-        x2, y2 = move_many(m.moves, m.noise_std, xs, ys, a, noise[:, 0], noise[:, 1])
+        x2, y2 = step(xs, ys, noise[:, 0], noise[:, 1])
         kinds = classify_many(m.box, m.obstacles, m.goals, m.segment, xs, ys, x2, y2)
         steps[live] += 1
         x[live], y[live] = x2, y2
@@ -247,7 +265,7 @@ def evaluate_continuous(
                 m, table[None], lattice, rewards, exp.risk.mc_episodes, exp.risk.max_steps, streams
             )
         else:
-            mc = _mc_callable(world, pol, rngmod.seed_sequence(exp.train.seed, pol.seed, rngmod.PHASE_MC))
+            mc = mc_callable(world, pol, rngmod.seed_sequence(exp.train.seed, pol.seed, rngmod.PHASE_MC))
         row |= {k: np.asarray(v).ravel()[0] for k, v in mc_table(mc).items()}
     if "dp" in methods:
         row |= dp_values(world, pol, progress)

@@ -1,0 +1,208 @@
+"""``riskrl evaluate`` of heading-angle policies: the continuous world with a free heading
+(``env.actions: {type: continuous}``).
+
+Policies:
+
+* a Python callable ``module:function`` mapping an (n, 2) float64 array of states to n heading
+  angles in radians (0 = east, counter-clockwise): shape (n,), or (n, 1) as a ``Box(-pi, pi,
+  (1,))`` agent's ``predict`` returns. Stepped as ``worlds.continuous_eval``'s callables are
+  (every live episode together, one call per step, noise from NumPy's SFC64 seeded with the
+  seed's Monte Carlo stream), the move ``envs.continuous.move_angle_many``.
+* a CSV angle table on a lattice: columns ``x, y, angle`` (radians), the centres of a regular
+  lattice of cells, read as the continuous world's action lattices are
+  (``continuous_eval.lattice_table``: the cells must cover the box, a missing centre only where
+  it is not a safe point); ``eta`` / ``seed`` / ``delta`` columns pick one policy. Evaluated in a
+  Numba kernel (``algorithms.mc.mc_lattice_angles``), ``ForeignPolicy.kind`` ``angle_lattice``.
+
+Angles: every angle must be a finite float (an integer array is refused: it is most likely
+action indices of a compass or heading world); one outside [-pi, pi) is wrapped into it
+(``envs.continuous.wrap_angle``, as the kernels and ``riskrl/Continuous-v0`` do), so 3 pi / 2
+and -pi / 2 are the same heading. NaN / inf, text, or a shape other than (n,) / (n, 1) is a
+``BadInput`` naming the policy and the first bad state or line. A speed factor (an (n, 2)
+output) is refused: the world has no speed action yet.
+
+Judged by Monte Carlo (Wilson interval) in the true dynamics only: there is no DP model of a free
+heading angle (``--method dp`` is not offered; solve the world over K headings for a reference).
+
+``angle_digest``: the SHA-256 of what the policy does, from which its default streams derive: a
+lattice's (wrapped) angle table and its geometry, a callable's wrapped angles at the centres of a
+``continuous_eval.PROBE`` x ``PROBE`` lattice of the box and at I.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+from riskrl.algorithms.common import RewardSpec
+from riskrl.algorithms.mc import mc_lattice_angles
+from riskrl.base import rng as rngmod
+from riskrl.base.errors import BadInput
+from riskrl.base.risk_methods import MC
+from riskrl.envs.continuous import move_angle_many, wrap_angles
+from riskrl.worlds.base import Progress
+from riskrl.worlds.continuous_eval import PROBE, lattice_table, mc_callable
+from riskrl.worlds.foreign import (
+    ForeignPolicy,
+    Selection,
+    call_foreign,
+    column,
+    describe_exception,
+    load_callable,
+    plain,
+    read_csv,
+    select,
+    selected_delta,
+    source_of,
+)
+from riskrl.worlds.runs import Runs, mc_table
+
+ANGLE_LATTICE = "angle_lattice"  # ForeignPolicy.kind of a lattice CSV of angles
+ANGLE_METHODS = (MC,)  # evaluate's methods for angle policies
+
+
+def read_angle_policy(world, text: str, sel: Selection) -> ForeignPolicy:
+    source = source_of(text, callables=True)
+    if isinstance(source, tuple):
+        fn = load_callable(*source)
+        pol = ForeignPolicy(
+            "callable", fn, text, float("nan") if sel.eta is None else float(sel.eta), int(sel.seed or 0)
+        )
+        angles_of(pol, world.model.start[None, :].copy())  # fails early if broken
+        return pol
+    if source.suffix.lower() != ".csv":
+        raise BadInput(
+            f"policy {source}: expected a lattice .csv (x, y, angle) or a callable module:function"
+        )
+    frame, eta, seed = select(read_csv(source), sel, source)
+    what = f"policy {source}"
+    if not {"x", "y", "angle"} <= set(frame.columns):
+        hint = " (this world's actions are heading angles, not action names)" if "action" in frame else ""
+        raise BadInput(
+            f"{what}: columns {list(frame.columns)}; expected x, y, angle (radians, on a lattice of "
+            f"cell centres){hint}"
+        )
+    # column: a missing cell (a truncated file), text, NaN or inf is refused naming its line
+    x, y, angles = (column(frame, c, what) for c in ("x", "y", "angle"))
+    table, lattice = lattice_table(world, x, y, wrap_angles(np.asarray(angles, dtype=np.float64)), what)
+    return ForeignPolicy(ANGLE_LATTICE, (table, lattice), str(source), eta, seed, delta=selected_delta(frame))
+
+
+def angles_of(pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:
+    """(n,) float64 angles in [-pi, pi) of the policy at (n, 2) states; BadInput if a callable
+    raises or returns something else than n finite angles."""
+    if pol.kind == ANGLE_LATTICE:
+        table, lat = pol.data
+        i = np.clip(np.floor((states[:, 0] - lat[0]) / lat[2]).astype(np.int64), 0, table.shape[0] - 1)
+        j = np.clip(np.floor((states[:, 1] - lat[1]) / lat[3]).astype(np.int64), 0, table.shape[1] - 1)
+        return table[i, j]
+    n, what = states.shape[0], f"policy {pol.name}"
+    call = states.copy()
+    out = call_foreign(
+        what, lambda: pol.data(call), lambda e: f"raised {e} (called with {n} states of shape ({n}, 2))"
+    )
+    return call_foreign(
+        what,
+        lambda: policy_angles(out, n, what),
+        lambda e: f"returned something that is not {n} angles ({e})",
+    )
+
+
+def policy_angles(out: object, n: int, what: str) -> np.ndarray:
+    """(n,) float64 angles wrapped to [-pi, pi) from what a policy returned for n states
+    (module docstring); BadInput if it is not n finite angles."""
+    if isinstance(out, tuple) and len(out) == 2 and np.shape(out[0]) in ((n,), (n, 1)):
+        raise BadInput(
+            f"{what}: returned a tuple (angles, {type(out[1]).__name__}), as Stable-Baselines3's "
+            "model.predict does; return only the angles, e.g. model.predict(states)[0]"
+        )
+    try:
+        a = np.asarray(out)
+    except Exception as e:  # a ragged sequence, an object whose __array__ raises
+        raise BadInput(
+            f"{what}: returned a {type(out).__name__} that is not an array of {n} angles "
+            f"({describe_exception(e)})"
+        ) from None
+    if a.shape == (n, 2):
+        raise BadInput(
+            f"{what}: returned shape ({n}, 2) (angle, speed?) for {n} states; this world's action is "
+            f"the heading angle alone: return ({n},) angles in radians"
+        )
+    if a.shape == (n, 1):
+        a = a[:, 0]
+    if a.shape != (n,):
+        raise BadInput(f"{what}: returned shape {a.shape} for {n} states; expected ({n},) angles in radians")
+    if a.dtype.kind in "iub":  # action indices of another world, most likely: not taken as radians
+        raise BadInput(
+            f"{what}: returned dtype {a.dtype} (action indices?); this world's actions are heading "
+            f"angles: return ({n},) floats in radians"
+        )
+    if a.dtype.kind != "f":
+        raise BadInput(f"{what}: returned dtype {a.dtype}; expected ({n},) angles in radians (floats)")
+    a = a.astype(np.float64)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise BadInput(f"{what}: returned angle {plain(a[i])} for state {i}; expected finite radians")
+    return wrap_angles(a)
+
+
+def evaluate_angles(world, pol: ForeignPolicy, methods: list[str], progress: Progress) -> dict[str, object]:
+    """One evaluation.csv row: Monte Carlo (Wilson interval); start_action the angle at I (radians)."""
+    exp, m = world.exp, world.model
+    row: dict[str, object] = {"start_action": f"{angles_of(pol, m.start[None, :].copy())[0]:.6g}"}
+    if MC in methods and exp.risk.mc_episodes > 0:
+        progress(
+            f"evaluate: Monte Carlo of a heading-angle {pol.kind} policy, {exp.risk.mc_episodes:,} episodes"
+        )
+        if pol.kind == ANGLE_LATTICE:
+            table, lattice = pol.data
+            streams = Runs(np.array([pol.eta]), np.array([pol.seed])).streams(exp.train.seed, rngmod.PHASE_MC)
+            rewards = RewardSpec.from_config(exp.rewards)
+            mc = mc_lattice_angles(
+                m, table[None], lattice, rewards, exp.risk.mc_episodes, exp.risk.max_steps, streams
+            )
+        else:
+
+            def step(xs, ys, n1, n2):
+                theta = angles_of(pol, np.column_stack([xs, ys]))
+                return move_angle_many(m.step, m.noise_std, xs, ys, theta, n1, n2)
+
+            stream = rngmod.seed_sequence(exp.train.seed, pol.seed, rngmod.PHASE_MC)
+            mc = mc_callable(world, pol, stream, step)
+        row |= {k: np.asarray(v).ravel()[0] for k, v in mc_table(mc).items()}
+    return row
+
+
+def angle_digest(world, pol: ForeignPolicy) -> bytes:
+    """SHA-256 of the policy (module docstring)."""
+    if pol.kind == ANGLE_LATTICE:
+        table, lattice = pol.data
+        what = "angle lattice"
+        parts = [
+            np.ascontiguousarray(table, dtype=np.float64),
+            np.ascontiguousarray(lattice, dtype=np.float64),
+        ]
+    else:
+        box = world.model.box
+        cx = box[0] + (np.arange(PROBE) + 0.5) * (box[2] - box[0]) / PROBE
+        cy = box[1] + (np.arange(PROBE) + 0.5) * (box[3] - box[1]) / PROBE
+        gx, gy = np.meshgrid(cx, cy, indexing="ij")
+        probe = np.vstack([np.column_stack([gx.ravel(), gy.ravel()]), world.model.start[None, :]])
+        what = f"angles at {PROBE} x {PROBE} cell centres and I"
+        parts = [np.ascontiguousarray(angles_of(pol, probe), dtype=np.float64)]
+    h = hashlib.sha256(f"{what}\n".encode())
+    for a in parts:
+        h.update(f"{a.dtype.str} {a.shape}\n".encode() + a.tobytes())
+    return h.digest()
+
+
+__all__ = [
+    "ANGLE_LATTICE",
+    "ANGLE_METHODS",
+    "angle_digest",
+    "angles_of",
+    "evaluate_angles",
+    "read_angle_policy",
+]

@@ -1,0 +1,233 @@
+"""Heading-angle policies of a free-angle continuous world (``env.actions: {type: continuous}``,
+issue 19): ``riskrl evaluate`` of callables and lattice CSVs of angles (``worlds.angle_eval``,
+``algorithms.mc.mc_lattice_angles``), ``riskrl certify`` of them.
+
+The world (``CORRIDOR``): an open corridor [0, 1] x [0.3, 0.7], the goal its east end x >= 0.9,
+start (0.1, 0.5), step 0.1, noise std 0.04: heading east fails about a quarter of the time (the
+noise drifts the robot out of the corridor), so P_fail is informative."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from riskrl.algorithms.common import RewardSpec
+from riskrl.algorithms.mc import mc_lattice, mc_lattice_angles
+from riskrl.base import rng
+from riskrl.cli import app
+from riskrl.envs.continuous import build_continuous
+from riskrl.pipelines.certify import CertifySettings, certify
+from riskrl.pipelines.evaluate import evaluate
+from riskrl.worlds import world_of
+from riskrl.worlds.foreign import Selection
+from tests.test_continuous import paper_raw
+
+POL = "tests.angle_policies:"
+EPISODES = 4000  # Monte Carlo episodes of the statistical comparisons
+LATTICE = 0.02  # the lattice CSVs' cell size
+
+
+def corridor_raw(actions: dict | None = None, episodes: int = EPISODES) -> dict:
+    raw = paper_raw()
+    raw["name"] = "angle-corridor"
+    raw["env"] = {
+        "type": "continuous",
+        "box": [0.0, 0.3, 1.0, 0.7],
+        "goals": [[0.9, 0.3, 1.0, 0.7]],
+        "start": [0.1, 0.5],
+        "noise_std": 0.04,
+        "actions": actions or {"type": "continuous"},
+    }
+    raw["features"] = None
+    if actions is None:  # a free angle is learned by the actor-critic only
+        raw["train"]["algorithm"] = "actor_critic"
+        raw["train"]["actor_critic"] = {"std": 0.5, "actor_ratio": 0.05}
+    raw["risk"].update(episodes=0, mc_episodes=episodes, max_steps=50)
+    return raw
+
+
+@pytest.fixture
+def corridor(tmp_path):
+    path = tmp_path / "angles.yaml"
+    path.write_text(yaml.safe_dump(corridor_raw()))
+    return path
+
+
+@pytest.fixture
+def compass_corridor(tmp_path):
+    path = tmp_path / "compass.yaml"
+    path.write_text(yaml.safe_dump(corridor_raw({"type": "compass"})))
+    return path
+
+
+def lattice_csv(path, fn, column="angle", values=None, seed=None):
+    """The policy ``fn`` at the centres of the LATTICE cells of the corridor, as a CSV (with a
+    ``seed`` column if given: ``--seed`` picks rows of a file)."""
+    cx = (np.arange(round(1.0 / LATTICE)) + 0.5) * LATTICE
+    cy = 0.3 + (np.arange(round(0.4 / LATTICE)) + 0.5) * LATTICE
+    gx, gy = (a.ravel() for a in np.meshgrid(cx, cy, indexing="ij"))
+    v = fn(np.column_stack([gx, gy])) if values is None else values(len(gx))
+    frame = pd.DataFrame({"x": gx, "y": gy, column: v})
+    if seed is not None:
+        frame["seed"] = seed
+    frame.to_csv(path, index=False)
+    return str(path)
+
+
+def _eval(exp, policy, out, seed=None, methods=None):
+    return evaluate(exp, policy, methods, out, selection=Selection(seed=seed), force=True)[1].iloc[0]
+
+
+def _close(a, b, n=EPISODES, sigmas=4.5, slack=0.0):
+    """|a - b| within ``sigmas`` standard errors of a difference of two independent n-episode
+    proportions (at their mean), plus ``slack``."""
+    p = (a + b) / 2
+    return abs(a - b) <= sigmas * math.sqrt(2 * p * (1 - p) / n) + slack
+
+
+# --------------------------------------------------------------------------------------------
+# evaluate
+
+
+def test_a_callable_and_its_lattice_give_the_same_monte_carlo(corridor, tmp_path):
+    """to_goal (head for the goal's centre) as a callable and as a lattice CSV of its angles at
+    0.02 cell centres; east likewise: P_fail and P_goal agree within 4.5 standard errors (4,000
+    episodes each, independent streams: NumPy's SFC64 normals for the callable, the kernel's
+    ziggurat for the lattice; to_goal's lattice adds 0.01 of slack for its discretised angles).
+    The constant east lattice is the callable exactly, the streams aside."""
+    for name, slack in (("to_goal", 0.01), ("east", 0.0)):
+        fn = getattr(__import__("tests.angle_policies", fromlist=[name]), name)
+        call = _eval(corridor, POL + name, tmp_path / f"c-{name}")
+        lat = _eval(corridor, lattice_csv(tmp_path / f"{name}.csv", fn), tmp_path / f"l-{name}")
+        assert call.policy_kind == "callable" and lat.policy_kind == "angle_lattice"
+        assert call.mc_episodes == lat.mc_episodes == EPISODES
+        assert 0.05 < call.p_fail_mc < 0.5, call.p_fail_mc  # informative
+        for key in ("p_fail_mc", "p_timeout_mc"):
+            assert _close(call[key], lat[key], slack=slack), (name, key, call[key], lat[key])
+    assert call.start_action == lat.start_action == "0"  # east at I, radians
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_the_angle_of_compass_action_k_is_compass_action_k(corridor, compass_corridor, tmp_path, k):
+    """A constant angle pi/2, pi, -pi/2, 0 (N, W, S, E) in the free-angle world against the
+    compass world's action k, on the same streams (--seed 3): the callables step with the same
+    NumPy draws, the lattices with the same kernel draws (``mc_lattice`` and
+    ``mc_lattice_angles``): the same counts, exactly (the angle's move differs from the compass's
+    by cos(pi/2) ~ 6e-17 at most, which no episode of these meets at a boundary)."""
+    name = ("north", "west", "south", "east")[k]
+    angle = _eval(corridor, POL + name, tmp_path / "a", seed=3)
+    comp = _eval(compass_corridor, f"{POL}compass_{k}", tmp_path / "c", seed=3)
+    for key in ("p_fail_mc", "p_timeout_mc", "steps_mc", "travel_return_mc"):
+        assert angle[key] == comp[key], (key, angle[key], comp[key])
+    fn = getattr(__import__("tests.angle_policies", fromlist=[name]), name)
+    lat = _eval(corridor, lattice_csv(tmp_path / "a.csv", fn, seed=3), tmp_path / "la", seed=3)
+    names = np.array(["N", "W", "S", "E"])
+    comp_lat = lattice_csv(tmp_path / "c.csv", None, "action", lambda n: np.full(n, names[k]), 3)
+    clat = _eval(compass_corridor, comp_lat, tmp_path / "lc", seed=3)
+    for key in ("p_fail_mc", "p_timeout_mc", "steps_mc", "travel_return_mc"):
+        assert lat[key] == clat[key], (key, lat[key], clat[key])
+
+
+def test_the_lattice_kernel_steps_by_the_angle():
+    """``mc_lattice_angles`` with angle 0 everywhere equals ``mc_lattice`` with E on the same
+    streams (exact: cos 0 = 1, sin 0 = 0); angle 0.3 differs (the kernel reads the table)."""
+    comp = build_continuous(world_of_raw(corridor_raw({"type": "compass"})).exp.env)
+    free = build_continuous(world_of_raw(corridor_raw()).exp.env)
+    lat = np.array([0.0, 0.3, 0.5, 0.4 / 3])
+    streams = rng.stream_states(7, np.arange(2), rng.PHASE_MC)
+    rw = RewardSpec(1.0, 5.0)
+    want = mc_lattice(comp, np.full((2, 2, 3), 3), lat, rw, 500, 50, streams)
+    got = mc_lattice_angles(free, np.zeros((2, 2, 3)), lat, rw, 500, 50, streams)
+    np.testing.assert_array_equal(got.counts, want.counts)
+    np.testing.assert_array_equal(got.steps, want.steps)
+    other = mc_lattice_angles(free, np.full((2, 2, 3), 0.3), lat, rw, 500, 50, streams)
+    assert not np.array_equal(other.steps, want.steps)
+
+
+def world_of_raw(raw):
+    from riskrl.base.config import validate
+
+    return world_of(validate(raw, "x"))
+
+
+def test_angles_are_wrapped_and_a_column_is_one_angle(corridor, tmp_path):
+    """2 pi is heading 0 (wrapped: the same digest, so the same default streams and numbers);
+    an (n, 1) output is n angles (a Box((1,)) agent's predict)."""
+    east = _eval(corridor, POL + "east", tmp_path / "a")
+    for other in ("east_plus_two_pi", "east_column"):
+        row = _eval(corridor, POL + other, tmp_path / other)
+        assert row.policy_sha256 == east.policy_sha256 and row.p_fail_mc == east.p_fail_mc
+
+
+@pytest.mark.parametrize(
+    ("policy", "message"),
+    [
+        ("with_speed", "returned shape (300, 2) (angle, speed?)"),
+        ("nan_at_start", "returned angle nan for state 0; expected finite radians"),
+        ("text", "returned dtype <U4; expected (1,) angles in radians"),
+        ("compass_east", "returned dtype int64 (action indices?); this world's actions are heading angles"),
+    ],
+)
+def test_bad_angles_are_one_line_exit_2(corridor, tmp_path, policy, message):
+    out = tmp_path / "e"
+    res = CliRunner().invoke(app, ["evaluate", str(corridor), POL + policy, "--out", str(out)])
+    assert res.exit_code == 2 and message.replace("(300, 2)", "(1, 2)") in res.output, res.output
+    assert len(res.output.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_bad_lattices_and_methods_are_one_line_exit_2(corridor, tmp_path):
+    east = lattice_csv(tmp_path / "east.csv", None, values=np.zeros)
+    frame = pd.read_csv(east).astype({"angle": object})
+    frame.loc[5, "angle"] = "inf"
+    frame.to_csv(tmp_path / "inf.csv", index=False)
+    frame.rename(columns={"angle": "action"}).to_csv(tmp_path / "action.csv", index=False)
+    cases = [
+        ([str(tmp_path / "inf.csv")], "line 7: angle inf is not a finite number"),
+        ([str(tmp_path / "action.csv")], "expected x, y, angle (radians"),
+        ([east, "--method", "dp"], "--method dp: not a method of evaluate in this world (choose from mc)"),
+    ]
+    for args, message in cases:
+        out = tmp_path / "e"
+        res = CliRunner().invoke(app, ["evaluate", str(corridor), *args, "--out", str(out)])
+        assert res.exit_code == 2 and message in res.output, res.output
+        assert len(res.output.strip().splitlines()) == 1 and not out.exists()
+
+
+# --------------------------------------------------------------------------------------------
+# certify
+
+
+@pytest.mark.parametrize("lattice", [False, True])
+def test_certify_rolls_out_angle_policies(corridor, tmp_path, lattice):
+    """certify's batch j is evaluate's Monte Carlo of seed index j (train.seed = certify's seed),
+    for an angle callable (the world's evaluation) and an angle lattice (one kernel row per batch)."""
+    policy = lattice_csv(tmp_path / "e.csv", None, values=np.zeros, seed=1) if lattice else POL + "east"
+    s = CertifySettings(delta=0.27, seed=2, batch=40, max_episodes=80)  # P_fail ~0.26: undecided
+    cert = certify(corridor, policy, s, tmp_path / "c")[1]
+    assert cert["policy"]["kind"] == ("angle_lattice" if lattice else "callable")
+    rows = pd.read_csv(tmp_path / "c" / "episodes.csv")
+    sets = ["train.seed=2", "risk.mc_episodes=40"]
+    ev = evaluate(corridor, policy, "mc", tmp_path / "e", sets, Selection(seed=1))[1]
+    assert round(ev["p_fail_mc"].iloc[0] * 40) == rows["fail"].iloc[1]
+    assert len(rows) == 2 and rows["fail"].sum() > 0  # informative
+
+
+def test_action_indices_are_refused_by_evaluate_and_certify_in_one_line(tmp_path):
+    """A compass world's callable (W = 1 at every state) on quick-continuous-ac.yaml: integers are
+    not taken as radians; one line, exit 2, nothing written (evaluate and certify)."""
+    from tests.conftest import ROOT
+
+    exp = str(ROOT / "experiments" / "quick-continuous-ac.yaml")
+    for args in (
+        ["evaluate", exp, "tests.certify_env:continuous_west", "--out", str(tmp_path / "e")],
+        ["certify", exp, "tests.certify_env:continuous_west", "--delta", "0.5", "--out", str(tmp_path / "c")],
+    ):
+        res = CliRunner().invoke(app, args)
+        assert res.exit_code == 2 and "(action indices?)" in res.output, res.output
+        assert len(res.output.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []

@@ -331,8 +331,8 @@ def test_the_gymnasium_env_of_a_free_angle_has_a_box_action_and_steps_by_the_ang
     """riskrl/Continuous-v0 on quick-continuous-ac.yaml: Box(-pi, pi, (1,)) actions (check_env
     passes); 50 steps of random angles (seed 0, some outside [-pi, pi), wrapped) end where the
     formula x + beta1 cos(theta) + sigma n1 (y likewise) says with the env's own two normal draws
-    (tolerance 1e-12); a non-finite or misshapen angle is refused; the native vector env refuses
-    the world in one line."""
+    (tolerance 1e-12); a non-finite or misshapen angle is refused (the native vector env:
+    tests/test_angle_policies.py)."""
     gym = pytest.importorskip("gymnasium")
     from gymnasium.utils.env_checker import check_env
 
@@ -363,7 +363,3 @@ def test_the_gymnasium_env_of_a_free_angle_has_a_box_action_and_steps_by_the_ang
     for bad in (np.array([np.nan]), np.array([0.0, 1.0])):
         with pytest.raises(ValueError, match="finite heading angle"):
             env.step(bad)
-    with pytest.raises(ValueError, match="no native vector env"):
-        gym.make_vec(
-            "riskrl/Continuous-v0", 2, vectorization_mode="vector_entry_point", experiment=str(ROOT / path)
-        )

@@ -231,3 +231,95 @@ def test_action_indices_are_refused_by_evaluate_and_certify_in_one_line(tmp_path
         assert res.exit_code == 2 and "(action indices?)" in res.output, res.output
         assert len(res.output.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
+
+
+# --------------------------------------------------------------------------------------------
+# The native vector env
+
+
+def _single_rollout(env, thetas, seed):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for th in thetas:
+        obs, reward, terminated, truncated, info = env.step(np.array([th]))
+        out.append((obs.copy(), reward, terminated, truncated, info["cost"], info["outcome"]))
+        if terminated or truncated:
+            break
+    return out
+
+
+def test_the_native_vector_env_of_a_free_angle_steps_as_the_single_env(corridor):
+    """``make_vec(..., vectorization_mode="vector_entry_point")`` on the corridor: Box(-pi, pi,
+    (1,)) per copy. One copy, seed 3, 60 random angles in [-4, 4] (seed 0; some wrapped): the
+    same observations, rewards, flags, costs and outcomes as the single env over its first
+    episode, then the autoreset step. Three copies (seed 5, 60 steps of eastward angles, some off
+    by +-2 pi): every step equals ``envs.continuous.angle_step`` with the vector env's own draws
+    replayed, autoresets included, goals and failures met. A misshapen or non-finite action is a
+    ValueError."""
+    gym = pytest.importorskip("gymnasium")
+    import riskrl.gym  # noqa: F401
+    from riskrl.envs.continuous import angle_step
+    from riskrl.gym.continuous import ContinuousEnv
+    from riskrl.gym.vector import ContinuousVectorEnv
+
+    thetas = np.random.default_rng(0).uniform(-4.0, 4.0, 60)
+    single = ContinuousEnv(experiment=str(corridor))
+    expected = _single_rollout(single, thetas, seed=3)
+    assert len(expected) > 3
+    vec = ContinuousVectorEnv(1, experiment=str(corridor))
+    assert vec.single_action_space == gym.spaces.Box(-np.pi, np.pi, (1,), np.float64)
+    assert vec.action_space.shape == (1, 1)
+    got = [vec.reset(seed=3)[0][0]]
+    for th in thetas[: len(expected) - 1]:
+        obs, reward, term, trunc, info = vec.step(np.array([[th]]))
+        got.append((obs[0], reward[0], bool(term[0]), bool(trunc[0]), info["cost"][0], info["outcome"][0]))
+    for e, g in zip(expected, got, strict=True):
+        if isinstance(e, tuple):
+            np.testing.assert_array_equal(e[0], g[0])
+            assert e[1:] == g[1:], (e, g)
+        else:
+            np.testing.assert_array_equal(e, g)
+    obs, reward, term, trunc, info = vec.step(np.array([[0.0]]))  # the autoreset step
+    np.testing.assert_array_equal(obs[0], single.reset()[0])
+    assert (reward[0], term[0], trunc[0], info["outcome"][0]) == (0.0, False, False, "running")
+
+    venv = gym.make_vec(
+        "riskrl/Continuous-v0", 3, vectorization_mode="vector_entry_point", experiment=str(corridor)
+    )
+    u = venv.unwrapped
+    obs, _ = venv.reset(seed=5)
+    twin = np.random.default_rng()
+    twin.bit_generator.state = u.np_random.bit_generator.state
+    m, rw = u.model, u.experiment.rewards
+    state, done, t = obs.copy(), np.zeros(3, bool), np.zeros(3, int)
+    outcomes = set()
+    for k in range(60):
+        g = np.random.default_rng(k)  # eastwards, some angles off by +-2 pi (wrapped)
+        a = g.uniform(-1.0, 1.0, (3, 1)) + 2 * np.pi * g.integers(-1, 2, (3, 1))
+        noise = twin.standard_normal((3, 2))
+        obs, reward, term, trunc, info = venv.step(a)
+        for i in range(3):
+            if done[i]:
+                state[i], done[i], t[i] = m.start, False, 0
+                assert (obs[i] == m.start).all() and (reward[i], term[i], trunc[i]) == (0.0, False, False)
+                continue
+            x2, y2, kind = angle_step(m, state[i, 0], state[i, 1], a[i, 0], noise[i, 0], noise[i, 1])
+            t[i] += 1
+            want = -rw.step_cost + (rw.goal_reward if kind == 2 else 0.0) - (u.eta if kind == 1 else 0.0)
+            assert (
+                reward[i] == want
+                and term[i] == (kind != 0)
+                and trunc[i] == (kind == 0 and t[i] >= u.max_steps)
+            )
+            state[i] = (x2, y2)
+            np.testing.assert_array_equal(obs[i], np.clip(state[i], u.low, u.high))
+            done[i] = term[i] or trunc[i]
+            outcomes.add(info["outcome"][i])
+    assert {"goal", "fail"} <= outcomes  # both ends met, so autoresets were checked
+    for bad in (
+        np.zeros((3, 2)),
+        np.array([[0.0], [np.nan], [0.0]]),
+        np.zeros(3, dtype=np.int64).reshape(3, 1)[:2],
+    ):
+        with pytest.raises(ValueError, match="finite heading angles"):
+            venv.step(bad)

@@ -5,7 +5,9 @@ Gymnasium 1.x ``VectorEnv``s with next-step autoreset (``metadata["autoreset_mod
 (its action is ignored, reward 0, both flags False). Each step draws all copies' randomness from
 ``self.np_random`` at once (one uniform per copy on a grid, two standard normals in the
 continuous world) and hands it to the kernel, which calls the same step functions as the
-single envs and the learners (``envs.grid.grid_step``; ``envs.continuous.move`` / ``classify``).
+single envs and the learners (``envs.grid.grid_step``; ``envs.continuous.move`` / ``classify``;
+for a free heading angle, ``env.actions: {type: continuous}``, ``move_angle`` with ``Box(-pi, pi,
+(1,))`` actions per copy, (N, 1) float64 in all).
 ``info`` holds arrays: ``cost``, ``outcome`` (strings as in the single envs) and, on grids,
 ``row`` and ``col``. The step cap is ``max_steps`` or Gymnasium's ``max_episode_steps`` (what
 ``gymnasium.make_vec(id, n, max_episode_steps=N)`` passes; both: they must agree), default
@@ -26,7 +28,7 @@ from gymnasium.vector.utils import batch_space
 
 from riskrl.base.config import Experiment
 from riskrl.base.jit import jit
-from riskrl.envs.continuous import classify, free_angle, move
+from riskrl.envs.continuous import classify, free_angle, move, move_angle
 from riskrl.envs.grid import ACTIONS, CELL_GOAL, CELL_SAFE, CELL_UNSAFE, grid_step
 from riskrl.exact.grid import terminal_rewards
 from riskrl.gym.build import VECTOR_KEYWORDS, experiment_from
@@ -124,6 +126,34 @@ def _continuous_steps(model, reward, max_steps, actions, noise, state, steps, pr
         x = state[i, 0]
         y = state[i, 1]
         x2, y2 = move(beta, sigma, x, y, actions[i], noise[i, 0], noise[i, 1])
+        kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
+        state[i, 0] = x2
+        state[i, 1] = y2
+        steps[i] += 1
+        r = -reward.step_cost
+        if kind == CELL_GOAL:
+            r += reward.goal_reward
+        elif kind == CELL_UNSAFE:
+            r -= reward.eta
+        flags.reward[i] = r
+        _finish(flags, i, kind, steps[i], max_steps, prev_done)
+
+
+@jit
+def _angle_steps(model, reward, max_steps, thetas, noise, state, steps, prev_done, flags):
+    """``_continuous_steps`` for heading angles (``env.actions: {type: continuous}``): thetas (N,)
+    float64 radians, the step ``move_angle`` (which wraps them to [-pi, pi))."""
+    box, obstacles, goals, segment = model.box, model.obstacles, model.goals, model.segment
+    beta, sigma = model.step, model.noise_std
+    for i in range(state.shape[0]):
+        if prev_done[i]:
+            state[i, 0] = model.start[0]
+            state[i, 1] = model.start[1]
+            _autoreset(flags, i, steps, prev_done)
+            continue
+        x = state[i, 0]
+        y = state[i, 1]
+        x2, y2 = move_angle(beta, sigma, x, y, thetas[i], noise[i, 0], noise[i, 1])
         kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
         state[i, 0] = x2
         state[i, 1] = y2
@@ -240,13 +270,12 @@ class ContinuousVectorEnv(_WorldVectorEnv):
     ):
         exp = experiment_from("continuous", experiment, config, keywords=VECTOR_KEYWORDS, **kwargs)
         world = world_of(exp)
-        if free_angle(world.model):
-            raise ValueError(
-                "env.actions: continuous (a free heading angle) has no native vector env yet; use "
-                "gymnasium.vector.SyncVectorEnv (vectorization_mode='sync')"
-            )
         self._setup(num_envs, exp, eta, max_steps, max_episode_steps, world.action_names)
         self.model = world.model
+        self.angles = free_angle(self.model)
+        if self.angles:  # a free heading angle: Box(-pi, pi, (1,)) per copy, as the single env
+            self.single_action_space = spaces.Box(-np.pi, np.pi, shape=(1,), dtype=np.float64)
+            self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.reward = StepReward(float(self.step_cost), float(self.goal_reward), float(self.eta))
         self.low, self.high = observation_bounds(self.model)
         self.single_observation_space = spaces.Box(self.low, self.high, shape=(2,), dtype=np.float64)
@@ -258,10 +287,25 @@ class ContinuousVectorEnv(_WorldVectorEnv):
         self.state[:] = self.model.start
         return self.state.copy(), {}
 
+    def _angles(self, actions) -> np.ndarray:
+        """(N,) float64 angles from (N, 1) or (N,) finite numbers (a finite angle outside
+        [-pi, pi) is wrapped, as the single env does); ValueError else."""
+        a = np.asarray(actions)
+        n = self.num_envs
+        if a.shape not in ((n, 1), (n,)) or a.dtype.kind not in "fiu":
+            raise ValueError(
+                f"actions must be {n} finite heading angles in radians, shape ({n}, 1), "
+                f"got {a.shape} {a.dtype}"
+            )
+        a = a.reshape(n).astype(np.float64)
+        if not np.isfinite(a).all():
+            raise ValueError(f"actions must be {n} finite heading angles in radians, got {a}")
+        return a
+
     def step(self, actions):
-        a = self._actions(actions)
+        a = self._angles(actions) if self.angles else self._actions(actions)
         noise = self.np_random.standard_normal((self.num_envs, 2))
-        _continuous_steps(
+        (_angle_steps if self.angles else _continuous_steps)(
             self.model,
             self.reward,
             self.max_steps,

@@ -25,7 +25,8 @@ In a riskrl world (``read_policy``), a model observing ``Discrete(n_states)`` (t
 of ``riskrl.gym``'s grid and finite envs: the state index) becomes a policy table, computed once
 for every safe state: one action per state, or (``stochastic:``) the (S, A) action
 probabilities, which riskrl's own kernels sample with their Monte Carlo streams. A model
-observing points ``Box((2,))`` (the continuous env) is a callable of the continuous world.
+observing points ``Box((2,))`` (the continuous env) is a callable of the continuous world; in a
+free-heading world (``env.actions: {type: continuous}``) it must act in ``Box((1,))``, the angle.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ import numpy as np
 
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
+from riskrl.envs.continuous import free_angle
 from riskrl.envs.grid import CELL_SAFE
 from riskrl.worlds.foreign import ForeignPolicy, Selection, call_foreign
 
@@ -295,7 +297,12 @@ def read_policy(world: Any, text: str, sel: Selection, master: int) -> ForeignPo
     model, what = actions.model, f"policy {text}"
     obs_space, act_space = model.observation_space, model.action_space
     n_states, n_actions = getattr(world, "n_states", None), len(world.action_names)
-    if getattr(act_space, "n", None) != n_actions:
+    if n_states is None and free_angle(world.model):  # a heading angle: a Box((1,)) agent
+        if getattr(act_space, "shape", None) != (1,) or hasattr(act_space, "n"):
+            raise BadInput(
+                f"{what}: acts in {act_space}; the {world.name} world's actions are Box(-pi, pi, (1,))"
+            )
+    elif getattr(act_space, "n", None) != n_actions:
         raise BadInput(f"{what}: acts in {act_space}; the {world.name} world has Discrete({n_actions})")
     if n_states is not None and getattr(obs_space, "n", None) == n_states:
         return _table_policy(world, actions, text, seed)

@@ -9,6 +9,7 @@ noise drifts the robot out of the corridor), so P_fail is informative."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -323,3 +324,77 @@ def test_the_native_vector_env_of_a_free_angle_steps_as_the_single_env(corridor)
     ):
         with pytest.raises(ValueError, match="finite heading angles"):
             venv.step(bad)
+
+
+# --------------------------------------------------------------------------------------------
+# Figures of actor-critic runs
+
+
+def _ac_world():
+    from riskrl.algorithms.actor_critic import ACTOR
+
+    world = world_of_raw(corridor_raw())
+    return world, ACTOR
+
+
+def test_mean_heading_trajectories_are_the_monte_carlo_episodes():
+    """``heading_paths.trajectories_mean_heading`` from a run's Monte Carlo stream (seed 4): its
+    outcomes are those of ``mc_mean_heading``'s first 200 episodes on that stream (the same
+    draws); noise-free with mu = 0 it walks east in steps of 0.1 into the goal."""
+    from riskrl.algorithms.actor_critic import mc_mean_heading
+    from riskrl.algorithms.common import OUTCOME_GOAL
+    from riskrl.algorithms.heading_paths import trajectories_mean_heading
+
+    world, actor = _ac_world()
+    m, spec = world.model, world.spec
+    w = np.random.default_rng(2).normal(0.0, 0.3, (2, spec.n_features))
+    streams = rng.stream_states(4, np.arange(1), rng.PHASE_MC)
+    paths, outcomes = trajectories_mean_heading(m, spec, w, 200, 50, streams[0])
+    mc = mc_mean_heading(m, spec, w[None], RewardSpec(1.0, 5.0), 200, 50, streams)
+    np.testing.assert_array_equal(np.bincount(outcomes, minlength=3), mc.counts[0])
+    assert np.isfinite(paths[:, :, 0]).sum() - 200 == mc.steps[0]  # every step's end point
+    paths, outcomes = trajectories_mean_heading(m, spec, np.zeros((2, spec.n_features)), 1, 50, noise=False)
+    pts = paths[0][np.isfinite(paths[0, :, 0])]
+    assert outcomes[0] == OUTCOME_GOAL and pts[-1, 0] >= 0.9 > pts[-2, 0]  # (0.1 + 8 x 0.1 < 0.9)
+    np.testing.assert_allclose(pts[:, 1], 0.5)
+    np.testing.assert_allclose(np.diff(pts[:, 0]), 0.1)
+
+
+def test_the_heading_field_is_the_circular_mean_of_the_seeds():
+    """Two seeds heading pi - 0.1 and -pi + 0.1 everywhere: the field points west (+-pi, not 0,
+    as an arithmetic mean would say), agreement cos(0.1); NaN outside the safe region."""
+    from riskrl.algorithms.features import greedy_lattice
+    from riskrl.report.continuous_headings import heading_field
+    from riskrl.report.data import RunData
+
+    world, actor = _ac_world()
+    w = np.zeros((2, 2, world.spec.n_features))
+    for r, theta in enumerate((math.pi - 0.1, -math.pi + 0.1)):
+        w[r, actor] = 1.0
+        _, v = greedy_lattice(world.spec, w[r], np.array([0.5]), np.array([0.5]))
+        w[r, actor] *= theta / v[0, 0, actor]  # mu = theta at every point (constant features)
+    data = RunData(Path("."), world.exp, world)
+    xs, ys, angle, agreement = heading_field(data, w, spacing=0.05)
+    ok = np.isfinite(angle)
+    assert ok.any() and not ok.all()  # x > 0.9 is the goal
+    np.testing.assert_allclose(np.abs(angle[ok]), math.pi, atol=1e-9)
+    np.testing.assert_allclose(agreement[ok], math.cos(0.1), atol=1e-9)
+
+
+def test_report_draws_an_actor_critic_run(tmp_path):
+    """quick-continuous-ac.yaml at 2 seeds x 300 episodes: riskrl report draws the heading
+    field, the mean-heading paths and noisy episodes (before: skipped with a line)."""
+    from tests.conftest import ROOT
+
+    out = tmp_path / "run"
+    sets = ["--set", "train.episodes=300", "--set", "train.seeds=2", "--set", "risk.mc_episodes=100"]
+    cli = CliRunner()
+    res = cli.invoke(
+        app, ["train", str(ROOT / "experiments" / "quick-continuous-ac.yaml"), "--out", str(out), *sets]
+    )
+    assert res.exit_code == 0, res.output
+    res = cli.invoke(app, ["report", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "continuous-heading" not in res.output and "skipped policy" not in res.output
+    for name in ("policy", "paths_noise_free", "trajectories_noisy"):
+        assert (out / "figures" / f"{name}.png").stat().st_size > 10_000

@@ -1,4 +1,6 @@
-"""Report of a continuous run: its domain, greedy action field, noise-free and noisy rollouts.
+"""Report of a continuous run: its domain, greedy action field, noise-free and noisy rollouts
+(a free heading angle, the actor-critic: its mean-heading field, ``report.continuous_headings``,
+and the mean-heading policy's rollouts).
 
 Computations use the world's model and features (``riskrl.envs.continuous``,
 ``riskrl.algorithms.features``, ``trajectories_continuous``); nothing here re-implements the
@@ -17,13 +19,13 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from riskrl.algorithms.features import greedy_lattice
+from riskrl.algorithms.heading_paths import trajectories_mean_heading
 from riskrl.algorithms.mc import trajectories_continuous
 from riskrl.envs.continuous import ACTIONS, CELL_SAFE, classify_many, free_angle
+from riskrl.report import continuous_headings as heading
 from riskrl.report import maps as M
 from riskrl.report.data import (
     N_TRAJECTORIES,
-    Missing,
-    MissingInput,
     RunData,
     Trajectories,
     split_trajectories,
@@ -81,7 +83,7 @@ def noise_free_path(data: RunData, weights: np.ndarray) -> tuple[np.ndarray, int
     """
     spec = data.world.spec
     m = data.world.model
-    paths, outcomes = trajectories_continuous(m, spec, weights, 1, data.exp.risk.max_steps, noise=False)
+    paths, outcomes = _rollouts(data)(m, spec, weights, 1, data.exp.risk.max_steps, noise=False)
     pts = paths[0]
     return pts[np.isfinite(pts[:, 0])], int(outcomes[0])
 
@@ -97,7 +99,7 @@ def sample_trajectories(data: RunData, eta_index: int, n_total: int = N_TRAJECTO
     spec, m = data.world.spec, data.world.model
 
     def sample(r: int, k: int, stream: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
-        paths, outcomes = trajectories_continuous(m, spec, weights[r], k, exp.risk.max_steps, stream)
+        paths, outcomes = _rollouts(data)(m, spec, weights[r], k, exp.risk.max_steps, stream)
         return [p[np.isfinite(p[:, 0])] for p in paths], outcomes
 
     return split_trajectories(data, runs, eta_index, n_total, sample)
@@ -176,15 +178,9 @@ def plot_heading_field(
     return ax
 
 
-def _discrete_actions(data: RunData) -> None:
-    """The policy figures draw a world's discrete actions (compass or K headings); a free heading
-    angle (env.actions: continuous, the actor-critic) is skipped with a line, not drawn wrong."""
-    if free_angle(data.world.model):
-        raise MissingInput(Missing("drawing of a continuous-heading policy", "a later riskrl (issue 19)"))
-
-
 def fig_policy(data: RunData) -> Figure:
-    _discrete_actions(data)
+    if free_angle(data.world.model):
+        return heading.fig_heading_field(data, _world_kwargs(data))
     params = data.need("params")
     fig, axes = panels(len(data.groups), PANEL)
     for e, (ax, eta) in enumerate(zip(axes, data.groups, strict=True)):
@@ -207,18 +203,23 @@ def fig_policy(data: RunData) -> Figure:
     return fig
 
 
+def _rollouts(data: RunData):
+    """The greedy policy's episodes of the world's learner: SARSA's greedy actions, or the
+    actor-critic's mean heading (``algorithms.heading_paths``)."""
+    return trajectories_mean_heading if free_angle(data.world.model) else trajectories_continuous
+
+
 def fig_paths(data: RunData) -> Figure:
-    _discrete_actions(data)
     params = data.need("params")
 
     def draw(paths, ax):
         M.plot_continuous_paths(_world_kwargs(data), paths, ax=ax)
 
-    return paths_figure(data, lambda r: noise_free_path(data, params[r]), draw)
+    how = "mean heading, " if free_angle(data.world.model) else ""
+    return paths_figure(data, lambda r: noise_free_path(data, params[r]), draw, how)
 
 
 def fig_trajectories(data: RunData) -> Figure:
-    _discrete_actions(data)
     data.need("params")
 
     def draw(tr, ax):
@@ -226,7 +227,8 @@ def fig_trajectories(data: RunData) -> Figure:
             _world_kwargs(data), tr.points, tr.outcomes, ax=ax, max_steps=data.exp.risk.max_steps
         )
 
-    return trajectories_figure(data, lambda e, n: sample_trajectories(data, e, n), draw)
+    note = " (the mean heading, unsampled)" if free_angle(data.world.model) else ""
+    return trajectories_figure(data, lambda e, n: sample_trajectories(data, e, n), draw, note)
 
 
 FIGURES = {

@@ -38,7 +38,7 @@ test-fast: $(STAMP)
 # The sb3 extra (Stable-Baselines3 and torch, large: not part of `make install`) and its tests only.
 test-sb3: $(STAMP)
 	$(BIN)/pip install -q $(PIN) -e '.[dev,gym,sb3]'
-	$(BIN)/pytest -q -n 0 -m sb3 tests/test_sb3.py
+	$(BIN)/pytest -q -n 0 -m sb3 tests/test_sb3.py tests/test_examples.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -124,3 +124,30 @@ def test_the_pid_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
     assert row.p_fail_exact_uncapped == exact["p_fail_exact_uncapped"][0]
     assert round(row.p_fail_exact_uncapped, 3) == 0.338
     assert round(exact["travel_return_exact"][0], 2) == -6.04
+
+
+SAC_EXAMPLE = ROOT / "examples" / "sb3_sac_continuous.py"
+
+
+def test_the_sac_example_uses_only_the_gymnasium_api():
+    """examples/sb3_sac_continuous.py knows riskrl only as Gymnasium ids (runs without sb3)."""
+    assert _riskrl_imports(SAC_EXAMPLE) == {"riskrl.gym"}
+
+
+@pytest.mark.sb3
+def test_the_sac_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
+    """Only where the sb3 extra is installed (skipped otherwise; never a test dependency): 300
+    SAC steps on riskrl/Continuous-v0 of quick-continuous-ac.yaml (Box(-pi, pi, (1,))), the zip
+    judged by riskrl evaluate (500 Monte Carlo episodes): a valid row with a Wilson interval."""
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("gymnasium")
+    model = tmp_path / "sac.zip"
+    args = ["--timesteps", "300", "--out", model, "--evaluate", "--mc-episodes", "500"]
+    res = subprocess.run(
+        [sys.executable, SAC_EXAMPLE, *args], capture_output=True, text=True, cwd=ROOT, timeout=600
+    )
+    assert res.returncode == 0, res.stderr
+    assert "trained SAC for 300 steps" in res.stdout and "riskrl evaluate: P_fail" in res.stdout
+    row = pd.read_csv(tmp_path / "sac-evaluate" / "evaluation.csv").iloc[0]
+    assert row.policy_kind == "callable" and row.mc_episodes == 500
+    assert row.p_fail_mc_low <= row.p_fail_mc <= row.p_fail_mc_high

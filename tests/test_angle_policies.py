@@ -398,3 +398,16 @@ def test_report_draws_an_actor_critic_run(tmp_path):
     assert "continuous-heading" not in res.output and "skipped policy" not in res.output
     for name in ("policy", "paths_noise_free", "trajectories_noisy"):
         assert (out / "figures" / f"{name}.png").stat().st_size > 10_000
+
+
+def test_certify_a_gym_target_with_box_heading_actions(corridor, tmp_path):
+    """gym:riskrl/Continuous-v0 on the corridor: Box(-pi, pi, (1,)) actions from an (n, 1)
+    callable; 2 batches of 40 episodes, each failure counted (about a quarter fail heading east)."""
+    pytest.importorskip("gymnasium")
+    s = CertifySettings(
+        delta=0.27, seed=1, batch=40, max_episodes=80, env_kwargs={"experiment": str(corridor)}
+    )
+    cert = certify("gym:riskrl/Continuous-v0", POL + "east_column", s, tmp_path / "c")[1]
+    rows = pd.read_csv(tmp_path / "c" / "episodes.csv")
+    assert len(rows) == 80 and 0 < rows["cost"].sum() < 40, rows.head()
+    assert cert["policy"]["kind"] == "callable"

@@ -307,12 +307,15 @@ def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
     np.testing.assert_array_equal(risk["p_fail_mc"].to_numpy(), mc.counts[:, 1] / 400)
     res = cli.invoke(app, ["estimate-risk", str(out), "--method", "td"])
     assert res.exit_code == 2 and "--method td: does not apply" in res.output
-    # report: the figures of discrete actions are skipped with a line, not drawn from an empty table
+    # report: the heading field and the mean-heading paths are drawn (tests/test_angle_policies.py)
     res = cli.invoke(app, ["report", str(out)])
     assert res.exit_code == 0, res.output
-    assert "skipped policy, paths_noise_free, trajectories_noisy" in res.output
-    assert {p.name for p in (out / "figures").iterdir()} >= {"world.png", "training_outcomes.png"}
-    assert not (out / "figures" / "policy.png").exists()
+    assert "skipped policy" not in res.output
+    assert {p.name for p in (out / "figures").iterdir()} >= {
+        "world.png",
+        "training_outcomes.png",
+        "policy.png",
+    }
 
 
 def test_solve_refuses_continuous_actions_in_one_line(tmp_path):

@@ -64,3 +64,13 @@ def compass(k):
 
 
 compass_0, compass_1, compass_2, compass_3 = (compass(k) for k in range(4))
+
+
+def around(states):
+    """quick-continuous-ac.yaml's world: west along the top, south down the west side of the
+    obstacle, south-east into the goal (the README's callable / lattice comparison)."""
+    x, y = states[:, 0], states[:, 1]
+    out = np.full(len(x), -np.pi / 2)
+    out[(y > 0.6) & (x > 0.15)] = np.pi
+    out[(y <= 0.25) & (x < 0.2)] = -np.pi / 4
+    return out

@@ -322,12 +322,15 @@ def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
     res = cli.invoke(app, ["estimate-risk", str(out), "--method", "td", "--set", "risk.episodes=200"])
     assert res.exit_code == 0, res.output
     assert pd.read_csv(out / "risk_summary.csv")["p_fail_td"].between(0, 1.05).all()
-    # report: the figures of discrete actions are skipped with a line, not drawn from an empty table
+    # report: the heading field and the mean-heading paths are drawn (tests/test_angle_policies.py)
     res = cli.invoke(app, ["report", str(out)])
     assert res.exit_code == 0, res.output
-    assert "skipped policy, paths_noise_free, trajectories_noisy" in res.output
-    assert {p.name for p in (out / "figures").iterdir()} >= {"world.png", "training_outcomes.png"}
-    assert not (out / "figures" / "policy.png").exists()
+    assert "skipped policy" not in res.output
+    assert {p.name for p in (out / "figures").iterdir()} >= {
+        "world.png",
+        "training_outcomes.png",
+        "policy.png",
+    }
 
 
 def test_solve_a_free_angle_over_its_reference_headings(tmp_path):
@@ -382,8 +385,8 @@ def test_the_gymnasium_env_of_a_free_angle_has_a_box_action_and_steps_by_the_ang
     """riskrl/Continuous-v0 on quick-continuous-ac.yaml: Box(-pi, pi, (1,)) actions (check_env
     passes); 50 steps of random angles (seed 0, some outside [-pi, pi), wrapped) end where the
     formula x + beta1 cos(theta) + sigma n1 (y likewise) says with the env's own two normal draws
-    (tolerance 1e-12); a non-finite or misshapen angle is refused; the native vector env refuses
-    the world in one line."""
+    (tolerance 1e-12); a non-finite or misshapen angle is refused (the native vector env:
+    tests/test_angle_policies.py)."""
     gym = pytest.importorskip("gymnasium")
     from gymnasium.utils.env_checker import check_env
 
@@ -414,25 +417,3 @@ def test_the_gymnasium_env_of_a_free_angle_has_a_box_action_and_steps_by_the_ang
     for bad in (np.array([np.nan]), np.array([0.0, 1.0])):
         with pytest.raises(ValueError, match="finite heading angle"):
             env.step(bad)
-    with pytest.raises(ValueError, match="no native vector env"):
-        gym.make_vec(
-            "riskrl/Continuous-v0", 2, vectorization_mode="vector_entry_point", experiment=str(ROOT / path)
-        )
-
-
-def test_evaluate_and_certify_refuse_a_free_angle_in_one_line(tmp_path):
-    """Foreign policies of a free heading angle are not judged yet: one line, exit 2, nothing
-    written (before: a callable's angle was checked against the actor-critic's weight rows)."""
-    from typer.testing import CliRunner
-
-    from riskrl.cli import app
-    from tests.conftest import ROOT
-
-    exp = str(ROOT / "experiments" / "quick-continuous-ac.yaml")
-    for args in (
-        ["evaluate", exp, "tests.certify_env:continuous_west", "--out", str(tmp_path / "e")],
-        ["certify", exp, "tests.certify_env:continuous_west", "--delta", "0.5", "--out", str(tmp_path / "c")],
-    ):
-        res = CliRunner().invoke(app, args)
-        assert res.exit_code == 2 and "free heading angle" in res.output, res.output
-    assert list(tmp_path.iterdir()) == []

@@ -14,9 +14,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 QUICK = ROOT / "experiments" / "quick-grid.yaml"
 TINY = ["--set", "train.seeds=2", "--set", "train.episodes=2000"]  # ~1 s of work
-# An estimate-risk that runs for minutes (4 policies x 50 M Monte Carlo episodes): the tests
-# interrupt it.
-SLOW_RISK = ["--set", "risk.mc_episodes=50000000", "--set", "risk.episodes=20000"]
+# An estimate-risk that runs for minutes (4 policies x 1,000 M Monte Carlo episodes, ~95 s at the
+# 42 M episodes/s of a quiet 2-core machine): the tests interrupt it. (50 M took 6 s once the
+# kernels got faster, and a SIGHUP sent after 3 s found the run finished.)
+SLOW_RISK = ["--set", "risk.mc_episodes=1000000000", "--set", "risk.episodes=20000"]
 
 # Every name riskrl uses for something unfinished or temporary.
 TEMP = re.compile(r"(\.partial-\d+|\.old-\d+|\.tmp-\d+|^\.riskrl-tmp-\d+|\.kept-)")

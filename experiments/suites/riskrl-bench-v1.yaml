@@ -18,3 +18,4 @@ experiments:                           # paper: its benchmark Deltas; the others
   - {name: two-goals, experiment: ../grids/two-goals.yaml}
   - {name: racetrack, experiment: ../racetrack.yaml}       # Sutton & Barto's first track, 23,654 states
   - {name: continuous, experiment: ../paper-continuous.yaml, eta_max: 200}   # the DP reference's sweep
+  - {name: free-angle, experiment: ../continuous-free-angle.yaml, eta_max: 200}   # actor-critic; DP over 32 headings

@@ -207,8 +207,8 @@ def test_benchmark_v1_reads_the_v1_suite_and_its_version():
     path = ROOT / "experiments" / "benchmark-v1.yaml"
     stored = B.plan(B.load_suite(path), path)
     header = json.loads((ROOT / "experiments" / "suites" / "riskrl-bench-v1" / "suite.json").read_text())
-    assert stored.suite["version"] == header["version"] and len(stored.worlds) == 13
-    assert sum(len(w.deltas) for w in stored.worlds) == header["cells"] == 39
+    assert stored.suite["version"] == header["version"] and len(stored.worlds) == 14
+    assert sum(len(w.deltas) for w in stored.worlds) == header["cells"] == 42
 
 
 def test_anytime_curves_from_cells_are_the_in_process_ones(tmp_path):

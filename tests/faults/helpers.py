@@ -6,6 +6,7 @@ import fcntl
 import hashlib
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -15,8 +16,8 @@ ROOT = Path(__file__).resolve().parents[2]
 QUICK = ROOT / "experiments" / "quick-grid.yaml"
 TINY = ["--set", "train.seeds=2", "--set", "train.episodes=2000"]  # ~1 s of work
 # An estimate-risk that runs for minutes (4 policies x 1,000 M Monte Carlo episodes, ~95 s at the
-# 42 M episodes/s of a quiet 2-core machine): the tests interrupt it. (50 M took 6 s once the
-# kernels got faster, and a SIGHUP sent after 3 s found the run finished.)
+# 42 M episodes/s of a quiet 2-core machine): the tests interrupt it. (50 M took only 6 s once
+# the kernels got faster.)
 SLOW_RISK = ["--set", "risk.mc_episodes=1000000000", "--set", "risk.episodes=20000"]
 
 # Every name riskrl uses for something unfinished or temporary.
@@ -50,10 +51,20 @@ def train_here(out: Path, *overrides: str, experiment: Path = QUICK) -> Path:
     return train(experiment, out, sets)
 
 
+def _default_signals() -> None:
+    """In the child before exec: SIGHUP, SIGINT and SIGTERM at their defaults, as in a terminal.
+    riskrl leaves a signal its parent ignored ignored (``nohup``, a job started with Ctrl-C
+    ignored), so under ``nohup make test`` the signal tests would otherwise send a SIGHUP that
+    nothing hears."""
+    for sig in (signal.SIGHUP, signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 def start(*args, cwd=ROOT, env=None) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "riskrl", "-q", *map(str, args)],
         cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        preexec_fn=_default_signals,
     )  # fmt: skip
 
 

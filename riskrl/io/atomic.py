@@ -47,9 +47,11 @@ _STALE = re.compile(r"^\..+\.(partial|old)-(\d+)$")
 _STALE_TEMP = re.compile(r"^" + re.escape(_STAGING) + r"(\d+)$")
 # Temporary files of older versions (``.risk.csv.tmp-PID``, ``.KEY.tmp-PID.npz``) and of the marker.
 # Only names riskrl writes: its marker, its tables and files (``write_file``, older versions'
-# ``.risk.csv.tmp-PID``) and a sweep's task results (``.KEY.tmp-PID.npz``).
+# ``.risk.csv.tmp-PID``), a sweep's task results (``.KEY.tmp-PID.npz``) and a benchmark's
+# (``.KEY.json.tmp-PID``, ``write_file`` in its tasks/).
 _STALE_FILE = re.compile(
-    r"^\.(riskrl|config\.yaml|manifest\.json|[a-z_]+\.(csv|md|npz|json|yaml)|[0-9a-f]{16})\.tmp-(?P<pid>\d+)(\.npz)?$"
+    r"^\.(riskrl|config\.yaml|manifest\.json|[a-z_]+\.(csv|md|npz|json|yaml)|[0-9a-f]{16}(\.json)?)"
+    r"\.tmp-(?P<pid>\d+)(\.npz)?$"
 )
 # The entries of riskrl's own bookkeeping in a directory: marker, lock, staging, their temps.
 _BOOKKEEPING = re.compile(r"^(\.riskrl|\.riskrl\.lock|\.riskrl-tmp-\d+(/.*)?|\.riskrl\.tmp-\d+)$")

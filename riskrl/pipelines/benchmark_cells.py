@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -118,13 +117,8 @@ def _run_cell_task(task: CellTask) -> None:
     methods = suite_methods(suite, Path(task.benchmark))  # its external ones too
     outcomes = run_cell(world, suite, w, [task.seed], methods=methods)
     text = json.dumps({"key": task.key, "outcomes": _encode(outcomes)})  # floats: repr, exact
-    path = task.result_path()
-    tmp = path.with_name(f".{task.key}.tmp-{os.getpid()}")  # a killed worker's: io.remove_stale
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    # A temporary beside it, renamed into place (a killed worker's is removed by io.remove_stale)
+    io.write_file(task.result_path(), lambda tmp: tmp.write_text(text))
 
 
 def run_cell_task(task: CellTask) -> dict[str, Any]:

@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from dataclasses import asdict
 
 import pandas as pd
@@ -226,3 +228,41 @@ def test_anytime_curves_from_cells_are_the_in_process_ones(tmp_path):
     cells, _ = BC.benchmark_tasks(path, tmp_path / "cells")
     for name in ("benchmark.csv", "anytime.csv"):
         assert (cells / name).read_bytes() == (out / name).read_bytes(), name
+
+
+def test_a_benchmark_process_killed_mid_run_keeps_the_users_file_and_resumes_identical(in_process, tmp_path):
+    """A real ``riskrl benchmark --resume`` process (the cells in-process on the sweep engine)
+    killed with SIGKILL after its first stored cell; a user's file in the output directory and a
+    stale cell temporary of a dead process: the file is untouched, the temporary is removed by
+    the next run, which finishes the cells left and gives the in-process run's bytes."""
+    from tests.faults.helpers import start, temps, wait_for
+
+    _, path, out, _ = in_process
+    b = tmp_path / "b"
+    BC.benchmark_tasks(path, b)  # a finished cell-wise run: the directory is riskrl's
+    (b / "benchmark.csv").unlink()
+    (b / "notes.txt").write_text("mine")  # the user's, not in riskrl's marker
+    for task in sorted((b / "tasks").glob("*.json"))[:3]:
+        task.unlink()  # three cells to run again
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = b / "tasks" / f".{'0' * 16}.json.tmp-{dead.pid}"  # what a killed worker leaves
+    stale.write_text("cut sh")
+    proc = start("benchmark", path, "--out", b, "--resume")
+    before = len(list((b / "tasks").glob("*.json")))
+    t0 = time.monotonic()
+    while len(list((b / "tasks").glob("*.json"))) == before and proc.poll() is None:
+        assert time.monotonic() - t0 < 120
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+    assert (b / "notes.txt").read_text() == "mine"
+    assert not stale.exists()  # removed at the start of the killed run (its process is dead)
+    res = subprocess.run(
+        [sys.executable, "-m", "riskrl", "-q", "benchmark", str(path), "--out", str(b), "--resume"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    wait_for(b / "benchmark.csv")
+    assert _bytes(b) == _bytes(out) and (b / "notes.txt").read_text() == "mine"
+    assert temps(b) == []

@@ -22,7 +22,9 @@ from riskrl.algorithms.schedules import schedule_values
 from riskrl.algorithms.td import td_continuous
 from riskrl.base import rng
 from riskrl.base.config import load_experiment
-from riskrl.envs.continuous import build_continuous
+from riskrl.base.config_envs import CompassActions, HeadingActions
+from riskrl.envs.continuous import build_continuous, free_angle
+from riskrl.exact.continuous_dp import ContinuousReference
 from riskrl.worlds import Runs
 from tests import naive
 
@@ -97,7 +99,8 @@ def run(report: Report) -> None:
     )[2]
     ref_td = report.add("continuous td (reference)", "1 seed x 500 ep", "py", steps_td, seconds)
 
-    actor_critic_ratio(report, exp, spec, rewards, settings)
+    actor_critic_ratio(report, settings)
+    dp_headings(report, exp)
     for name, ref in (("sarsa", ref_sarsa), ("td", ref_td)):
         verdict = "meets" if best[name] >= TARGETS[name] else "MISSES"
         speedup = best[name] / ref
@@ -110,15 +113,22 @@ def run(report: Report) -> None:
         )
 
 
-def actor_critic_ratio(report: Report, exp, spec, rewards, settings) -> None:
-    """Issue 19's target: the actor-critic (the paper world with a free heading angle) at >= 0.6x
-    the steps/s of compass SARSA on the same world, interleaved, best of 3, all threads."""
-    ac_env = exp.env.model_copy(update={"actions": {"type": "continuous"}})
-    ac_model = build_continuous(ac_env)
-    model = build_continuous(exp.env)
-    ac_settings = ActorCriticSpec(*settings, 0.5, 0.05)
+def actor_critic_ratio(report: Report, settings) -> None:
+    """Issue 19's target: the actor-critic at >= 0.6x the steps/s of compass SARSA on the same
+    world (experiments/quick-continuous-ac.yaml: the paper world, 8 tilings; its free angle for
+    the actor-critic at the default options, the compass for SARSA), interleaved, best of 3, all
+    threads."""
+    exp = load_experiment(ROOT / "experiments" / "quick-continuous-ac.yaml")
+    ac_model = build_continuous(exp.env)
+    assert free_angle(ac_model)
+    model = build_continuous(exp.env.model_copy(update={"actions": CompassActions()}))
+    spec = build_features(exp.features)
+    rewards = RewardSpec.from_config(exp.rewards)
+    opts = exp.train.actor_critic
+    ac_settings = ActorCriticSpec(*settings, opts.std, opts.actor_ratio, opts.explore, opts.natural)
+    episodes = 100_000
     runs = Runs(np.array(exp.rewards.eta, dtype=float), np.arange(10))
-    values = schedule_values(exp.train.schedule, 20_000)
+    values = schedule_values(exp.train.schedule, episodes)
     streams = runs.streams(0, rng.PHASE_TRAIN)
 
     def train_sarsa() -> int:
@@ -130,14 +140,35 @@ def actor_critic_ratio(report: Report, exp, spec, rewards, settings) -> None:
         )
 
     rates = {}
-    size = f"{len(exp.rewards.eta)} eta x 10 seeds x 20,000 ep"
-    for name, fn in (("sarsa", train_sarsa), ("actor-critic", train_actor_critic)):
+    size = f"{len(exp.rewards.eta)} eta x 10 seeds x {episodes:,} ep"
+    for name, fn in (("sarsa (8 tilings)", train_sarsa), ("actor-critic", train_actor_critic)):
         seconds, steps = best_of(fn)
         rates[name] = report.add(f"continuous {name}", size, "all", steps, seconds)
-    ratio = rates["actor-critic"] / rates["sarsa"]
+    ratio = rates["actor-critic"] / rates["sarsa (8 tilings)"]
     report.note(
-        f"continuous actor-critic: {ratio:.2f}x the steps/s of compass SARSA on the paper world "
-        f"({'meets' if ratio >= 0.6 else 'MISSES'} 0.6x; its episodes differ: it fails fast there)"
+        f"continuous actor-critic: {ratio:.2f}x the steps/s of compass SARSA on the paper world, "
+        f"8 tilings ({'meets' if ratio >= 0.6 else 'MISSES'} 0.6x; options std {opts.std}, "
+        f"natural {opts.natural}, explore {opts.explore}; the learners' episodes differ in length)"
+    )
+
+
+def dp_headings(report: Report, exp, count: int = 64, etas: tuple[float, ...] = (15.0, 70.0)) -> None:
+    """Issue 19's target: the DP reference over ``count`` headings on the paper world (120 cells)
+    under 2 minutes: kernel build, value iteration at each eta and the DP evaluation, wall time."""
+    env = exp.env.model_copy(update={"actions": HeadingActions(type="headings", count=count)})
+    t0 = time.perf_counter()
+    ref = ContinuousReference.build(build_continuous(env))
+    built = time.perf_counter() - t0
+    p_fail = []
+    for eta in etas:
+        sol = ref.solve(exp.rewards.step_cost, exp.rewards.goal_reward, eta)
+        p_fail.append(ref.evaluate(sol)["p_fail_dp"])
+    total = time.perf_counter() - t0
+    report.note(
+        f"continuous DP over {count} headings, {ref.grid.n:,} cells: {total:.1f} s wall (kernel "
+        f"{built:.1f} s; value iteration and evaluation at eta {', '.join(f'{e:g}' for e in etas)}: "
+        f"P_fail {', '.join(f'{p:.4f}' for p in p_fail)}) "
+        f"({'meets' if total < 120 else 'MISSES'} 2 min)"
     )
 
 

@@ -607,6 +607,17 @@ def angle_step(env, x, y, theta, n1, n2):
     return x2, y2, CELL_SAFE
 
 
+def speed_step(env, x, y, theta, v, n1, n2):
+    """``angle_step`` at speed factor v (clipped to [0, 1]): the move v (beta1 cos, beta2 sin)."""
+    b1, b2 = env["step"]
+    s = min(max(v, 0.0), 1.0)
+    return angle_step(dict(env, step=(s * b1, s * b2)), x, y, theta, n1, n2)
+
+
+def logistic(u):
+    return 1.0 / (1.0 + math.exp(-u))
+
+
 def point_kind(env, x, y):
     """What a point is: outside the open box or in an obstacle CELL_UNSAFE, in a goal CELL_GOAL."""
     bx0, by0, bx1, by1 = env["box"]
@@ -617,7 +628,7 @@ def point_kind(env, x, y):
 
 def one_step_actor_critic(
     env, feat, step_cost, goal_reward, gamma, eta, std, actor_ratio, alpha, max_steps, gen,
-    explore=0.0, natural=False,
+    explore=0.0, natural=False, speed=False,
 ):  # fmt: skip
     """Sutton & Barto 13.5, One-step Actor-Critic (episodic), with pi(theta | s) = N(theta;
     u . x(s), std^2) and v(s) = v . x(s). Step sizes: alpha_v = alpha[ep] / tilings (tiles),
@@ -625,6 +636,9 @@ def one_step_actor_critic(
     explore > 0: exploring starts (S&B 5.3) -- per episode one uniform; below explore, the start
     is uniform in the box (two uniforms, x then y, redrawn until the point is safe).
     natural: the actor's factor is (theta - mu), the gradient times std^2 (Degris et al. 2012).
+    speed: a second head over an unconstrained b, N(b; w . x(s), std^2), its own update with the
+    same delta, the speed logistic(b) (one more normal per step, after theta's); returns (u, v, w)
+    and (v(I), mu(I), logistic(w . x(I))).
     Returns (u, v) and per-episode (outcome, steps, return, (v(I), mu(I)) after the episode,
     whether it started at I)."""
     x0, y0 = env["start"]
@@ -632,6 +646,7 @@ def one_step_actor_critic(
     scale = 1.0 / feat["tilings"] if feat["type"] == "tile" else 1.0
     u = [0.0] * F  # policy parameter theta of the book
     v = [0.0] * F  # state-value weights w of the book
+    ws = [0.0] * F  # the speed head's mean weights
     episodes = []
     for ep in range(len(alpha)):  # loop forever (for each episode)
         alpha_v = alpha[ep] * scale
@@ -652,8 +667,14 @@ def one_step_actor_critic(
             phi = features(feat, x, y)
             mu = dot(u, phi)
             theta = mu + std * normal(gen)  # A ~ pi(. | S, theta)
-            n1, n2 = normal_pair(gen)
-            x2, y2, kind = angle_step(env, x, y, theta, n1, n2)  # take A, observe S', R
+            if speed:
+                mu_b = dot(ws, phi)
+                b = mu_b + std * normal(gen)
+                n1, n2 = normal_pair(gen)
+                x2, y2, kind = speed_step(env, x, y, theta, logistic(b), n1, n2)
+            else:
+                n1, n2 = normal_pair(gen)
+                x2, y2, kind = angle_step(env, x, y, theta, n1, n2)  # take A, observe S', R
             t += 1
             if kind == CELL_GOAL:
                 reward, v_next, outcome = -step_cost + goal_reward, 0.0, OUTCOME_GOAL
@@ -669,20 +690,28 @@ def one_step_actor_critic(
                 ui + alpha_u * discount * delta * grad_log * xi if xi != 0.0 else ui
                 for ui, xi in zip(u, phi, strict=True)
             ]
+            if speed:
+                grad_b = (b - mu_b) / (1.0 if natural else std**2)
+                ws = [
+                    wi + alpha_u * discount * delta * grad_b * xi if xi != 0.0 else wi
+                    for wi, xi in zip(ws, phi, strict=True)
+                ]
             discount *= gamma  # I <- gamma I
             ret += reward
             if kind != CELL_SAFE:
                 break
             x, y = x2, y2  # S <- S'
         phi0 = features(feat, x0, y0)
-        episodes.append((outcome, t, ret, (dot(v, phi0), dot(u, phi0)), from_start))
-    return (u, v), episodes
+        start = (dot(v, phi0), dot(u, phi0)) + ((logistic(dot(ws, phi0)),) if speed else ())
+        episodes.append((outcome, t, ret, start, from_start))
+    return ((u, v, ws) if speed else (u, v)), episodes
 
 
-def monte_carlo_mean_heading(env, feat, u, episodes, max_steps, gen, std=0.0):
+def monte_carlo_mean_heading(env, feat, u, episodes, max_steps, gen, std=0.0, ws=None):
     """Rollouts of the greedy, mean-heading policy theta = u . x(s) (no sampling): outcome
     counts and total steps; per step the noise pair only. std > 0: the stochastic policy
-    theta = u . x(s) + std z, one normal for z before the noise pair."""
+    theta = u . x(s) + std z, one normal for z before the noise pair. ws: the speed head's
+    weights, the speed logistic(ws . x(s)) (std > 0: + std z_u, drawn after z)."""
     counts = [0, 0, 0]
     steps = 0
     for _ in range(episodes):
@@ -692,8 +721,14 @@ def monte_carlo_mean_heading(env, feat, u, episodes, max_steps, gen, std=0.0):
             theta = dot(u, features(feat, x, y))
             if std > 0.0:
                 theta = theta + std * normal(gen)
+            speed = 1.0
+            if ws is not None:
+                b = dot(ws, features(feat, x, y))
+                if std > 0.0:
+                    b = b + std * normal(gen)
+                speed = logistic(b)
             n1, n2 = normal_pair(gen)
-            x, y, kind = angle_step(env, x, y, theta, n1, n2)
+            x, y, kind = speed_step(env, x, y, theta, speed, n1, n2)
             t += 1
             if kind != CELL_SAFE:
                 outcome = OUTCOME_GOAL if kind == CELL_GOAL else OUTCOME_FAIL

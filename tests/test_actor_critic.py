@@ -11,7 +11,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from riskrl.algorithms.actor_critic import ACTOR, CRITIC, ActorCriticSpec, actor_critic, mc_mean_heading
+from riskrl.algorithms.actor_critic import (
+    ACTOR,
+    CRITIC,
+    SPEED,
+    ActorCriticSpec,
+    actor_critic,
+    mc_mean_heading,
+)
 from riskrl.algorithms.common import RewardSpec
 from riskrl.algorithms.features import build_features
 from riskrl.algorithms.schedules import schedule_values
@@ -94,10 +101,14 @@ SMALL_WORLD = {
 }
 
 
-def small_setup(max_steps=15, episodes=120, std=0.6, ratio=0.5, gamma=0.98, explore=0.0, natural=False):
+def small_setup(
+    max_steps=15, episodes=120, std=0.6, ratio=0.5, gamma=0.98, explore=0.0, natural=False, speed=False
+):
     """A box with an obstacle between the start and a goal to the east (segment collision), 2
-    coarse tilings, short episodes: goals, failures and truncations all occur."""
-    env = ContinuousEnv.model_validate(SMALL_WORLD)
+    coarse tilings, short episodes: goals, failures and truncations all occur. speed: the
+    actions also take a speed factor (``{type: continuous, speed: true}``)."""
+    world = SMALL_WORLD | {"actions": CONTINUOUS | {"speed": True}} if speed else SMALL_WORLD
+    env = ContinuousEnv.model_validate(world)
     feat = Features.model_validate(SMALL_TILES)
     alpha = schedule_values(Schedule.model_validate({"type": "harmonic", "every": 20, "offset": 1}), episodes)
     settings = ActorCriticSpec(gamma, max_steps, 20, 1e6, std, ratio, explore, natural)
@@ -109,27 +120,46 @@ def naive_env_of(env) -> dict:
     return {k: getattr(env, k) for k in keys}
 
 
-@pytest.mark.parametrize(("explore", "natural"), [(0.0, False), (0.5, True)])
-def test_kernel_equals_reference_draw_for_draw(explore, natural):
+@pytest.mark.parametrize(
+    ("explore", "natural", "speed"),
+    [(0.0, False, False), (0.5, True, False), (0.0, False, True), (0.5, True, True)],
+)
+def test_kernel_equals_reference_draw_for_draw(explore, natural, speed):
     """Small world, 2 seeds x 2 etas (3, 40) x 120 episodes, max_steps 15 (some truncations), gamma 0.98,
     sigma 0.6: the weights after the last episode equal the reference's to 1e-12 and the log
     (outcome counts, steps) exactly; q_start (v(I), mu(I)) to 1e-12. Also with half the episodes
-    from exploring starts and the natural gradient (the default options)."""
-    env, feat, alpha, settings = small_setup(explore=explore, natural=natural)
+    from exploring starts and the natural gradient (the default options), and with the speed
+    head (weights (3, F), one more normal per step; q_start's third column the greedy speed)."""
+    env, feat, alpha, settings = small_setup(explore=explore, natural=natural, speed=speed)
     model, spec = build_continuous(env), build_features(feat)
     eta = np.array([3.0, 3.0, 40.0, 40.0])
     seeds = np.array([0, 1, 0, 1])
     streams = rng.stream_states(7, seeds, rng.PHASE_TRAIN)
     w, log, diverged = actor_critic(model, spec, RewardSpec(1.0, 5.0), eta, alpha, settings, streams)
-    assert w.shape == (4, 2, spec.n_features) and not diverged.any()
+    assert w.shape == (4, 3 if speed else 2, spec.n_features) and not diverged.any()
     nfeat = {"type": "tile", "low": feat.low, "high": feat.high, "width": feat.width, "tilings": 2}
     for r in range(4):
         gen = naive.generator(7, int(seeds[r]), rng.PHASE_TRAIN)
-        (u, v), episodes = naive.one_step_actor_critic(
-            naive_env_of(env), nfeat, 1.0, 5.0, 0.98, eta[r], 0.6, 0.5, alpha, 15, gen, explore, natural
+        weights, episodes = naive.one_step_actor_critic(
+            naive_env_of(env),
+            nfeat,
+            1.0,
+            5.0,
+            0.98,
+            eta[r],
+            0.6,
+            0.5,
+            alpha,
+            15,
+            gen,
+            explore,
+            natural,
+            speed,
         )
-        np.testing.assert_allclose(w[r, ACTOR], u, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(w[r, CRITIC], v, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(w[r, ACTOR], weights[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(w[r, CRITIC], weights[1], rtol=0, atol=1e-12)
+        if speed:
+            np.testing.assert_allclose(w[r, SPEED], weights[2], rtol=0, atol=1e-12)
         outcomes = np.array([e[0] for e in episodes])
         from_i = np.array([e[4] for e in episodes])  # the log counts the episodes from I only
         assert from_i.all() if explore == 0 else 0.3 < from_i.mean() < 0.7
@@ -142,16 +172,18 @@ def test_kernel_equals_reference_draw_for_draw(explore, natural):
             np.testing.assert_allclose(log.ret[r, block], sum(e[2] for e in mine), atol=1e-9)
             np.testing.assert_allclose(log.q_start[r, block], episodes[sl][-1][3], rtol=0, atol=1e-12)
     assert np.abs(w[:, ACTOR]).max() > 0.01, "the actor should have moved"
+    if speed:
+        assert np.abs(w[:, SPEED]).max() > 0.01, "the speed head should have moved"
     totals = log.counts.sum(axis=(0, 1))
     assert totals.min() > 0, f"the test should see goals, failures and truncations: {totals}"
 
 
-@pytest.mark.parametrize("std", [0.0, 0.4])
-def test_mean_heading_monte_carlo_equals_reference(std):
+@pytest.mark.parametrize(("std", "speed"), [(0.0, False), (0.4, False), (0.0, True), (0.4, True)])
+def test_mean_heading_monte_carlo_equals_reference(std, speed):
     """The small world, the weights of 4 runs after 120 episodes (as above): 300 rollouts of each
     policy (the mean heading, std 0; the stochastic policy, std 0.4), capped at 15 steps, from
-    the PHASE_MC stream: counts and steps exact."""
-    env, feat, alpha, settings = small_setup()
+    the PHASE_MC stream: counts and steps exact; also with the speed head."""
+    env, feat, alpha, settings = small_setup(speed=speed)
     model, spec = build_continuous(env), build_features(feat)
     eta = np.array([3.0, 3.0, 40.0, 40.0])
     seeds = np.array([0, 1, 0, 1])
@@ -163,10 +195,18 @@ def test_mean_heading_monte_carlo_equals_reference(std):
     for r in range(4):
         gen = naive.generator(7, int(seeds[r]), rng.PHASE_MC)
         counts, steps = naive.monte_carlo_mean_heading(
-            naive_env_of(env), nfeat, list(w[r, ACTOR]), 300, 15, gen, std
+            naive_env_of(env),
+            nfeat,
+            list(w[r, ACTOR]),
+            300,
+            15,
+            gen,
+            std,
+            list(w[r, SPEED]) if speed else None,
         )
         assert mc.counts[r].tolist() == counts and mc.steps[r] == steps
-    assert (mc.counts > 0).sum(axis=0).min() > 0, f"every outcome should occur: {mc.counts}"
+    occurring = ((mc.counts > 0).sum(axis=0) > 0).sum()
+    assert occurring >= (2 if speed else 3), f"the outcomes should vary: {mc.counts}"  # speed: slow, no goal
 
 
 def test_actor_critic_config_is_checked():
@@ -211,14 +251,17 @@ class EveryN:
         return self.n
 
 
-@pytest.mark.parametrize(("explore", "natural"), [(0.0, False), (0.5, True)])
-def test_runs_are_bit_identical_across_threads_seed_subsets_and_chunks(explore, natural):
+@pytest.mark.parametrize(
+    ("explore", "natural", "speed"), [(0.0, False, False), (0.5, True, False), (0.5, True, True)]
+)
+def test_runs_are_bit_identical_across_threads_seed_subsets_and_chunks(explore, natural, speed):
     """Small world, 6 seeds x 1 eta (8) x 120 episodes: 1 and 2 threads, all runs or only seeds
     {1, 4}, one call or chunks of 40 episodes give the same weights and logs, bit for bit; with
-    the first options and with the defaults (exploring starts, natural gradient)."""
+    the first options and with the defaults (exploring starts, natural gradient), and with the
+    speed head."""
     import numba
 
-    env, feat, alpha, settings = small_setup(explore=explore, natural=natural)
+    env, feat, alpha, settings = small_setup(explore=explore, natural=natural, speed=speed)
     model, spec, rewards = build_continuous(env), build_features(feat), RewardSpec(1.0, 5.0)
     seeds = np.arange(6)
     streams = rng.stream_states(11, seeds, rng.PHASE_TRAIN)

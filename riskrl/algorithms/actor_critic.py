@@ -45,6 +45,21 @@ Divergence, as SARSA's: after every update the touched weights of both rows are 
 non-finite weight or one with ``|w| > max_weight`` stops the run and sets ``diverged[r]``.
 
 The log's ``q_start`` (R, L, 2) holds ``v(I)`` and ``mu(I)`` at the end of each block.
+
+A speed factor (``env.actions: {type: continuous, speed: true}``, ``ContinuousModel.speed``):
+the weights grow a third row ``SPEED`` (R, 3, F), the mean of a second Gaussian head over an
+unconstrained u, ``mu_u(s) = w_u . x(s)``, u ~ N(mu_u(s), sigma^2) with the same fixed sigma,
+and the speed is v = logistic(u) = 1 / (1 + exp(-u)) (``speed_of``), in (0, 1). Logistic, not
+clip(u, 0, 1): under a clip every u >= 1 is the same action, so where full speed is best the
+samples above 1 carry no signal and the head's mean random-walks without bound (and its
+greedy speed jumps between 1 and less as it drifts back); the logistic maps every u to its own
+speed, so the gradient always says which way is better, at the price of reaching v = 1 only in
+the limit (u = 4 is v = 0.982). Its update is the heading's with its own sample: ``w_u +=
+alpha_u I delta (u - mu_u) x(S)`` (natural; ``/ sigma^2`` plain), the same delta. The step is
+``envs.continuous.move_heading`` (theta, v). Draws per step: the heading's normal, then one more
+for u, then the noise pair; without a speed factor the draws are exactly as above. The greedy
+policy is (mu(s), logistic(mu_u(s))); the log's q_start gains a third column, the greedy speed
+at I. Divergence checks the third row too.
 """
 
 from __future__ import annotations
@@ -68,10 +83,41 @@ from riskrl.algorithms.features import FeatureSpec, action_value, active_feature
 from riskrl.algorithms.mc import MCCounts, ordered_rollouts, tally
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, draw, load, normal, store
-from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE, ContinuousModel, classify, move_angle
+from riskrl.base.jit import jit
+from riskrl.envs.continuous import (
+    CELL_GOAL,
+    CELL_SAFE,
+    CELL_UNSAFE,
+    ContinuousModel,
+    classify,
+    has_speed,
+    move_heading,
+)
 
 ACTOR, CRITIC = 0, 1  # rows of a run's weights (2, F): the policy mean's, the critic's
+SPEED = 2  # with a speed factor, the third row (3, F): the speed head's mean mu_u
 LOG_COLUMNS = ("v_start", "mu_start")  # the log's q_start columns
+SPEED_LOG_COLUMNS = (*LOG_COLUMNS, "speed_start")  # with a speed factor
+
+
+def n_rows(model: ContinuousModel) -> int:
+    """Rows of a run's weights: 2 (ACTOR, CRITIC), 3 with a speed factor (and SPEED)."""
+    return 3 if has_speed(model) else 2
+
+
+@jit
+def speed_of(u):
+    """The speed factor of the unconstrained u: logistic(u) = 1 / (1 + exp(-u)), in (0, 1)."""
+    return 1.0 / (1.0 + np.exp(-u))
+
+
+@jit
+def _log_start(q_start, r, block, wr, idx, val, n_active):
+    """q_start[r, block]: v(I), mu(I) and, with a speed row, logistic(mu_u(I)) (idx row 2 is I)."""
+    for b in range(2):
+        q_start[r, block, 1 - b] = action_value(wr, b, idx, val, 2, n_active)
+    if wr.shape[0] == 3:
+        q_start[r, block, 2] = speed_of(action_value(wr, SPEED, idx, val, 2, n_active))
 
 
 class ActorCriticSpec(NamedTuple):
@@ -108,7 +154,7 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
     RewardSpec. eta: (R,). schedule: (2, episodes), row 1 the critic's alpha per episode (row 0
     unused). settings: ActorCriticSpec. rng: (R, 4) uint64 SFC64 states, advanced in place.
     w: (R, 2, F) weights (ACTOR, CRITIC rows), updated in place. log: EpisodeLog (A = 2) written
-    in place. diverged: (R,) bool written in place.
+    in place. diverged: (R,) bool written in place. w (R, 3, F): with the speed head (SPEED).
     """
     step_cost = rewards.step_cost
     goal_reward = rewards.goal_reward
@@ -131,6 +177,7 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
     y0 = model.start[1]
     counts, steps_log, ret_log, q_start = log.counts, log.steps, log.ret, log.q_start
     zig = ZIG
+    speed = w.shape[1] == 3
     for r in prange(w.shape[0]):
         wr = w[r]
         rs = load(rng, r)
@@ -170,9 +217,17 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
                 v_s = action_value(wr, CRITIC, idx, val, cur, n_active)
                 rs, z = normal(rs, zig)
                 theta = mu + std * z  # A ~ pi(. | S)
+                mu_u = 0.0
+                uu = 0.0
+                v = 1.0  # no speed factor: move_heading at v = 1 is move_angle bit for bit
+                if speed:
+                    mu_u = action_value(wr, SPEED, idx, val, cur, n_active)
+                    rs, z = normal(rs, zig)
+                    uu = mu_u + std * z
+                    v = speed_of(uu)
                 rs, n1 = normal(rs, zig)
                 rs, n2 = normal(rs, zig)
-                x2, y2 = move_angle(beta, noise_std, x, y, theta, n1, n2)
+                x2, y2 = move_heading(beta, noise_std, x, y, theta, v, n1, n2)
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1
                 nxt = 1 if cur == 0 else 0
@@ -197,6 +252,13 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
                     wr[ACTOR, j] += actor_step * val[cur, k]
                     if not (abs(wr[CRITIC, j]) <= max_weight and abs(wr[ACTOR, j]) <= max_weight):
                         stop = True  # also catches NaN
+                if speed:
+                    speed_step = alpha_u * discount * delta * ((uu - mu_u) * inv_var)
+                    for k in range(n_active):
+                        j = idx[cur, k]
+                        wr[SPEED, j] += speed_step * val[cur, k]
+                        if not abs(wr[SPEED, j]) <= max_weight:
+                            stop = True
                 discount *= gamma
                 ret += step_reward
                 if stop or kind != CELL_SAFE:
@@ -206,8 +268,7 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
                 cur = nxt
             if stop:
                 diverged[r] = True
-                for b in range(2):
-                    q_start[r, block, 1 - b] = action_value(wr, b, idx, val, 2, n_active)
+                _log_start(q_start, r, block, wr, idx, val, n_active)
                 break
             steps_log[r, block] += t  # every env step (speeds, the benchmark's env steps)
             if cur_start:  # outcomes and returns (train.csv, a multiplier's cost): from I only
@@ -215,8 +276,7 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
                 ret_log[r, block] += ret
             in_block += 1
             if ep == episodes - 1 or in_block == log_every:
-                for b in range(2):
-                    q_start[r, block, 1 - b] = action_value(wr, b, idx, val, 2, n_active)
+                _log_start(q_start, r, block, wr, idx, val, n_active)
                 block += 1
                 in_block = 0
         store(rng, r, rs)
@@ -224,14 +284,15 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
 
 class ActorCriticLearner(ChunkedRuns):
     """Actor-critic runs kept in place between chunks of episodes (as ``sarsa.SarsaLearner``):
-    weights (R, 2, F) and divergence flags survive between ``run`` calls, and a run that diverged
-    in one chunk is not resumed in the next."""
+    weights (R, 2, F) (R, 3, F with a speed factor) and divergence flags survive between ``run``
+    calls, and a run that diverged in one chunk is not resumed in the next."""
 
     def __init__(self, model, spec, rewards, alpha, settings, rng, group):
         alpha = np.asarray(alpha, float)
-        super().__init__(rewards, np.zeros_like(alpha), alpha, settings, rng, group, 2)
+        rows = n_rows(model)
+        super().__init__(rewards, np.zeros_like(alpha), alpha, settings, rng, group, rows)
         self.model, self.spec = model, spec
-        self.w = np.zeros((len(group), 2, spec.n_features))
+        self.w = np.zeros((len(group), rows, spec.n_features))
         self.diverged = np.zeros(len(group), dtype=np.bool_)
 
     def run(self, eta: np.ndarray, first: int, last: int) -> EpisodeLog:
@@ -246,7 +307,7 @@ class ActorCriticLearner(ChunkedRuns):
             )  # fmt: skip
             return self.in_run_order(self.log)
         alive = np.flatnonzero(~self.diverged)
-        part = empty_log(alive.size, last - first, settings.log_every, 2)
+        part = empty_log(alive.size, last - first, settings.log_every, self.n_actions)
         chunk = np.ascontiguousarray(self.schedule[:, first:last])
         sub_rng, sub_w, sub_div = self.rng[alive], self.w[alive], self.diverged[alive]
         _actor_critic(
@@ -254,7 +315,7 @@ class ActorCriticLearner(ChunkedRuns):
         )
         self.rng[alive], self.w[alive], self.diverged[alive] = sub_rng, sub_w, sub_div
         b0 = first // settings.log_every
-        whole = empty_log(len(eta), last - first, settings.log_every, 2)
+        whole = empty_log(len(eta), last - first, settings.log_every, self.n_actions)
         for all_runs, piece, log in zip(whole, part, self.log, strict=True):
             all_runs[alive] = piece
             log[alive, b0 : b0 + piece.shape[1]] = piece
@@ -297,8 +358,10 @@ def _mc_heading(model, spec, std, weights, rewards, episodes, max_steps, rng, ou
     """Roll out the policy of weights[r] (2, F) ``episodes`` times from I for every run r: std 0
     the greedy (mean-heading) policy theta = mu(s), two ``normal`` draws per step (the noise; no
     heading draw); std > 0 the stochastic policy theta = mu(s) + std z, one ``normal`` for z
-    before the noise pair (the training kernel's order). out: MCCounts (counts (R, 3), steps
-    (R,), travel (R, 2) sum and sum of squares), accumulated in place."""
+    before the noise pair (the training kernel's order). weights (R, 3, F): with the speed head,
+    the speed logistic(mu_u(s)) (std 0) or logistic(mu_u(s) + std z_u), z_u drawn after the
+    heading's z (the training kernel's order). out: MCCounts (counts (R, 3), steps (R,), travel
+    (R, 2) sum and sum of squares), accumulated in place."""
     step_cost = rewards.step_cost
     goal_reward = rewards.goal_reward
     counts, steps, travel_sums = out.counts, out.steps, out.travel
@@ -306,6 +369,7 @@ def _mc_heading(model, spec, std, weights, rewards, episodes, max_steps, rng, ou
     noise_std, segment = model.noise_std, model.segment
     n_active = spec.n_active
     zig = ZIG
+    speed = weights.shape[1] == 3
     for r in prange(weights.shape[0]):
         wr = weights[r]
         rs = load(rng, r)
@@ -322,9 +386,16 @@ def _mc_heading(model, spec, std, weights, rewards, episodes, max_steps, rng, ou
                 if std > 0.0:
                     rs, z = normal(rs, zig)
                     mu = mu + std * z
+                v = 1.0
+                if speed:
+                    mu_u = action_value(wr, SPEED, idx, val, 0, n_active)
+                    if std > 0.0:
+                        rs, z = normal(rs, zig)
+                        mu_u = mu_u + std * z
+                    v = speed_of(mu_u)
                 rs, n1 = normal(rs, zig)
                 rs, n2 = normal(rs, zig)
-                x2, y2 = move_angle(beta, noise_std, x, y, mu, n1, n2)
+                x2, y2 = move_heading(beta, noise_std, x, y, mu, v, n1, n2)
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1
                 if kind != CELL_SAFE:
@@ -349,7 +420,8 @@ def mc_mean_heading(
     std: float = 0.0,
 ) -> MCCounts:
     """Monte Carlo rollouts of each run's greedy, mean-heading policy (theta = mu(s), no
-    sampling) or, ``std > 0``, of its stochastic policy N(mu(s), std^2); weights (R, 2, F), rng
+    sampling) or, ``std > 0``, of its stochastic policy N(mu(s), std^2); weights (R, 2, F) (or
+    (R, 3, F): with the speed head, ``_mc_heading``), rng
     (R, 4) (copied). ``group``, ``chunker``: as ``mc.mc_continuous``'s (speed and progress only:
     results do not depend on them)."""
     weights = np.ascontiguousarray(weights, dtype=np.float64)
@@ -368,7 +440,11 @@ def mean_heading(spec: FeatureSpec, weights: np.ndarray, x: float, y: float) -> 
 __all__ = [
     "ACTOR",
     "CRITIC",
+    "SPEED",
     "LOG_COLUMNS",
+    "SPEED_LOG_COLUMNS",
+    "n_rows",
+    "speed_of",
     "ActorCriticLearner",
     "ActorCriticSpec",
     "actor_critic",

@@ -15,11 +15,12 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
+from riskrl.algorithms.actor_critic import speed_of
 from riskrl.algorithms.common import Chunker, TDSpec, argmax_first, episode_chunks, interleaved, n_blocks
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, draw, load, normal, store
-from riskrl.envs.continuous import ContinuousModel, classify, move, move_angle
+from riskrl.envs.continuous import ContinuousModel, classify, move, move_heading
 from riskrl.envs.finite import (
     FiniteModel,
     kernel_form,
@@ -301,7 +302,10 @@ def _td_heading(model, spec, std, weights, alpha, settings, rng, v, log_v, steps
     weights (R, 2, F), row 0 the mean heading mu(s) = u . x(s) (row 1, the critic, unused); the
     heading is mu(s) (std 0: the greedy policy) or mu(s) + std z (std > 0: the stochastic one,
     one ``normal`` for z before the noise pair). Otherwise as ``_td_continuous``: v (R, F), the
-    target 1 on a failure (and at the cap with ``timeout_fail``), 0 at a goal."""
+    target 1 on a failure (and at the cap with ``timeout_fail``), 0 at a goal. weights (R, 3, F):
+    row 2 the speed head's mean mu_u(s), the speed logistic(mu_u(s)) or, std > 0,
+    logistic(mu_u(s) + std z_u), z_u drawn after the heading's (``actor_critic.speed_of``)."""
+    speed = weights.shape[1] == 3
     max_steps = settings.max_steps
     timeout_fail = settings.timeout_fail
     log_every = settings.log_every
@@ -338,9 +342,18 @@ def _td_heading(model, spec, std, weights, alpha, settings, rng, v, log_v, steps
                 if std > 0.0:
                     rs, z = normal(rs, zig)
                     theta += std * z
+                v = 1.0  # no speed factor: move_heading at v = 1 is move_angle bit for bit
+                if speed:
+                    u = 0.0
+                    for k in range(n_active):
+                        u += wr[2, idx[cur, k]] * val[cur, k]
+                    if std > 0.0:
+                        rs, z = normal(rs, zig)
+                        u += std * z
+                    v = speed_of(u)
                 rs, n1 = normal(rs, zig)
                 rs, n2 = normal(rs, zig)
-                x2, y2 = move_angle(beta, noise_std, x, y, theta, n1, n2)
+                x2, y2 = move_heading(beta, noise_std, x, y, theta, v, n1, n2)
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1
                 nxt = 1 if cur == 0 else 0

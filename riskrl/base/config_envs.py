@@ -85,10 +85,23 @@ class CompassActions(_Model):
 
 class HeadingActions(_Model):
     """``count`` evenly spaced headings theta_k = 2 pi k / count (heading 0 = east, counter-
-    clockwise); heading k moves (beta1 cos theta_k, beta2 sin theta_k) plus the noise."""
+    clockwise); heading k moves (beta1 cos theta_k, beta2 sin theta_k) plus the noise.
+
+    ``speeds`` S > 1: each heading at the S speed factors v_s = s / S (s = 1, ..., S), K * S
+    actions, action k * S + (s - 1) moving v_s (beta1 cos theta_k, beta2 sin theta_k): the DP
+    reference of a free angle with a speed factor (``ContinuousActions.speed``). S = 1, the
+    default, is the plain K headings and is not recorded (config.yaml as before)."""
 
     type: Literal["headings"]
     count: Annotated[Int, Field(ge=1)]
+    speeds: Annotated[Int, Field(ge=1)] = 1
+
+    @model_serializer(mode="wrap")
+    def _leave_out_one_speed(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        out = handler(self)
+        if self.speeds == 1:
+            out.pop("speeds", None)  # the default: config.yaml of a heading world unchanged
+        return out
 
 
 class ContinuousActions(_Model):
@@ -97,10 +110,33 @@ class ContinuousActions(_Model):
     by ``train.algorithm: actor_critic`` only (the tabular-action learners need a finite set).
     ``reference_headings``: K of the DP reference (``riskrl solve``, the benchmark's optimum),
     solved over K evenly spaced headings (docs/continuous-results.md: the DP converges in K,
-    P_fail moves by < 0.01 from 32 to 64)."""
+    P_fail moves by < 0.01 from 32 to 64).
+
+    ``speed: true``: the action is (theta, v), a heading and a speed factor v in [0, 1] scaling
+    the step: the move is v (beta1 cos theta, beta2 sin theta) plus the same noise
+    (``envs.continuous.move_heading``; a v outside [0, 1] is clipped to it in the dynamics). Its
+    DP reference is solved over ``reference_headings`` K x ``reference_speeds`` S actions, the
+    speeds 1/S, 2/S, ..., 1 (``HeadingActions.speeds``). ``speed: false`` (the default) records
+    neither key, so a config.yaml without a speed factor is as before."""
 
     type: Literal["continuous"]
     reference_headings: Annotated[Int, Field(ge=4)] = 64
+    speed: bool = False
+    reference_speeds: Annotated[Int, Field(ge=1)] = 4
+
+    @model_validator(mode="after")
+    def _check_speeds(self) -> ContinuousActions:
+        if not self.speed and "reference_speeds" in self.model_fields_set:
+            raise ValueError("reference_speeds: applies with speed: true only")
+        return self
+
+    @model_serializer(mode="wrap")
+    def _leave_out_no_speed(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        out = handler(self)
+        if not self.speed:  # the default: config.yaml of a free angle without speed unchanged
+            out.pop("speed", None)
+            out.pop("reference_speeds", None)
+        return out
 
 
 ActionSet = Annotated[CompassActions | HeadingActions | ContinuousActions, Field(discriminator="type")]
@@ -110,7 +146,8 @@ class ContinuousEnv(_Model):
     """Open safe box, closed rectangular obstacles and goals, Gaussian step noise (eqs. 17, 18).
 
     ``actions``: the action set (``{type: compass}``, the default, ``{type: headings, count:
-    K}`` or ``{type: continuous}``, a free heading angle). A compass config records no
+    K}`` or ``{type: continuous}``, a free heading angle, with ``speed: true`` also a speed
+    factor). A compass config records no
     ``actions`` key, so its config.yaml is as before.
     """
 

@@ -9,7 +9,13 @@ The safe region is an open box; leaving it is a failure. Obstacles are closed re
   adds ``(beta1 cos theta_k, beta2 sin theta_k)``;
 - ``continuous``: any angle theta, wrapped to [-pi, pi) (:func:`wrap_angle`), adds ``(beta1 cos
   theta, beta2 sin theta)`` (:func:`move_angle`). Its model has no action table: ``headings`` and
-  ``moves`` are (0, 2).
+  ``moves`` are (0, 2). With ``speed: true`` (``ContinuousModel.speed``) the action is (theta,
+  v), a speed factor v scaling the step: ``v (beta1 cos theta, beta2 sin theta)``
+  (:func:`move_heading`), v clipped to [0, 1] in the dynamics (:func:`clip_speed`: a learner or
+  policy may output any number; the Gymnasium space says [0, 1]). At v = 1 the move is
+  ``move_angle``'s bit for bit (1.0 * beta1 is beta1 exactly).
+- ``headings`` with ``speeds`` S > 1 (the DP reference of a speed world): action k * S + s - 1
+  moves ``(s / S) (beta1 cos theta_k, beta2 sin theta_k)``; S = 1 is the plain K headings.
 
 Every step adds independent Gaussian noise ``N(0, noise_std^2)`` to both coordinates. The model
 holds each action's unit move in ``headings`` (A, 2) and its displacement ``moves`` (A, 2) =
@@ -51,6 +57,11 @@ __all__ = [
     "reference_env",
     "heading_table",
     "free_angle",
+    "has_speed",
+    "speed_levels",
+    "clip_speed",
+    "move_heading",
+    "move_heading_many",
     "classify",
     "classify_many",
     "continuous_step",
@@ -77,6 +88,8 @@ class ContinuousModel(NamedTuple):
     segment:   bool, test the step's segment against the obstacles (``collision: segment``).
     headings:  (A, 2) float64 unit move of each action (compass: exact 0 / +-1 entries).
     moves:     (A, 2) float64 displacement of each action before the noise, ``step * headings``.
+    speed:     bool, a free angle with a speed factor (``env.actions: {type: continuous, speed:
+               true}``): an action is (theta, v), stepped by :func:`move_heading`.
     """
 
     box: np.ndarray
@@ -88,6 +101,7 @@ class ContinuousModel(NamedTuple):
     segment: bool
     headings: np.ndarray
     moves: np.ndarray
+    speed: bool = False
 
 
 # N, W, S, E written out: exact, not cos / sin of multiples of 90 degrees (see the docstring).
@@ -100,29 +114,48 @@ def free_angle(model: ContinuousModel) -> bool:
     return model.moves.shape[0] == 0
 
 
-def heading_table(count: int) -> np.ndarray:
-    """(count, 2) unit vectors (cos theta_k, sin theta_k), theta_k = 2 pi k / count."""
+def has_speed(model: ContinuousModel) -> bool:
+    """A free angle with a speed factor: an action is (theta, v) (``move_heading``)."""
+    return bool(model.speed)
+
+
+def speed_levels(speeds: int) -> list[float]:
+    """The S speed factors of a finite speed set: s / S for s = 1, ..., S (S = 1: [1.0])."""
+    return [s / speeds for s in range(1, speeds + 1)]
+
+
+def heading_table(count: int, speeds: int = 1) -> np.ndarray:
+    """(count * speeds, 2) moves before the step: row k * speeds + s - 1 is v_s (cos theta_k,
+    sin theta_k), theta_k = 2 pi k / count, v_s = s / speeds (speeds 1: the unit vectors)."""
     # math.cos / math.sin (the C library's), not NumPy's SIMD loops, which may differ by an ulp
     # between machines: a heading world's moves are the same numbers wherever it runs.
     thetas = [2.0 * math.pi * k / count for k in range(count)]
-    return np.array([(math.cos(t), math.sin(t)) for t in thetas], dtype=np.float64).reshape(count, 2)
+    levels = speed_levels(speeds)  # [1.0] for one speed: v * cos is cos exactly
+    rows = [(v * math.cos(t), v * math.sin(t)) for t in thetas for v in levels]
+    return np.array(rows, dtype=np.float64).reshape(count * speeds, 2)
 
 
 def action_labels(env: ContinuousEnv) -> tuple[str, ...]:
     """How tables and figures name the actions: N, W, S, E, or each heading's angle in degrees
     (``0deg``, ``22.5deg``, ...)."""
     if isinstance(env.actions, HeadingActions):
-        k = env.actions.count
-        return tuple(f"{360.0 * i / k:g}deg" for i in range(k))
+        k, n_speeds = env.actions.count, env.actions.speeds
+        if n_speeds == 1:
+            return tuple(f"{360.0 * i / k:g}deg" for i in range(k))
+        levels = speed_levels(n_speeds)
+        return tuple(f"{360.0 * i / k:g}deg@{v:g}" for i in range(k) for v in levels)  # 90deg@0.5
     return ACTIONS
 
 
 def reference_env(env: ContinuousEnv) -> ContinuousEnv:
     """The world the DP reference solves: a free angle's over its ``reference_headings`` K
-    evenly spaced headings (the same dynamics at those angles), any finite action set's itself."""
+    evenly spaced headings (the same dynamics at those angles), with a speed factor over K
+    headings x ``reference_speeds`` S speeds 1/S, ..., 1; any finite action set's itself."""
     if isinstance(env.actions, ContinuousActions):
-        count = env.actions.reference_headings
-        return env.model_copy(update={"actions": HeadingActions(type="headings", count=count)})
+        acts = env.actions
+        speeds = acts.reference_speeds if acts.speed else 1
+        heads = HeadingActions(type="headings", count=acts.reference_headings, speeds=speeds)
+        return env.model_copy(update={"actions": heads})
     return env
 
 
@@ -130,7 +163,7 @@ def build_continuous(env: ContinuousEnv) -> ContinuousModel:
     """Model arrays of a validated continuous-world config."""
     step = np.asarray(env.step, dtype=np.float64)
     if isinstance(env.actions, HeadingActions):
-        headings = heading_table(env.actions.count)
+        headings = heading_table(env.actions.count, env.actions.speeds)
     elif isinstance(env.actions, ContinuousActions):
         headings = np.zeros((0, 2))  # a free angle: no table (move_angle)
     else:
@@ -145,6 +178,7 @@ def build_continuous(env: ContinuousEnv) -> ContinuousModel:
         env.collision == "segment",
         headings,
         np.ascontiguousarray(step[None, :] * headings),
+        isinstance(env.actions, ContinuousActions) and env.actions.speed,
     )
 
 
@@ -239,6 +273,36 @@ def move_angle(step, noise_std, x, y, theta, n1, n2):
     wrapped to [-pi, pi) first (:func:`wrap_angle`)."""
     t = wrap_angle(theta)
     return x + step[0] * math.cos(t) + noise_std * n1, y + step[1] * math.sin(t) + noise_std * n2
+
+
+@jit
+def clip_speed(v):
+    """A speed factor clipped to [0, 1] (the dynamics' rule; NaN stays NaN: callers refuse it)."""
+    if v < 0.0:
+        return 0.0
+    if v > 1.0:
+        return 1.0
+    return v
+
+
+@jit
+def move_heading(step, noise_std, x, y, theta, v, n1, n2):
+    """End point of heading theta at speed factor v (clipped to [0, 1], :func:`clip_speed`):
+    ``x + v beta1 cos theta + noise_std * n1``, likewise for y (``{type: continuous, speed:
+    true}``). At v = 1 bit for bit :func:`move_angle` (1.0 * beta1 is beta1)."""
+    t = wrap_angle(theta)
+    s = clip_speed(v)
+    return x + s * step[0] * math.cos(t) + noise_std * n1, y + s * step[1] * math.sin(t) + noise_std * n2
+
+
+@jit
+def move_heading_many(step, noise_std, x, y, thetas, speeds, n1, n2):
+    """``move_heading`` of every element: (n,) arrays in, the (n,) end points out."""
+    x2 = np.empty(x.shape[0])
+    y2 = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        x2[i], y2[i] = move_heading(step, noise_std, x[i], y[i], thetas[i], speeds[i], n1[i], n2[i])
+    return x2, y2
 
 
 @jit

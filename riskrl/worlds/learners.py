@@ -32,7 +32,7 @@ from riskrl.algorithms.td import td_heading
 from riskrl.base.config import LEARNERS as CONFIG_LEARNERS
 from riskrl.base.config import LearnerRule
 from riskrl.base.risk_methods import MC, TD
-from riskrl.envs.continuous import action_labels
+from riskrl.envs.continuous import action_labels, has_speed
 
 # world: the ``World`` the learner runs in (its ``model``, ``exp`` and, continuous, ``spec``).
 Learn = Callable[
@@ -140,17 +140,19 @@ _LEARNERS = (
         risk_methods=(TD, MC),
     ),
     # The actor-critic's "start action" is its mean heading mu(I): the column ``q_start_mu`` of
-    # train.csv (radians, unwrapped); its start_action column names that column ("mu").
+    # train.csv (radians, unwrapped); its start_action column names that column ("mu"). With a
+    # speed factor a third row: ``q_start_speed``, the greedy speed logistic(mu_u(I)).
     Learner(
         "actor_critic",
         lambda w: (
-            f"one-step actor-critic (Gaussian heading, std {w.exp.train.actor_critic.std:g} rad, "
+            f"one-step actor-critic (Gaussian heading{' and logistic speed' if has_speed(w.model) else ''}, "
+            f"std {w.exp.train.actor_critic.std:g} rad, "
             f"{w.exp.features.type} features, {w.spec.n_features} per row; risk of the "
             f"{'mean heading' if _risk_std(w) == 0 else 'stochastic policy'})"
         ),
         _ac_learn,
         _ac_online,
-        rows=lambda w: ("v", "mu"),
+        rows=lambda w: ("v", "mu", "speed") if has_speed(w.model) else ("v", "mu"),
         start_actions=lambda w, policy: np.ones(len(policy), dtype=np.int64),
         mc=_ac_mc,
         td=_ac_td,

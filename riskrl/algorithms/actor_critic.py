@@ -81,9 +81,8 @@ from riskrl.algorithms.common import (
 )
 from riskrl.algorithms.features import FeatureSpec, action_value, active_features
 from riskrl.algorithms.mc import MCCounts, ordered_rollouts, tally
-from riskrl.base.jit import jit_parallel
+from riskrl.base.jit import jit, jit_parallel
 from riskrl.base.rng import ZIG, draw, load, normal, store
-from riskrl.base.jit import jit
 from riskrl.envs.continuous import (
     CELL_GOAL,
     CELL_SAFE,

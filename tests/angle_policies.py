@@ -74,3 +74,27 @@ def around(states):
     out[(y > 0.6) & (x > 0.15)] = np.pi
     out[(y <= 0.25) & (x < 0.2)] = -np.pi / 4
     return out
+
+
+# A speed factor (env.actions: {type: continuous, speed: true}): (n, 2) (angle, speed) outputs.
+
+
+def east_full_speed(states):
+    """East at speed 1: the world without speed's ``east``, move for move."""
+    return np.column_stack([np.zeros(len(states)), np.ones(len(states))])
+
+
+def to_goal_half_speed(states):
+    return np.column_stack([to_goal(states), np.full(len(states), 0.5)])
+
+
+def speed_too_high(states):
+    out = east_full_speed(states)
+    out[-1, 1] = 1.5
+    return out
+
+
+def speed_nan(states):
+    out = east_full_speed(states)
+    out[0, 1] = np.nan
+    return out

@@ -1,5 +1,6 @@
 """Episodes of a learned heading policy for plotting: the actor-critic's greedy, mean-heading
 policy theta = mu(s) (``algorithms.actor_critic``: row ``ACTOR`` of a run's weights (2, F)),
+(with a speed head, row ``SPEED`` of (3, F), at the greedy speed logistic(mu_u(s))),
 noise-free or noisy, with every visited point (``trajectories_mean_heading``; the compass /
 K-heading counterpart is ``mc.trajectories_continuous``).
 
@@ -11,12 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from riskrl.algorithms.actor_critic import ACTOR
+from riskrl.algorithms.actor_critic import ACTOR, SPEED, speed_of
 from riskrl.algorithms.common import OUTCOME_FAIL, OUTCOME_GOAL, OUTCOME_TIMEOUT
 from riskrl.algorithms.features import FeatureSpec, action_value, active_features
 from riskrl.base.jit import jit
 from riskrl.base.rng import ZIG, normal
-from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, ContinuousModel, classify, move_angle
+from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, ContinuousModel, classify, move_heading
 
 
 @jit
@@ -37,12 +38,15 @@ def _trajectories_mean_heading(model, spec, w, max_steps, noise, state, paths, o
         for t in range(max_steps):
             active_features(spec, x, y, idx, val, 0)
             mu = action_value(w, ACTOR, idx, val, 0, n_active)
+            v = 1.0
+            if w.shape[0] == 3:
+                v = speed_of(action_value(w, SPEED, idx, val, 0, n_active))
             n1 = 0.0
             n2 = 0.0
             if noise:
                 rs, n1 = normal(rs, zig)
                 rs, n2 = normal(rs, zig)
-            x2, y2 = move_angle(beta, model.noise_std, x, y, mu, n1, n2)
+            x2, y2 = move_heading(beta, model.noise_std, x, y, mu, v, n1, n2)
             kind = classify(box, obstacles, goals, model.segment, x, y, x2, y2)
             paths[i, t + 1, 0] = x2
             paths[i, t + 1, 1] = y2
@@ -65,7 +69,8 @@ def trajectories_mean_heading(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``n`` episodes of one run's mean-heading policy from I, as ``mc.trajectories_continuous``
     (weights (2, F); rng (4,) SFC64 state, not modified, needed with ``noise``): paths
-    (n, max_steps + 1, 2) NaN after the end, outcomes (n,) int64."""
+    (n, max_steps + 1, 2) NaN after the end, outcomes (n,) int64. Weights (3, F): with the speed
+    head."""
     weights = np.ascontiguousarray(weights, dtype=np.float64)
     if weights.ndim != 2 or weights.shape[1] != spec.n_features:
         raise ValueError(f"trajectories_mean_heading takes one run's weights (2, {spec.n_features})")

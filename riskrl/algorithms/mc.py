@@ -20,7 +20,7 @@ from riskrl.algorithms.common import (
 from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
 from riskrl.base.jit import jit, jit_inline, jit_parallel
 from riskrl.base.rng import ZIG, draw, load, normal, store, uniform
-from riskrl.envs.continuous import ContinuousModel, classify, move, move_angle
+from riskrl.envs.continuous import ContinuousModel, classify, move, move_heading
 from riskrl.envs.finite import FiniteModel, kernel_form, model_step, n_starts, start_arrays, start_from
 from riskrl.envs.grid import CELL_GOAL, CELL_SAFE, GridModel
 
@@ -483,9 +483,11 @@ def mc_lattice(
 
 
 @jit_parallel
-def _mc_lattice_angles(model, table, lattice, rewards, episodes, max_steps, rng, out):
+def _mc_lattice_angles(model, table, speeds, lattice, rewards, episodes, max_steps, rng, out):
     """``_mc_lattice`` for heading angles: table (R, NX, NY) float64 angles (radians, wrapped
-    by ``move_angle``), the step ``move_angle``; the same draws (two normals per step)."""
+    by ``move_heading``), speeds (R, NX, NY) their speed factors (ones without a speed factor:
+    the step is then ``move_angle``'s bit for bit), the step ``move_heading``; the same draws
+    (two normals per step)."""
     counts, steps, travel_sums = out.counts, out.steps, out.travel
     box, obstacles, goals, beta = model.box, model.obstacles, model.goals, model.step
     noise_std, segment = model.noise_std, model.segment
@@ -494,6 +496,7 @@ def _mc_lattice_angles(model, table, lattice, rewards, episodes, max_steps, rng,
     zig = ZIG
     for r in prange(table.shape[0]):
         tr = table[r]
+        sr = speeds[r]
         rs = load(rng, r)
         for _ in range(episodes):
             x = model.start[0]
@@ -505,7 +508,7 @@ def _mc_lattice_angles(model, table, lattice, rewards, episodes, max_steps, rng,
                 j = min(max(int(np.floor((y - lattice[1]) / lattice[3])), 0), ny - 1)
                 rs, n1 = normal(rs, zig)
                 rs, n2 = normal(rs, zig)
-                x2, y2 = move_angle(beta, noise_std, x, y, tr[i, j], n1, n2)
+                x2, y2 = move_heading(beta, noise_std, x, y, tr[i, j], sr[i, j], n1, n2)
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1
                 if kind != CELL_SAFE:
@@ -527,10 +530,17 @@ def mc_lattice_angles(
     rng: np.ndarray,
 ) -> MCCounts:
     """Monte Carlo of heading-angle tables on a lattice of cells (``_mc_lattice_angles``, as
-    ``mc_lattice``): table (R, NX, NY) float64 radians, lattice (4,), rng (R, 4) (copied)."""
+    ``mc_lattice``): table (R, NX, NY) float64 radians or, with a speed factor, (R, NX, NY, 2)
+    (angle, speed), lattice (4,), rng (R, 4) (copied)."""
+    table = np.asarray(table, dtype=np.float64)
+    if table.ndim == 4:
+        angles, speeds = table[..., 0], table[..., 1]
+    else:
+        angles, speeds = table, np.ones(table.shape)
     out = empty_counts(table.shape[0])
     _mc_lattice_angles(
-        model, np.ascontiguousarray(table, dtype=np.float64), np.asarray(lattice, dtype=np.float64),
-        rewards.typed(), int(episodes), int(max_steps), rng.copy(), out,
+        model, np.ascontiguousarray(angles), np.ascontiguousarray(speeds),
+        np.asarray(lattice, dtype=np.float64), rewards.typed(), int(episodes), int(max_steps),
+        rng.copy(), out,
     )  # fmt: skip
     return out

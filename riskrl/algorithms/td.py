@@ -342,7 +342,7 @@ def _td_heading(model, spec, std, weights, alpha, settings, rng, v, log_v, steps
                 if std > 0.0:
                     rs, z = normal(rs, zig)
                     theta += std * z
-                v = 1.0  # no speed factor: move_heading at v = 1 is move_angle bit for bit
+                speed_v = 1.0  # no speed factor: move_heading at v = 1 is move_angle bit for bit
                 if speed:
                     u = 0.0
                     for k in range(n_active):
@@ -350,10 +350,10 @@ def _td_heading(model, spec, std, weights, alpha, settings, rng, v, log_v, steps
                     if std > 0.0:
                         rs, z = normal(rs, zig)
                         u += std * z
-                    v = speed_of(u)
+                    speed_v = speed_of(u)
                 rs, n1 = normal(rs, zig)
                 rs, n2 = normal(rs, zig)
-                x2, y2 = move_heading(beta, noise_std, x, y, theta, v, n1, n2)
+                x2, y2 = move_heading(beta, noise_std, x, y, theta, speed_v, n1, n2)
                 kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
                 t += 1
                 nxt = 1 if cur == 0 else 0

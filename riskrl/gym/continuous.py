@@ -8,10 +8,13 @@ clipped into the space (only the terminal observation can be);
 actions ``Discrete(4)``: N, W, S, E (``Discrete(K)`` for K headings; for a free heading angle,
 ``env.actions: {type: continuous}``, ``Box(-pi, pi, (1,))`` float64, the angle in radians, 0 =
 east, counter-clockwise: a finite angle outside the box is wrapped, as the kernels do; the step is
-``envs.continuous.move_angle``). A step is ``envs.continuous.move`` (eqs. 17, 18) with two
-standard-normal draws from ``self.np_random`` and ``envs.continuous.classify`` of the step, the
-functions the Numba kernels call. Reward, cost, ``terminated`` / ``truncated``,
-``info["outcome"]`` and ``max_steps``: as in ``riskrl.gym.grid``.
+``envs.continuous.move_angle``; with a speed factor, ``{type: continuous, speed: true}``,
+``Box((-pi, 0), (pi, 1), (2,))``: (angle, speed), a finite speed outside [0, 1] clipped to it
+as the dynamics do, the step ``envs.continuous.move_heading``). A step is
+``envs.continuous.move`` (eqs. 17, 18) with two standard-normal draws from ``self.np_random``
+and ``envs.continuous.classify`` of the step, the functions the Numba kernels call. Reward,
+cost, ``terminated`` / ``truncated``, ``info["outcome"]`` and ``max_steps``: as in
+``riskrl.gym.grid``.
 """
 
 from __future__ import annotations
@@ -31,8 +34,10 @@ from riskrl.envs.continuous import (
     ContinuousModel,
     classify,
     free_angle,
+    has_speed,
     move,
     move_angle,
+    move_heading,
 )
 from riskrl.gym.build import experiment_from
 from riskrl.gym.grid import CapInSpec, step_cap
@@ -48,6 +53,14 @@ def action_range(names: tuple[str, ...]) -> str:
     0deg .. 315deg)``."""
     what = ", ".join(names) if len(names) <= 4 else f"headings {names[0]} .. {names[-1]}"
     return f"0..{len(names) - 1} ({what})"
+
+
+def action_box(speed: bool) -> spaces.Box:
+    """The action space of a free angle: Box(-pi, pi, (1,)), with a speed factor
+    Box((-pi, 0), (pi, 1), (2,)) (angle, speed)."""
+    if speed:
+        return spaces.Box(np.array([-np.pi, 0.0]), np.array([np.pi, 1.0]), shape=(2,), dtype=np.float64)
+    return spaces.Box(-np.pi, np.pi, shape=(1,), dtype=np.float64)
 
 
 def observation_bounds(model: ContinuousModel) -> tuple[np.ndarray, np.ndarray]:
@@ -87,7 +100,10 @@ class ContinuousEnv(CapInSpec, gymnasium.Env):
         self.low, self.high = observation_bounds(self.model)
         self.observation_space = spaces.Box(self.low, self.high, shape=(2,), dtype=np.float64)
         self.angles = free_angle(self.model)
-        if self.angles:
+        self.speed = has_speed(self.model)
+        if self.speed:
+            self.action_space = action_box(True)
+        elif self.angles:
             self.action_space = spaces.Box(-np.pi, np.pi, shape=(1,), dtype=np.float64)
         else:
             self.action_space = spaces.Discrete(len(self.world.action_names))  # K headings or N W S E
@@ -140,8 +156,17 @@ class ContinuousEnv(CapInSpec, gymnasium.Env):
         self.path = [self.x.copy()]
         return self.x.copy(), {}
 
-    def _action(self, action) -> int | float:
-        """The action as the step function takes it (an index, or an angle); ValueError else."""
+    def _action(self, action) -> int | float | tuple[float, float]:
+        """The action as the step function takes it (an index, an angle, or (angle, speed));
+        ValueError else."""
+        if self.speed:
+            a = np.asarray(action, dtype=np.float64).reshape(-1)
+            if a.shape != (2,) or not np.isfinite(a).all():
+                raise ValueError(
+                    f"action {action!r}: must be a finite (heading angle in radians, speed factor "
+                    "in [0, 1]), shape (2,)"
+                )
+            return float(a[0]), float(a[1])
         if self.angles:
             theta = np.asarray(action, dtype=np.float64).reshape(-1)
             if theta.shape != (1,) or not np.isfinite(theta[0]):
@@ -161,7 +186,9 @@ class ContinuousEnv(CapInSpec, gymnasium.Env):
         m = self.model
         n1, n2 = self.np_random.standard_normal(2)
         x, y = self.x
-        if self.angles:
+        if self.speed:
+            x2, y2 = move_heading(m.step, m.noise_std, x, y, a[0], a[1], n1, n2)
+        elif self.angles:
             x2, y2 = move_angle(m.step, m.noise_std, x, y, a, n1, n2)
         else:
             x2, y2 = move(m.moves, m.noise_std, x, y, a, n1, n2)

@@ -7,7 +7,8 @@ Gymnasium 1.x ``VectorEnv``s with next-step autoreset (``metadata["autoreset_mod
 continuous world) and hands it to the kernel, which calls the same step functions as the
 single envs and the learners (``envs.grid.grid_step``; ``envs.continuous.move`` / ``classify``;
 for a free heading angle, ``env.actions: {type: continuous}``, ``move_angle`` with ``Box(-pi, pi,
-(1,))`` actions per copy, (N, 1) float64 in all).
+(1,))`` actions per copy, (N, 1) float64 in all; with a speed factor ``move_heading`` with
+``Box((-pi, 0), (pi, 1), (2,))`` per copy, (N, 2) in all).
 ``info`` holds arrays: ``cost``, ``outcome`` (strings as in the single envs) and, on grids,
 ``row`` and ``col``. The step cap is ``max_steps`` or Gymnasium's ``max_episode_steps`` (what
 ``gymnasium.make_vec(id, n, max_episode_steps=N)`` passes; both: they must agree), default
@@ -28,11 +29,11 @@ from gymnasium.vector.utils import batch_space
 
 from riskrl.base.config import Experiment
 from riskrl.base.jit import jit
-from riskrl.envs.continuous import classify, free_angle, move, move_angle
+from riskrl.envs.continuous import classify, free_angle, has_speed, move, move_heading
 from riskrl.envs.grid import ACTIONS, CELL_GOAL, CELL_SAFE, CELL_UNSAFE, grid_step
 from riskrl.exact.grid import terminal_rewards
 from riskrl.gym.build import VECTOR_KEYWORDS, experiment_from
-from riskrl.gym.continuous import action_range, observation_bounds
+from riskrl.gym.continuous import action_box, action_range, observation_bounds
 from riskrl.gym.grid import OUTCOMES, CapInSpec, step_cap
 from riskrl.worlds import world_of
 
@@ -140,9 +141,11 @@ def _continuous_steps(model, reward, max_steps, actions, noise, state, steps, pr
 
 
 @jit
-def _angle_steps(model, reward, max_steps, thetas, noise, state, steps, prev_done, flags):
+def _angle_steps(model, reward, max_steps, thetas, speeds, noise, state, steps, prev_done, flags):
     """``_continuous_steps`` for heading angles (``env.actions: {type: continuous}``): thetas (N,)
-    float64 radians, the step ``move_angle`` (which wraps them to [-pi, pi))."""
+    float64 radians, speeds (N,) the speed factors (ones without a speed factor), the step
+    ``move_heading`` (which wraps the angles to [-pi, pi) and clips the speeds to [0, 1]; at
+    speed 1 bit for bit ``move_angle``)."""
     box, obstacles, goals, segment = model.box, model.obstacles, model.goals, model.segment
     beta, sigma = model.step, model.noise_std
     for i in range(state.shape[0]):
@@ -153,7 +156,7 @@ def _angle_steps(model, reward, max_steps, thetas, noise, state, steps, prev_don
             continue
         x = state[i, 0]
         y = state[i, 1]
-        x2, y2 = move_angle(beta, sigma, x, y, thetas[i], noise[i, 0], noise[i, 1])
+        x2, y2 = move_heading(beta, sigma, x, y, thetas[i], speeds[i], noise[i, 0], noise[i, 1])
         kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
         state[i, 0] = x2
         state[i, 1] = y2
@@ -273,8 +276,9 @@ class ContinuousVectorEnv(_WorldVectorEnv):
         self._setup(num_envs, exp, eta, max_steps, max_episode_steps, world.action_names)
         self.model = world.model
         self.angles = free_angle(self.model)
+        self.speed = has_speed(self.model)
         if self.angles:  # a free heading angle: Box(-pi, pi, (1,)) per copy, as the single env
-            self.single_action_space = spaces.Box(-np.pi, np.pi, shape=(1,), dtype=np.float64)
+            self.single_action_space = action_box(self.speed)  # (2,) with a speed factor
             self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.reward = StepReward(float(self.step_cost), float(self.goal_reward), float(self.eta))
         self.low, self.high = observation_bounds(self.model)
@@ -287,11 +291,20 @@ class ContinuousVectorEnv(_WorldVectorEnv):
         self.state[:] = self.model.start
         return self.state.copy(), {}
 
-    def _angles(self, actions) -> np.ndarray:
+    def _angles(self, actions) -> tuple[np.ndarray, np.ndarray]:
         """(N,) float64 angles from (N, 1) or (N,) finite numbers (a finite angle outside
-        [-pi, pi) is wrapped, as the single env does); ValueError else."""
+        [-pi, pi) is wrapped, as the single env does) and (N,) speeds (ones; with a speed
+        factor column 1 of (N, 2) finite numbers, clipped to [0, 1] in the step); ValueError else."""
         a = np.asarray(actions)
         n = self.num_envs
+        if self.speed:
+            if a.shape != (n, 2) or a.dtype.kind not in "fiu" or not np.isfinite(a).all():
+                raise ValueError(
+                    f"actions must be {n} finite (heading angle in radians, speed factor in [0, 1]), "
+                    f"shape ({n}, 2), got {a.shape} {a.dtype}"
+                )
+            a = a.astype(np.float64)
+            return np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1])
         if a.shape not in ((n, 1), (n,)) or a.dtype.kind not in "fiu":
             raise ValueError(
                 f"actions must be {n} finite heading angles in radians, shape ({n}, 1), "
@@ -300,16 +313,16 @@ class ContinuousVectorEnv(_WorldVectorEnv):
         a = a.reshape(n).astype(np.float64)
         if not np.isfinite(a).all():
             raise ValueError(f"actions must be {n} finite heading angles in radians, got {a}")
-        return a
+        return a, np.ones(n)
 
     def step(self, actions):
-        a = self._angles(actions) if self.angles else self._actions(actions)
+        a = self._angles(actions) if self.angles else (self._actions(actions),)
         noise = self.np_random.standard_normal((self.num_envs, 2))
         (_angle_steps if self.angles else _continuous_steps)(
             self.model,
             self.reward,
             self.max_steps,
-            a,
+            *a,
             noise,
             self.state,
             self.steps,

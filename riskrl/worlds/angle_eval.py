@@ -19,7 +19,16 @@ action indices of a compass or heading world); one outside [-pi, pi) is wrapped 
 (``envs.continuous.wrap_angle``, as the kernels and ``riskrl/Continuous-v0`` do), so 3 pi / 2
 and -pi / 2 are the same heading. NaN / inf, text, or a shape other than (n,) / (n, 1) is a
 ``BadInput`` naming the policy and the first bad state or line. A speed factor (an (n, 2)
-output) is refused: the world has no speed action yet.
+output) is refused on a world without one.
+
+A speed factor (``env.actions: {type: continuous, speed: true}``): a callable returns (n, 2)
+float64, column 0 the angle, column 1 the speed factor v in [0, 1] scaling the step (the move
+``envs.continuous.move_heading``); a lattice CSV has the columns ``x, y, angle, speed``. An (n,)
+output on such a world is refused (ambiguous: full speed, or a policy written for the world
+without speed?), and so is a speed outside [0, 1], NaN or inf, naming the policy and the first
+bad state or line (the dynamics would clip it; a policy that says 1.3 is most likely wrong).
+``moves_of`` turns a policy's output at (n, 2) states into (angles, speeds) (speeds all 1 on a
+world without a speed factor): the one function every evaluation of such a policy steps by.
 
 Judged by Monte Carlo (Wilson interval) in the true dynamics only: there is no DP model of a free
 heading angle (``--method dp`` is not offered; solve the world over K headings for a reference).
@@ -40,7 +49,7 @@ from riskrl.algorithms.mc import mc_lattice_angles
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
 from riskrl.base.risk_methods import MC
-from riskrl.envs.continuous import move_angle_many, wrap_angles
+from riskrl.envs.continuous import has_speed, move_heading_many, wrap_angles
 from riskrl.worlds.base import Progress
 from riskrl.worlds.continuous_eval import PROBE, lattice_table, mc_callable
 from riskrl.worlds.foreign import (
@@ -55,6 +64,7 @@ from riskrl.worlds.foreign import (
     select,
     selected_delta,
     source_of,
+    where,
 )
 from riskrl.worlds.runs import Runs, mc_table
 
@@ -69,7 +79,7 @@ def read_angle_policy(world, text: str, sel: Selection) -> ForeignPolicy:
         pol = ForeignPolicy(
             "callable", fn, text, float("nan") if sel.eta is None else float(sel.eta), int(sel.seed or 0)
         )
-        angles_of(pol, world.model.start[None, :].copy())  # fails early if broken
+        moves_of(world, pol, world.model.start[None, :].copy())  # fails early if broken
         return pol
     if source.suffix.lower() != ".csv":
         raise BadInput(
@@ -77,36 +87,122 @@ def read_angle_policy(world, text: str, sel: Selection) -> ForeignPolicy:
         )
     frame, eta, seed = select(read_csv(source), sel, source)
     what = f"policy {source}"
-    if not {"x", "y", "angle"} <= set(frame.columns):
+    speed = has_speed(world.model)
+    need = ("x", "y", "angle", "speed") if speed else ("x", "y", "angle")
+    if not set(need) <= set(frame.columns):
         hint = " (this world's actions are heading angles, not action names)" if "action" in frame else ""
         raise BadInput(
-            f"{what}: columns {list(frame.columns)}; expected x, y, angle (radians, on a lattice of "
-            f"cell centres){hint}"
+            f"{what}: columns {list(frame.columns)}; expected {', '.join(need)} (radians"
+            f"{', speed factors in [0, 1]' if speed else ''}, on a lattice of cell centres){hint}"
+        )
+    if not speed and "speed" in frame.columns:
+        raise BadInput(
+            f"{what}: has a speed column, but this world has no speed factor (env.actions: "
+            "{type: continuous, speed: true}); drop the column or evaluate on a speed world"
         )
     # column: a missing cell (a truncated file), text, NaN or inf is refused naming its line
     x, y, angles = (column(frame, c, what) for c in ("x", "y", "angle"))
     table, lattice = lattice_table(world, x, y, wrap_angles(np.asarray(angles, dtype=np.float64)), what)
+    if speed:
+        speeds = column(frame, "speed", what)
+        bad = (speeds < 0.0) | (speeds > 1.0)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise BadInput(f"{what}: {where(frame, i)}: speed {plain(speeds[i])} is outside [0, 1]")
+        table = np.stack([table, lattice_table(world, x, y, speeds, what)[0]], axis=-1)  # (NX, NY, 2)
     return ForeignPolicy(ANGLE_LATTICE, (table, lattice), str(source), eta, seed, delta=selected_delta(frame))
 
 
-def angles_of(pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:
-    """(n,) float64 angles in [-pi, pi) of the policy at (n, 2) states; BadInput if a callable
-    raises or returns something else than n finite angles."""
+def moves_of(world, pol: ForeignPolicy, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(angles, speeds) of the policy at (n, 2) states: (n,) float64 angles in [-pi, pi) and
+    (n,) speed factors in [0, 1] (all 1 on a world without a speed factor); BadInput if a
+    callable raises or returns something else (module docstring)."""
+    if not has_speed(world.model):
+        return angles_of(pol, states), np.ones(states.shape[0])
     if pol.kind == ANGLE_LATTICE:
-        table, lat = pol.data
-        i = np.clip(np.floor((states[:, 0] - lat[0]) / lat[2]).astype(np.int64), 0, table.shape[0] - 1)
-        j = np.clip(np.floor((states[:, 1] - lat[1]) / lat[3]).astype(np.int64), 0, table.shape[1] - 1)
-        return table[i, j]
+        cells = _lattice_cells(pol, states)  # (n, 2): a speed world's lattice holds both
+        return np.ascontiguousarray(cells[:, 0]), np.ascontiguousarray(cells[:, 1])
     n, what = states.shape[0], f"policy {pol.name}"
-    call = states.copy()
-    out = call_foreign(
-        what, lambda: pol.data(call), lambda e: f"raised {e} (called with {n} states of shape ({n}, 2))"
+    out = _call(pol, states)
+    return call_foreign(
+        what,
+        lambda: policy_speed_moves(out, n, what),
+        lambda e: f"returned something that is not {n} (angle, speed) rows ({e})",
     )
+
+
+def _lattice_cells(pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:
+    table, lat = pol.data
+    i = np.clip(np.floor((states[:, 0] - lat[0]) / lat[2]).astype(np.int64), 0, table.shape[0] - 1)
+    j = np.clip(np.floor((states[:, 1] - lat[1]) / lat[3]).astype(np.int64), 0, table.shape[1] - 1)
+    return table[i, j]
+
+
+def _call(pol: ForeignPolicy, states: np.ndarray) -> object:
+    n, call = states.shape[0], states.copy()
+    return call_foreign(
+        f"policy {pol.name}",
+        lambda: pol.data(call),
+        lambda e: f"raised {e} (called with {n} states of shape ({n}, 2))",
+    )
+
+
+def angles_of(pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:
+    """(n,) float64 angles in [-pi, pi) of the policy at (n, 2) states of a world without a
+    speed factor (``moves_of`` for any world); BadInput if a callable raises or returns
+    something else than n finite angles."""
+    if pol.kind == ANGLE_LATTICE:
+        cells = _lattice_cells(pol, states)
+        return cells if cells.ndim == 1 else np.ascontiguousarray(cells[:, 0])
+    n, what = states.shape[0], f"policy {pol.name}"
+    out = _call(pol, states)
     return call_foreign(
         what,
         lambda: policy_angles(out, n, what),
         lambda e: f"returned something that is not {n} angles ({e})",
     )
+
+
+def policy_speed_moves(out: object, n: int, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """(angles wrapped to [-pi, pi), speeds) from what a policy of a speed world returned for n
+    states: (n, 2) finite floats, speeds in [0, 1] (module docstring); BadInput else."""
+    if isinstance(out, tuple) and len(out) == 2 and np.shape(out[0]) == (n, 2):
+        raise BadInput(
+            f"{what}: returned a tuple (actions, {type(out[1]).__name__}), as Stable-Baselines3's "
+            "model.predict does; return only the actions, e.g. model.predict(states)[0]"
+        )
+    try:
+        a = np.asarray(out)
+    except Exception as e:  # a ragged sequence, an object whose __array__ raises
+        raise BadInput(
+            f"{what}: returned a {type(out).__name__} that is not an array of {n} (angle, speed) rows "
+            f"({describe_exception(e)})"
+        ) from None
+    if a.shape in ((n,), (n, 1)):
+        raise BadInput(
+            f"{what}: returned shape {a.shape} for {n} states; this world's action is (angle, speed): "
+            f"return ({n}, 2), column 1 the speed factor in [0, 1] (angles alone are ambiguous)"
+        )
+    if a.shape != (n, 2):
+        raise BadInput(
+            f"{what}: returned shape {a.shape} for {n} states; expected ({n}, 2) (angle in radians, "
+            "speed factor in [0, 1])"
+        )
+    if a.dtype.kind != "f":
+        raise BadInput(f"{what}: returned dtype {a.dtype}; expected ({n}, 2) floats (angle, speed)")
+    a = a.astype(np.float64)
+    bad = ~np.isfinite(a).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise BadInput(
+            f"{what}: returned (angle, speed) ({plain(a[i, 0])}, {plain(a[i, 1])}) for state {i}; "
+            "expected finite numbers"
+        )
+    bad = (a[:, 1] < 0.0) | (a[:, 1] > 1.0)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise BadInput(f"{what}: returned speed {plain(a[i, 1])} for state {i}; expected a factor in [0, 1]")
+    return wrap_angles(np.ascontiguousarray(a[:, 0])), np.ascontiguousarray(a[:, 1])
 
 
 def policy_angles(out: object, n: int, what: str) -> np.ndarray:
@@ -149,9 +245,12 @@ def policy_angles(out: object, n: int, what: str) -> np.ndarray:
 
 
 def evaluate_angles(world, pol: ForeignPolicy, methods: list[str], progress: Progress) -> dict[str, object]:
-    """One evaluation.csv row: Monte Carlo (Wilson interval); start_action the angle at I (radians)."""
+    """One evaluation.csv row: Monte Carlo (Wilson interval); start_action the angle at I
+    (radians; with a speed factor ``ANGLE@SPEED``, e.g. ``1.5708@0.5``)."""
     exp, m = world.exp, world.model
-    row: dict[str, object] = {"start_action": f"{angles_of(pol, m.start[None, :].copy())[0]:.6g}"}
+    theta, v = moves_of(world, pol, m.start[None, :].copy())
+    start = f"{theta[0]:.6g}@{v[0]:.6g}" if has_speed(m) else f"{theta[0]:.6g}"
+    row: dict[str, object] = {"start_action": start}
     if MC in methods and exp.risk.mc_episodes > 0:
         progress(
             f"evaluate: Monte Carlo of a heading-angle {pol.kind} policy, {exp.risk.mc_episodes:,} episodes"
@@ -166,8 +265,8 @@ def evaluate_angles(world, pol: ForeignPolicy, methods: list[str], progress: Pro
         else:
 
             def step(xs, ys, n1, n2):
-                theta = angles_of(pol, np.column_stack([xs, ys]))
-                return move_angle_many(m.step, m.noise_std, xs, ys, theta, n1, n2)
+                theta, speeds = moves_of(world, pol, np.column_stack([xs, ys]))
+                return move_heading_many(m.step, m.noise_std, xs, ys, theta, speeds, n1, n2)
 
             stream = rngmod.seed_sequence(exp.train.seed, pol.seed, rngmod.PHASE_MC)
             mc = mc_callable(world, pol, stream, step)
@@ -191,7 +290,11 @@ def angle_digest(world, pol: ForeignPolicy) -> bytes:
         gx, gy = np.meshgrid(cx, cy, indexing="ij")
         probe = np.vstack([np.column_stack([gx.ravel(), gy.ravel()]), world.model.start[None, :]])
         what = f"angles at {PROBE} x {PROBE} cell centres and I"
-        parts = [np.ascontiguousarray(angles_of(pol, probe), dtype=np.float64)]
+        theta, speeds = moves_of(world, pol, probe)
+        parts = [np.ascontiguousarray(theta, dtype=np.float64)]
+        if has_speed(world.model):  # a world without speed: the digest as before
+            what = f"angles and speeds at {PROBE} x {PROBE} cell centres and I"
+            parts.append(np.ascontiguousarray(speeds, dtype=np.float64))
     h = hashlib.sha256(f"{what}\n".encode())
     for a in parts:
         h.update(f"{a.dtype.str} {a.shape}\n".encode() + a.tobytes())
@@ -204,5 +307,6 @@ __all__ = [
     "angle_digest",
     "angles_of",
     "evaluate_angles",
+    "moves_of",
     "read_angle_policy",
 ]

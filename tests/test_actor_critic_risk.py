@@ -12,22 +12,31 @@ from riskrl.worlds.risk import estimate_risk
 from riskrl.worlds.training import train
 
 QUICK = "experiments/quick-continuous-ac.yaml"
+QUICK_SPEED = "experiments/quick-continuous-ac-speed.yaml"
 
 
-@pytest.mark.parametrize("risk_policy", ["mean", "stochastic"])
-def test_td_and_mc_agree_on_a_continuous_action_policy(risk_policy):
+@pytest.mark.parametrize(
+    ("risk_policy", "speed"), [("mean", False), ("stochastic", False), ("mean", True), ("stochastic", True)]
+)
+def test_td_and_mc_agree_on_a_continuous_action_policy(risk_policy, speed):
     """The quick world, eta 15, 2 seeds x 100,000 training episodes (master seed 0, ~1 s): each
     policy's TD(0) P_fail (20,000 episodes, constant alpha 0.02 / 8 tilings) and Monte Carlo
     P_fail (20,000 rollouts) agree within 0.03. Measured: mean heading TD 0.254 / 0.220, MC
     0.261 / 0.226; stochastic TD 0.747 / 0.742, MC 0.752 / 0.748 (MC's standard error ~0.003,
     TD's bias from the tiles ~0.005). The two policies differ: P_fail below 0.4 for the mean
-    heading, above 0.6 for the stochastic policy (std 0.35 rad), so the option is used."""
+    heading, above 0.6 for the stochastic policy (std 0.35 rad), so the option is used. With a
+    speed factor (experiments/quick-continuous-ac-speed.yaml, the speed head's u sampled with the
+    same std in the stochastic policy) likewise, but TD(0) needs 100,000 episodes at alpha
+    0.005 (at 20,000 x 0.02 it was 0.152 / 0.233 against MC 0.201 / 0.257: slower steps, more
+    of them per tile); measured: mean TD 0.196 / 0.251, MC 0.201 / 0.257; stochastic TD 0.677 /
+    0.684, MC 0.668 / 0.674 (~2 s)."""
+    episodes, alpha = (100000, 0.005) if speed else (20000, 0.02)
     exp = load_experiment(
-        QUICK,
+        QUICK_SPEED if speed else QUICK,
         [
             "train.seeds=2", "rewards.eta=[15]", f"train.actor_critic.risk_policy={risk_policy}",
-            "risk.episodes=20000", "risk.mc_episodes=20000", "risk.schedule.type=constant",
-            "risk.schedule.value=0.02",
+            f"risk.episodes={episodes}", "risk.mc_episodes=20000", "risk.schedule.type=constant",
+            f"risk.schedule.value={alpha}",
         ],
     )  # fmt: skip
     world = world_of(exp)
@@ -41,7 +50,7 @@ def test_td_and_mc_agree_on_a_continuous_action_policy(risk_policy):
         assert (mc > 0.6).all(), mc
 
 
-def tiny_constrained(method: str):
+def tiny_constrained(method: str, speed: bool = False):
     """OPEN_NORTH (an open box, the goal strip 0.7 north of the start; tests/test_actor_critic.py),
     tiles 0.2 wide x 2 tilings, the default actor-critic options, 1 seed (master 3) x 3,000
     episodes, constant alpha 0.2, an update every 250 episodes from eta 10, Delta 0.001 and 0.9,
@@ -65,7 +74,23 @@ def tiny_constrained(method: str):
     }  # fmt: skip
     if method == "dual":
         raw["constraint"]["lr"] = 20.0
+    if speed:
+        raw["env"]["actions"] = {"type": "continuous", "speed": True}
     return validate(raw, "tiny")
+
+
+def test_dual_ascent_runs_the_actor_critic_with_a_speed_factor():
+    """tiny_constrained with a speed factor: dual ascent's rule holds update by update (eta moves
+    by lr * (c - Delta)), the snapshots hold the speed head (3, F), every tracked P_fail is a
+    probability; the speed head moved."""
+    world = world_of(tiny_constrained("dual", speed=True))
+    res = train(world)
+    on = res.online
+    steps = np.diff(np.concatenate([on.eta, on.final_eta[:, None]], axis=1), axis=1)
+    np.testing.assert_allclose(steps, 20.0 * (on.fail_frac - res.runs.group[:, None]), atol=1e-9)
+    assert on.snapshots.shape[2:] == (3, world.spec.n_features)
+    assert np.all((on.p_fail >= 0) & (on.p_fail <= 1))
+    assert np.abs(np.asarray(res.policy)[:, 2]).max() > 0
 
 
 def test_dual_ascent_drives_the_actor_critic_to_meet_a_small_delta():

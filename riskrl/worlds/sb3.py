@@ -44,7 +44,7 @@ import numpy as np
 
 from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
-from riskrl.envs.continuous import free_angle
+from riskrl.envs.continuous import free_angle, has_speed
 from riskrl.envs.grid import CELL_SAFE
 from riskrl.worlds.foreign import ForeignPolicy, Selection, call_foreign
 
@@ -298,10 +298,11 @@ def read_policy(world: Any, text: str, sel: Selection, master: int) -> ForeignPo
     obs_space, act_space = model.observation_space, model.action_space
     n_states, n_actions = getattr(world, "n_states", None), len(world.action_names)
     if n_states is None and free_angle(world.model):  # a heading angle: a Box((1,)) agent
-        if getattr(act_space, "shape", None) != (1,) or hasattr(act_space, "n"):
-            raise BadInput(
-                f"{what}: acts in {act_space}; the {world.name} world's actions are Box(-pi, pi, (1,))"
-            )
+        shape, box = (
+            ((2,), "Box((-pi, 0), (pi, 1), (2,))") if has_speed(world.model) else ((1,), "Box(-pi, pi, (1,))")
+        )
+        if getattr(act_space, "shape", None) != shape or hasattr(act_space, "n"):
+            raise BadInput(f"{what}: acts in {act_space}; the {world.name} world's actions are {box}")
     elif getattr(act_space, "n", None) != n_actions:
         raise BadInput(f"{what}: acts in {act_space}; the {world.name} world has Discrete({n_actions})")
     if n_states is not None and getattr(obs_space, "n", None) == n_states:

@@ -335,10 +335,14 @@ def _table_policy(world: Any, actions: SB3Actions, text: str, seed: int) -> Fore
 
 
 def _points(actions: SB3Actions) -> Callable[[np.ndarray], np.ndarray]:
-    """The continuous world's callable: (n, 2) float64 states -> (n,) actions."""
+    """The continuous world's callable: (n, 2) float64 states -> (n,) actions ((n, 2) (angle,
+    speed) of a Box((2,)) agent of a world with a speed factor)."""
 
     def policy(states: np.ndarray) -> np.ndarray:
-        return np.asarray(actions(states.astype(actions.model.observation_space.dtype))).reshape(-1)
+        out = np.asarray(actions(states.astype(actions.model.observation_space.dtype)))
+        if out.ndim > 1 and out.size == 2 * len(states):  # (angle, speed) rows
+            return out.reshape(len(states), 2)
+        return out.reshape(-1)
 
     policy.sb3 = actions  # type: ignore[attr-defined]
     return policy

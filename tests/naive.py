@@ -628,7 +628,7 @@ def point_kind(env, x, y):
 
 def one_step_actor_critic(
     env, feat, step_cost, goal_reward, gamma, eta, std, actor_ratio, alpha, max_steps, gen,
-    explore=0.0, natural=False, speed=False,
+    explore=0.0, natural=False, speed=False, std_final=0.0,
 ):  # fmt: skip
     """Sutton & Barto 13.5, One-step Actor-Critic (episodic), with pi(theta | s) = N(theta;
     u . x(s), std^2) and v(s) = v . x(s). Step sizes: alpha_v = alpha[ep] / tilings (tiles),
@@ -639,6 +639,7 @@ def one_step_actor_critic(
     speed: a second head over an unconstrained b, N(b; w . x(s), std^2), its own update with the
     same delta, the speed logistic(b) (one more normal per step, after theta's); returns (u, v, w)
     and (v(I), mu(I), logistic(w . x(I))).
+    std_final > 0: the std of episode k is std * (std_final / std) ** (k / (episodes - 1)).
     Returns (u, v) and per-episode (outcome, steps, return, (v(I), mu(I)) after the episode,
     whether it started at I)."""
     x0, y0 = env["start"]
@@ -648,9 +649,13 @@ def one_step_actor_critic(
     v = [0.0] * F  # state-value weights w of the book
     ws = [0.0] * F  # the speed head's mean weights
     episodes = []
-    for ep in range(len(alpha)):  # loop forever (for each episode)
+    n_episodes = len(alpha)
+    std0 = std
+    for ep in range(n_episodes):  # loop forever (for each episode)
         alpha_v = alpha[ep] * scale
         alpha_u = actor_ratio * alpha_v
+        if std_final > 0.0 and n_episodes > 1:
+            std = std0 * (std_final / std0) ** (ep / (n_episodes - 1))
         x, y = x0, y0  # initialise S
         from_start = True
         if explore > 0.0 and gen.random() < explore:

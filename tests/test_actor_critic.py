@@ -102,8 +102,9 @@ SMALL_WORLD = {
 
 
 def small_setup(
-    max_steps=15, episodes=120, std=0.6, ratio=0.5, gamma=0.98, explore=0.0, natural=False, speed=False
-):
+    max_steps=15, episodes=120, std=0.6, ratio=0.5, gamma=0.98, explore=0.0, natural=False, speed=False,
+    std_final=0.0,
+):  # fmt: skip
     """A box with an obstacle between the start and a goal to the east (segment collision), 2
     coarse tilings, short episodes: goals, failures and truncations all occur. speed: the
     actions also take a speed factor (``{type: continuous, speed: true}``)."""
@@ -111,7 +112,7 @@ def small_setup(
     env = ContinuousEnv.model_validate(world)
     feat = Features.model_validate(SMALL_TILES)
     alpha = schedule_values(Schedule.model_validate({"type": "harmonic", "every": 20, "offset": 1}), episodes)
-    settings = ActorCriticSpec(gamma, max_steps, 20, 1e6, std, ratio, explore, natural)
+    settings = ActorCriticSpec(gamma, max_steps, 20, 1e6, std, ratio, explore, natural, std_final)
     return env, feat, alpha, settings
 
 
@@ -121,16 +122,22 @@ def naive_env_of(env) -> dict:
 
 
 @pytest.mark.parametrize(
-    ("explore", "natural", "speed"),
-    [(0.0, False, False), (0.5, True, False), (0.0, False, True), (0.5, True, True)],
-)
-def test_kernel_equals_reference_draw_for_draw(explore, natural, speed):
+    ("explore", "natural", "speed", "std_final"),
+    [
+        (0.0, False, False, 0.0), (0.5, True, False, 0.0), (0.0, False, True, 0.0), (0.5, True, True, 0.0),
+        (0.0, False, False, 0.1), (0.5, True, True, 0.1),
+    ],
+)  # fmt: skip
+def test_kernel_equals_reference_draw_for_draw(explore, natural, speed, std_final):
     """Small world, 2 seeds x 2 etas (3, 40) x 120 episodes, max_steps 15 (some truncations), gamma 0.98,
     sigma 0.6: the weights after the last episode equal the reference's to 1e-12 and the log
     (outcome counts, steps) exactly; q_start (v(I), mu(I)) to 1e-12. Also with half the episodes
     from exploring starts and the natural gradient (the default options), and with the speed
-    head (weights (3, F), one more normal per step; q_start's third column the greedy speed)."""
-    env, feat, alpha, settings = small_setup(explore=explore, natural=natural, speed=speed)
+    head (weights (3, F), one more normal per step; q_start's third column the greedy speed), and
+    with the std annealed from 0.6 to 0.1 (std_final; the plain gradient's 1 / sigma^2 too)."""
+    env, feat, alpha, settings = small_setup(
+        explore=explore, natural=natural, speed=speed, std_final=std_final
+    )
     model, spec = build_continuous(env), build_features(feat)
     eta = np.array([3.0, 3.0, 40.0, 40.0])
     seeds = np.array([0, 1, 0, 1])
@@ -155,6 +162,7 @@ def test_kernel_equals_reference_draw_for_draw(explore, natural, speed):
             explore,
             natural,
             speed,
+            std_final,
         )
         np.testing.assert_allclose(w[r, ACTOR], weights[0], rtol=0, atol=1e-12)
         np.testing.assert_allclose(w[r, CRITIC], weights[1], rtol=0, atol=1e-12)

@@ -123,8 +123,11 @@ class ActorCriticSpec(NamedTuple):
     """Settings of the actor-critic (``TrainSpec``'s fields and the policy's).
 
     gamma, max_steps, log_every, max_weight: as ``common.TrainSpec``.
-    std:         sigma of the Gaussian policy over theta (radians), fixed.
+    std:         sigma of the Gaussian policy over theta (radians): fixed, or the first
+                 episode's when annealed.
     actor_ratio: the actor's step size over the critic's.
+    std_final:   > 0: sigma anneals geometrically from ``std`` (the first episode) to
+                 ``std_final`` (the last; ``std_values``); 0: fixed.
     """
 
     gamma: float
@@ -135,13 +138,20 @@ class ActorCriticSpec(NamedTuple):
     actor_ratio: float
     explore: float = 0.0
     natural: bool = False
+    std_final: float = 0.0
 
     def typed(self) -> ActorCriticSpec:
-        if self.max_steps < 1 or self.log_every < 1 or not self.std > 0 or not 0 <= self.explore <= 1:
-            raise ValueError(f"max_steps, log_every must be >= 1, std > 0, explore in [0, 1], got {self}")
+        if (
+            self.max_steps < 1 or self.log_every < 1 or not self.std > 0 or not 0 <= self.explore <= 1
+            or not self.std_final >= 0
+        ):  # fmt: skip
+            raise ValueError(
+                f"max_steps, log_every must be >= 1, std > 0, explore in [0, 1], std_final >= 0, got {self}"
+            )
         return ActorCriticSpec(
             float(self.gamma), int(self.max_steps), int(self.log_every), float(self.max_weight),
             float(self.std), float(self.actor_ratio), float(self.explore), bool(self.natural),
+            float(self.std_final),
         )  # fmt: skip
 
 
@@ -150,8 +160,9 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
     """One-step actor-critic for every run r (one eta, one seed) in parallel.
 
     model: ContinuousModel (its ``step`` moves a heading angle). spec: FeatureSpec. rewards:
-    RewardSpec. eta: (R,). schedule: (2, episodes), row 1 the critic's alpha per episode (row 0
-    unused). settings: ActorCriticSpec. rng: (R, 4) uint64 SFC64 states, advanced in place.
+    RewardSpec. eta: (R,). schedule: (2, episodes), row 0 the policy's std per episode
+    (``std_values``), row 1 the critic's alpha per episode. settings: ActorCriticSpec. rng:
+    (R, 4) uint64 SFC64 states, advanced in place.
     w: (R, 2, F) weights (ACTOR, CRITIC rows), updated in place. log: EpisodeLog (A = 2) written
     in place. diverged: (R,) bool written in place. w (R, 3, F): with the speed head (SPEED).
     """
@@ -161,12 +172,7 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
     max_weight = settings.max_weight
     max_steps = settings.max_steps
     log_every = settings.log_every
-    std = settings.std
-    var = std * std
-    # The actor's gradient factor: (theta - mu) / sigma^2 (the plain gradient) or, natural,
-    # (theta - mu) (the natural gradient of the mean: the plain one times sigma^2, the inverse
-    # Fisher information of a Gaussian's mean; Degris, Pilarski & Sutton 2012).
-    inv_var = 1.0 if settings.natural else 1.0 / var
+    natural = settings.natural
     explore = settings.explore
     episodes = schedule.shape[1]
     n_active = spec.n_active
@@ -190,6 +196,12 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
         for ep in range(episodes):
             alpha_v = schedule[1, ep] * spec.alpha_scale
             alpha_u = alpha_v * settings.actor_ratio
+            std = schedule[0, ep]  # the policy's std in this episode (fixed, or annealed)
+            # The actor's gradient factor: (theta - mu) / sigma^2 (the plain gradient) or,
+            # natural, (theta - mu) (the natural gradient of the mean: the plain one times
+            # sigma^2, the inverse Fisher information of a Gaussian's mean; Degris, Pilarski &
+            # Sutton 2012).
+            inv_var = 1.0 if natural else 1.0 / (std * std)
             x = x0
             y = y0
             cur = 2
@@ -281,6 +293,16 @@ def _actor_critic(model, spec, rewards, eta, schedule, settings, rng, w, log, di
         store(rng, r, rs)
 
 
+def std_values(settings: ActorCriticSpec, episodes: int) -> np.ndarray:
+    """The policy's std in each of ``episodes`` episodes: ``std`` throughout (``std_final`` 0),
+    or annealed geometrically, std * (std_final / std) ** (k / (episodes - 1)) in episode k:
+    ``std`` in the first, ``std_final`` in the last."""
+    if settings.std_final == 0.0 or episodes < 2:
+        return np.full(episodes, float(settings.std))
+    k = np.arange(episodes) / (episodes - 1)
+    return settings.std * (settings.std_final / settings.std) ** k
+
+
 class ActorCriticLearner(ChunkedRuns):
     """Actor-critic runs kept in place between chunks of episodes (as ``sarsa.SarsaLearner``):
     weights (R, 2, F) (R, 3, F with a speed factor) and divergence flags survive between ``run``
@@ -289,7 +311,7 @@ class ActorCriticLearner(ChunkedRuns):
     def __init__(self, model, spec, rewards, alpha, settings, rng, group):
         alpha = np.asarray(alpha, float)
         rows = n_rows(model)
-        super().__init__(rewards, np.zeros_like(alpha), alpha, settings, rng, group, rows)
+        super().__init__(rewards, std_values(settings, alpha.size), alpha, settings, rng, group, rows)
         self.model, self.spec = model, spec
         self.w = np.zeros((len(group), rows, spec.n_features))
         self.diverged = np.zeros(len(group), dtype=np.bool_)

@@ -165,13 +165,16 @@ class Schedule(_Model):
 
 class ActorCriticOptions(_Model):
     """``train.actor_critic``: the Gaussian policy of ``train.algorithm: actor_critic``
-    (``algorithms.actor_critic``): its fixed ``std`` (radians), the actor's step size as a
+    (``algorithms.actor_critic``): its ``std`` (radians), the actor's step size as a
     multiple of the critic's (``actor_ratio``; the critic's is the schedule's alpha), the share
     of episodes started at a uniform safe point of the box (``explore``: exploring starts) and
     whether the actor follows the natural gradient of the mean (``natural``: the plain gradient
-    times std^2); ``risk_policy``: the policy TD(0), Monte Carlo and online multipliers judge,
-    the greedy mean heading theta = mu(s) (``mean``, reported by default) or the Gaussian policy
-    the actor-critic samples from (``stochastic``). Defaults chosen by measurement
+    times std^2); ``std_final``: if set, the std anneals geometrically from ``std`` in the first
+    episode to ``std_final`` in the last (``algorithms.actor_critic.std_values``; unset: fixed);
+    ``risk_policy``: the policy TD(0) and Monte Carlo judge, the greedy mean heading theta = mu(s)
+    (``mean``, reported by default) or the Gaussian policy the actor-critic samples from at the
+    end of training (``stochastic``). An online multiplier's cost is always the failure rate of
+    the training episodes from I, i.e. of the policy sampled then. Defaults chosen by measurement
     (docs/continuous-results.md); the first version (std 0.5, actor_ratio 0.05, explore 0,
     natural false) learned to fail at once."""
 
@@ -180,6 +183,14 @@ class ActorCriticOptions(_Model):
     explore: Probability = 0.5
     natural: bool = True
     risk_policy: Literal["mean", "stochastic"] = "mean"
+    std_final: Annotated[Float, Field(gt=0.0)] | None = None
+
+    @model_serializer(mode="wrap")
+    def _leave_out_unset(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        out = handler(self)
+        if self.std_final is None:
+            out.pop("std_final", None)  # a fixed std: config.yaml as before
+        return out
 
 
 @dataclass(frozen=True)

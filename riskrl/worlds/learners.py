@@ -90,7 +90,9 @@ def _sarsa_mc(world, policy, rewards, streams, episodes, group, chunker):
 
 def _ac_spec(world, settings) -> ActorCriticSpec:
     opts = world.exp.train.actor_critic
-    return ActorCriticSpec(*settings, opts.std, opts.actor_ratio, opts.explore, opts.natural)
+    return ActorCriticSpec(
+        *settings, opts.std, opts.actor_ratio, opts.explore, opts.natural, opts.std_final or 0.0
+    )
 
 
 def _ac_learn(world, runs, rewards, settings, values, streams, chunker=None):
@@ -106,12 +108,17 @@ def _ac_online(world, delta, rewards, settings, values, streams, spec, track=Non
 
 def _risk_std(world) -> float:
     """The heading std of the policy the actor-critic's risk is estimated for: 0 for the mean
-    heading (``risk_policy: mean``), the training std for the stochastic policy."""
+    heading (``risk_policy: mean``), the training's last std for the stochastic policy."""
     opts = world.exp.train.actor_critic
     return RISK_POLICY_STD[opts.risk_policy](opts)
 
 
-RISK_POLICY_STD = {"mean": lambda opts: 0.0, "stochastic": lambda opts: float(opts.std)}
+def _std_text(opts) -> str:
+    return f"{opts.std:g}" if opts.std_final is None else f"{opts.std:g} annealed to {opts.std_final:g}"
+
+
+# The stochastic policy's std: the one training ends with (std_final when the std anneals).
+RISK_POLICY_STD = {"mean": lambda opts: 0.0, "stochastic": lambda opts: float(opts.std_final or opts.std)}
 
 
 def _ac_mc(world, policy, rewards, streams, episodes, group, chunker):
@@ -146,7 +153,7 @@ _LEARNERS = (
         "actor_critic",
         lambda w: (
             f"one-step actor-critic (Gaussian heading{' and logistic speed' if has_speed(w.model) else ''}, "
-            f"std {w.exp.train.actor_critic.std:g} rad, "
+            f"std {_std_text(w.exp.train.actor_critic)} rad, "
             f"{w.exp.features.type} features, {w.spec.n_features} per row; risk of the "
             f"{'mean heading' if _risk_std(w) == 0 else 'stochastic policy'})"
         ),

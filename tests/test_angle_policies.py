@@ -80,7 +80,8 @@ def lattice_csv(path, fn, column="angle", values=None, seed=None):
     return str(path)
 
 
-def _eval(exp, policy, out, seed=None, methods=None):
+def _eval(exp, policy, out, seed=None, methods="mc"):
+    """evaluation.csv's row; Monte Carlo only by default (the DP model: tests/test_angle_dp.py)."""
     return evaluate(exp, policy, methods, out, selection=Selection(seed=seed), force=True)[1].iloc[0]
 
 
@@ -190,7 +191,10 @@ def test_bad_lattices_and_methods_are_one_line_exit_2(corridor, tmp_path):
     cases = [
         ([str(tmp_path / "inf.csv")], "line 7: angle inf is not a finite number"),
         ([str(tmp_path / "action.csv")], "expected x, y, angle (radians"),
-        ([east, "--method", "dp"], "--method dp: not a method of evaluate in this world (choose from mc)"),
+        (
+            [east, "--method", "exact"],
+            "--method exact: not a method of evaluate in this world (choose from mc, dp)",
+        ),
     ]
     for args, message in cases:
         out = tmp_path / "e"

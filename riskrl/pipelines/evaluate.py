@@ -170,4 +170,11 @@ def summary_lines(r: pd.Series, max_steps: int, timeout: str = "fail") -> list[s
             f"{dp}, uncapped: P_fail {r.p_fail_dp_uncapped:.4f}, P_goal {r.p_goal_dp_uncapped:.4f}, "
             f"travel return {r.travel_return_dp_uncapped:.4f}"
         )
+    if "lagrangian_dp_optimal_uncapped" in r:  # a heading-angle policy at an eta (worlds.angle_dp)
+        lines.append(
+            f"DP optimum over {int(r.optimal_headings)} headings at eta {r.eta:g}, uncapped: P_fail "
+            f"{r.p_fail_dp_optimal_uncapped:.4f}, travel return {r.travel_return_dp_optimal_uncapped:.4f}, "
+            f"J = travel - eta P_fail {r.lagrangian_dp_optimal_uncapped:.4f} (this policy's "
+            f"{r.lagrangian_dp_uncapped:.4f})"
+        )
     return lines

@@ -21,8 +21,9 @@ and -pi / 2 are the same heading. NaN / inf, text, or a shape other than (n,) / 
 ``BadInput`` naming the policy and the first bad state or line. A speed factor (an (n, 2)
 output) is refused: the world has no speed action yet.
 
-Judged by Monte Carlo (Wilson interval) in the true dynamics only: there is no DP model of a free
-heading angle (``--method dp`` is not offered; solve the world over K headings for a reference).
+Judged by Monte Carlo (Wilson interval) in the true dynamics and (``--method dp``, as the other
+continuous worlds) in the DP model, beside the free angle's DP optimum over its
+``reference_headings`` K headings at the policy's eta (``worlds.angle_dp``).
 
 ``angle_digest``: the SHA-256 of what the policy does, from which its default streams derive: a
 lattice's (wrapped) angle table and its geometry, a callable's wrapped angles at the centres of a
@@ -41,8 +42,9 @@ from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
 from riskrl.base.risk_methods import MC
 from riskrl.envs.continuous import move_angle_many, wrap_angles
+from riskrl.worlds.angle_dp import heading_moves, move_dp_values
 from riskrl.worlds.base import Progress
-from riskrl.worlds.continuous_eval import PROBE, lattice_table, mc_callable
+from riskrl.worlds.continuous_eval import DP, PROBE, lattice_table, mc_callable
 from riskrl.worlds.foreign import (
     ForeignPolicy,
     Selection,
@@ -59,7 +61,7 @@ from riskrl.worlds.foreign import (
 from riskrl.worlds.runs import Runs, mc_table
 
 ANGLE_LATTICE = "angle_lattice"  # ForeignPolicy.kind of a lattice CSV of angles
-ANGLE_METHODS = (MC,)  # evaluate's methods for angle policies
+ANGLE_METHODS = (MC, DP)  # evaluate's methods for angle policies
 
 
 def read_angle_policy(world, text: str, sel: Selection) -> ForeignPolicy:
@@ -149,7 +151,8 @@ def policy_angles(out: object, n: int, what: str) -> np.ndarray:
 
 
 def evaluate_angles(world, pol: ForeignPolicy, methods: list[str], progress: Progress) -> dict[str, object]:
-    """One evaluation.csv row: Monte Carlo (Wilson interval); start_action the angle at I (radians)."""
+    """One evaluation.csv row: Monte Carlo (Wilson interval), the DP model's values and optimum;
+    start_action the angle at I (radians)."""
     exp, m = world.exp, world.model
     row: dict[str, object] = {"start_action": f"{angles_of(pol, m.start[None, :].copy())[0]:.6g}"}
     if MC in methods and exp.risk.mc_episodes > 0:
@@ -172,6 +175,8 @@ def evaluate_angles(world, pol: ForeignPolicy, methods: list[str], progress: Pro
             stream = rngmod.seed_sequence(exp.train.seed, pol.seed, rngmod.PHASE_MC)
             mc = mc_callable(world, pol, stream, step)
         row |= {k: np.asarray(v).ravel()[0] for k, v in mc_table(mc).items()}
+    if DP in methods:
+        row |= move_dp_values(world, lambda s: heading_moves(m.step, angles_of(pol, s)), pol.eta, progress)
     return row
 
 

@@ -164,7 +164,7 @@ class ContinuousWorld(World):
 
     @functools.cached_property
     def foreign(self) -> ForeignMethods:
-        if free_angle(self.model):  # heading-angle policies: Monte Carlo only (worlds.angle_eval)
+        if free_angle(self.model):  # heading-angle policies: MC and DP (worlds.angle_eval)
             return ForeignMethods(
                 self.name, ANGLE_METHODS, ANGLE_METHODS,
                 read=functools.partial(read_angle_policy, self),

@@ -69,6 +69,7 @@ from riskrl.worlds.foreign import (
 )
 from riskrl.worlds.runs import Runs, mc_table
 
+DP = "dp"  # evaluate's method name of the DP model's values (``--method dp``)
 DP_MAX_STEPS = 20_000  # forward propagation of the DP model: what is still running then is reported
 PROBE = 64  # policy_digest of a callable: its actions on PROBE x PROBE cell centres of the box
 
@@ -284,7 +285,7 @@ def evaluate_continuous(
         else:
             mc = mc_callable(world, pol, rngmod.seed_sequence(exp.train.seed, pol.seed, rngmod.PHASE_MC))
         row |= {k: np.asarray(v).ravel()[0] for k, v in mc_table(mc).items()}
-    if "dp" in methods:
+    if DP in methods:
         row |= dp_values(world, pol, progress)
     return row
 
@@ -318,13 +319,20 @@ def dp_values(
     sol = DPSolution(float(pol.eta), cells, start, np.zeros(len(names)), np.zeros(gx.shape), 0)
     cap = world.exp.risk.max_steps
     values = evaluate_dp(ref.grid, ref.kernel, sol, max_steps=max(DP_MAX_STEPS, cap), horizon=cap)
+    return dp_columns(world, values) | {"resolution": ref.grid.n}
+
+
+def dp_columns(world, values: dict[str, float], tag: str = "") -> dict[str, float]:
+    """evaluation.csv's DP columns (``DP_COLUMNS``) of ``evaluate_dp``'s values, each horizon's
+    group followed by its travel return; ``tag`` goes before the horizon suffix (``_optimal``:
+    ``p_fail_dp_optimal``, ``p_fail_dp_optimal_uncapped``)."""
     named = {name: values[k] for k, name in DP_COLUMNS.items()}
     rw, dp = world.exp.rewards, {}
     for suffix in ("", "_uncapped"):  # each group followed by its travel return
-        dp |= {k: v for k, v in named.items() if k.endswith("_dp" + suffix)}
+        dp |= {k.replace("_dp", "_dp" + tag): v for k, v in named.items() if k.endswith("_dp" + suffix)}
         steps, p_goal = named[f"steps_dp{suffix}"], named[f"p_goal_dp{suffix}"]
-        dp[f"travel_return_dp{suffix}"] = -rw.step_cost * steps + rw.goal_reward * p_goal
-    return dp | {"resolution": ref.grid.n}
+        dp[f"travel_return_dp{tag}{suffix}"] = -rw.step_cost * steps + rw.goal_reward * p_goal
+    return dp
 
 
 def policy_digest(world, pol: ForeignPolicy) -> bytes:

@@ -7,17 +7,20 @@ are the point (x1, x2), actions ``Box(-pi, pi, (1,))`` the heading angle in radi
 the Lagrangian one (-1 a step, +5 at the goal, -eta on a failure; ``eta`` below). The agent
 knows nothing of riskrl beyond the Gymnasium API; it saves its model as a zip, and riskrl judges
 its deterministic policy (the actor's mean, ``model.predict(obs, deterministic=True)``) by
-Monte Carlo in the true dynamics:
+Monte Carlo in the true dynamics and in the DP model, beside the DP reference:
 
     pip install -e '.[gym,sb3]'
     python examples/sb3_sac_continuous.py --timesteps 50000 --eta 70 --out sac.zip
-    riskrl evaluate experiments/quick-continuous-ac.yaml sb3:SAC:sac.zip --set risk.mc_episodes=20000
+    riskrl evaluate experiments/quick-continuous-ac.yaml sb3:SAC:sac.zip --eta 70 \
+        --set risk.mc_episodes=20000
 
-``--evaluate`` runs that last command itself (``--mc-episodes``); ``--reference optimal.csv``
-prints the gap to a reference's P_fail and travel return at the same eta: an ``optimal.csv`` of
-``riskrl solve`` on the same world over K headings (its DP reference, e.g. ``--set
-env.actions.type=headings --set env.actions.count=32 --set train.algorithm=sarsa --set
-train.actor_critic=null``), the best a policy on that cell grid achieves.
+``--evaluate`` runs that last command itself (``--mc-episodes``) and prints the agent's values
+beside the reference's: the free angle's DP optimum at the same eta over the world's
+``reference_headings`` K headings (64; ``p_fail_dp_optimal``, ``travel_return_dp_optimal``,
+``lagrangian_dp_optimal`` in evaluation.csv, docs/evaluate.md), the best a cell policy of the DP
+model achieves, against the agent's own values in that model (``p_fail_dp``, ...: its angle at
+every cell centre) and by Monte Carlo. The gap between the agent's DP and Monte Carlo values is
+the discretisation's (docs/evaluate.md measures it).
 
 Needs the sb3 extra (Stable-Baselines3, torch; not a riskrl test dependency).
 """
@@ -30,7 +33,6 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 
 import riskrl.gym  # noqa: F401  (registers the riskrl/ environment ids)
 
@@ -75,7 +77,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("sac.zip"))
     p.add_argument("--evaluate", action="store_true", help="run riskrl evaluate on the saved model")
     p.add_argument("--mc-episodes", type=int, default=20_000)
-    p.add_argument("--reference", type=Path, help="optimal.csv of riskrl solve (same world, K headings)")
     a = p.parse_args(argv)
     ends = train(a.experiment, a.eta, a.timesteps, a.seed, a.out)
     print(f"trained SAC for {a.timesteps:,} steps at eta = {a.eta:g} (seed {a.seed}); saved {a.out}")
@@ -89,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     ev_dir = ev_dir.parent / f"{ev_dir.name}-evaluate"
     cmd = [
         sys.executable, "-m", "riskrl", "evaluate", str(a.experiment), f"sb3:SAC:{a.out}",
-        "--set", f"risk.mc_episodes={a.mc_episodes}", "--out", str(ev_dir), "--force",
+        "--eta", f"{a.eta:g}", "--set", f"risk.mc_episodes={a.mc_episodes}", "--out", str(ev_dir), "--force",
     ]  # fmt: skip
     print("$ riskrl " + " ".join(cmd[3:]))
     res = subprocess.run(cmd, check=False)
@@ -98,21 +99,22 @@ def main(argv: list[str] | None = None) -> int:
     import pandas as pd
 
     row = pd.read_csv(ev_dir / "evaluation.csv").iloc[0]
+    cap = "within the cap"
+    print(f"riskrl evaluate at eta = {a.eta:g} ({cap}: P_fail, travel return, J = travel - eta P_fail):")
     print(
-        f"riskrl evaluate: P_fail {row.p_fail_mc:.4f} [{row.p_fail_mc_low:.4f}, {row.p_fail_mc_high:.4f}], "
-        f"travel return {row.travel_return_mc:.3f} (Monte Carlo, {int(row.mc_episodes):,} episodes)"
+        f"  SAC, Monte Carlo ({int(row.mc_episodes):,} episodes): P_fail {row.p_fail_mc:.4f} "
+        f"[{row.p_fail_mc_low:.4f}, {row.p_fail_mc_high:.4f}], travel return {row.travel_return_mc:.3f}, "
+        f"J {row.travel_return_mc - a.eta * row.p_fail_mc:.3f}"
     )
-    if a.reference is not None:
-        ref = pd.read_csv(a.reference)
-        at = ref[np.isclose(ref["eta"], a.eta)]
-        if at.empty:
-            print(f"{a.reference}: no row at eta = {a.eta:g}")
-        else:
-            r = at.iloc[0]
-            print(
-                f"reference at eta = {a.eta:g}: P_fail {r.p_fail:.4f}, travel return {r.travel_return:.3f} "
-                f"(the agent's P_fail is {row.p_fail_mc - r.p_fail:+.4f} from it)"
-            )
+    print(
+        f"  SAC, DP model ({int(row.resolution)} cells per axis): P_fail {row.p_fail_dp:.4f}, "
+        f"travel return {row.travel_return_dp:.3f}, J {row.lagrangian_dp:.3f}"
+    )
+    print(
+        f"  DP optimum over {int(row.optimal_headings)} headings: P_fail {row.p_fail_dp_optimal:.4f}, "
+        f"travel return {row.travel_return_dp_optimal:.3f}, J {row.lagrangian_dp_optimal:.3f} "
+        f"(the agent's J is {row.lagrangian_dp - row.lagrangian_dp_optimal:+.3f} from it in the DP model)"
+    )
     return 0
 
 

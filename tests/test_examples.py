@@ -138,7 +138,9 @@ def test_the_sac_example_uses_only_the_gymnasium_api():
 def test_the_sac_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
     """Only where the sb3 extra is installed (skipped otherwise; never a test dependency): 300
     SAC steps on riskrl/Continuous-v0 of quick-continuous-ac.yaml (Box(-pi, pi, (1,))), the zip
-    judged by riskrl evaluate (500 Monte Carlo episodes): a valid row with a Wilson interval."""
+    judged by riskrl evaluate at eta 70 (500 Monte Carlo episodes, the DP model at 120 cells): a
+    valid row with a Wilson interval, the agent's DP values beside the DP optimum over 64
+    headings (whose J no cell policy beats)."""
     pytest.importorskip("stable_baselines3")
     pytest.importorskip("gymnasium")
     model = tmp_path / "sac.zip"
@@ -147,7 +149,9 @@ def test_the_sac_example_trains_and_riskrl_evaluate_judges_it(tmp_path):
         [sys.executable, SAC_EXAMPLE, *args], capture_output=True, text=True, cwd=ROOT, timeout=600
     )
     assert res.returncode == 0, res.stderr
-    assert "trained SAC for 300 steps" in res.stdout and "riskrl evaluate: P_fail" in res.stdout
+    assert "trained SAC for 300 steps" in res.stdout and "SAC, Monte Carlo (500 episodes)" in res.stdout
+    assert "SAC, DP model (120 cells per axis)" in res.stdout and "DP optimum over 64 headings" in res.stdout
     row = pd.read_csv(tmp_path / "sac-evaluate" / "evaluation.csv").iloc[0]
-    assert row.policy_kind == "callable" and row.mc_episodes == 500
+    assert row.policy_kind == "callable" and row.mc_episodes == 500 and row.eta == 70
     assert row.p_fail_mc_low <= row.p_fail_mc <= row.p_fail_mc_high
+    assert row.lagrangian_dp_optimal_uncapped >= row.lagrangian_dp_uncapped - 1e-6

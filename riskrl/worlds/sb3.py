@@ -289,7 +289,8 @@ def read_policy(world: Any, text: str, sel: Selection, master: int) -> ForeignPo
     callable derive from (with ``sel.seed``)."""
     if not is_sb3(text):
         return world.foreign.read_policy(text, sel)
-    for name, value in (("--eta", sel.eta), ("--delta", sel.delta)):
+    points = getattr(world, "n_states", None) is None  # a continuous world's callable takes --eta
+    for name, value in (("--eta", None if points else sel.eta), ("--delta", sel.delta)):
         if value is not None:
             raise BadInput(f"policy {text}: {name} picks rows of a CSV; an sb3 zip holds one policy")
     seed = int(sel.seed or 0)
@@ -307,7 +308,8 @@ def read_policy(world: Any, text: str, sel: Selection, master: int) -> ForeignPo
     if n_states is not None and getattr(obs_space, "n", None) == n_states:
         return _table_policy(world, actions, text, seed)
     if n_states is None and getattr(obs_space, "shape", None) == (2,) and not hasattr(obs_space, "n"):
-        return ForeignPolicy("callable", _points(actions), text, float("nan"), seed)
+        eta = float("nan") if sel.eta is None else float(sel.eta)  # as a module:function's
+        return ForeignPolicy("callable", _points(actions), text, eta, seed)
     seen = f"Discrete({n_states}) state indices" if n_states is not None else "points Box((2,))"
     raise BadInput(f"{what}: observes {obs_space}; the {world.name} world's observations are {seen}")
 

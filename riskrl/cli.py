@@ -406,7 +406,7 @@ def evaluate(
     ] = None,
     set_: SetOpt = None,
     eta: Annotated[
-        float | None, typer.Option(help="Pick the policy of this eta from a file with several (eta column).")
+        float | None, typer.Option(help="The policy of this eta from a file (eta column); a callable's eta.")
     ] = None,
     seed: Annotated[
         int | None,

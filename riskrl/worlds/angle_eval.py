@@ -7,7 +7,7 @@ Policies:
   angles in radians (0 = east, counter-clockwise): shape (n,), or (n, 1) as a ``Box(-pi, pi,
   (1,))`` agent's ``predict`` returns. Stepped as ``worlds.continuous_eval``'s callables are
   (every live episode together, one call per step, noise from NumPy's SFC64 seeded with the
-  seed's Monte Carlo stream), the move ``envs.continuous.move_angle_many``.
+  seed's Monte Carlo stream), the move ``envs.continuous.move_heading_many``.
 * a CSV angle table on a lattice: columns ``x, y, angle`` (radians), the centres of a regular
   lattice of cells, read as the continuous world's action lattices are
   (``continuous_eval.lattice_table``: the cells must cover the box, a missing centre only where
@@ -30,8 +30,9 @@ bad state or line (the dynamics would clip it; a policy that says 1.3 is most li
 ``moves_of`` turns a policy's output at (n, 2) states into (angles, speeds) (speeds all 1 on a
 world without a speed factor): the one function every evaluation of such a policy steps by.
 
-Judged by Monte Carlo (Wilson interval) in the true dynamics only: there is no DP model of a free
-heading angle (``--method dp`` is not offered; solve the world over K headings for a reference).
+Judged by Monte Carlo (Wilson interval) in the true dynamics and (``--method dp``, as the other
+continuous worlds) in the DP model, beside the free angle's DP optimum over its
+``reference_headings`` K headings at the policy's eta (``worlds.angle_dp``).
 
 ``angle_digest``: the SHA-256 of what the policy does, from which its default streams derive: a
 lattice's (wrapped) angle table and its geometry, a callable's wrapped angles at the centres of a
@@ -50,8 +51,9 @@ from riskrl.base import rng as rngmod
 from riskrl.base.errors import BadInput
 from riskrl.base.risk_methods import MC
 from riskrl.envs.continuous import has_speed, move_heading_many, wrap_angles
+from riskrl.worlds.angle_dp import heading_moves, move_dp_values
 from riskrl.worlds.base import Progress
-from riskrl.worlds.continuous_eval import PROBE, lattice_table, mc_callable
+from riskrl.worlds.continuous_eval import DP, PROBE, lattice_table, mc_callable
 from riskrl.worlds.foreign import (
     ForeignPolicy,
     Selection,
@@ -69,7 +71,7 @@ from riskrl.worlds.foreign import (
 from riskrl.worlds.runs import Runs, mc_table
 
 ANGLE_LATTICE = "angle_lattice"  # ForeignPolicy.kind of a lattice CSV of angles
-ANGLE_METHODS = (MC,)  # evaluate's methods for angle policies
+ANGLE_METHODS = (MC, DP)  # evaluate's methods for angle policies
 
 
 def read_angle_policy(world, text: str, sel: Selection) -> ForeignPolicy:
@@ -245,8 +247,9 @@ def policy_angles(out: object, n: int, what: str) -> np.ndarray:
 
 
 def evaluate_angles(world, pol: ForeignPolicy, methods: list[str], progress: Progress) -> dict[str, object]:
-    """One evaluation.csv row: Monte Carlo (Wilson interval); start_action the angle at I
-    (radians; with a speed factor ``ANGLE@SPEED``, e.g. ``1.5708@0.5``)."""
+    """One evaluation.csv row: Monte Carlo (Wilson interval), the DP model's values and optimum;
+    start_action the angle at I (radians; with a speed factor ``ANGLE@SPEED``, e.g.
+    ``1.5708@0.5``)."""
     exp, m = world.exp, world.model
     theta, v = moves_of(world, pol, m.start[None, :].copy())
     start = f"{theta[0]:.6g}@{v[0]:.6g}" if has_speed(m) else f"{theta[0]:.6g}"
@@ -271,6 +274,13 @@ def evaluate_angles(world, pol: ForeignPolicy, methods: list[str], progress: Pro
             stream = rngmod.seed_sequence(exp.train.seed, pol.seed, rngmod.PHASE_MC)
             mc = mc_callable(world, pol, stream, step)
         row |= {k: np.asarray(v).ravel()[0] for k, v in mc_table(mc).items()}
+    if DP in methods:
+
+        def moves_at(states):  # the step v (beta1 cos theta, beta2 sin theta) before the noise
+            theta, speeds = moves_of(world, pol, states)
+            return heading_moves(m.step, theta) * speeds[:, None]
+
+        row |= move_dp_values(world, moves_at, pol.eta, progress)
     return row
 
 

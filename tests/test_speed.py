@@ -214,6 +214,31 @@ def test_full_speed_policies_evaluate_as_angle_policies(corridor, speed_corridor
     assert slow.steps_mc != full.steps_mc
 
 
+def test_a_speed_policy_in_the_dp_model():
+    """The DP model (30 x 30 cells) of the moves ``riskrl evaluate --method dp`` steps a speed
+    policy by (``angle_eval.step_moves``: v * step * (cos, sin)): east at speed 1
+    on the speed world has exactly the DP values of east on the world without speed; to the
+    goal at half speed moves half as far per step, so it takes more steps than at full speed.
+    Fails if a speed policy's DP moves ignore or misread the speed column."""
+    from riskrl.worlds.angle_dp import move_dp_values
+    from riskrl.worlds.angle_eval import step_moves
+    from riskrl.worlds.foreign import Selection
+    from tests.test_angle_policies import world_of_raw
+
+    raw = corridor_raw()
+    plain = world_of_raw(raw)
+    raw["env"]["actions"] = dict(SPEED_ACTIONS)
+    fast = world_of_raw(raw)
+
+    def dp(world, name):
+        pol = world.foreign.read_policy(POL + name, Selection())
+        return move_dp_values(world, lambda s: step_moves(world, pol, s), math.nan, lambda _: None, 30)
+
+    east, full = dp(plain, "east"), dp(fast, "east_full_speed")
+    assert list(east) == list(full) and all(full[k] == east[k] for k in east), (east, full)
+    assert dp(fast, "to_goal_half_speed")["steps_dp"] > dp(plain, "to_goal")["steps_dp"]
+
+
 def test_the_lattice_kernel_takes_speeds():
     """mc_lattice_angles with an (R, NX, NY, 2) table of speed 1 is the (R, NX, NY) angle table's
     Monte Carlo exactly (the quick world, east everywhere, 500 rollouts)."""

@@ -41,6 +41,7 @@ lattice's (wrapped) angle table and its geometry, a callable's wrapped angles at
 
 from __future__ import annotations
 
+import functools
 import hashlib
 
 import numpy as np
@@ -275,13 +276,15 @@ def evaluate_angles(world, pol: ForeignPolicy, methods: list[str], progress: Pro
             mc = mc_callable(world, pol, stream, step)
         row |= {k: np.asarray(v).ravel()[0] for k, v in mc_table(mc).items()}
     if DP in methods:
-
-        def moves_at(states):  # the step v (beta1 cos theta, beta2 sin theta) before the noise
-            theta, speeds = moves_of(world, pol, states)
-            return heading_moves(m.step, theta) * speeds[:, None]
-
-        row |= move_dp_values(world, moves_at, pol.eta, progress)
+        row |= move_dp_values(world, functools.partial(step_moves, world, pol), pol.eta, progress)
     return row
+
+
+def step_moves(world, pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:
+    """(n, 2) the policy's steps at (n, 2) states before the noise, v (beta1 cos theta, beta2 sin
+    theta) (v = 1 without a speed factor): what the DP model of the policy moves by."""
+    theta, speeds = moves_of(world, pol, states)
+    return heading_moves(world.model.step, theta) * speeds[:, None]
 
 
 def angle_digest(world, pol: ForeignPolicy) -> bytes:
@@ -316,6 +319,7 @@ __all__ = [
     "ANGLE_METHODS",
     "angle_digest",
     "angles_of",
+    "step_moves",
     "evaluate_angles",
     "moves_of",
     "read_angle_policy",

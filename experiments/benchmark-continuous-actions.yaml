@@ -19,3 +19,6 @@ fixed_eta: {etas: [5, 15, 35, 70]}
 tune: {trials: 10, confidence: 0.95, eta_max: 200}   # eta_max is also the top of the DP sweep
 worlds:
   - {name: free-angle-tiles-8, experiment: quick-continuous-ac.yaml, deltas: [0.25, 0.35, 0.50]}
+  # the same world with the std annealed from 0.5 to 0.2 (quick-continuous-ac-anneal.yaml's options)
+  - {name: free-angle-anneal, experiment: quick-continuous-ac.yaml, deltas: [0.25, 0.35, 0.50],
+     set: ["train.actor_critic.std=0.5", "train.actor_critic.std_final=0.2"]}

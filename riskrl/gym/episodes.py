@@ -255,9 +255,11 @@ class GymEpisodes:
             )
         return info[self.failure_key]
 
-    def _act(self, observations: list[Any], call: Callable[..., Any] = call_foreign) -> list[Any]:
-        """The policy's n actions for n observations, each checked against the action space
-        (a Discrete or Box space at once, on the whole array; any other space action by action)."""
+    def _act(self, observations: list[Any], call: Callable[..., Any] = call_foreign) -> Any:
+        """The policy's n actions for n observations, each checked against the action space: an
+        array the policy returns whose every action a Discrete or Box space contains (decided on
+        the whole array) is returned as it is; anything else goes to ``_split`` (action by
+        action, each error named)."""
         n, what = len(observations), f"policy {self.policy_name}"
         space, batch = self.observation_space, None
         if type(space) is Box:  # what ``concatenate`` gives for a Box, ~4x faster
@@ -266,29 +268,34 @@ class GymEpisodes:
         if batch is None or batch.shape != (n, *space.shape):
             batch = concatenate(space, observations, create_empty_array(space, n))
         out = call(what, lambda: self.policy(batch), lambda e: f"raised {e} (called with {n} observations)")
+        # The common case, in which nothing the user wrote runs: an ndarray of n actions.
+        if type(out) is np.ndarray and out.shape[:1] == (n,) and _all_contained(self.action_space, out):
+            return out  # iterated as list(out) would be: numpy scalars or rows
+        return call(
+            what,
+            lambda: self._split(out, n, what),
+            lambda e: f"returned something that is not {n} actions ({e})",
+        )
 
-        def split() -> list[Any]:
-            if isinstance(out, tuple) and len(out) == 2 and np.shape(out[0])[:1] == (n,):
+    def _split(self, out: Any, n: int, what: str) -> list[Any]:
+        """``out`` as n actions of the action space, or BadInput saying why not."""
+        if isinstance(out, tuple) and len(out) == 2 and np.shape(out[0])[:1] == (n,):
+            raise BadInput(
+                f"{what}: returned a tuple (actions, {type(out[1]).__name__}), as Stable-Baselines3's "
+                "model.predict does; return only the actions, e.g. model.predict(obs)[0]"
+            )
+        arr = out if isinstance(out, dict) else np.asarray(out)
+        if not isinstance(arr, dict) and arr.shape[:1] != (n,):
+            raise BadInput(f"{what}: returned shape {arr.shape} for {n} observations; expected {n} actions")
+        if not isinstance(arr, dict) and _all_contained(self.action_space, arr):
+            return list(arr)
+        actions = list(iterate(self._batch_space(n), arr))
+        for i, a in enumerate(actions):
+            if not self.action_space.contains(a):
                 raise BadInput(
-                    f"{what}: returned a tuple (actions, {type(out[1]).__name__}), as Stable-Baselines3's "
-                    "model.predict does; return only the actions, e.g. model.predict(obs)[0]"
+                    f"{what}: returned action {plain(a)} for observation {i}, not in {self.action_space}"
                 )
-            arr = out if isinstance(out, dict) else np.asarray(out)
-            if not isinstance(arr, dict) and arr.shape[:1] != (n,):
-                raise BadInput(
-                    f"{what}: returned shape {arr.shape} for {n} observations; expected {n} actions"
-                )
-            if not isinstance(arr, dict) and _all_contained(self.action_space, arr):
-                return list(arr)
-            actions = list(iterate(self._batch_space(n), arr))
-            for i, a in enumerate(actions):
-                if not self.action_space.contains(a):
-                    raise BadInput(
-                        f"{what}: returned action {plain(a)} for observation {i}, not in {self.action_space}"
-                    )
-            return actions
-
-        return call(what, split, lambda e: f"returned something that is not {n} actions ({e})")
+        return actions
 
     def _batch_space(self, n: int) -> Any:
         spaces = self.__dict__.setdefault("_batch_spaces", {})
@@ -302,17 +309,18 @@ def _all_contained(space: Any, arr: np.ndarray) -> bool:
     ``space.contains`` decides for one: a Discrete's integer actions in range, a Box's rows of
     its shape, of a dtype that casts to its own, within its bounds. False where the space is of
     another kind or an action is not contained (the caller then checks action by action)."""
-    if type(space) is Discrete:
+    if type(space) is Discrete:  # min and max: two reductions, not two comparisons, an & and an all
         return (
             arr.ndim == 1
-            and np.issubdtype(arr.dtype, np.integer)
-            and bool(np.all((arr >= space.start) & (arr < space.start + space.n)))
+            and arr.dtype.kind in "iu"  # np.issubdtype(arr.dtype, np.integer), 10x faster
+            and (arr.size == 0 or bool(arr.min() >= space.start and arr.max() < space.start + space.n))
         )
     if type(space) is Box:
         return (
             arr.shape[1:] == space.shape
             and np.can_cast(arr.dtype, space.dtype)
-            and bool(np.all(arr >= space.low) and np.all(arr <= space.high))
+            and bool((arr >= space.low).all())
+            and bool((arr <= space.high).all())
         )
     return False
 

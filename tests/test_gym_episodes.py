@@ -80,3 +80,67 @@ def test_a_box_observation_batch_is_concatenates():
         eps.policy = lambda batch: np.full(len(batch), 2)
         eps._act(obs)
     eps.close()
+
+
+class _Walk(gym.Env):
+    """Episodes of 1 to ~40 steps (each step ends the episode with probability 0.1, from
+    ``np_random``), a random reward, a cost of 1 with probability 0.02 a step, truncated by the
+    env at 25 steps when ``truncate_at`` is 25."""
+
+    observation_space = spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float64)
+    action_space = spaces.Discrete(2)
+
+    def __init__(self, truncate_at: int = 25):
+        self.truncate_at, self.t = truncate_at, 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.array([0.0, self.np_random.random()]), {}
+
+    def step(self, action):
+        self.t += 1
+        u = self.np_random.random(3)
+        info = {"cost": float(u[1] < 0.02)}
+        obs = np.array([float(self.t), u[2]])
+        return obs, float(u[0]) + int(action), bool(u[0] < 0.1), self.t >= self.truncate_at, info
+
+
+def _one_by_one(seeds, policy, max_steps):
+    """The same episodes, each alone in one env, in the plainest loop: the reference."""
+    env, rows = _Walk(), []
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        ret = cost = 0.0
+        n, failed = 0, False
+        while True:
+            action = policy(obs[None])[0]
+            obs, reward, terminated, truncated, info = env.step(action)
+            ret, cost, n = ret + reward, cost + info["cost"], n + 1
+            failed = failed or info["cost"] > 0
+            if terminated or truncated or n >= max_steps:
+                break
+        outcome = 1 if failed else (0 if terminated else 2)
+        rows.append((ret, cost, n, outcome))
+    return [np.array(col) for col in zip(*rows, strict=True)]
+
+
+@pytest.mark.parametrize("max_steps", [20, 10_000])
+@pytest.mark.parametrize("copies", [1, 3, 8, 64])
+def test_copies_in_lockstep_give_each_episode_as_run_alone(copies, max_steps):
+    """60 episodes (seeds 100..159) of 1 to 25 steps (truncated by certify's step cap at 20, or
+    by the env at 25) on 1, 3, 8 or 64 copies stepped together: return, cost, length and outcome
+    of each equal the episode run alone in one env (exactly: the same floats in the same order).
+    Fails if a copy still running drops out of the lockstep when another one ends."""
+    if "episodestest/Walk-v0" not in gym.registry:
+        gym.register("episodestest/Walk-v0", entry_point=_Walk, disable_env_checker=True)
+    policy = lambda obs: (obs[:, 1] > 0.5).astype(np.int64)  # noqa: E731
+    seeds = np.arange(100, 160)
+    eps = GymEpisodes("episodestest/Walk-v0", {}, policy, "policy", max_steps=max_steps, copies=copies)
+    got = eps.run(seeds)
+    eps.close()
+    want = _one_by_one(seeds, policy, max_steps=max_steps)
+    for name, col, ref in zip(got._fields, got, want, strict=True):
+        assert np.array_equal(col, ref), name
+    assert set(got.outcome.tolist()) == {0, 1, 2} and got.length.min() == 1
+    assert got.length.max() == min(max_steps, 25)

@@ -187,7 +187,9 @@ class GymEpisodes:
                 )
                 if ended:
                     call(self.what, lambda ended=ended: start_all(ended), lambda e: f"reset raised {e}")
-                    live = [c for c in range(copies) if slot[c] >= 0]
+                    # Only a copy that just ended can start again: the live ones stay a sorted
+                    # subset of the last (a filter of the few, not a scan of every copy).
+                    live = [c for c in live if slot[c] >= 0]
         return Episodes(
             np.asarray(ret, dtype=float),
             np.asarray(cost, dtype=float),

@@ -208,13 +208,42 @@ def evaluate_dp(
     event): ``p_fail_dp_capped``, ``p_goal_dp_capped``, ``steps_dp_capped`` (E[min(T, H)])
     and ``p_timeout_dp_capped`` (still running after H steps).
     """
-    safe, goal, unsafe = grid.kind == CELL_SAFE, grid.kind == CELL_GOAL, grid.kind == CELL_UNSAFE
+    safe = grid.kind == CELL_SAFE
     # Only the actions the policy takes in some safe cell (an unused one adds nothing: skipping
     # it changes no sum), so K headings cost what the few used ones do.
     pick = [(a, p) for a in range(kernel.mx.shape[0]) if (p := (sol.policy == a) & safe).any()]
     a0 = sol.start_action
-    d = np.outer(kernel.sx[a0], kernel.sy[a0])  # distribution after the first step
-    p_fail, p_goal, steps = float(kernel.s_out[a0]), 0.0, 1.0
+
+    def push(d: np.ndarray, p_fail: float) -> tuple[np.ndarray, float]:
+        nxt = np.zeros_like(d)
+        for a, p in pick:
+            da = np.where(p, d, 0.0)
+            if not da.any():
+                continue
+            p_fail += float(np.sum(da * kernel.out[a]))
+            nxt += kernel.mx[a].T @ da @ kernel.my[a]
+        return nxt, p_fail
+
+    first = np.outer(kernel.sx[a0], kernel.sy[a0])  # distribution after the first step
+    return propagate(grid, first, float(kernel.s_out[a0]), push, tol, max_steps, horizon)
+
+
+def propagate(
+    grid: DPGrid,
+    d: np.ndarray,
+    p_fail: float,
+    push,
+    tol: float = 1e-12,
+    max_steps: int = 1_000_000,
+    horizon: int | None = None,
+) -> dict[str, float]:
+    """``evaluate_dp``'s pass for any policy: ``d`` the distribution over cells after the first
+    step (``p_fail`` its mass out of the box), ``push(d, p_fail) -> (d', p_fail')`` one step of
+    the policy from the safe cells' mass ``d`` (adding what leaves the box to p_fail); the mass
+    reaching unsafe / goal cells is counted, the safe cells' pushed on until less than ``tol``
+    is still running (or ``max_steps`` steps). Keys as ``evaluate_dp``'s."""
+    safe, goal, unsafe = grid.kind == CELL_SAFE, grid.kind == CELL_GOAL, grid.kind == CELL_UNSAFE
+    p_goal, steps = 0.0, 1.0
     running = 1.0
     capped = None
     for t in range(max_steps):
@@ -227,14 +256,7 @@ def evaluate_dp(
         if running < tol:
             break
         steps += running
-        nxt = np.zeros_like(d)
-        for a, p in pick:
-            da = np.where(p, d, 0.0)
-            if not da.any():
-                continue
-            p_fail += float(np.sum(da * kernel.out[a]))
-            nxt += kernel.mx[a].T @ da @ kernel.my[a]
-        d = nxt
+        d, p_fail = push(d, p_fail)
     out = {"p_fail_dp": p_fail, "p_goal_dp": p_goal, "steps_dp": steps, "p_running_dp": running}
     if horizon is not None:  # not reached: every episode ended before H (or H > max_steps)
         names = ("p_fail_dp_capped", "p_goal_dp_capped", "steps_dp_capped", "p_timeout_dp_capped")

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from riskrl.envs.continuous import CELL_GOAL, CELL_SAFE, CELL_UNSAFE
-from riskrl.exact.continuous_dp import DPGrid, interval_masses
+from riskrl.envs.continuous import CELL_SAFE
+from riskrl.exact.continuous_dp import DPGrid, interval_masses, propagate
 
 
 @dataclass
@@ -80,21 +80,8 @@ def evaluate_moves(
     values within H steps), the distribution over cells pushed forward until the probability
     still running is below ``tol`` (or ``max_steps`` steps)."""
     k = move_kernel(grid, moves, start_move)
-    safe, goal, unsafe = grid.kind == CELL_SAFE, grid.kind == CELL_GOAL, grid.kind == CELL_UNSAFE
-    d = np.outer(k.sx, k.sy)  # distribution after the first step
-    p_fail, p_goal, steps = k.s_out, 0.0, 1.0
-    running = 1.0
-    capped = None
-    for t in range(max_steps):
-        p_fail += float(d[unsafe].sum())
-        p_goal += float(d[goal].sum())
-        d = np.where(safe, d, 0.0)
-        running = float(d.sum())
-        if t + 1 == horizon:  # d is the distribution after step t + 1 = H
-            capped = (p_fail, p_goal, steps, running)
-        if running < tol:
-            break
-        steps += running
+
+    def push(d: np.ndarray, p_fail: float) -> tuple[np.ndarray, float]:
         ds = d.ravel()[k.cells]
         live = np.flatnonzero(ds)  # cells the mass has not reached add nothing (early steps)
         if live.size < ds.size:
@@ -102,12 +89,9 @@ def evaluate_moves(
         else:
             mx, my, out = k.mx, k.my, k.out
         p_fail += float(ds @ out)
-        d = (mx * ds[:, None]).T @ my  # sum over cells c of d_c * outer(mx_c, my_c)
-    out_values = {"p_fail_dp": p_fail, "p_goal_dp": p_goal, "steps_dp": steps, "p_running_dp": running}
-    if horizon is not None:  # not reached: every episode ended before H (or H > max_steps)
-        names = ("p_fail_dp_capped", "p_goal_dp_capped", "steps_dp_capped", "p_timeout_dp_capped")
-        out_values |= dict(zip(names, capped or (p_fail, p_goal, steps, running), strict=True))
-    return out_values
+        return (mx * ds[:, None]).T @ my, p_fail  # sum over cells c of d_c * outer(mx_c, my_c)
+
+    return propagate(grid, np.outer(k.sx, k.sy), k.s_out, push, tol, max_steps, horizon)
 
 
 __all__ = ["MoveKernel", "evaluate_moves", "move_kernel"]

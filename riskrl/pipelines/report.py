@@ -55,7 +55,7 @@ def report(
         outcome.outs.append(_benchmark_report(Path(run), progress))
     for run in (r for r in run_dirs if r not in sweeps and r not in benches):
         dest = None if out is None else (out if len(run_dirs) == 1 else out / Path(run).resolve().name)
-        rep = report_run(Path(run), dest, fmts)
+        rep = report_run(Path(run), dest, fmts, progress)
         for line in rep.missing_lines():
             progress(line)
         for name, err in rep.errors.items():
@@ -80,7 +80,9 @@ def _place(dest: Path, staging: Path, written: list[Path]) -> list[Path]:
     return [dest / n for n in names]
 
 
-def report_run(run: Path, dest: Path | None = None, fmts: tuple[str, ...] = ("png",)) -> Report:
+def report_run(
+    run: Path, dest: Path | None = None, fmts: tuple[str, ...] = ("png",), progress: Progress = quiet
+) -> Report:
     """The figures and tables of one run into ``dest`` (default: the run directory), drawn in a
     staging directory and moved into place complete. The destination is locked for writing, a
     separate run directory for reading (it may be read-only)."""
@@ -90,7 +92,7 @@ def report_run(run: Path, dest: Path | None = None, fmts: tuple[str, ...] = ("pn
     reading = contextlib.nullcontext() if same else io.locked(run, "run report", shared=True)
     with io.locked(dest, "run report"), reading, io.staged_files(dest) as staging:
         io.check_writable(dest)
-        rep = build_report(run, staging, fmts)
+        rep = build_report(run, staging, fmts, progress=progress)
         rep.written = _place(dest, staging, rep.written)
         rep.out = dest
     return rep

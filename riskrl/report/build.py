@@ -248,9 +248,12 @@ def build_report(
     out: Path | str | None = None,
     formats: Sequence[str] = ("png",),
     only: Sequence[str] | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> Report:
-    """Write every figure and the tables of one run directory; returns what was written/skipped."""
+    """Write every figure and the tables of one run directory; returns what was written/skipped.
+    ``progress``: a line per slow step (a free-angle run's DP paths)."""
     data = load_run(run)
+    data.progress = progress
     out_dir = Path(out) if out is not None else data.path
     report = Report(data.path, out_dir)
     fig_dir = out_dir / "figures"

@@ -1,6 +1,7 @@
 """Report of a continuous run: its domain, greedy action field, noise-free and noisy rollouts
 (a free heading angle, the actor-critic: its mean-heading field, ``report.continuous_headings``,
-and the mean-heading policy's rollouts).
+the mean-heading policy's rollouts, and its paths beside the DP optimum's,
+``report.continuous_paths``).
 
 Computations use the world's model and features (``riskrl.envs.continuous``,
 ``riskrl.algorithms.features``, ``trajectories_continuous``); nothing here re-implements the
@@ -23,6 +24,7 @@ from riskrl.algorithms.heading_paths import trajectories_mean_heading
 from riskrl.algorithms.mc import trajectories_continuous
 from riskrl.envs.continuous import ACTIONS, CELL_SAFE, classify_many, free_angle
 from riskrl.report import continuous_headings as heading
+from riskrl.report import continuous_paths as free_paths
 from riskrl.report import maps as M
 from riskrl.report.data import (
     N_TRAJECTORIES,
@@ -211,12 +213,15 @@ def _rollouts(data: RunData):
 
 def fig_paths(data: RunData) -> Figure:
     params = data.need("params")
+    if free_angle(data.world.model):  # the seeds' paths per eta beside the DP optimum's
+        return free_paths.fig_paths(
+            data, _world_kwargs(data), lambda r: noise_free_path(data, params[r]), data.progress
+        )
 
     def draw(paths, ax):
         M.plot_continuous_paths(_world_kwargs(data), paths, ax=ax)
 
-    how = "mean heading, " if free_angle(data.world.model) else ""
-    return paths_figure(data, lambda r: noise_free_path(data, params[r]), draw, how)
+    return paths_figure(data, lambda r: noise_free_path(data, params[r]), draw)
 
 
 def fig_trajectories(data: RunData) -> Figure:

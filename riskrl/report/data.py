@@ -57,6 +57,7 @@ class RunData:
     multiplier: pd.DataFrame | None = None  # multiplier.csv (constrained runs)
     multiplier_summary: pd.DataFrame | None = None  # multiplier_summary.csv (constrained runs)
     missing: list[Missing] = field(default_factory=list)
+    progress: Callable[[str], None] | None = None  # a line per slow step of a figure (the CLI's)
 
     @property
     def key(self) -> str:

@@ -85,13 +85,18 @@ def dp_paths(data: RunData, progress: Callable[[str], None] | None = None) -> li
     return out
 
 
-def _seed_legend(label: str, outcomes: np.ndarray, steps: np.ndarray, color: str) -> list[Line2D]:
-    """The legend of one eta's seeds: how many reach G (median steps), fail (x), time out."""
+def _seed_legend(
+    label: str, outcomes: np.ndarray, steps: np.ndarray, color: str, p_fail: float | None = None
+) -> list[Line2D]:
+    """The legend of one eta's seeds: how many reach G (median steps), fail (x), time out;
+    ``p_fail``: the seeds' mean Monte Carlo P_fail (risk_summary.csv), if estimated."""
     n = len(outcomes)
     goal = outcomes == OUTCOME_GOAL
     text = f"{label}: {int(goal.sum())}/{n} seeds reach G"
     if goal.any():
         text += f", median {np.median(steps[goal]):g} steps"
+    if p_fail is not None:
+        text += f"\n(with noise: MC P_fail {p_fail:.3f}, mean over seeds)"
     handles = [Line2D([], [], color=color, lw=1.2, label=text)]
     n_fail = int((outcomes == OUTCOME_FAIL).sum())
     if n_fail:
@@ -122,9 +127,11 @@ def plot_free_angle_paths(
     label: str,
     dp: dict | None = None,
     ax: Axes | None = None,
+    p_fail: float | None = None,
 ) -> Axes:
     """One eta's panel: each seed's path (points (T, 2), outcome) thin in ``color``, the DP
-    optimum's path ``dp`` (``dp_paths``' dict) thick, black and dashed, and a short legend."""
+    optimum's path ``dp`` (``dp_paths``' dict) thick, black and dashed, and a short legend
+    (``p_fail``: the seeds' mean MC P_fail, if known)."""
     ax = M.plot_continuous_world(**world, ax=ax)
     for pts, outcome in seed_paths:
         ax.plot(pts[:, 0], pts[:, 1], color=color, lw=0.9, alpha=0.55, zorder=4)
@@ -134,17 +141,27 @@ def plot_free_angle_paths(
             ax.plot(*pts[-1], marker="o", mfc="none", color=color, ms=6, zorder=5)
     outcomes = np.array([o for _, o in seed_paths], dtype=np.int64)
     steps = np.array([len(p) - 1 for p, _ in seed_paths], dtype=np.int64)
-    handles = _seed_legend(label, outcomes, steps, color)
+    handles = _seed_legend(label, outcomes, steps, color, p_fail)
     if dp is not None:
         pts = dp["points"]
         ax.plot(pts[:, 0], pts[:, 1], color="k", lw=2.4, ls="--", zorder=6, marker="o", ms=2.5)
         if dp["outcome"] != OUTCOME_GOAL:
             ax.plot(*pts[-1], marker="x", color="k", ms=10, mew=2.5, zorder=7)
         end = {OUTCOME_GOAL: f"G in {len(pts) - 1} steps", OUTCOME_FAIL: "unsafe", OUTCOME_TIMEOUT: "no end"}
-        text = f"DP optimum ({dp['k']}): P_fail {dp['p_fail_dp']:.3f} ({end[dp['outcome']]})"
+        text = f"DP optimum ({dp['k']}): DP P_fail {dp['p_fail_dp']:.3f} ({end[dp['outcome']]})"
         handles.append(Line2D([], [], color="k", lw=2.4, ls="--", label=text))
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), frameon=False, fontsize=8)
     return ax
+
+
+def _mc_p_fail(data: RunData, group: float) -> float | None:
+    """The mean over the group's seeds of risk_summary.csv's Monte Carlo P_fail (None without)."""
+    rs = data.risk_summary
+    if rs is None or "p_fail_mc" not in rs:
+        return None
+    values = data.frame(rs, group)["p_fail_mc"].to_numpy(float)
+    values = values[np.isfinite(values)]
+    return float(values.mean()) if values.size else None
 
 
 def fig_paths(
@@ -160,8 +177,9 @@ def fig_paths(
     fig, axes = panels(len(data.groups), PANEL)
     for e, (ax, g) in enumerate(zip(axes, data.groups, strict=True)):
         rows = range(*data.rows(e).indices(runs.n))
+        seeds = [noise_free(r) for r in rows]
         plot_free_angle_paths(
-            world, [noise_free(r) for r in rows], F.eta_color(e), data.label(g), dps.get(float(g)), ax
+            world, seeds, F.eta_color(e), data.label(g), dps.get(float(g)), ax, _mc_p_fail(data, g)
         )
         ax.set_title(data.label(g), fontsize=11)
     dp_text = (

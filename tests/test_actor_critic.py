@@ -337,7 +337,7 @@ def test_mean_heading_at_the_start_turns_to_the_goal():
 # The commands: train.algorithm actor_critic, estimate-risk --method mc
 
 
-def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
+def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path, monkeypatch):
     """experiments/quick-continuous-ac.yaml at 2 seeds x 300 episodes: train writes the weights
     (R, 2, F) and train.csv's v / mu columns; estimate-risk --method mc writes P_fail of the
     mean-heading policy, equal to mc_mean_heading's on the same streams; td is refused (exit 2)."""
@@ -373,7 +373,11 @@ def test_train_and_estimate_risk_mc_on_the_quick_experiment(tmp_path):
     res = cli.invoke(app, ["estimate-risk", str(out), "--method", "td", "--set", "risk.episodes=200"])
     assert res.exit_code == 0, res.output
     assert pd.read_csv(out / "risk_summary.csv")["p_fail_td"].between(0, 1.05).all()
-    # report: the heading field and the mean-heading paths are drawn (tests/test_angle_policies.py)
+    # report: the heading field and the mean-heading paths are drawn (tests/test_angle_policies.py),
+    # the paths figure's DP optimum at 30 cells per axis (tests/test_free_angle_paths.py)
+    from riskrl.report import continuous_paths
+
+    monkeypatch.setattr(continuous_paths, "RESOLUTION", 30)
     res = cli.invoke(app, ["report", str(out)])
     assert res.exit_code == 0, res.output
     assert "skipped policy" not in res.output

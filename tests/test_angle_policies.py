@@ -385,13 +385,17 @@ def test_the_heading_field_is_the_circular_mean_of_the_seeds():
     np.testing.assert_allclose(agreement[ok], math.cos(0.1), atol=1e-9)
 
 
-def test_report_draws_an_actor_critic_run(tmp_path):
+def test_report_draws_an_actor_critic_run(tmp_path, monkeypatch):
     """quick-continuous-ac.yaml at 2 seeds x 300 episodes: riskrl report draws the heading
-    field, the mean-heading paths and noisy episodes (before: skipped with a line)."""
+    field, the mean-heading paths and noisy episodes (before: skipped with a line); the paths
+    figure's DP optimum at 8 headings and 30 cells per axis (tests/test_free_angle_paths.py)."""
+    from riskrl.report import continuous_paths
     from tests.conftest import ROOT
 
+    monkeypatch.setattr(continuous_paths, "RESOLUTION", 30)
     out = tmp_path / "run"
     sets = ["--set", "train.episodes=300", "--set", "train.seeds=2", "--set", "risk.mc_episodes=100"]
+    sets += ["--set", "env.actions.reference_headings=8"]
     cli = CliRunner()
     res = cli.invoke(
         app, ["train", str(ROOT / "experiments" / "quick-continuous-ac.yaml"), "--out", str(out), *sets]

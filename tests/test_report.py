@@ -108,7 +108,7 @@ def test_several_runs_go_to_out_by_name(grid_run, train_only_run, tmp_path, monk
 
     calls = []
 
-    def fake(run, dest, formats):
+    def fake(run, dest, formats, progress=None):
         calls.append((run, dest, formats))
         return B.Report(run, dest)
 

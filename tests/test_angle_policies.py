@@ -406,6 +406,13 @@ def test_report_draws_an_actor_critic_run(tmp_path, monkeypatch):
     assert "continuous-heading" not in res.output and "skipped policy" not in res.output
     for name in ("policy", "paths_noise_free", "trajectories_noisy"):
         assert (out / "figures" / f"{name}.png").stat().st_size > 10_000
+    # The value curve: the critic's V(I) per eta (was an empty panel: no action to follow).
+    from riskrl.report.build import fig_q_convergence
+    from riskrl.report.data import load_run
+
+    fig = fig_q_convergence(load_run(out))
+    labels = [line.get_label() for ax in fig.axes for line in ax.get_lines()]
+    assert labels == ["V(I), mean ± 1 sd of 2 seeds"] * 2, labels
 
 
 def test_certify_a_gym_target_with_box_heading_actions(corridor, tmp_path):

@@ -90,6 +90,9 @@ def fig_q_convergence(data: RunData) -> Figure:
     exact = data.optimal
     diverged = _diverged_runs(train, data.key)  # their weights ran away: left out of the bands
     followed = data.world.report_actions
+    # The actor-critic follows no action: its critic's value at I, V(I) (train.csv's q_start_v).
+    name = "Q(I, {a})" if followed or "q_start_v" not in train else "V(I)"
+    followed = followed or (() if "q_start_v" not in train else ("v",))
     fig, axes = panels(len(data.groups), CURVE_PANEL)
     for ax, eta in zip(axes, data.groups, strict=True):
         mine = _drop_runs(data.frame(train, eta), diverged, data.key)
@@ -113,12 +116,12 @@ def fig_q_convergence(data: RunData) -> Figure:
             ax.set_xticks([])
             ax.set_yticks([])
             continue
-        F.plot_q_convergence(bands, data.n_seeds - n_bad, ref, ax=ax, title=title)
+        F.plot_q_convergence(bands, data.n_seeds - n_bad, ref, ax=ax, title=title, name=name)
     ref_text = "; exact Q* dashed (value iteration)" if exact else ""
+    curves = " and ".join(name.format(a=a) for a in followed)
     suptitle(
         fig,
-        f"{data.exp.name}: {' and '.join(f'Q(I, {a})' for a in followed)} while learning, mean ± 1 sd over "
-        f"{seeds_text(data)} (band){ref_text}",
+        f"{data.exp.name}: {curves} while learning, mean ± 1 sd over {seeds_text(data)} (band){ref_text}",
         fontsize=10,
     )
     return fig

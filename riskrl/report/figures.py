@@ -120,15 +120,17 @@ def plot_q_convergence(
     exact: Mapping[str, float] | None = None,
     ax: Axes | None = None,
     title: str | None = None,
+    name: str = "Q(I, {a})",
 ) -> Axes:
     """Q(I, a) over episodes, mean +/- 1 sd over seeds, per action; exact Q* dashed.
 
-    bands: action name -> DataFrame (episode, mean, sd) from ``data.seed_band``.
+    bands: action name -> DataFrame (episode, mean, sd) from ``data.seed_band``. name: the
+    curve's name for action a (the actor-critic's critic: ``V(I)``).
     """
     ax = ax or new_axes()
     colors = {a: ACTION_COLORS.get(a, f"C{i}") for i, a in enumerate(bands)}  # N/W/S/E keep theirs
     for a, band in bands.items():
-        plot_band(ax, band, colors[a], f"Q(I, {a}), mean ± 1 sd of {seeds_text(_n(band, n_seeds))}")
+        plot_band(ax, band, colors[a], f"{name.format(a=a)}, mean ± 1 sd of {seeds_text(_n(band, n_seeds))}")
     refs = []
     for a, q in (exact or {}).items():
         if a in bands and np.isfinite(q):
@@ -136,7 +138,7 @@ def plot_q_convergence(
             refs.append(q)
     _robust_ylim(ax, list(bands.values()), refs)
     episode_axis(ax)
-    ax.set_ylabel("Q(I, a)")
+    ax.set_ylabel(name.format(a="a"))
     if title:
         ax.set_title(title)
     ax.legend(fontsize=8, loc="lower right")

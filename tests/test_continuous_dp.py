@@ -196,3 +196,40 @@ def test_reference_breakpoints_finds_routes_between_sweep_points(paper):
     assert 0.58 < w["p_fail"].min() and w["p_fail"].max() < 0.61
     assert w["eta_low"].min() == pytest.approx(5.9, abs=0.05)
     assert w["eta_high"].max() == pytest.approx(14.485, abs=0.01)
+
+
+def test_the_dp_sweep_is_solved_once_per_reference_world_and_eta_max(monkeypatch):
+    """ContinuousWorld.dp_sweep (the benchmark asks for it per world, Delta and tune run): two
+    worlds that differ only in training options share one computation; another eta_max, step
+    cost or noise is computed anew; a caller's change to the returned frame does not reach the
+    next caller. Fails if the memo is keyed too loosely (wrong frames shared) or not at all."""
+    from riskrl.base.config import load_experiment
+    from riskrl.worlds import continuous as wc
+    from tests.conftest import ROOT
+
+    calls = []
+
+    def fake(self, eta_max, ref, progress=None, n_eta=0):
+        calls.append((self.exp.env.noise_std, self.exp.rewards.step_cost, eta_max))
+        return pd.DataFrame({"p_fail": [0.5], "travel_return": [float(len(calls))]})
+
+    monkeypatch.setattr(wc, "_SWEEPS", {})
+    monkeypatch.setattr(wc.ContinuousWorld, "dp_breakpoints", fake)
+    monkeypatch.setattr(wc.ContinuousWorld, "dp_reference", lambda self, resolution=None: None)
+    exp = load_experiment(ROOT / "experiments" / "quick-continuous-ac.yaml")
+
+    def world(**sets):
+        raw = exp.model_dump()
+        for key, value in sets.items():
+            section, name = key.split("__")
+            raw[section][name] = value
+        return world_of(validate(raw, "test"))
+
+    first = world().dp_sweep(200)
+    first.loc[0, "p_fail"] = 9.0  # the caller's copy
+    again = world(train__seeds=7).dp_sweep(200)
+    assert len(calls) == 1 and again["p_fail"].tolist() == [0.5]
+    world().dp_sweep(100)
+    world(rewards__step_cost=2.0).dp_sweep(200)
+    world(env__noise_std=0.05).dp_sweep(200)
+    assert len(calls) == 4, calls

@@ -65,6 +65,11 @@ if TYPE_CHECKING:
     import pandas as pd
 
 
+# dp_sweep's results in this process: (reference world JSON, step cost, goal reward, eta_max) ->
+# breakpoints frame.
+_SWEEPS: dict[tuple, pd.DataFrame] = {}
+
+
 class ContinuousWorld(World):
     name = "continuous"
     action_names = ACTIONS
@@ -211,8 +216,16 @@ class ContinuousWorld(World):
         )
 
     def dp_sweep(self, eta_max: float, progress: Progress = quiet) -> pd.DataFrame:
-        """breakpoints.csv of the DP eta sweep on [0, eta_max] at the sweep resolution."""
-        return self.dp_breakpoints(float(eta_max), self.dp_reference(SWEEP_RESOLUTION), progress)
+        """breakpoints.csv of the DP eta sweep on [0, eta_max] at the sweep resolution. A pure
+        function of the reference's world, rewards and eta_max, so computed once per process
+        for each (the benchmark asks for it per world, Delta and tune run; worlds that differ
+        only in training options share it) and returned as a copy."""
+        rw = self.exp.rewards
+        key = (reference_env(self.exp.env).model_dump_json(), rw.step_cost, rw.goal_reward, float(eta_max))
+        if key not in _SWEEPS:
+            ref = self.dp_reference(SWEEP_RESOLUTION)
+            _SWEEPS[key] = self.dp_breakpoints(float(eta_max), ref, progress)
+        return _SWEEPS[key].copy()
 
     def reference_breakpoints(self, eta_max: float, progress: Progress = quiet) -> pd.DataFrame:
         """The DP eta sweep at the sweep resolution on [0, max(1, eta_max)]."""

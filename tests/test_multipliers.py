@@ -122,3 +122,26 @@ def test_eta_converges_near_the_lp_multiplier(method):
     assert (round(float(final.mean()), 2), round(float(final.std(ddof=1)), 2)) == (eta_mean, eta_sd), final
     assert round(float(mix.mean()), 3) == p_mix, mix
     assert (mix <= 0.4).sum() == feasible, mix
+
+
+def test_a_greedy_cost_is_the_tracked_value_not_the_training_episodes():
+    """constraint.cost: greedy (MultiplierSpec.greedy_cost): the update's cost is track's value
+    of each chunk's greedy policy. With track = 0.9 everywhere, dual ascent (lr 2, Delta 0.4,
+    eta_init 5) must climb exactly 2 * (0.9 - 0.4) = 1.0 per update: eta_k = 5 + k, whatever
+    the training episodes did; fail_frac still logs the training episodes' failure fraction
+    (the same as without greedy_cost in the first chunk). Without track: refused. Fails if the
+    cost is still the training fraction, or the tracked value is used one chunk late."""
+    exp, world, values, rewards, settings, streams = _setup(3000, 2)
+    spec = MultiplierSpec(method="dual", lr=2.0, eta_init=5.0, update_every=500, greedy_cost=True)
+    track = lambda policy, k: np.full(len(policy), 0.9)  # noqa: E731
+    delta = np.full(2, 0.4)
+    res = q_learning_online(world.model, rewards, delta, values, values, settings, spec, streams, track)
+    np.testing.assert_allclose(res.eta, np.tile(5.0 + np.arange(6), (2, 1)), rtol=0, atol=1e-12)
+    assert res.final_eta == pytest.approx([11.0, 11.0])
+    plain = q_learning_online(
+        world.model, rewards, delta, values, values, settings, spec._replace(greedy_cost=False), streams
+    )
+    np.testing.assert_array_equal(res.fail_frac[:, 0], plain.fail_frac[:, 0])
+    assert not np.allclose(plain.eta, res.eta)
+    with pytest.raises(ValueError, match="greedy_cost needs track"):
+        q_learning_online(world.model, rewards, delta, values, values, settings, spec, streams)

@@ -61,8 +61,8 @@ def _spec_class():
     """The NamedTuple of every setting of ``base.multiplier_methods`` (the registry, where the
     defaults are declared), with ``method`` first and ``timeout_fails`` after the gains."""
     gains = multiplier_methods.all_gains()
-    names = ["method", *(g.name for g in gains[:-1]), "timeout_fails", gains[-1].name]
-    defaults = [multiplier_methods.DEFAULT, *(g.default for g in gains[:-1]), True, gains[-1].default]
+    names = ["method", *(g.name for g in gains[:-1]), "timeout_fails", gains[-1].name, "greedy_cost"]
+    defaults = [multiplier_methods.DEFAULT, *(g.default for g in gains[:-1]), True, gains[-1].default, False]
     return namedtuple("MultiplierSpec", names, defaults=defaults)
 
 
@@ -70,17 +70,21 @@ class MultiplierSpec(_spec_class()):
     """How eta is learned (see the module docstring for the update rules and defaults): the
     ``method`` (a name of ``base.multiplier_methods.METHODS``), every method's gains,
     ``update_every`` (episodes per update, a multiple of train.log_every), ``timeout_fails`` (a
-    capped episode counts as a failure: risk.timeout: fail) and ``snapshots`` (greedy policies
-    kept from the last updates)."""
+    capped episode counts as a failure: risk.timeout: fail), ``snapshots`` (greedy policies
+    kept from the last updates) and ``greedy_cost`` (the update's cost is ``track``'s value of
+    the chunk's greedy policy, not the training episodes' failure fraction: constraint.cost)."""
 
     __slots__ = ()
 
     @classmethod
-    def from_config(cls, gains, method: str, timeout_fails: bool) -> MultiplierSpec:
+    def from_config(
+        cls, gains, method: str, timeout_fails: bool, greedy_cost: bool = False
+    ) -> MultiplierSpec:
         """From a validated gains section (``base.config.Multiplier``, or an experiment's
         ``Constraint``, whose other keys are not the kernel's)."""
-        own = {k: getattr(gains, k) for k in cls._fields if k not in ("method", "timeout_fails")}
-        return cls(method=method, timeout_fails=timeout_fails, **own)
+        kernel = ("method", "timeout_fails", "greedy_cost")
+        own = {k: getattr(gains, k) for k in cls._fields if k not in kernel}
+        return cls(method=method, timeout_fails=timeout_fails, greedy_cost=greedy_cost, **own)
 
 
 def initial_state(spec: MultiplierSpec, n_runs: int) -> MultiplierState:
@@ -146,11 +150,14 @@ def learn_online(
 ) -> OnlineResult:
     """Run ``learner`` in chunks of ``spec.update_every`` episodes, updating each run's eta
     against its ``delta`` after every chunk. ``track(policy, k)`` (optional) gives a value per
-    run, e.g. the exact P_fail, of the greedy policies after chunk k."""
+    run, e.g. the exact P_fail, of the greedy policies after chunk k; with ``spec.greedy_cost``
+    that value is the update's cost (the training episodes' failure fraction is still logged)."""
     episodes, log_every = learner.episodes, learner.settings.log_every
     chunk = int(spec.update_every)
     if chunk < 1 or chunk % log_every:
         raise ValueError(f"update_every {chunk} must be a positive multiple of log_every {log_every}")
+    if spec.greedy_cost and track is None:
+        raise ValueError("greedy_cost needs track: the greedy policy's P_fail is the cost")
     delta = np.asarray(delta, dtype=float)
     etas, fails, snaps, tracked = [], [], [], []
     state = initial_state(spec, len(delta))
@@ -169,6 +176,8 @@ def learn_online(
         snaps = [*snaps, policy][-spec.snapshots :]
         tracked.append(track(policy, len(etas) - 1) if track else np.full(len(delta), np.nan))
         stopped = np.isnan(cost)  # diverged: no episode, no cost; the multiplier is held
+        if spec.greedy_cost:
+            cost = np.asarray(tracked[-1], dtype=float)
         new = update(spec, state, np.where(stopped, delta, cost), delta)
         state = hold(new, state, stopped) if stopped.any() else new
     params, log, diverged = learner.result()

@@ -132,12 +132,24 @@ class Constraint(Multiplier):
     section); every ``update_every`` training episodes each run's eta is updated from the
     block's failure fraction (a capped episode counts as a failure with ``risk.timeout: fail``)
     by ``method``. ``eval_episodes``: Monte Carlo rollouts of each greedy snapshot where the
-    model is not known exactly (continuous worlds); grids evaluate them exactly.
+    model is not known exactly (continuous worlds); grids evaluate them exactly. ``cost``: what
+    the update compares with Delta, ``training`` (the block's training episodes from the start,
+    the default) or ``greedy`` (the P_fail of the block's greedy policy, as tracked: exact on
+    grids, ``eval_episodes`` Monte Carlo rollouts elsewhere; for a learner whose behaviour
+    policy stays far riskier than its greedy one, as the actor-critic's fixed-std Gaussian).
     """
 
     delta: list[Annotated[Float, Field(gt=0.0, lt=1.0)]]
     method: Literal[multiplier_methods.NAMES] = multiplier_methods.DEFAULT  # type: ignore[valid-type]
     eval_episodes: PositiveInt = 1000
+    cost: Literal["training", "greedy"] = "training"
+
+    @model_serializer(mode="wrap")
+    def _leave_out_default_cost(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        out = handler(self)
+        if self.cost == "training":
+            out.pop("cost", None)  # the default: config.yaml as before
+        return out
 
     @field_validator("delta", mode="before")
     @classmethod

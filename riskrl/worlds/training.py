@@ -96,7 +96,8 @@ def load_online(world: World, delta, rewards, settings, values, streams, spec) -
     """One episode of the first run with an online multiplier: loads (or compiles) the
     kernels from the JIT cache, so that what is timed next is their execution."""
     one = settings._replace(log_every=1)
-    learn_online(world, delta[:1], rewards, one, values[:1], streams[:1], spec._replace(update_every=1))
+    warm = spec._replace(update_every=1, greedy_cost=False)  # no tracking for the one episode
+    learn_online(world, delta[:1], rewards, one, values[:1], streams[:1], warm)
 
 
 def train_online(
@@ -106,7 +107,7 @@ def train_online(
     multiplier's log, each update's greedy P_fail (``World.online_values``) and the last snapshots."""
     exp = world.exp
     tr, con = exp.train if tr is None else tr, exp.constraint
-    spec = MultiplierSpec.from_config(con, con.method, exp.risk.timeout == "fail")
+    spec = MultiplierSpec.from_config(con, con.method, exp.risk.timeout == "fail", con.cost == "greedy")
     progress(
         f"train: {learner(world).text(world)} with eta learned online ({con.method}, an update every "
         f"{con.update_every:,} episodes), {len(runs.groups)} Delta x {len(runs.seeds)} seeds x "

@@ -60,10 +60,10 @@ from riskrl.worlds.foreign import (
     Selection,
     call_foreign,
     column,
-    describe_exception,
     load_callable,
     plain,
     read_csv,
+    returned_array,
     select,
     selected_delta,
     source_of,
@@ -169,18 +169,7 @@ def angles_of(pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:
 def policy_speed_moves(out: object, n: int, what: str) -> tuple[np.ndarray, np.ndarray]:
     """(angles wrapped to [-pi, pi), speeds) from what a policy of a speed world returned for n
     states: (n, 2) finite floats, speeds in [0, 1] (module docstring); BadInput else."""
-    if isinstance(out, tuple) and len(out) == 2 and np.shape(out[0]) == (n, 2):
-        raise BadInput(
-            f"{what}: returned a tuple (actions, {type(out[1]).__name__}), as Stable-Baselines3's "
-            "model.predict does; return only the actions, e.g. model.predict(states)[0]"
-        )
-    try:
-        a = np.asarray(out)
-    except Exception as e:  # a ragged sequence, an object whose __array__ raises
-        raise BadInput(
-            f"{what}: returned a {type(out).__name__} that is not an array of {n} (angle, speed) rows "
-            f"({describe_exception(e)})"
-        ) from None
+    a = returned_array(out, what, ((n, 2),), "actions", f"{n} (angle, speed) rows")
     if a.shape in ((n,), (n, 1)):
         raise BadInput(
             f"{what}: returned shape {a.shape} for {n} states; this world's action is (angle, speed): "
@@ -211,18 +200,7 @@ def policy_speed_moves(out: object, n: int, what: str) -> tuple[np.ndarray, np.n
 def policy_angles(out: object, n: int, what: str) -> np.ndarray:
     """(n,) float64 angles wrapped to [-pi, pi) from what a policy returned for n states
     (module docstring); BadInput if it is not n finite angles."""
-    if isinstance(out, tuple) and len(out) == 2 and np.shape(out[0]) in ((n,), (n, 1)):
-        raise BadInput(
-            f"{what}: returned a tuple (angles, {type(out[1]).__name__}), as Stable-Baselines3's "
-            "model.predict does; return only the angles, e.g. model.predict(states)[0]"
-        )
-    try:
-        a = np.asarray(out)
-    except Exception as e:  # a ragged sequence, an object whose __array__ raises
-        raise BadInput(
-            f"{what}: returned a {type(out).__name__} that is not an array of {n} angles "
-            f"({describe_exception(e)})"
-        ) from None
+    a = returned_array(out, what, ((n,), (n, 1)), "angles", f"{n} angles")
     if a.shape == (n, 2):
         raise BadInput(
             f"{what}: returned shape ({n}, 2) (angle, speed?) for {n} states; this world's action is "

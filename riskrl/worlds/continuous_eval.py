@@ -57,10 +57,10 @@ from riskrl.worlds.foreign import (
     action_indices,
     call_foreign,
     column,
-    describe_exception,
     load_callable,
     plain,
     read_csv,
+    returned_array,
     select,
     selected_delta,
     source_of,
@@ -119,19 +119,8 @@ def policy_actions(out: object, n: int, what: str, names: tuple[str, ...] = ACTI
     Stable-Baselines3's ``model.predict`` returns, is refused with the fix rather than unpacked:
     riskrl does not guess what a tuple means."""
     top = f"0..{len(names) - 1}"
-    if isinstance(out, tuple) and len(out) == 2:
-        if np.shape(out[0]) in ((n,), (n, 1)):  # not a scalar action: not a tuple of 2 actions
-            raise BadInput(
-                f"{what}: returned a tuple (actions, {type(out[1]).__name__}), as Stable-Baselines3's "
-                "model.predict does; return only the actions, e.g. model.predict(states)[0]"
-            )
-    try:
-        a = np.asarray(out)
-    except Exception as e:  # a ragged sequence, an object whose __array__ raises
-        raise BadInput(
-            f"{what}: returned a {type(out).__name__} that is not an array of {n} actions "
-            f"({describe_exception(e)})"
-        ) from None
+    # (n,) or (n, 1) first: a tuple of 2 scalar actions is 2 actions, not (actions, state)
+    a = returned_array(out, what, ((n,), (n, 1)), "actions", f"{n} actions")
     if a.shape != (n,):
         raise BadInput(f"{what}: returned shape {a.shape} for {n} states; expected ({n},) actions {top}")
     if a.dtype.kind == "f":

@@ -192,6 +192,26 @@ def foreign_calls() -> Iterator[Callable[[str, Callable[[], Any], Callable[[str]
         yield call
 
 
+def returned_array(out: object, what: str, shapes: tuple, short: str, noun: str) -> np.ndarray:
+    """What a policy callable returned, as an array. A 2-tuple whose first item has one of
+    ``shapes``, as Stable-Baselines3's ``model.predict`` returns (actions, state), is refused
+    with the fix (``short``: what to return instead, e.g. "actions"), not unpacked: riskrl does
+    not guess what a tuple means; something NumPy cannot make an array of is refused naming
+    ``noun`` (e.g. "30 actions")."""
+    if isinstance(out, tuple) and len(out) == 2 and np.shape(out[0]) in shapes:
+        raise BadInput(
+            f"{what}: returned a tuple ({short}, {type(out[1]).__name__}), as Stable-Baselines3's "
+            f"model.predict does; return only the {short}, e.g. model.predict(states)[0]"
+        )
+    try:
+        return np.asarray(out)
+    except Exception as e:  # a ragged sequence, an object whose __array__ raises
+        raise BadInput(
+            f"{what}: returned a {type(out).__name__} that is not an array of {noun} "
+            f"({describe_exception(e)})"
+        ) from None
+
+
 def plain(value: Any) -> str:
     """A value as a message shows it: ``1.0``, ``'X'`` (not ``np.float64(1.0)``)."""
     if isinstance(value, np.generic):

@@ -111,12 +111,28 @@ class StepReward(NamedTuple):
 
 
 @jit
+def _land(model, reward, max_steps, i, x, y, x2, y2, state, steps, prev_done, flags):
+    """Copy i moved from (x, y) to (x2, y2): its new point, step count, reward and end flags
+    (what every continuous step does after its move)."""
+    kind = classify(model.box, model.obstacles, model.goals, model.segment, x, y, x2, y2)
+    state[i, 0] = x2
+    state[i, 1] = y2
+    steps[i] += 1
+    r = -reward.step_cost
+    if kind == CELL_GOAL:
+        r += reward.goal_reward
+    elif kind == CELL_UNSAFE:
+        r -= reward.eta
+    flags.reward[i] = r
+    _finish(flags, i, kind, steps[i], max_steps, prev_done)
+
+
+@jit
 def _continuous_steps(model, reward, max_steps, actions, noise, state, steps, prev_done, flags):
     """One step of every copy. state: (N, 2) points; noise: (N, 2) standard normals.
 
     reward: StepReward (lambda, R^G, eta).
     """
-    box, obstacles, goals, segment = model.box, model.obstacles, model.goals, model.segment
     beta, sigma = model.moves, model.noise_std
     for i in range(state.shape[0]):
         if prev_done[i]:
@@ -127,17 +143,7 @@ def _continuous_steps(model, reward, max_steps, actions, noise, state, steps, pr
         x = state[i, 0]
         y = state[i, 1]
         x2, y2 = move(beta, sigma, x, y, actions[i], noise[i, 0], noise[i, 1])
-        kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
-        state[i, 0] = x2
-        state[i, 1] = y2
-        steps[i] += 1
-        r = -reward.step_cost
-        if kind == CELL_GOAL:
-            r += reward.goal_reward
-        elif kind == CELL_UNSAFE:
-            r -= reward.eta
-        flags.reward[i] = r
-        _finish(flags, i, kind, steps[i], max_steps, prev_done)
+        _land(model, reward, max_steps, i, x, y, x2, y2, state, steps, prev_done, flags)
 
 
 @jit
@@ -146,7 +152,6 @@ def _angle_steps(model, reward, max_steps, thetas, speeds, noise, state, steps, 
     float64 radians, speeds (N,) the speed factors (ones without a speed factor), the step
     ``move_heading`` (which wraps the angles to [-pi, pi) and clips the speeds to [0, 1]; at
     speed 1 bit for bit ``move_angle``)."""
-    box, obstacles, goals, segment = model.box, model.obstacles, model.goals, model.segment
     beta, sigma = model.step, model.noise_std
     for i in range(state.shape[0]):
         if prev_done[i]:
@@ -157,17 +162,7 @@ def _angle_steps(model, reward, max_steps, thetas, speeds, noise, state, steps, 
         x = state[i, 0]
         y = state[i, 1]
         x2, y2 = move_heading(beta, sigma, x, y, thetas[i], speeds[i], noise[i, 0], noise[i, 1])
-        kind = classify(box, obstacles, goals, segment, x, y, x2, y2)
-        state[i, 0] = x2
-        state[i, 1] = y2
-        steps[i] += 1
-        r = -reward.step_cost
-        if kind == CELL_GOAL:
-            r += reward.goal_reward
-        elif kind == CELL_UNSAFE:
-            r -= reward.eta
-        flags.reward[i] = r
-        _finish(flags, i, kind, steps[i], max_steps, prev_done)
+        _land(model, reward, max_steps, i, x, y, x2, y2, state, steps, prev_done, flags)
 
 
 class _WorldVectorEnv(CapInSpec, VectorEnv):

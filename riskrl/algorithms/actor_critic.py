@@ -96,7 +96,6 @@ from riskrl.envs.continuous import (
 ACTOR, CRITIC = 0, 1  # rows of a run's weights (2, F): the policy mean's, the critic's
 SPEED = 2  # with a speed factor, the third row (3, F): the speed head's mean mu_u
 LOG_COLUMNS = ("v_start", "mu_start")  # the log's q_start columns
-SPEED_LOG_COLUMNS = (*LOG_COLUMNS, "speed_start")  # with a speed factor
 
 
 def n_rows(model: ContinuousModel) -> int:
@@ -463,7 +462,6 @@ __all__ = [
     "CRITIC",
     "SPEED",
     "LOG_COLUMNS",
-    "SPEED_LOG_COLUMNS",
     "n_rows",
     "speed_of",
     "ActorCriticLearner",

@@ -15,9 +15,16 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from riskrl.algorithms.actor_critic import speed_of
+from riskrl.algorithms.actor_critic import SPEED, speed_of
 from riskrl.algorithms.common import Chunker, TDSpec, argmax_first, episode_chunks, interleaved, n_blocks
-from riskrl.algorithms.features import TILE, FeatureSpec, active_index, active_value, tile_policy_table
+from riskrl.algorithms.features import (
+    TILE,
+    FeatureSpec,
+    action_value,
+    active_index,
+    active_value,
+    tile_policy_table,
+)
 from riskrl.base.jit import jit_parallel
 from riskrl.base.rng import ZIG, draw, load, normal, store
 from riskrl.envs.continuous import ContinuousModel, classify, move, move_heading
@@ -344,9 +351,7 @@ def _td_heading(model, spec, std, weights, alpha, settings, rng, v, log_v, steps
                     theta += std * z
                 speed_v = 1.0  # no speed factor: move_heading at v = 1 is move_angle bit for bit
                 if speed:
-                    u = 0.0
-                    for k in range(n_active):
-                        u += wr[2, idx[cur, k]] * val[cur, k]
+                    u = action_value(wr, SPEED, idx, val, cur, n_active)
                     if std > 0.0:
                         rs, z = normal(rs, zig)
                         u += std * z

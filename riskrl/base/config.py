@@ -185,10 +185,10 @@ class ActorCriticOptions(_Model):
     episode to ``std_final`` in the last (``algorithms.actor_critic.std_values``; unset: fixed);
     ``risk_policy``: the policy TD(0) and Monte Carlo judge, the greedy mean heading theta = mu(s)
     (``mean``, reported by default) or the Gaussian policy the actor-critic samples from at the
-    end of training (``stochastic``). An online multiplier's cost is always the failure rate of
-    the training episodes from I, i.e. of the policy sampled then. Defaults chosen by measurement
-    (docs/continuous-results.md); the first version (std 0.5, actor_ratio 0.05, explore 0,
-    natural false) learned to fail at once."""
+    end of training (``stochastic``). An online multiplier's cost is the failure rate of the
+    training episodes from I, i.e. of the policy sampled then, unless ``constraint.cost:
+    greedy``. Defaults chosen by measurement (docs/continuous-results.md); the first version
+    (std 0.5, actor_ratio 0.05, explore 0, natural false) learned to fail at once."""
 
     std: Annotated[Float, Field(gt=0.0)] = 0.35
     actor_ratio: Annotated[Float, Field(gt=0.0)] = 0.1

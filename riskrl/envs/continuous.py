@@ -70,7 +70,6 @@ __all__ = [
     "move_angle",
     "wrap_angle",
     "move_many",
-    "move_angle_many",
     "wrap_angles",
     "segment_hits_rect",
 ]
@@ -330,17 +329,6 @@ def classify_many(box, obstacles, goals, segment, x, y, x2, y2):
     for i in range(x.shape[0]):
         kinds[i] = classify(box, obstacles, goals, segment, x[i], y[i], x2[i], y2[i])
     return kinds
-
-
-@jit
-def move_angle_many(step, noise_std, x, y, thetas, n1, n2):
-    """``move_angle`` of every element: (n,) arrays in, the (n,) end points out (bit for bit
-    ``move_angle``'s, element by element)."""
-    x2 = np.empty(x.shape[0])
-    y2 = np.empty(x.shape[0])
-    for i in range(x.shape[0]):
-        x2[i], y2[i] = move_angle(step, noise_std, x[i], y[i], thetas[i], n1[i], n2[i])
-    return x2, y2
 
 
 @jit

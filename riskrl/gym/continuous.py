@@ -101,10 +101,8 @@ class ContinuousEnv(CapInSpec, gymnasium.Env):
         self.observation_space = spaces.Box(self.low, self.high, shape=(2,), dtype=np.float64)
         self.angles = free_angle(self.model)
         self.speed = has_speed(self.model)
-        if self.speed:
-            self.action_space = action_box(True)
-        elif self.angles:
-            self.action_space = spaces.Box(-np.pi, np.pi, shape=(1,), dtype=np.float64)
+        if self.angles:  # a speed factor only exists with a free angle
+            self.action_space = action_box(self.speed)
         else:
             self.action_space = spaces.Discrete(len(self.world.action_names))  # K headings or N W S E
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

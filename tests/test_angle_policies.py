@@ -426,3 +426,28 @@ def test_certify_a_gym_target_with_box_heading_actions(corridor, tmp_path):
     rows = pd.read_csv(tmp_path / "c" / "episodes.csv")
     assert len(rows) == 80 and 0 < rows["cost"].sum() < 40, rows.head()
     assert cert["policy"]["kind"] == "callable"
+
+
+def test_an_external_methods_angle_policy_is_judged_in_the_free_angle_world(tmp_path):
+    """riskrl benchmark's judging of what an external method returns (benchmark_external:
+    policy_of, judge) on the free-angle corridor, 500 rollouts from master seed 3's judging
+    stream: a callable of angles is accepted and judged exactly as angle_eval.mc_angles rolls it
+    out; its angle lattice is judged too (was a KeyError: no judge for angle_lattice); a callable
+    returning integer action indices is refused in one line. Fails if the judge steps the
+    callable as compass actions or does not know the lattice."""
+    from riskrl.base.errors import BadInput
+    from riskrl.pipelines.benchmark_external import judge, policy_of
+    from riskrl.worlds.angle_eval import mc_angles
+    from riskrl.worlds.runs import mc_table
+    from tests import angle_policies
+
+    world = world_of_raw(corridor_raw())
+    pol = policy_of(world, angle_policies.to_goal, "m", 3, "of m")
+    got = judge(world, pol, 3, 500)
+    want = mc_table(mc_angles(world, pol, 3, 0, rng.PHASE_JUDGE, 500))
+    assert got["p_fail"] == want["p_fail_mc"][0] and got["travel_return"] == want["travel_return_mc"][0]
+    assert 0.0 < got["p_fail"] < 1.0
+    lat = world.foreign.read_policy(lattice_csv(tmp_path / "lat.csv", angle_policies.to_goal), Selection())
+    assert lat.kind == "angle_lattice" and 0.0 <= judge(world, lat, 3, 500)["p_fail"] <= 1.0
+    with pytest.raises(BadInput, match="m: its policy"):
+        policy_of(world, lambda s: np.zeros(len(s), dtype=np.int64), "m", 3, "of m")

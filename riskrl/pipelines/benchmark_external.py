@@ -37,7 +37,7 @@ evaluate`` holds), or a string / path that ``riskrl evaluate`` takes as its POLI
 **The row**: judged as a built-in method's policy is (``benchmark_methods._judge``: the world's
 judge from master seed ``seed``'s judging streams, seed index 0, which the method never saw):
 exactly and uncapped on tabular worlds, by ``mc_episodes`` Monte Carlo rollouts in the true
-dynamics with a 95% Wilson interval in continuous worlds (``continuous_eval.mc_of``: NumPy's
+dynamics with a 95% Wilson interval in continuous worlds (``World.foreign.rollouts``: NumPy's
 SFC64 of the same SeedSequence the kernels' judging stream comes from). ``train_episodes`` and
 ``env_steps`` are what the step counter saw in every env the factory made; ``wall_seconds``
 the call and reading its policy (not the judging); ``eta`` is blank.
@@ -67,7 +67,7 @@ from riskrl.base.rng import PHASE_JUDGE
 from riskrl.envs.grid import CELL_SAFE
 from riskrl.pipelines.benchmark_methods import METHODS, BenchmarkMethod, Outcome, _judge, _outcome
 from riskrl.worlds import World, sb3
-from riskrl.worlds.continuous_eval import mc_of, policy_actions
+from riskrl.worlds.continuous_eval import policy_actions
 from riskrl.worlds.foreign import CALLABLE, ForeignPolicy, Selection, call_foreign, load_callable
 from riskrl.worlds.runs import mc_table
 
@@ -200,8 +200,7 @@ def policy_of(world: World, returned: Any, what: str, seed: int, name: str) -> F
     n_states = getattr(world, "n_states", None)
     if n_states is None:  # points in, actions out: what evaluate's module:function is
         pol = ForeignPolicy("callable", returned, name, seed=seed)
-        start = world.model.start[None, :].astype(np.float64)
-        policy_actions(returned(start.copy()), 1, f"{what}: its policy", world.action_names)
+        world.foreign.check_callable(pol, f"{what}: its policy")
         return pol
     safe = np.flatnonzero(world.model.kind == CELL_SAFE).astype(np.int64)
     table = np.zeros(int(n_states), dtype=np.int64)
@@ -214,7 +213,7 @@ def _judge_table(world: World, pol: ForeignPolicy, master_seed: int, episodes: i
 
 
 def _judge_rollouts(world: World, pol: ForeignPolicy, master_seed: int, episodes: int) -> dict:
-    t = mc_table(mc_of(world, pol, master_seed, 0, PHASE_JUDGE, episodes))
+    t = mc_table(world.foreign.rollouts(pol, master_seed, 0, PHASE_JUDGE, episodes))
     return {
         "travel_return": float(t["travel_return_mc"][0]),
         "p_fail": float(t["p_fail_mc"][0]),
@@ -229,6 +228,7 @@ JUDGES = {
     "deterministic": _judge_table,
     "stochastic": _judge_table,
     "lattice": _judge_rollouts,
+    "angle_lattice": _judge_rollouts,
     "callable": _judge_rollouts,
 }
 

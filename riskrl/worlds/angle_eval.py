@@ -69,7 +69,7 @@ from riskrl.worlds.foreign import (
     source_of,
     where,
 )
-from riskrl.worlds.runs import Runs, mc_table
+from riskrl.worlds.runs import mc_table
 
 ANGLE_LATTICE = "angle_lattice"  # ForeignPolicy.kind of a lattice CSV of angles
 ANGLE_METHODS = (MC, DP)  # evaluate's methods for angle policies
@@ -237,25 +237,39 @@ def evaluate_angles(world, pol: ForeignPolicy, methods: list[str], progress: Pro
         progress(
             f"evaluate: Monte Carlo of a heading-angle {pol.kind} policy, {exp.risk.mc_episodes:,} episodes"
         )
-        if pol.kind == ANGLE_LATTICE:
-            table, lattice = pol.data
-            streams = Runs(np.array([pol.eta]), np.array([pol.seed])).streams(exp.train.seed, rngmod.PHASE_MC)
-            rewards = RewardSpec.from_config(exp.rewards)
-            mc = mc_lattice_angles(
-                m, table[None], lattice, rewards, exp.risk.mc_episodes, exp.risk.max_steps, streams
-            )
-        else:
-
-            def step(xs, ys, n1, n2):
-                theta, speeds = moves_of(world, pol, np.column_stack([xs, ys]))
-                return move_heading_many(m.step, m.noise_std, xs, ys, theta, speeds, n1, n2)
-
-            stream = rngmod.seed_sequence(exp.train.seed, pol.seed, rngmod.PHASE_MC)
-            mc = mc_callable(world, pol, stream, step)
+        mc = mc_angles(world, pol, exp.train.seed, pol.seed, rngmod.PHASE_MC, exp.risk.mc_episodes)
         row |= {k: np.asarray(v).ravel()[0] for k, v in mc_table(mc).items()}
     if DP in methods:
         row |= move_dp_values(world, functools.partial(step_moves, world, pol), pol.eta, progress)
     return row
+
+
+def mc_angles(world, pol: ForeignPolicy, master: int, seed: int, phase: int, episodes: int):
+    """``episodes`` Monte Carlo rollouts (MCCounts) of a heading-angle policy in the true
+    dynamics from seed index ``seed``'s stream of ``phase`` under master seed ``master``: a
+    lattice in the kernel (``mc_lattice_angles``) from its SFC64 state, a callable stepped by
+    ``move_heading_many`` from NumPy's SFC64 of the same SeedSequence (as
+    ``continuous_eval.mc_of``)."""
+    m = world.model
+    if pol.kind == ANGLE_LATTICE:
+        table, lattice = pol.data
+        streams = rngmod.stream_states(master, np.array([seed]), phase)
+        rewards, cap = RewardSpec.from_config(world.exp.rewards), world.exp.risk.max_steps
+        return mc_lattice_angles(m, table[None], lattice, rewards, episodes, cap, streams)
+
+    def step(xs, ys, n1, n2):
+        theta, speeds = moves_of(world, pol, np.column_stack([xs, ys]))
+        return move_heading_many(m.step, m.noise_std, xs, ys, theta, speeds, n1, n2)
+
+    return mc_callable(world, pol, rngmod.seed_sequence(master, seed, phase), step, episodes)
+
+
+def check_angle_callable(world, pol: ForeignPolicy, what: str) -> None:
+    """A callable's output at the start, checked as every step's is (BadInput naming ``what``)."""
+    try:
+        moves_of(world, pol, world.model.start[None, :].astype(np.float64))
+    except BadInput as e:
+        raise BadInput(f"{what}: {e}") from None
 
 
 def step_moves(world, pol: ForeignPolicy, states: np.ndarray) -> np.ndarray:
@@ -297,6 +311,8 @@ __all__ = [
     "ANGLE_METHODS",
     "angle_digest",
     "angles_of",
+    "check_angle_callable",
+    "mc_angles",
     "step_moves",
     "evaluate_angles",
     "moves_of",

@@ -129,7 +129,9 @@ class ForeignMethods:
     text, selection -> ``worlds.foreign.ForeignPolicy``), one row of evaluation.csv
     (``evaluate``: policy, methods, progress), the SHA-256 of what a policy does (``digest``,
     from which its default streams are derived: ``base.rng.content_seed``) and its interval-model
-    P_fail (``robust``: policy, low, high; None where the model is not finite)."""
+    P_fail (``robust``: policy, low, high; None where the model is not finite); the Monte Carlo
+    of its lattice or callable policies (``rollouts``) and the check of a callable's output
+    (``check_callable``): what ``riskrl benchmark`` judges an external method's policy by."""
 
     world: str  # the world's name, for messages
     methods: tuple[str, ...] = ()
@@ -138,6 +140,10 @@ class ForeignMethods:
     evaluate: Callable[..., dict[str, Any]] | None = None
     digest: Callable[[Any], bytes] | None = None
     robust: Callable[[Any, float, float], dict[str, Any]] | None = None
+    # Monte Carlo of a lattice or callable policy (policy, master, seed index, phase, episodes ->
+    # MCCounts) and the check of a callable's output at the start (policy, what -> None).
+    rollouts: Callable[[Any, int, int, int, int], Any] | None = None
+    check_callable: Callable[[Any, str], None] | None = None
 
     def _refuse(self) -> None:
         raise BadInput(f"evaluate: the {self.world} world does not evaluate foreign policies")

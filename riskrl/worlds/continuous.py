@@ -45,7 +45,14 @@ from riskrl.exact.continuous_dp import (
     mc_cell_policy,
     reference_breakpoints,
 )
-from riskrl.worlds.angle_eval import ANGLE_METHODS, angle_digest, evaluate_angles, read_angle_policy
+from riskrl.worlds.angle_eval import (
+    ANGLE_METHODS,
+    angle_digest,
+    check_angle_callable,
+    evaluate_angles,
+    mc_angles,
+    read_angle_policy,
+)
 from riskrl.worlds.base import (
     ConstrainedReference,
     ForeignMethods,
@@ -58,7 +65,13 @@ from riskrl.worlds.base import (
     default_eta_max,
     quiet,
 )
-from riskrl.worlds.continuous_eval import evaluate_continuous, policy_digest, read_continuous_policy
+from riskrl.worlds.continuous_eval import (
+    check_action_callable,
+    evaluate_continuous,
+    mc_of,
+    policy_digest,
+    read_continuous_policy,
+)
 from riskrl.worlds.learners import learner_of
 
 if TYPE_CHECKING:
@@ -175,11 +188,15 @@ class ContinuousWorld(World):
                 read=functools.partial(read_angle_policy, self),
                 evaluate=functools.partial(evaluate_angles, self),
                 digest=functools.partial(angle_digest, self),
+                rollouts=functools.partial(mc_angles, self),
+                check_callable=functools.partial(check_angle_callable, self),
             )  # fmt: skip
         return ForeignMethods(
             self.name, ("mc", "dp"), ("mc", "dp"), read=functools.partial(read_continuous_policy, self),
             evaluate=functools.partial(evaluate_continuous, self),
             digest=functools.partial(policy_digest, self),
+            rollouts=functools.partial(mc_of, self),
+            check_callable=functools.partial(check_action_callable, self),
         )  # fmt: skip
 
     # ----------------------------------------------------------------------------------------

@@ -251,6 +251,12 @@ def mc_of(world, pol: ForeignPolicy, master: int, seed: int, phase: int, episode
     return mc_callable(world, pol, rngmod.seed_sequence(master, seed, phase), episodes=episodes)
 
 
+def check_action_callable(world, pol: ForeignPolicy, what: str) -> None:
+    """A callable's output at the start: one of the world's actions (BadInput naming ``what``)."""
+    start = world.model.start[None, :].astype(np.float64)
+    policy_actions(pol.data(start.copy()), 1, what, world.action_names)
+
+
 def evaluate_continuous(
     world, pol: ForeignPolicy, methods: list[str], progress: Progress
 ) -> dict[str, object]:

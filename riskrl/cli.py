@@ -33,6 +33,7 @@ from riskrl.base.errors import (
 )
 from riskrl.cli_commands import COMMANDS
 from riskrl.cli_options import ThreadsOpt
+from riskrl.cli_options import say as _say
 from riskrl.cli_options import set_threads as _set_threads
 
 # Pipelines are imported inside each command: they pull in numba, scipy, pandas and matplotlib
@@ -57,10 +58,6 @@ EXIT_OS_ERROR = 2  # permissions, read-only or full disk, a path below a file: t
 
 def _err(msg: str) -> None:
     typer.echo(f"riskrl: error: {msg}", err=True)
-
-
-def _say(msg: str) -> None:
-    typer.echo(f"riskrl: {msg}", err=True)
 
 
 def _err_internal(e: BaseException) -> None:

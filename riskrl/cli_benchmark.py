@@ -11,10 +11,7 @@ from typing import Annotated
 import typer
 
 from riskrl.cli_options import ThreadsOpt, set_threads
-
-
-def _say(msg: str) -> None:
-    typer.echo(f"riskrl: {msg}", err=True)
+from riskrl.cli_options import say as _say
 
 
 def benchmark(

@@ -9,13 +9,11 @@ from typing import Annotated
 
 import typer
 
+from riskrl.cli_options import say as _say
+
 EXIT_CERTIFIED = 0
 EXIT_NOT_CERTIFIED = 3  # refuted, or undecided within --max-episodes
 EXIT_NOT_REPRODUCED = 1
-
-
-def _say(msg: str) -> None:
-    typer.echo(f"riskrl: {msg}", err=True)
 
 
 def certify(

@@ -13,6 +13,11 @@ ThreadsOpt = Annotated[
 ]
 
 
+def say(msg: str) -> None:
+    """A progress or status line on stderr, as every riskrl command writes them."""
+    typer.echo(f"riskrl: {msg}", err=True)
+
+
 def set_threads(threads: int | None) -> None:
     if threads is None:
         return

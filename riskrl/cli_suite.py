@@ -9,11 +9,9 @@ from typing import Annotated
 
 import typer
 
+from riskrl.cli_options import say as _say
+
 EXIT_NOT_REPRODUCED = 1
-
-
-def _say(msg: str) -> None:
-    typer.echo(f"riskrl: {msg}", err=True)
 
 
 def suite(
